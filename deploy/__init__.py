@@ -1,0 +1,1 @@
+"""Torch-free runtime: frame preprocessing (the one input contract), ONNX session, lumen centre."""

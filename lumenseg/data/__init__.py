@@ -1,0 +1,1 @@
+"""Case-organised datasets: on-disk format, checks, importers, windows, augmentation, splits."""

@@ -1,0 +1,1 @@
+"""Torch-free visual servoing: controller, Jacobian, rigs (simulated and real), experiments."""

@@ -1,0 +1,1 @@
+"""The simulated world: phantoms, the tendon-driven robot and the endoscopic renderer."""
