@@ -1,0 +1,75 @@
+"""Augmentation with albumentations, one random draw shared by every frame of a window and its mask.
+
+The paper's augmentations (90-degree rotations, flips, gamma, small zoom) plus colour jitter: the
+held-out phantom has a hue the training cases never show, so hue shifts matter.
+"""
+
+from __future__ import annotations
+
+from collections.abc import Mapping
+
+import albumentations as A
+import numpy as np
+
+DEFAULTS: dict = {
+    "enabled": True,
+    "rot90": True,
+    "flip": True,
+    "gamma": [80, 120],  # percent, albumentations' RandomGamma limits
+    "zoom": 0.1,  # scale range 1 +/- zoom
+    "hue": 0.08,  # fraction of the hue circle
+    "brightness": 0.2,
+    "contrast": 0.2,
+    "saturation": 0.2,
+    "p": 0.5,
+}
+
+
+class WindowAugmenter:
+    """Apply one albumentations pipeline with the same parameters to T frames and one mask."""
+
+    def __init__(self, params: Mapping, n_frames: int = 3) -> None:
+        p = float(params.get("p", DEFAULTS["p"]))
+        ops: list = []
+        if params.get("rot90", True):
+            ops.append(A.RandomRotate90(p=p))
+        if params.get("flip", True):
+            ops += [A.HorizontalFlip(p=p), A.VerticalFlip(p=p)]
+        zoom = float(params.get("zoom", 0.0) or 0.0)
+        if zoom > 0:
+            ops.append(A.Affine(scale=(1 - zoom, 1 + zoom), p=p, border_mode=0))
+        gamma = params.get("gamma")
+        if gamma:
+            ops.append(A.RandomGamma(gamma_limit=tuple(gamma), p=p))
+        jit = {k: float(params.get(k, 0.0) or 0.0) for k in ("brightness", "contrast", "saturation", "hue")}
+        if any(jit.values()):
+            ops.append(A.ColorJitter(**jit, p=p))
+        self.n_frames = n_frames
+        self.extra = [f"image{i}" for i in range(1, n_frames)]
+        self.pipeline = A.Compose(ops, additional_targets={k: "image" for k in self.extra}, seed=0)
+
+    def __call__(
+        self, frames: list[np.ndarray], mask: np.ndarray, seed: int
+    ) -> tuple[list[np.ndarray], np.ndarray]:
+        """frames: T RGB uint8 HxWx3 (oldest first); mask uint8 HxW {0,1}; seed: this draw's seed."""
+        if len(frames) != self.n_frames:
+            raise ValueError(f"augmenter built for {self.n_frames} frames, got {len(frames)}")
+        self.pipeline.set_random_seed(int(seed))
+        kw = {"image": frames[-1], "mask": mask}
+        kw.update({k: f for k, f in zip(self.extra, frames[:-1], strict=True)})
+        out = self.pipeline(**kw)
+        new = [out[k] for k in self.extra] + [out["image"]]
+        return new, (out["mask"] > 0).astype(np.uint8)
+
+
+def make_augmenter(cfg: Mapping | None, n_frames: int = 3) -> WindowAugmenter | None:
+    """Build the augmenter from ``data.augment`` (None or enabled=false: no augmentation)."""
+    if cfg is None:
+        return None
+    params = {**DEFAULTS, **dict(cfg)}
+    unknown = set(params) - set(DEFAULTS)
+    if unknown:
+        raise ValueError(f"data.augment: unknown keys {sorted(unknown)}; expected {sorted(DEFAULTS)}")
+    if not params["enabled"]:
+        return None
+    return WindowAugmenter(params, n_frames)

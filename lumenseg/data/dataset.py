@@ -1,0 +1,102 @@
+"""SequenceDataset: one sample per frame t of every case, with the window [t-T+1, ..., t]."""
+
+from __future__ import annotations
+
+from collections.abc import Sequence
+
+import numpy as np
+import torch
+from torch.utils.data import Dataset
+
+from deploy.preprocess import bgr_to_rgb_resized, resize_mask, to_chw_float
+from lumenseg.data.format import CaseInfo, DatasetError, read_image, read_mask
+
+
+def window_indices(frames: Sequence[int], pos: int, n_frames: int) -> list[int]:
+    """Frame indices of the window ending at ``frames[pos]``, oldest first.
+
+    The first frames of a case repeat frame 0 (``frames[0]``); a window never leaves its case.
+    """
+    return [frames[max(pos - k, 0)] for k in range(n_frames - 1, -1, -1)]
+
+
+class SequenceDataset(Dataset):
+    """Frames and masks of ``cases`` resized to ``image_size`` px, as windows of ``n_frames``.
+
+    Sample: ``frames`` float32 [T, 3, H, W] in [0, 1] RGB (order [t-2, t-1, t] for T = 3),
+    ``mask`` float32 [1, H, W] in {0, 1}, ``case`` (str), ``frame`` (int).
+    ``items`` restricts the targets to these (case, frame) pairs; windows still use the
+    case's earlier frames. ``transform`` is a lumenseg.data.augment augmenter.
+    """
+
+    def __init__(
+        self,
+        cases: Sequence[CaseInfo],
+        n_frames: int = 3,
+        image_size: int | Sequence[int] = 128,
+        transform=None,
+        items: Sequence[tuple[str, int]] | None = None,
+        cache: bool = True,
+    ) -> None:
+        if n_frames not in (1, 3):
+            raise ValueError(f"n_frames must be 1 or 3, got {n_frames}")
+        self.cases = {c.case_id: c for c in cases}
+        self.n_frames = n_frames
+        self.size = (int(image_size), int(image_size)) if isinstance(image_size, int) else tuple(
+            int(v) for v in image_size
+        )
+        self.transform = transform
+        self.cache = cache
+        self._frames: dict[tuple[str, int], np.ndarray] = {}
+        self._masks: dict[tuple[str, int], np.ndarray] = {}
+        pos = {(c.case_id, f): i for c in cases for i, f in enumerate(c.frames)}
+        if items is None:
+            items = [(c.case_id, f) for c in cases for f in c.frames]
+        self.items: list[tuple[str, int, int]] = []
+        for cid, f in items:
+            if (cid, int(f)) not in pos:
+                raise DatasetError(f"frame {f} of case {cid!r} is not in the dataset")
+            self.items.append((cid, int(f), pos[(cid, int(f))]))
+        if not self.items:
+            raise DatasetError("SequenceDataset: no frames selected (empty case list or split)")
+
+    def __len__(self) -> int:
+        return len(self.items)
+
+    def _rgb(self, cid: str, f: int) -> np.ndarray:
+        key = (cid, f)
+        if key in self._frames:
+            return self._frames[key]
+        img = bgr_to_rgb_resized(read_image(self.cases[cid].image_path(f)), self.size)
+        if self.cache:
+            self._frames[key] = img
+        return img
+
+    def _mask(self, cid: str, f: int) -> np.ndarray:
+        key = (cid, f)
+        if key in self._masks:
+            return self._masks[key]
+        m = resize_mask(read_mask(self.cases[cid].mask_path(f)), self.size)
+        if self.cache:
+            self._masks[key] = m
+        return m
+
+    def window(self, i: int) -> tuple[list[np.ndarray], np.ndarray]:
+        """The RGB uint8 frames (oldest first) and {0,1} mask of item ``i``, before augmentation."""
+        cid, f, p = self.items[i]
+        idx = window_indices(self.cases[cid].frames, p, self.n_frames)
+        return [self._rgb(cid, j) for j in idx], self._mask(cid, f)
+
+    def __getitem__(self, i: int) -> dict:
+        frames, mask = self.window(i)
+        if self.transform is not None:
+            seed = int(torch.randint(0, 2**31 - 1, (1,)).item())
+            frames, mask = self.transform(frames, mask, seed)
+        x = np.stack([to_chw_float(f) for f in frames])
+        cid, f, _ = self.items[i]
+        return {
+            "frames": torch.from_numpy(x),
+            "mask": torch.from_numpy(mask.astype(np.float32)[None]),
+            "case": cid,
+            "frame": f,
+        }
