@@ -1,0 +1,1 @@
+"""Cross-validation, test-set evaluation, statistics and the report (the paper's ablation)."""
