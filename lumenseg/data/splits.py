@@ -15,7 +15,13 @@ from pathlib import Path
 import numpy as np
 from sklearn.model_selection import GroupKFold
 
-from lumenseg.data.format import DatasetError, DatasetInfo, load_dataset, read_json, write_json_atomic
+from lumenseg.data.format import (
+    DatasetError,
+    DatasetInfo,
+    load_dataset,
+    read_json,
+    write_json_atomic,
+)
 
 SPLIT_DEFAULTS: dict = {
     "test_cases": None,
