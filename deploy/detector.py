@@ -1,0 +1,125 @@
+"""LumenDetector: camera frame (BGR uint8) -> lumen mask and centre, with onnxruntime only."""
+
+from __future__ import annotations
+
+import os
+import time
+from dataclasses import dataclass
+
+import cv2
+import numpy as np
+import onnxruntime as ort
+
+from deploy.centre import CentreFilter, mask_centre, remove_small_components
+from deploy.manifest import ManifestError, check_io, check_metadata, load_model_manifest
+from deploy.preprocess import check_frame, preprocess_frame
+from deploy.window import FrameWindow
+
+
+@dataclass(frozen=True)
+class Detection:
+    """One detection. Pixels are camera pixels (x right, y down); never NaN.
+
+    found: a lumen was segmented; center: filtered centre (moving average) or None;
+    raw_center: this frame's centre or None; mask: uint8 {0,1} HxW (camera size);
+    area: mask fraction of the image in [0, 1]; latency_s: wall time of update() in s.
+    """
+
+    found: bool
+    center: tuple[float, float] | None
+    raw_center: tuple[float, float] | None
+    mask: np.ndarray
+    area: float
+    latency_s: float
+
+
+def make_session(onnx_path: str | os.PathLike, threads: int = 1,
+                 providers: list[str] | None = None) -> ort.InferenceSession:
+    """An onnxruntime session with pinned threads, spinning off and full graph optimisation."""
+    so = ort.SessionOptions()
+    so.intra_op_num_threads = int(threads)
+    so.inter_op_num_threads = 1
+    so.execution_mode = ort.ExecutionMode.ORT_SEQUENTIAL
+    so.graph_optimization_level = ort.GraphOptimizationLevel.ORT_ENABLE_ALL
+    so.add_session_config_entry("session.intra_op.allow_spinning", "0")
+    so.add_session_config_entry("session.inter_op.allow_spinning", "0")
+    so.log_severity_level = 3
+    try:
+        return ort.InferenceSession(str(onnx_path), sess_options=so,
+                                    providers=providers or ["CPUExecutionProvider"])
+    except Exception as e:  # onnxruntime raises its own exception types
+        raise ManifestError(f"{onnx_path}: onnxruntime cannot load the model: {e}") from e
+
+
+class LumenDetector:
+    """Finds the lumen centre in camera frames with an exported model folder (model.onnx +
+    manifest.json).
+
+    threads: onnxruntime intra-op threads (None -> 1, leaving a core to the controller);
+    threshold: probability threshold (None -> the manifest's); min_area: drop mask components
+    smaller than this fraction of the image (0 = keep all); window/method: centre smoothing over
+    the last ``window`` found centres ("mean" as in the paper, or "median").
+    """
+
+    def __init__(self, model_path: str | os.PathLike, threads: int | None = None,
+                 threshold: float | None = None, min_area: float = 0.0, window: int = 4,
+                 method: str = "mean", providers: list[str] | None = None) -> None:
+        self.onnx_path, self.manifest = load_model_manifest(model_path)
+        m = self.manifest
+        self.threads = 1 if threads is None else int(threads)
+        if self.threads < 1:
+            raise ValueError(f"LumenDetector: threads = {threads}, expected >= 1")
+        self.session = make_session(self.onnx_path, self.threads, providers)
+        where = str(self.onnx_path)
+        check_io(self.session.get_inputs(), self.session.get_outputs(), m, where)
+        check_metadata(self.session.get_modelmeta().custom_metadata_map, m, where)
+        self.T = m["T"]
+        self.size = (m["height"], m["width"])
+        self.threshold = float(m["threshold"] if threshold is None else threshold)
+        if not 0.0 < self.threshold < 1.0:
+            raise ValueError(f"LumenDetector: threshold {self.threshold}, expected in (0, 1)")
+        if not 0.0 <= min_area < 1.0:
+            raise ValueError(f"LumenDetector: min_area {min_area}, expected a fraction in [0, 1)")
+        self.min_area = float(min_area)
+        self._input, self._output = m["input_name"], m["output_name"]
+        self._window = FrameWindow(self.T, (3, *self.size))
+        self._filter = CentreFilter(window, method)
+        self._warm_up()
+
+    def _warm_up(self) -> None:
+        x = np.zeros((1, self.T, 3, *self.size), dtype=np.float32)
+        for _ in range(2):
+            self.session.run([self._output], {self._input: x})
+
+    def reset(self) -> None:
+        """Forget the frame window and the centre history (e.g. at the start of a new video)."""
+        self._window.reset()
+        self._filter.reset()
+
+    def predict(self, window: np.ndarray) -> np.ndarray:
+        """Run the network on a float32 [N, T, 3, H, W] window -> probabilities [N, 1, H, W]."""
+        return self.session.run([self._output], {self._input: window})[0]
+
+    def update(self, frame_bgr: np.ndarray) -> Detection:
+        """Push one camera frame (BGR uint8 HxWx3, any size) and detect the lumen in it."""
+        t0 = time.perf_counter()
+        try:
+            check_frame(frame_bgr, "LumenDetector.update frame")
+        except ValueError as e:
+            raise ValueError(f"{e} (OpenCV BGR uint8 image expected)") from None
+        h, w = frame_bgr.shape[:2]
+        x = self._window.push(preprocess_frame(frame_bgr, self.size))
+        prob = self.predict(x)[0, 0]
+        if not np.all(np.isfinite(prob)):
+            mask = np.zeros((h, w), dtype=np.uint8)
+        else:
+            if prob.shape != (h, w):
+                prob = cv2.resize(prob.astype(np.float32), (w, h), interpolation=cv2.INTER_LINEAR)
+            mask = (prob > self.threshold).astype(np.uint8)
+            if self.min_area > 0.0:
+                mask = remove_small_components(mask, int(round(self.min_area * h * w)))
+        raw = mask_centre(mask)
+        centre = self._filter.update(raw)
+        area = float(mask.mean()) if raw is not None else 0.0
+        return Detection(found=raw is not None, center=centre, raw_center=raw, mask=mask,
+                         area=area, latency_s=time.perf_counter() - t0)
