@@ -1,0 +1,9 @@
+# Adam + ReduceLROnPlateau on the validation DSC (the learning rate itself is train.lr).
+name: adam
+betas: [0.9, 0.999]
+eps: 1.0e-8
+weight_decay: 0.0
+plateau:
+  factor: 0.1                # lr x0.1 ...
+  patience: 10               # ... after 10 epochs without a better val DSC
+  min_lr: 0.0

@@ -1,0 +1,37 @@
+# lumenseg-train: train an SF / MF model, or assemble (or train) the SF+MF ensemble.
+#   lumenseg-train model=sf data.root=data/synth name=demo
+#   lumenseg-train model=ensemble name=demo          # assembles runs/demo/{sf,mf}/final
+defaults:
+  - common
+  - model: sf
+  - data: default
+  - optim: adam
+  - _self_
+  - experiment: null         # experiment=paper: a preset that must override this file, so it comes last
+
+split: final                 # final | fold_0 .. fold_<n_folds-1>  (from runs/<name>/splits.json)
+run_dir: ${runs_dir}/${name}/${model.kind}/${split}
+resume: auto                 # auto: continue from run_dir/checkpoint_latest.pt if present | never
+force: false                 # true: retrain even if run_dir already holds a finished run
+device: auto                 # auto | cpu | cuda | cuda:N
+threads: null                # torch intra-op CPU threads (null: torch default)
+deterministic: true          # torch.use_deterministic_algorithms (warn_only) + cudnn deterministic
+threshold: 0.5               # probability threshold of the hard DSC and of exported models
+
+train:
+  max_epochs: 100
+  batch_size: 8
+  lr: 1.0e-3
+  early_stopping_patience: 15  # epochs without a better val DSC before stopping
+  amp: true                    # CUDA only: autocast to bfloat16
+  channels_last: true          # CUDA only
+  grad_clip: 0.0               # max gradient norm (0: off)
+  limit_train_batches: null    # debug/benchmark: at most N batches per epoch
+  progress: true               # tqdm bar per epoch (rank 0 only)
+  tensorboard: false           # write run_dir/tb/ when tensorboard is installed
+  dist_backend: auto           # torchrun: auto (nccl on CUDA, gloo on CPU) | gloo | nccl
+
+loss:
+  name: dice                   # dice | bce_dice
+  smooth: 1.0                  # s in DSC = (2TP + s) / (2TP + FP + FN + s); see lumenseg.losses
+  bce_weight: 0.5              # bce_dice only: w BCE + (1 - w) Dice
