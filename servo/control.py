@@ -1,0 +1,165 @@
+"""The paper's control law: potential well -> feature velocity -> resolved rates for the motors.
+
+Units: image errors r in px (camera frame, x right, y down), feature velocities v in px/s, joint
+velocities qdot in [rev/s, rev/s, mm/s] (bending motor 1, bending motor 2, insertion stage).
+"""
+
+from __future__ import annotations
+
+from collections.abc import Sequence
+from dataclasses import dataclass, field
+
+import numpy as np
+
+#: The paper's thresholds are for a 640 px wide camera; other widths scale linearly.
+REFERENCE_WIDTH_PX = 640.0
+
+
+def scaled_px(value_px_at_640: float, width_px: int) -> float:
+    """Scale a pixel threshold given for a 640 px wide image to an image ``width_px`` wide."""
+    return float(value_px_at_640) * float(width_px) / REFERENCE_WIDTH_PX
+
+
+def potential_well_velocity(r: np.ndarray, delta: float, gain: float | Sequence[float] = 1.0
+                            ) -> np.ndarray:
+    """Feature velocity v = -gain grad U for the Huber potential well (px/s).
+
+    U = rho^2/2 for rho < delta and delta rho - delta^2/2 outside, so v = -gain r inside
+    (proportional) and -gain delta r/rho outside (bounded by gain delta); continuous at rho = delta.
+    ``r`` is p - c in px with shape (2,) or (N, 2); ``gain`` is a scalar or per-axis (gx, gy)
+    (the anisotropic well; 1/s).
+    """
+    r = np.asarray(r, dtype=float)
+    if r.shape[-1] != 2:
+        raise ValueError(f"potential_well_velocity: r must have a last axis of 2 (x, y), got {r.shape}")
+    if not delta > 0:
+        raise ValueError(f"potential_well_velocity: delta must be > 0 px, got {delta}")
+    g = np.asarray(gain, dtype=float)
+    rho = np.linalg.norm(r, axis=-1, keepdims=True)
+    scale = np.where(rho < delta, 1.0, delta / np.maximum(rho, 1e-300))
+    return -g * scale * r
+
+
+def damped_pinv(J: np.ndarray, sigma_min: float = 1.0, damping: float = 1.0) -> np.ndarray:
+    """Damped pseudo-inverse of J (SVD); damping grows as the smallest singular value falls.
+
+    lambda^2 = damping^2 (1 - (s_min / sigma_min)^2) when s_min < sigma_min, else 0
+    (Maciejewski/Nakamura): exact pinv for a well-conditioned J, bounded gains near a singularity.
+    """
+    J = np.asarray(J, dtype=float)
+    U, s, Vt = np.linalg.svd(J, full_matrices=False)
+    s_low = float(s.min()) if s.size else 0.0
+    lam2 = 0.0
+    if sigma_min > 0 and s_low < sigma_min:
+        lam2 = damping**2 * (1.0 - (s_low / sigma_min) ** 2)
+    with np.errstate(divide="ignore", invalid="ignore"):
+        inv = np.where(s**2 + lam2 > 0, s / (s**2 + lam2), 0.0)
+    return (Vt.T * inv) @ U.T
+
+
+def scale_to_limits(qdot: np.ndarray, limits: Sequence[float]) -> np.ndarray:
+    """Scale the whole vector so that |qdot_i| <= limits_i for every i (direction preserved)."""
+    qdot = np.asarray(qdot, dtype=float)
+    lim = np.asarray(limits, dtype=float)
+    if not np.all(np.isfinite(qdot)):
+        return np.zeros_like(qdot)
+    ratio = np.max(np.abs(qdot) / np.maximum(lim, 1e-300))
+    return qdot / ratio if ratio > 1.0 else qdot
+
+
+@dataclass
+class ControlConfig:
+    """Controller constants. Pixel values are for a 640 px wide image (scaled at run time)."""
+
+    gain: float = 1.0                      # 1/s, v = -gain r inside the well
+    gain_xy: tuple[float, float] | None = None  # anisotropic well (gx, gy) 1/s; None = isotropic
+    delta_px: float = 25.0                 # well border at 640 px width
+    delta_c_ratio: float = 0.6             # insertion allowed while rho < delta_c = ratio * delta
+    qdot_step: float = 2.0                 # mm/s insertion speed
+    qdot_max: tuple[float, float, float] = (0.5, 0.5, 5.0)  # rev/s, rev/s, mm/s (30 RPM motors)
+    smoothing_tau_s: float = 0.0           # first-order smoothing of v (paper's grad U = m dv/dt); 0 off
+    continuity_tau_s: float = 0.0          # continuity term decay when servoing (re)starts; 0 off
+    pinv_sigma_min: float = 5.0            # px/rev: below this the pseudo-inverse is damped
+    pinv_damping: float = 5.0              # px/rev
+    blend: bool = False                    # allow bending during insertion (not the paper's rule)
+    min_area: float = 0.0005               # fraction of image: detections smaller are not confident
+    extra: dict = field(default_factory=dict)
+
+    @classmethod
+    def from_dict(cls, d: dict | None) -> ControlConfig:
+        d = dict(d or {})
+        known = {f for f in cls.__dataclass_fields__}
+        unknown = sorted(set(d) - known)
+        if unknown:
+            raise ValueError(f"controller config: unknown keys {unknown}; expected some of {sorted(known)}")
+        for k in ("gain_xy", "qdot_max"):
+            if d.get(k) is not None:
+                d[k] = tuple(float(x) for x in d[k])
+        return cls(**d)
+
+
+class Controller:
+    """Resolved-rates bending controller with the insertion gate (one call per control step)."""
+
+    def __init__(self, cfg: ControlConfig, J_hat: np.ndarray, image_size: tuple[int, int], dt: float):
+        self.cfg = cfg
+        w, h = int(image_size[0]), int(image_size[1])
+        self.center = np.array([(w - 1) / 2.0, (h - 1) / 2.0])
+        self.delta = scaled_px(cfg.delta_px, w)
+        self.delta_c = cfg.delta_c_ratio * self.delta
+        self.dt = float(dt)
+        self.J = np.asarray(J_hat, dtype=float).reshape(2, 2)
+        self.v_filt = np.zeros(2)
+        self.v_prev = np.zeros(2)        # last commanded feature velocity (0 when stopped)
+        self._cont_v0: np.ndarray | None = None
+        self._cont_t = 0.0
+
+    def error(self, center_px: Sequence[float]) -> np.ndarray:
+        """r = p - c (px)."""
+        return np.asarray(center_px, dtype=float) - self.center
+
+    def restart(self) -> None:
+        """Call when servoing (re)starts: resets the smoother and arms the continuity term."""
+        self.v_filt = np.zeros(2)
+        self._cont_v0 = None
+        self._cont_t = 0.0
+        self.v_prev = np.zeros(2)
+
+    def feature_velocity(self, r: np.ndarray) -> np.ndarray:
+        """v (px/s) from the well, with the optional smoothing and continuity term."""
+        c = self.cfg
+        gain = c.gain_xy if c.gain_xy is not None else c.gain
+        v = potential_well_velocity(r, self.delta, gain)
+        if c.continuity_tau_s > 0:
+            if self._cont_v0 is None:
+                self._cont_v0 = v - self.v_prev   # the jump the switch would cause
+                self._cont_t = 0.0
+            v = v - self._cont_v0 * np.exp(-self._cont_t / c.continuity_tau_s)
+            self._cont_t += self.dt
+        if c.smoothing_tau_s > 0:
+            a = min(1.0, self.dt / c.smoothing_tau_s)
+            self.v_filt = self.v_filt + a * (v - self.v_filt)
+            v = self.v_filt
+        return v
+
+    def bending_rates(self, r: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
+        """(qdot (3,) with zero insertion, v (2,)); velocity limits applied to the whole vector."""
+        v = self.feature_velocity(r)
+        qb = damped_pinv(self.J, self.cfg.pinv_sigma_min, self.cfg.pinv_damping) @ v
+        qdot = scale_to_limits(np.array([qb[0], qb[1], 0.0]), self.cfg.qdot_max)
+        self.v_prev = self.J @ qdot[:2]
+        return qdot, v
+
+    def insertion_allowed(self, rho: float, fresh: bool, confident: bool) -> bool:
+        """The paper's gate: advance only while rho < delta_c with a fresh confident detection."""
+        return bool(fresh and confident and np.isfinite(rho) and rho < self.delta_c)
+
+    def insertion_rates(self, r: np.ndarray | None = None) -> np.ndarray:
+        """qdot = [0, 0, qdot_step] (or bending + insertion in the blended mode)."""
+        q = np.array([0.0, 0.0, self.cfg.qdot_step])
+        if self.cfg.blend and r is not None:
+            qb, _ = self.bending_rates(r)
+            q[:2] = qb[:2]
+        else:
+            self.v_prev = np.zeros(2)
+        return scale_to_limits(q, self.cfg.qdot_max)

@@ -1,0 +1,117 @@
+"""Detections for the loop: the deploy.LumenDetector interface, and an oracle from ground truth.
+
+A detection has ``found``, ``center`` (x, y) px filtered | None, ``raw_center``, ``mask`` (uint8
+HxW), ``area`` (fraction of the image) and ``latency_s``, like deploy.Detection.
+"""
+
+from __future__ import annotations
+
+import time
+from collections import deque
+from collections.abc import Callable
+from dataclasses import dataclass
+
+import numpy as np
+
+
+@dataclass
+class Detection:
+    """Same fields as deploy.Detection (camera pixels, x right, y down)."""
+
+    found: bool
+    center: tuple[float, float] | None
+    raw_center: tuple[float, float] | None
+    mask: np.ndarray | None
+    area: float
+    latency_s: float
+
+
+def moments_centre(mask: np.ndarray) -> tuple[float, float] | None:
+    """(m10/m00, m01/m00) of a binary mask in px; None for an empty mask."""
+    try:  # the deploy part's implementation, when present, so both agree exactly
+        from deploy.centre import mask_centre
+    except ImportError:
+        mask_centre = None
+    if mask_centre is not None:
+        c = mask_centre(mask)
+        return None if c is None else (float(c[0]), float(c[1]))
+    m = np.asarray(mask) > 0
+    m00 = float(m.sum())
+    if m00 == 0:
+        return None
+    ys, xs = np.nonzero(m)
+    return float(xs.mean()), float(ys.mean())
+
+
+class MovingAverage:
+    """Mean of the last ``n`` found centres (the paper's 4-point filter), like deploy's
+    CentreFilter: a miss (None) returns None and leaves the history untouched."""
+
+    def __init__(self, n: int = 4):
+        if n < 1:
+            raise ValueError(f"MovingAverage: n must be >= 1, got {n}")
+        self.buf: deque[tuple[float, float]] = deque(maxlen=n)
+
+    def reset(self) -> None:
+        self.buf.clear()
+
+    def update(self, c: tuple[float, float] | None) -> tuple[float, float] | None:
+        if c is None:
+            return None
+        self.buf.append(c)
+        a = np.mean(np.asarray(self.buf), axis=0)
+        return float(a[0]), float(a[1])
+
+
+class OracleDetector:
+    """Detector that reads the rig's ground-truth mask of the latest frame (sim and toy rigs).
+
+    ``mask_source()`` returns the mask of the frame just read; ``noise_px`` adds Gaussian noise
+    (px) to the raw centre, seeded.
+    """
+
+    def __init__(self, mask_source: Callable[[], np.ndarray | None], window: int = 4,
+                 noise_px: float = 0.0, seed: int = 0):
+        self.mask_source = mask_source
+        try:  # the deploy part's filter, when present, so oracle and network filter alike
+            from deploy.centre import CentreFilter
+
+            self.filter = CentreFilter(window, "mean")
+        except ImportError:
+            self.filter = MovingAverage(window)
+        self.noise_px = float(noise_px)
+        self.rng = np.random.default_rng(seed)
+
+    def reset(self) -> None:
+        self.filter.reset()
+
+    def update(self, frame_bgr: np.ndarray | None) -> Detection:
+        t0 = time.perf_counter()
+        mask = self.mask_source()
+        if mask is None:
+            return Detection(False, None, None, None, 0.0, time.perf_counter() - t0)
+        mask = (np.asarray(mask) > 0).astype(np.uint8)
+        raw = moments_centre(mask)
+        if raw is not None and self.noise_px > 0:
+            n = self.rng.normal(0.0, self.noise_px, 2)
+            raw = (raw[0] + float(n[0]), raw[1] + float(n[1]))
+        center = self.filter.update(raw)
+        area = float(mask.mean())
+        return Detection(raw is not None, center, raw, mask, area, time.perf_counter() - t0)
+
+
+def make_detector(kind: str, model_path: str | None = None, rig=None, threads: int | None = None,
+                  window: int = 4, noise_px: float = 0.0, seed: int = 0):
+    """Build ``onnx`` (deploy.LumenDetector, imported lazily) or ``oracle`` (needs the rig's mask)."""
+    if kind == "onnx":
+        if not model_path:
+            raise ValueError("detector=onnx needs model=PATH (an exported model.onnx or its folder)")
+        from deploy import LumenDetector  # lazy: deploy pulls onnxruntime
+
+        return LumenDetector(str(model_path), threads=threads)
+    if kind == "oracle":
+        source = getattr(rig, "ground_truth_mask", None)
+        if source is None:
+            raise ValueError(f"detector=oracle needs a rig with ground truth (rig={type(rig).__name__})")
+        return OracleDetector(source, window=window, noise_px=noise_px, seed=seed)
+    raise ValueError(f"detector: expected 'onnx' or 'oracle', got {kind!r}")

@@ -1,0 +1,356 @@
+"""The servo loop: CALIBRATE -> CENTER <-> ADVANCE (LOST) -> DONE | ABORT at a fixed rate.
+
+Every tick: read the newest frame (stale-frame watchdog), detect, decide, command, log one
+telemetry row. Any exit path (goal, timeout, Ctrl-C, exception, rig fault) commands zero first,
+then writes the last row and closes telemetry.csv.
+"""
+
+from __future__ import annotations
+
+import math
+import traceback
+from collections import deque
+from dataclasses import dataclass, field
+from enum import Enum
+from pathlib import Path
+
+import numpy as np
+
+from servo.control import ControlConfig, Controller
+from servo.jacobian import CalibrationConfig, JacobianCalibrator, OnlineJacobian
+from servo.rigs.base import RigFault
+from servo.telemetry import TelemetryWriter
+
+
+class State(str, Enum):
+    CALIBRATE = "CALIBRATE"
+    CENTER = "CENTER"
+    ADVANCE = "ADVANCE"
+    LOST = "LOST"
+    DONE = "DONE"
+    ABORT = "ABORT"
+
+
+@dataclass
+class LoopConfig:
+    rate_hz: float = 10.0            # control rate on the rig's clock (Hz)
+    max_time_s: float = 300.0        # then on_timeout
+    on_timeout: str = "abort"        # abort | done (the centring task ends on time)
+    insertion: bool = True           # False: centre only (centring task)
+    lost_frames: int = 3             # consecutive misses that make the lumen LOST
+    lost_policy: str = "wait"        # wait | retract (stage backwards, slowly)
+    lost_timeout_s: float = 5.0      # LOST for longer: ABORT
+    retract_speed: float = 1.0       # mm/s
+    retract_max_mm: float = 10.0     # at most this far back per loss
+    stale_frame_s: float = 1.0       # newest frame older than this: ABORT (watchdog)
+    stall_s: float = 1.5             # window of the stalled-motor check (s)
+    stall_min_qdot: float = 0.05     # rev/s (mm/s for the stage) commanded throughout the window
+    stall_ratio: float = 0.1         # moved less than this fraction of the commanded motion
+    goal_mm: float | None = None     # DONE when the stage reaches it (rigs may define their goal)
+    jacobian_update: dict = field(default_factory=dict)  # {enabled, method, alpha, ...}
+
+    @classmethod
+    def from_dict(cls, d: dict | None) -> LoopConfig:
+        d = dict(d or {})
+        unknown = sorted(set(d) - set(cls.__dataclass_fields__))
+        if unknown:
+            raise ValueError(f"loop config: unknown keys {unknown}")
+        cfg = cls(**d)
+        if cfg.lost_policy not in ("wait", "retract"):
+            raise ValueError(f"loop.lost_policy: expected wait or retract, got {cfg.lost_policy!r}")
+        if cfg.on_timeout not in ("abort", "done"):
+            raise ValueError(f"loop.on_timeout: expected abort or done, got {cfg.on_timeout!r}")
+        if not cfg.rate_hz > 0:
+            raise ValueError(f"loop.rate_hz must be > 0, got {cfg.rate_hz}")
+        return cfg
+
+
+@dataclass
+class LoopResult:
+    state: State
+    reason: str
+    t_end: float
+    steps: int
+    J: list | None
+    calibration: dict | None
+    telemetry: str
+    time_in_state: dict
+    jacobian_updates: int = 0
+    error: str | None = None
+
+    def to_dict(self) -> dict:
+        d = dict(self.__dict__)
+        d["state"] = self.state.value
+        return d
+
+
+class ServoLoop:
+    """Drive ``rig`` with ``detector`` (deploy.LumenDetector-like) until DONE or ABORT."""
+
+    def __init__(self, rig, detector, control: ControlConfig, loop: LoopConfig,
+                 calibration: CalibrationConfig | None = None, telemetry_path: str | Path = "telemetry.csv",
+                 J: np.ndarray | None = None, log=None):
+        self.rig, self.detector = rig, detector
+        self.ccfg, self.cfg = control, loop
+        self.kcfg = calibration or CalibrationConfig()
+        self.telemetry_path = Path(telemetry_path)
+        self.dt = 1.0 / loop.rate_hz
+        self.log = log or (lambda msg: None)
+        self.J0 = None if J is None else np.asarray(J, dtype=float).reshape(2, 2)
+        self.state = State.CALIBRATE
+        self.reason = ""
+        self.controller: Controller | None = None
+        self.calibrator: JacobianCalibrator | None = None
+        self.online: OnlineJacobian | None = None
+        self.calibration: dict | None = None
+        self.time_in_state: dict[str, float] = {}
+        self._hist: deque = deque()
+        self._prev_center = None          # (raw centre, q) of the last CENTER tick with a detection
+        self._miss = 0
+        self._t_lost = 0.0
+        self._q_lost = 0.0
+        self._last_t_frame: float | None = None
+        self._last_qdot = np.zeros(3)
+        self.error: str | None = None
+
+    # ---- exit paths -------------------------------------------------------------------------
+    def _safe_stop(self) -> None:
+        try:
+            self.rig.stop()
+        except Exception as e:  # the link may already be gone; the firmware watchdog stops it
+            self.log(f"stop() failed: {e}")
+        self._last_qdot = np.zeros(3)
+
+    def _abort(self, reason: str) -> None:
+        self._safe_stop()
+        self.state, self.reason = State.ABORT, reason
+        self.log(f"ABORT: {reason}")
+
+    def _done(self, reason: str) -> None:
+        self._safe_stop()
+        self.state, self.reason = State.DONE, reason
+        self.log(f"DONE: {reason}")
+
+    # ---- main ---------------------------------------------------------------------------------
+    def run(self) -> LoopResult:
+        extra = []
+        tele = getattr(self.rig, "telemetry", None)
+        if callable(tele):
+            try:
+                extra = list(tele().keys())
+            except Exception:
+                extra = []
+        writer = TelemetryWriter(self.telemetry_path, extra=extra)
+        clock = self.rig.clock
+        t0 = clock.now()
+        k = 0
+        try:
+            try:
+                self._start(clock.now())
+                while self.state not in (State.DONE, State.ABORT):
+                    t = clock.now()
+                    row = self._tick(t, t - t0)
+                    writer.write(row)
+                    k = max(k + 1, int(math.floor((clock.now() - t0) / self.dt)))
+                    if self.state not in (State.DONE, State.ABORT):
+                        clock.sleep_until(t0 + k * self.dt)
+            except KeyboardInterrupt:
+                self._abort("interrupted (Ctrl-C)")
+            except RigFault as e:
+                self._abort(f"rig fault: {e}")
+            except Exception as e:
+                self.error = traceback.format_exc()
+                self._abort(f"exception: {type(e).__name__}: {e}")
+        finally:
+            self._safe_stop()
+            if self.state not in (State.DONE, State.ABORT):  # e.g. SystemExit
+                self.state, self.reason = State.ABORT, self.reason or "loop left unexpectedly"
+            try:
+                writer.write(self._final_row(clock.now() - t0))
+            finally:
+                writer.close()
+        J = None if self.controller is None else self.controller.J.tolist()
+        return LoopResult(self.state, self.reason, clock.now() - t0, writer.rows, J, self.calibration,
+                          str(self.telemetry_path), self.time_in_state,
+                          self.online.updates if self.online else 0, self.error)
+
+    def _start(self, t: float) -> None:
+        if self.J0 is not None:
+            self._set_jacobian(self.J0, {"J": self.J0.tolist(), "ok": True, "reason": "given"})
+        else:
+            self.calibrator = JacobianCalibrator(self.kcfg, self.dt, self.rig.joints())
+            self.state = State.CALIBRATE
+
+    def _set_jacobian(self, J: np.ndarray, info: dict) -> None:
+        self.calibration = info
+        self.controller = Controller(self.ccfg, J, self.rig.image_size, self.dt)
+        ju = dict(self.cfg.jacobian_update or {})
+        if ju.pop("enabled", False):
+            self.online = OnlineJacobian(J, **ju)
+        self.state = State.CENTER
+        self.log(f"J_hat = {np.round(J, 2).tolist()} px/rev ({info.get('reason')})")
+
+    def _tick(self, t: float, t_rel: float) -> dict:
+        t_frame, frame = self.rig.read_frame()
+        fresh = frame is not None and t_frame != self._last_t_frame
+        age = t - t_frame if t_frame is not None else float("inf")
+        if fresh:
+            self._last_t_frame = t_frame
+        det = self.detector.update(frame) if fresh else None
+        q = np.asarray(self.rig.joints(), dtype=float)
+        state_before = self.state
+        event = ""
+        if age > self.cfg.stale_frame_s:
+            self._abort(f"stale camera frame: {age:.2f} s old > {self.cfg.stale_frame_s} s")
+            qdot = np.zeros(3)
+        else:
+            qdot, event = self._decide(t_rel, q, det, fresh)
+            stalled = self._stalled(t_rel, q, qdot)
+            if stalled:
+                self._abort(stalled)
+                qdot = np.zeros(3)
+        if self.state not in (State.DONE, State.ABORT):
+            self.rig.command(qdot)
+            self._last_qdot = qdot
+        self.time_in_state[state_before.value] = self.time_in_state.get(state_before.value, 0.0) + self.dt
+        return self._row(t_rel, q, qdot, det, fresh, age, event or self.reason)
+
+    def _decide(self, t: float, q: np.ndarray, det, fresh: bool) -> tuple[np.ndarray, str]:
+        zero = np.zeros(3)
+        if t >= self.cfg.max_time_s:
+            msg = f"time limit {self.cfg.max_time_s} s reached"
+            (self._done if self.cfg.on_timeout == "done" else self._abort)(msg)
+            return zero, msg
+        if self.state == State.CALIBRATE:
+            qdot = self.calibrator.step(t, q, det, fresh)
+            if self.calibrator.done:
+                res = self.calibrator.result
+                if not res.ok:
+                    self.calibration = res.to_dict()
+                    self._abort(f"calibration failed: {res.reason}")
+                    return zero, "calibration failed"
+                self._set_jacobian(res.J, res.to_dict())
+                return zero, "calibrated"
+            return qdot, ""
+        if self._goal(q):
+            self._done("goal reached")
+            return zero, "goal reached"
+        found = bool(fresh and det is not None and det.found and det.center is not None)
+        if fresh:
+            self._miss = 0 if found else self._miss + 1
+        ctrl = self.controller
+        if self.state == State.LOST:
+            if found:
+                self.state = State.CENTER
+                ctrl.restart()
+                self._prev_center = None
+                return zero, "lumen found again"
+            if t - self._t_lost > self.cfg.lost_timeout_s:
+                self._abort(f"lumen lost for more than {self.cfg.lost_timeout_s} s")
+                return zero, ""
+            if self.cfg.lost_policy == "retract" and q[2] > self._q_lost - self.cfg.retract_max_mm:
+                return np.array([0.0, 0.0, -self.cfg.retract_speed]), ""
+            return zero, ""
+        if self._miss >= self.cfg.lost_frames:
+            self.state, self._t_lost, self._q_lost = State.LOST, t, float(q[2])
+            return zero, f"lumen lost ({self._miss} frames)"
+        if not found:  # stale frame or a single miss: hold still, never advance blind
+            return zero, ""
+        r = ctrl.error(det.center)
+        rho = float(np.linalg.norm(r))
+        confident = det.area >= self.ccfg.min_area
+        if self.cfg.insertion and ctrl.insertion_allowed(rho, fresh, confident):
+            self.state = State.ADVANCE
+            self._prev_center = None
+            return ctrl.insertion_rates(r), ""
+        if self.state == State.ADVANCE:
+            self.state = State.CENTER
+            ctrl.restart()
+        self._update_jacobian(q, det)
+        qdot, _ = ctrl.bending_rates(r)
+        return qdot, ""
+
+    def _update_jacobian(self, q: np.ndarray, det) -> None:
+        if self.online is None or det.raw_center is None or det.area < self.ccfg.min_area:
+            return
+        cur = (np.asarray(det.raw_center, dtype=float), q.copy())
+        if self._prev_center is not None:
+            s0, q0 = self._prev_center
+            if abs(q[2] - q0[2]) < 1e-6 and self.online.update(q[:2] - q0[:2], cur[0] - s0):
+                self.controller.J = self.online.J
+        self._prev_center = cur
+
+    def _goal(self, q: np.ndarray) -> bool:
+        if not self.cfg.insertion:
+            return False
+        fn = getattr(self.rig, "goal_reached", None)
+        if callable(fn) and fn():
+            return True
+        return self.cfg.goal_mm is not None and q[2] >= self.cfg.goal_mm
+
+    def _stalled(self, t: float, q: np.ndarray, qdot: np.ndarray) -> str:
+        """A joint commanded to move for stall_s that moved < stall_ratio of it: the reason."""
+        self._hist.append((t, q.copy(), self._last_qdot.copy()))
+        while self._hist and self._hist[0][0] < t - self.cfg.stall_s:
+            self._hist.popleft()
+        if len(self._hist) < 3 or self._hist[-1][0] - self._hist[0][0] < self.cfg.stall_s - 1.5 * self.dt:
+            return ""
+        cmds = np.array([h[2] for h in list(self._hist)[1:]])
+        moved = self._hist[-1][1] - self._hist[0][1]
+        for i in range(3):
+            c = cmds[:, i]
+            if np.all(np.abs(c) >= self.cfg.stall_min_qdot) and (np.all(c > 0) or np.all(c < 0)):
+                expected = float(np.sum(c) * self.dt)
+                if abs(moved[i]) < self.cfg.stall_ratio * abs(expected):
+                    return f"joint {i + 1} stalled: moved {moved[i]:.4f} of {expected:.4f} commanded"
+        return ""
+
+    # ---- telemetry ------------------------------------------------------------------------
+    def _row(self, t, q, qdot, det, fresh, age, event) -> dict:
+        row = {"t": t, "state": self.state.value, "q1": q[0], "q2": q[1], "q3": q[2],
+               "qdot1": qdot[0], "qdot2": qdot[1], "qdot3": qdot[2], "fresh": fresh,
+               "frame_age_s": age, "event": event}
+        if det is not None:
+            row.update(found=bool(det.found), latency_s=float(det.latency_s), area=float(det.area))
+            if det.raw_center is not None:
+                row.update(raw_x=det.raw_center[0], raw_y=det.raw_center[1])
+            if det.center is not None and self.controller is not None:
+                r = self.controller.error(det.center)
+                v = self.controller.v_prev
+                row.update(cx=det.center[0], cy=det.center[1], rx=r[0], ry=r[1],
+                           rho=float(np.linalg.norm(r)), vx=v[0], vy=v[1])
+            elif det.center is not None:
+                row.update(cx=det.center[0], cy=det.center[1])
+        row.update(self._rig_columns())
+        return row
+
+    def _rig_columns(self) -> dict:
+        out = {}
+        pose = getattr(self.rig, "tip_pose", None)
+        if callable(pose):
+            try:
+                p = pose()
+                if p is not None:
+                    out.update(tip_x=float(p[0][0]), tip_y=float(p[0][1]), tip_z=float(p[0][2]))
+            except Exception:
+                pass
+        tele = getattr(self.rig, "telemetry", None)
+        if callable(tele):
+            try:
+                out.update(tele())
+            except Exception:
+                pass
+        return out
+
+    def _final_row(self, t: float) -> dict:
+        try:
+            q = np.asarray(self.rig.joints(), dtype=float)
+        except Exception:
+            q = np.full(3, np.nan)
+        row = {"t": t, "state": self.state.value, "q1": q[0], "q2": q[1], "q3": q[2],
+               "qdot1": 0.0, "qdot2": 0.0, "qdot3": 0.0, "event": f"end: {self.reason}"}
+        try:
+            row.update(self._rig_columns())
+        except Exception:
+            pass
+        return row

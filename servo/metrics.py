@@ -1,0 +1,156 @@
+"""Metrics of the paper's centring and navigation tasks (definitions: DESIGN.md section 3).
+
+Centring: normalised responses x_n = (x(t0) - x(t)) / x(t0) of p_x, p_y, rho (px relative to the
+image centre) give SSE, RT, ST, OS_x, OS_y. Navigation: e_z (tip to centreline, mm) gives MAE and
+MaxAE; the tip speed profile (mm/s) gives SPARC, LDLJ and NP.
+"""
+
+from __future__ import annotations
+
+import numpy as np
+
+
+def _as_1d(x, name: str) -> np.ndarray:
+    a = np.asarray(x, dtype=float).reshape(-1)
+    if a.size < 2:
+        raise ValueError(f"{name}: need at least 2 samples, got {a.size}")
+    if not np.all(np.isfinite(a)):
+        raise ValueError(f"{name}: contains non-finite values")
+    return a
+
+
+def sparc(speed, fs: float, padlevel: int = 4, fc: float = 10.0, amp_th: float = 0.05) -> float:
+    """Spectral arc length (Balasubramanian 2012) of a speed profile sampled at fs Hz (<= 0)."""
+    v = _as_1d(speed, "sparc speed")
+    if not np.any(v != 0):
+        raise ValueError("sparc: the speed profile is identically zero")
+    nfft = int(2 ** (np.ceil(np.log2(v.size)) + padlevel))
+    f = np.arange(nfft) * (fs / nfft)
+    mag = np.abs(np.fft.fft(v, nfft))
+    mag = mag / mag.max()
+    keep = f <= fc
+    f_sel, m_sel = f[keep], mag[keep]
+    idx = np.nonzero(m_sel >= amp_th)[0]
+    f_sel, m_sel = f_sel[idx[0]: idx[-1] + 1], m_sel[idx[0]: idx[-1] + 1]
+    band = f_sel[-1] - f_sel[0]
+    if band <= 0:
+        return 0.0
+    return float(-np.sum(np.sqrt((np.diff(f_sel) / band) ** 2 + np.diff(m_sel) ** 2)))
+
+
+def ldlj(speed, fs: float) -> float:
+    """Log dimensionless jerk of a speed profile: -ln(T^3 / v_peak^2 * sum((d2v/dt2)^2) dt)."""
+    v = _as_1d(speed, "ldlj speed")
+    if v.size < 3:
+        raise ValueError("ldlj: need at least 3 samples")
+    dt = 1.0 / fs
+    T = v.size * dt
+    vpeak = np.max(np.abs(v))
+    if vpeak == 0:
+        raise ValueError("ldlj: the speed profile is identically zero")
+    jerk = np.diff(v, 2) / dt**2
+    return float(-np.log(T**3 / vpeak**2 * np.sum(jerk**2) * dt))
+
+
+def number_of_peaks(speed, path_length: float, prominence: float = 0.05) -> float:
+    """Speed peaks with prominence >= ``prominence`` x peak speed, per mm of path travelled."""
+    from scipy.signal import find_peaks
+
+    v = _as_1d(speed, "number_of_peaks speed")
+    if not path_length > 0:
+        raise ValueError(f"number_of_peaks: path_length must be > 0 mm, got {path_length}")
+    peaks, _ = find_peaks(v, prominence=prominence * float(np.max(np.abs(v))))
+    return float(len(peaks) / path_length)
+
+
+def _first_crossing(t: np.ndarray, y: np.ndarray, level: float) -> float:
+    """First time y reaches ``level`` (linear interpolation); nan if never."""
+    idx = np.nonzero(y >= level)[0]
+    if idx.size == 0:
+        return float("nan")
+    i = int(idx[0])
+    if i == 0:
+        return float(t[0])
+    y0, y1 = y[i - 1], y[i]
+    return float(t[i - 1] + (level - y0) / (y1 - y0) * (t[i] - t[i - 1]))
+
+
+def _settling_time(t: np.ndarray, y: np.ndarray, band: float = 0.1) -> float:
+    """Time from t0 after which |y - 1| <= band for good (interpolated); nan if never settles."""
+    out = np.abs(y - 1.0) > band
+    if not out.any():
+        return 0.0
+    last = int(np.nonzero(out)[0][-1])
+    if last == y.size - 1:
+        return float("nan")
+    y0, y1 = y[last], y[last + 1]
+    level = 1.0 + band if y0 > 1.0 + band else 1.0 - band
+    frac = (level - y0) / (y1 - y0) if y1 != y0 else 1.0
+    return float(t[last] + frac * (t[last + 1] - t[last]) - t[0])
+
+
+def normalised_response(x) -> np.ndarray:
+    """x_n(t) = (x(t0) - x(t)) / x(t0); nan everywhere when x(t0) is ~0."""
+    x = np.asarray(x, dtype=float)
+    if abs(x[0]) < 1e-9:
+        return np.full_like(x, np.nan)
+    return (x[0] - x) / x[0]
+
+
+def _overshoot(xn: np.ndarray) -> float:
+    if not np.all(np.isfinite(xn)):
+        return float("nan")
+    m = float(np.max(xn))
+    return (m - 1.0) * 100.0 if m > 1.0 else 0.0
+
+
+def step_response(t, px, py, rho) -> dict:
+    """Centring metrics from raw p_x, p_y, rho (px relative to the image centre) over time t (s).
+
+    Returns sse (%), rt (s), st (s), os_x (%), os_y (%). RT: between rho_n first reaching 0.2 and
+    0.8; ST: from t0 until rho_n stays within 1 +/- 0.1; SSE = |1 - rho_n| at the last sample.
+    """
+    t = _as_1d(t, "step_response t")
+    arrays = [np.asarray(a, dtype=float).reshape(-1) for a in (px, py, rho)]
+    for name, a in zip(("px", "py", "rho"), arrays, strict=True):
+        if a.size != t.size:
+            raise ValueError(f"step_response: {name} has {a.size} samples, t has {t.size}")
+    px_n, py_n, rho_n = (normalised_response(a) for a in arrays)
+    return {
+        "sse": float(abs(1.0 - rho_n[-1]) * 100.0),
+        "rt": _first_crossing(t, rho_n, 0.8) - _first_crossing(t, rho_n, 0.2),
+        "st": _settling_time(t, rho_n),
+        "os_x": _overshoot(px_n),
+        "os_y": _overshoot(py_n),
+    }
+
+
+def distances_to_polyline(points, polyline) -> np.ndarray:
+    """Distance (mm) from each point (N, 3) to the polyline (M, 3) through the centreline samples."""
+    p = np.asarray(points, dtype=float).reshape(-1, 3)
+    c = np.asarray(polyline, dtype=float).reshape(-1, 3)
+    if c.shape[0] < 2:
+        raise ValueError("distances_to_polyline: the centreline needs at least 2 points")
+    a, b = c[:-1], c[1:]
+    ab = b - a
+    L2 = np.maximum(np.sum(ab * ab, axis=1), 1e-300)
+    out = np.empty(p.shape[0])
+    for i, x in enumerate(p):
+        s = np.clip(np.sum((x - a) * ab, axis=1) / L2, 0.0, 1.0)
+        d = a + s[:, None] * ab - x
+        out[i] = np.sqrt(np.min(np.sum(d * d, axis=1)))
+    return out
+
+
+def tracking_errors(tip_xyz, centerline_xyz) -> dict:
+    """MAE and MaxAE (mm) of the tip's distance e_z to the ground-truth centreline."""
+    e = distances_to_polyline(tip_xyz, centerline_xyz)
+    if e.size == 0:
+        raise ValueError("tracking_errors: no tip positions")
+    return {"mae": float(np.mean(e)), "maxae": float(np.max(e))}
+
+
+def path_length(xyz) -> float:
+    """Length (mm) of a path through the points (N, 3)."""
+    p = np.asarray(xyz, dtype=float).reshape(-1, 3)
+    return float(np.sum(np.linalg.norm(np.diff(p, axis=0), axis=1)))
