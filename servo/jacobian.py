@@ -177,13 +177,14 @@ class OnlineJacobian:
     """
 
     def __init__(self, J: np.ndarray, method: str = "broyden", alpha: float = 0.3,
-                 forgetting: float = 0.98, min_dq_rev: float = 0.01, max_cond: float = 25.0):
+                 forgetting: float = 0.98, min_dq_rev: float = 0.01, max_cond: float = 25.0,
+                 p0: float = 1000.0):
         if method not in ("broyden", "rls"):
             raise ValueError(f"jacobian_update.method: expected broyden or rls, got {method!r}")
         self.J = np.asarray(J, dtype=float).copy()
         self.method, self.alpha, self.lam = method, float(alpha), float(forgetting)
         self.min_dq, self.max_cond = float(min_dq_rev), float(max_cond)
-        self.P = np.eye(2) * 1e-2
+        self.P = np.eye(2) * float(p0)   # RLS covariance (1/rev^2)
         self.updates = 0
 
     def update(self, dq: np.ndarray, ds: np.ndarray) -> bool:

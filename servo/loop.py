@@ -276,7 +276,13 @@ class ServoLoop:
         cur = (np.asarray(det.raw_center, dtype=float), q.copy())
         if self._prev_center is not None:
             s0, q0 = self._prev_center
-            if abs(q[2] - q0[2]) < 1e-6 and self.online.update(q[:2] - q0[:2], cur[0] - s0):
+            dq = q[:2] - q0[:2]
+            if abs(q[2] - q0[2]) > 1e-6:
+                self._prev_center = cur        # the stage moved: start a new secant
+                return
+            if np.linalg.norm(dq) < self.online.min_dq:
+                return                         # keep accumulating excitation
+            if self.online.update(dq, cur[0] - s0):
                 self.controller.J = self.online.J
         self._prev_center = cur
 
