@@ -72,7 +72,7 @@ def friedman(groups: Mapping[str, Sequence[float]]) -> dict:
                  "n_dropped": dropped}
     if k < 3 or n < 2:
         return {**out, "note": "too few observations (needs >= 3 groups and >= 2 blocks)"}
-    if np.all(m == m[:, :1]):  # every block tied across groups
+    if np.all(m == m[:1, :]):  # every block (column) tied across all groups
         return {**out, "statistic": 0.0, "p": 1.0, "note": "all values identical"}
     with warnings.catch_warnings():
         warnings.simplefilter("ignore")

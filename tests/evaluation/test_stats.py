@@ -86,3 +86,11 @@ def test_describe():
     d = stats.describe([1, 2, 3, 4, np.nan])
     assert d["n"] == 4 and d["median"] == 2.5 and d["iqr"] == pytest.approx(1.5)
     assert stats.describe([])["median"] is None
+
+
+def test_friedman_constant_but_different_groups():
+    # each group constant, but a < b < c in every block: maximal Friedman statistic, not "identical"
+    n = 5
+    r = stats.friedman({"a": [0.0] * n, "b": [0.5] * n, "c": [1.0] * n})
+    assert r["statistic"] == pytest.approx(2.0 * n) and r.get("note") is None
+    assert r["p"] == pytest.approx(math.exp(-n))

@@ -1,0 +1,217 @@
+"""Test-set evaluation of SF, MF and the ensemble: predictions, scores, tests, report, figures.
+
+Every check that can fail (splits leaking a test case, an empty test set, an untrained model, a
+checkpoint of another kind or input size) runs in :func:`preflight`, before any inference.
+"""
+
+from __future__ import annotations
+
+import os
+import tempfile
+from collections.abc import Mapping
+from pathlib import Path
+
+import cv2
+import numpy as np
+import torch
+from omegaconf import DictConfig, OmegaConf
+from torch.utils.data import DataLoader
+
+from deploy.preprocess import resize_mask
+from lumenseg.data.dataset import SequenceDataset
+from lumenseg.data.format import DatasetError, read_image, read_json, read_mask, write_json_atomic
+from lumenseg.data.format import load_dataset as _load_dataset
+from lumenseg.data.splits import ensure_splits, load_splits, split_items
+from lumenseg.evaluation import plots, report, scoring, stats
+from lumenseg.paths import repo_commit
+from lumenseg.training.checkpoint import CheckpointError, checkpoint_path, load_model
+
+KINDS = ("sf", "mf", "ensemble")
+
+
+class EvaluationError(ValueError):
+    """Bad input for the evaluation, found before any work starts."""
+
+
+def _hw(size) -> list[int]:
+    if isinstance(size, int | float | str):
+        return [int(size), int(size)]
+    return [int(v) for v in size]
+
+
+def preflight(cfg: DictConfig) -> dict:
+    """Validate splits, test set and checkpoints; return what the evaluation needs."""
+    ev = cfg.evaluate
+    splits_path = ensure_splits(cfg.data, cfg.runs_dir, cfg.name)  # leaks -> DatasetError
+    splits = load_splits(splits_path)
+    ds = _load_dataset(cfg.data.root)
+    ds_ids = {c.case_id for c in ds.cases}
+    if not splits["test"]:
+        raise EvaluationError(f"{splits_path}: the test set has no cases")
+    missing = sorted(set(splits["test"]) - ds_ids)
+    if missing:
+        raise EvaluationError(f"{splits_path}: test cases {missing} are not in {cfg.data.root}")
+    _, items = split_items(splits, ds, "test")
+    if not items:
+        raise EvaluationError(
+            f"{splits_path}: the test cases {splits['test']} have no frames in {cfg.data.root}")
+    want = _hw(cfg.data.image_size) if cfg.data.get("image_size") is not None else None
+    models = {}
+    for key, run in dict(ev.models).items():
+        if run is None:
+            continue
+        path = checkpoint_path(run, ev.get("checkpoint", "final")) if Path(run).is_dir() else Path(run)
+        if not path.is_file():
+            raise EvaluationError(
+                f"evaluate.models.{key}: {path} does not exist: model {key!r} was never trained "
+                f"(train it, e.g. `lumenseg-train model={key} split=final name={cfg.name}`, or run "
+                f"`lumenseg-ablate`)")
+        try:
+            model, meta = load_model(path)
+        except CheckpointError as e:
+            raise EvaluationError(f"evaluate.models.{key}: {e}") from e
+        if key in KINDS and meta["kind"] != key:
+            raise EvaluationError(
+                f"evaluate.models.{key}: {path} holds a {meta['kind']!r} model, expected {key!r}")
+        size = _hw(meta["image_size"])
+        if want is not None and size != want:
+            raise EvaluationError(
+                f"evaluate.models.{key}: {path} was trained at input size {size}, but "
+                f"data.image_size is {want}")
+        models[key] = {"model": model, "meta": meta, "path": path}
+    if not models:
+        raise EvaluationError("evaluate.models: no model to evaluate")
+    return {"splits": splits, "splits_path": splits_path, "ds": ds, "items": items,
+            "models": models}
+
+
+def _device(name: str) -> torch.device:
+    if name == "auto":
+        return torch.device("cuda" if torch.cuda.is_available() else "cpu")
+    return torch.device(name)
+
+
+def _write_png(path: Path, mask: np.ndarray) -> None:
+    path.parent.mkdir(parents=True, exist_ok=True)
+    fd, tmp = tempfile.mkstemp(prefix=f".{path.stem}.", suffix=".png", dir=path.parent)
+    os.close(fd)
+    try:
+        if not cv2.imwrite(tmp, (mask > 0).astype(np.uint8) * 255):
+            raise OSError(f"{path}: could not write PNG")
+        os.replace(tmp, path)
+    finally:
+        Path(tmp).unlink(missing_ok=True)
+
+
+@torch.no_grad()
+def predict_model(entry: Mapping, ds, items, batch_size: int, device: torch.device):
+    """Yield ((case, frame), predicted {0,1} mask at the network input size) for every item."""
+    meta = entry["meta"]
+    model = entry["model"].to(device)
+    cases = sorted({c for c, _ in items})
+    data = SequenceDataset([ds.case(c) for c in cases], n_frames=int(meta.get("n_frames", 3)),
+                           image_size=tuple(_hw(meta["image_size"])), items=items)
+    thr = float(meta.get("threshold", 0.5))
+    loader = DataLoader(data, batch_size=batch_size, shuffle=False, num_workers=0)
+    for batch in loader:
+        prob = torch.sigmoid(model(batch["frames"].to(device))).cpu().numpy()[:, 0]
+        for c, f, p in zip(batch["case"], batch["frame"].tolist(), prob, strict=True):
+            yield (c, int(f)), (p >= thr).astype(np.uint8)
+
+
+def _hyperparameters(cfg: DictConfig, models: Mapping) -> dict:
+    out: dict = {}
+    cv_summary = Path(cfg.runs_dir) / cfg.name / "cv" / "summary.json"
+    if cv_summary.is_file():
+        cv = read_json(cv_summary, "cv summary")
+        out["cv"] = {k: v.get("chosen") for k, v in cv.get("models", {}).items()}
+        out["cv_summary"] = str(cv_summary)
+    runs = {}
+    for key, e in models.items():
+        conf = Path(e["path"]).parent / "config.yaml"
+        info = {"checkpoint": str(e["path"]), "image_size": _hw(e["meta"]["image_size"]),
+                "filters": list(e["meta"].get("filters", [])), "split": e["meta"].get("split")}
+        if conf.is_file():
+            c = OmegaConf.load(conf)
+            for k in ("lr", "batch_size", "max_epochs"):
+                v = OmegaConf.select(c, f"train.{k}")
+                if v is not None:
+                    info[k] = v
+        runs[key] = info
+    out["runs"] = runs
+    return out
+
+
+def _tests(groups: Mapping[str, list[float]]) -> dict:
+    return stats.compare(groups)
+
+
+def build_summary(rows: Mapping[str, list[dict]], meta: Mapping) -> dict:
+    """summary.json content from per-frame rows {model: [row, ...]} (rows in the same frame order)."""
+    names = list(rows)
+    dsc = {k: [r["dsc"] for r in rows[k]] for k in names}
+    per_case = {k: scoring.per_case(rows[k]) for k in names}
+    case_groups = {k: list(per_case[k].values()) for k in names}
+    return {
+        **dict(meta),
+        "models": names,
+        "rows": {k: list(rows[k]) for k in names},
+        "metrics": {k: scoring.summarize_rows(rows[k]) for k in names},
+        "per_case": per_case,
+        "tests": {**_tests(dsc), "metric": "dsc", "unit": "frame",
+                  "per_case": {**_tests(case_groups), "metric": "median dsc per case",
+                               "unit": "case"}},
+    }
+
+
+def run_evaluation(cfg: DictConfig) -> dict:
+    """Evaluate every model of ``cfg.evaluate.models`` on the test frames; write all outputs."""
+    pre = preflight(cfg)
+    ev = cfg.evaluate
+    out = Path(ev.out_dir)
+    ds, items = pre["ds"], pre["items"]
+    dev = _device(str(ev.get("device", "cpu")))
+    n_ov = int(ev.get("n_overlays", 6))
+    pick = set(items[i] for i in np.linspace(0, len(items) - 1, min(n_ov, len(items))).astype(int))
+    gts = {}
+    samples = {it: {"title": f"{it[0]} #{it[1]}", "preds": {}} for it in sorted(pick)}
+    rows: dict[str, list[dict]] = {}
+    for key, entry in pre["models"].items():
+        print(f"[evaluate] {key}: {len(items)} test frames from {entry['path']}", flush=True)
+        rows[key] = []
+        for (c, f), pred in predict_model(entry, ds, items, int(ev.batch_size), dev):
+            if (c, f) not in gts:
+                gts[(c, f)] = read_mask(ds.case(c).mask_path(f))
+            gt = gts[(c, f)]
+            full = resize_mask(pred, gt.shape[:2])
+            row = {"case": c, "frame": f, **scoring.frame_scores(full, gt)}
+            rows[key].append(row)
+            if ev.get("save_predictions", True):
+                _write_png(out / "predictions" / key / c / f"{f:06d}.png", full)
+            if (c, f) in samples:
+                samples[(c, f)]["preds"][key] = (full, row["dsc"])
+    meta = {
+        "name": cfg.name, "dataset": str(ds.root), "dataset_name": ds.meta.get("name"),
+        "test_cases": list(pre["splits"]["test"]), "n_frames": len(items),
+        "splits": str(pre["splits_path"]), "commit": repo_commit(),
+        "hyperparameters": _hyperparameters(cfg, pre["models"]),
+        "definitions": scoring.__doc__.strip().splitlines()[2:],
+    }
+    summary = build_summary(rows, meta)
+    write_json_atomic(out / "summary.json", summary)
+    kw = summary["tests"]["kruskal"]
+    title = f"{ds.meta.get('name', '')}: {len(items)} test frames"
+    if kw["p"] is not None:
+        title += f", Kruskal-Wallis p = {kw['p']:.3g}"
+    plots.dsc_boxplot({k: [r["dsc"] for r in rows[k]] for k in rows}, out / "dsc_boxplot.png",
+                      title)
+    for it, s in samples.items():
+        s["image"] = read_image(ds.case(it[0]).image_path(it[1]))
+        s["gt"] = gts[it]
+    plots.overlay_montage(list(samples.values()), out / "overlays.png")
+    report.write_report(summary, out / "report.md")
+    print(f"[evaluate] report: {out / 'report.md'}", flush=True)
+    return summary
+
+
+__all__ = ["DatasetError", "EvaluationError", "build_summary", "preflight", "run_evaluation"]
