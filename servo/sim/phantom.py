@@ -1,0 +1,181 @@
+"""Phantoms: a tube of inner diameter 15 mm around a smooth 3-D centreline, plus an appearance.
+
+World frame (mm): z = stage/insertion axis, x = lateral right, y = down. The robot tip starts at
+the origin looking along +z. Every centreline starts ``SLEEVE_MM`` behind the origin (a straight
+entry sleeve, so the camera always starts inside the tube); the paper's paths then run about
+130 mm along z from the opening z = 0 and continue straight for ``TAIL_MM`` (what the camera sees
+beyond the end of the path).
+
+Paths (all in the x-z plane, y = 0 except random ones):
+  A  straight.
+  B  straight to z = 50, then a left arc (towards -x) of radius 200 mm up to z = 130
+     (23.6 deg heading, lateral offset -16.7 mm at z = 130), then straight.
+  C  mirror image of B (right, +x).
+  D  S curve: straight to z = 30, left arc R = 200 mm over 50 mm of z (14.5 deg), right arc
+     R = 200 mm back to heading 0 at z = 130 (lateral offset -12.7 mm), then straight.
+"""
+
+from __future__ import annotations
+
+from dataclasses import dataclass, field
+
+import numpy as np
+
+from servo.sim.appearance import Appearance, make_appearance
+
+RADIUS_MM = 7.5
+SLEEVE_MM = 30.0
+TRAVEL_MM = 130.0
+TAIL_MM = 100.0
+DS_MM = 0.25
+PAPER_PATHS = ("A", "B", "C", "D")
+ARC_RADIUS_MM = 200.0
+
+
+def _integrate(yaw: np.ndarray, pitch: np.ndarray, ds: float) -> tuple[np.ndarray, np.ndarray]:
+    """Points and unit tangents of a curve from heading angles (rad) sampled every ``ds`` mm."""
+    t = np.stack([np.sin(yaw) * np.cos(pitch), np.sin(pitch), np.cos(yaw) * np.cos(pitch)], 1)
+    pts = np.zeros_like(t)
+    pts[0] = (0.0, 0.0, -SLEEVE_MM)
+    pts[1:] = pts[0] + np.cumsum(0.5 * (t[1:] + t[:-1]) * ds, axis=0)
+    return pts, t
+
+
+def _frames(t: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
+    """Rotation-minimising (parallel transport) normals N and binormals B along tangents t."""
+    n = np.zeros_like(t)
+    n[0] = (1.0, 0.0, 0.0)
+    for i in range(1, len(t)):
+        v = n[i - 1] - np.dot(n[i - 1], t[i]) * t[i]
+        n[i] = v / np.linalg.norm(v)
+    b = np.cross(t, n)
+    return n, b
+
+
+@dataclass
+class Phantom:
+    """A tube around a centreline sampled every ``ds`` mm of arc length ``s`` (s = 0 at the sleeve
+    start). ``radius_profile`` is the wall radius at each sample (folds make it vary)."""
+
+    name: str
+    points: np.ndarray          # (n, 3) mm
+    tangents: np.ndarray        # (n, 3) unit
+    appearance: Appearance
+    radius_mm: float = RADIUS_MM
+    ds: float = DS_MM
+    seed: int = 0
+    normals: np.ndarray = field(init=False)
+    binormals: np.ndarray = field(init=False)
+    s: np.ndarray = field(init=False)
+    radius_profile: np.ndarray = field(init=False)
+    radius_slope: np.ndarray = field(init=False)
+
+    def __post_init__(self) -> None:
+        self.normals, self.binormals = _frames(self.tangents)
+        self.s = np.arange(len(self.points)) * self.ds
+        self.radius_profile = self.radius_mm * (1.0 - self.appearance.fold_profile(self.s))
+        self.radius_slope = np.gradient(self.radius_profile, self.ds)
+
+    @property
+    def length_mm(self) -> float:
+        """Arc length of the whole centreline (sleeve, path and tail), mm."""
+        return float(self.s[-1])
+
+    @property
+    def s_opening(self) -> float:
+        """Arc length at the opening z = 0 (where the robot tip starts), mm."""
+        return SLEEVE_MM
+
+    def centerline_points(self, n: int, z_min: float = 0.0, z_max: float = TRAVEL_MM) -> np.ndarray:
+        """``n`` points (n, 3) mm evenly spaced in arc length along the centreline between the
+        planes z = z_min and z = z_max (default: the 130 mm path from the opening)."""
+        if n < 2:
+            raise ValueError(f"centerline_points: n must be >= 2, got {n}")
+        sel = (self.points[:, 2] >= z_min) & (self.points[:, 2] <= z_max)
+        if not sel.any():
+            raise ValueError(f"centerline_points: no centreline between z={z_min} and z={z_max}")
+        s = self.s[sel]
+        q = np.linspace(s[0], s[-1], n)
+        return np.stack([np.interp(q, self.s, self.points[:, k]) for k in range(3)], 1)
+
+    def closest(self, p: np.ndarray) -> tuple[float, float]:
+        """(s mm, distance mm) of the centreline point closest to ``p`` (3,) mm."""
+        p = np.asarray(p, dtype=float)
+        d2 = np.sum((self.points - p) ** 2, axis=1)
+        i = int(np.argmin(d2))
+        # refine on the neighbouring segment
+        j = min(max(i, 1), len(self.points) - 2)
+        best_s, best_d = self.s[i], float(np.sqrt(d2[i]))
+        for a in (j - 1, j):
+            seg = self.points[a + 1] - self.points[a]
+            u = float(np.clip(np.dot(p - self.points[a], seg) / np.dot(seg, seg), 0.0, 1.0))
+            d = float(np.linalg.norm(p - self.points[a] - u * seg))
+            if d < best_d:
+                best_s, best_d = self.s[a] + u * self.ds, d
+        return float(best_s), best_d
+
+    def frame_at(self, s: float) -> tuple[np.ndarray, np.ndarray]:
+        """(point (3,), rotation (3,3) with columns N, B, T) of the centreline at arc length s."""
+        i = int(np.clip(round(s / self.ds), 0, len(self.s) - 1))
+        return self.points[i].copy(), np.stack([self.normals[i], self.binormals[i],
+                                                self.tangents[i]], 1)
+
+    def radius_at(self, s: np.ndarray | float) -> np.ndarray:
+        """Wall radius (mm, folds included) at arc length(s) s."""
+        return np.interp(s, self.s, self.radius_profile)
+
+
+def _paper_yaw(name: str, s: np.ndarray) -> np.ndarray:
+    """Heading (rad, positive towards +x) along arc length s for the paper's paths."""
+    z = s - SLEEVE_MM  # z of a straight path; arcs start where z(s) = s - SLEEVE_MM holds
+    r = ARC_RADIUS_MM
+    if name == "A":
+        return np.zeros_like(s)
+    if name in ("B", "C"):
+        phi = np.arcsin((TRAVEL_MM - 50.0) / r)
+        yaw = np.clip((z - 50.0) / r, 0.0, phi)
+        return -yaw if name == "B" else yaw
+    if name == "D":
+        phi = np.arcsin(50.0 / r)
+        arc = r * phi
+        u = z - 30.0
+        yaw = np.where(u < arc, np.clip(u / r, 0.0, phi), np.clip(phi - (u - arc) / r, 0.0, phi))
+        return -yaw
+    raise ValueError(f"paper_phantom: name must be one of {PAPER_PATHS}, got {name!r}")
+
+
+def paper_phantom(name: str, hue: float | None = None, seed: int = 0, **appearance) -> Phantom:
+    """One of the paper's paths A (straight), B (left), C (right), D (S); ``hue`` in degrees
+    (default: a training hue picked by ``seed``). Extra keywords go to ``make_appearance``."""
+    name = str(name).upper()
+    n = int(round((SLEEVE_MM + TRAVEL_MM * 1.15 + TAIL_MM) / DS_MM)) + 1
+    s = np.arange(n) * DS_MM
+    yaw = _paper_yaw(name, s)
+    pts, tan = _integrate(yaw, np.zeros_like(s), DS_MM)
+    app = make_appearance(seed=seed, hue=hue, **appearance)
+    return Phantom(name=name, points=pts, tangents=tan, appearance=app, seed=seed)
+
+
+def _smooth_curvature(rng: np.random.Generator, s: np.ndarray, kmax: float) -> np.ndarray:
+    """A smooth random curvature profile (1/mm), zero in the sleeve, |k| <= kmax."""
+    k = np.zeros_like(s)
+    for _ in range(3):
+        wl = rng.uniform(60.0, 200.0)
+        k += rng.uniform(-1.0, 1.0) * np.sin(2 * np.pi * s / wl + rng.uniform(0, 2 * np.pi))
+    k *= kmax / max(3.0, 1e-9)
+    ramp = np.clip((s - SLEEVE_MM) / 20.0, 0.0, 1.0)
+    return k * ramp
+
+
+def random_phantom(seed: int, hue: float | None = None, max_curvature: float = 1 / 150.0,
+                   **appearance) -> Phantom:
+    """A random smooth path (curving in both planes, |curvature| <= max_curvature 1/mm) with a
+    random appearance, all from ``seed``."""
+    rng = np.random.default_rng([seed, 7])
+    n = int(round((SLEEVE_MM + TRAVEL_MM * 1.15 + TAIL_MM) / DS_MM)) + 1
+    s = np.arange(n) * DS_MM
+    yaw = np.cumsum(_smooth_curvature(rng, s, max_curvature)) * DS_MM
+    pitch = np.cumsum(_smooth_curvature(rng, s, 0.6 * max_curvature)) * DS_MM
+    pts, tan = _integrate(yaw, pitch, DS_MM)
+    app = make_appearance(seed=seed, hue=hue, **appearance)
+    return Phantom(name=f"R{seed}", points=pts, tangents=tan, appearance=app, seed=seed)

@@ -1,0 +1,183 @@
+"""The tendon-driven soft robot: constant-curvature kinematics and actuator dynamics.
+
+Kinematics (Webster and Jones 2010): a steerable segment of length L (70 mm) bends with constant
+curvature. Two antagonistic tendon pairs at 0 deg (x) and 90 deg (y) give bending angles
+theta_x, theta_y; the total bending is theta = |(theta_x, theta_y)| in the plane at angle
+phi = atan2(theta_y, theta_x). In the segment base frame the tip is at
+    p = L * [cos(phi) (1 - cos theta) / theta, sin(phi) (1 - cos theta) / theta, sin(theta) / theta]
+with orientation Rz(phi) Ry(theta) Rz(-phi). The straight limit uses series expansions.
+The 58 mm rigid body sits behind the segment on the linear stage (q3, mm, along +z).
+
+World frame: at q = 0 the tip is at the origin looking along +z; the segment base is at
+z = q3 - L. Positive q1 bends the tip towards +x (image right), positive q2 towards +y (down).
+Gravity sags the tip by an extra bending ``sag_rad`` towards +y.
+
+Actuators: q1, q2 are motor revolutions; cable travel = 2 pi r_pulley q_cable and
+theta = travel / tendon_offset, where q_cable follows the motor through a backlash (play).
+Each motor: a PID position loop on the integrated velocity command feeds a first-order motor
+(time constant tau) with a dead zone; speed saturates at max_speed (0.5 rev/s = 30 RPM).
+The stage follows its reference with a P loop, saturated at stage_max_speed.
+"""
+
+from __future__ import annotations
+
+import math
+from dataclasses import asdict, dataclass, fields
+
+import numpy as np
+
+
+@dataclass
+class RobotParams:
+    """Robot and actuator parameters (configs/robot/default.yaml). Units in the names."""
+
+    segment_length_mm: float = 70.0
+    body_length_mm: float = 58.0
+    robot_radius_mm: float = 5.0
+    pulley_radius_mm: float = 2.0
+    tendon_offset_mm: float = 4.0
+    max_bend_rad: float = 1.57
+    max_speed_rev_s: float = 0.5
+    motor_tau_s: float = 0.04
+    kp: float = 25.0
+    ki: float = 2.0
+    kd: float = 0.0
+    dead_zone_rev_s: float = 0.01
+    backlash_rev: float = 0.004
+    stage_stroke_mm: float = 200.0
+    stage_max_speed_mm_s: float = 10.0
+    stage_kp: float = 20.0
+    sag_rad: float = 0.02
+    velocity_noise: float = 0.005
+    substep_s: float = 0.002
+
+    @classmethod
+    def from_dict(cls, d: dict | None) -> RobotParams:
+        """Build from a mapping; unknown keys raise ValueError naming them."""
+        d = dict(d or {})
+        names = {f.name for f in fields(cls)}
+        unknown = sorted(set(d) - names)
+        if unknown:
+            raise ValueError(f"robot params: unknown keys {unknown}; expected some of {sorted(names)}")
+        p = cls(**{k: float(v) for k, v in d.items()})
+        for k in ("segment_length_mm", "max_speed_rev_s", "motor_tau_s", "pulley_radius_mm",
+                  "tendon_offset_mm", "stage_stroke_mm", "substep_s", "max_bend_rad"):
+            if not getattr(p, k) > 0:
+                raise ValueError(f"robot params: {k} must be > 0, got {getattr(p, k)}")
+        return p
+
+    def to_dict(self) -> dict:
+        return asdict(self)
+
+    @property
+    def rad_per_rev(self) -> float:
+        """Bending angle (rad) per cable revolution."""
+        return 2.0 * math.pi * self.pulley_radius_mm / self.tendon_offset_mm
+
+    @property
+    def q_limits(self) -> np.ndarray:
+        """(3, 2) joint limits [rev, rev, mm]."""
+        qb = self.max_bend_rad / self.rad_per_rev
+        return np.array([[-qb, qb], [-qb, qb], [0.0, self.stage_stroke_mm]])
+
+
+def cc_tip(theta_x: float, theta_y: float, length: float) -> tuple[np.ndarray, np.ndarray]:
+    """Tip position (3,) and rotation (3,3) of a constant-curvature segment in its base frame."""
+    th = math.hypot(theta_x, theta_y)
+    if th < 1e-4:
+        a = th / 2.0 - th ** 3 / 24.0          # (1 - cos th) / th
+        b = 1.0 - th ** 2 / 6.0 + th ** 4 / 120.0  # sin th / th
+    else:
+        a = (1.0 - math.cos(th)) / th
+        b = math.sin(th) / th
+    if th > 0:
+        cp, sp = theta_x / th, theta_y / th
+    else:
+        cp, sp = 1.0, 0.0
+    p = length * np.array([cp * a, sp * a, b])
+    c, s = math.cos(th), math.sin(th)
+    rz = np.array([[cp, -sp, 0.0], [sp, cp, 0.0], [0.0, 0.0, 1.0]])
+    ry = np.array([[c, 0.0, s], [0.0, 1.0, 0.0], [-s, 0.0, c]])
+    return p, rz @ ry @ rz.T
+
+
+class Robot:
+    """Simulated robot with actuator dynamics. q = [q1 rev, q2 rev, q3 mm] (motor positions)."""
+
+    def __init__(self, params: RobotParams | dict | None = None, seed: int = 0) -> None:
+        self.params = params if isinstance(params, RobotParams) else RobotParams.from_dict(params)
+        self.seed = seed
+        self.reset()
+
+    def reset(self, q0: np.ndarray | None = None) -> None:
+        """Put the robot at rest at ``q0`` (default zeros: straight, stage retracted)."""
+        q0 = np.zeros(3) if q0 is None else np.asarray(q0, dtype=float).copy()
+        if q0.shape != (3,):
+            raise ValueError(f"Robot.reset: q0 must have shape (3,), got {q0.shape}")
+        lim = self.params.q_limits
+        self.q = np.clip(q0, lim[:, 0], lim[:, 1])
+        self.qdot = np.zeros(3)
+        self.q_ref = self.q.copy()
+        self.cable = self.q[:2].copy()
+        self._integral = np.zeros(2)
+        self._prev_err = np.zeros(2)
+        self.limit_flags = np.zeros(3, dtype=bool)
+        self.t = 0.0
+        self._rng = np.random.default_rng([self.seed, 3])
+
+    def step(self, qdot_cmd: np.ndarray, dt: float) -> None:
+        """Advance by ``dt`` s with velocity command [rev/s, rev/s, mm/s] (held constant)."""
+        p = self.params
+        cmd = np.asarray(qdot_cmd, dtype=float)
+        if cmd.shape != (3,) or not np.all(np.isfinite(cmd)):
+            raise ValueError(f"Robot.step: qdot_cmd must be 3 finite numbers, got {qdot_cmd!r}")
+        if not dt > 0:
+            raise ValueError(f"Robot.step: dt must be > 0 s, got {dt}")
+        vmax = np.array([p.max_speed_rev_s, p.max_speed_rev_s, p.stage_max_speed_mm_s])
+        cmd = np.clip(cmd, -vmax, vmax)
+        lim = self.params.q_limits
+        n = max(1, int(math.ceil(dt / p.substep_s - 1e-9)))
+        h = dt / n
+        flags = np.zeros(3, dtype=bool)
+        for _ in range(n):
+            ref = self.q_ref + cmd * h
+            flags |= (ref <= lim[:, 0]) | (ref >= lim[:, 1])
+            self.q_ref = np.clip(ref, lim[:, 0], lim[:, 1])
+            ff = np.where(flags, 0.0, cmd)
+            # motors: PID on position, first-order response, dead zone, saturation
+            err = self.q_ref[:2] - self.q[:2]
+            self._integral = np.clip(self._integral + err * h, -0.05, 0.05)
+            u = ff[:2] + p.kp * err + p.ki * self._integral + p.kd * (err - self._prev_err) / h
+            self._prev_err = err
+            u = np.clip(u, -p.max_speed_rev_s, p.max_speed_rev_s)
+            u = np.where(np.abs(u) < p.dead_zone_rev_s, 0.0, u)
+            w = self.qdot[:2] + (u - self.qdot[:2]) * (h / max(p.motor_tau_s, h))
+            w = w + p.velocity_noise * p.max_speed_rev_s * self._rng.standard_normal(2) * (w != 0)
+            w = np.clip(w, -p.max_speed_rev_s, p.max_speed_rev_s)
+            qm = np.clip(self.q[:2] + w * h, lim[:2, 0], lim[:2, 1])
+            w = (qm - self.q[:2]) / h
+            # stage: P loop on the reference, saturated
+            v = np.clip(ff[2] + p.stage_kp * (self.q_ref[2] - self.q[2]),
+                        -p.stage_max_speed_mm_s, p.stage_max_speed_mm_s)
+            q3 = float(np.clip(self.q[2] + v * h, lim[2, 0], lim[2, 1]))
+            v = (q3 - self.q[2]) / h
+            self.q = np.array([qm[0], qm[1], q3])
+            self.qdot = np.array([w[0], w[1], v])
+            # backlash: the cable follows the motor only once the play is taken up
+            half = 0.5 * p.backlash_rev
+            self.cable = np.clip(self.cable, qm - half, qm + half)
+            self.t += h
+        self.limit_flags = flags | (self.q <= lim[:, 0] + 1e-12) | (self.q >= lim[:, 1] - 1e-12)
+
+    def bending_angles(self) -> tuple[float, float]:
+        """Tendon bending angles (theta_x, theta_y) rad from the cable positions (no sag)."""
+        k = self.params.rad_per_rev
+        return float(self.cable[0] * k), float(self.cable[1] * k)
+
+    def tip_pose(self) -> tuple[np.ndarray, np.ndarray]:
+        """Tip (camera) position (3,) mm and rotation (3,3) in the world frame; columns of R are
+        camera x (image right), camera y (image down) and the viewing direction."""
+        tx, ty = self.bending_angles()
+        p_loc, r = cc_tip(tx, ty + self.params.sag_rad, self.params.segment_length_mm)
+        base = np.array([0.0, 0.0, self.q[2] - self.params.segment_length_mm])
+        return base + p_loc, r
