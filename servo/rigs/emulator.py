@@ -1,0 +1,156 @@
+"""An emulated motor controller speaking docs/rig-protocol.md (tests and dry runs, no hardware).
+
+``ControllerEmulator.handle(line) -> reply`` is the firmware logic (velocity integration,
+encoders, sequence checks, checksum errors, the watchdog); ``serve_pty()`` runs it on a
+pseudo-terminal in a thread so the real serial client can be tested end to end.
+"""
+
+from __future__ import annotations
+
+import os
+import threading
+import time
+from collections.abc import Callable
+
+import numpy as np
+
+from servo.rigs import protocol as P
+
+NAME, VERSION = "lumenseg-emu", "1.0"
+
+
+class ControllerEmulator:
+    """Firmware model: V sets velocities (clipped to limits), S stops, Q reads encoders."""
+
+    def __init__(self, watchdog_ms: int = 300, qdot_max=(0.5, 0.5, 5.0),
+                 stage_range_mm=(0.0, 200.0), clock: Callable[[], float] = time.monotonic):
+        self.watchdog_s = watchdog_ms / 1000.0
+        self.qdot_max = np.asarray(qdot_max, dtype=float)
+        self.stage_range = stage_range_mm
+        self.clock = clock
+        self.q = np.zeros(3)
+        self.qdot = np.zeros(3)
+        self.flags = 0
+        self.last_seq: int | None = None
+        self.t_last_cmd = clock()
+        self.t_sim = clock()
+        self.stall_motor: int | None = None   # fault injection
+        self.lock = threading.Lock()
+
+    def advance(self) -> None:
+        """Integrate the velocities up to now; trip the watchdog when commands stopped."""
+        now = self.clock()
+        if self.qdot.any() and now - self.t_last_cmd > self.watchdog_s:
+            t_trip = self.t_last_cmd + self.watchdog_s
+            self._integrate(max(0.0, t_trip - self.t_sim))
+            self.t_sim = max(self.t_sim, t_trip)
+            self.qdot[:] = 0.0
+            self.flags |= P.FLAG_WATCHDOG
+        self._integrate(now - self.t_sim)
+        self.t_sim = now
+
+    def _integrate(self, dt: float) -> None:
+        if dt <= 0:
+            return
+        v = self.qdot.copy()
+        if self.stall_motor is not None:
+            v[self.stall_motor] = 0.0
+        self.q += v * dt
+        lo, hi = self.stage_range
+        self.flags &= ~(P.FLAG_STAGE_MIN | P.FLAG_STAGE_MAX)
+        if self.q[2] <= lo:
+            self.q[2], self.flags = lo, self.flags | P.FLAG_STAGE_MIN
+        elif self.q[2] >= hi:
+            self.q[2], self.flags = hi, self.flags | P.FLAG_STAGE_MAX
+
+    def _ack(self, seq: int) -> bytes:
+        return P.encode("A", seq, *[float(x) for x in self.q], f"{self.flags:X}")
+
+    def handle(self, line: bytes) -> bytes:
+        """One request line -> one reply line."""
+        with self.lock:
+            self.advance()
+            try:
+                msg = P.decode(line)
+            except P.ProtocolError:
+                return P.encode("E", 0, "CKSUM")
+            if msg.kind in ("V", "S") and not P.seq_newer(msg.seq, self.last_seq):
+                return P.encode("E", msg.seq, "SEQ")
+            if msg.kind == "V":
+                if len(msg.fields) != 3:
+                    return P.encode("E", msg.seq, "ARGS")
+                try:
+                    v = np.array([float(x) for x in msg.fields])
+                except ValueError:
+                    return P.encode("E", msg.seq, "ARGS")
+                if not np.all(np.isfinite(v)):
+                    return P.encode("E", msg.seq, "ARGS")
+                self.qdot = np.clip(v, -self.qdot_max, self.qdot_max)
+            elif msg.kind == "S":
+                self.qdot[:] = 0.0
+            elif msg.kind == "Q":
+                return self._ack(msg.seq)
+            elif msg.kind == "P":
+                return P.encode("I", msg.seq, NAME, VERSION, int(self.watchdog_s * 1000))
+            elif msg.kind == "W":
+                try:
+                    self.watchdog_s = max(0.05, int(msg.fields[0]) / 1000.0)
+                except (IndexError, ValueError):
+                    return P.encode("E", msg.seq, "ARGS")
+                return P.encode("I", msg.seq, NAME, VERSION, int(self.watchdog_s * 1000))
+            else:
+                return P.encode("E", msg.seq, "CMD")
+            self.last_seq = msg.seq
+            self.t_last_cmd = self.clock()
+            if msg.kind == "V":
+                self.flags &= ~P.FLAG_WATCHDOG
+            return self._ack(msg.seq)
+
+
+class PtyServer:
+    """Runs an emulator on a pseudo-terminal; ``port`` is the device path for pyserial."""
+
+    def __init__(self, emulator: ControllerEmulator):
+        self.emu = emulator
+        self.master, slave = os.openpty()
+        self.port = os.ttyname(slave)
+        self._slave = slave
+        import tty
+
+        tty.setraw(slave)
+        self._stop = threading.Event()
+        self.thread = threading.Thread(target=self._serve, daemon=True)
+        self.thread.start()
+
+    def _serve(self) -> None:
+        import select
+
+        buf = b""
+        while not self._stop.is_set():
+            r, _, _ = select.select([self.master], [], [], 0.02)
+            if not r:
+                with self.emu.lock:
+                    self.emu.advance()    # the watchdog runs without traffic too
+                continue
+            try:
+                data = os.read(self.master, 1024)
+            except OSError:
+                break
+            buf += data
+            while b"\n" in buf:
+                line, buf = buf.split(b"\n", 1)
+                if line.strip():
+                    try:
+                        os.write(self.master, self.emu.handle(line))
+                    except OSError:
+                        return
+
+    def close(self) -> None:
+        """Stop serving and close both ends (the host then sees the link closing)."""
+        self._stop.set()
+        self.thread.join(timeout=1.0)
+        for fd in (self.master, self._slave):
+            try:
+                os.close(fd)
+            except OSError:
+                pass

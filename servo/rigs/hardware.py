@@ -1,0 +1,115 @@
+"""The real rig: tip camera (OpenCV thread), motor controller (serial), optional EM tracker."""
+
+from __future__ import annotations
+
+import time
+
+import numpy as np
+
+from servo.rigs.base import RigFault, WallClock
+from servo.rigs.camera import CameraThread
+from servo.rigs.motors import MotorLink
+
+
+class HardwareRig:
+    """Rig protocol over real devices; joints() is the encoder readback of the last reply."""
+
+    def __init__(self, camera: CameraThread, motors: MotorLink, tracker=None, goal_mm=None):
+        self.camera, self.motors, self.tracker = camera, motors, tracker
+        self.clock = WallClock()
+        self.image_size = camera.image_size
+        self.goal_mm = goal_mm
+        self._q = motors.query()
+
+    def read_frame(self) -> tuple[float, np.ndarray]:
+        return self.camera.latest()
+
+    def command(self, qdot) -> None:
+        self._q = self.motors.velocity(qdot)
+
+    def joints(self) -> np.ndarray:
+        return np.asarray(self._q, dtype=float).copy()
+
+    def stop(self) -> None:
+        try:
+            self._q = self.motors.stop()
+        except RigFault:
+            pass  # the link is gone: the firmware watchdog stops the motors
+
+    def tip_pose(self):
+        return None if self.tracker is None else self.tracker.pose()
+
+    def goal_reached(self) -> bool:
+        return self.goal_mm is not None and float(self._q[2]) >= float(self.goal_mm)
+
+    def telemetry(self) -> dict:
+        return {"flags": self.motors.flags}
+
+    def close(self) -> None:
+        self.stop()
+        self.motors.close()
+        self.camera.close()
+        if self.tracker is not None:
+            self.tracker.close()
+
+
+def _open_tracker(cfg: dict):
+    if not cfg or not cfg.get("enabled", False):
+        return None
+    from servo.rigs.tracker import EMTracker
+
+    return EMTracker(dict(cfg.get("settings", {})), int(cfg.get("tool", 0)))
+
+
+def open_hardware(cfg: dict) -> HardwareRig:
+    """Open camera, motors (watchdog set) and tracker from the ``rig`` config (hardware.yaml)."""
+    cam = cfg["camera"]
+    camera = CameraThread(cam["source"], cam.get("width"), cam.get("height"), cam.get("fps"))
+    try:
+        m = cfg["motors"]
+        motors = MotorLink(m["port"], int(m.get("baudrate", 115200)), float(m.get("timeout_s", 0.2)))
+        motors.set_watchdog(int(m.get("watchdog_ms", 300)))
+        tracker = _open_tracker(cfg.get("tracker") or {})
+    except BaseException:
+        camera.close()
+        raise
+    return HardwareRig(camera, motors, tracker, cfg.get("goal_mm"))
+
+
+def dry_run(cfg: dict, log=print) -> dict:
+    """Check every device and report what was found; sends no velocity command."""
+    report: dict = {"ok": True}
+    cam = cfg["camera"]
+    try:
+        camera = CameraThread(cam["source"], cam.get("width"), cam.get("height"), cam.get("fps"))
+        n0, t0 = camera.frames, time.monotonic()
+        time.sleep(1.0)
+        fps = (camera.frames - n0) / (time.monotonic() - t0)
+        report["camera"] = {"source": cam["source"], "size": list(camera.image_size), "fps": fps}
+        camera.close()
+    except RigFault as e:
+        report["camera"], report["ok"] = {"error": str(e)}, False
+    m = cfg["motors"]
+    try:
+        motors = MotorLink(m["port"], int(m.get("baudrate", 115200)), float(m.get("timeout_s", 0.2)))
+        info = motors.ping()
+        q = motors.query()
+        report["motors"] = {"port": m["port"], **info, "encoders": q.tolist(), "flags": motors.flags}
+        motors.close()
+    except RigFault as e:
+        report["motors"], report["ok"] = {"error": str(e)}, False
+    tcfg = cfg.get("tracker") or {}
+    if tcfg.get("enabled", False):
+        try:
+            tr = _open_tracker(tcfg)
+            pose = tr.pose()
+            report["tracker"] = {"seen": pose is not None,
+                                 "tip_mm": None if pose is None else pose[0].tolist()}
+            tr.close()
+        except RigFault as e:
+            report["tracker"], report["ok"] = {"error": str(e)}, False
+    else:
+        report["tracker"] = {"enabled": False}
+    for k in ("camera", "motors", "tracker"):
+        log(f"{k}: {report[k]}")
+    return report

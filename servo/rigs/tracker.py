@@ -1,0 +1,44 @@
+"""NDI Aurora EM tracker through scikit-surgerynditracker (the ``hw`` extra), imported lazily."""
+
+from __future__ import annotations
+
+import numpy as np
+
+from servo.rigs.base import RigFault
+
+
+class EMTracker:
+    """Tip pose from one tracked tool: ``pose() -> (p (3,) mm, R (3, 3))`` or None when not seen.
+
+    ``settings`` is the sksurgerynditracker dict, e.g. {"tracker type": "aurora", "ports to probe":
+    4, "serial port": "/dev/ttyUSB1"}; ``tool`` indexes the tool (port handle order).
+    """
+
+    def __init__(self, settings: dict, tool: int = 0):
+        try:
+            from sksurgerynditracker.nditracker import NDITracker
+        except ImportError as e:
+            raise RigFault("the EM tracker needs scikit-surgerynditracker: pip install "
+                           "'lumenseg[hw]' (or set rig.tracker.enabled=false)") from e
+        try:
+            self.dev = NDITracker(dict(settings))
+            self.dev.start_tracking()
+        except Exception as e:  # the library raises plain exceptions for missing devices
+            raise RigFault(f"EM tracker ({settings.get('tracker type', '?')}): {e}") from e
+        self.tool = int(tool)
+
+    def pose(self) -> tuple[np.ndarray, np.ndarray] | None:
+        _ports, _ts, _frames, tracking, _quality = self.dev.get_frame()
+        if self.tool >= len(tracking):
+            return None
+        T = np.asarray(tracking[self.tool], dtype=float)
+        if T.shape != (4, 4) or not np.all(np.isfinite(T)):
+            return None
+        return T[:3, 3].copy(), T[:3, :3].copy()
+
+    def close(self) -> None:
+        try:
+            self.dev.stop_tracking()
+            self.dev.close()
+        except Exception:
+            pass
