@@ -1,0 +1,254 @@
+"""``train(cfg)``: the training loop with resume, early stopping, the NaN guard and DDP.
+
+Run folder (``cfg.run_dir``, written by rank 0 only): config.yaml, metrics.csv, curves.png,
+checkpoint_latest.pt (every epoch), checkpoint_best.pt (best val DSC), checkpoint_final.pt (the
+best weights, written when the run ends).
+"""
+
+from __future__ import annotations
+
+import os
+from pathlib import Path
+
+import torch
+from omegaconf import DictConfig, OmegaConf
+from torch import nn
+from torch.nn.parallel import DistributedDataParallel
+
+from lumenseg.data.format import load_dataset
+from lumenseg.data.splits import ensure_splits, load_splits, split_items
+from lumenseg.losses import build_loss
+from lumenseg.models import build_model, count_parameters
+
+from .assemble import assemble_ensemble, ensemble_from_members
+from .checkpoint import (
+    checkpoint_path,
+    get_rng_state,
+    read_checkpoint,
+    save_checkpoint,
+    set_rng_state,
+)
+from .data import make_loaders, mix_seed, seed_everything
+from .distributed import DistInfo, barrier, cleanup, init_distributed, resolve_device
+from .engine import NonFiniteLossError, evaluate, train_one_epoch
+from .runfiles import build_meta, image_size_hw, write_config, write_curves, write_metrics
+
+COMPARED_META = ("kind", "image_size", "n_frames", "filters", "mf_stem", "split")
+
+
+def log(info: DistInfo, msg: str) -> None:
+    if info.is_main:
+        print(msg, flush=True)
+
+
+def setup_torch(cfg: DictConfig) -> None:
+    """Threads and determinism (CPU runs are bitwise reproducible for a seed and thread count)."""
+    if cfg.get("threads"):
+        torch.set_num_threads(int(cfg.threads))
+    if cfg.get("deterministic", True):
+        os.environ.setdefault("CUBLAS_WORKSPACE_CONFIG", ":4096:8")
+        torch.use_deterministic_algorithms(True, warn_only=True)
+        torch.backends.cudnn.benchmark = False
+        torch.backends.cudnn.deterministic = True
+
+
+def finished_run(run_dir: Path, max_epochs: int) -> dict | None:
+    """The final checkpoint's state when ``run_dir`` holds a run that needs no more epochs."""
+    path = checkpoint_path(run_dir, "final")
+    if not path.is_file():
+        return None
+    ck = read_checkpoint(path)
+    st = ck.get("state", {})
+    if st.get("stopped_early") or int(ck.get("epoch", 0)) >= max_epochs or st.get("assembled"):
+        return {"epoch": int(ck.get("epoch", 0)), **st}
+    return None
+
+
+def load_split(cfg: DictConfig, info: DistInfo):
+    """(dataset, train_items, val_items) of ``cfg.split``; rank 0 creates splits.json."""
+    data = OmegaConf.to_container(cfg.data, resolve=True)
+    if info.is_main:
+        path = ensure_splits(data, cfg.runs_dir, cfg.name)
+    barrier(info)
+    if not info.is_main:
+        path = ensure_splits(data, cfg.runs_dir, cfg.name)
+    ds = load_dataset(cfg.data.root)
+    train_items, val_items = split_items(load_splits(path), ds, str(cfg.split))
+    if cfg.split == "test":
+        raise ValueError("split=test has no training frames; use final or fold_<k>")
+    return ds, train_items, val_items
+
+
+def train(cfg: DictConfig) -> dict:
+    """Train the model ``cfg`` describes (or assemble the ensemble); see the module docstring.
+
+    Returns dict(run_dir, epochs, best_val_dsc, final_val_dsc, skipped).
+    """
+    info = init_distributed(str(cfg.device), str(cfg.train.get("dist_backend", "auto")))
+    try:
+        setup_torch(cfg)
+        if cfg.model.kind == "ensemble" and not cfg.model.get("train_end_to_end", False):
+            return assemble_ensemble(cfg, info)
+        return _train(cfg, info)
+    finally:
+        cleanup(info)
+
+
+def _build(cfg: DictConfig) -> tuple[nn.Module, dict]:
+    """The model and the meta fields describing it (ensemble: optionally from member runs)."""
+    m = cfg.model
+    if m.kind == "ensemble":
+        if m.get("init_from_members", True):
+            paths = {k: Path(str(v)) for k, v in m.members.items()}
+            if all(checkpoint_path(p).is_file() or p.is_file() for p in paths.values()):
+                return ensemble_from_members(paths)
+        model = build_model("ensemble", m.filters, m.mf_stem)
+        return model, {"filters": list(m.filters), "mf_stem": m.mf_stem, "members": {},
+                       "member_filters": None}
+    model = build_model(m.kind, m.filters, m.mf_stem, n_frames=int(cfg.data.n_frames))
+    return model, {"filters": list(m.filters), "mf_stem": m.mf_stem, "members": {},
+                   "member_filters": None}
+
+
+def _train(cfg: DictConfig, info: DistInfo) -> dict:
+    run_dir = Path(cfg.run_dir)
+    tc = cfg.train
+    max_epochs = int(tc.max_epochs)
+    done = None if cfg.force else finished_run(run_dir, max_epochs)
+    if done is not None:
+        log(info, f"{run_dir}: already finished ({done['epoch']} epochs, best val DSC "
+                  f"{done.get('best_val_dsc', float('nan')):.4f}); not retraining (force=true does)")
+        return {"run_dir": str(run_dir), "epochs": done["epoch"], "skipped": True,
+                "best_val_dsc": done.get("best_val_dsc"), "final_val_dsc": done.get("final_val_dsc")}
+    device = resolve_device(str(cfg.device), info.local_rank)
+    ds, train_items, val_items = load_split(cfg, info)
+    size = image_size_hw(OmegaConf.to_object(cfg.data.image_size)
+                         if OmegaConf.is_config(cfg.data.image_size) else cfg.data.image_size)
+    seed_everything(int(cfg.seed))
+    model, desc = _build(cfg)
+    meta = build_meta(cfg, cfg.model.kind, desc["filters"], desc["mf_stem"], size,
+                      members=desc["members"], member_filters=desc["member_filters"],
+                      dataset_name=str(ds.meta.get("name", "")), world_size=info.world_size,
+                      parameters=count_parameters(model))
+    model.to(device)
+    if device.type == "cuda" and tc.channels_last:
+        model.to(memory_format=torch.channels_last)
+    loss_fn = build_loss(cfg.loss.name, float(cfg.loss.smooth), float(cfg.loss.bce_weight))
+    o = cfg.optim
+    if o.name != "adam":
+        raise ValueError(f"optim.name: only 'adam' is supported, got {o.name!r}")
+    optimizer = torch.optim.Adam(model.parameters(), lr=float(tc.lr), betas=tuple(o.betas),
+                                 eps=float(o.eps), weight_decay=float(o.weight_decay))
+    scheduler = torch.optim.lr_scheduler.ReduceLROnPlateau(
+        optimizer, mode="max", factor=float(o.plateau.factor), patience=int(o.plateau.patience),
+        min_lr=float(o.plateau.min_lr))
+    scaler = torch.amp.GradScaler("cuda", enabled=False)  # bf16 autocast needs no loss scaling
+    state = {"best_val_dsc": -1.0, "best_epoch": 0, "bad_epochs": 0, "stopped_early": False,
+             "final_val_dsc": None, "history": []}
+    start = 0
+    latest = checkpoint_path(run_dir, "latest")
+    if str(cfg.resume) == "auto" and latest.is_file() and not cfg.force:
+        ck = read_checkpoint(latest, map_location=device)
+        diff = {k: (ck["meta"].get(k), meta[k]) for k in COMPARED_META if ck["meta"].get(k) != meta[k]}
+        if diff:
+            raise ValueError(f"{latest}: cannot resume, the config differs from the checkpoint "
+                             f"{diff} (checkpoint, config); use force=true or another run_dir")
+        model.load_state_dict(ck["model"])
+        optimizer.load_state_dict(ck["optimizer"])
+        scheduler.load_state_dict(ck["scheduler"])
+        if ck.get("scaler"):
+            scaler.load_state_dict(ck["scaler"])
+        set_rng_state(ck["rng"])
+        state.update(ck["state"])
+        start = int(ck["epoch"])
+        log(info, f"{run_dir}: resuming after epoch {start}")
+    elif str(cfg.resume) not in ("auto", "never"):
+        raise ValueError(f"resume must be 'auto' or 'never', got {cfg.resume!r}")
+    if info.is_main:
+        write_config(run_dir, cfg)
+    train_loader, val_loader, sampler = make_loaders(
+        ds, train_items, val_items, OmegaConf.to_container(cfg.data, resolve=True),
+        int(tc.batch_size), int(cfg.seed), info, pin_memory=device.type == "cuda")
+    net = DistributedDataParallel(model, device_ids=[device.index] if device.type == "cuda"
+                                  else None) if info.enabled else model
+    tb = _tensorboard(run_dir, info) if tc.get("tensorboard") else None
+    amp, cl = bool(tc.amp), bool(tc.channels_last)
+
+    def ckpt(epoch: int) -> dict:
+        return {"model": model.state_dict(), "optimizer": optimizer.state_dict(),
+                "scheduler": scheduler.state_dict(), "scaler": scaler.state_dict(),
+                "epoch": epoch, "rng": get_rng_state(), "meta": meta, "state": state}
+
+    log(info, f"{run_dir}: {cfg.model.kind} ({meta['parameters']:,} parameters), "
+              f"{len(train_items)} train / {len(val_items)} val frames, {size[0]}x{size[1]} px, "
+              f"device {device}, world size {info.world_size}")
+    for epoch in range(start, max_epochs):
+        if state["stopped_early"]:
+            break
+        seed_everything(mix_seed(int(cfg.seed), epoch, info.rank))
+        sampler.set_epoch(epoch)
+        try:
+            tr = train_one_epoch(net, train_loader, loss_fn, optimizer, device, info, epoch=epoch,
+                                 max_epochs=max_epochs, amp=amp, channels_last=cl,
+                                 grad_clip=float(tc.grad_clip), progress=bool(tc.progress),
+                                 limit_batches=tc.get("limit_train_batches"))
+        except NonFiniteLossError as e:
+            kept = f"{latest} (after epoch {epoch})" if latest.is_file() else "none"
+            raise NonFiniteLossError(f"{run_dir}: {e}. Last good checkpoint kept: {kept}. "
+                                     f"Try a lower train.lr or check the data.") from None
+        va = evaluate(net, val_loader, loss_fn, device, info, float(cfg.threshold), amp, cl)
+        lr = optimizer.param_groups[0]["lr"]
+        scheduler.step(va["dsc"])
+        improved = va["dsc"] > state["best_val_dsc"]
+        if improved:
+            state.update(best_val_dsc=va["dsc"], best_epoch=epoch + 1, bad_epochs=0)
+        else:
+            state["bad_epochs"] += 1
+        state["stopped_early"] = state["bad_epochs"] >= int(tc.early_stopping_patience)
+        state["final_val_dsc"] = va["dsc"]
+        row = {"epoch": epoch + 1, "train_loss": round(tr["loss"], 6),
+               "val_loss": round(va["loss"], 6), "val_dsc": round(va["dsc"], 6), "lr": lr,
+               "seconds": round(tr["seconds"], 3)}
+        state["history"] = [*state["history"], row]
+        if info.is_main:
+            c = ckpt(epoch + 1)
+            save_checkpoint(latest, c)
+            if improved:
+                save_checkpoint(checkpoint_path(run_dir, "best"), c)
+            write_metrics(run_dir, state["history"])
+            if tb is not None:
+                for k in ("train_loss", "val_loss", "val_dsc", "lr"):
+                    tb.add_scalar(k, row[k], epoch + 1)
+        log(info, f"epoch {epoch + 1}/{max_epochs} train_loss {tr['loss']:.4f} val_loss "
+                  f"{va['loss']:.4f} val_dsc {va['dsc']:.4f} lr {lr:.2e} {tr['seconds']:.1f} s "
+                  f"({tr['images'] / max(tr['seconds'], 1e-9):.1f} img/s)"
+                  + (" *" if improved else "") + (" early stop" if state["stopped_early"] else ""))
+        barrier(info)
+    epochs = len(state["history"])
+    if info.is_main:
+        best = read_checkpoint(checkpoint_path(run_dir, "best"))
+        final = ckpt(epochs)
+        final["model"] = best["model"]
+        final["meta"] = {**meta, "best_epoch": state["best_epoch"],
+                         "val_dsc": state["best_val_dsc"]}
+        save_checkpoint(checkpoint_path(run_dir, "final"), final)
+        write_curves(run_dir, state["history"], f"{cfg.name} {cfg.model.kind} {cfg.split}")
+        if tb is not None:
+            tb.close()
+    barrier(info)
+    log(info, f"{run_dir}: done, {epochs} epochs, best val DSC {state['best_val_dsc']:.4f} "
+              f"(epoch {state['best_epoch']})")
+    return {"run_dir": str(run_dir), "epochs": epochs, "best_val_dsc": state["best_val_dsc"],
+            "final_val_dsc": state["final_val_dsc"], "skipped": False}
+
+
+def _tensorboard(run_dir: Path, info: DistInfo):
+    if not info.is_main:
+        return None
+    try:
+        from torch.utils.tensorboard import SummaryWriter
+    except ImportError:
+        print("train.tensorboard=true but tensorboard is not installed; skipping", flush=True)
+        return None
+    return SummaryWriter(str(run_dir / "tb"))
+

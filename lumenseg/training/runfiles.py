@@ -1,0 +1,119 @@
+"""The files of a run folder other than checkpoints: config.yaml, metrics.csv, curves.png, meta."""
+
+from __future__ import annotations
+
+import csv
+import io
+import os
+import tempfile
+from collections.abc import Mapping, Sequence
+from pathlib import Path
+
+from omegaconf import DictConfig, OmegaConf
+
+from deploy.preprocess import NORMALIZATION
+from lumenseg.paths import repo_commit
+
+METRIC_COLUMNS = ("epoch", "train_loss", "val_loss", "val_dsc", "lr", "seconds")
+
+
+def write_text_atomic(path: Path, text: str) -> None:
+    path = Path(path)
+    path.parent.mkdir(parents=True, exist_ok=True)
+    fd, tmp = tempfile.mkstemp(prefix=f".{path.name}.", dir=path.parent)
+    try:
+        with os.fdopen(fd, "w") as f:
+            f.write(text)
+        os.replace(tmp, path)
+    except BaseException:
+        Path(tmp).unlink(missing_ok=True)
+        raise
+
+
+def write_config(run_dir: Path, cfg: DictConfig) -> None:
+    """``config.yaml``: the resolved config of the run."""
+    write_text_atomic(Path(run_dir) / "config.yaml", OmegaConf.to_yaml(cfg, resolve=True))
+
+
+def write_metrics(run_dir: Path, history: Sequence[Mapping]) -> None:
+    """``metrics.csv``: one row per epoch (epoch, train_loss, val_loss, val_dsc, lr, seconds)."""
+    buf = io.StringIO()
+    w = csv.DictWriter(buf, fieldnames=list(METRIC_COLUMNS), lineterminator="\n")
+    w.writeheader()
+    for row in history:
+        w.writerow({k: row.get(k, "") for k in METRIC_COLUMNS})
+    write_text_atomic(Path(run_dir) / "metrics.csv", buf.getvalue())
+
+
+def write_curves(run_dir: Path, history: Sequence[Mapping], title: str = "") -> None:
+    """``curves.png``: train/val loss and val DSC against the epoch."""
+    if not history:
+        return
+    import matplotlib
+
+    matplotlib.use("Agg")
+    import matplotlib.pyplot as plt
+
+    ep = [r["epoch"] for r in history]
+    fig, (a, b) = plt.subplots(1, 2, figsize=(9, 3.5))
+    a.plot(ep, [r["train_loss"] for r in history], "o-", label="train")
+    a.plot(ep, [r["val_loss"] for r in history], "s-", label="val")
+    a.set_xlabel("epoch")
+    a.set_ylabel("loss")
+    a.legend()
+    b.plot(ep, [r["val_dsc"] for r in history], "o-", color="C2")
+    b.set_xlabel("epoch")
+    b.set_ylabel("val DSC")
+    b.set_ylim(0, 1)
+    fig.suptitle(title)
+    fig.tight_layout()
+    fd, tmp = tempfile.mkstemp(prefix=".curves.", suffix=".png", dir=run_dir)
+    os.close(fd)
+    try:
+        fig.savefig(tmp, dpi=80)
+        os.replace(tmp, Path(run_dir) / "curves.png")
+    finally:
+        plt.close(fig)
+        Path(tmp).unlink(missing_ok=True)
+
+
+def image_size_hw(size: object) -> list[int]:
+    """data.image_size (int or [H, W]) -> [H, W] px."""
+    if isinstance(size, int):
+        return [size, size]
+    vals = [int(v) for v in size]  # type: ignore[union-attr]
+    if len(vals) != 2:
+        raise ValueError(f"data.image_size must be an int or [H, W], got {size}")
+    return vals
+
+
+def build_meta(
+    cfg: DictConfig,
+    kind: str,
+    filters: Sequence[int],
+    mf_stem: str,
+    image_size: Sequence[int],
+    members: Mapping | None = None,
+    member_filters: Mapping | None = None,
+    **extra: object,
+) -> dict:
+    """The plain-JSON ``meta`` of a checkpoint (CONTRACTS.md, "Models and checkpoints")."""
+    meta = {
+        "kind": kind,
+        "image_size": [int(v) for v in image_size],
+        "n_frames": int(cfg.data.get("n_frames", 3)),
+        "filters": [int(f) for f in filters],
+        "mf_stem": str(mf_stem),
+        "normalization": dict(NORMALIZATION),
+        "threshold": float(cfg.get("threshold", 0.5)),
+        "members": {k: str(v) for k, v in (members or {}).items()},
+        "split": str(cfg.split),
+        "dataset": str(cfg.data.root),
+        "commit": repo_commit(),
+        "seed": int(cfg.seed),
+        "loss": str(cfg.loss.name),
+    }
+    if member_filters:
+        meta["member_filters"] = {k: [int(f) for f in v] for k, v in member_filters.items()}
+    meta.update(extra)
+    return meta

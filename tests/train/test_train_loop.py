@@ -1,0 +1,149 @@
+"""train(cfg): run folder files, resume == uninterrupted, NaN guard, skip/force, ensemble."""
+
+from __future__ import annotations
+
+import csv
+from pathlib import Path
+
+import pytest
+import torch
+import yaml
+
+import lumenseg.training.loop as loop
+from deploy.preprocess import NORMALIZATION
+from lumenseg.losses import DiceLoss
+from lumenseg.training import load_model, train
+from lumenseg.training.checkpoint import CheckpointError
+from lumenseg.training.engine import NonFiniteLossError
+
+META_KEYS = {"kind", "image_size", "n_frames", "filters", "mf_stem", "normalization", "threshold",
+             "members", "split", "dataset", "commit"}
+
+
+def _weights(path: Path) -> dict:
+    return torch.load(path, map_location="cpu", weights_only=True)["model"]
+
+
+def _assert_same_weights(a: Path, b: Path) -> None:
+    wa, wb = _weights(a), _weights(b)
+    assert wa.keys() == wb.keys()
+    for k in wa:
+        torch.testing.assert_close(wa[k], wb[k], rtol=0, atol=1e-6, msg=k)
+
+
+class _Interrupt(Exception):
+    pass
+
+
+def _patch_loss(monkeypatch, fail_at_call: int, exc: type[Exception] | None = None) -> None:
+    """Make the training loss raise ``exc`` (or return NaN) at its ``fail_at_call``-th call."""
+    calls = {"n": 0}
+
+    class Loss(DiceLoss):
+        def forward(self, logits, target):
+            if torch.is_grad_enabled():
+                calls["n"] += 1
+                if calls["n"] == fail_at_call:
+                    if exc is not None:
+                        raise exc("simulated kill")
+                    return super().forward(logits, target) * float("nan")
+            return super().forward(logits, target)
+
+    monkeypatch.setattr(loop, "build_loss", lambda *a, **k: Loss())
+
+
+def test_one_epoch_writes_every_file(make_cfg, tmp_path) -> None:
+    out = train(make_cfg("train.max_epochs=1"))
+    run = Path(out["run_dir"])
+    assert run == tmp_path / "runs" / "t" / "sf" / "final"
+    assert out["epochs"] == 1 and out["skipped"] is False and 0 <= out["best_val_dsc"] <= 1
+    for f in ("config.yaml", "metrics.csv", "curves.png", "checkpoint_latest.pt",
+              "checkpoint_best.pt", "checkpoint_final.pt"):
+        assert (run / f).is_file(), f
+    assert (tmp_path / "runs" / "t" / "splits.json").is_file()
+    conf = yaml.safe_load((run / "config.yaml").read_text())
+    assert conf["run_dir"] == str(run) and conf["model"]["filters"] == [4, 8]
+    rows = list(csv.DictReader((run / "metrics.csv").open()))
+    assert [r["epoch"] for r in rows] == ["1"]
+    assert set(rows[0]) == {"epoch", "train_loss", "val_loss", "val_dsc", "lr", "seconds"}
+    model, meta = load_model(run)
+    assert not model.training and META_KEYS <= set(meta)
+    assert meta["kind"] == "sf" and meta["image_size"] == [32, 32] and meta["n_frames"] == 3
+    assert meta["normalization"] == NORMALIZATION and meta["threshold"] == 0.5
+    assert model(torch.rand(1, 3, 3, 32, 32)).shape == (1, 1, 32, 32)
+    ck = torch.load(run / "checkpoint_latest.pt", weights_only=True)
+    assert {"model", "optimizer", "scheduler", "scaler", "epoch", "rng", "meta"} <= set(ck)
+    # a finished run is not retrained; force=true retrains
+    again = train(make_cfg("train.max_epochs=1"))
+    assert again["skipped"] is True
+    assert train(make_cfg("train.max_epochs=1", "force=true"))["skipped"] is False
+
+
+def test_resume_after_kill_equals_uninterrupted(make_cfg, tmp_path, monkeypatch) -> None:
+    straight = train(make_cfg("train.max_epochs=2", "model=mf", runs=tmp_path / "a"))
+    # 28 train frames / batch 4 = 7 steps per epoch: die in the middle of epoch 2
+    _patch_loss(monkeypatch, fail_at_call=7 + 3, exc=_Interrupt)
+    with pytest.raises(_Interrupt):
+        train(make_cfg("train.max_epochs=2", "model=mf", runs=tmp_path / "b"))
+    run_b = tmp_path / "b" / "t" / "mf" / "final"
+    assert torch.load(run_b / "checkpoint_latest.pt", weights_only=True)["epoch"] == 1
+    assert not (run_b / "checkpoint_final.pt").exists()
+    monkeypatch.undo()
+    resumed = train(make_cfg("train.max_epochs=2", "model=mf", runs=tmp_path / "b"))
+    assert resumed["epochs"] == 2
+    run_a = Path(straight["run_dir"])
+    _assert_same_weights(run_a / "checkpoint_latest.pt", run_b / "checkpoint_latest.pt")
+    _assert_same_weights(run_a / "checkpoint_final.pt", run_b / "checkpoint_final.pt")
+    assert resumed["best_val_dsc"] == pytest.approx(straight["best_val_dsc"], abs=1e-6)
+    # the comparison can fail: another seed gives other weights
+    other = train(make_cfg("train.max_epochs=2", "model=mf", "seed=1", runs=tmp_path / "d"))
+    wa, wd = _weights(run_a / "checkpoint_latest.pt"), _weights(Path(other["run_dir"]) /
+                                                               "checkpoint_latest.pt")
+    assert any(not torch.allclose(wa[k].float(), wd[k].float()) for k in wa)
+    # extending a finished 1-epoch run to 2 epochs continues it, with the same result
+    train(make_cfg("train.max_epochs=1", "model=mf", runs=tmp_path / "c"))
+    train(make_cfg("train.max_epochs=2", "model=mf", runs=tmp_path / "c"))
+    _assert_same_weights(run_a / "checkpoint_latest.pt",
+                         tmp_path / "c" / "t" / "mf" / "final" / "checkpoint_latest.pt")
+
+
+def test_resume_with_other_config_is_refused(make_cfg) -> None:
+    train(make_cfg("train.max_epochs=1"))
+    (Path(make_cfg().run_dir) / "checkpoint_final.pt").unlink()
+    with pytest.raises(ValueError, match="cannot resume.*filters"):
+        train(make_cfg("train.max_epochs=2", "model.filters=[4,4]"))
+
+
+def test_nan_guard_keeps_last_good_checkpoint(make_cfg, monkeypatch) -> None:
+    _patch_loss(monkeypatch, fail_at_call=7 + 2)
+    with pytest.raises(NonFiniteLossError, match=r"epoch 2, batch 2.*NaN.*Last good checkpoint"):
+        train(make_cfg("train.max_epochs=3"))
+    run = Path(make_cfg().run_dir)
+    ck = torch.load(run / "checkpoint_latest.pt", weights_only=True)
+    assert ck["epoch"] == 1
+    assert all(torch.isfinite(v).all() for v in ck["model"].values() if v.is_floating_point())
+    assert not (run / "checkpoint_final.pt").exists()
+
+
+def test_ensemble_assembled_and_end_to_end(make_cfg) -> None:
+    with pytest.raises(CheckpointError, match="ensemble member sf.*train it first"):
+        train(make_cfg("model=ensemble"))
+    for kind in ("sf", "mf"):
+        train(make_cfg(f"model={kind}", "train.max_epochs=1"))
+    out = train(make_cfg("model=ensemble"))
+    run = Path(out["run_dir"])
+    assert run.name == "final" and run.parent.name == "ensemble"
+    assert (run / "checkpoint_final.pt").is_file() and (run / "metrics.csv").is_file()
+    ens, meta = load_model(run)
+    sf, _ = load_model(Path(make_cfg("model=sf").run_dir))
+    mf, _ = load_model(Path(make_cfg("model=mf").run_dir))
+    x = torch.rand(2, 3, 3, 32, 32)
+    torch.testing.assert_close(ens(x), 0.5 * (sf(x) + mf(x)))
+    assert meta["kind"] == "ensemble" and set(meta["members"]) == {"sf", "mf"}
+    assert meta["members"]["sf"].endswith("sf/final/checkpoint_final.pt")
+    assert train(make_cfg("model=ensemble"))["skipped"] is True
+    e2e = train(make_cfg("model=ensemble", "model.train_end_to_end=true", "train.max_epochs=1",
+                         "run_dir=${runs_dir}/${name}/ensemble_e2e/${split}"))
+    assert e2e["epochs"] == 1
+    _, meta2 = load_model(e2e["run_dir"])
+    assert meta2["kind"] == "ensemble" and meta2["members"] == meta["members"]
