@@ -115,7 +115,7 @@ class LumenDetector:
         else:
             if prob.shape != (h, w):
                 prob = cv2.resize(prob.astype(np.float32), (w, h), interpolation=cv2.INTER_LINEAR)
-            mask = (prob > self.threshold).astype(np.uint8)
+            mask = (prob >= self.threshold).astype(np.uint8)
             if self.min_area > 0.0:
                 mask = remove_small_components(mask, int(round(self.min_area * h * w)))
         raw = mask_centre(mask)

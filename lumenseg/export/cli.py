@@ -1,0 +1,61 @@
+"""``lumenseg-export``: Hydra main around :func:`lumenseg.export.export.export_model`."""
+
+from __future__ import annotations
+
+import sys
+from pathlib import Path
+
+import hydra
+from omegaconf import DictConfig, OmegaConf
+
+from deploy.manifest import ManifestError
+from lumenseg.data.format import DatasetError
+from lumenseg.paths import CONFIG_DIR
+
+
+def resolve_out(cfg: DictConfig) -> Path:
+    """cfg.out, else <run>/export for a run folder, else runs_dir/name/export/<kind>."""
+    if cfg.out:
+        return Path(cfg.out)
+    run = Path(cfg.run) if cfg.run else None
+    if run is not None and (run / "checkpoint_final.pt").is_file():
+        return run / "export"
+    kind = cfg.kind or ("ensemble" if cfg.checkpoints else None)
+    if kind is None:
+        raise ValueError("out=PATH is required (or give kind=sf|mf|ensemble)")
+    return Path(cfg.runs_dir) / cfg.name / "export" / kind
+
+
+def run_export(cfg: DictConfig) -> int:
+    """Export as configured; 0 on success, 1 (with a message on stderr) on any failure."""
+    from lumenseg.export.export import CheckpointError, ExportError, ParityError, export_model
+
+    if bool(cfg.run) == bool(cfg.checkpoints):
+        print("error: give exactly one of run=RUN_FOLDER_OR_CHECKPOINT or "
+              "checkpoints=[SF,MF]", file=sys.stderr)
+        return 1
+    src = cfg.run if cfg.run else list(OmegaConf.to_container(cfg.checkpoints))
+    try:
+        out = resolve_out(cfg)
+        report = export_model(src, out, cfg)
+    except (ExportError, ParityError, CheckpointError, DatasetError, ManifestError,
+            ValueError, FileNotFoundError) as e:
+        print(f"error: {e}", file=sys.stderr)
+        return 1
+    print(f"wrote {out / 'model.onnx'} + manifest.json (sha256 {report['manifest']['sha256'][:12]})")
+    return 0
+
+
+@hydra.main(version_base="1.3", config_path=str(CONFIG_DIR), config_name="export")
+def _hydra_main(cfg: DictConfig) -> None:
+    code = run_export(cfg)
+    if code:
+        sys.exit(code)
+
+
+def main() -> None:
+    _hydra_main()
+
+
+if __name__ == "__main__":
+    main()

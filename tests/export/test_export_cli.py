@@ -1,0 +1,22 @@
+from hydra import compose, initialize_config_dir
+
+from lumenseg.export.cli import run_export
+from lumenseg.paths import CONFIG_DIR
+
+
+def _cfg(overrides):
+    with initialize_config_dir(config_dir=str(CONFIG_DIR), version_base="1.3"):
+        return compose("export", overrides=overrides)
+
+
+def test_cli_exports_and_fails_cleanly(toy_runs, tmp_path, capsys):
+    out = tmp_path / "m"
+    assert run_export(_cfg([f"run={toy_runs['sf']}", f"out={out}",
+                            f"runs_dir={tmp_path}"])) == 0
+    assert (out / "manifest.json").is_file() and (out / "model.onnx").is_file()
+    assert run_export(_cfg([f"run={tmp_path / 'none'}", f"out={tmp_path / 'n'}"])) == 1
+    assert "no such checkpoint" in capsys.readouterr().err
+    assert run_export(_cfg([f"out={tmp_path / 'n'}"])) == 1
+    assert run_export(_cfg([f"run={toy_runs['runs']}", "kind=mf", f"runs_dir={tmp_path}",
+                            "name=x"])) == 0
+    assert (tmp_path / "x" / "export" / "mf" / "manifest.json").is_file()
