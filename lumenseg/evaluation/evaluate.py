@@ -85,6 +85,20 @@ def preflight(cfg: DictConfig) -> dict:
             "models": models}
 
 
+def checkpoint_fingerprints(cfg: DictConfig) -> dict:
+    """{model: {path, size, mtime_ns}} of the checkpoints the evaluation reads (None if missing)."""
+    out = {}
+    for key, run in dict(cfg.evaluate.models).items():
+        if run is None:
+            continue
+        p = checkpoint_path(run, cfg.evaluate.get("checkpoint", "final")) if Path(run).is_dir() \
+            else Path(run)
+        st = p.stat() if p.is_file() else None
+        out[key] = None if st is None else {"path": str(p), "size": st.st_size,
+                                            "mtime_ns": st.st_mtime_ns}
+    return out
+
+
 def _device(name: str) -> torch.device:
     if name == "auto":
         return torch.device("cuda" if torch.cuda.is_available() else "cpu")
@@ -194,6 +208,7 @@ def run_evaluation(cfg: DictConfig) -> dict:
         "name": cfg.name, "dataset": str(ds.root), "dataset_name": ds.meta.get("name"),
         "test_cases": list(pre["splits"]["test"]), "n_frames": len(items),
         "splits": str(pre["splits_path"]), "commit": repo_commit(),
+        "checkpoints": checkpoint_fingerprints(cfg),
         "hyperparameters": _hyperparameters(cfg, pre["models"]),
         "definitions": scoring.__doc__.strip().splitlines()[2:],
     }

@@ -72,8 +72,8 @@ def tests_section(tests: Mapping, unit: str) -> str:
 def hyper_section(hp: Mapping) -> str:
     lines = []
     if hp.get("cv"):
-        lines.append(f"Chosen by case-grouped cross-validation ({hp.get('cv_summary')}, mean "
-                     "validation DSC of the final checkpoints):")
+        lines.append(f"Chosen by case-grouped cross-validation (`{hp.get('cv_summary')}`, "
+                     "highest mean final-epoch validation DSC over the folds):")
         lines.append("")
         lines.append("| Model | lr | batch size | CV DSC mean ± std |")
         lines.append("|---|---|---|---|")
@@ -143,19 +143,21 @@ def write_report(summary: Mapping, path: Path) -> Path:
 
 def cv_table(cv: Mapping) -> str:
     """Markdown: mean ± std validation DSC per grid point per model, the chosen one in bold."""
-    lines = [f"# Cross-validation (`{cv.get('name')}`): validation DSC of the final checkpoint",
-             "", f"{cv.get('n_folds')} case-grouped folds; chosen = best mean (marked **bold** ✓).",
-             ""]
+    lines = [f"# Cross-validation (`{cv.get('name')}`): validation DSC",
+             "", f"{cv.get('n_folds')} case-grouped folds. Selection: {cv.get('selection')}; "
+             "chosen in **bold** ✓. The best-epoch column is selected on the validation fold "
+             "itself (optimistic) and shown only for comparison.", ""]
     for kind, m in cv["models"].items():
         lines += [f"## {LABELS.get(kind, kind)}", "",
-                  "| lr | batch size | folds done | DSC mean ± std | per fold |",
-                  "|---|---|---|---|---|"]
+                  "| lr | batch size | folds done | final-epoch DSC mean ± std | per fold "
+                  "| best-epoch DSC mean |", "|---|---|---|---|---|---|"]
         ch = m.get("chosen") or {}
         for g in m["grid"]:
             mark = g["lr"] == ch.get("lr") and g["batch_size"] == ch.get("batch_size")
             cell = f"{_f(g['mean'])} ± {_f(g['std'])}"
             folds = ", ".join(_f(v) for v in g["folds"].values())
             lines.append(f"| {g['lr']:g} | {g['batch_size']} | {g['n']} | "
-                         + (f"**{cell}** ✓" if mark else cell) + f" | {folds} |")
+                         + (f"**{cell}** ✓" if mark else cell)
+                         + f" | {folds} | {_f(g.get('best_epoch_mean'))} |")
         lines.append("")
     return "\n".join(lines)

@@ -143,3 +143,16 @@ def test_leaking_split_and_empty_test(tmp_path, world):
     with pytest.raises(EvaluationError, match="test set has no cases"):
         run_evaluation(cfg)
     assert not (t / "runs" / "t" / "evaluation").exists()
+
+
+def test_cli_exits_nonzero_with_message(tmp_path, world):
+    import subprocess
+    import sys
+
+    t = _fresh(tmp_path, world)
+    (t / "runs" / "t" / "sf" / "final" / "checkpoint_final.pt").unlink()
+    exe = Path(sys.executable).parent / "lumenseg-evaluate"
+    p = subprocess.run([str(exe), f"runs_dir={t / 'runs'}", "name=t", f"data.root={t / 'data'}",
+                        "data.image_size=32"], capture_output=True, text=True, timeout=120)
+    assert p.returncode == 2
+    assert "model 'sf' was never trained" in p.stderr

@@ -1,0 +1,18 @@
+# lumenseg-ablate: the paper's whole protocol, skipping what is already done:
+#   splits -> cross-validation (SF, MF over cv.lr x cv.batch_size, case-grouped folds)
+#   -> retrain SF and MF on the final 70/30 split with the chosen hyperparameters
+#   -> assemble the ensemble -> evaluate on the test cases -> runs/<name>/evaluation/report.md
+#   lumenseg-ablate name=demo data.root=data/synth 'cv.lr=[1e-3]' 'cv.batch_size=[8]' train.max_epochs=5
+#   lumenseg-ablate experiment=paper data.root=data/synth     # the paper's grid and 256 px (GPU)
+# Keys: everything of cv.yaml (cv.*, train.*, data.*, model.*) and evaluate.* (configs/evaluation/),
+# plus ablate.* below. The CV jobs run one after another here; to run them in parallel first run
+# `lumenseg-cv ... hydra/launcher=joblib` (or slurm) with the same overrides: ablate then skips them.
+defaults:
+  - _self_
+  - evaluation: default
+  - cv
+
+ablate:
+  cv: true                     # false: no CV; retrain with train.lr / train.batch_size as given
+  final_max_epochs: null       # epochs of the final retraining (null: train.max_epochs)
+  force_evaluate: false        # true: re-run the evaluation even if its checkpoints did not change

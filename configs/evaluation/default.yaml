@@ -1,0 +1,12 @@
+# @package evaluate
+# Test-set evaluation settings, shared by lumenseg-evaluate and lumenseg-ablate (cfg.evaluate.*).
+models:                       # model key -> run folder (its checkpoint_<checkpoint>.pt) or a .pt file
+  sf: ${runs_dir}/${name}/sf/final
+  mf: ${runs_dir}/${name}/mf/final
+  ensemble: ${runs_dir}/${name}/ensemble/final
+checkpoint: final             # final | best | latest (of each run folder)
+batch_size: 8
+device: auto                  # auto | cpu | cuda | cuda:N
+n_overlays: 6                 # test frames shown in overlays.png (evenly spaced)
+save_predictions: true        # predictions/<model>/<case>/<index>.png (0/255 masks, frame size)
+out_dir: ${runs_dir}/${name}/evaluation

@@ -1,0 +1,154 @@
+"""``lumenseg-ablate``: splits -> CV -> retrain SF/MF -> ensemble -> evaluate, skipping what is done.
+
+Every stage is skipped when its output exists: a CV job or a final run that finished (train
+skips it), an ensemble newer than its members, an evaluation whose summary.json was made from
+the same checkpoint files. The last line printed points at report.md.
+"""
+
+from __future__ import annotations
+
+import math
+import sys
+from collections.abc import Callable, Sequence
+from pathlib import Path
+
+import hydra
+from omegaconf import DictConfig, OmegaConf
+
+from lumenseg.data.format import load_dataset, read_json
+from lumenseg.data.splits import ensure_splits, load_splits, split_items
+from lumenseg.evaluation.cv import CV_KINDS, aggregate, check_cv_config, chosen, run_job
+from lumenseg.paths import CONFIG_DIR
+
+Composer = Callable[[Sequence[str]], DictConfig]
+# overrides that the ablation sets itself for each stage (a user's value would be ambiguous)
+_CONTROLLED = ("model", "train.lr", "train.batch_size", "fold", "split", "run_dir", "force")
+
+
+class AblationError(ValueError):
+    """Bad input for the ablation, found before any work starts."""
+
+
+def _log(msg: str) -> None:
+    print(f"[ablate] {msg}", flush=True)
+
+
+def preflight(cfg: DictConfig) -> None:
+    """Splits (leaks -> error), a non-empty test set and the CV grid, before any training."""
+    path = ensure_splits(cfg.data, cfg.runs_dir, cfg.name)
+    splits = load_splits(path)
+    ds = load_dataset(cfg.data.root)
+    _, test = split_items(splits, ds, "test")
+    if not test:
+        raise AblationError(f"{path}: the test set {splits['test']} has no frames in {cfg.data.root}")
+    if cfg.ablate.cv:
+        check_cv_config(cfg)
+
+
+def _check_final(run_dir: Path, lr: float, bs: int, force: bool) -> None:
+    conf = run_dir / "config.yaml"
+    if force or not conf.is_file():
+        return
+    old = OmegaConf.load(conf)
+    olr, obs = OmegaConf.select(old, "train.lr"), OmegaConf.select(old, "train.batch_size")
+    if olr is None or obs is None:
+        return
+    if not math.isclose(float(olr), lr, rel_tol=1e-9) or int(obs) != bs:
+        raise AblationError(
+            f"{run_dir}: trained with lr={olr}, batch_size={obs}, but the chosen hyperparameters "
+            f"are lr={lr:g}, batch_size={bs}; delete that folder or pass force=true")
+
+
+def _evaluation_current(cfg: DictConfig) -> bool:
+    summ = Path(cfg.evaluate.out_dir) / "summary.json"
+    if cfg.ablate.force_evaluate or not summ.is_file():
+        return False
+    from lumenseg.evaluation.evaluate import checkpoint_fingerprints
+
+    try:
+        old = read_json(summ, "evaluation summary").get("checkpoints")
+        return old == checkpoint_fingerprints(cfg)
+    except (OSError, ValueError):
+        return False
+
+
+def run_ablation(cfg: DictConfig, compose: Composer) -> Path:
+    """Run the protocol; ``compose(overrides)`` returns the full config with extra overrides."""
+    from lumenseg.evaluation.evaluate import run_evaluation
+    from lumenseg.training import train
+
+    preflight(cfg)
+    force = bool(cfg.get("force", False))
+    if cfg.ablate.cv:
+        cv = cfg.cv
+        n = len(cv.models) * len(cv.lr) * len(cv.batch_size) * len(cv.folds)
+        _log(f"cross-validation: {n} jobs ({list(cv.models)} x lr {list(cv.lr)} x batch "
+             f"{list(cv.batch_size)} x folds {list(cv.folds)})")
+        for kind in cv.models:
+            for lr in cv.lr:
+                for bs in cv.batch_size:
+                    for fold in cv.folds:
+                        run_job(compose([f"model={kind}", f"train.lr={lr}",
+                                         f"train.batch_size={bs}", f"fold={fold}"]))
+        summary = aggregate(cfg)
+        hp = {k: chosen(summary, k) for k in CV_KINDS}
+    else:
+        hp = {k: {"lr": float(cfg.train.lr), "batch_size": int(cfg.train.batch_size)}
+              for k in CV_KINDS}
+    finals = {}
+    for kind in CV_KINDS:
+        lr, bs = float(hp[kind]["lr"]), int(hp[kind]["batch_size"])
+        ov = [f"model={kind}", f"train.lr={lr}", f"train.batch_size={bs}", "split=final"]
+        if cfg.ablate.get("final_max_epochs") is not None:
+            ov.append(f"train.max_epochs={int(cfg.ablate.final_max_epochs)}")
+        fcfg = compose(ov + ([f"force={force}"] if force else []))
+        _check_final(Path(fcfg.run_dir), lr, bs, force)
+        _log(f"final {kind}: lr {lr:g}, batch size {bs} -> {fcfg.run_dir}")
+        finals[kind] = Path(train(fcfg)["run_dir"])
+    ecfg = compose(["model=ensemble", "split=final"])
+    ens = Path(ecfg.run_dir) / "checkpoint_final.pt"
+    stale = ens.is_file() and any(
+        (finals[k] / "checkpoint_final.pt").stat().st_mtime_ns > ens.stat().st_mtime_ns
+        for k in CV_KINDS)
+    if stale:
+        _log(f"{ens} is older than its members: assembling it again")
+        ecfg = compose(["model=ensemble", "split=final", "force=true"])
+    train(ecfg)
+    report = Path(cfg.evaluate.out_dir) / "report.md"
+    if _evaluation_current(cfg) and report.is_file():
+        _log(f"evaluation already done for these checkpoints ({report.parent / 'summary.json'})")
+    else:
+        run_evaluation(cfg)
+    print(f"lumenseg-ablate: done. Report: {report}", flush=True)
+    return report
+
+
+def _controlled(override: str) -> bool:
+    key = override.split("=", 1)[0].lstrip("+~")
+    return key in _CONTROLLED or key.startswith("hydra")
+
+
+@hydra.main(version_base="1.3", config_path=str(CONFIG_DIR), config_name="ablate")
+def _hydra_main(cfg: DictConfig) -> None:
+    from hydra import compose
+    from hydra.core.hydra_config import HydraConfig
+
+    hc = HydraConfig.get()
+    user = [o for o in hc.overrides.task if not _controlled(o)]
+
+    def composer(extra: Sequence[str]) -> DictConfig:
+        return compose(config_name=hc.job.config_name, overrides=[*user, *extra])
+
+    try:
+        run_ablation(cfg, composer)
+    except ValueError as e:  # AblationError, CVError, DatasetError, CheckpointError, ...
+        print(f"lumenseg-ablate: error: {e}", file=sys.stderr, flush=True)
+        sys.exit(2)
+
+
+def main() -> None:
+    _hydra_main()
+
+
+if __name__ == "__main__":
+    main()

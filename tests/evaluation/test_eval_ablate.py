@@ -1,0 +1,125 @@
+"""A tiny end-to-end ablation (1 grid point, 1 epoch, 32 px, filters [4, 8]), re-run skipping, CV CLI."""
+
+import json
+import os
+import subprocess
+import sys
+from pathlib import Path
+
+import pytest
+from hydra import compose, initialize_config_dir
+
+from lumenseg.data.format import write_json_atomic
+from lumenseg.data.toy import make_toy_dataset
+from lumenseg.evaluation.ablate import run_ablation
+from lumenseg.evaluation.cv import CVError
+from lumenseg.paths import CONFIG_DIR
+
+BIN = Path(sys.executable).parent
+
+
+def _overrides(tmp: Path, name: str = "t") -> list[str]:
+    return [f"runs_dir={tmp / 'runs'}", f"name={name}", f"data.root={tmp / 'data'}",
+            "data.image_size=32", "data.workers=0", "model.filters=[4,8]", "train.max_epochs=1",
+            "train.progress=false", "cv.lr=[0.001]", "cv.batch_size=[4]", "evaluate.n_overlays=2",
+            "evaluate.device=cpu", "device=cpu"]
+
+
+def _ablate(tmp: Path, *extra: str, name: str = "t") -> Path:
+    ov = _overrides(tmp, name) + list(extra)
+    with initialize_config_dir(str(CONFIG_DIR), version_base="1.3"):
+        cfg = compose("ablate", overrides=ov)
+        return run_ablation(cfg, lambda more: compose("ablate", overrides=ov + list(more)))
+
+
+@pytest.fixture(scope="module")
+def done(tmp_path_factory):
+    tmp = tmp_path_factory.mktemp("abl")
+    make_toy_dataset(tmp / "data", n_cases=5, n_frames=5, size=(40, 48),
+                     test_cases=["case03", "case04"])
+    report = _ablate(tmp)
+    return tmp, report
+
+
+def _checkpoints(run: Path) -> dict:
+    return {str(p): p.stat().st_mtime_ns for p in sorted(run.rglob("checkpoint_*.pt"))}
+
+
+def test_end_to_end_writes_every_output(done):
+    tmp, report = done
+    run = tmp / "runs" / "t"
+    assert report == run / "evaluation" / "report.md" and report.is_file()
+    assert (run / "splits.json").is_file()
+    for kind in ("sf", "mf"):
+        for k in range(3):
+            d = run / "cv" / kind / "lr0.001_bs4" / f"fold_{k}"
+            assert (d / "checkpoint_final.pt").is_file() and (d / "cv_result.json").is_file()
+        assert (run / kind / "final" / "checkpoint_final.pt").is_file()
+    assert (run / "ensemble" / "final" / "checkpoint_final.pt").is_file()
+    cv = json.loads((run / "cv" / "summary.json").read_text())
+    for kind in ("sf", "mf"):
+        g = cv["models"][kind]["grid"][0]
+        assert g["complete"] and g["n"] == 3
+        assert cv["models"][kind]["chosen"] == {k: g[k] for k in ("lr", "batch_size", "mean", "std")}
+        folds = [json.loads((run / "cv" / kind / "lr0.001_bs4" / f"fold_{k}" / "cv_result.json")
+                            .read_text())["final_val_dsc"] for k in range(3)]
+        assert g["mean"] == pytest.approx(sum(folds) / 3)
+    assert "✓" in (run / "cv" / "table.md").read_text()
+    ev = run / "evaluation"
+    for f in ("summary.json", "dsc_boxplot.png", "overlays.png"):
+        assert (ev / f).is_file()
+    s = json.loads((ev / "summary.json").read_text())
+    assert s["n_frames"] == 10 and set(s["rows"]) == {"sf", "mf", "ensemble"}
+    assert len(list((ev / "predictions").rglob("*.png"))) == 30
+    assert s["hyperparameters"]["cv"]["sf"]["lr"] == 0.001
+    assert "Chosen by case-grouped cross-validation" in report.read_text()
+
+
+def test_rerun_skips_finished_jobs(done):
+    tmp, report = done
+    run = tmp / "runs" / "t"
+    before = _checkpoints(run)
+    summary_mtime = (run / "evaluation" / "summary.json").stat().st_mtime_ns
+    env = {**os.environ, "OMP_NUM_THREADS": "1"}
+    p = subprocess.run([str(BIN / "lumenseg-ablate"), *_overrides(tmp)], capture_output=True,
+                       text=True, env=env, timeout=240)
+    assert p.returncode == 0, p.stderr[-2000:]
+    lines = p.stdout.strip().splitlines()
+    assert lines[-1] == f"lumenseg-ablate: done. Report: {report}"
+    assert p.stdout.count("(already done)") == 6
+    assert "evaluation already done" in p.stdout
+    assert _checkpoints(run) == before
+    assert (run / "evaluation" / "summary.json").stat().st_mtime_ns == summary_mtime
+
+
+def test_cv_cli_multirun_and_skip(done):
+    tmp, _ = done
+    env = {**os.environ, "OMP_NUM_THREADS": "1"}
+    ov = [o for o in _overrides(tmp, "c") if not o.startswith("evaluate.")]
+    ov += ["cv.models=[sf]", "cv.folds=[1]"]
+    p = subprocess.run([str(BIN / "lumenseg-cv"), *ov], capture_output=True, text=True, env=env,
+                       timeout=240)
+    assert p.returncode == 0, p.stderr[-2000:]
+    d = tmp / "runs" / "c" / "cv"
+    assert (d / "sf" / "lr0.001_bs4" / "fold_1" / "checkpoint_final.pt").is_file()
+    cv = json.loads((d / "summary.json").read_text())
+    assert cv["models"]["sf"]["chosen"]["lr"] == 0.001 and cv["folds"] == [1]
+    p = subprocess.run([str(BIN / "lumenseg-cv"), *ov], capture_output=True, text=True, env=env,
+                       timeout=240)
+    assert p.returncode == 0 and "(already done)" in p.stdout
+
+
+def test_bad_input_before_any_work(tmp_path):
+    make_toy_dataset(tmp_path / "data", n_cases=4, n_frames=3, size=(32, 32),
+                     test_cases=["case03"])
+    with pytest.raises(CVError, match="cv.models"):
+        _ablate(tmp_path, "cv.models=[sf,ensemble]")
+    with pytest.raises(CVError, match="cv.folds: \\[5\\] do not exist"):
+        _ablate(tmp_path, "cv.folds=[0,5]")
+    splits = json.loads((tmp_path / "runs" / "t" / "splits.json").read_text())
+    splits["final"]["train"].append(["case03", 0])
+    write_json_atomic(tmp_path / "runs" / "t" / "splits.json", splits)
+    with pytest.raises(ValueError, match="final train contains test cases \\['case03'\\]"):
+        _ablate(tmp_path)
+    assert not (tmp_path / "runs" / "t" / "cv").exists()
+    assert not (tmp_path / "runs" / "t" / "sf").exists()
