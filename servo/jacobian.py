@@ -16,8 +16,8 @@ import numpy as np
 
 @dataclass
 class CalibrationConfig:
-    step_rev: float = 0.08           # h, half the central-difference span (rev); > backlash_rev
-    backlash_rev: float = 0.02       # take-up move before the first measuring point (rev)
+    step_rev: float = 0.03           # h, half the central-difference span (rev); > backlash_rev
+    backlash_rev: float = 0.01       # take-up move before the first measuring point (rev)
     speed_rev_s: float = 0.25        # motor speed during calibration moves (rev/s)
     settle_s: float = 0.4            # wait after each move (s)
     n_avg: int = 5                   # detections averaged per point

@@ -154,3 +154,33 @@ def path_length(xyz) -> float:
     """Length (mm) of a path through the points (N, 3)."""
     p = np.asarray(xyz, dtype=float).reshape(-1, 3)
     return float(np.sum(np.linalg.norm(np.diff(p, axis=0), axis=1)))
+
+
+def navigation_metrics(t, tip_xyz, centerline_xyz, states=None, contact=None) -> dict:
+    """CT, MAE, MaxAE, LDLJ, SPARC, NP and wall contacts of one navigation trial.
+
+    Uses the samples after calibration (``states`` != CALIBRATE). Speed = |d tip / dt| of the
+    ground-truth (or EM-tracked) tip position in mm/s at the control rate; NP is per mm of tip
+    path. CT (s) runs from the end of calibration to the last sample.
+    """
+    t = np.asarray(t, dtype=float)
+    p = np.asarray(tip_xyz, dtype=float).reshape(-1, 3)
+    keep = np.all(np.isfinite(p), axis=1) & np.isfinite(t)
+    if states is not None:
+        keep &= np.asarray([s != "CALIBRATE" for s in states])
+    t, p = t[keep], p[keep]
+    if t.size < 4:
+        raise ValueError(f"navigation_metrics: only {t.size} tracked samples after calibration")
+    dt = float(np.median(np.diff(t)))
+    speed = np.linalg.norm(np.diff(p, axis=0), axis=1) / dt
+    out = {"ct": float(t[-1] - t[0]), **tracking_errors(p, centerline_xyz),
+           "path_mm": path_length(p), "fs_hz": 1.0 / dt}
+    moving = bool(np.any(speed > 0))
+    out["ldlj"] = ldlj(speed, 1.0 / dt) if moving else float("nan")
+    out["sparc"] = sparc(speed, 1.0 / dt) if moving else float("nan")
+    out["np"] = number_of_peaks(speed, out["path_mm"]) if moving and out["path_mm"] > 0 else float("nan")
+    if contact is not None:
+        c = np.asarray(contact, dtype=float)[keep] > 0.5
+        out["contacts"] = int(np.sum(c[1:] & ~c[:-1]) + (1 if c[0] else 0))
+        out["contact_time_s"] = float(np.sum(c) * dt)
+    return out

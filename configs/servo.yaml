@@ -1,0 +1,49 @@
+# lumenseg-servo: the visual-servoing loop on the simulated (default) or the real rig.
+# Shorthands: model=PATH -> model_path, phantom=A|B|C|D -> phantom_id.
+defaults:
+  - common
+  - rig: sim
+  - controller: paper
+  - _self_
+
+task: run                # run | centering | navigation (the paper's experiments)
+detector: onnx           # onnx (exported network, deploy.LumenDetector) | oracle (sim ground truth)
+model_path: null         # model.onnx or its export folder (detector=onnx)
+phantom_id: A            # sim: the paper's paths A (straight), B (left), C (right), D (S-curve)
+hue: null                # sim: phantom hue (deg); null = the phantom's default colour
+threads: 1               # onnxruntime intra-op threads
+dry_run: false           # rig=hardware: check camera, motors and tracker; move nothing
+J: null                  # known J_hat [[j11, j12], [j21, j22]] px/rev: skip calibration
+out_dir: ${runs_dir}/${name}/servo/${task}
+
+calibration:             # model-less Jacobian (servo.jacobian.CalibrationConfig)
+  step_rev: 0.03         # half span of the central difference (rev), > backlash_rev
+  backlash_rev: 0.01     # take-up move before measuring (rev)
+  speed_rev_s: 0.25
+  settle_s: 0.4
+  n_avg: 5               # detections averaged per point
+  noise_k: 4.0           # reject motion below noise_k x standard error
+  min_motion_px: 2.0
+  retries: 2             # doublings of the step after a rejection
+  max_cond: 25.0
+
+loop:                    # servo.loop.LoopConfig
+  rate_hz: 10.0          # the paper's actuation period 0.1 s
+  max_time_s: 400.0
+  on_timeout: abort      # abort | done
+  insertion: true
+  lost_frames: 3         # consecutive misses -> LOST
+  lost_policy: wait      # wait | retract
+  lost_timeout_s: 5.0
+  retract_speed: 1.0     # mm/s
+  retract_max_mm: 10.0
+  stale_frame_s: 1.0     # camera watchdog
+  stall_s: 1.5
+  goal_mm: null          # stage goal (mm); the sim rig ends at its goal plane (rig.goal_mm)
+
+experiment:              # task=centering|navigation (servo.experiments)
+  trials: null           # null = the paper's (centering 10; navigation A 5, B/C/D 15)
+  paths: [A, B, C, D]
+  detectors: null        # e.g. [oracle, onnx] for a comparison table; null = [detector]
+  variants: null         # controller variants to compare, e.g. [paper, extended]
+  max_time_s: null

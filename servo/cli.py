@@ -1,0 +1,72 @@
+"""``lumenseg-servo``: visual servoing on the simulated (default) or the real rig (Hydra).
+
+    lumenseg-servo detector=oracle phantom=A                 # sim, ground-truth masks
+    lumenseg-servo model=runs/x/export rig=sim phantom=D     # sim, exported network
+    lumenseg-servo rig=hardware dry_run=true                 # check devices, move nothing
+    lumenseg-servo task=centering|navigation ...             # the paper's experiments
+
+``model=`` and ``phantom=`` are shorthands for ``model_path=`` and ``phantom_id=`` (configs/model
+and configs/phantom are config groups of other commands, so Hydra would read them as groups).
+"""
+
+from __future__ import annotations
+
+import sys
+from pathlib import Path
+
+import hydra
+from omegaconf import DictConfig, OmegaConf
+
+CONFIG_DIR = Path(__file__).resolve().parents[1] / "configs"
+ALIASES = {"model": "model_path", "phantom": "phantom_id"}
+
+
+def rewrite_argv(argv: list[str]) -> list[str]:
+    """Map the shorthand overrides (model=, phantom=) to their config keys."""
+    out = list(argv[:1])
+    for a in argv[1:]:
+        key, sep, val = a.partition("=")
+        out.append(f"{ALIASES[key]}={val}" if sep and key in ALIASES else a)
+    return out
+
+
+def servo_main(cfg: DictConfig) -> int:
+    """Dispatch on cfg.task and cfg.dry_run; returns the process exit code."""
+    from servo.rigs.base import RigFault
+    from servo.run import exit_code, log, run_once
+
+    try:
+        if cfg.dry_run:
+            if cfg.rig.kind != "hardware":
+                raise ValueError("dry_run=true checks real devices: use it with rig=hardware")
+            from servo.rigs.hardware import dry_run
+
+            report = dry_run(OmegaConf.to_container(cfg.rig, resolve=True), log=log)
+            return 0 if report["ok"] else 4
+        if cfg.task == "run":
+            return exit_code(run_once(cfg))
+        if cfg.task in ("centering", "navigation"):
+            from servo.experiments import run_task
+
+            run_task(cfg)
+            return 0
+        raise ValueError(f"task: expected run, centering or navigation, got {cfg.task!r}")
+    except (ValueError, FileNotFoundError, RigFault) as e:
+        print(f"lumenseg-servo: error: {e}", file=sys.stderr)
+        return 2
+
+
+@hydra.main(version_base="1.3", config_path=str(CONFIG_DIR), config_name="servo")
+def _hydra_main(cfg: DictConfig) -> None:
+    code = servo_main(cfg)
+    if code:
+        sys.exit(code)
+
+
+def main() -> None:
+    sys.argv = rewrite_argv(sys.argv)
+    _hydra_main()
+
+
+if __name__ == "__main__":
+    main()

@@ -1,0 +1,137 @@
+"""The simulated rig: servo.sim.world.SimWorld on a simulated clock (faster than real time).
+
+Non-idealities on top of the world's robot (backlash, dead zone, sag, motor limits): camera
+latency (the frame shows the pose ``latency_s`` ago), image intensity noise, and frame drops.
+Ground truth (tip pose, centreline, lumen mask, wall contact) is available for metrics and the
+oracle detector.
+"""
+
+from __future__ import annotations
+
+from collections import deque
+from collections.abc import Mapping
+
+import numpy as np
+
+from servo.rigs.toy import SimClock
+
+
+class SimRig:
+    """Rig protocol over a SimWorld; ``read_frame`` renders on demand (one frame per call)."""
+
+    def __init__(self, world, dt_phys_s: float = 0.02, latency_s: float = 0.0,
+                 pixel_noise_std: float = 0.0, drop_prob: float = 0.0, goal_mm: float | None = 130.0,
+                 seed: int = 0):
+        self.world = world
+        r = world.renderer
+        self.image_size = (int(r.width), int(r.height))
+        self.dt_phys = float(dt_phys_s)
+        self.latency_s = float(latency_s)
+        self.pixel_noise_std = float(pixel_noise_std)
+        self.drop_prob = float(drop_prob)
+        self.goal_mm = goal_mm
+        self.rng = np.random.default_rng([seed, 11])
+        self.qdot = np.zeros(3)
+        self.clock = SimClock(self._advance)
+        self.clock.t = float(world.t)
+        self._poses: deque = deque(maxlen=256)
+        self._record()
+        self._last: tuple[float, np.ndarray] | None = None
+        self._mask: np.ndarray | None = None
+        self.gt_center: tuple[float, float] | None = None
+        self.frames_dropped = 0
+
+    def _record(self) -> None:
+        p, R = self.world.tip_pose()
+        self._poses.append((float(self.world.t), p.copy(), R.copy()))
+
+    def _advance(self, t: float) -> None:
+        while self.world.t < t - 1e-9:
+            self.world.step(self.qdot, min(self.dt_phys, t - self.world.t))
+            self._record()
+
+    def _pose_at(self, t: float):
+        for tp, p, R in reversed(self._poses):
+            if tp <= t + 1e-9:
+                return tp, p, R
+        return self._poses[0]
+
+    def read_frame(self) -> tuple[float, np.ndarray]:
+        """Newest frame (BGR uint8) and its capture time (s): the pose ``latency_s`` ago."""
+        if self._last is not None and self.drop_prob > 0 and self.rng.random() < self.drop_prob:
+            self.frames_dropped += 1
+            return self._last
+        tc, p, R = self._pose_at(self.clock.t - self.latency_s)
+        w = self.world
+        out = w.renderer.render(p, R, seed=w.seed, t=w.frame)
+        w.frame += 1
+        img = out.image_rgb[:, :, ::-1]
+        if self.pixel_noise_std > 0:
+            noise = self.rng.normal(0.0, self.pixel_noise_std, img.shape)
+            img = np.clip(img.astype(np.float32) + noise, 0, 255).astype(np.uint8)
+        else:
+            img = np.ascontiguousarray(img)
+        self._mask = out.mask
+        self.gt_center = out.center_px
+        self._last = (tc, img)
+        return self._last
+
+    def ground_truth_mask(self) -> np.ndarray | None:
+        """Rendered lumen mask of the frame last returned by read_frame."""
+        return self._mask
+
+    def command(self, qdot) -> None:
+        q = np.asarray(qdot, dtype=float).reshape(3)
+        if not np.all(np.isfinite(q)):
+            raise ValueError(f"SimRig.command: non-finite qdot {q}")
+        self.qdot = q.copy()
+
+    def joints(self) -> np.ndarray:
+        return np.asarray(self.world.robot.q, dtype=float).copy()
+
+    def stop(self) -> None:
+        self.qdot = np.zeros(3)
+
+    def tip_pose(self):
+        return self.world.tip_pose()
+
+    def goal_reached(self) -> bool:
+        return self.goal_mm is not None and self.world.progress_mm >= float(self.goal_mm)
+
+    def telemetry(self) -> dict:
+        gt = self.gt_center
+        return {"e_mm": self.world.tip_error_mm(), "contact": bool(self.world.in_contact),
+                "contacts": int(self.world.contacts), "progress_mm": self.world.progress_mm,
+                "gt_x": None if gt is None else float(gt[0]),
+                "gt_y": None if gt is None else float(gt[1])}
+
+    def centerline(self, n: int = 400) -> np.ndarray:
+        """Ground-truth centreline (n, 3) mm from the opening to the goal plane."""
+        z_max = float(self.goal_mm) if self.goal_mm is not None else 130.0
+        return self.world.phantom.centerline_points(n, 0.0, z_max)
+
+
+def build_sim_rig(rig_cfg: Mapping, phantom_id: str = "A", hue: float | None = None, seed: int = 0,
+                  q0=None) -> SimRig:
+    """SimRig from the ``rig`` config (configs/rig/sim.yaml: robot, camera and the rig keys)."""
+    from servo.sim.phantom import paper_phantom
+    from servo.sim.render import Renderer
+    from servo.sim.robot import Robot, RobotParams
+    from servo.sim.world import SimWorld
+
+    cfg = dict(rig_cfg)
+    phantom = paper_phantom(str(phantom_id), hue=hue, seed=seed)
+    robot = Robot(RobotParams.from_dict(dict(cfg.get("robot") or {})), seed=seed)
+    renderer = Renderer(phantom, **dict(cfg.get("camera") or {}))
+    world = SimWorld(phantom, robot, renderer, seed=seed)
+    q_init = cfg.get("q0") if q0 is None else q0
+    if q_init is not None:
+        world.reset(np.asarray(q_init, dtype=float))
+    known = {"kind", "robot", "camera", "q0", "dt_phys_s", "latency_s", "pixel_noise_std",
+             "drop_prob", "goal_mm", "oracle_noise_px"}
+    unknown = sorted(set(cfg) - known)
+    if unknown:
+        raise ValueError(f"rig (sim): unknown keys {unknown}; expected some of {sorted(known)}")
+    return SimRig(world, float(cfg.get("dt_phys_s", 0.02)), float(cfg.get("latency_s", 0.0)),
+                  float(cfg.get("pixel_noise_std", 0.0)), float(cfg.get("drop_prob", 0.0)),
+                  cfg.get("goal_mm", 130.0), seed)

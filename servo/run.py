@@ -1,0 +1,131 @@
+"""One servo run from a config: build rig + detector + loop, run, write the run folder.
+
+Folder (``out_dir``, default runs/<name>/servo/<task>/): config.yaml, telemetry.csv,
+summary.json (outcome, reason, J_hat and its quality, navigation metrics in sim), path.png (sim).
+"""
+
+from __future__ import annotations
+
+import sys
+import time
+from collections.abc import Mapping
+from pathlib import Path
+
+import numpy as np
+
+from servo.control import ControlConfig
+from servo.detection import make_detector
+from servo.fileio import write_json_atomic, write_text_atomic
+from servo.jacobian import CalibrationConfig
+from servo.loop import LoopConfig, LoopResult, ServoLoop, State
+
+
+def log(msg: str) -> None:
+    print(f"[servo] {msg}", file=sys.stderr, flush=True)
+
+
+def split_controller(ctrl: Mapping) -> tuple[ControlConfig, dict]:
+    """(ControlConfig, jacobian_update dict) from the ``controller`` config group."""
+    c = dict(ctrl)
+    ju = dict(c.pop("jacobian_update", None) or {})
+    return ControlConfig.from_dict(c), ju
+
+
+def build_rig(cfg: Mapping, phantom_id: str | None = None, seed: int | None = None, q0=None):
+    """The rig named by cfg["rig"]["kind"]: sim (SimRig) or hardware (HardwareRig)."""
+    rig_cfg = dict(cfg["rig"])
+    kind = rig_cfg.get("kind")
+    if kind == "sim":
+        from servo.rigs.sim import build_sim_rig
+
+        return build_sim_rig(rig_cfg, phantom_id or cfg.get("phantom_id", "A"), cfg.get("hue"),
+                             int(cfg.get("seed", 0) if seed is None else seed), q0)
+    if kind == "hardware":
+        from servo.rigs.hardware import open_hardware
+
+        return open_hardware(rig_cfg)
+    raise ValueError(f"rig.kind: expected 'sim' or 'hardware', got {kind!r}")
+
+
+def run_loop(cfg: Mapping, rig, telemetry_path: Path, seed: int = 0, detector=None,
+             overrides: Mapping | None = None) -> LoopResult:
+    """Run the loop on ``rig`` with the config's controller/loop/calibration (+ ``overrides``
+    of the loop keys) and the config's detector (unless one is given)."""
+    ctrl, ju = split_controller(cfg["controller"])
+    loop_d = dict(cfg.get("loop") or {})
+    loop_d.update(dict(overrides or {}))
+    loop_d["jacobian_update"] = ju
+    if detector is None:
+        detector = make_detector(cfg["detector"], cfg.get("model_path"), rig, cfg.get("threads"),
+                                 noise_px=float(cfg["rig"].get("oracle_noise_px", 0.0) or 0.0),
+                                 seed=seed)
+    J = cfg.get("J")
+    loop = ServoLoop(rig, detector, ctrl, LoopConfig.from_dict(loop_d),
+                     CalibrationConfig.from_dict(cfg.get("calibration")), telemetry_path,
+                     J=None if J is None else np.asarray(J, dtype=float), log=log)
+    return loop.run()
+
+
+def sim_metrics(rig, telemetry_path: Path) -> dict:
+    """Navigation metrics of a sim run from its telemetry (ground-truth tip)."""
+    from servo.metrics import navigation_metrics
+    from servo.telemetry import read_telemetry
+
+    tel = read_telemetry(telemetry_path)
+    tip = np.stack([tel["tip_x"], tel["tip_y"], tel["tip_z"]], axis=1)
+    m = navigation_metrics(tel["t"][:-1], tip[:-1], rig.centerline(), tel["state"][:-1],
+                           tel["contact"][:-1])
+    m["progress_mm"] = float(rig.world.progress_mm)
+    return m
+
+
+def run_once(cfg: Mapping) -> dict:
+    """``task=run``: one loop on the configured rig; returns the summary written to disk."""
+    from omegaconf import OmegaConf
+
+    out = Path(cfg["out_dir"])
+    out.mkdir(parents=True, exist_ok=True)
+    plain = OmegaConf.to_container(cfg, resolve=True) if OmegaConf.is_config(cfg) else dict(cfg)
+    write_text_atomic(out / "config.yaml", OmegaConf.to_yaml(OmegaConf.create(plain)))
+    rig = build_rig(plain)
+    t_wall = time.perf_counter()
+    try:
+        res = run_loop(plain, rig, out / "telemetry.csv", int(plain.get("seed", 0)))
+    finally:
+        close = getattr(rig, "close", None)
+        if callable(close):
+            close()
+    wall = time.perf_counter() - t_wall
+    summary = {"outcome": res.state.value, "reason": res.reason, "sim_time_s": res.t_end,
+               "wall_time_s": wall, "realtime_factor": res.t_end / wall if wall > 0 else None,
+               "steps": res.steps, "J_hat_px_per_rev": res.J, "calibration": res.calibration,
+               "time_in_state_s": res.time_in_state, "jacobian_updates": res.jacobian_updates,
+               "rig": plain["rig"]["kind"], "detector": plain["detector"],
+               "phantom": plain.get("phantom_id"), "model": plain.get("model_path"),
+               "telemetry": "telemetry.csv", "error": res.error}
+    if plain["rig"]["kind"] == "sim":
+        try:
+            summary["metrics"] = sim_metrics(rig, out / "telemetry.csv")
+            _plot_sim(rig, out, f"path {plain.get('phantom_id')} - {res.state.value}")
+            summary["figure"] = "path.png"
+        except ValueError as e:
+            summary["metrics_error"] = str(e)
+    write_json_atomic(out / "summary.json", summary)
+    log(f"{res.state.value}: {res.reason}; {res.t_end:.1f} s simulated in {wall:.1f} s -> {out}")
+    return summary
+
+
+def _plot_sim(rig, out: Path, title: str) -> None:
+    from servo.plots import plot_tip_path
+    from servo.telemetry import read_telemetry
+
+    tel = read_telemetry(out / "telemetry.csv")
+    keep = np.array([s != "CALIBRATE" for s in tel["state"]])
+    tip = np.stack([tel["tip_x"], tel["tip_y"], tel["tip_z"]], axis=1)[keep]
+    plot_tip_path(tip, rig.centerline(), np.asarray(tel["e_mm"], dtype=float)[keep],
+                  out / "path.png", title)
+
+
+def exit_code(summary: Mapping) -> int:
+    """0 when the run ended DONE, 3 on ABORT."""
+    return 0 if summary.get("outcome") == State.DONE.value else 3
