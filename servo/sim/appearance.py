@@ -17,8 +17,8 @@ import numpy as np
 # (the paper tests on a phantom whose hue the training set never shows).
 TRAIN_HUES: tuple[float, ...] = (0.0, 12.0, 24.0, 36.0, 50.0, 200.0, 225.0, 265.0, 300.0, 335.0)
 HELD_OUT_HUE: float = 150.0
-TEX_DS_MM = 0.5
-TEX_NA = 128
+TEX_DS_MM = 0.25
+TEX_NA = 256
 TEX_LEN_MM = 420.0
 
 
@@ -48,15 +48,15 @@ class Appearance:
     saturation: float
     value: float
     texture: np.ndarray
-    fold_depth: float = 0.06        # fraction of the radius removed at a fold crest
+    fold_depth: float = 0.08        # fraction of the radius removed at a fold crest
     fold_period_mm: float = 14.0
     fold_phase_mm: float = 0.0
     fold_width_mm: float = 2.5
     ambient: float = 0.04
     diffuse: float = 1.0
-    specular: float = 0.5
+    specular: float = 0.6
     shininess: int = 32
-    light_mm: float = 9.0           # distance at which the light gives full brightness
+    light_mm: float = 6.0           # distance at which the light gives full brightness
     gain: float = 1.0
     artefacts: Artefacts = field(default_factory=Artefacts)
 
@@ -84,19 +84,20 @@ def _smooth_noise(rng: np.random.Generator, n_s: int, n_a: int, cell: int) -> np
 
 
 def make_texture(rng: np.random.Generator, base: np.ndarray, n_s: int,
-                 vessels: int = 14) -> np.ndarray:
+                 vessels: int = 40) -> np.ndarray:
     """Albedo texture: base colour x (low-frequency mottling, fine grain) with darker vessels."""
     n_a = TEX_NA
-    mott = _smooth_noise(rng, n_s, n_a, 32)
-    grain = _smooth_noise(rng, n_s, n_a, 4)
-    shade = 1.0 + 0.22 * mott + 0.08 * grain
+    mott = _smooth_noise(rng, n_s, n_a, 48)
+    spots = _smooth_noise(rng, n_s, n_a, 12)
+    grain = _smooth_noise(rng, n_s, n_a, 3)
+    shade = 1.0 + 0.3 * mott + 0.15 * spots + 0.1 * grain
     tex = base[None, None, :] * shade[..., None]
     # vessels: random walks drawn in (angle, s) texel space, periodic in angle via 3 copies
     canvas = np.zeros((n_s, 3 * n_a), np.float32)
     for _ in range(vessels):
-        n = 40
-        a = rng.uniform(0, n_a) + np.cumsum(rng.normal(0, 2.0, n))
-        s = rng.uniform(0, n_s) + np.cumsum(rng.normal(0, 1.0, n) + rng.choice([-3, 3]))
+        n = 60
+        a = rng.uniform(0, n_a) + np.cumsum(rng.normal(0, 3.0, n) + rng.normal(0, 2.0))
+        s = rng.uniform(0, n_s) + np.cumsum(rng.normal(0, 2.0, n) + rng.choice([-5, 5]))
         pts = np.stack([a + n_a, s], 1).astype(np.int32).reshape(-1, 1, 2)
         cv2.polylines(canvas, [pts], False, float(rng.uniform(0.4, 1.0)),
                       thickness=int(rng.integers(1, 3)), lineType=cv2.LINE_AA)
@@ -125,6 +126,8 @@ def make_appearance(seed: int = 0, hue: float | None = None, saturation: float |
         raise ValueError(f"make_appearance: unknown keys {sorted(unknown)}")
     app = Appearance(hue=float(hue), saturation=sat, value=val, texture=tex,
                      fold_phase_mm=float(rng.uniform(0, 14.0)),
+                     fold_depth=float(rng.uniform(0.03, 0.12)),
+                     fold_period_mm=float(rng.uniform(9.0, 18.0)),
                      artefacts=Artefacts.from_dict(artefacts))
     for k, v in overrides.items():
         setattr(app, k, type(getattr(app, k))(v))

@@ -11,7 +11,7 @@ Shading: a point light at the camera with inverse-square falloff, Lambert diffus
 specular (the half vector equals the view direction), albedo from the texture in tube coordinates
 (arc length, angle), ring folds (radius and normal), vignetting, gamma 2.2 and seeded artefacts.
 
-Lumen mask: pixels whose ray travels farther than ``mask_depth_mm`` (40 mm by default) before it
+Lumen mask: pixels whose ray travels farther than ``mask_depth_mm`` (25 mm by default) before it
 meets the wall, i.e. the dark distant part an annotator labels as lumen. ``center_px`` is the
 centroid (moments) of the mask in pixel index coordinates (x = column, y = row); the optical axis
 is at ((W - 1) / 2, (H - 1) / 2).
@@ -47,7 +47,7 @@ class Renderer:
     """Renders RGB, lumen mask, depth and lumen centre for a camera pose inside ``phantom``."""
 
     def __init__(self, phantom: Phantom, width: int = 320, height: int = 240,
-                 fov_deg: float = 100.0, mask_depth_mm: float = 40.0, far_mm: float = 500.0,
+                 fov_deg: float = 100.0, mask_depth_mm: float = 25.0, far_mm: float = 500.0,
                  march_mm: float = 90.0, vignetting: float = 0.45,
                  gamma: float = 2.2, artefacts: bool = True) -> None:
         if width < 8 or height < 8:

@@ -1,0 +1,10 @@
+# Tip camera of the renderer (servo.sim.render.Renderer): the rig's 640x480 at half size.
+width: 320                   # px
+height: 240                  # px
+fov_deg: 100.0               # horizontal field of view
+mask_depth_mm: 25.0          # lumen = rays that travel farther than this before meeting the wall
+far_mm: 500.0                # depth stored where no wall is hit within march_mm of arc length
+march_mm: 90.0               # how far ahead (arc length) rays are traced
+vignetting: 0.45             # brightness loss at the image corners (fraction)
+gamma: 2.2
+artefacts: true              # flicker, blur, bubbles and noise (seeded per frame)

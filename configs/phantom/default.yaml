@@ -1,0 +1,10 @@
+# Phantoms of the synthetic dataset (servo.sim.phantom). Training cases cycle over the ten
+# training hues; test cases use the held-out hue (servo.sim.appearance.HELD_OUT_HUE).
+paper_fraction: 0.5          # fraction of training cases on the paper's paths A-D (others random)
+test_paths: [A, B, C, D]     # paths of the held-out-hue test cases (cycled)
+max_curvature: 0.0067        # random paths: max curvature (1/mm), i.e. radius >= 150 mm
+artefacts:                   # per-frame image artefacts (servo.sim.appearance.Artefacts)
+  noise_std: 0.012
+  flicker: 0.08
+  blur_prob: 0.1
+  bubbles: 2

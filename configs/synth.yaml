@@ -1,0 +1,27 @@
+# lumenseg-synth: render a synthetic dataset (frames + lumen masks) from the simulated world.
+#   lumenseg-synth out=data/synth cases=12 frames=60 seed=0
+#   lumenseg-synth montage_only=true                  # only (re)write docs/samples.png
+defaults:
+  - common
+  - camera: default
+  - phantom: default
+  - _self_
+
+name: synth
+out: data/synth              # dataset folder (dataset.json + one folder per case)
+cases: 12                    # number of cases (camera trajectories)
+frames: 60                   # frames per case (consecutive video frames)
+test_cases: 2                # the last N cases show the held-out hue; listed in dataset.json "test_cases"
+fps: 10                      # frame rate recorded in case.json (s between frames = 1/fps)
+montage: false               # also write the README montage (montage_path) after the dataset
+montage_only: false          # write only the montage, no dataset
+montage_path: docs/samples.png
+trajectory:                  # camera motion along the phantom (see lumenseg/synth.py)
+  start_mm: [0.0, 20.0]      # arc length past the opening where the case starts (uniform range)
+  advance_mm: [50.0, 110.0]  # insertion over the case (uniform range), with stop-and-go speed
+  wobble_mm: 1.5             # lateral offset amplitude of the camera from the centreline
+  tilt_deg: 25.0             # bending (yaw/pitch) amplitude of the view direction
+  roll_deg: 25.0             # roll amplitude about the view axis
+  wall_approach_prob: 0.4    # probability that a case contains an approach to the wall
+  wall_offset_mm: 3.5        # lateral offset at the closest approach
+  wall_tilt_deg: 45.0        # extra tilt towards the wall at the closest approach

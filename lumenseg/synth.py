@@ -1,0 +1,145 @@
+"""lumenseg-synth: render a synthetic dataset from the simulated world (servo.sim).
+
+    lumenseg-synth out=data/synth cases=12 frames=60 seed=0
+
+Each case is one camera trajectory through one phantom (servo.sim.trajectory): training cases
+cycle over the ten training hues on the paper's paths A-D or on random smooth paths; the last
+``test_cases`` cases show the held-out hue and are listed under ``"test_cases"`` in dataset.json,
+so the splits hold them out. Frames are stored at the camera size. Same seed, same bytes.
+"""
+
+from __future__ import annotations
+
+import time
+from collections.abc import Iterator, Mapping
+from pathlib import Path
+
+import hydra
+import numpy as np
+from omegaconf import DictConfig, OmegaConf
+
+from lumenseg.data.format import write_case, write_dataset_json
+from lumenseg.paths import CONFIG_DIR
+from servo.sim.appearance import HELD_OUT_HUE, TRAIN_HUES
+from servo.sim.phantom import Phantom, paper_phantom, random_phantom
+from servo.sim.render import Renderer, RenderResult
+from servo.sim.trajectory import TrajectoryParams, camera_trajectory
+
+CAMERA_KEYS = ("width", "height", "fov_deg", "mask_depth_mm", "far_mm", "march_mm",
+               "vignetting", "gamma", "artefacts")
+
+
+def _plain(cfg: object) -> dict:
+    if isinstance(cfg, DictConfig):
+        return OmegaConf.to_container(cfg, resolve=True)  # type: ignore[return-value]
+    return dict(cfg or {})  # type: ignore[arg-type]
+
+
+def case_plan(cases: int, test_cases: int, seed: int, phantom_cfg: Mapping) -> list[dict]:
+    """What each case shows: id, seed, path ('A'-'D' or 'random'), hue, held-out flag."""
+    if cases < 1:
+        raise ValueError(f"cases must be >= 1, got {cases}")
+    if not 0 <= test_cases <= cases:
+        raise ValueError(f"test_cases must be in [0, cases={cases}], got {test_cases}")
+    frac = float(phantom_cfg.get("paper_fraction", 0.5))
+    test_paths = list(phantom_cfg.get("test_paths", ["A", "B", "C", "D"]))
+    if not test_paths:
+        raise ValueError("phantom.test_paths must list at least one path")
+    rng = np.random.default_rng([seed, 101])
+    n_train = cases - test_cases
+    plan = []
+    for i in range(cases):
+        cseed = seed * 1000 + i
+        if i < n_train:
+            hue = TRAIN_HUES[(i + seed) % len(TRAIN_HUES)]
+            path = "ABCD"[i % 4] if rng.uniform() < frac else "random"
+            held = False
+        else:
+            hue, path, held = HELD_OUT_HUE, str(test_paths[(i - n_train) % len(test_paths)]), True
+        plan.append({"case_id": f"synth_{i:03d}", "seed": cseed, "path": path, "hue": hue,
+                     "held_out_hue": held})
+    return plan
+
+
+def make_phantom(entry: Mapping, phantom_cfg: Mapping) -> Phantom:
+    """The phantom of one case_plan entry."""
+    art = dict(phantom_cfg.get("artefacts") or {})
+    if entry["path"] == "random":
+        return random_phantom(entry["seed"], hue=entry["hue"], artefacts=art,
+                              max_curvature=float(phantom_cfg.get("max_curvature", 1 / 150)))
+    return paper_phantom(entry["path"], hue=entry["hue"], seed=entry["seed"], artefacts=art)
+
+
+def make_renderer(phantom: Phantom, camera_cfg: Mapping) -> Renderer:
+    unknown = set(camera_cfg) - set(CAMERA_KEYS)
+    if unknown:
+        raise ValueError(f"camera: unknown keys {sorted(unknown)}; expected some of {CAMERA_KEYS}")
+    return Renderer(phantom, **dict(camera_cfg))
+
+
+def render_case(entry: Mapping, frames: int, camera_cfg: Mapping, phantom_cfg: Mapping,
+                traj: TrajectoryParams) -> Iterator[RenderResult]:
+    """Render the frames of one case (a generator)."""
+    ph = make_phantom(entry, phantom_cfg)
+    rd = make_renderer(ph, camera_cfg)
+    rng = np.random.default_rng([entry["seed"], 17])
+    for t, (p, r) in enumerate(camera_trajectory(ph, frames, rng, traj)):
+        yield rd.render(p, r, seed=entry["seed"], t=t)
+
+
+def synthesize(cfg: DictConfig | Mapping) -> dict:
+    """Write the dataset described by ``cfg`` (see configs/synth.yaml); returns a summary."""
+    c = _plain(cfg)
+    t0 = time.perf_counter()
+    out = Path(c["out"])
+    cases, frames, n_test = int(c["cases"]), int(c["frames"]), int(c.get("test_cases", 0))
+    if frames < 1:
+        raise ValueError(f"frames must be >= 1, got {frames}")
+    fps = float(c.get("fps", 10))
+    cam, phc = dict(c.get("camera") or {}), dict(c.get("phantom") or {})
+    traj = TrajectoryParams.from_dict(c.get("trajectory"))
+    plan = case_plan(cases, n_test, int(c.get("seed", 0)), phc)
+    ids, test_ids, areas = [], [], []
+    for e in plan:
+        results = list(render_case(e, frames, cam, phc, traj))
+        areas.extend(float(r.mask.mean()) for r in results)
+        meta = {"source": "synthetic", "subject": e["path"] if e["path"] != "random"
+                else f"R{e['seed']}", "hue": e["hue"], "fps": fps, "seed": e["seed"],
+                "path": e["path"], "held_out_hue": e["held_out_hue"],
+                "camera": {k: cam[k] for k in sorted(cam)}}
+        write_case(out, e["case_id"], (np.ascontiguousarray(r.image_rgb[..., ::-1]) for r in results),
+                   (r.mask for r in results), meta)
+        ids.append(e["case_id"])
+        if e["held_out_hue"]:
+            test_ids.append(e["case_id"])
+    write_dataset_json(out, str(c.get("name", "synth")), ids, source="synthetic",
+                       test_cases=test_ids, held_out_hue=HELD_OUT_HUE,
+                       train_hues=list(TRAIN_HUES), seed=int(c.get("seed", 0)))
+    a = np.asarray(areas)
+    return {"out": str(out), "cases": ids, "test_cases": test_ids, "frames": int(a.size),
+            "lumen_area_mean": float(a.mean()), "empty_masks": int((a == 0).sum()),
+            "seconds": time.perf_counter() - t0}
+
+
+@hydra.main(version_base="1.3", config_path=str(CONFIG_DIR), config_name="synth")
+def main(cfg: DictConfig) -> None:
+    try:
+        if cfg.get("montage_only") or cfg.get("montage"):
+            from lumenseg.synth_montage import write_montage
+
+            if cfg.get("montage_only"):
+                path = write_montage(cfg)
+                print(f"lumenseg-synth: wrote {path}")
+                return
+        s = synthesize(cfg)
+        if cfg.get("montage"):
+            print(f"lumenseg-synth: wrote {write_montage(cfg)}")
+    except ValueError as e:
+        raise SystemExit(f"lumenseg-synth: {e}") from e
+    print(f"lumenseg-synth: {len(s['cases'])} cases, {s['frames']} frames -> {s['out']} "
+          f"(test cases {s['test_cases']}, mean lumen area {s['lumen_area_mean']:.3f}, "
+          f"{s['seconds']:.1f} s)")
+
+
+if __name__ == "__main__":
+    main()

@@ -1,0 +1,28 @@
+"""SimWorld: stepping, observing, wall contact and progress."""
+
+import numpy as np
+
+from servo.sim.phantom import paper_phantom
+from servo.sim.render import Renderer
+from servo.sim.robot import Robot
+from servo.sim.world import SimWorld
+
+
+def test_world_steps_observes_and_counts_contacts():
+    ph = paper_phantom("A")
+    w = SimWorld(ph, Robot(seed=0), Renderer(ph, 64, 48))
+    assert not w.wall_contact() and w.contacts == 0
+    assert abs(w.progress_mm) < 1.0
+    obs = w.observe()
+    assert obs.image_rgb.shape == (48, 64, 3) and obs.center_px is not None
+    for _ in range(10):
+        w.step(np.array([0.0, 0.0, 10.0]), 0.1)
+    assert w.progress_mm > 8.0 and w.tip_error_mm() < 1.0 and w.contacts == 0
+    for _ in range(10):  # bend hard to the right: the tip leaves the 2.5 mm margin
+        w.step(np.array([0.5, 0.0, 0.0]), 0.1)
+    assert w.wall_contact() and w.contacts == 1
+    for _ in range(20):
+        w.step(np.array([-0.5, 0.0, 0.0]), 0.1)
+    assert w.contacts == 2  # back through the centre and into the opposite wall
+    w.reset()
+    assert w.contacts == 0 and w.frame == 0
