@@ -38,10 +38,11 @@ loop:                    # servo.loop.LoopConfig
   retract_speed: 1.0     # mm/s
   retract_max_mm: 10.0
   stale_frame_s: 1.0     # camera watchdog
-  stall_s: 1.5
+  stall_s: 1.5           # stalled-joint check window (s)
+  stall_min_motion: 0.01 # rev (mm): commanded motion that must show on the encoders
   goal_mm: null          # stage goal (mm); the sim rig ends at its goal plane (rig.goal_mm)
 
-experiment:              # task=centering|navigation (servo.experiments)
+experiments:             # task=centering|navigation (servo.experiments)
   trials: null           # null = the paper's (centering 10; navigation A 5, B/C/D 15)
   paths: [A, B, C, D]
   detectors: null        # e.g. [oracle, onnx] for a comparison table; null = [detector]

@@ -44,7 +44,8 @@ class LoopConfig:
     retract_max_mm: float = 10.0     # at most this far back per loss
     stale_frame_s: float = 1.0       # newest frame older than this: ABORT (watchdog)
     stall_s: float = 1.5             # window of the stalled-motor check (s)
-    stall_min_qdot: float = 0.05     # rev/s (mm/s for the stage) commanded throughout the window
+    stall_min_qdot: float = 0.003    # rev/s (mm/s for the stage) commanded throughout the window
+    stall_min_motion: float = 0.01   # rev (mm): and at least this much motion commanded in it
     stall_ratio: float = 0.1         # moved less than this fraction of the commanded motion
     goal_mm: float | None = None     # DONE when the stage reaches it (rigs may define their goal)
     jacobian_update: dict = field(default_factory=dict)  # {enabled, method, alpha, ...}
@@ -307,8 +308,10 @@ class ServoLoop:
             c = cmds[:, i]
             if np.all(np.abs(c) >= self.cfg.stall_min_qdot) and (np.all(c > 0) or np.all(c < 0)):
                 expected = float(np.sum(c) * self.dt)
-                if abs(moved[i]) < self.cfg.stall_ratio * abs(expected):
-                    return f"joint {i + 1} stalled: moved {moved[i]:.4f} of {expected:.4f} commanded"
+                if abs(expected) >= self.cfg.stall_min_motion and \
+                        abs(moved[i]) < self.cfg.stall_ratio * abs(expected):
+                    return (f"joint {i + 1} stalled (or at its limit): moved {moved[i]:.4f} of "
+                            f"{expected:.4f} commanded in {self.cfg.stall_s} s")
         return ""
 
     # ---- telemetry ------------------------------------------------------------------------

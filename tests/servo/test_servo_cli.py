@@ -1,0 +1,73 @@
+"""lumenseg-servo: configs compose and validate, shorthands, errors, the hardware dry run."""
+
+import subprocess
+import sys
+
+import cv2
+import numpy as np
+import pytest
+from hydra import compose, initialize_config_dir
+
+from servo.cli import CONFIG_DIR, rewrite_argv, servo_main
+from servo.jacobian import CalibrationConfig
+from servo.loop import LoopConfig
+from servo.rigs.emulator import ControllerEmulator, PtyServer
+from servo.run import split_controller
+
+
+def cfg_with(*overrides):
+    with initialize_config_dir(config_dir=str(CONFIG_DIR), version_base="1.3"):
+        return compose("servo", overrides=list(overrides))
+
+
+def test_shorthands():
+    argv = ["lumenseg-servo", "model=runs/x/model.onnx", "phantom=D", "rig=sim", "name=model=x"]
+    assert rewrite_argv(argv) == ["lumenseg-servo", "model_path=runs/x/model.onnx", "phantom_id=D",
+                                  "rig=sim", "name=model=x"]
+
+
+@pytest.mark.parametrize("overrides", [[], ["rig=hardware"], ["controller=extended"]])
+def test_configs_compose_and_validate(overrides):
+    from omegaconf import OmegaConf
+
+    cfg = OmegaConf.to_container(cfg_with(*overrides), resolve=True)
+    ctrl, ju = split_controller(cfg["controller"])
+    LoopConfig.from_dict({**cfg["loop"], "jacobian_update": ju})
+    CalibrationConfig.from_dict(cfg["calibration"])
+    assert cfg["out_dir"].endswith("servo/run")
+    if overrides == ["rig=hardware"]:
+        assert cfg["rig"]["kind"] == "hardware" and cfg["rig"]["motors"]["watchdog_ms"] > 0
+    else:
+        assert cfg["rig"]["robot"]["max_speed_rev_s"] == 0.5 and cfg["rig"]["camera"]["width"] > 0
+    if overrides == ["controller=extended"]:
+        assert ju["enabled"] and ctrl.gain_xy is not None and ctrl.continuity_tau_s > 0
+
+
+def test_cli_errors_exit_nonzero(tmp_path):
+    r = subprocess.run([sys.executable, "-m", "servo.cli", f"runs_dir={tmp_path}", "detector=onnx"],
+                       capture_output=True, text=True, timeout=120)
+    assert r.returncode == 2 and "needs model=PATH" in r.stderr
+    assert servo_main(cfg_with("dry_run=true")) == 2
+    assert servo_main(cfg_with(f"runs_dir={tmp_path}", "detector=magic")) == 2
+
+
+def test_hardware_dry_run_moves_nothing(tmp_path, capsys):
+    video = tmp_path / "cam.avi"
+    w = cv2.VideoWriter(str(video), cv2.VideoWriter_fourcc(*"MJPG"), 30, (64, 48))
+    for i in range(120):
+        w.write(np.full((48, 64, 3), i % 255, np.uint8))
+    w.release()
+    emu = ControllerEmulator()
+    srv = PtyServer(emu)
+    try:
+        code = servo_main(cfg_with("rig=hardware", "dry_run=true", f"rig.camera.source={video}",
+                                   f"rig.motors.port={srv.port}"))
+    finally:
+        srv.close()
+    err = capsys.readouterr().err
+    assert code == 0, err
+    assert "lumenseg-emu" in err and "'size': [64, 48]" in err
+    assert np.all(emu.q == 0) and np.all(emu.qdot == 0)
+    code = servo_main(cfg_with("rig=hardware", "dry_run=true", f"rig.camera.source={video}",
+                               "rig.motors.port=/dev/nonexistent-port"))
+    assert code == 4

@@ -1,0 +1,102 @@
+"""The simulated rig: closed loop on path A with the oracle, camera non-idealities, faults."""
+
+import json
+
+import numpy as np
+import pytest
+import yaml
+from hydra import compose, initialize_config_dir
+
+from servo.cli import CONFIG_DIR
+from servo.control import ControlConfig
+from servo.detection import Detection, OracleDetector
+from servo.loop import LoopConfig, ServoLoop, State
+from servo.rigs.faults import FaultyRig
+from servo.rigs.sim import build_sim_rig
+from servo.run import run_once
+from servo.telemetry import read_telemetry
+
+SMALL = ["rig.camera.width=160", "rig.camera.height=120"]
+
+
+def small_rig(path="A", **kw):
+    robot = yaml.safe_load((CONFIG_DIR / "robot" / "default.yaml").read_text())
+    cam = yaml.safe_load((CONFIG_DIR / "camera" / "default.yaml").read_text())
+    cam.update(width=160, height=120)
+    return build_sim_rig({"robot": robot, "camera": cam, **kw}, path)
+
+
+def servo_cfg(tmp_path, *overrides):
+    with initialize_config_dir(config_dir=str(CONFIG_DIR), version_base="1.3"):
+        return compose("servo", overrides=[f"runs_dir={tmp_path}", "name=t", *SMALL, *overrides])
+
+
+def test_closed_loop_oracle_path_A_reaches_goal(tmp_path):
+    cfg = servo_cfg(tmp_path, "detector=oracle", "phantom_id=A", "controller.qdot_step=5",
+                    "rig.q0=[0.015,-0.01,0.0]")
+    s = run_once(cfg)
+    out = tmp_path / "t" / "servo" / "run"
+    assert s["outcome"] == "DONE" and s["reason"] == "goal reached", s
+    assert s["calibration"]["ok"] and s["metrics"]["progress_mm"] >= 130.0
+    assert s["metrics"]["mae"] < 2.5 and s["metrics"]["contacts"] == 0
+    for f in ("config.yaml", "telemetry.csv", "summary.json", "path.png"):
+        assert (out / f).is_file(), f
+    assert json.loads((out / "summary.json").read_text())["outcome"] == "DONE"
+    tel = read_telemetry(out / "telemetry.csv")
+    assert {"CALIBRATE", "CENTER", "ADVANCE", "DONE"} <= set(tel["state"])
+
+
+def test_latency_and_frame_drops():
+    rig = small_rig(latency_s=0.1, drop_prob=0.5)
+    rig.command([0.1, 0.0, 1.0])
+    stamps = []
+    for k in range(1, 30):
+        rig.clock.sleep_until(0.1 * k)
+        t, frame = rig.read_frame()
+        assert frame.shape == (120, 160, 3) and frame.dtype == np.uint8
+        assert t <= rig.clock.now() - 0.1 + 1e-9
+        stamps.append(t)
+    assert rig.frames_dropped > 5 and len(set(stamps)) < len(stamps)
+    assert rig.ground_truth_mask().shape == (120, 160)
+
+
+def test_sim_rig_rejects_unknown_keys():
+    with pytest.raises(ValueError, match="unknown keys"):
+        small_rig(latncy_s=0.1)
+
+
+def _loop(rig, det, tmp_path, **loop):
+    J = np.array([[-580.0, 0.0], [0.0, -580.0]])
+    loop.setdefault("max_time_s", 20.0)
+    return ServoLoop(rig, det, ControlConfig(), LoopConfig(**loop),
+                     telemetry_path=tmp_path / "f.csv", J=J).run()
+
+
+def test_sim_frames_stop_watchdog(tmp_path):
+    inner = small_rig(q0=[0.05, 0.0, 0.0])
+    rig = FaultyRig(inner, drop_after_s=1.0)
+    res = _loop(rig, OracleDetector(rig.ground_truth_mask), tmp_path)
+    assert res.state == State.ABORT and "stale camera frame" in res.reason
+    assert np.all(inner.qdot == 0)
+    tel = read_telemetry(tmp_path / "f.csv")
+    assert tel["state"][-1] == "ABORT" and len(tel["t"]) == res.steps
+
+
+def test_sim_detector_returns_nothing(tmp_path):
+    rig = small_rig()
+
+    class Nothing:
+        def update(self, frame):
+            return Detection(False, None, None, None, 0.0, 0.0)
+
+    res = _loop(rig, Nothing(), tmp_path, lost_timeout_s=1.0)
+    assert res.state == State.ABORT and "lumen lost" in res.reason
+    assert np.all(rig.qdot == 0) and rig.world.robot.q[2] == pytest.approx(0.0, abs=1e-9)
+
+
+def test_sim_stalled_motor(tmp_path):
+    inner = small_rig(q0=[0.08, 0.0, 0.0])
+    rig = FaultyRig(inner, stall_motor=0)
+    res = _loop(rig, OracleDetector(rig.ground_truth_mask), tmp_path)
+    assert res.state == State.ABORT and "joint 1 stalled" in res.reason
+    assert np.all(inner.qdot == 0)
