@@ -24,4 +24,4 @@ trajectory:                  # camera motion along the phantom (see lumenseg/syn
   roll_deg: 25.0             # roll amplitude about the view axis
   wall_approach_prob: 0.4    # probability that a case contains an approach to the wall
   wall_offset_mm: 3.5        # lateral offset at the closest approach
-  wall_tilt_deg: 45.0        # extra tilt towards the wall at the closest approach
+  wall_tilt_deg: 60.0        # extra tilt towards the wall at the closest approach (lumen may leave the view)

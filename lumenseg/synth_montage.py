@@ -1,5 +1,6 @@
 """The README montage of synthetic frames: frames (top) and their lumen masks as a green contour
-with the ground-truth centre (bottom), for several phantoms and hues.
+with the ground-truth centre (bottom), for several phantoms and hues; the last column shows the
+held-out test hue.
 
     lumenseg-synth montage_only=true                 # writes docs/samples.png
     python -m lumenseg.synth_montage [PATH]
@@ -42,8 +43,14 @@ def montage_image(cfg: DictConfig | Mapping, columns: int = N_COLUMNS) -> np.nda
     plan = plan[: columns - 1] + plan[-1:]           # the last column: the held-out hue
     cols = []
     for j, e in enumerate(plan):
-        res = list(render_case(e, 12, cam, phc, traj))
-        r = res[(3 + 2 * j) % len(res)]
+        res = list(render_case(e, 20, cam, phc, traj))
+        if j % 2 == 0:  # every other column: the view with the lumen farthest off-centre
+            w, h = res[0].mask.shape[1], res[0].mask.shape[0]
+            off = [np.hypot(x.center_px[0] - w / 2, x.center_px[1] - h / 2)
+                   if x.center_px else -1.0 for x in res]
+            r = res[int(np.argmax(off))]
+        else:
+            r = res[len(res) // 2]
         img = np.ascontiguousarray(r.image_rgb[..., ::-1])
         tile = np.concatenate([img, _overlay(img, r.mask, r.center_px)], 0)
         h = int(round(tile.shape[0] * TILE_W / tile.shape[1]))

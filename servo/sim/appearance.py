@@ -54,8 +54,8 @@ class Appearance:
     fold_width_mm: float = 2.5
     ambient: float = 0.04
     diffuse: float = 1.0
-    specular: float = 0.6
-    shininess: int = 32
+    specular: float = 0.35
+    shininess: int = 64
     light_mm: float = 6.0           # distance at which the light gives full brightness
     gain: float = 1.0
     artefacts: Artefacts = field(default_factory=Artefacts)

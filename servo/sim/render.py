@@ -1,15 +1,18 @@
 """Endoscopic renderer: a pinhole camera at the robot tip inside a phantom tube.
 
-Ray casting without a 3-D grid: near the camera the tube is intersected analytically as the local
-cylinder; farther away every ray is intersected with the cross-section planes of the centreline at
-increasing arc length (dense near, sparse far) and the wall crossing is interpolated between the
-two planes where the ray's distance to the centreline first exceeds the wall radius. All rays go
-at once in vectorised numpy; converged rays retire. Rays that reach ``march_mm`` of arc length
-ahead of the camera, or the end of the tube, count as not hitting (depth = ``far_mm``).
+Ray casting without a 3-D grid: the tube ahead of the camera is split into cylinder pieces (the
+local cylinder at the camera for the first 3 mm of arc length, then chords of the centreline of
+4-30 mm, shorter near the camera) and every ray is intersected analytically with them in order;
+a ray hits the piece whose exit point lies within that piece's length. For the paths here (radius
+of curvature >= 150 mm) the chords deviate < 0.1 mm from the centreline within the mask depth.
+All rays go at once in vectorised numpy; converged rays retire. Rays that pass ``march_mm`` of
+arc length ahead of the camera, or the end of the tube, count as not hitting (depth = far_mm).
+Folds change the shading normals, not the geometry.
 
 Shading: a point light at the camera with inverse-square falloff, Lambert diffuse + Blinn-Phong
 specular (the half vector equals the view direction), albedo from the texture in tube coordinates
-(arc length, angle), ring folds (radius and normal), vignetting, gamma 2.2 and seeded artefacts.
+(arc length, angle), ring folds (normals), vignetting, an exposure tone curve, gamma 2.2 and
+seeded artefacts.
 
 Lumen mask: pixels whose ray travels farther than ``mask_depth_mm`` (25 mm by default) before it
 meets the wall, i.e. the dark distant part an annotator labels as lumen. ``center_px`` is the
@@ -27,6 +30,9 @@ import numpy as np
 
 from servo.sim.appearance import TEX_DS_MM, TEX_NA
 from servo.sim.phantom import Phantom
+
+LUT_SCALE = 1024.0   # tone-curve table entries per unit of linear radiance
+LUT_SIZE = 4096
 
 
 @dataclass
@@ -62,6 +68,8 @@ class Renderer:
         self.artefacts = bool(artefacts)
         self.bounds = _bounds(march_mm)
         self._slope = phantom.radius_slope.astype(np.float32)
+        self._inv_norm = (1.0 / np.sqrt(1.0 + phantom.radius_slope ** 2)).astype(np.float32)
+        self._noise: np.ndarray | None = None
         self.focal_px = 0.5 * self.width / math.tan(math.radians(fov_deg) / 2.0)
         u = np.arange(self.width) - (self.width - 1) / 2.0
         v = np.arange(self.height) - (self.height - 1) / 2.0
@@ -72,86 +80,93 @@ class Renderer:
         self._dx, self._dy, self._dz = (np.ascontiguousarray(d[:, k]) for k in range(3))
         r2 = (uu ** 2 + vv ** 2) / ((self.width / 2.0) ** 2 + (self.height / 2.0) ** 2)
         self._vignette = (1.0 - vignetting * r2).astype(np.float32).reshape(-1)
-        x = np.linspace(0.0, 1.0, 1024, dtype=np.float32)
-        self._lut = np.round(255.0 * x ** (1.0 / gamma)).astype(np.uint8)
+        # tone curve (exposure 1 - exp(-1.4 x), then gamma) over linear radiance [0, 4]
+        x = np.arange(LUT_SIZE, dtype=np.float64) / LUT_SCALE
+        self._lut = np.round(255.0 * (1.0 - np.exp(-1.4 * x)) ** (1.0 / gamma)).astype(np.uint8)
         app = phantom.appearance
         self._tex = app.texture.reshape(-1, 3)
         self._tex_ns = app.texture.shape[0]
 
     # ---- ray casting and shading --------------------------------------------------------------
-    def _intervals(self, s0: float) -> list[tuple[float, float, np.ndarray, np.ndarray, np.ndarray,
-                                                  np.ndarray]]:
-        """Cylinder pieces ahead of arc length s0: (s_a, length, c_a, axis, N, B); the first one
-        is the local cylinder at the camera (tangent at s0), then chords of the centreline."""
+    def _intervals(self, s0: float) -> tuple[np.ndarray, ...]:
+        """Cylinder pieces ahead of arc length s0 as arrays: start s (K,), length (K,), axis point
+        c (K,3), axis a (K,3), normal N (K,3), binormal B (K,3). The first piece is the local
+        cylinder at the camera (tangent at s0), the others are chords of the centreline."""
         ph = self.phantom
-        out = []
         bounds = s0 + self.bounds
         bounds = bounds[bounds <= ph.length_mm]
         if len(bounds) < 2:
             bounds = np.array([s0, ph.length_mm])
-        for i in range(len(bounds) - 1):
-            sa, sb = float(bounds[i]), float(bounds[i + 1])
-            ka, kb = int(round(sa / ph.ds)), int(round(sb / ph.ds))
-            c = ph.points[ka]
-            if i == 0:
-                ax = ph.tangents[ka]
-            else:
-                ax = ph.points[kb] - c
-                ax = ax / np.linalg.norm(ax)
-            n = ph.normals[ka] - np.dot(ph.normals[ka], ax) * ax
-            n /= np.linalg.norm(n)
-            out.append((ph.s[ka], sb - sa, c, ax, n, np.cross(ax, n)))
-        return out
+        k = np.round(bounds / ph.ds).astype(np.int64)
+        ka, kb = k[:-1], k[1:]
+        c = ph.points[ka]
+        ax = ph.points[kb] - c
+        ax[0] = ph.tangents[ka[0]]
+        ax /= np.linalg.norm(ax, axis=1, keepdims=True)
+        n = ph.normals[ka]
+        n = n - np.sum(n * ax, axis=1, keepdims=True) * ax
+        n /= np.linalg.norm(n, axis=1, keepdims=True)
+        return ph.s[ka], np.diff(bounds), c, ax, n, np.cross(ax, n)
 
     def cast(self, p: np.ndarray, r: np.ndarray) -> dict[str, np.ndarray]:
         """Per-ray depth (mm along the ray, far_mm when no wall within reach), hit arc length s
         (-1 if none), angle around the centreline (rad) and cosine of incidence (folds included)."""
         ph = self.phantom
         o = np.asarray(p, dtype=np.float64)
-        rt = np.asarray(r, dtype=np.float64).T          # world -> camera
         n_rays = self._dx.size
         depth = np.full(n_rays, self.far_mm, np.float32)
         s_hit = np.full(n_rays, -1.0, np.float32)
         ang = np.zeros(n_rays, np.float32)
         ndl = np.zeros(n_rays, np.float32)
         s0, _ = ph.closest(o)
-        idx = np.arange(n_rays)
+        sa_all, length_all, c_all, ax_all, n_all, b_all = self._intervals(s0)
+        w_all = o - c_all                                  # camera relative to each axis point
+        wa_all = np.sum(w_all * ax_all, axis=1)
+        wp_all = w_all - wa_all[:, None] * ax_all
+        cc_all = np.sum(wp_all * wp_all, axis=1) - float(ph.radius_mm) ** 2
+        r = np.asarray(r, dtype=np.float64)               # world vectors in camera coordinates
+        a_c, wp_c = (ax_all @ r).astype(np.float32), (wp_all @ r).astype(np.float32)
+        n_c, b_c = (n_all @ r).astype(np.float32), (b_all @ r).astype(np.float32)
+        wn_all, wb_all = np.sum(w_all * n_all, axis=1), np.sum(w_all * b_all, axis=1)
+        inv_r = np.float32(1.0 / ph.radius_mm)
+        idx = None
         dx, dy, dz = self._dx, self._dy, self._dz
-        rad = float(ph.radius_mm)
-        for sa, length, c, ax, nn, bb in self._intervals(s0):
-            w = o - c
-            wa = float(w @ ax)
-            wp = w - wa * ax
-            a_c, wp_c = rt @ ax, rt @ wp
-            cc = float(wp @ wp) - rad * rad
-            da = dx * np.float32(a_c[0]) + dy * np.float32(a_c[1]) + dz * np.float32(a_c[2])
-            dw = dx * np.float32(wp_c[0]) + dy * np.float32(wp_c[1]) + dz * np.float32(wp_c[2])
-            aa = np.maximum(1.0 - da * da, 1e-9)
-            t = (np.sqrt(np.maximum(dw * dw - aa * cc, 0.0)) - dw) / aa
-            u = wa + t * da
-            hit = u <= length
-            if hit.any():
-                hi = idx[hit]
-                th, uh, dah = t[hit], u[hit], da[hit]
-                n_c, b_c = rt @ nn, rt @ bb
-                dxh, dyh, dzh = dx[hit], dy[hit], dz[hit]
-                dn = dxh * np.float32(n_c[0]) + dyh * np.float32(n_c[1]) + dzh * np.float32(n_c[2])
-                db = dxh * np.float32(b_c[0]) + dyh * np.float32(b_c[1]) + dzh * np.float32(b_c[2])
-                x = np.float32(w @ nn) + th * dn
-                y = np.float32(w @ bb) + th * db
-                sh = (sa + uh).astype(np.float32)
-                kk = np.clip((sh * (1.0 / ph.ds)).astype(np.int64), 0, len(ph.s) - 1)
-                slope = self._slope[kk]
-                cos_i = ((x * dn + y * db) * np.float32(1.0 / rad) - slope * dah)
-                cos_i *= 1.0 / np.sqrt(1.0 + slope * slope)
-                depth[hi] = th
-                s_hit[hi] = sh
-                ang[hi] = np.arctan2(y, x)
-                ndl[hi] = np.clip(cos_i, 0.0, 1.0)
-                keep = ~hit
-                idx, dx, dy, dz = idx[keep], dx[keep], dy[keep], dz[keep]
-                if idx.size == 0:
-                    break
+        for j in range(len(sa_all)):
+            ac, wc = a_c[j], wp_c[j]
+            da = dx * ac[0] + dy * ac[1] + dz * ac[2]
+            dw = dx * wc[0] + dy * wc[1] + dz * wc[2]
+            aa = np.maximum(np.float32(1.0) - da * da, np.float32(1e-9))
+            disc = dw * dw - aa * np.float32(cc_all[j])
+            t = (np.sqrt(np.maximum(disc, np.float32(0.0))) - dw) / aa
+            u = np.float32(wa_all[j]) + t * da
+            hit = u <= np.float32(length_all[j])
+            if not hit.any():
+                continue
+            all_hit = bool(hit.all())
+            if all_hit:
+                hi, th, uh, dah, dxh, dyh, dzh = idx, t, u, da, dx, dy, dz
+            else:
+                hi = np.flatnonzero(hit) if idx is None else idx[hit]
+                th, uh, dah, dxh, dyh, dzh = t[hit], u[hit], da[hit], dx[hit], dy[hit], dz[hit]
+            nc, bc = n_c[j], b_c[j]
+            dn = dxh * nc[0] + dyh * nc[1] + dzh * nc[2]
+            db = dxh * bc[0] + dyh * bc[1] + dzh * bc[2]
+            x = np.float32(wn_all[j]) + th * dn
+            y = np.float32(wb_all[j]) + th * db
+            sh = np.float32(sa_all[j]) + uh
+            kk = np.clip((sh * np.float32(1.0 / ph.ds)).astype(np.int32), 0, len(ph.s) - 1)
+            slope = self._slope[kk]
+            cos_i = ((x * dn + y * db) * inv_r - slope * dah) * self._inv_norm[kk]
+            sel = slice(None) if hi is None else hi
+            depth[sel] = th
+            s_hit[sel] = sh
+            ang[sel] = np.arctan2(y, x)
+            ndl[sel] = np.clip(cos_i, 0.0, 1.0)
+            if all_hit:
+                break
+            keep = ~hit
+            idx = np.flatnonzero(keep) if idx is None else idx[keep]
+            dx, dy, dz = dx[keep], dy[keep], dz[keep]
         return {"depth": depth, "s": s_hit, "angle": ang, "cos": ndl}
 
     def trace(self, p: np.ndarray, r: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
@@ -159,23 +174,31 @@ class Renderer:
         g = self.cast(p, r)
         return g["depth"], g["s"]
 
-    def shade(self, g: dict[str, np.ndarray]) -> np.ndarray:
-        """Linear-RGB radiance (N, 3) float32 of every ray from ``cast`` (0 where no hit)."""
+    def shade(self, g: dict[str, np.ndarray], gain: float = 1.0) -> np.ndarray:
+        """Linear-RGB radiance (N, 3) float32 of every ray from ``cast`` (0 where no hit);
+        vignetting included, ``gain`` scales the light (flicker)."""
         app = self.phantom.appearance
         s, th, ndl = g["s"], g["depth"], g["cos"]
-        ia = (g["angle"] * np.float32(TEX_NA / (2 * np.pi))).astype(np.int64) % TEX_NA
-        i_s = np.clip((s * np.float32(1.0 / TEX_DS_MM)).astype(np.int64), 0, self._tex_ns - 1)
-        albedo = self._tex[i_s * TEX_NA + ia]
-        spec = ndl.copy()
-        for _ in range(int(round(math.log2(max(app.shininess, 1))))):
+        ia = (g["angle"] * np.float32(TEX_NA / (2 * np.pi))).astype(np.int32) & (TEX_NA - 1)
+        i_s = np.clip((s * np.float32(1.0 / TEX_DS_MM)).astype(np.int32), 0, self._tex_ns - 1)
+        i_s *= TEX_NA
+        i_s += ia
+        albedo = np.take(self._tex, i_s, axis=0)
+        spec = ndl * ndl
+        for _ in range(int(round(math.log2(max(app.shininess, 2)))) - 1):
             spec *= spec
-        fall = np.minimum((np.float32(app.light_mm) / np.maximum(th, 1e-3)) ** 2, 4.0)
-        fall *= self._vignette * np.float32(app.gain)
+        fall = np.float32(app.light_mm) / th
+        fall *= fall
+        np.minimum(fall, np.float32(8.0), out=fall)
+        fall *= self._vignette
+        fall *= np.float32(app.gain * gain)
         fall[s < 0] = 0.0
         dif = (np.float32(app.ambient) + np.float32(app.diffuse) * ndl) * fall
-        col = albedo * dif[:, None]
-        col += (np.float32(app.specular) * spec * fall)[:, None]
-        return col
+        albedo *= dif[:, None]
+        spec *= np.float32(app.specular)
+        spec *= fall
+        albedo += spec[:, None]
+        return albedo
 
     def render(self, p: np.ndarray, r: np.ndarray, seed: int = 0, t: int = 0) -> RenderResult:
         """Render the view from camera position ``p`` (3,) mm with rotation ``r`` (3,3) (columns:
@@ -186,17 +209,19 @@ class Renderer:
                              f"{np.asarray(p).shape} and {r.shape}")
         h, w = self.height, self.width
         g = self.cast(p, r)
-        depth = g["depth"]
-        rad = self.shade(g)
         art = self.phantom.appearance.artefacts
         rng = np.random.default_rng([int(seed), int(t), 5]) if self.artefacts else None
+        gain = 1.0
         if rng is not None and art.flicker > 0:
-            rad *= np.float32(1.0 + art.flicker * rng.uniform(-1.0, 1.0))
-        img = self._lut[(np.clip(rad, 0.0, 1.0) * 1023.0).astype(np.int32)].reshape(h, w, 3)
+            gain = 1.0 + art.flicker * float(rng.uniform(-1.0, 1.0))
+        rad = self.shade(g, gain)
+        rad *= np.float32(LUT_SCALE)
+        np.minimum(rad, np.float32(LUT_SIZE - 1), out=rad)
+        img = np.take(self._lut, rad.astype(np.int16)).reshape(h, w, 3)
         if rng is not None:
             img = self._artefacts(img, rng)
-        depth = depth.reshape(h, w)
-        mask = (depth > self.mask_depth_mm).astype(np.uint8)
+        depth = g["depth"].reshape(h, w)
+        mask = (depth > self.mask_depth_mm).view(np.uint8)
         return RenderResult(img, mask, depth, mask_center(mask))
 
     def _artefacts(self, img: np.ndarray, rng: np.random.Generator) -> np.ndarray:
@@ -210,8 +235,12 @@ class Renderer:
             cv2.circle(img, (cx, cy), rad, (235, 235, 235), 1, cv2.LINE_AA)
             cv2.circle(img, (cx - rad // 3, cy - rad // 3), max(1, rad // 4), (255, 255, 255), -1)
         if art.noise_std > 0:
-            noise = rng.normal(0.0, art.noise_std * 255.0, size=(self.height, self.width, 1))
-            img = np.clip(img + noise.astype(np.float32), 0, 255).astype(np.uint8)
+            if self._noise is None:  # a fixed bank of noise; each frame takes a random window
+                bank = np.random.default_rng(12345).normal(
+                    0.0, art.noise_std * 255.0, size=(2 * self.height, self.width, 1))
+                self._noise = np.repeat(np.round(bank), 3, axis=2).astype(np.int16)
+            o = int(rng.integers(0, self.height))
+            img = cv2.add(img, self._noise[o:o + self.height], dtype=cv2.CV_8U)
         return img
 
 

@@ -136,38 +136,53 @@ class Robot:
         vmax = np.array([p.max_speed_rev_s, p.max_speed_rev_s, p.stage_max_speed_mm_s])
         cmd = np.clip(cmd, -vmax, vmax)
         lim = self.params.q_limits
+        lo, hi = lim[:, 0].tolist(), lim[:, 1].tolist()
         n = max(1, int(math.ceil(dt / p.substep_s - 1e-9)))
         h = dt / n
-        flags = np.zeros(3, dtype=bool)
-        for _ in range(n):
-            ref = self.q_ref + cmd * h
-            flags |= (ref <= lim[:, 0]) | (ref >= lim[:, 1])
-            self.q_ref = np.clip(ref, lim[:, 0], lim[:, 1])
-            ff = np.where(flags, 0.0, cmd)
-            # motors: PID on position, first-order response, dead zone, saturation
-            err = self.q_ref[:2] - self.q[:2]
-            self._integral = np.clip(self._integral + err * h, -0.05, 0.05)
-            u = ff[:2] + p.kp * err + p.ki * self._integral + p.kd * (err - self._prev_err) / h
-            self._prev_err = err
-            u = np.clip(u, -p.max_speed_rev_s, p.max_speed_rev_s)
-            u = np.where(np.abs(u) < p.dead_zone_rev_s, 0.0, u)
-            w = self.qdot[:2] + (u - self.qdot[:2]) * (h / max(p.motor_tau_s, h))
-            w = w + p.velocity_noise * p.max_speed_rev_s * self._rng.standard_normal(2) * (w != 0)
-            w = np.clip(w, -p.max_speed_rev_s, p.max_speed_rev_s)
-            qm = np.clip(self.q[:2] + w * h, lim[:2, 0], lim[:2, 1])
-            w = (qm - self.q[:2]) / h
+        noise = (p.velocity_noise * p.max_speed_rev_s) * self._rng.standard_normal((n, 2))
+        c = cmd.tolist()
+        ref, q, qd = self.q_ref.tolist(), self.q.tolist(), self.qdot.tolist()
+        cab, integ, prev = self.cable.tolist(), self._integral.tolist(), self._prev_err.tolist()
+        flags = [False, False, False]
+        vm, half, gain = p.max_speed_rev_s, 0.5 * p.backlash_rev, h / max(p.motor_tau_s, h)
+        for k in range(n):
+            for i in range(3):
+                r = ref[i] + c[i] * h
+                if r <= lo[i] or r >= hi[i]:
+                    flags[i] = True
+                    r = min(max(r, lo[i]), hi[i])
+                ref[i] = r
+            for i in range(2):
+                # motor: PID on position, first-order response, dead zone, saturation
+                ff = 0.0 if flags[i] else c[i]
+                err = ref[i] - q[i]
+                integ[i] = min(max(integ[i] + err * h, -0.05), 0.05)
+                u = ff + p.kp * err + p.ki * integ[i] + p.kd * (err - prev[i]) / h
+                prev[i] = err
+                u = min(max(u, -vm), vm)
+                if abs(u) < p.dead_zone_rev_s:
+                    u = 0.0
+                w = qd[i] + (u - qd[i]) * gain
+                if w != 0.0:
+                    w += noise[k, i]
+                w = min(max(w, -vm), vm)
+                qm = min(max(q[i] + w * h, lo[i]), hi[i])
+                qd[i] = (qm - q[i]) / h
+                q[i] = qm
+                # backlash: the cable follows the motor only once the play is taken up
+                cab[i] = min(max(cab[i], qm - half), qm + half)
             # stage: P loop on the reference, saturated
-            v = np.clip(ff[2] + p.stage_kp * (self.q_ref[2] - self.q[2]),
-                        -p.stage_max_speed_mm_s, p.stage_max_speed_mm_s)
-            q3 = float(np.clip(self.q[2] + v * h, lim[2, 0], lim[2, 1]))
-            v = (q3 - self.q[2]) / h
-            self.q = np.array([qm[0], qm[1], q3])
-            self.qdot = np.array([w[0], w[1], v])
-            # backlash: the cable follows the motor only once the play is taken up
-            half = 0.5 * p.backlash_rev
-            self.cable = np.clip(self.cable, qm - half, qm + half)
-            self.t += h
-        self.limit_flags = flags | (self.q <= lim[:, 0] + 1e-12) | (self.q >= lim[:, 1] - 1e-12)
+            ff = 0.0 if flags[2] else c[2]
+            v = min(max(ff + p.stage_kp * (ref[2] - q[2]), -p.stage_max_speed_mm_s),
+                    p.stage_max_speed_mm_s)
+            q3 = min(max(q[2] + v * h, lo[2]), hi[2])
+            qd[2] = (q3 - q[2]) / h
+            q[2] = q3
+        self.t += dt
+        self.q_ref, self.q, self.qdot = np.array(ref), np.array(q), np.array(qd)
+        self.cable, self._integral, self._prev_err = np.array(cab), np.array(integ), np.array(prev)
+        self.limit_flags = (np.array(flags) | (self.q <= lim[:, 0] + 1e-12)
+                            | (self.q >= lim[:, 1] - 1e-12))
 
     def bending_angles(self) -> tuple[float, float]:
         """Tendon bending angles (theta_x, theta_y) rad from the cable positions (no sag)."""

@@ -22,7 +22,7 @@ class TrajectoryParams:
     roll_deg: float = 25.0
     wall_approach_prob: float = 0.4
     wall_offset_mm: float = 3.5
-    wall_tilt_deg: float = 45.0
+    wall_tilt_deg: float = 60.0
 
     @classmethod
     def from_dict(cls, d: dict | None) -> TrajectoryParams:

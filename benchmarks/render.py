@@ -1,0 +1,93 @@
+"""Frames/s of the simulated endoscope renderer (servo.sim.render) on one core.
+
+    .venv/bin/python benchmarks/render.py [--frames 60] [--repeats 3]
+
+Poses: a camera trajectory through paper phantom B (servo.sim.trajectory, seed 0: insertion with
+wobble, tilt, roll and a wall approach), full render() (ray casting, shading, artefacts, mask,
+centre). The best of ``repeats`` passes is reported (the machine is shared).
+Also times the robot model (Robot.step over 0.1 s) and a SimWorld step+observe at 320x240.
+Writes benchmarks/results/render.json.
+"""
+
+from __future__ import annotations
+
+import os
+
+for _v in ("OMP_NUM_THREADS", "OPENBLAS_NUM_THREADS", "MKL_NUM_THREADS", "NUMEXPR_NUM_THREADS"):
+    os.environ[_v] = "1"
+
+import argparse  # noqa: E402
+import json  # noqa: E402
+import platform  # noqa: E402
+import sys  # noqa: E402
+import time  # noqa: E402
+from pathlib import Path  # noqa: E402
+
+import cv2  # noqa: E402
+import numpy as np  # noqa: E402
+
+sys.path.insert(0, str(Path(__file__).resolve().parents[1]))
+from servo.sim.phantom import paper_phantom  # noqa: E402
+from servo.sim.render import Renderer  # noqa: E402
+from servo.sim.robot import Robot  # noqa: E402
+from servo.sim.trajectory import camera_trajectory  # noqa: E402
+from servo.sim.world import SimWorld  # noqa: E402
+
+RESULTS = Path(__file__).resolve().parent / "results" / "render.json"
+SIZES = [(128, 128), (256, 256), (320, 240)]
+
+
+def _time_renderer(w: int, h: int, poses, repeats: int) -> dict:
+    rd = Renderer(paper_phantom("B", seed=0), w, h)
+    rd.render(*poses[0])
+    best = []
+    for _ in range(repeats):
+        ts = []
+        for i, (p, r) in enumerate(poses):
+            t0 = time.perf_counter()
+            rd.render(p, r, seed=0, t=i)
+            ts.append(time.perf_counter() - t0)
+        if not best or sum(ts) < sum(best):
+            best = ts
+    a = np.asarray(best) * 1000.0
+    return {"width": w, "height": h, "fps": float(1000.0 / a.mean()), "mean_ms": float(a.mean()),
+            "p50_ms": float(np.median(a)), "p95_ms": float(np.percentile(a, 95)), "frames": len(a)}
+
+
+def main() -> None:
+    ap = argparse.ArgumentParser(description=__doc__.splitlines()[0])
+    ap.add_argument("--frames", type=int, default=60)
+    ap.add_argument("--repeats", type=int, default=3)
+    ap.add_argument("--out", type=Path, default=RESULTS)
+    args = ap.parse_args()
+    cv2.setNumThreads(1)
+    ph = paper_phantom("B", seed=0)
+    poses = camera_trajectory(ph, args.frames, np.random.default_rng([0, 17]))
+    rows = [_time_renderer(w, h, poses, args.repeats) for w, h in SIZES]
+    rob = Robot(seed=0)
+    t0 = time.perf_counter()
+    for k in range(200):
+        rob.step(np.array([0.2 * np.sin(k / 10), 0.1, 5.0]), 0.1)
+    robot_ms = (time.perf_counter() - t0) / 200 * 1000.0
+    world = SimWorld(ph, Robot(seed=0), Renderer(ph, 320, 240))
+    t0 = time.perf_counter()
+    for _ in range(100):
+        world.step(np.array([0.01, 0.0, 2.0]), 0.1)
+        world.observe()
+    world_ms = (time.perf_counter() - t0) / 100 * 1000.0
+    out = {"renderer": rows, "robot_step_0.1s_ms": robot_ms, "world_step_observe_320x240_ms":
+           world_ms, "threads": 1, "machine": platform.processor() or platform.machine(),
+           "python": platform.python_version(), "numpy": np.__version__, "cpu_count": os.cpu_count()}
+    args.out.parent.mkdir(parents=True, exist_ok=True)
+    tmp = args.out.with_suffix(".json.tmp")
+    tmp.write_text(json.dumps(out, indent=2) + "\n")
+    os.replace(tmp, args.out)
+    for r in rows:
+        print(f"render {r['width']}x{r['height']}: {r['fps']:.1f} frames/s "
+              f"(p50 {r['p50_ms']:.2f} ms, p95 {r['p95_ms']:.2f} ms)")
+    print(f"robot step (0.1 s): {robot_ms:.2f} ms; world step+observe 320x240: {world_ms:.2f} ms")
+    print(f"wrote {args.out}")
+
+
+if __name__ == "__main__":
+    main()
