@@ -43,8 +43,11 @@ loop:                    # servo.loop.LoopConfig
   goal_mm: null          # stage goal (mm); the sim rig ends at its goal plane (rig.goal_mm)
 
 experiments:             # task=centering|navigation (servo.experiments)
-  trials: null           # null = the paper's (centering 10; navigation A 5, B/C/D 15)
-  paths: [A, B, C, D]
+  trials: null           # per path; null = the paper's (centering 10; navigation A 5, B/C/D 15)
+  paths: [A, B, C, D]    # navigation paths
   detectors: null        # e.g. [oracle, onnx] for a comparison table; null = [detector]
-  variants: null         # controller variants to compare, e.g. [paper, extended]
-  max_time_s: null
+  variants: null         # controller variants, e.g. [paper, online, continuity, anisotropic, extended]
+  max_time_s: null       # per trial; null = 60 s (centering), 400 s (navigation)
+  start_offset_px: 200   # centring: initial detected offset at 640 px width (scaled)
+  start_bend_rev: [0.05, 0.12]  # centring: random initial bend magnitude (rev)
+  nav_bend_rev: 0.02     # navigation: max random initial bend (rev)

@@ -48,6 +48,7 @@ class LoopConfig:
     stall_min_motion: float = 0.01   # rev (mm): and at least this much motion commanded in it
     stall_ratio: float = 0.1         # moved less than this fraction of the commanded motion
     goal_mm: float | None = None     # DONE when the stage reaches it (rigs may define their goal)
+    calibrate_only: bool = False     # DONE right after a successful calibration
     jacobian_update: dict = field(default_factory=dict)  # {enabled, method, alpha, ...}
 
     @classmethod
@@ -231,6 +232,8 @@ class ServoLoop:
                     self._abort(f"calibration failed: {res.reason}")
                     return zero, "calibration failed"
                 self._set_jacobian(res.J, res.to_dict())
+                if self.cfg.calibrate_only:
+                    self._done("calibrated")
                 return zero, "calibrated"
             return qdot, ""
         if self._goal(q):
