@@ -4,7 +4,8 @@
 
 Poses: a camera trajectory through paper phantom B (servo.sim.trajectory, seed 0: insertion with
 wobble, tilt, roll and a wall approach), full render() (ray casting, shading, artefacts, mask,
-centre). The best of ``repeats`` passes is reported (the machine is shared).
+centre). Each frame's time is the minimum over ``repeats`` passes (the machine is shared; the
+mean over all passes is reported too, with the load average).
 Also times the robot model (Robot.step over 0.1 s) and a SimWorld step+observe at 320x240.
 Writes benchmarks/results/render.json.
 """
@@ -40,24 +41,26 @@ SIZES = [(128, 128), (256, 256), (320, 240)]
 def _time_renderer(w: int, h: int, poses, repeats: int) -> dict:
     rd = Renderer(paper_phantom("B", seed=0), w, h)
     rd.render(*poses[0])
-    best = []
+    passes = []
     for _ in range(repeats):
         ts = []
         for i, (p, r) in enumerate(poses):
             t0 = time.perf_counter()
             rd.render(p, r, seed=0, t=i)
             ts.append(time.perf_counter() - t0)
-        if not best or sum(ts) < sum(best):
-            best = ts
-    a = np.asarray(best) * 1000.0
-    return {"width": w, "height": h, "fps": float(1000.0 / a.mean()), "mean_ms": float(a.mean()),
-            "p50_ms": float(np.median(a)), "p95_ms": float(np.percentile(a, 95)), "frames": len(a)}
+        passes.append(ts)
+    a = np.asarray(passes) * 1000.0            # (repeats, frames) ms
+    best = a.min(axis=0)                       # per frame: the least disturbed pass
+    return {"width": w, "height": h, "fps": float(1000.0 / best.mean()),
+            "mean_ms": float(best.mean()), "p50_ms": float(np.median(best)),
+            "p95_ms": float(np.percentile(best, 95)), "fps_all_passes": float(1000.0 / a.mean()),
+            "frames": len(best), "repeats": repeats}
 
 
 def main() -> None:
     ap = argparse.ArgumentParser(description=__doc__.splitlines()[0])
     ap.add_argument("--frames", type=int, default=60)
-    ap.add_argument("--repeats", type=int, default=3)
+    ap.add_argument("--repeats", type=int, default=5)
     ap.add_argument("--out", type=Path, default=RESULTS)
     args = ap.parse_args()
     cv2.setNumThreads(1)
@@ -77,7 +80,8 @@ def main() -> None:
     world_ms = (time.perf_counter() - t0) / 100 * 1000.0
     out = {"renderer": rows, "robot_step_0.1s_ms": robot_ms, "world_step_observe_320x240_ms":
            world_ms, "threads": 1, "machine": platform.processor() or platform.machine(),
-           "python": platform.python_version(), "numpy": np.__version__, "cpu_count": os.cpu_count()}
+           "python": platform.python_version(), "numpy": np.__version__, "cpu_count": os.cpu_count(),
+           "load_average": list(os.getloadavg())}
     args.out.parent.mkdir(parents=True, exist_ok=True)
     tmp = args.out.with_suffix(".json.tmp")
     tmp.write_text(json.dumps(out, indent=2) + "\n")

@@ -2,9 +2,10 @@
 
 Ray casting without a 3-D grid: the tube ahead of the camera is split into cylinder pieces (the
 local cylinder at the camera for the first 3 mm of arc length, then chords of the centreline of
-4-30 mm, shorter near the camera) and every ray is intersected analytically with them in order;
+4-15 mm, shorter near the camera) and every ray is intersected analytically with them in order;
 a ray hits the piece whose exit point lies within that piece's length. For the paths here (radius
-of curvature >= 150 mm) the chords deviate < 0.1 mm from the centreline within the mask depth.
+of curvature >= 150 mm) hit points lie within about 0.1 mm of the true wall (tested against a
+brute-force reference).
 All rays go at once in vectorised numpy; converged rays retire. Rays that pass ``march_mm`` of
 arc length ahead of the camera, or the end of the tube, count as not hitting (depth = far_mm).
 Folds change the shading normals, not the geometry.
@@ -45,7 +46,7 @@ class RenderResult:
 
 def _bounds(march: float) -> np.ndarray:
     """Arc-length offsets (mm) ahead of the camera where the cylinder pieces start and end."""
-    b = [0.0, 3.0, 7.0, 12.0, 18.0, 25.0, 33.0, 42.0, 55.0, 70.0, 90.0, 120.0]
+    b = [0.0, 3.0, 7.0, 12.0, 18.0, 25.0, 33.0, 42.0, 52.0, 64.0, 77.0, 90.0, 105.0, 120.0]
     return np.array([x for x in b if x < march] + [march])
 
 

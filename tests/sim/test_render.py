@@ -90,3 +90,31 @@ def test_bad_pose_is_a_clear_error(straight):
     _, rd = straight
     with pytest.raises(ValueError, match="R \\(3,3\\)"):
         rd.render(np.zeros(3), np.eye(2))
+
+
+@pytest.mark.parametrize("maker", [lambda: paper_phantom("D", seed=2),
+                                   lambda: __import__("servo.sim.phantom", fromlist=["x"])
+                                   .random_phantom(5)])
+def test_hits_lie_on_the_wall_of_curved_tubes(maker):
+    """Against a brute-force reference: the renderer's hit points are on the wall (distance to the
+    densely sampled centreline = radius) and no wall lies before them along the ray."""
+    from scipy.spatial import cKDTree
+
+    ph = maker()
+    rd = Renderer(ph, 40, 30)
+    s, _ = ph.closest(np.array([0.0, 0.0, 70.0]))
+    c, f = ph.frame_at(s)
+    tilt = _yaw(0.3) @ np.array([[1, 0, 0], [0, math.cos(0.2), -math.sin(0.2)],
+                                 [0, math.sin(0.2), math.cos(0.2)]])
+    r = np.stack([f[:, 0], np.cross(f[:, 2], f[:, 0]), f[:, 2]], 1) @ tilt
+    p = c + 1.5 * f[:, 0]
+    depth = rd.trace(p, r)[0].ravel()
+    dirs = np.stack([rd._dx, rd._dy, rd._dz], 1) @ r.T
+    tree = cKDTree(ph.points)
+    hit = depth < rd.far_mm
+    assert hit.mean() > 0.8
+    on_wall = tree.query(p + depth[hit, None] * dirs[hit])[0]
+    assert np.abs(on_wall - ph.radius_mm).max() < 0.12
+    ts = np.linspace(0.0, 1.0, 200)[None, :, None] * (depth[hit, None, None] - 0.3)
+    before = tree.query(p + ts * dirs[hit][:, None, :])[0]
+    assert before.max() < ph.radius_mm + 0.1
