@@ -1,0 +1,58 @@
+"""Short centring and navigation experiments (oracle, few trials) write every output; seeded."""
+
+import json
+
+import pytest
+from hydra import compose, initialize_config_dir
+
+from servo.cli import CONFIG_DIR
+from servo.experiments import VARIANTS, run_task, trials_per_path, with_variant
+
+SMALL = ["rig.camera.width=160", "rig.camera.height=120", "detector=oracle"]
+
+
+def cfg_with(tmp_path, name, *overrides):
+    with initialize_config_dir(config_dir=str(CONFIG_DIR), version_base="1.3"):
+        return compose("servo", overrides=[f"runs_dir={tmp_path}", f"name={name}", *SMALL, *overrides])
+
+
+def test_centering_outputs_and_determinism(tmp_path):
+    ov = ["task=centering", "experiments.trials=1", "experiments.max_time_s=12"]
+    r1 = run_task(cfg_with(tmp_path, "c1", *ov))
+    out = tmp_path / "c1" / "servo" / "centering"
+    for f in ("results.json", "table.md", "response.png", "config.yaml",
+              "telemetry/oracle_paper_A_00.csv", "telemetry/calibration_A.csv"):
+        assert (out / f).is_file(), f
+    row = r1["trials"][0]
+    assert row["rho0_px"] >= 200 * 160 / 640 and row["rt"] > 0 and row["sse"] < 20
+    assert "Rise time (s)" in (out / "table.md").read_text()
+    r2 = run_task(cfg_with(tmp_path, "c2", *ov))
+    keys = ("sse", "rt", "st", "os_x", "os_y", "q0")
+    assert [r2["trials"][0][k] for k in keys] == [row[k] for k in keys]
+    assert json.loads((out / "results.json").read_text())["groups"][0]["n"] == 1
+
+
+def test_navigation_outputs_with_variants(tmp_path):
+    run_task(cfg_with(tmp_path, "n", "task=navigation", "experiments.trials=1",
+                      "experiments.paths=[A]", "experiments.variants=[paper,extended]",
+                      "rig.goal_mm=30", "controller.qdot_step=5"))
+    out = tmp_path / "n" / "servo" / "navigation"
+    res = json.loads((out / "results.json").read_text())
+    assert len(res["trials"]) == 2 and {g["variant"] for g in res["groups"]} == {"paper", "extended"}
+    for r in res["trials"]:
+        assert r["success"] and r["mae"] < 2.5 and (out / "telemetry" / r["telemetry"]).is_file()
+    assert (out / "paths.png").is_file()
+    table = (out / "table.md").read_text()
+    assert "MAE (mm)" in table and "Comparison" in table and "81.2" in table
+
+
+def test_experiment_config_errors():
+    assert trials_per_path("navigation", {}) == {"A": 5, "B": 15, "C": 15, "D": 15}
+    assert trials_per_path("centering", {"trials": 3}) == {"A": 3}
+    with pytest.raises(ValueError, match="unknown path"):
+        trials_per_path("navigation", {"paths": ["E"]})
+    with pytest.raises(ValueError, match="unknown variant"):
+        with_variant({"controller": {}}, "magic")
+    c = with_variant({"controller": {"jacobian_update": {"enabled": False, "alpha": 0.1}}}, "extended")
+    assert c["controller"]["jacobian_update"] == {"enabled": True, "alpha": 0.1}
+    assert set(VARIANTS) >= {"paper", "online", "continuity", "anisotropic"}
