@@ -34,6 +34,7 @@ from servo.sim.phantom import Phantom
 
 LUT_SCALE = 1024.0   # tone-curve table entries per unit of linear radiance
 LUT_SIZE = 4096
+MIN_DEPTH_MM = 0.1   # a camera pushed out of the tube sees the wall at this distance
 
 
 @dataclass
@@ -139,6 +140,7 @@ class Renderer:
             aa = np.maximum(np.float32(1.0) - da * da, np.float32(1e-9))
             disc = dw * dw - aa * np.float32(cc_all[j])
             t = (np.sqrt(np.maximum(disc, np.float32(0.0))) - dw) / aa
+            np.maximum(t, np.float32(MIN_DEPTH_MM), out=t)  # camera outside the tube: in the wall
             u = np.float32(wa_all[j]) + t * da
             hit = u <= np.float32(length_all[j])
             if not hit.any():

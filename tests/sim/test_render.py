@@ -118,3 +118,11 @@ def test_hits_lie_on_the_wall_of_curved_tubes(maker):
     ts = np.linspace(0.0, 1.0, 200)[None, :, None] * (depth[hit, None, None] - 0.3)
     before = tree.query(p + ts * dirs[hit][:, None, :])[0]
     assert before.max() < ph.radius_mm + 0.1
+
+
+def test_camera_pushed_into_the_wall_or_past_the_end_renders(straight):
+    ph, rd = straight
+    for p in ([9.0, 0.0, 20.0], [0.0, 0.0, ph.points[-1, 2] + 20.0], [0.0, 0.0, -40.0]):
+        out = rd.render(np.array(p), _yaw(0.4))
+        assert np.all(np.isfinite(out.depth)) and out.depth.min() > 0
+        assert out.image_rgb.shape == (120, 160, 3)
