@@ -147,3 +147,10 @@ def test_ensemble_assembled_and_end_to_end(make_cfg) -> None:
     assert e2e["epochs"] == 1
     _, meta2 = load_model(e2e["run_dir"])
     assert meta2["kind"] == "ensemble" and meta2["members"] == meta["members"]
+
+
+def test_result_does_not_depend_on_worker_count(make_cfg, tmp_path) -> None:
+    a = train(make_cfg("train.max_epochs=1", "data.workers=0", runs=tmp_path / "w0"))
+    b = train(make_cfg("train.max_epochs=1", "data.workers=2", runs=tmp_path / "w2"))
+    _assert_same_weights(Path(a["run_dir"]) / "checkpoint_latest.pt",
+                         Path(b["run_dir"]) / "checkpoint_latest.pt")
