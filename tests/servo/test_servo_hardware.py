@@ -198,3 +198,15 @@ def test_loop_on_hardware_rig_link_closes(link, tmp_path):
     time.sleep(0.3)
     emu.advance()
     assert np.all(emu.qdot == 0)             # the firmware watchdog stopped the motors
+
+
+def test_protocol_doc_examples_are_valid():
+    from pathlib import Path
+
+    doc = (Path(__file__).resolve().parents[2] / "docs" / "rig-protocol.md").read_text()
+    frames = [ln.split(" ", 2)[2].split("  ")[0].strip() for ln in doc.splitlines()
+              if ln.startswith(("host →", "ctrl ←"))]
+    assert len(frames) == 6
+    for f in frames:
+        P.decode(f)  # raises on a wrong checksum
+    assert P.decode(b"S 12*70").kind == "S"
