@@ -45,7 +45,8 @@ loop:                    # servo.loop.LoopConfig
 experiments:             # task=centering|navigation (servo.experiments)
   trials: null           # per path; null = the paper's (centering 10; navigation A 5, B/C/D 15)
   paths: [A, B, C, D]    # navigation paths
-  detectors: null        # e.g. [oracle, onnx] for a comparison table; null = [detector]
+  detectors: null        # e.g. [oracle, sf, mf, ensemble] (names from models, or onnx = model_path)
+  models: {}             # name -> export folder, e.g. {sf: runs/x/sf/export, mf: ..., ensemble: ...}
   variants: null         # controller variants, e.g. [paper, online, continuity, anisotropic, extended]
   max_time_s: null       # per trial; null = 60 s (centering), 400 s (navigation)
   start_offset_px: 200   # centring: initial detected offset at 640 px width (scaled)

@@ -178,11 +178,18 @@ def run_task(cfg) -> dict:
     calib = {p: calibrate(plain, p, seed, out) for p in counts}
     rows: list[dict] = []
     t_start = time.perf_counter()
+    models = dict(exp.get("models") or {})
+    for d in detectors:
+        if d not in ("oracle", "onnx") and d not in models:
+            raise ValueError(f"experiments.detectors: {d!r} is neither oracle, onnx nor a key of "
+                             f"experiments.models ({sorted(models)})")
     for det_kind in detectors:
-        base = dict(plain, detector=det_kind)
+        base = dict(plain, detector="oracle" if det_kind == "oracle" else "onnx")
         shared = None
-        if det_kind == "onnx":
-            shared = make_detector("onnx", base.get("model_path"), None, base.get("threads"))
+        if det_kind != "oracle":
+            path = models.get(det_kind, base.get("model_path"))
+            base["model_path"] = path
+            shared = make_detector("onnx", path, None, base.get("threads"))
         for variant in variants:
             vcfg = with_variant(base, variant)
             for path, n in counts.items():

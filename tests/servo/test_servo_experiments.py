@@ -46,6 +46,17 @@ def test_navigation_outputs_with_variants(tmp_path):
     assert "MAE (mm)" in table and "Comparison" in table and "81.2" in table
 
 
+def test_detector_comparison_with_named_models(tmp_path, dark_model_dir):
+    res = run_task(cfg_with(tmp_path, "d", "task=centering", "experiments.trials=1",
+                            "experiments.max_time_s=12", "experiments.detectors=[oracle,dark]",
+                            f"+experiments.models.dark={dark_model_dir}"))
+    assert [g["detector"] for g in res["groups"]] == ["oracle", "dark"]
+    assert res["trials"][0]["q0"] == res["trials"][1]["q0"]      # same seeds for both
+    assert all(r["rho0_px"] > 40 and r["sse"] < 50 for r in res["trials"]), res["trials"]
+    with pytest.raises(ValueError, match="experiments.detectors"):
+        run_task(cfg_with(tmp_path, "e", "task=centering", "experiments.detectors=[sf]"))
+
+
 def test_experiment_config_errors():
     assert trials_per_path("navigation", {}) == {"A": 5, "B": 15, "C": 15, "D": 15}
     assert trials_per_path("centering", {"trials": 3}) == {"A": 3}
