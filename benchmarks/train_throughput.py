@@ -10,6 +10,7 @@ CUDA (bf16 autocast, channels_last) when available. Writes benchmarks/results/tr
 from __future__ import annotations
 
 import argparse
+import os
 import platform
 import time
 from pathlib import Path
@@ -46,15 +47,17 @@ def bench(kind: str, size: int, batch: int, iters: int, warmup: int, device: tor
         step()
     if device.type == "cuda":
         torch.cuda.synchronize()
-    t0 = time.perf_counter()
+    t0, c0 = time.perf_counter(), time.process_time()
     for _ in range(iters):
         step()
     if device.type == "cuda":
         torch.cuda.synchronize()
-    dt = time.perf_counter() - t0
+    dt, cpu = time.perf_counter() - t0, time.process_time() - c0
     return {"kind": kind, "size_px": size, "batch": batch, "iters": iters,
             "device": str(device), "parameters": count_parameters(model),
-            "seconds_per_step": dt / iters, "images_per_s": batch * iters / dt}
+            "seconds_per_step": dt / iters, "images_per_s": batch * iters / dt,
+            # CPU seconds of this process per step: less sensitive to other jobs on the machine
+            "cpu_seconds_per_step": cpu / iters, "images_per_cpu_s": batch * iters / cpu}
 
 
 def main(argv: list[str] | None = None) -> int:
@@ -75,9 +78,11 @@ def main(argv: list[str] | None = None) -> int:
             for kind in ("sf", "mf"):
                 r = bench(kind, size, a.batch, iters, a.warmup if dev.type == "cpu" else 5, dev)
                 print(f"{dev} {kind} {size}px batch {a.batch}: {r['images_per_s']:.2f} img/s "
-                      f"({r['seconds_per_step']:.3f} s/step)", flush=True)
+                      f"({r['seconds_per_step']:.3f} s/step, {r['images_per_cpu_s']:.2f} img per CPU-s)", flush=True)
                 rows.append(r)
+    load = os.getloadavg() if hasattr(os, "getloadavg") else None
     write_json_atomic(a.out, {
+        "load_average_1_5_15": load, "cpu_count": os.cpu_count(),
         "benchmark": "train_throughput", "what": "forward+DiceLoss+backward+Adam step, random data",
         "torch": torch.__version__, "threads": a.threads, "cpu": platform.processor() or
         platform.machine(), "cuda": torch.cuda.get_device_name(0) if torch.cuda.is_available()
