@@ -4,8 +4,9 @@
 
 Poses: a camera trajectory through paper phantom B (servo.sim.trajectory, seed 0: insertion with
 wobble, tilt, roll and a wall approach), full render() (ray casting, shading, artefacts, mask,
-centre). Each frame's time is the minimum over ``repeats`` passes (the machine is shared; the
-mean over all passes is reported too, with the load average).
+centre). ``fps``: each frame's wall time is the minimum over ``repeats`` passes (the machine is
+shared); ``fps_all_passes``: the mean wall time of all passes; ``fps_cpu_time``: from the process
+CPU time (single thread, so what one idle core would take). The load average is recorded.
 Also times the robot model (Robot.step over 0.1 s) and a SimWorld step+observe at 320x240.
 Writes benchmarks/results/render.json.
 """
@@ -41,20 +42,23 @@ SIZES = [(128, 128), (256, 256), (320, 240)]
 def _time_renderer(w: int, h: int, poses, repeats: int) -> dict:
     rd = Renderer(paper_phantom("B", seed=0), w, h)
     rd.render(*poses[0])
-    passes = []
+    wall, cpu = [], []
     for _ in range(repeats):
-        ts = []
+        tw, tc = [], []
         for i, (p, r) in enumerate(poses):
-            t0 = time.perf_counter()
+            t0, c0 = time.perf_counter(), time.process_time()
             rd.render(p, r, seed=0, t=i)
-            ts.append(time.perf_counter() - t0)
-        passes.append(ts)
-    a = np.asarray(passes) * 1000.0            # (repeats, frames) ms
-    best = a.min(axis=0)                       # per frame: the least disturbed pass
+            tw.append(time.perf_counter() - t0)
+            tc.append(time.process_time() - c0)
+        wall.append(tw)
+        cpu.append(tc)
+    a = np.asarray(wall) * 1000.0            # (repeats, frames) ms
+    best = a.min(axis=0)                      # per frame: the least disturbed pass
+    c = np.asarray(cpu).min(axis=0) * 1000.0
     return {"width": w, "height": h, "fps": float(1000.0 / best.mean()),
             "mean_ms": float(best.mean()), "p50_ms": float(np.median(best)),
             "p95_ms": float(np.percentile(best, 95)), "fps_all_passes": float(1000.0 / a.mean()),
-            "frames": len(best), "repeats": repeats}
+            "fps_cpu_time": float(1000.0 / c.mean()), "frames": len(best), "repeats": repeats}
 
 
 def main() -> None:
@@ -88,7 +92,8 @@ def main() -> None:
     os.replace(tmp, args.out)
     for r in rows:
         print(f"render {r['width']}x{r['height']}: {r['fps']:.1f} frames/s "
-              f"(p50 {r['p50_ms']:.2f} ms, p95 {r['p95_ms']:.2f} ms)")
+              f"(p50 {r['p50_ms']:.2f} ms, p95 {r['p95_ms']:.2f} ms; "
+              f"CPU time {r['fps_cpu_time']:.1f} frames/s)")
     print(f"robot step (0.1 s): {robot_ms:.2f} ms; world step+observe 320x240: {world_ms:.2f} ms")
     print(f"wrote {args.out}")
 

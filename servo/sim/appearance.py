@@ -17,9 +17,10 @@ import numpy as np
 # (the paper tests on a phantom whose hue the training set never shows).
 TRAIN_HUES: tuple[float, ...] = (0.0, 12.0, 24.0, 36.0, 50.0, 200.0, 225.0, 265.0, 300.0, 335.0)
 HELD_OUT_HUE: float = 150.0
-TEX_DS_MM = 0.25
-TEX_NA = 256
-TEX_LEN_MM = 420.0
+TEX_DS_MM = 0.125
+TEX_NA = 512
+TEX_LEN_MM = 300.0
+TEX_MAX = 65535         # textures are stored as uint16 linear RGB, 0..TEX_MAX
 
 
 @dataclass
@@ -42,7 +43,8 @@ class Artefacts:
 
 @dataclass
 class Appearance:
-    """How a phantom looks. ``texture`` is (n_s, TEX_NA, 3) float32 linear-RGB albedo."""
+    """How a phantom looks. ``texture`` is (n_s, TEX_NA, 3) uint16 linear-RGB albedo
+    (TEX_MAX = 1)."""
 
     hue: float
     saturation: float
@@ -78,6 +80,7 @@ def _smooth_noise(rng: np.random.Generator, n_s: int, n_a: int, cell: int) -> np
     """Smooth noise in [-1, 1] of shape (n_s, n_a), periodic in the angle (cubic upsampling)."""
     gs, ga = n_s // cell + 3, max(n_a // cell, 2)
     g = rng.uniform(-1.0, 1.0, size=(gs, ga)).astype(np.float32)
+    # (float32 throughout: the texture is large)
     g = np.concatenate([g[:, -2:], g, g[:, :2]], axis=1)
     big = cv2.resize(g, ((ga + 4) * cell, gs * cell), interpolation=cv2.INTER_CUBIC)
     return big[:n_s, 2 * cell: 2 * cell + n_a]
@@ -87,26 +90,29 @@ def make_texture(rng: np.random.Generator, base: np.ndarray, n_s: int,
                  vessels: int = 40) -> np.ndarray:
     """Albedo texture: base colour x (low-frequency mottling, fine grain) with darker vessels."""
     n_a = TEX_NA
-    mott = _smooth_noise(rng, n_s, n_a, 48)
-    spots = _smooth_noise(rng, n_s, n_a, 12)
-    grain = _smooth_noise(rng, n_s, n_a, 3)
+    k = 0.25 / TEX_DS_MM                   # texels per 0.25 mm
+    mott = _smooth_noise(rng, n_s, n_a, int(48 * k))
+    spots = _smooth_noise(rng, n_s, n_a, int(12 * k))
+    grain = _smooth_noise(rng, n_s, n_a, int(3 * k))
     shade = 1.0 + 0.3 * mott + 0.15 * spots + 0.1 * grain
-    tex = base[None, None, :] * shade[..., None]
     # vessels: random walks drawn in (angle, s) texel space, periodic in angle via 3 copies
-    canvas = np.zeros((n_s, 3 * n_a), np.float32)
+    canvas = np.zeros((n_s, 3 * n_a), np.uint8)
     for _ in range(vessels):
         n = 60
-        a = rng.uniform(0, n_a) + np.cumsum(rng.normal(0, 3.0, n) + rng.normal(0, 2.0))
-        s = rng.uniform(0, n_s) + np.cumsum(rng.normal(0, 2.0, n) + rng.choice([-5, 5]))
+        a = rng.uniform(0, n_a) + k * np.cumsum(rng.normal(0, 3.0, n) + rng.normal(0, 2.0))
+        s = rng.uniform(0, n_s) + k * np.cumsum(rng.normal(0, 2.0, n) + rng.choice([-5, 5]))
         pts = np.stack([a + n_a, s], 1).astype(np.int32).reshape(-1, 1, 2)
-        cv2.polylines(canvas, [pts], False, float(rng.uniform(0.4, 1.0)),
-                      thickness=int(rng.integers(1, 3)), lineType=cv2.LINE_AA)
-    canvas = cv2.GaussianBlur(canvas, (0, 0), 0.8)
-    ves = canvas[:, :n_a] + canvas[:, n_a:2 * n_a] + canvas[:, 2 * n_a:]
-    ves = np.clip(ves, 0.0, 1.0)[..., None]
-    vessel_rgb = np.array([0.35, 0.03, 0.03], np.float32)
-    tex = tex * (1.0 - 0.55 * ves) + vessel_rgb * 0.25 * ves
-    return np.clip(tex, 0.0, 1.0).astype(np.float32)
+        cv2.polylines(canvas, [pts], False, int(rng.uniform(100, 255)),
+                      thickness=int(k * rng.integers(1, 3)), lineType=cv2.LINE_AA)
+    canvas = cv2.GaussianBlur(canvas, (0, 0), 0.8 * k)
+    ves = (canvas[:, :n_a].astype(np.float32) + canvas[:, n_a:2 * n_a] + canvas[:, 2 * n_a:])
+    ves = np.minimum(ves * np.float32(1.0 / 255.0), np.float32(1.0))
+    vessel_rgb = np.array([0.35, 0.03, 0.03], np.float32) * np.float32(0.25)
+    tex = np.empty((n_s, n_a, 3), np.uint16)
+    for ch in range(3):  # per channel in float32 to keep memory and time down
+        v = base[ch] * shade * (1.0 - 0.55 * ves) + vessel_rgb[ch] * ves
+        tex[..., ch] = np.round(np.clip(v, 0.0, 1.0) * TEX_MAX)
+    return tex
 
 
 def make_appearance(seed: int = 0, hue: float | None = None, saturation: float | None = None,

@@ -29,7 +29,7 @@ from dataclasses import dataclass
 import cv2
 import numpy as np
 
-from servo.sim.appearance import TEX_DS_MM, TEX_NA
+from servo.sim.appearance import TEX_DS_MM, TEX_MAX, TEX_NA
 from servo.sim.phantom import Phantom
 
 LUT_SCALE = 1024.0   # tone-curve table entries per unit of linear radiance
@@ -186,7 +186,7 @@ class Renderer:
         i_s = np.clip((s * np.float32(1.0 / TEX_DS_MM)).astype(np.int32), 0, self._tex_ns - 1)
         i_s *= TEX_NA
         i_s += ia
-        albedo = np.take(self._tex, i_s, axis=0)
+        albedo = np.take(self._tex, i_s, axis=0).astype(np.float32)
         spec = ndl * ndl
         for _ in range(int(round(math.log2(max(app.shininess, 2)))) - 1):
             spec *= spec
@@ -197,6 +197,7 @@ class Renderer:
         fall *= np.float32(app.gain * gain)
         fall[s < 0] = 0.0
         dif = (np.float32(app.ambient) + np.float32(app.diffuse) * ndl) * fall
+        dif *= np.float32(1.0 / TEX_MAX)
         albedo *= dif[:, None]
         spec *= np.float32(app.specular)
         spec *= fall
