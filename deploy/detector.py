@@ -107,6 +107,7 @@ class LumenDetector:
             check_frame(frame_bgr, "LumenDetector.update frame")
         except ValueError as e:
             raise ValueError(f"{e} (OpenCV BGR uint8 image expected)") from None
+        frame_bgr = np.ascontiguousarray(frame_bgr)  # e.g. an RGB->BGR [..., ::-1] view
         h, w = frame_bgr.shape[:2]
         x = self._window.push(preprocess_frame(frame_bgr, self.size))
         prob = self.predict(x)[0, 0]

@@ -124,7 +124,7 @@ def load_source(run_or_checkpoints: str | Path | Sequence, kind: str | None = No
     if kind and meta["kind"] != kind:
         raise ExportError(f"{p}: checkpoint holds a {meta['kind']!r} model, kind={kind!r} asked")
     run_dir = p if p.is_dir() else p.parent
-    return Source(model, meta, run_dir, meta.get("members"), str(p))
+    return Source(model, meta, run_dir, meta.get("members") or None, str(p))
 
 
 def export_onnx(model: nn.Module, path: str | Path, T: int, size: tuple[int, int],
@@ -177,7 +177,8 @@ def export_model(run_or_checkpoints: str | Path | Sequence, out: str | Path,
     """
     out = Path(out)
     out.mkdir(parents=True, exist_ok=True)
-    (out / MANIFEST_NAME).unlink(missing_ok=True)  # a stale manifest must never survive a failure
+    for stale in [out] + [out / p for p in PRECISIONS if p != "fp32"]:
+        (stale / MANIFEST_NAME).unlink(missing_ok=True)  # never left behind by a failed export
     src = load_source(run_or_checkpoints, _select(cfg, "kind"), str(_select(cfg, "split", "final")),
                       str(_select(cfg, "checkpoint", "final")))
     meta = src.meta

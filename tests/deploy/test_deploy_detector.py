@@ -62,6 +62,10 @@ def test_bad_frames_are_rejected_or_resized(red_folder, disk_frame):
         det.update(np.zeros((64, 64), np.uint8))
     d = det.update(disk_frame(640, 480, 320, 240, 60))  # another size: resized
     assert d.mask.shape == (480, 640) and d.raw_center == pytest.approx((320, 240), abs=1.5)
+    flipped = disk_frame(320, 240, 100, 80, 30)[:, ::-1]  # a non-contiguous view is fine
+    assert not flipped.flags["C_CONTIGUOUS"]
+    det.reset()
+    assert det.update(flipped).raw_center == pytest.approx((219, 80), abs=1.0)
 
 
 def test_missing_manifest_refused(tmp_path, red_folder):

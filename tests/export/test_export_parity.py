@@ -57,8 +57,9 @@ def test_ensemble_from_experiment_folder(toy_runs, tmp_path):
 def test_parity_failure_exits_without_manifest(toy_runs, tmp_path, monkeypatch):
     """A graph that differs from the PyTorch model (perturbed weights) must not get a manifest."""
     out = tmp_path / "bad"
-    export_model(toy_runs["mf"], out, {})  # a good export first: its manifest must go away
-    assert (out / "manifest.json").is_file()
+    # a good export first (with an INT8 variant): both manifests must go away
+    export_model(toy_runs["mf"], out, {"precisions": ["int8"], "quantize": {"max_dsc_drop": 1}})
+    assert (out / "manifest.json").is_file() and (out / "int8" / "manifest.json").is_file()
     real = export_mod.export_onnx
 
     def perturbed(model, path, T, size, opset=None):
@@ -73,7 +74,7 @@ def test_parity_failure_exits_without_manifest(toy_runs, tmp_path, monkeypatch):
     monkeypatch.setattr(export_mod, "export_onnx", perturbed)
     with pytest.raises(ParityError, match="no manifest.json"):
         export_model(toy_runs["mf"], out, {})
-    assert not (out / "manifest.json").exists()
+    assert not (out / "manifest.json").exists() and not (out / "int8" / "manifest.json").exists()
     assert json.loads((out / "export.json").read_text())["parity"]["passed"] is False
 
 
