@@ -162,7 +162,7 @@ def _smooth_curvature(rng: np.random.Generator, s: np.ndarray, kmax: float) -> n
     for _ in range(3):
         wl = rng.uniform(60.0, 200.0)
         k += rng.uniform(-1.0, 1.0) * np.sin(2 * np.pi * s / wl + rng.uniform(0, 2 * np.pi))
-    k *= kmax / max(3.0, 1e-9)
+    k *= kmax / 3.0  # three unit sinusoids: |k| <= kmax
     ramp = np.clip((s - SLEEVE_MM) / 20.0, 0.0, 1.0)
     return k * ramp
 
