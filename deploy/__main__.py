@@ -31,12 +31,12 @@ def annotate(frame_bgr: np.ndarray, det: Detection) -> np.ndarray:
         out[sel] = (0.6 * out[sel] + 0.4 * green[sel]).astype(np.uint8)
     s = max(4, w // 40)
     cv2.drawMarker(out, (w // 2, h // 2), (255, 255, 255), cv2.MARKER_CROSS, s, 1)
-    if det.raw_center is not None:
-        cv2.circle(out, tuple(int(round(v)) for v in det.raw_center), max(2, s // 4),
-                   (0, 0, 255), -1)
     if det.center is not None:
         cv2.drawMarker(out, tuple(int(round(v)) for v in det.center), (0, 255, 0),
                        cv2.MARKER_CROSS, 2 * s, 2)
+    if det.raw_center is not None:
+        cv2.circle(out, tuple(int(round(v)) for v in det.raw_center), max(2, s // 4),
+                   (0, 0, 255), -1)
     text = (f"area {100 * det.area:.1f}%  {1000 * det.latency_s:.1f} ms" if det.found
             else f"no lumen  {1000 * det.latency_s:.1f} ms")
     cv2.putText(out, text, (5, 15), cv2.FONT_HERSHEY_SIMPLEX, 0.45, (255, 255, 255), 1,
