@@ -39,7 +39,9 @@ def test_ddp_two_processes_gloo(toy_root, tmp_path) -> None:
     overrides = [f"data.root={toy_root}", f"runs_dir={runs}", "name=ddp", "data.image_size=32",
                  "model.filters=[4,8]", "data.workers=0", "train.batch_size=4",
                  "train.progress=false", "train.max_epochs=2", "device=cpu"]
-    mp.spawn(_worker, args=(2, _free_port(), overrides, str(tmp_path)), nprocs=2, join=True)
+    # fork: the children reuse the imported torch (spawn would re-import it, ~10 s on 2 cores)
+    mp.start_processes(_worker, args=(2, _free_port(), overrides, str(tmp_path)), nprocs=2,
+                       join=True, start_method="fork")
     r0 = json.loads((tmp_path / "rank0.json").read_text())
     r1 = json.loads((tmp_path / "rank1.json").read_text())
     assert r0 == r1  # validation is reduced over ranks: both see the same numbers
