@@ -116,7 +116,7 @@ def _train(cfg: DictConfig, info: DistInfo) -> dict:
     max_epochs = int(tc.max_epochs)
     done = None if cfg.force else finished_run(run_dir, max_epochs)
     if done is not None:
-        log(info, f"{run_dir}: already finished ({done['epoch']} epochs, best val DSC "
+        log(info, f"{run_dir}: already finished ({done['epoch']} epoch(s), best val DSC "
                   f"{done.get('best_val_dsc', float('nan')):.4f}); not retraining (force=true does)")
         return {"run_dir": str(run_dir), "epochs": done["epoch"], "skipped": True,
                 "best_val_dsc": done.get("best_val_dsc"), "final_val_dsc": done.get("final_val_dsc")}
@@ -236,7 +236,7 @@ def _train(cfg: DictConfig, info: DistInfo) -> dict:
         if tb is not None:
             tb.close()
     barrier(info)
-    log(info, f"{run_dir}: done, {epochs} epochs, best val DSC {state['best_val_dsc']:.4f} "
+    log(info, f"{run_dir}: done, {epochs} epoch(s), best val DSC {state['best_val_dsc']:.4f} "
               f"(epoch {state['best_epoch']})")
     return {"run_dir": str(run_dir), "epochs": epochs, "best_val_dsc": state["best_val_dsc"],
             "final_val_dsc": state["final_val_dsc"], "skipped": False}
