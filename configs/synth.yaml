@@ -5,6 +5,7 @@ defaults:
   - common
   - camera: default
   - phantom: default
+  - /robot@robot: default    # used by trajectory.mode=robot
   - _self_
 
 name: synth
@@ -16,7 +17,9 @@ fps: 10                      # frame rate recorded in case.json (s between frame
 montage: false               # also write the README montage (montage_path) after the dataset
 montage_only: false          # write only the montage, no dataset
 montage_path: docs/samples.png
-trajectory:                  # camera motion along the phantom (see lumenseg/synth.py)
+trajectory:                  # camera motion along the phantom (servo/sim/trajectory.py)
+  mode: free                 # free: the camera trajectory below | robot: the simulated robot's views
+                             #   (insertion steered by a noisy ground-truth centring loop)
   start_mm: [0.0, 20.0]      # arc length past the opening where the case starts (uniform range)
   advance_mm: [50.0, 110.0]  # insertion over the case (uniform range), with stop-and-go speed
   wobble_mm: 1.5             # lateral offset amplitude of the camera from the centreline

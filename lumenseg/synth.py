@@ -23,7 +23,9 @@ from lumenseg.paths import CONFIG_DIR
 from servo.sim.appearance import HELD_OUT_HUE, TRAIN_HUES
 from servo.sim.phantom import Phantom, paper_phantom, random_phantom
 from servo.sim.render import Renderer, RenderResult
-from servo.sim.trajectory import TrajectoryParams, camera_trajectory
+from servo.sim.robot import Robot, RobotParams
+from servo.sim.trajectory import TrajectoryParams, camera_trajectory, robot_views
+from servo.sim.world import SimWorld
 
 CAMERA_KEYS = ("width", "height", "fov_deg", "mask_depth_mm", "far_mm", "march_mm",
                "vignetting", "gamma", "artefacts")
@@ -78,11 +80,20 @@ def make_renderer(phantom: Phantom, camera_cfg: Mapping) -> Renderer:
 
 
 def render_case(entry: Mapping, frames: int, camera_cfg: Mapping, phantom_cfg: Mapping,
-                traj: TrajectoryParams) -> Iterator[RenderResult]:
-    """Render the frames of one case (a generator)."""
+                traj: TrajectoryParams, mode: str = "free", robot_cfg: Mapping | None = None,
+                fps: float = 10.0) -> Iterator[RenderResult]:
+    """Render the frames of one case: a free camera trajectory (mode 'free') or the views of
+    the simulated robot steered by a noisy centring loop (mode 'robot')."""
     ph = make_phantom(entry, phantom_cfg)
     rd = make_renderer(ph, camera_cfg)
     rng = np.random.default_rng([entry["seed"], 17])
+    if mode == "robot":
+        world = SimWorld(ph, Robot(RobotParams.from_dict(dict(robot_cfg or {})), entry["seed"]),
+                         rd, seed=entry["seed"])
+        yield from robot_views(world, frames, 1.0 / fps, rng)
+        return
+    if mode != "free":
+        raise ValueError(f"trajectory mode must be 'free' or 'robot', got {mode!r}")
     for t, (p, r) in enumerate(camera_trajectory(ph, frames, rng, traj)):
         yield rd.render(p, r, seed=entry["seed"], t=t)
 
@@ -97,15 +108,17 @@ def synthesize(cfg: DictConfig | Mapping) -> dict:
         raise ValueError(f"frames must be >= 1, got {frames}")
     fps = float(c.get("fps", 10))
     cam, phc = dict(c.get("camera") or {}), dict(c.get("phantom") or {})
-    traj = TrajectoryParams.from_dict(c.get("trajectory"))
+    tcfg = dict(c.get("trajectory") or {})
+    mode = str(tcfg.pop("mode", "free"))
+    traj = TrajectoryParams.from_dict(tcfg)
     plan = case_plan(cases, n_test, int(c.get("seed", 0)), phc)
     ids, test_ids, areas = [], [], []
     for e in plan:
-        results = list(render_case(e, frames, cam, phc, traj))
+        results = list(render_case(e, frames, cam, phc, traj, mode, c.get("robot"), fps))
         areas.extend(float(r.mask.mean()) for r in results)
         meta = {"source": "synthetic", "subject": e["path"] if e["path"] != "random"
                 else f"R{e['seed']}", "hue": e["hue"], "fps": fps, "seed": e["seed"],
-                "path": e["path"], "held_out_hue": e["held_out_hue"],
+                "path": e["path"], "held_out_hue": e["held_out_hue"], "trajectory": mode,
                 "camera": {k: cam[k] for k in sorted(cam)}}
         write_case(out, e["case_id"], (np.ascontiguousarray(r.image_rgb[..., ::-1]) for r in results),
                    (r.mask for r in results), meta)

@@ -38,7 +38,9 @@ def montage_image(cfg: DictConfig | Mapping, columns: int = N_COLUMNS) -> np.nda
     """BGR montage: one column per case (frames spread through the case)."""
     c = _plain(cfg)
     cam, phc = dict(c.get("camera") or {}), dict(c.get("phantom") or {})
-    traj = TrajectoryParams.from_dict(c.get("trajectory"))
+    tcfg = dict(c.get("trajectory") or {})
+    tcfg.pop("mode", None)
+    traj = TrajectoryParams.from_dict(tcfg)
     plan = case_plan(max(columns, 2), 1, int(c.get("seed", 0)), phc)
     plan = plan[: columns - 1] + plan[-1:]           # the last column: the held-out hue
     cols = []

@@ -94,3 +94,40 @@ def camera_trajectory(phantom: Phantom, n: int, rng: np.random.Generator,
         p = c + off_x[i] * r0[:, 0] + off_y[i] * r0[:, 1]
         poses.append((p, r0 @ rb @ rz))
     return poses
+
+
+@dataclass
+class RobotTrajectoryParams:
+    """Robot-driven views: the simulated robot inserts while a noisy ground-truth centring loop
+    steers it (like the servo on the rig, with the robot's dynamics, backlash and sag)."""
+
+    start_mm: tuple[float, float] = (0.0, 60.0)    # initial stage position q3 (uniform range)
+    speed_mm_s: tuple[float, float] = (4.0, 10.0)  # insertion speed when centred
+    gain_rev_s: float = 0.6                         # bending speed per unit image offset
+    noise_rev_s: float = 0.12                       # smooth random bending perturbation
+
+
+def robot_views(world, n: int, dt: float, rng: np.random.Generator,
+                params: RobotTrajectoryParams | None = None) -> list:
+    """``n`` RenderResults of ``world`` (a servo.sim.world.SimWorld) ``dt`` s apart."""
+    prm = params or RobotTrajectoryParams()
+    world.reset(np.array([0.0, 0.0, rng.uniform(*prm.start_mm)]))
+    speed = rng.uniform(*prm.speed_mm_s)
+    u = np.linspace(0.0, 1.0, n)
+    nx, ny = prm.noise_rev_s * _smooth(rng, u), prm.noise_rev_s * _smooth(rng, u)
+    w, h = world.renderer.width, world.renderer.height
+    out = []
+    obs = world.observe()
+    for i in range(n):
+        out.append(obs)
+        if obs.center_px is None:  # lumen lost: stop inserting, straighten a little
+            e = -0.5 * np.sign(world.robot.bending_angles())
+            v = 0.0
+        else:  # lumen right of centre -> bend right (+q1); below -> bend down (+q2)
+            e = np.array([(obs.center_px[0] - (w - 1) / 2) / w,
+                          (obs.center_px[1] - (h - 1) / 2) / h])
+            v = speed if np.hypot(*e) < 0.12 else 0.25 * speed
+        qd = np.array([prm.gain_rev_s * e[0] + nx[i], prm.gain_rev_s * e[1] + ny[i], v])
+        world.step(qd, dt)
+        obs = world.observe()
+    return out

@@ -66,3 +66,12 @@ def test_cli_writes_dataset_and_rejects_bad_values(tmp_path):
     bad = subprocess.run(exe + [f"out={tmp_path / 'e'}", "cases=2", "test_cases=5"],
                          capture_output=True, text=True, timeout=120)
     assert bad.returncode != 0 and "test_cases" in (bad.stderr + bad.stdout)
+
+
+def test_robot_mode_renders_the_robot_views(tmp_path):
+    s = synthesize(_cfg(tmp_path / "r", **{"trajectory.mode": "robot"}))
+    assert check_dataset(tmp_path / "r").ok
+    ds = load_dataset(tmp_path / "r")
+    assert all(c.meta["trajectory"] == "robot" for c in ds.cases) and s["frames"] == 12
+    with pytest.raises(ValueError, match="mode"):
+        synthesize(_cfg(tmp_path / "x", **{"trajectory.mode": "bogus"}))
