@@ -9,13 +9,14 @@ from __future__ import annotations
 
 import math
 import sys
+import time
 from collections.abc import Callable, Sequence
 from pathlib import Path
 
 import hydra
 from omegaconf import DictConfig, OmegaConf
 
-from lumenseg.data.format import load_dataset, read_json
+from lumenseg.data.format import load_dataset, read_json, write_json_atomic
 from lumenseg.data.splits import ensure_splits, load_splits, split_items
 from lumenseg.evaluation.cv import CV_KINDS, aggregate, check_cv_config, chosen, run_job
 from lumenseg.paths import CONFIG_DIR
@@ -77,8 +78,12 @@ def run_ablation(cfg: DictConfig, compose: Composer) -> Path:
     from lumenseg.evaluation.evaluate import run_evaluation
     from lumenseg.training import train
 
+    t0 = time.perf_counter()
     preflight(cfg)
     force = bool(cfg.get("force", False))
+    times: dict = {}
+    skipped: dict = {}
+    tic = time.perf_counter()
     if cfg.ablate.cv:
         cv = cfg.cv
         n = len(cv.models) * len(cv.lr) * len(cv.batch_size) * len(cv.folds)
@@ -88,13 +93,16 @@ def run_ablation(cfg: DictConfig, compose: Composer) -> Path:
             for lr in cv.lr:
                 for bs in cv.batch_size:
                     for fold in cv.folds:
-                        run_job(compose([f"model={kind}", f"train.lr={lr}",
-                                         f"train.batch_size={bs}", f"fold={fold}"]))
+                        rec = run_job(compose([f"model={kind}", f"train.lr={lr}",
+                                               f"train.batch_size={bs}", f"fold={fold}"]))
+                        skipped["cv_jobs"] = skipped.get("cv_jobs", 0) + bool(rec["skipped"])
         summary = aggregate(cfg)
         hp = {k: chosen(summary, k) for k in CV_KINDS}
     else:
         hp = {k: {"lr": float(cfg.train.lr), "batch_size": int(cfg.train.batch_size)}
               for k in CV_KINDS}
+    times["cv_s"] = time.perf_counter() - tic
+    tic = time.perf_counter()
     finals = {}
     for kind in CV_KINDS:
         lr, bs = float(hp[kind]["lr"]), int(hp[kind]["batch_size"])
@@ -104,7 +112,11 @@ def run_ablation(cfg: DictConfig, compose: Composer) -> Path:
         fcfg = compose(ov + ([f"force={force}"] if force else []))
         _check_final(Path(fcfg.run_dir), lr, bs, force)
         _log(f"final {kind}: lr {lr:g}, batch size {bs} -> {fcfg.run_dir}")
-        finals[kind] = Path(train(fcfg)["run_dir"])
+        res = train(fcfg)
+        finals[kind] = Path(res["run_dir"])
+        skipped[f"final_{kind}"] = bool(res.get("skipped"))
+    times["retrain_s"] = time.perf_counter() - tic
+    tic = time.perf_counter()
     ecfg = compose(["model=ensemble", "split=final"])
     ens = Path(ecfg.run_dir) / "checkpoint_final.pt"
     stale = ens.is_file() and any(
@@ -113,12 +125,20 @@ def run_ablation(cfg: DictConfig, compose: Composer) -> Path:
     if stale:
         _log(f"{ens} is older than its members: assembling it again")
         ecfg = compose(["model=ensemble", "split=final", "force=true"])
-    train(ecfg)
+    skipped["ensemble"] = bool(train(ecfg).get("skipped"))
+    times["ensemble_s"] = time.perf_counter() - tic
+    tic = time.perf_counter()
     report = Path(cfg.evaluate.out_dir) / "report.md"
-    if _evaluation_current(cfg) and report.is_file():
+    skipped["evaluate"] = _evaluation_current(cfg) and report.is_file()
+    if skipped["evaluate"]:
         _log(f"evaluation already done for these checkpoints ({report.parent / 'summary.json'})")
     else:
         run_evaluation(cfg)
+    times["evaluate_s"] = time.perf_counter() - tic
+    times["total_s"] = time.perf_counter() - t0
+    write_json_atomic(Path(cfg.runs_dir) / cfg.name / "ablate.json",
+                      {"seconds": {k: round(v, 2) for k, v in times.items()}, "skipped": skipped,
+                       "report": str(report), "cv_jobs": n if cfg.ablate.cv else 0})
     print(f"lumenseg-ablate: done. Report: {report}", flush=True)
     return report
 

@@ -105,7 +105,7 @@ def run_job(cfg: DictConfig) -> dict:
     print(f"[cv] {rec['kind']} {point_name(rec['lr'], rec['batch_size'])} fold {rec['fold']}: "
           f"final val DSC {rec['final_val_dsc']}" + (" (already done)" if res.get("skipped") else ""),
           flush=True)
-    return rec
+    return {**rec, "skipped": bool(res.get("skipped"))}
 
 
 def _mean_std(values: list[float]) -> tuple[float | None, float | None]:
@@ -126,7 +126,7 @@ def aggregate(cfg: DictConfig) -> dict:
     folds = [int(f) for f in cv.folds]
     out: dict = {"name": cfg.name, "n_folds": len(folds), "folds": folds,
                  "selection": "highest mean over folds of the final-epoch validation DSC "
-                              "(train's final_val_dsc); best_epoch_mean is optimistic, not used",
+                              "(train's final_val_dsc)",
                  "models": {}}
     for kind in cv.models:
         grid = []

@@ -147,10 +147,15 @@ def _hyperparameters(cfg: DictConfig, models: Mapping) -> dict:
                 "filters": list(e["meta"].get("filters", [])), "split": e["meta"].get("split")}
         if conf.is_file():
             c = OmegaConf.load(conf)
-            for k in ("lr", "batch_size", "max_epochs"):
-                v = OmegaConf.select(c, f"train.{k}")
-                if v is not None:
-                    info[k] = v
+            if e["meta"]["kind"] == "ensemble" and not OmegaConf.select(
+                    c, "model.train_end_to_end", default=False):
+                info["assembled"] = True
+                info["members"] = dict(e["meta"].get("members") or {})
+            else:
+                for k in ("lr", "batch_size", "max_epochs"):
+                    v = OmegaConf.select(c, f"train.{k}")
+                    if v is not None:
+                        info[k] = v
         runs[key] = info
     out["runs"] = runs
     return out

@@ -77,7 +77,8 @@ def hyper_section(hp: Mapping) -> str:
         lines.append("")
         lines.append("| Model | lr | batch size | CV DSC mean ± std |")
         lines.append("|---|---|---|---|")
-        for k, c in hp["cv"].items():
+        for k in sorted(hp["cv"], key=lambda m: list(LABELS).index(m) if m in LABELS else 9):
+            c = hp["cv"][k]
             if c:
                 lines.append(f"| {LABELS.get(k, k)} | {c['lr']:g} | {c['batch_size']} "
                              f"| {_f(c['mean'])} ± {_f(c['std'])} |")
@@ -85,9 +86,13 @@ def hyper_section(hp: Mapping) -> str:
     lines.append("| Model | checkpoint | input size | filters | lr | batch size | max epochs |")
     lines.append("|---|---|---|---|---|---|---|")
     for k, r in hp.get("runs", {}).items():
+        if r.get("assembled"):
+            train_cols = "assembled from the SF and MF runs (no training) | | "
+        else:
+            train_cols = (f"{r.get('lr', 'n/a')} | {r.get('batch_size', 'n/a')} "
+                          f"| {r.get('max_epochs', 'n/a')}")
         lines.append(f"| {LABELS.get(k, k)} | `{r['checkpoint']}` | {r['image_size'][0]}x"
-                     f"{r['image_size'][1]} | {r.get('filters')} | {r.get('lr', 'n/a')} "
-                     f"| {r.get('batch_size', 'n/a')} | {r.get('max_epochs', 'n/a')} |")
+                     f"{r['image_size'][1]} | {r.get('filters')} | {train_cols} |")
     return "\n".join(lines)
 
 

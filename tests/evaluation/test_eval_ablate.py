@@ -2,6 +2,7 @@
 
 import json
 import os
+import shutil
 import subprocess
 import sys
 from pathlib import Path
@@ -72,7 +73,10 @@ def test_end_to_end_writes_every_output(done):
     assert s["n_frames"] == 10 and set(s["rows"]) == {"sf", "mf", "ensemble"}
     assert len(list((ev / "predictions").rglob("*.png"))) == 30
     assert s["hyperparameters"]["cv"]["sf"]["lr"] == 0.001
-    assert "Chosen by case-grouped cross-validation" in report.read_text()
+    text = report.read_text()
+    assert "Chosen by case-grouped cross-validation" in text
+    assert "assembled from the SF and MF runs" in text
+    assert json.loads((run / "ablate.json").read_text())["skipped"]["cv_jobs"] == 0
 
 
 def test_rerun_skips_finished_jobs(done):
@@ -89,24 +93,32 @@ def test_rerun_skips_finished_jobs(done):
     assert p.stdout.count("(already done)") == 6
     assert "evaluation already done" in p.stdout
     assert _checkpoints(run) == before
+    timing = json.loads((run / "ablate.json").read_text())
+    assert timing["skipped"] == {"cv_jobs": 6, "final_sf": True, "final_mf": True,
+                                 "ensemble": True, "evaluate": True}
     assert (run / "evaluation" / "summary.json").stat().st_mtime_ns == summary_mtime
 
 
-def test_cv_cli_multirun_and_skip(done):
+def test_cv_cli_multirun_and_skip(done, tmp_path):
     tmp, _ = done
+    src = tmp / "runs" / "t"
+    shutil.copytree(src, tmp_path / "runs" / "t", ignore=lambda d, names: [
+        n for n in names if Path(d) == src and n in ("evaluation", "sf", "mf", "ensemble")])
     env = {**os.environ, "OMP_NUM_THREADS": "1"}
-    ov = [o for o in _overrides(tmp, "c") if not o.startswith("evaluate.")]
-    ov += ["cv.models=[sf]", "cv.folds=[1]"]
+    ov = [o.replace(str(tmp / "runs"), str(tmp_path / "runs")) for o in _overrides(tmp)
+          if not o.startswith("evaluate.")]
+    ov += ["cv.models=[sf]", "cv.folds=[1]", "cv.lr=[0.001,0.002]"]
     p = subprocess.run([str(BIN / "lumenseg-cv"), *ov], capture_output=True, text=True, env=env,
                        timeout=240)
     assert p.returncode == 0, p.stderr[-2000:]
-    d = tmp / "runs" / "c" / "cv"
-    assert (d / "sf" / "lr0.001_bs4" / "fold_1" / "checkpoint_final.pt").is_file()
+    assert "[cv] sf lr0.001_bs4 fold 1: final val DSC" in p.stdout
+    assert p.stdout.count("(already done)") == 1  # lr 0.001 was done by the ablation
+    d = tmp_path / "runs" / "t" / "cv"
+    assert (d / "sf" / "lr0.002_bs4" / "fold_1" / "checkpoint_final.pt").is_file()
     cv = json.loads((d / "summary.json").read_text())
-    assert cv["models"]["sf"]["chosen"]["lr"] == 0.001 and cv["folds"] == [1]
-    p = subprocess.run([str(BIN / "lumenseg-cv"), *ov], capture_output=True, text=True, env=env,
-                       timeout=240)
-    assert p.returncode == 0 and "(already done)" in p.stdout
+    assert cv["folds"] == [1] and [g["lr"] for g in cv["models"]["sf"]["grid"]] == [0.001, 0.002]
+    assert all(g["complete"] for g in cv["models"]["sf"]["grid"])
+    assert cv["models"]["sf"]["chosen"]["lr"] in (0.001, 0.002)
 
 
 def test_bad_input_before_any_work(tmp_path):
