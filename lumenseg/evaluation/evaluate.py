@@ -109,6 +109,7 @@ def _write_png(path: Path, mask: np.ndarray) -> None:
     path.parent.mkdir(parents=True, exist_ok=True)
     fd, tmp = tempfile.mkstemp(prefix=f".{path.stem}.", suffix=".png", dir=path.parent)
     os.close(fd)
+    os.chmod(tmp, 0o644)  # mkstemp makes 0600; outputs are meant to be shared
     try:
         if not cv2.imwrite(tmp, (mask > 0).astype(np.uint8) * 255):
             raise OSError(f"{path}: could not write PNG")
