@@ -182,10 +182,14 @@ class AggregateCallback(Callback):
 
 @hydra.main(version_base="1.3", config_path=str(CONFIG_DIR), config_name="cv")
 def _hydra_main(cfg: DictConfig) -> None:
-    if cfg.get("aggregate"):
-        aggregate(cfg)
-        return
-    run_job(cfg)
+    try:
+        if cfg.get("aggregate"):
+            aggregate(cfg)
+            return
+        run_job(cfg)
+    except ValueError as e:  # CVError, DatasetError, CheckpointError: bad input
+        print(f"lumenseg-cv: error: {e}", file=sys.stderr, flush=True)
+        sys.exit(2)
 
 
 _NO_SWEEP = ("-m", "--multirun", "-h", "--help", "--hydra-help", "-c", "--cfg", "-i", "--info",

@@ -77,7 +77,8 @@ def preflight(cfg: DictConfig) -> dict:
         if want is not None and size != want:
             raise EvaluationError(
                 f"evaluate.models.{key}: {path} was trained at input size {size}, but "
-                f"data.image_size is {want}")
+                f"data.image_size is {want}; pass data.image_size={size[0]} (or the same "
+                f"experiment= preset as for training)")
         models[key] = {"model": model, "meta": meta, "path": path}
     if not models:
         raise EvaluationError("evaluate.models: no model to evaluate")

@@ -135,3 +135,18 @@ def test_bad_input_before_any_work(tmp_path):
         _ablate(tmp_path)
     assert not (tmp_path / "runs" / "t" / "cv").exists()
     assert not (tmp_path / "runs" / "t" / "sf").exists()
+
+
+def test_configs_compose_and_slurm_launcher_is_valid_yaml():
+    import yaml
+
+    with initialize_config_dir(str(CONFIG_DIR), version_base="1.3"):
+        for name in ("cv", "ablate", "evaluate"):
+            for preset in ([], ["experiment=paper"]):
+                cfg = compose(name, overrides=preset)
+                assert cfg.data.image_size == (256 if preset else 128)
+        cfg = compose("cv", overrides=["experiment=paper"], return_hydra_config=True)
+        assert cfg.hydra.sweeper.params["fold"] == "0,1,2"  # resolved from cv.folds
+        assert compose("cv", overrides=["experiment=paper"]).cv.lr == [1e-3, 1e-4, 1e-5]
+    slurm = yaml.safe_load((CONFIG_DIR / "hydra" / "launcher" / "slurm.yaml").read_text())
+    assert slurm["defaults"] == ["submitit_slurm"] and slurm["max_num_timeout"] >= 1
