@@ -69,6 +69,7 @@ def main(argv: list[str] | None = None) -> int:
     p.add_argument("--model", type=Path, default=None, help="export folder to steer with")
     p.add_argument("--path", default="A")
     p.add_argument("--threads", type=int, default=1)
+    p.add_argument("--size", type=int, default=256, help="input size of the untrained ensemble")
     p.add_argument("--overrides", nargs="*", default=[], help="extra servo config overrides")
     p.add_argument("--out", type=Path, default=RESULTS)
     a = p.parse_args(argv)
@@ -79,7 +80,7 @@ def main(argv: list[str] | None = None) -> int:
     plain = OmegaConf.to_container(cfg, resolve=True)
     acc: dict = {}
     with tempfile.TemporaryDirectory(prefix="lumenseg-servo-bench-") as tmp:
-        model_dir = a.model or untrained_ensemble(Path(tmp) / "ensemble")
+        model_dir = a.model or untrained_ensemble(Path(tmp) / "ensemble", a.size)
         onnx = LumenDetector(model_dir, threads=a.threads)
         rig = build_rig(plain, a.path, 0)
         rig.read_frame = Timed(rig.read_frame, acc, "render")
@@ -104,14 +105,17 @@ def main(argv: list[str] | None = None) -> int:
     split["control"] = 1000.0 * wall / steps - sum(split.values())
     out = {"path": a.path, "outcome": res.state.value, "reason": res.reason,
            "steering": "model" if a.model else "oracle (untrained ensemble as shadow detector)",
-           "model": str(a.model) if a.model else "ensemble 256x256 random init",
+           "model": str(a.model) if a.model else f"ensemble {a.size}x{a.size} random init",
            "camera": list(rig.image_size), "rate_hz": plain["loop"]["rate_hz"],
            "sim_time_s": res.t_end, "wall_time_s": wall, "realtime_factor": res.t_end / wall,
            "steps": res.steps, "per_step_ms": split, "threads": a.threads,
            "machine": {"cpu_count": os.cpu_count(), "platform": platform.platform(),
                        "loadavg": os.getloadavg()}}
     a.out.parent.mkdir(parents=True, exist_ok=True)
-    a.out.write_text(json.dumps(out, indent=2) + "\n")
+    runs = json.loads(a.out.read_text()).get("runs", []) if a.out.is_file() else []
+    key = (out["model"], out["path"], tuple(out["camera"]), a.threads)
+    runs = [r for r in runs if (r["model"], r["path"], tuple(r["camera"]), r["threads"]) != key]
+    a.out.write_text(json.dumps({"runs": runs + [out]}, indent=2) + "\n")
     print(json.dumps(out, indent=2))
     return 0 if res.state.value == "DONE" else 1
 

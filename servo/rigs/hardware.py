@@ -70,10 +70,10 @@ def open_hardware(cfg: dict) -> HardwareRig:
         motors = MotorLink(m["port"], int(m.get("baudrate", 115200)), float(m.get("timeout_s", 0.2)))
         motors.set_watchdog(int(m.get("watchdog_ms", 300)))
         tracker = _open_tracker(cfg.get("tracker") or {})
+        return HardwareRig(camera, motors, tracker, cfg.get("goal_mm"))
     except BaseException:
         camera.close()
         raise
-    return HardwareRig(camera, motors, tracker, cfg.get("goal_mm"))
 
 
 def dry_run(cfg: dict, log=print) -> dict:
