@@ -172,24 +172,26 @@ def chosen(summary: Mapping, kind: str) -> dict:
 class AggregateCallback(Callback):
     """Hydra callback: create splits.json before the sweep, aggregate after it."""
 
+    # Hydra turns exceptions raised in callbacks into warnings; SystemExit stops the sweep.
     def on_multirun_start(self, config: DictConfig, **kwargs) -> None:
         if not config.get("aggregate"):
-            check_cv_config(config)
+            _or_exit(check_cv_config, config)
 
     def on_multirun_end(self, config: DictConfig, **kwargs) -> None:
-        aggregate(config)
+        _or_exit(aggregate, config)
+
+
+def _or_exit(fn, cfg: DictConfig):
+    try:
+        return fn(cfg)
+    except ValueError as e:  # CVError, DatasetError, CheckpointError: bad input
+        print(f"lumenseg-cv: error: {e}", file=sys.stderr, flush=True)
+        raise SystemExit(2) from None
 
 
 @hydra.main(version_base="1.3", config_path=str(CONFIG_DIR), config_name="cv")
 def _hydra_main(cfg: DictConfig) -> None:
-    try:
-        if cfg.get("aggregate"):
-            aggregate(cfg)
-            return
-        run_job(cfg)
-    except ValueError as e:  # CVError, DatasetError, CheckpointError: bad input
-        print(f"lumenseg-cv: error: {e}", file=sys.stderr, flush=True)
-        sys.exit(2)
+    _or_exit(aggregate if cfg.get("aggregate") else run_job, cfg)
 
 
 _NO_SWEEP = ("-m", "--multirun", "-h", "--help", "--hydra-help", "-c", "--cfg", "-i", "--info",

@@ -150,3 +150,14 @@ def test_configs_compose_and_slurm_launcher_is_valid_yaml():
         assert compose("cv", overrides=["experiment=paper"]).cv.lr == [1e-3, 1e-4, 1e-5]
     slurm = yaml.safe_load((CONFIG_DIR / "hydra" / "launcher" / "slurm.yaml").read_text())
     assert slurm["defaults"] == ["submitit_slurm"] and slurm["max_num_timeout"] >= 1
+
+
+def test_cv_cli_bad_input_stops_before_launching(tmp_path):
+    make_toy_dataset(tmp_path / "data", n_cases=4, n_frames=3, size=(32, 32),
+                     test_cases=["case03"])
+    ov = [o for o in _overrides(tmp_path) if not o.startswith("evaluate.")] + ["cv.folds=[0,7]"]
+    p = subprocess.run([str(BIN / "lumenseg-cv"), *ov], capture_output=True, text=True,
+                       env={**os.environ, "OMP_NUM_THREADS": "1"}, timeout=240)
+    assert p.returncode == 2
+    assert "cv.folds: [7] do not exist" in p.stderr and "Launching" not in p.stdout + p.stderr
+    assert not (tmp_path / "runs" / "t" / "cv").exists()
