@@ -33,10 +33,14 @@ from lumenseg.models import build_model
 RESULTS = Path(__file__).resolve().parent / "results" / "detector.json"
 
 
-def _stats(ts: list[float]) -> dict:
-    a = np.asarray(ts) * 1000.0
+def _stats(ts: list[tuple[float, float]]) -> dict:
+    """Wall-time p50/p99/fps, and the p50 CPU time of the calling thread (with one thread, the
+    compute a free core would need: a load-independent estimate)."""
+    a = np.asarray([t[0] for t in ts]) * 1000.0
+    c = np.asarray([t[1] for t in ts]) * 1000.0
     return {"p50_ms": float(np.percentile(a, 50)), "p99_ms": float(np.percentile(a, 99)),
-            "fps": float(1000.0 / a.mean()), "n": len(a)}
+            "fps": float(1000.0 / a.mean()), "thread_cpu_p50_ms": float(np.percentile(c, 50)),
+            "n": len(a)}
 
 
 def make_folder(model: torch.nn.Module, kind: str, size: int, folder: Path,
@@ -56,10 +60,11 @@ def make_folder(model: torch.nn.Module, kind: str, size: int, folder: Path,
     return folder
 
 
-def _clock(fn) -> float:
-    t0 = time.perf_counter()
+def _clock(fn) -> tuple[float, float]:
+    """(wall s, calling-thread CPU s) of one call."""
+    c0, t0 = time.thread_time(), time.perf_counter()
     fn()
-    return time.perf_counter() - t0
+    return time.perf_counter() - t0, time.thread_time() - c0
 
 
 def bench_one(kind: str, size: int, frames: list[np.ndarray], tmp: Path, threads: int,
@@ -78,7 +83,7 @@ def bench_one(kind: str, size: int, frames: list[np.ndarray], tmp: Path, threads
     x_t = torch.from_numpy(x_np)
     t_upd: dict = {p: [] for p in dets}
     t_inf: dict = {p: [] for p in dets}
-    t_eager: list[float] = []
+    t_eager: list[tuple[float, float]] = []
     with torch.inference_mode():
         for i in range(-3, iters):  # 3 warm-up rounds
             for p, d in dets.items():
@@ -103,10 +108,11 @@ def bench_one(kind: str, size: int, frames: list[np.ndarray], tmp: Path, threads
 
 
 def markdown_table(result: dict) -> str:
-    """The README table: update() p50/p99/fps for FP32 and INT8, and the ratio to torch eager."""
+    """The README table: update() wall p50/p99 and fps for FP32 and INT8, the thread CPU time
+    (1 thread only), and the ratio of torch eager to onnxruntime inference."""
     lines = ["| threads | model | input | FP32 update p50 / p99 (ms) | FP32 fps | INT8 update p50 / "
-             "p99 (ms) | INT8 fps | torch eager p50 (ms) | ORT / eager speed-up |",
-             "|---|---|---|---|---|---|---|---|---|"]
+             "p99 (ms) | INT8 fps | update CPU p50 FP32 / INT8 (ms) | torch eager p50 (ms) | "
+             "eager / ORT |", "|---|---|---|---|---|---|---|---|---|---|"]
     rows = result["rows"]
     for r in rows:
         if r["runtime"] != "torch-eager":
@@ -115,10 +121,12 @@ def markdown_table(result: dict) -> str:
         by = {q["precision"]: q for q in rows if q["runtime"] == "onnxruntime"
               and (q["threads"], q["kind"], q["size"]) == key}
         f, i = by["fp32"]["update"], by["int8"]["update"]
+        cpu = (f"{f['thread_cpu_p50_ms']:.1f} / {i['thread_cpu_p50_ms']:.1f}" if key[0] == 1
+               else "n/a")
         lines.append(f"| {key[0]} | {key[1]} | {key[2]}x{key[2]} | {f['p50_ms']:.1f} / "
                      f"{f['p99_ms']:.1f} | {f['fps']:.0f} | {i['p50_ms']:.1f} / {i['p99_ms']:.1f} | "
-                     f"{i['fps']:.0f} | {r['inference']['p50_ms']:.1f} | "
-                     f"x{r['ort_speedup_inference']:.1f} (update: x{r['ort_speedup_update']:.1f}) |")
+                     f"{i['fps']:.0f} | {cpu} | {r['inference']['p50_ms']:.1f} | "
+                     f"x{r['ort_speedup_inference']:.1f} |")
     return "\n".join(lines)
 
 
