@@ -9,7 +9,6 @@ from __future__ import annotations
 
 import math
 import traceback
-from collections import deque
 from dataclasses import dataclass, field
 from enum import Enum
 from pathlib import Path
@@ -19,7 +18,8 @@ import numpy as np
 from servo.control import ControlConfig, Controller
 from servo.jacobian import CalibrationConfig, JacobianCalibrator, OnlineJacobian
 from servo.rigs.base import RigFault
-from servo.telemetry import TelemetryWriter
+from servo.telemetry import TelemetryWriter, rig_columns
+from servo.watchdog import StallCheck
 
 
 class State(str, Enum):
@@ -106,7 +106,8 @@ class ServoLoop:
         self.online: OnlineJacobian | None = None
         self.calibration: dict | None = None
         self.time_in_state: dict[str, float] = {}
-        self._hist: deque = deque()
+        self.stall = StallCheck(loop.stall_s, loop.stall_min_qdot, loop.stall_min_motion,
+                                loop.stall_ratio, self.dt)
         self._prev_center = None          # (raw centre, q) of the last CENTER tick with a detection
         self._miss = 0
         self._t_lost = 0.0
@@ -207,7 +208,7 @@ class ServoLoop:
             qdot = np.zeros(3)
         else:
             qdot, event = self._decide(t_rel, q, det, fresh)
-            stalled = self._stalled(t_rel, q, qdot)
+            stalled = self.stall.check(t_rel, q, self._last_qdot)
             if stalled:
                 self._abort(stalled)
                 qdot = np.zeros(3)
@@ -298,25 +299,6 @@ class ServoLoop:
             return True
         return self.cfg.goal_mm is not None and q[2] >= self.cfg.goal_mm
 
-    def _stalled(self, t: float, q: np.ndarray, qdot: np.ndarray) -> str:
-        """A joint commanded to move for stall_s that moved < stall_ratio of it: the reason."""
-        self._hist.append((t, q.copy(), self._last_qdot.copy()))
-        while self._hist and self._hist[0][0] < t - self.cfg.stall_s:
-            self._hist.popleft()
-        if len(self._hist) < 3 or self._hist[-1][0] - self._hist[0][0] < self.cfg.stall_s - 1.5 * self.dt:
-            return ""
-        cmds = np.array([h[2] for h in list(self._hist)[1:]])
-        moved = self._hist[-1][1] - self._hist[0][1]
-        for i in range(3):
-            c = cmds[:, i]
-            if np.all(np.abs(c) >= self.cfg.stall_min_qdot) and (np.all(c > 0) or np.all(c < 0)):
-                expected = float(np.sum(c) * self.dt)
-                if abs(expected) >= self.cfg.stall_min_motion and \
-                        abs(moved[i]) < self.cfg.stall_ratio * abs(expected):
-                    return (f"joint {i + 1} stalled (or at its limit): moved {moved[i]:.4f} of "
-                            f"{expected:.4f} commanded in {self.cfg.stall_s} s")
-        return ""
-
     # ---- telemetry ------------------------------------------------------------------------
     def _row(self, t, q, qdot, det, fresh, age, event) -> dict:
         row = {"t": t, "state": self.state.value, "q1": q[0], "q2": q[1], "q3": q[2],
@@ -333,26 +315,8 @@ class ServoLoop:
                            rho=float(np.linalg.norm(r)), vx=v[0], vy=v[1])
             elif det.center is not None:
                 row.update(cx=det.center[0], cy=det.center[1])
-        row.update(self._rig_columns())
+        row.update(rig_columns(self.rig))
         return row
-
-    def _rig_columns(self) -> dict:
-        out = {}
-        pose = getattr(self.rig, "tip_pose", None)
-        if callable(pose):
-            try:
-                p = pose()
-                if p is not None:
-                    out.update(tip_x=float(p[0][0]), tip_y=float(p[0][1]), tip_z=float(p[0][2]))
-            except Exception:
-                pass
-        tele = getattr(self.rig, "telemetry", None)
-        if callable(tele):
-            try:
-                out.update(tele())
-            except Exception:
-                pass
-        return out
 
     def _final_row(self, t: float) -> dict:
         try:
@@ -362,7 +326,7 @@ class ServoLoop:
         row = {"t": t, "state": self.state.value, "q1": q[0], "q2": q[1], "q3": q[2],
                "qdot1": 0.0, "qdot2": 0.0, "qdot3": 0.0, "event": f"end: {self.reason}"}
         try:
-            row.update(self._rig_columns())
+            row.update(rig_columns(self.rig))
         except Exception:
             pass
         return row

@@ -67,6 +67,26 @@ class TelemetryWriter:
         self.close()
 
 
+def rig_columns(rig) -> dict:
+    """Optional columns a rig offers: tip pose (tip_pose()) and its telemetry() dict."""
+    out = {}
+    pose = getattr(rig, "tip_pose", None)
+    if callable(pose):
+        try:
+            p = pose()
+            if p is not None:
+                out.update(tip_x=float(p[0][0]), tip_y=float(p[0][1]), tip_z=float(p[0][2]))
+        except Exception:
+            pass
+    tele = getattr(rig, "telemetry", None)
+    if callable(tele):
+        try:
+            out.update(tele())
+        except Exception:
+            pass
+    return out
+
+
 def read_telemetry(path: str | Path) -> dict[str, list]:
     """Columns of a telemetry.csv as lists (floats where parseable, else str; '' -> nan)."""
     with open(path, newline="") as f:
