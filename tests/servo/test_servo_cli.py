@@ -71,3 +71,16 @@ def test_hardware_dry_run_moves_nothing(tmp_path, capsys):
     code = servo_main(cfg_with("rig=hardware", "dry_run=true", f"rig.camera.source={video}",
                                "rig.motors.port=/dev/nonexistent-port"))
     assert code == 4
+
+
+def test_console_shorthands_end_to_end(tmp_path, dark_model_dir):
+    r = subprocess.run([sys.executable, "-m", "servo.cli", f"model={dark_model_dir}", "phantom=A",
+                        f"runs_dir={tmp_path}", "name=sh", "rig.camera.width=160",
+                        "rig.camera.height=120", "rig.goal_mm=15", "controller.qdot_step=5",
+                        "rig.q0=[0.01,0.0,0.0]"], capture_output=True, text=True, timeout=300)
+    assert r.returncode == 0, r.stderr[-2000:]
+    import json
+
+    s = json.loads((tmp_path / "sh" / "servo" / "run" / "summary.json").read_text())
+    assert s["outcome"] == "DONE" and s["detector"] == "onnx" and s["phantom"] == "A"
+    assert s["model"] == str(dark_model_dir)
