@@ -5,7 +5,8 @@ ensemble at 128 and 256 px, FP32 and INT8, against PyTorch eager on the same inp
 
 Randomly initialised models (speed does not depend on the weights), default filters
 (16, 32, 48, 64), camera frames 640x480 (the paper's camera) of the toy lumen scene.
-Writes benchmarks/results/detector.json.
+Both runtimes run without busy-waiting threads (OMP_WAIT_POLICY=PASSIVE for torch, spinning off
+for onnxruntime). Writes benchmarks/results/detector.json.
 """
 
 from __future__ import annotations
@@ -13,6 +14,10 @@ from __future__ import annotations
 import argparse
 import json
 import os
+
+# No busy-waiting OpenMP workers: torch gets the same "spinning off" as the onnxruntime session,
+# and a spinning torch thread cannot steal the core of the interleaved onnxruntime runs.
+os.environ.setdefault("OMP_WAIT_POLICY", "PASSIVE")
 import platform
 import tempfile
 import time
@@ -167,6 +172,7 @@ def main(argv: list[str] | None = None) -> int:
               "torch": torch.__version__, "onnx": onnx.__version__,
               "cpu": platform.processor() or platform.machine(), "cpu_count": os.cpu_count(),
               "loadavg_start": load0, "loadavg_end": os.getloadavg(), "note": a.note,
+              "omp_wait_policy": os.environ.get("OMP_WAIT_POLICY"),
               "rows": rows}
     a.out.parent.mkdir(parents=True, exist_ok=True)
     tmp_out = a.out.with_suffix(".json.tmp")

@@ -98,8 +98,8 @@ def _ensemble_of(sf_path: Path, mf_path: Path, which: str) -> Source:
     members = {"sf": str(psf), "mf": str(pmf)}
     meta = {**mmf, "kind": "ensemble", "members": members,
             "threshold": float(mmf.get("threshold", 0.5))}
-    return Source(Ensemble(sf, mf).eval(), meta, Path(pmf) if Path(pmf).is_dir() else None,
-                  members, f"{psf} + {pmf}")
+    run_dir = Path(pmf) if Path(pmf).is_dir() else Path(pmf).parent  # for its splits.json
+    return Source(Ensemble(sf, mf).eval(), meta, run_dir, members, f"{psf} + {pmf}")
 
 
 def load_source(run_or_checkpoints: str | Path | Sequence, kind: str | None = None,

@@ -42,6 +42,7 @@ def test_ensemble_from_two_checkpoints(toy_runs, tmp_path):
     rep = export_model(ckpts, tmp_path / "ens", {"data": {"root": str(toy_runs["root"])}})
     m = rep["manifest"]
     assert m["model_kind"] == "ensemble" and rep["parity"]["passed"]
+    assert "validation frames" in rep["parity"]["source"]
     assert m["members"] == {"sf": str(ckpts[1]), "mf": str(ckpts[0])}
 
 
