@@ -14,6 +14,7 @@ synth:
   cases: 12
   frames: 40
   seed: 0
+  overrides: []              # extra overrides for lumenseg-synth (e.g. camera.width=160)
 ablate_overrides: [experiment=demo]   # extra overrides for lumenseg-ablate
 servo:
   trials: 1                  # navigation trials per path

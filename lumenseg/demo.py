@@ -57,7 +57,8 @@ def run_demo(cfg: DictConfig) -> Path:
     else:
         times["synth"] = _run("synthesise data", [
             _script("lumenseg-synth"), f"out={data}", f"cases={cfg.synth.cases}",
-            f"frames={cfg.synth.frames}", f"seed={cfg.synth.seed}", f"runs_dir={cfg.runs_dir}"])
+            f"frames={cfg.synth.frames}", f"seed={cfg.synth.seed}", f"runs_dir={cfg.runs_dir}",
+            *cfg.synth.overrides])
     times["check"] = _run("check data", [_script("lumenseg-data"), "check", str(data)])
 
     report = runs / "evaluation" / "report.md"

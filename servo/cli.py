@@ -32,6 +32,7 @@ def rewrite_argv(argv: list[str]) -> list[str]:
 
 def servo_main(cfg: DictConfig) -> int:
     """Dispatch on cfg.task and cfg.dry_run; returns the process exit code."""
+    from servo.experiments import CalibrationFailed
     from servo.rigs.base import RigFault
     from servo.run import exit_code, log, run_once
 
@@ -54,6 +55,9 @@ def servo_main(cfg: DictConfig) -> int:
     except (ValueError, FileNotFoundError, RigFault) as e:
         print(f"lumenseg-servo: error: {e}", file=sys.stderr)
         return 2
+    except CalibrationFailed as e:
+        print(f"lumenseg-servo: aborted: {e}", file=sys.stderr)
+        return 3
 
 
 @hydra.main(version_base="1.3", config_path=str(CONFIG_DIR), config_name="servo")

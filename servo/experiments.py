@@ -68,6 +68,10 @@ def trials_per_path(task: str, exp: dict) -> dict[str, int]:
     return {p: int(n) if n is not None else PAPER_TRIALS[task].get(p, 15) for p in paths}
 
 
+class CalibrationFailed(RuntimeError):
+    """The model-less Jacobian could not be estimated (e.g. no lumen in view)."""
+
+
 def calibrate(plain: dict, path: str, seed: int, out: Path) -> tuple[np.ndarray, dict]:
     """J_hat (px/rev) of ``path`` at the straight pose, with its quality record."""
     rig = build_rig(plain, path, seed, q0=[0.0, 0.0, 0.0])
@@ -75,7 +79,7 @@ def calibrate(plain: dict, path: str, seed: int, out: Path) -> tuple[np.ndarray,
     res = run_loop(cfg, rig, out / "telemetry" / f"calibration_{path}.csv", seed,
                    overrides={"calibrate_only": True, "insertion": False, "max_time_s": 60.0})
     if res.state != State.DONE:
-        raise RuntimeError(f"calibration on path {path} failed: {res.reason}")
+        raise CalibrationFailed(f"calibration on path {path} failed: {res.reason}")
     return np.asarray(res.J), res.calibration
 
 

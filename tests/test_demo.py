@@ -1,0 +1,41 @@
+"""The demo's steps run end to end at toy sizes and a second run skips what is done."""
+
+from pathlib import Path
+
+from hydra import compose, initialize_config_dir
+
+from lumenseg.demo import run_demo
+from lumenseg.paths import CONFIG_DIR
+
+TOY = [
+    "synth.cases=5", "synth.frames=6",
+    "synth.overrides=['test_cases=1','camera.width=64','camera.height=48']",
+    "ablate_overrides=['experiment=demo','data.image_size=32','model.filters=[4,8]',"
+    "'train.max_epochs=1','data.augment.enabled=false']",
+    "servo.paths=[A]", "servo.detectors=[oracle]",  # a 1-epoch toy net finds no lumen
+    "servo.overrides=['rig.camera.width=64','rig.camera.height=48','experiments.max_time_s=20','detector=oracle']",
+]
+
+
+def _cfg(tmp_path: Path):
+    with initialize_config_dir(config_dir=str(CONFIG_DIR), version_base="1.3"):
+        return compose("demo", overrides=[f"runs_dir={tmp_path / 'runs'}",
+                                          f"data_root={tmp_path / 'data'}", *TOY])
+
+
+def test_demo_end_to_end_at_toy_size(tmp_path, capsys):
+    cfg = _cfg(tmp_path)
+    report = run_demo(cfg)
+    runs = tmp_path / "runs" / "demo"
+    assert report == runs / "report.md"
+    for rel in ("evaluation/report.md", "evaluation/summary.json", "evaluation/dsc_boxplot.png",
+                "export/ensemble/model.onnx", "export/ensemble/manifest.json",
+                "servo/navigation/results.json", "servo/navigation/table.md"):
+        assert (runs / rel).is_file(), rel
+    text = report.read_text()
+    assert "(missing" not in text and "Navigation task" in text
+    capsys.readouterr()
+    run_demo(cfg)  # everything is there now: the steps say so and skip
+    out = capsys.readouterr().out
+    assert "export ensemble to ONNX: already done" in out
+    assert "navigation task: already done" in out
