@@ -21,6 +21,8 @@ from pathlib import Path
 import cv2
 import numpy as np
 
+from deploy.fileio import write_json_atomic as _write_json_atomic
+
 FORMAT_VERSION = 1
 DATASET_JSON = "dataset.json"
 CASE_JSON = "case.json"
@@ -66,19 +68,9 @@ class DatasetInfo:
         return sum(len(c.frames) for c in self.cases)
 
 
-def write_json_atomic(path: Path, obj: object) -> None:
-    """Write JSON to ``path`` via a temporary file in the same folder and a rename."""
-    path = Path(path)
-    path.parent.mkdir(parents=True, exist_ok=True)
-    fd, tmp = tempfile.mkstemp(prefix=f".{path.name}.", dir=path.parent)
-    try:
-        with os.fdopen(fd, "w") as f:
-            json.dump(obj, f, indent=2, sort_keys=True, default=str)
-            f.write("\n")
-        os.replace(tmp, path)
-    except BaseException:
-        Path(tmp).unlink(missing_ok=True)
-        raise
+def write_json_atomic(path: Path, obj: object) -> Path:
+    """Write JSON (sorted keys) to ``path`` via a temporary file in the same folder and a rename."""
+    return _write_json_atomic(path, obj, sort_keys=True)
 
 
 def read_json(path: Path, what: str) -> dict:

@@ -6,8 +6,6 @@ checkpoint of another kind or input size) runs in :func:`preflight`, before any 
 
 from __future__ import annotations
 
-import os
-import tempfile
 from collections.abc import Mapping
 from pathlib import Path
 
@@ -17,6 +15,7 @@ import torch
 from omegaconf import DictConfig, OmegaConf
 from torch.utils.data import DataLoader
 
+from deploy.fileio import atomic_path
 from deploy.preprocess import resize_mask
 from lumenseg.data.dataset import SequenceDataset
 from lumenseg.data.format import DatasetError, read_image, read_json, read_mask, write_json_atomic
@@ -107,16 +106,9 @@ def _device(name: str) -> torch.device:
 
 
 def _write_png(path: Path, mask: np.ndarray) -> None:
-    path.parent.mkdir(parents=True, exist_ok=True)
-    fd, tmp = tempfile.mkstemp(prefix=f".{path.stem}.", suffix=".png", dir=path.parent)
-    os.close(fd)
-    os.chmod(tmp, 0o644)  # mkstemp makes 0600; outputs are meant to be shared
-    try:
-        if not cv2.imwrite(tmp, (mask > 0).astype(np.uint8) * 255):
+    with atomic_path(path, suffix=".png") as tmp:
+        if not cv2.imwrite(str(tmp), (mask > 0).astype(np.uint8) * 255):
             raise OSError(f"{path}: could not write PNG")
-        os.replace(tmp, path)
-    finally:
-        Path(tmp).unlink(missing_ok=True)
 
 
 @torch.no_grad()

@@ -2,11 +2,10 @@
 
 from __future__ import annotations
 
-import os
-import tempfile
 from collections.abc import Mapping
 from pathlib import Path
 
+from deploy.fileio import write_text_atomic
 from lumenseg.evaluation.plots import LABELS
 
 
@@ -18,19 +17,6 @@ def _p(v) -> str:
     return "n/a" if v is None else (f"{v:.3g}" if v >= 1e-4 else f"{v:.2e}")
 
 
-def write_text_atomic(path: Path, text: str) -> Path:
-    path = Path(path)
-    path.parent.mkdir(parents=True, exist_ok=True)
-    fd, tmp = tempfile.mkstemp(prefix=f".{path.name}.", dir=path.parent)
-    os.chmod(tmp, 0o644)
-    try:
-        with os.fdopen(fd, "w") as f:
-            f.write(text)
-        os.replace(tmp, path)
-    except BaseException:
-        Path(tmp).unlink(missing_ok=True)
-        raise
-    return path
 
 
 def results_table(summary: Mapping) -> str:

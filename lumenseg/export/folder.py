@@ -4,11 +4,11 @@ manifest.json beside it (written last, only once the model passed its checks).""
 from __future__ import annotations
 
 import os
-import tempfile
 from pathlib import Path
 
 import onnx
 
+from deploy.fileio import atomic_path
 from deploy.manifest import (
     MANIFEST_FORMAT,
     MANIFEST_NAME,
@@ -56,15 +56,8 @@ def save_onnx(model: onnx.ModelProto, path: str | os.PathLike, manifest: dict) -
     del model.metadata_props[:]
     model.metadata_props.extend(keep)
     onnx.helper.set_model_props(model, {**{p.key: p.value for p in keep}, **props})
-    path.parent.mkdir(parents=True, exist_ok=True)
-    fd, tmp = tempfile.mkstemp(prefix=f".{path.name}.", suffix=".onnx", dir=path.parent)
-    os.close(fd)
-    try:
-        onnx.save_model(model, tmp)
-        os.replace(tmp, path)
-    except BaseException:
-        Path(tmp).unlink(missing_ok=True)
-        raise
+    with atomic_path(path, suffix=".onnx") as tmp:
+        onnx.save_model(model, str(tmp))
 
 
 def write_manifest(folder: str | os.PathLike, manifest: dict) -> dict:

@@ -11,15 +11,14 @@ A checkpoint is a dict of plain types and tensors (loadable with ``torch.load(we
 
 from __future__ import annotations
 
-import os
 import random
-import tempfile
 from pathlib import Path
 
 import numpy as np
 import torch
 from torch import nn
 
+from deploy.fileio import atomic_path
 from lumenseg.models import build_model
 
 CHECKPOINT_NAMES = ("latest", "best", "final")
@@ -40,15 +39,8 @@ def checkpoint_path(run_dir: str | Path, which: str = "final") -> Path:
 def save_checkpoint(path: str | Path, ckpt: dict) -> Path:
     """Write ``ckpt`` with torch.save to a temporary file in the same folder, then rename."""
     path = Path(path)
-    path.parent.mkdir(parents=True, exist_ok=True)
-    fd, tmp = tempfile.mkstemp(prefix=f".{path.name}.", dir=path.parent)
-    os.close(fd)
-    try:
+    with atomic_path(path) as tmp:
         torch.save(ckpt, tmp)
-        os.replace(tmp, path)
-    except BaseException:
-        Path(tmp).unlink(missing_ok=True)
-        raise
     return path
 
 

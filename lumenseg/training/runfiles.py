@@ -4,30 +4,18 @@ from __future__ import annotations
 
 import csv
 import io
-import os
-import tempfile
 from collections.abc import Mapping, Sequence
 from pathlib import Path
 
 from omegaconf import DictConfig, OmegaConf
 
+from deploy.fileio import atomic_path, write_text_atomic
 from deploy.preprocess import NORMALIZATION
 from lumenseg.paths import repo_commit
 
 METRIC_COLUMNS = ("epoch", "train_loss", "val_loss", "val_dsc", "lr", "seconds")
 
 
-def write_text_atomic(path: Path, text: str) -> None:
-    path = Path(path)
-    path.parent.mkdir(parents=True, exist_ok=True)
-    fd, tmp = tempfile.mkstemp(prefix=f".{path.name}.", dir=path.parent)
-    try:
-        with os.fdopen(fd, "w") as f:
-            f.write(text)
-        os.replace(tmp, path)
-    except BaseException:
-        Path(tmp).unlink(missing_ok=True)
-        raise
 
 
 def write_config(run_dir: Path, cfg: DictConfig) -> None:
@@ -67,14 +55,11 @@ def write_curves(run_dir: Path, history: Sequence[Mapping], title: str = "") -> 
     b.set_ylim(0, 1)
     fig.suptitle(title)
     fig.tight_layout()
-    fd, tmp = tempfile.mkstemp(prefix=".curves.", suffix=".png", dir=run_dir)
-    os.close(fd)
     try:
-        fig.savefig(tmp, dpi=80)
-        os.replace(tmp, Path(run_dir) / "curves.png")
+        with atomic_path(Path(run_dir) / "curves.png", suffix=".png") as tmp:
+            fig.savefig(tmp, dpi=80)
     finally:
         plt.close(fig)
-        Path(tmp).unlink(missing_ok=True)
 
 
 def image_size_hw(size: object) -> list[int]:
