@@ -17,6 +17,7 @@ from pathlib import Path
 import hydra
 from omegaconf import DictConfig
 
+from deploy.fileio import write_text_atomic
 from lumenseg.paths import CONFIG_DIR, repo_commit
 
 
@@ -116,11 +117,7 @@ def write_report(runs: Path, data: Path, evaluation: Path, export: Path, nav: Pa
     lines += [f"![paths]({os.path.relpath(nav / 'paths.png', runs)})", "",
               "## Step times (s, 0 = skipped)", "",
               "| step | s |", "|---|---|", *[f"| {k} | {v:.0f} |" for k, v in times.items()], ""]
-    out = runs / "report.md"
-    tmp = out.with_suffix(".md.tmp")
-    tmp.write_text("\n".join(lines))
-    os.replace(tmp, out)
-    return out
+    return write_text_atomic(runs / "report.md", "\n".join(lines))
 
 
 @hydra.main(version_base="1.3", config_path=str(CONFIG_DIR), config_name="demo")
