@@ -83,6 +83,8 @@ class ControlConfig:
     pinv_damping: float = 5.0              # px/rev
     blend: bool = False                    # allow bending during insertion (not the paper's rule)
     min_area: float = 0.0005               # fraction of image: detections smaller are not confident
+    max_area: float = 0.5                  # fraction of image: a larger mask is no lumen but a
+                                           # wall seen close up (a network failure): a miss
     extra: dict = field(default_factory=dict)
 
     @classmethod

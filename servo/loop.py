@@ -240,7 +240,10 @@ class ServoLoop:
         if self._goal(q):
             self._done("goal reached")
             return zero, "goal reached"
-        found = bool(fresh and det is not None and det.found and det.center is not None)
+        # a mask over most of the frame has its centroid near the image centre (zero error): it
+        # must count as a miss, or the gate would advance blind into the wall
+        found = bool(fresh and det is not None and det.found and det.center is not None
+                     and det.area <= self.ccfg.max_area)
         if fresh:
             self._miss = 0 if found else self._miss + 1
         ctrl = self.controller

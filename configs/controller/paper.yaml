@@ -12,6 +12,7 @@ pinv_sigma_min: 5.0      # px/rev: damping starts below this singular value
 pinv_damping: 5.0        # px/rev
 blend: false             # bend while inserting (not the paper's rule)
 min_area: 0.0005         # detections smaller than this image fraction are not confident
+max_area: 0.5            # a mask over more of the image is a wall close up, not a lumen: a miss
 jacobian_update:         # online J_hat update (beyond the paper)
   enabled: false
   method: broyden        # broyden | rls

@@ -91,6 +91,29 @@ def test_lost_lumen_wait_then_abort(tmp_path):
     assert np.all(q3[t > 3.05] <= 0) and np.all(np.asarray(tel["qdot1"], dtype=float)[lost] == 0)
 
 
+def test_full_frame_mask_is_a_miss_never_an_advance(tmp_path):
+    """A network that marks the whole frame as lumen (wall close up) must not make the loop
+    insert: the centroid of a full-frame mask is the image centre, i.e. zero error."""
+    rig = LinearRig(J_TRUE, s0=(80, 60), goal_mm=1e9)
+    inner = OracleDetector(rig.ground_truth_mask)
+
+    class FullFrame:
+        def update(self, frame):
+            d = inner.update(frame)
+            if rig.clock.now() > 3.0:
+                h, w = frame.shape[:2]
+                c = ((w - 1) / 2.0, (h - 1) / 2.0)
+                return Detection(True, c, c, np.ones((h, w), np.uint8), 1.0, 0.0)
+            return d
+
+    res, tel, _ = run(tmp_path, rig, FullFrame(), J=J_TRUE, lost_timeout_s=2.0, max_time_s=30)
+    assert res.state == State.ABORT and "lumen lost" in res.reason
+    t = np.asarray(tel["t"], dtype=float)
+    q3 = np.asarray(tel["qdot3"], dtype=float)
+    assert np.all(q3[t > 3.05] <= 0)
+    assert "LOST" in set(np.asarray(tel["state"])[t > 3.05].tolist())
+
+
 def test_lost_lumen_retract_until_found(tmp_path):
     rig = LinearRig(J_TRUE, s0=(80, 60), goal_mm=1e9)
     inner = OracleDetector(rig.ground_truth_mask)
