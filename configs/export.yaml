@@ -12,7 +12,7 @@ checkpoints: null            # [SF, MF] checkpoints or run folders -> their ense
 kind: null                   # sf | mf | ensemble: required with runs/<name>, checked otherwise
 split: final                 # with runs/<name>: which <kind>/<split> run
 checkpoint: final            # final | best | latest (in a run folder)
-out: null                    # model folder; null: <run>/export (a run folder) or ${runs_dir}/${name}/export/<kind>
+out: null                    # model folder; null: <run>/export (run folder), <run>/export/<kind> (runs/<name> + kind), else ${runs_dir}/${name}/export/<kind>
 opset: null                  # null: the torch exporter's default
 data:
   root: null                 # dataset for the parity check and INT8 calibration; null: the checkpoint's meta.dataset

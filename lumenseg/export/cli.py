@@ -14,7 +14,8 @@ from lumenseg.paths import CONFIG_DIR
 
 
 def resolve_out(cfg: DictConfig) -> Path:
-    """cfg.out, else <run>/export for a run folder, else runs_dir/name/export/<kind>."""
+    """cfg.out, else <run>/export for a run folder, <run>/export/<kind> for an experiment folder
+    (run=runs/<name> kind=...), else runs_dir/name/export/<kind>."""
     if cfg.out:
         return Path(cfg.out)
     run = Path(cfg.run) if cfg.run else None
@@ -23,6 +24,8 @@ def resolve_out(cfg: DictConfig) -> Path:
     kind = cfg.kind or ("ensemble" if cfg.checkpoints else None)
     if kind is None:
         raise ValueError("out=PATH is required (or give kind=sf|mf|ensemble)")
+    if run is not None and run.is_dir():
+        return run / "export" / kind
     return Path(cfg.runs_dir) / cfg.name / "export" / kind
 
 

@@ -20,3 +20,18 @@ def test_cli_exports_and_fails_cleanly(toy_runs, tmp_path, capsys):
     assert run_export(_cfg([f"run={toy_runs['runs']}", "kind=mf", f"runs_dir={tmp_path}",
                             "name=x"])) == 0
     assert (tmp_path / "x" / "export" / "mf" / "manifest.json").is_file()
+
+
+def test_default_out_of_an_experiment_folder_is_inside_it(tmp_path):
+    from omegaconf import OmegaConf
+
+    from lumenseg.export.cli import resolve_out
+
+    exp = tmp_path / "runs" / "exp1"
+    (exp / "sf" / "final").mkdir(parents=True)
+    cfg = OmegaConf.create({"out": None, "run": str(exp), "kind": "sf", "checkpoints": None,
+                            "runs_dir": str(tmp_path / "elsewhere"), "name": "default"})
+    assert resolve_out(cfg) == exp / "export" / "sf"
+    (exp / "sf" / "final" / "checkpoint_final.pt").write_bytes(b"")
+    cfg.run = str(exp / "sf" / "final")
+    assert resolve_out(cfg) == exp / "sf" / "final" / "export"
