@@ -1,3 +1,5 @@
+from pathlib import Path
+
 from hydra import compose, initialize_config_dir
 
 from lumenseg.export.cli import run_export
@@ -19,7 +21,9 @@ def test_cli_exports_and_fails_cleanly(toy_runs, tmp_path, capsys):
     assert run_export(_cfg([f"out={tmp_path / 'n'}"])) == 1
     assert run_export(_cfg([f"run={toy_runs['runs']}", "kind=mf", f"runs_dir={tmp_path}",
                             "name=x"])) == 0
-    assert (tmp_path / "x" / "export" / "mf" / "manifest.json").is_file()
+    # an experiment folder + kind exports inside that folder, whatever name= says
+    assert (Path(toy_runs["runs"]) / "export" / "mf" / "manifest.json").is_file()
+    assert not (tmp_path / "x" / "export").exists()
 
 
 def test_default_out_of_an_experiment_folder_is_inside_it(tmp_path):
