@@ -11,6 +11,8 @@ from dataclasses import dataclass, field
 
 import numpy as np
 
+from servo.configcheck import checked_keys
+
 #: The paper's thresholds are for a 640 px wide camera; other widths scale linearly.
 REFERENCE_WIDTH_PX = 640.0
 
@@ -89,11 +91,7 @@ class ControlConfig:
 
     @classmethod
     def from_dict(cls, d: dict | None) -> ControlConfig:
-        d = dict(d or {})
-        known = {f for f in cls.__dataclass_fields__}
-        unknown = sorted(set(d) - known)
-        if unknown:
-            raise ValueError(f"controller config: unknown keys {unknown}; expected some of {sorted(known)}")
+        d = checked_keys(cls, d, "controller config")
         for k in ("gain_xy", "qdot_max"):
             if d.get(k) is not None:
                 d[k] = tuple(float(x) for x in d[k])

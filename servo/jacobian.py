@@ -13,6 +13,8 @@ from dataclasses import asdict, dataclass, field
 
 import numpy as np
 
+from servo.configcheck import checked_keys
+
 
 @dataclass
 class CalibrationConfig:
@@ -31,11 +33,7 @@ class CalibrationConfig:
 
     @classmethod
     def from_dict(cls, d: dict | None) -> CalibrationConfig:
-        d = dict(d or {})
-        unknown = sorted(set(d) - set(cls.__dataclass_fields__))
-        if unknown:
-            raise ValueError(f"calibration config: unknown keys {unknown}")
-        cfg = cls(**d)
+        cfg = cls(**checked_keys(cls, d, "calibration config"))
         if cfg.step_rev <= cfg.backlash_rev:
             raise ValueError(f"calibration.step_rev ({cfg.step_rev} rev) must exceed "
                              f"calibration.backlash_rev ({cfg.backlash_rev} rev)")

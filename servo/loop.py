@@ -15,6 +15,7 @@ from pathlib import Path
 
 import numpy as np
 
+from servo.configcheck import checked_keys
 from servo.control import ControlConfig, Controller
 from servo.jacobian import CalibrationConfig, JacobianCalibrator, OnlineJacobian
 from servo.rigs.base import RigFault
@@ -53,11 +54,7 @@ class LoopConfig:
 
     @classmethod
     def from_dict(cls, d: dict | None) -> LoopConfig:
-        d = dict(d or {})
-        unknown = sorted(set(d) - set(cls.__dataclass_fields__))
-        if unknown:
-            raise ValueError(f"loop config: unknown keys {unknown}")
-        cfg = cls(**d)
+        cfg = cls(**checked_keys(cls, d, "loop config"))
         if cfg.lost_policy not in ("wait", "retract"):
             raise ValueError(f"loop.lost_policy: expected wait or retract, got {cfg.lost_policy!r}")
         if cfg.on_timeout not in ("abort", "done"):

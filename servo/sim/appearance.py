@@ -13,6 +13,8 @@ from dataclasses import dataclass, field
 import cv2
 import numpy as np
 
+from servo.configcheck import checked_keys
+
 # Ten phantom colours (hue, degrees) used for training, and one held out for testing
 # (the paper tests on a phantom whose hue the training set never shows).
 TRAIN_HUES: tuple[float, ...] = (0.0, 12.0, 24.0, 36.0, 50.0, 200.0, 225.0, 265.0, 300.0, 335.0)
@@ -34,11 +36,7 @@ class Artefacts:
 
     @classmethod
     def from_dict(cls, d: dict | None) -> Artefacts:
-        d = dict(d or {})
-        unknown = set(d) - set(cls.__dataclass_fields__)
-        if unknown:
-            raise ValueError(f"artefacts: unknown keys {sorted(unknown)}")
-        return cls(**d)
+        return cls(**checked_keys(cls, d, "artefacts"))
 
 
 @dataclass

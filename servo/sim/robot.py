@@ -22,9 +22,11 @@ The stage follows its reference with a P loop, saturated at stage_max_speed.
 from __future__ import annotations
 
 import math
-from dataclasses import asdict, dataclass, fields
+from dataclasses import asdict, dataclass
 
 import numpy as np
+
+from servo.configcheck import checked_keys
 
 
 @dataclass
@@ -54,11 +56,7 @@ class RobotParams:
     @classmethod
     def from_dict(cls, d: dict | None) -> RobotParams:
         """Build from a mapping; unknown keys raise ValueError naming them."""
-        d = dict(d or {})
-        names = {f.name for f in fields(cls)}
-        unknown = sorted(set(d) - names)
-        if unknown:
-            raise ValueError(f"robot params: unknown keys {unknown}; expected some of {sorted(names)}")
+        d = checked_keys(cls, d, "robot params")
         p = cls(**{k: float(v) for k, v in d.items()})
         for k in ("segment_length_mm", "max_speed_rev_s", "motor_tau_s", "pulley_radius_mm",
                   "tendon_offset_mm", "stage_stroke_mm", "substep_s", "max_bend_rad"):

@@ -9,6 +9,7 @@ from dataclasses import dataclass
 
 import numpy as np
 
+from servo.configcheck import checked_keys
 from servo.sim.phantom import Phantom
 from servo.sim.robot import cc_tip
 
@@ -26,10 +27,7 @@ class TrajectoryParams:
 
     @classmethod
     def from_dict(cls, d: dict | None) -> TrajectoryParams:
-        d = dict(d or {})
-        unknown = set(d) - set(cls.__dataclass_fields__)
-        if unknown:
-            raise ValueError(f"trajectory: unknown keys {sorted(unknown)}")
+        d = checked_keys(cls, d, "trajectory")
         for k in ("start_mm", "advance_mm"):
             if k in d:
                 v = tuple(float(x) for x in d[k])
