@@ -18,6 +18,7 @@ import numpy as np
 from lumenseg.data.format import (
     DATASET_JSON,
     DatasetError,
+    read_image,
     read_json,
     write_case,
     write_dataset_json,
@@ -56,17 +57,14 @@ def _images_by_index(folder: Path, pattern: re.Pattern = _TRAILING_INT) -> dict[
 
 
 def _read_mask_any(path: Path) -> np.ndarray:
+    """A user's mask (any format, possibly lossy): 0/1 kept, 0..255 thresholded at 127.
+
+    Unlike ``format.read_mask`` (any non-zero = lumen, for our own strictly binary PNGs).
+    """
     m = cv2.imread(str(path), cv2.IMREAD_GRAYSCALE)
     if m is None:
         raise DatasetError(f"{path}: unreadable mask")
     return (m > 127).astype(np.uint8) if m.max() > 1 else m.astype(np.uint8)
-
-
-def _read_image_any(path: Path) -> np.ndarray:
-    img = cv2.imread(str(path), cv2.IMREAD_COLOR)
-    if img is None:
-        raise DatasetError(f"{path}: unreadable image")
-    return img
 
 
 def _register(out: Path, new_cases: list[str], name: str, source: str) -> None:
@@ -145,7 +143,7 @@ def import_flat(src: str | Path, out: str | Path, image_dir: str = "image",
     for base, paths in sorted(groups.items()):
         meta = {"source": "flat", "subject": base, "hue": None, "fps": fps}
         written += _write_runs(out, base, consecutive_runs(paths),
-                               lambda k, paths=paths: (_read_image_any(paths[k]),
+                               lambda k, paths=paths: (read_image(paths[k]),
                                                        _read_mask_any(labels[paths[k].stem])), meta)
     _register(out, written, out.name, "flat")
     return written
@@ -165,6 +163,6 @@ def import_cvc(src: str | Path, out: str | Path, case: str = "cvc") -> list[str]
     meta = {"source": "cvc", "subject": case, "hue": None, "fps": None,
             "consecutive_video_frames": False}
     written = _write_runs(out, case, consecutive_runs(imgs),
-                          lambda k: (_read_image_any(imgs[k]), _read_mask_any(gts[k])), meta)
+                          lambda k: (read_image(imgs[k]), _read_mask_any(gts[k])), meta)
     _register(out, written, out.name, "cvc")
     return written
