@@ -1,6 +1,6 @@
 # lumenseg-synth: render a synthetic dataset (frames + lumen masks) from the simulated world.
 #   lumenseg-synth out=data/synth cases=12 frames=60 seed=0
-#   lumenseg-synth montage_only=true                  # only (re)write docs/samples.png
+#   lumenseg-synth montage_only=true                  # only (re)write docs/img/samples.png
 defaults:
   - common
   - camera: default
@@ -16,7 +16,7 @@ test_cases: 2                # the last N cases show the held-out hue; listed in
 fps: 10                      # frame rate recorded in case.json (s between frames = 1/fps)
 montage: false               # also write the README montage (montage_path) after the dataset
 montage_only: false          # write only the montage, no dataset
-montage_path: docs/samples.png
+montage_path: docs/img/samples.png
 trajectory:                  # camera motion along the phantom (servo/sim/trajectory.py)
   mode: free                 # free: the camera trajectory below | robot: the simulated robot's views
                              #   (insertion steered by a noisy ground-truth centring loop)

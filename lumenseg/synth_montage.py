@@ -2,7 +2,7 @@
 with the ground-truth centre (bottom), for several phantoms and hues; the last column shows the
 held-out test hue.
 
-    lumenseg-synth montage_only=true                 # writes docs/samples.png
+    lumenseg-synth montage_only=true                 # writes docs/img/samples.png
     python -m lumenseg.synth_montage [PATH]
 """
 
@@ -67,7 +67,7 @@ def montage_image(cfg: DictConfig | Mapping, columns: int = N_COLUMNS) -> np.nda
 def write_montage(cfg: DictConfig | Mapping, path: str | Path | None = None) -> Path:
     """Render the montage and write it (atomically) to ``path`` or cfg.montage_path."""
     c = _plain(cfg)
-    path = Path(path or c.get("montage_path", "docs/samples.png"))
+    path = Path(path or c.get("montage_path", "docs/img/samples.png"))
     path.parent.mkdir(parents=True, exist_ok=True)
     tmp = path.with_name(f".{path.stem}.tmp.png")
     if not cv2.imwrite(str(tmp), montage_image(c)):
