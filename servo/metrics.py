@@ -1,4 +1,4 @@
-"""Metrics of the paper's centring and navigation tasks (definitions: DESIGN.md section 3).
+"""Metrics of the paper's centring and navigation tasks (definitions: docs/servo.md, "The paper's experiments").
 
 Centring: normalised responses x_n = (x(t0) - x(t)) / x(t0) of p_x, p_y, rho (px relative to the
 image centre) give SSE, RT, ST, OS_x, OS_y. Navigation: e_z (tip to centreline, mm) gives MAE and

@@ -1,4 +1,4 @@
-"""The on-disk dataset format (DESIGN.md section 4), reading and atomic writing.
+"""The on-disk dataset format (docs/contracts.md, "Dataset"), reading and atomic writing.
 
     <root>/dataset.json                      {"format_version": 1, "name", "source", "cases": [...]}
     <root>/<case>/case.json                  {"source", "subject", "hue", "fps", ...}

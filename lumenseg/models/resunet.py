@@ -1,4 +1,4 @@
-"""The residual U-Net shared by the SF and MF models (DESIGN.md section 3).
+"""The residual U-Net shared by the SF and MF models (docs/training.md, "The models").
 
 Encoder: a residual block per level (``filters[i]`` channels) followed by MaxPool 2x2; a bridge
 block (``bridge`` channels, default ``filters[-1]``) at the lowest resolution; decoder: fixed x2

@@ -82,7 +82,7 @@ def build_meta(
     member_filters: Mapping | None = None,
     **extra: object,
 ) -> dict:
-    """The plain-JSON ``meta`` of a checkpoint (CONTRACTS.md, "Models and checkpoints")."""
+    """The plain-JSON ``meta`` of a checkpoint (docs/contracts.md, "Run folders and checkpoints")."""
     meta = {
         "kind": kind,
         "image_size": [int(v) for v in image_size],

@@ -1,4 +1,4 @@
-"""Metrics against analytic cases and the reference values of DESIGN.md."""
+"""Metrics against analytic cases and the reference values of docs/servo.md."""
 
 import numpy as np
 import pytest
