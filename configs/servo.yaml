@@ -6,7 +6,7 @@ defaults:
   - controller: paper
   - _self_
 
-task: run                # run | centering | navigation (the paper's experiments)
+task: run                # run | centering | navigation (the paper's experiments) | register | report
 detector: onnx           # onnx (exported network, deploy.LumenDetector) | oracle (sim ground truth)
 model_path: null         # model.onnx or its export folder (detector=onnx)
 phantom_id: A            # sim: the paper's paths A (straight), B (left), C (right), D (S-curve)
@@ -15,6 +15,24 @@ threads: 1               # onnxruntime intra-op threads
 dry_run: false           # rig=hardware: check camera, motors and tracker; move nothing
 J: null                  # known J_hat [[j11, j12], [j21, j22]] px/rev: skip calibration
 out_dir: ${runs_dir}/${name}/servo/${task}
+registration: ${runs_dir}/${name}/servo/register/registration.json  # task=register writes; rig experiments read
+runs: null               # task=report: an experiment folder (or its telemetry/ folder) to re-analyse
+operator_auto: false     # rig=hardware: answer every operator prompt automatically (unattended)
+view:                    # rig=hardware|hil: the operator's view (servo.view)
+  video: true            # write <trial>.mp4 (mask, centre, delta and delta_c circles, state, command)
+  window: false          # also show it live in an OpenCV window
+  fps: 10.0
+
+register:                # task=register (servo.registration): EM tracker to mould
+  mould: null            # mould geometry YAML; null = configs/mould/<phantom>.yaml
+  tool: null             # tracker tool touching the corners; null = rig.tracker.pointer_tool or tool
+  samples_per_corner: 20 # tracker samples averaged per corner (0.5 s at 40 Hz)
+  trace_s: 20.0          # hardware: seconds recorded while the pointer is traced along the lumen
+  corner_weight: null    # weight of each corner in the ICP; null = trace points / 8
+  icp_max_iter: 50
+  icp_reject_mm: 5.0     # trace points farther than this from the path model are left out
+  max_corner_rms_mm: 1.0 # a fit with a larger corner residual RMS is refused
+  max_trace_rms_mm: 2.0  # a fit with a larger lumen-trace residual RMS is refused
 
 calibration:             # model-less Jacobian (servo.jacobian.CalibrationConfig)
   step_rev: 0.03         # half span of the central difference (rev), > backlash_rev

@@ -4,6 +4,8 @@
     lumenseg-servo model=runs/x/export rig=sim phantom=D     # sim, exported network
     lumenseg-servo rig=hardware dry_run=true                 # check devices, move nothing
     lumenseg-servo task=centering|navigation ...             # the paper's experiments
+    lumenseg-servo task=register rig=hil|hardware phantom=B  # EM tracker to mould registration
+    lumenseg-servo task=report runs=runs/x/servo/navigation  # tables and figures from telemetry
 
 ``model=`` and ``phantom=`` are shorthands for ``model_path=`` and ``phantom_id=`` (configs/model
 and configs/phantom are config groups of other commands, so Hydra would read them as groups).
@@ -33,6 +35,8 @@ def rewrite_argv(argv: list[str]) -> list[str]:
 def servo_main(cfg: DictConfig) -> int:
     """Dispatch on cfg.task and cfg.dry_run; returns the process exit code."""
     from servo.experiments import CalibrationFailed
+    from servo.operator import OperatorAbort
+    from servo.registration import RegistrationRefused
     from servo.rigs.base import RigFault
     from servo.run import exit_code, log, run_once
 
@@ -47,14 +51,33 @@ def servo_main(cfg: DictConfig) -> int:
         if cfg.task == "run":
             return exit_code(run_once(cfg))
         if cfg.task in ("centering", "navigation"):
+            if cfg.rig.kind in ("hardware", "hil"):
+                from servo.experiments_rig import run_rig_task
+
+                run_rig_task(cfg)
+                return 0
             from servo.experiments import run_task
 
             run_task(cfg)
             return 0
-        raise ValueError(f"task: expected run, centering or navigation, got {cfg.task!r}")
+        if cfg.task == "register":
+            from servo.registration import run_register
+
+            run_register(OmegaConf.to_container(cfg, resolve=True), log=log)
+            return 0
+        if cfg.task == "report":
+            from servo.report_runs import run_report
+
+            run_report(OmegaConf.to_container(cfg, resolve=True), log=log)
+            return 0
+        raise ValueError(f"task: expected run, centering, navigation, register or report, "
+                         f"got {cfg.task!r}")
     except (ValueError, FileNotFoundError, RigFault) as e:
         print(f"lumenseg-servo: error: {e}", file=sys.stderr)
         return 2
+    except (RegistrationRefused, OperatorAbort) as e:
+        print(f"lumenseg-servo: {e}", file=sys.stderr)
+        return 1
     except CalibrationFailed as e:
         print(f"lumenseg-servo: aborted: {e}", file=sys.stderr)
         return 3

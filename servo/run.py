@@ -32,7 +32,7 @@ def split_controller(ctrl: Mapping) -> tuple[ControlConfig, dict]:
 
 
 def build_rig(cfg: Mapping, phantom_id: str | None = None, seed: int | None = None, q0=None):
-    """The rig named by cfg["rig"]["kind"]: sim (SimRig) or hardware (HardwareRig)."""
+    """The rig named by cfg["rig"]["kind"]: sim (SimRig), hil (HilRig) or hardware (HardwareRig)."""
     rig_cfg = dict(cfg["rig"])
     kind = rig_cfg.get("kind")
     if kind == "sim":
@@ -44,7 +44,12 @@ def build_rig(cfg: Mapping, phantom_id: str | None = None, seed: int | None = No
         from servo.rigs.hardware import open_hardware
 
         return open_hardware(rig_cfg)
-    raise ValueError(f"rig.kind: expected 'sim' or 'hardware', got {kind!r}")
+    if kind == "hil":
+        from servo.rigs.hil import open_hil
+
+        return open_hil(rig_cfg, phantom_id or cfg.get("phantom_id", "A"), cfg.get("hue"),
+                        int(cfg.get("seed", 0) if seed is None else seed))
+    raise ValueError(f"rig.kind: expected 'sim', 'hil' or 'hardware', got {kind!r}")
 
 
 def run_loop(cfg: Mapping, rig, telemetry_path: Path, seed: int = 0, detector=None,

@@ -15,15 +15,18 @@ class CameraThread:
 
     ``source`` is a device index or a video path/URL; ``capture_factory`` (tests) replaces
     cv2.VideoCapture. Old frames are dropped, so the loop never processes a backlog.
+    ``clock`` (s) stamps the frames (default time.monotonic; the HIL bench passes its clock).
     """
 
     def __init__(self, source: int | str = 0, width: int | None = None, height: int | None = None,
-                 fps: float | None = None, capture_factory=None, open_timeout_s: float = 3.0):
+                 fps: float | None = None, capture_factory=None, open_timeout_s: float = 3.0,
+                 clock=None):
         if capture_factory is None:
             import cv2
 
             capture_factory = cv2.VideoCapture
         self.source = source
+        self.clock = clock or time.monotonic
         self.cap = capture_factory(source)
         if not self.cap.isOpened():
             raise RigFault(f"camera {source!r}: cannot open (check the device index/path)")
@@ -53,7 +56,7 @@ class CameraThread:
     def _run(self) -> None:
         while not self._stop.is_set():
             ok, frame = self.cap.read()
-            t = time.monotonic()
+            t = self.clock()
             if not ok or frame is None:
                 self.failures += 1
                 time.sleep(0.01)

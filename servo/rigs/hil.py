@@ -1,0 +1,326 @@
+"""``rig=hil``: the real hardware code path against emulated devices backed by the simulated world.
+
+What is real (the code that runs on the lab's rig): ``HardwareRig``, the serial client
+(``MotorLink`` over a pseudo-terminal, docs/rig-protocol.md), the camera thread
+(``CameraThread``), the tracker wrapper (``EMTracker``) and the firmware watchdog.
+What is emulated, all on one bench clock (``ScaledClock``; ``time_scale`` bench seconds per wall
+second, 1 = real time):
+
+- the motor controller: ``SimFirmware`` (the protocol emulator) steps the simulated robot
+  (servo.sim.world.SimWorld: actuator dynamics, backlash, dead zone) with the commanded velocities
+  and replies with its encoders;
+- the camera: ``SimCapture`` (a cv2.VideoCapture stand-in) renders the tip view at ``camera_fps``,
+  each frame showing the pose ``latency_s`` before it is delivered;
+- the EM tracker: ``SimTrackerDevice`` (an NDITracker stand-in) reports, at ``tracker.rate_hz``
+  (40 Hz, the NDI Aurora's), tool 0 = the robot tip and tool 1 = a pointer, in its own frame: a
+  hidden random rigid transform of the world (seeded by ``tracker.seed``) plus Gaussian noise of
+  ``tracker.noise_mm`` per axis (0.28 mm, i.e. 0.48 mm RMS in 3-D, the Aurora's specified
+  position accuracy).
+
+Ground truth (lumen mask, e_mm, wall contact) is offered for detector=oracle and for comparison;
+the registration and the experiments never use it.
+"""
+
+from __future__ import annotations
+
+import math
+import threading
+import time
+from collections import deque
+from collections.abc import Mapping
+
+import numpy as np
+
+from servo.rigs import protocol as P
+from servo.rigs.emulator import ControllerEmulator, PtyServer
+from servo.rigs.hardware import HardwareRig
+from servo.rigs.tracker import EMTracker
+
+HIL_KEYS = {"kind", "robot", "camera", "q0", "dt_phys_s", "latency_s", "pixel_noise_std",
+            "camera_fps", "time_scale", "motors", "tracker", "goal_mm", "oracle_noise_px",
+            "operator"}
+
+
+class ScaledClock:
+    """Bench time (s) = ``speed`` x wall time since creation; a Clock and a callable."""
+
+    def __init__(self, speed: float = 1.0):
+        if not speed > 0:
+            raise ValueError(f"rig.time_scale must be > 0, got {speed}")
+        self.speed = float(speed)
+        self._m0 = time.monotonic()
+
+    def __call__(self) -> float:
+        return (time.monotonic() - self._m0) * self.speed
+
+    def now(self) -> float:
+        return self()
+
+    def sleep_until(self, t: float) -> None:
+        dt = (t - self()) / self.speed
+        if dt > 0:
+            time.sleep(dt)
+
+
+class HilWorld:
+    """A SimWorld stepped on the bench clock, with a pose history for the camera and tracker."""
+
+    def __init__(self, world, clock: ScaledClock, dt_phys_s: float = 0.02):
+        self.world, self.clock, self.dt = world, clock, float(dt_phys_s)
+        self.lock = threading.RLock()
+        self.t = clock()
+        self.poses: deque = deque(maxlen=4096)
+        self._record()
+
+    def _record(self) -> None:
+        p, R = self.world.tip_pose()
+        self.poses.append((self.t, p.copy(), R.copy()))
+
+    def step_to(self, t_end: float, qdot: np.ndarray) -> None:
+        """Step the robot with ``qdot`` [rev/s, rev/s, mm/s] from the world's time to ``t_end``."""
+        with self.lock:
+            while self.t < t_end - 1e-9:
+                dt = min(self.dt, t_end - self.t)
+                self.world.step(qdot, dt)
+                self.t += dt
+                self._record()
+
+    def pose_at(self, t: float) -> tuple[np.ndarray, np.ndarray]:
+        """Tip pose (world frame) at bench time t (the latest recorded at or before t)."""
+        with self.lock:
+            for tp, p, R in reversed(self.poses):
+                if tp <= t + 1e-9:
+                    return p, R
+            return self.poses[0][1], self.poses[0][2]
+
+
+class SimFirmware(ControllerEmulator):
+    """The protocol emulator whose motors are the simulated robot's (encoders = robot.q)."""
+
+    def __init__(self, hw: HilWorld, watchdog_ms: int = 300, qdot_max=(0.5, 0.5, 5.0),
+                 stage_range_mm=(0.0, 200.0)):
+        super().__init__(watchdog_ms, qdot_max, stage_range_mm, clock=hw.clock)
+        self.hw = hw
+        self.q = hw.world.robot.q.copy()
+
+    def _integrate(self, dt: float) -> None:
+        if dt <= 0:
+            return
+        v = self.qdot.copy()
+        if self.stall_motor is not None:
+            v[self.stall_motor] = 0.0
+        self.hw.step_to(self.t_sim + dt, v)
+        self.q = self.hw.world.robot.q.copy()
+        lo, hi = self.stage_range
+        self.flags &= ~(P.FLAG_STAGE_MIN | P.FLAG_STAGE_MAX)
+        if self.q[2] <= lo + 1e-9:
+            self.flags |= P.FLAG_STAGE_MIN
+        elif self.q[2] >= hi - 1e-9:
+            self.flags |= P.FLAG_STAGE_MAX
+
+
+class SimCapture:
+    """cv2.VideoCapture stand-in: ``read()`` waits for the next frame time and renders the view."""
+
+    def __init__(self, hw: HilWorld, fps: float = 30.0, latency_s: float = 0.05,
+                 pixel_noise_std: float = 0.0, seed: int = 0):
+        self.hw, self.period, self.latency = hw, 1.0 / float(fps), float(latency_s)
+        self.noise = float(pixel_noise_std)
+        self.rng = np.random.default_rng([seed, 29])
+        self.next_t = hw.clock()
+        self.closed = False
+        self._lock = threading.Lock()
+        self._masks: deque = deque(maxlen=8)
+
+    def isOpened(self) -> bool:  # noqa: N802 (cv2's name)
+        return not self.closed
+
+    def set(self, prop, val) -> bool:
+        return False
+
+    def read(self):
+        if self.closed:
+            return False, None
+        clock = self.hw.clock
+        now = clock()
+        if now < self.next_t:
+            clock.sleep_until(self.next_t)
+        self.next_t = max(self.next_t + self.period, clock() - self.period)
+        w = self.hw.world
+        with self.hw.lock:
+            p, R = self.hw.pose_at(clock() - self.latency)
+            idx = w.frame
+            w.frame += 1
+        out = w.renderer.render(p, R, seed=w.seed, t=idx)
+        img = out.image_rgb[:, :, ::-1]
+        if self.noise > 0:
+            img = np.clip(img.astype(np.float32) + self.rng.normal(0.0, self.noise, img.shape),
+                          0, 255).astype(np.uint8)
+        else:
+            img = np.ascontiguousarray(img)
+        with self._lock:
+            self._masks.append((img, out.mask))
+        return True, img
+
+    def mask_of(self, frame) -> np.ndarray | None:
+        """Ground-truth lumen mask of a frame this capture delivered (None if unknown)."""
+        with self._lock:
+            for f, m in reversed(self._masks):
+                if f is frame:
+                    return m
+        return None
+
+    def release(self) -> None:
+        self.closed = True
+
+
+def random_rigid(seed: int, max_translation_mm: float = 300.0) -> tuple[np.ndarray, np.ndarray]:
+    """A random rotation (uniform) and translation (uniform in a cube) - the hidden transform."""
+    from scipy.spatial.transform import Rotation
+
+    rng = np.random.default_rng([int(seed), 31])
+    R = Rotation.random(random_state=int(rng.integers(2**31))).as_matrix()
+    t = rng.uniform(-max_translation_mm, max_translation_mm, 3)
+    return R, t
+
+
+class SimTrackerDevice:
+    """NDITracker stand-in: tool 0 the robot tip, tool 1 a pointer (``pointer_world`` mm, or None).
+
+    Poses are x_tracker = R x_world + t (+ N(0, noise_mm^2) per axis), refreshed at ``rate_hz``
+    (sample and hold between refreshes), as 4x4 matrices; a missing tool is all NaN (like the
+    library's).
+    """
+
+    def __init__(self, hw: HilWorld, R: np.ndarray, t: np.ndarray, noise_mm: float = 0.28,
+                 rate_hz: float = 40.0, seed: int = 0):
+        self.hw, self.R, self.t = hw, np.asarray(R, float), np.asarray(t, float)
+        self.noise, self.rate = float(noise_mm), float(rate_hz)
+        self.rng = np.random.default_rng([seed, 37])
+        self.pointer_world: np.ndarray | None = None
+        self._n: int | None = None
+        self._frame = None
+        self._lock = threading.Lock()
+
+    def start_tracking(self) -> None:
+        pass
+
+    def stop_tracking(self) -> None:
+        pass
+
+    def close(self) -> None:
+        pass
+
+    def _matrix(self, p_world, R_world) -> np.ndarray:
+        T = np.eye(4)
+        T[:3, :3] = self.R @ R_world
+        T[:3, 3] = self.R @ p_world + self.t + self.rng.normal(0.0, self.noise, 3)
+        return T
+
+    def get_frame(self):
+        n = int(math.floor(self.hw.clock() * self.rate))
+        with self._lock:
+            if n != self._n:
+                t_s = n / self.rate
+                p, R = self.hw.pose_at(t_s)
+                tip = self._matrix(p, R)
+                ptr = (np.full((4, 4), np.nan) if self.pointer_world is None
+                       else self._matrix(np.asarray(self.pointer_world, float), np.eye(3)))
+                self._n = n
+                self._frame = ([0, 1], [t_s, t_s], [n, n], [tip, ptr], [0.0, 0.0])
+            return self._frame
+
+
+class HilTracker(EMTracker):
+    """The real EMTracker wrapper around the simulated device (no NDI library needed)."""
+
+    def __init__(self, device: SimTrackerDevice, tool: int = 0):  # noqa: D107 - no super(): no NDI
+        self.dev = device
+        self.dev.start_tracking()
+        self.tool = int(tool)
+
+
+class HilRig(HardwareRig):
+    """HardwareRig on the bench clock, plus the simulated world's ground truth."""
+
+    def __init__(self, camera, motors, tracker, goal_mm, bench: dict):
+        super().__init__(camera, motors, tracker, goal_mm)
+        self.clock = bench["clock"]
+        self.bench = bench
+        self.world = bench["hw"].world
+        self._frame = None
+
+    def read_frame(self):
+        t, f = super().read_frame()
+        self._frame = f
+        return t, f
+
+    def ground_truth_mask(self) -> np.ndarray | None:
+        return self.bench["capture"].mask_of(self._frame)
+
+    def telemetry(self) -> dict:
+        out = super().telemetry()
+        with self.bench["hw"].lock:
+            out.update(e_mm=self.world.tip_error_mm(), contact=bool(self.world.in_contact))
+        return out
+
+    def centerline(self, n: int = 400) -> np.ndarray:
+        """Ground-truth centreline (world frame), for comparison only."""
+        z_max = float(self.goal_mm) if self.goal_mm is not None else 130.0
+        return self.world.phantom.centerline_points(n, 0.0, z_max)
+
+    def close(self) -> None:
+        try:
+            super().close()
+        finally:
+            self.bench["server"].close()
+
+
+def open_hil(rig_cfg: Mapping, phantom_id: str = "A", hue: float | None = None,
+             seed: int = 0) -> HilRig:
+    """Build the bench (world, firmware on a pty, camera, tracker) and open HardwareRig on it."""
+    from servo.rigs.camera import CameraThread
+    from servo.rigs.motors import MotorLink
+    from servo.sim.phantom import paper_phantom
+    from servo.sim.render import Renderer
+    from servo.sim.robot import Robot, RobotParams
+    from servo.sim.world import SimWorld
+
+    cfg = dict(rig_cfg)
+    unknown = sorted(set(cfg) - HIL_KEYS)
+    if unknown:
+        raise ValueError(f"rig (hil): unknown keys {unknown}; expected some of {sorted(HIL_KEYS)}")
+    phantom = paper_phantom(str(phantom_id), hue=hue, seed=seed)
+    robot = Robot(RobotParams.from_dict(dict(cfg.get("robot") or {})), seed=seed)
+    renderer = Renderer(phantom, **dict(cfg.get("camera") or {}))
+    world = SimWorld(phantom, robot, renderer, seed=seed)
+    if cfg.get("q0") is not None:
+        world.reset(np.asarray(cfg["q0"], dtype=float))
+    clock = ScaledClock(float(cfg.get("time_scale", 1.0)))
+    hw = HilWorld(world, clock, float(cfg.get("dt_phys_s", 0.02)))
+    m = dict(cfg.get("motors") or {})
+    fw = SimFirmware(hw, int(m.get("watchdog_ms", 300)),
+                     stage_range_mm=(0.0, float(robot.params.stage_stroke_mm)))
+    server = PtyServer(fw)
+    tc = dict(cfg.get("tracker") or {})
+    R, t = random_rigid(int(tc.get("seed", 7)), float(tc.get("max_translation_mm", 300.0)))
+    device = SimTrackerDevice(hw, R, t, float(tc.get("noise_mm", 0.28)),
+                              float(tc.get("rate_hz", 40.0)), seed)
+    capture = SimCapture(hw, float(cfg.get("camera_fps", 30.0)), float(cfg.get("latency_s", 0.05)),
+                         float(cfg.get("pixel_noise_std", 0.0)), seed)
+    bench = {"clock": clock, "hw": hw, "firmware": fw, "server": server, "capture": capture,
+             "tracker_device": device, "R_tracker_world": R, "t_tracker_world": t,
+             "pointer_tool": int(tc.get("pointer_tool", 1))}
+    camera = None
+    try:
+        camera = CameraThread("hil", capture_factory=lambda _src: capture, clock=clock,
+                              open_timeout_s=5.0)
+        motors = MotorLink(server.port, int(m.get("baudrate", 115200)), float(m.get("timeout_s", 0.5)))
+        motors.set_watchdog(int(m.get("watchdog_ms", 300)))
+        tracker = HilTracker(device, int(tc.get("tool", 0))) if tc.get("enabled", True) else None
+        return HilRig(camera, motors, tracker, cfg.get("goal_mm"), bench)
+    except BaseException:
+        if camera is not None:
+            camera.close()
+        server.close()
+        raise
