@@ -42,16 +42,17 @@ def write_table(results: dict, path: Path) -> Path:
     """Markdown tables in the layout of the paper's Tables II (centring) and III (navigation)."""
     groups = results["groups"]
     size = "x".join(str(x) for x in results.get("image_size", []))
+    rig = results.get("rig_label", "simulated rig")
     lines = []
     if results["task"] == "centering":
-        lines += [f"## Centring task (paper Table II; ours: simulated rig, {size} px camera)", ""]
+        lines += [f"## Centring task (paper Table II; ours: {rig}, {size} px camera)", ""]
         head = ["Metric", "Paper (avg ± std)"] + [f"{g['detector']} / {g['variant']} (n={g['n']})"
                                                   for g in groups]
         lines += ["| " + " | ".join(head) + " |", "|" + "---|" * len(head)]
         for k, pv in PAPER_CENTERING.items():
             lines.append("| " + " | ".join([LABELS[k], _paper(pv)] + [_ms(g.get(k)) for g in groups]) + " |")
     else:
-        lines += [f"## Navigation task (paper Table III; ours: simulated rig, {size} px camera)", ""]
+        lines += [f"## Navigation task (paper Table III; ours: {rig}, {size} px camera)", ""]
         keyed = {}
         for g in groups:
             keyed.setdefault((g["detector"], g["variant"]), {})[g["path"]] = g

@@ -1,0 +1,527 @@
+"""The paper's experiments on the real rig and the HIL bench: ``task=centering|navigation
+rig=hardware|hil``, trial by trial and operator-paced.
+
+Per path: the operator mounts the mould (prompt), the robot goes to the straight pose at the
+opening and J_hat is calibrated once (as in sim). Per trial: the robot goes back to the start
+(bends straightened, stage retracted to 0 mm, then bent to the trial's start), the operator
+confirms, the loop runs. Starts: centring - random bends (experiments.start_bend_rev) until the
+*detected* centre is at least experiments.start_offset_px (at 640 px, scaled) from the image
+centre, as the paper set them ("commanding the robot to point beyond a radial distance of 320
+pixels from the center, detected by the center detection algorithm"), at most
+experiments.start_tries bends; navigation - a small random bend (experiments.nav_bend_rev).
+
+Navigation needs the tracker and an accepted registration of each path (task=register): the
+goal is the registered goal plane (the tip's z in the mould frame >= the mould's goal_mm), and
+e_z, MAE, MaxAE, LDLJ, SPARC and NP come from the tracker samples at the tracker's rate
+(telemetry/<trial>.tracker.csv, 40 Hz), registered to the mould frame, against the path model.
+Outputs as in sim: results.json, table.md, response.png | paths.png, telemetry/<trial>.csv,
+plus telemetry/<trial>.tracker.csv, <trial>.mp4 (the operator's view) and registration.json (a
+copy of the entries used).
+"""
+
+from __future__ import annotations
+
+import csv
+import threading
+import time
+from pathlib import Path
+
+import numpy as np
+
+from servo.control import scaled_px
+from servo.fileio import write_json_atomic, write_text_atomic
+from servo.loop import State
+from servo.run import build_rig, log, split_controller
+from servo.telemetry import read_telemetry
+
+TRACKER_COLUMNS = ["t", "x_trk", "y_trk", "z_trk", "x", "y", "z"]
+RIG_LABELS = {"hil": "HIL bench (hardware code path, emulated devices)", "hardware": "real rig"}
+
+
+class PolledTracker:
+    """Owns a tracker wrapper (``pose()``) in a thread polling at ``poll_hz``; ``pose()`` returns the
+    newest sample; between ``start_log()`` and ``stop_log()`` every new sample (t on ``clock``,
+    position mm) is kept, i.e. the tracker's own rate (40 Hz), not the control rate."""
+
+    def __init__(self, inner, clock, poll_hz: float = 100.0):
+        self.inner, self.clock, self.period = inner, clock, 1.0 / float(poll_hz)
+        self.tool = getattr(inner, "tool", 0)
+        self._lock = threading.Lock()
+        self._latest = None
+        self._log: list | None = None
+        self._stop = threading.Event()
+        self._poll()
+        self.thread = threading.Thread(target=self._run, daemon=True, name="tracker")
+        self.thread.start()
+
+    def _poll(self) -> None:
+        pose = self.inner.pose()
+        t = self.clock.now()
+        with self._lock:
+            new = pose is not None and (self._latest is None
+                                        or not np.array_equal(pose[0], self._latest[0]))
+            self._latest = pose
+            if new and self._log is not None:
+                self._log.append((t, *np.asarray(pose[0], float).tolist()))
+
+    def _run(self) -> None:
+        while not self._stop.wait(self.period / max(getattr(self.clock, "speed", 1.0), 1.0)):
+            try:
+                self._poll()
+            except Exception:
+                with self._lock:
+                    self._latest = None
+
+    def pose(self):
+        with self._lock:
+            return self._latest
+
+    def start_log(self) -> None:
+        with self._lock:
+            self._log = []
+
+    def stop_log(self) -> list:
+        with self._lock:
+            out, self._log = self._log or [], None
+        return out
+
+    def close(self) -> None:
+        self._stop.set()
+        self.thread.join(timeout=1.0)
+        self.inner.close()
+
+
+class RegisteredRig:
+    """A rig whose tip pose is the tracker's, registered to the mould frame; the goal is the
+    registered goal plane z >= goal_mm. Raw tracker positions go to telemetry as trk_x/y/z."""
+
+    def __init__(self, rig, entry: dict):
+        self.rig, self.entry = rig, entry
+        self.clock, self.image_size = rig.clock, rig.image_size
+        self.R, self.t = np.asarray(entry["R"], float), np.asarray(entry["t"], float)
+        self.goal_mm = float(entry["goal_mm"])
+
+    def __getattr__(self, name):
+        return getattr(self.rig, name)
+
+    def read_frame(self):
+        return self.rig.read_frame()
+
+    def command(self, qdot) -> None:
+        self.rig.command(qdot)
+
+    def joints(self):
+        return self.rig.joints()
+
+    def stop(self) -> None:
+        self.rig.stop()
+
+    def _raw(self):
+        tr = getattr(self.rig, "tracker", None)
+        return None if tr is None else tr.pose()
+
+    def tip_pose(self):
+        pose = self._raw()
+        if pose is None:
+            return None
+        return self.R @ np.asarray(pose[0], float) + self.t, self.R @ np.asarray(pose[1], float)
+
+    def goal_reached(self) -> bool:
+        p = self.tip_pose()
+        return p is not None and float(p[0][2]) >= self.goal_mm
+
+    def telemetry(self) -> dict:
+        out = dict(self.rig.telemetry()) if hasattr(self.rig, "telemetry") else {}
+        pose = self._raw()
+        p = [None] * 3 if pose is None else [float(x) for x in pose[0]]
+        out.update(trk_x=p[0], trk_y=p[1], trk_z=p[2])
+        return out
+
+
+def move_to(rig, q_target, tol=(0.004, 0.004, 0.3), gain: float = 3.0,
+            vmax=(0.25, 0.25, 5.0), rate_hz: float = 20.0, timeout_s: float = 60.0) -> np.ndarray:
+    """Drive the joints to ``q_target`` [rev, rev, mm] by velocity commands with encoder feedback
+    (saturated P control on ``rig.clock``); stops the motors; RigFault when not reached in time."""
+    from servo.rigs.base import RigFault
+
+    qt = np.asarray(q_target, float)
+    tol, vmax = np.asarray(tol, float), np.asarray(vmax, float)
+    clock = rig.clock
+    t0 = clock.now()
+    k = 0
+    try:
+        while True:
+            err = qt - np.asarray(rig.joints(), float)
+            if np.all(np.abs(err) <= tol):
+                return np.asarray(rig.joints(), float)
+            if clock.now() - t0 > timeout_s:
+                raise RigFault(f"could not reach the start {qt.tolist()} within {timeout_s} s "
+                               f"(at {np.round(qt - err, 4).tolist()})")
+            v = np.clip(gain * err, -vmax, vmax)
+            v = np.where(np.abs(err) <= tol, 0.0, v)
+            # at least the firmware's smallest effective speed, so a small error is still closed
+            v = np.where(v != 0, np.sign(v) * np.maximum(np.abs(v), [0.02, 0.02, 0.3]), 0.0)
+            rig.command(v)
+            k += 1
+            clock.sleep_until(t0 + k / rate_hz)
+    finally:
+        rig.stop()
+
+
+def go_to_start(rig, q0, **kw) -> np.ndarray:
+    """Straighten the bends, retract the stage to q0's stage position, then bend to q0."""
+    q = np.asarray(rig.joints(), float)
+    q0 = np.asarray(q0, float)
+    if abs(q[0]) > 0.004 or abs(q[1]) > 0.004:
+        move_to(rig, [0.0, 0.0, q[2]], **kw)
+    move_to(rig, [0.0, 0.0, q0[2]], **kw)
+    return move_to(rig, q0, **kw)
+
+
+def detected_offset(rig, detector, settle_s: float = 0.5, n: int = 4) -> float | None:
+    """rho (px) of the detected centre after ``settle_s``: the median over ``n`` fresh frames."""
+    clock = rig.clock
+    clock.sleep_until(clock.now() + settle_s)
+    if hasattr(detector, "reset"):
+        detector.reset()
+    w, h = rig.image_size
+    c = np.array([(w - 1) / 2.0, (h - 1) / 2.0])
+    rhos, last, t0 = [], None, clock.now()
+    while len(rhos) < n and clock.now() - t0 < 5.0:
+        t, f = rig.read_frame()
+        if t != last:
+            last = t
+            det = detector.update(f)
+            if det.found and det.center is not None:
+                rhos.append(float(np.linalg.norm(np.asarray(det.center) - c)))
+        clock.sleep_until(clock.now() + 0.05)
+    return float(np.median(rhos)) if rhos else None
+
+
+def centering_start(rig, detector, seed: int, exp: dict, move_kw: dict) -> tuple[list, float]:
+    """A random bend whose detected lumen centre is >= the start offset from the image centre."""
+    rng = np.random.default_rng([seed, 17])
+    thr = scaled_px(float(exp.get("start_offset_px", 200.0)), rig.image_size[0])
+    lo, hi = exp.get("start_bend_rev", [0.05, 0.12])
+    best: tuple[list, float] = ([0.0, 0.0, 0.0], -1.0)
+    for _ in range(int(exp.get("start_tries", 6))):
+        a, phi = rng.uniform(lo, hi), rng.uniform(0.0, 2 * np.pi)
+        q = [float(a * np.cos(phi)), float(a * np.sin(phi)), 0.0]
+        go_to_start(rig, q, **move_kw)
+        rho = detected_offset(rig, detector)
+        if rho is None:
+            continue
+        if rho >= thr:
+            return q, rho
+        if rho > best[1]:
+            best = (q, rho)
+    if best[1] >= 0:
+        go_to_start(rig, best[0], **move_kw)
+    return best
+
+
+def read_tracker_csv(path: Path) -> dict[str, np.ndarray]:
+    tel = read_telemetry(path)
+    return {k: np.asarray(v, dtype=float) for k, v in tel.items()}
+
+
+def write_tracker_csv(path: Path, samples: list, t0: float, entry: dict | None) -> None:
+    rows = []
+    for t, x, y, z in samples:
+        p = np.array([x, y, z])
+        m = p if entry is None else np.asarray(entry["R"]) @ p + np.asarray(entry["t"])
+        rows.append([f"{t - t0:.6g}", *(f"{v:.6g}" for v in p), *(f"{v:.6g}" for v in m)])
+    path.parent.mkdir(parents=True, exist_ok=True)
+    tmp = path.with_name(f".{path.name}.tmp")
+    with open(tmp, "w", newline="") as f:
+        w = csv.writer(f)
+        w.writerow(TRACKER_COLUMNS)
+        w.writerows(rows)
+    tmp.replace(path)
+
+
+def count_contacts(contact, dt: float) -> dict:
+    """Wall contacts (rising edges) and contact time (s) from a 0/1 column at the control rate."""
+    c = np.asarray(contact, dtype=float)
+    c = c[np.isfinite(c)] > 0.5
+    if c.size == 0:
+        return {}
+    return {"contacts": int(np.sum(c[1:] & ~c[:-1]) + (1 if c[0] else 0)),
+            "contact_time_s": float(np.sum(c) * dt)}
+
+
+def lowpass(t: np.ndarray, p: np.ndarray, cutoff_hz: float | None) -> np.ndarray:
+    """Zero-phase 2nd-order Butterworth low-pass (scipy filtfilt) of positions (N, 3) sampled at t."""
+    if cutoff_hz is None or len(t) < 16:
+        return p
+    from scipy.signal import butter, filtfilt
+
+    fs = 1.0 / float(np.median(np.diff(t)))
+    if not cutoff_hz < fs / 2:
+        return p
+    b, a = butter(2, cutoff_hz / (fs / 2))
+    return filtfilt(b, a, p, axis=0)
+
+
+def rig_trial_metrics(task: str, tel: dict, trk: dict | None, centerline: np.ndarray | None,
+                      lowpass_hz: float | None = 2.0) -> dict:
+    """Metrics of one hardware/HIL trial from its telemetry (and tracker samples, navigation).
+
+    Centring: as in sim, from the detected centre (servo.experiments.centering_metrics).
+    Navigation: from the registered tracker samples (mould frame) between the loop's first and
+    last row, low-passed at ``lowpass_hz`` (rig_metrics.lowpass_hz; ours: the raw EM noise of
+    0.28 mm at 40 Hz would dominate the speed profile): servo.metrics.navigation_metrics against the
+    path model; success = DONE by the
+    goal; contacts from the telemetry's ``contact`` column when the rig has one (HIL only).
+    """
+    from servo.experiments import centering_metrics
+    from servo.metrics import navigation_metrics
+
+    states = tel["state"]
+    out: dict = {}
+    if task == "centering":
+        out.update(centering_metrics(tel))
+        return out
+    ev = str(tel.get("event", [""])[-1])
+    out["success"] = states[-1] == State.DONE.value and ev == "end: goal reached"
+    if trk is None or centerline is None:
+        raise ValueError("navigation metrics need the tracker samples and the registered path")
+    t_end = float(tel["t"][-1])
+    sel = (trk["t"] >= 0.0) & (trk["t"] <= t_end + 1e-9)
+    p = np.stack([trk["x"], trk["y"], trk["z"]], axis=1)[sel]
+    p = lowpass(trk["t"][sel], p, lowpass_hz)
+    out.update(navigation_metrics(trk["t"][sel], p, centerline))
+    if "contact" in tel:
+        t = np.asarray(tel["t"], float)
+        dt = float(np.median(np.diff(t))) if t.size > 1 else 0.1
+        out.update(count_contacts(tel["contact"][:-1], dt))
+    return out
+
+
+def _loop(plain: dict, rig, tel_path: Path, seed: int, detector, overrides: dict, view=None):
+    from servo.jacobian import CalibrationConfig
+    from servo.loop import LoopConfig
+    from servo.view import ViewedLoop
+
+    ctrl, ju = split_controller(plain["controller"])
+    loop_d = dict(plain.get("loop") or {})
+    loop_d.update(overrides)
+    loop_d["jacobian_update"] = ju
+    J = plain.get("J")
+    loop = ViewedLoop(rig, detector, ctrl, LoopConfig.from_dict(loop_d),
+                      CalibrationConfig.from_dict(plain.get("calibration")), tel_path,
+                      J=None if J is None else np.asarray(J, dtype=float), log=log, view=view)
+    return loop.run()
+
+
+def _view(plain: dict, rig, path: Path):
+    from servo.control import ControlConfig
+    from servo.view import OperatorView
+
+    vc = dict(plain.get("view") or {})
+    if not (vc.get("video", True) or vc.get("window", False)):
+        return None
+    ctrl, _ = split_controller(plain["controller"])
+    cc = ctrl if isinstance(ctrl, ControlConfig) else ControlConfig.from_dict(ctrl)
+    w = rig.image_size[0]
+    d = scaled_px(cc.delta_px, w)
+    return OperatorView(path if vc.get("video", True) else None,
+                        float(vc.get("fps", plain["loop"].get("rate_hz", 10.0))), rig.image_size,
+                        d, cc.delta_c_ratio * d, bool(vc.get("window", False)))
+
+
+def run_rig_task(cfg) -> dict:
+    """task=centering|navigation on rig=hardware|hil; writes the outputs the sim experiments do."""
+    from servo.detection import make_detector
+    from servo.experiments import (CENTERING_KEYS, NAVIGATION_KEYS, CalibrationFailed, _plain,
+                                   summarise, trials_per_path, with_variant)
+    from servo.operator import make_operator
+    from servo.registration import path_model, registration_for
+    from servo.report import write_figures, write_table
+
+    plain = _plain(cfg)
+    task, kind = plain["task"], plain["rig"]["kind"]
+    if kind not in ("hardware", "hil"):
+        raise ValueError(f"run_rig_task: rig.kind must be hardware or hil, got {kind!r}")
+    exp = plain.get("experiments") or {}
+    counts = trials_per_path(task, exp)
+    variants = list(exp.get("variants") or ["paper"])
+    for v in variants:
+        with_variant(plain, v)
+    if exp.get("detectors") not in (None, [], [plain["detector"]]):
+        raise ValueError("experiments.detectors: on rig=hardware|hil one detector per session "
+                         "(set detector= and model=)")
+    regs = {}
+    if task == "navigation":
+        regs = {p: dict(registration_for(plain, p)) for p in counts}  # bad input before anything moves
+        if plain.get("goal_plane_mm") is not None:
+            for e in regs.values():
+                e["goal_mm"] = float(plain["goal_plane_mm"])
+    out = Path(plain["out_dir"])
+    (out / "telemetry").mkdir(parents=True, exist_ok=True)
+    write_text_atomic(out / "config.yaml", __import__("yaml").safe_dump(plain, sort_keys=False))
+    if regs:
+        write_json_atomic(out / "registration.json", {"paths": regs})
+    seed = int(plain.get("seed", 0))
+    det_kind = plain["detector"]
+    max_t = exp.get("max_time_s") or (60.0 if task == "centering" else 400.0)
+    lowpass_hz = (plain.get("rig_metrics") or {}).get("lowpass_hz", 2.0)
+    move_kw = {"timeout_s": float(exp.get("move_timeout_s", 60.0))}
+    rows: list[dict] = []
+    calib: dict = {}
+    image_size = None
+    t_start = time.perf_counter()
+    rig = None
+    try:
+        for path, n in counts.items():
+            if rig is None or kind == "hil":   # hil: a new simulated mould; hardware: the same rig
+                if rig is not None:
+                    rig.close()
+                rig = build_rig(plain, path, seed)
+                if getattr(rig, "tracker", None) is not None:
+                    rig.tracker = PolledTracker(rig.tracker, rig.clock)
+            if task == "navigation" and getattr(rig, "tracker", None) is None:
+                raise ValueError("task=navigation on the rig needs the EM tracker "
+                                 "(rig.tracker.enabled=true) for e_z and the goal plane")
+            image_size = list(rig.image_size)
+            operator = make_operator(plain, rig, log)
+            entry = regs.get(path)
+            drive = RegisteredRig(rig, entry) if entry is not None else rig
+            centerline = path_model(entry["model_path"], entry["goal_mm"]) if entry else None
+            detector = make_detector(det_kind, plain.get("model_path"), rig, plain.get("threads"),
+                                     noise_px=float(plain["rig"].get("oracle_noise_px", 0.0) or 0.0),
+                                     seed=seed)
+            operator.confirm(f"Path {path}: mount mould {path}" + (
+                f" (registered {entry['time']}, corner RMS {entry['corner_rms_mm']:.2f} mm)"
+                if entry else "") + "; the robot will straighten and retract to the opening")
+            go_to_start(rig, [0.0, 0.0, 0.0], **move_kw)
+            res = _loop(dict(plain, J=None), drive, out / "telemetry" / f"calibration_{path}.csv",
+                        seed, detector, {"calibrate_only": True, "insertion": False,
+                                         "max_time_s": 60.0})
+            if res.state != State.DONE:
+                raise CalibrationFailed(f"calibration on path {path} failed: {res.reason}")
+            calib[path] = (np.asarray(res.J), res.calibration)
+            for variant in variants:
+                vcfg = dict(with_variant(plain, variant), J=calib[path][0].tolist())
+                for k in range(n):
+                    s = seed * 10000 + "ABCD".index(path) * 100 + k
+                    trial = f"{det_kind}_{variant}_{path}_{k:02d}"
+                    if task == "centering":
+                        q0, rho0 = centering_start(rig, detector, s, exp, move_kw)
+                        start = f"detected offset {rho0:.0f} px"
+                    else:
+                        rng = np.random.default_rng([s, 23])
+                        a = rng.uniform(0.0, exp.get("nav_bend_rev", 0.02))
+                        phi = rng.uniform(0, 2 * np.pi)
+                        q0 = [float(a * np.cos(phi)), float(a * np.sin(phi)), 0.0]
+                        go_to_start(rig, q0, **move_kw)
+                        start = "at the opening"
+                    operator.confirm(f"Trial {trial} ({k + 1}/{n}): robot at the start "
+                                     f"q0 = {np.round(q0, 3).tolist()} ({start}); run it")
+                    ov = ({"insertion": False, "on_timeout": "done", "max_time_s": max_t}
+                          if task == "centering" else {"insertion": True, "max_time_s": max_t})
+                    if hasattr(detector, "reset"):
+                        detector.reset()
+                    tel_path = out / "telemetry" / f"{trial}.csv"
+                    tracker = getattr(rig, "tracker", None)
+                    if tracker is not None:
+                        tracker.start_log()
+                    view = _view(vcfg, rig, out / f"{trial}.mp4")
+                    t0_clock = rig.clock.now()
+                    w0 = time.perf_counter()
+                    try:
+                        res = _loop(vcfg, drive, tel_path, s, detector, ov, view)
+                    finally:
+                        video = view.close() if view is not None else None
+                        samples = tracker.stop_log() if tracker is not None else []
+                    wall = time.perf_counter() - w0
+                    if tracker is not None:
+                        write_tracker_csv(out / "telemetry" / f"{trial}.tracker.csv", samples,
+                                          t0_clock, entry)
+                    row = {"outcome": res.state.value, "reason": res.reason,
+                           "sim_time_s": res.t_end, "wall_time_s": wall, "q0": list(q0),
+                           "telemetry": tel_path.name, "jacobian_updates": res.jacobian_updates,
+                           "tracker_samples": len(samples),
+                           "video": None if video is None else video.name}
+                    tel = read_telemetry(tel_path)
+                    trk = (read_tracker_csv(out / "telemetry" / f"{trial}.tracker.csv")
+                           if tracker is not None else None)
+                    try:
+                        row.update(rig_trial_metrics(task, tel, trk, centerline, lowpass_hz))
+                    except ValueError as e:
+                        row["metrics_error"] = str(e)
+                    row.update(trial=trial, detector=det_kind, variant=variant, path=path, seed=s)
+                    rows.append(row)
+                    log(f"{task} {trial}: {row['outcome']} ({row['reason']}), "
+                        f"{row['sim_time_s']:.1f} s")
+    finally:
+        if rig is not None:
+            rig.close()
+    results = build_results(task, seed, rows, kind, image_size, variants, list(counts),
+                            {p: c[1] for p, c in calib.items()}, regs)
+    results["wall_time_s"] = time.perf_counter() - t_start
+    write_json_atomic(out / "results.json", results)
+    write_table(results, out / "table.md")
+    if task == "centering":
+        write_figures(results, out, plain)
+    else:
+        write_rig_paths_figure(results, out)
+    log(f"{task} on rig={kind}: {len(rows)} trials -> {out}")
+    return results
+
+
+def build_results(task: str, seed: int, rows: list, kind: str, image_size, variants, paths,
+                  calibration: dict, regs: dict) -> dict:
+    """results.json of a rig experiment: trials, per (detector, variant, path) groups."""
+    from servo.experiments import CENTERING_KEYS, NAVIGATION_KEYS, summarise
+
+    keys = CENTERING_KEYS if task == "centering" else NAVIGATION_KEYS
+    groups = []
+    dets = list(dict.fromkeys(r["detector"] for r in rows))
+    for det in dets:
+        for variant in variants:
+            for path in paths:
+                sel = [r for r in rows if (r["detector"], r["variant"], r["path"]) == (det, variant, path)]
+                if sel:
+                    groups.append({"detector": det, "variant": variant, "path": path,
+                                   **summarise(sel, keys)})
+    return {"task": task, "seed": seed, "rig": kind, "rig_label": RIG_LABELS.get(kind, kind),
+            "trials": rows, "groups": groups, "calibration": calibration,
+            "image_size": image_size or [], "registration": {p: {k: e[k] for k in
+                                                                  ("corner_rms_mm", "time", "mould",
+                                                                   "goal_mm", "model_path")}
+                                                              for p, e in regs.items()}}
+
+
+def write_rig_paths_figure(results: dict, out: Path) -> Path | None:
+    """paths.png: the registered tracker path of each path's first trial over the path model."""
+    from servo.registration import path_model
+    from servo.report import _plt, _save
+
+    rows = results["trials"]
+    first = {}
+    for r in rows:
+        first.setdefault(r["path"], r)
+    if not first:
+        return None
+    plt = _plt()
+    fig, axes = plt.subplots(2, len(first), figsize=(3.2 * len(first), 5), squeeze=False)
+    for j, (p, r) in enumerate(first.items()):
+        f = out / "telemetry" / r["telemetry"].replace(".csv", ".tracker.csv")
+        reg = (results.get("registration") or {}).get(p, {})
+        c = path_model(reg.get("model_path", p), float(reg.get("goal_mm", 130.0)), 0.5)
+        for i in (0, 1):
+            a = axes[i, j]
+            a.plot(c[:, 2], c[:, i], "k--", lw=1, label="path model")
+            if f.is_file():
+                trk = read_tracker_csv(f)
+                a.plot(trk["z"], trk["x" if i == 0 else "y"], "C0", lw=1, label="tip (EM, registered)")
+            a.set_ylabel("xy"[i] + " (mm, mould frame)")
+            a.set_xlabel("z (mm)")
+        axes[0, j].set_title(f"path {p} ({r['outcome']})")
+    axes[0, 0].legend(fontsize=7)
+    fig.tight_layout()
+    path = out / "paths.png"
+    _save(fig, path)
+    plt.close(fig)
+    return path
