@@ -333,8 +333,7 @@ def _view(plain: dict, rig, path: Path):
 def run_rig_task(cfg) -> dict:
     """task=centering|navigation on rig=hardware|hil; writes the outputs the sim experiments do."""
     from servo.detection import make_detector
-    from servo.experiments import (CENTERING_KEYS, NAVIGATION_KEYS, CalibrationFailed, _plain,
-                                   summarise, trials_per_path, with_variant)
+    from servo.experiments import CalibrationFailed, _plain, trials_per_path, with_variant
     from servo.operator import make_operator
     from servo.registration import path_model, registration_for
     from servo.report import write_figures, write_table
