@@ -1,0 +1,158 @@
+"""``task=report runs=<folder>``: the tables and figures of an experiment, recomputed from its
+telemetry files alone (sim, HIL or hardware; docs/contracts.md lists the columns).
+
+``runs`` is an experiment folder (with ``telemetry/``) or a folder of telemetry CSVs. Trial files
+are named ``<detector>_<variant>_<path>_<k>.csv`` (other names: detector and variant "?", the
+path from ``report_path``); ``calibration_*.csv`` and ``*.tracker.csv`` are not trials. What the
+folder says about itself is used when present - results.json (task, group order, image size),
+config.yaml (task, rig), registration.json (hardware/HIL: the mould-from-tracker fits) - and
+otherwise inferred: the task is navigation when the stage moved more than 1 mm.
+
+Metrics, per trial, exactly as the experiment computed them: sim - servo.experiments'
+centring metrics, or navigation_metrics of the ground-truth tip (tip_x/y/z) against the
+phantom's centreline; hardware/HIL (telemetry with trk_x) - servo.experiments_rig.rig_trial_metrics
+(navigation from ``<trial>.tracker.csv``, registered). Outputs in ``out_dir``
+(runs/<name>/servo/report/): results.json, table.md, response.png | paths.png.
+"""
+
+from __future__ import annotations
+
+import json
+import re
+from pathlib import Path
+
+import numpy as np
+import yaml
+
+from servo.fileio import write_json_atomic
+from servo.telemetry import read_telemetry
+
+TRIAL_NAME = re.compile(r"^(?P<det>.+)_(?P<var>[^_]+)_(?P<path>[A-D])_(?P<k>\d+)$")
+
+
+def _load(base: Path, name: str):
+    f = base / name
+    if not f.is_file():
+        return None
+    return json.loads(f.read_text()) if name.endswith(".json") else yaml.safe_load(f.read_text())
+
+
+def trial_files(tel_dir: Path) -> list[Path]:
+    return sorted(p for p in tel_dir.glob("*.csv")
+                  if not p.name.startswith("calibration_") and not p.name.endswith(".tracker.csv")
+                  and not p.name.startswith("."))
+
+
+def _infer_task(tel: dict) -> str:
+    q3 = np.asarray(tel.get("q3", [0.0]), float)
+    q3 = q3[np.isfinite(q3)]
+    return "navigation" if q3.size and float(q3.max() - q3.min()) > 1.0 else "centering"
+
+
+def sim_trial_metrics(task: str, tel: dict, path: str, goal_mm: float) -> dict:
+    """As servo.experiments.run_trial computes them from a sim trial's telemetry."""
+    from servo.experiments import centering_metrics
+    from servo.metrics import navigation_metrics
+    from servo.sim.phantom import paper_phantom
+
+    if task == "centering":
+        return centering_metrics(tel)
+    c = paper_phantom(path).centerline_points(400, 0.0, float(goal_mm))
+    tip = np.stack([tel["tip_x"], tel["tip_y"], tel["tip_z"]], axis=1)[:-1]
+    out = navigation_metrics(tel["t"][:-1], tip, c, tel["state"][:-1], tel["contact"][:-1])
+    out["success"] = tel["state"][-1] == "DONE" and str(tel["event"][-1]) == "end: goal reached"
+    return out
+
+
+def run_report(plain: dict, log=print) -> dict:
+    """Recompute results.json, table.md and the figure of the folder ``plain['runs']``."""
+    from servo.experiments import CENTERING_KEYS, NAVIGATION_KEYS, summarise
+    from servo.experiments_rig import RIG_LABELS, read_tracker_csv, rig_trial_metrics
+    from servo.registration import path_model
+    from servo.report import write_figures, write_table
+
+    if not plain.get("runs"):
+        raise ValueError("task=report needs runs=<experiment folder or telemetry folder>")
+    src = Path(plain["runs"])
+    if not src.is_dir():
+        raise FileNotFoundError(f"runs={src}: no such folder")
+    tel_dir = src / "telemetry" if (src / "telemetry").is_dir() else src
+    base = tel_dir.parent if tel_dir.name == "telemetry" else src
+    files = trial_files(tel_dir)
+    if not files:
+        raise ValueError(f"runs={src}: no trial telemetry (*.csv) in {tel_dir}")
+    old = _load(base, "results.json") or {}
+    conf = _load(base, "config.yaml") or {}
+    regs = (_load(base, "registration.json") or {}).get("paths", {})
+    task = old.get("task") or conf.get("task")
+    task = task if task in ("centering", "navigation") else None
+    rig_cfg = conf.get("rig") or {}
+    lowpass = (conf.get("rig_metrics") or plain.get("rig_metrics") or {}).get("lowpass_hz", 2.0)
+    old_rows = {r.get("telemetry"): r for r in old.get("trials", [])}
+    rows, kinds = [], set()
+    for f in files:
+        tel = read_telemetry(f)
+        if not tel or "state" not in tel:
+            raise ValueError(f"{f}: not a telemetry file (no 'state' column; see docs/contracts.md)")
+        t_task = task or _infer_task(tel)
+        task = t_task
+        m = TRIAL_NAME.match(f.stem)
+        det, var, path = (m["det"], m["var"], m["path"]) if m else (
+            "?", "?", str(old_rows.get(f.name, {}).get("path") or plain.get("report_path") or "A"))
+        is_rig = "trk_x" in tel or (f.with_name(f.stem + ".tracker.csv")).is_file()
+        kinds.add("rig" if is_rig else "sim")
+        row = {"trial": f.stem, "detector": det, "variant": var, "path": path,
+               "outcome": str(tel["state"][-1]), "telemetry": f.name,
+               "reason": str(tel["event"][-1]).removeprefix("end: ") if "event" in tel else ""}
+        try:
+            if is_rig:
+                entry = regs.get(path)
+                trk_f = f.with_name(f.stem + ".tracker.csv")
+                trk = read_tracker_csv(trk_f) if trk_f.is_file() else None
+                cl = path_model(entry["model_path"], entry["goal_mm"]) if entry else None
+                row.update(rig_trial_metrics(t_task, tel, trk, cl, lowpass))
+            else:
+                row.update(sim_trial_metrics(t_task, tel, path, float(rig_cfg.get("goal_mm", 130.0))))
+        except ValueError as e:
+            row["metrics_error"] = str(e)
+        rows.append(row)
+    keys = CENTERING_KEYS if task == "centering" else NAVIGATION_KEYS
+    order = [(g["detector"], g["variant"], g["path"]) for g in old.get("groups", [])]
+    for r in rows:
+        k = (r["detector"], r["variant"], r["path"])
+        if k not in order:
+            order.append(k)
+    groups = []
+    for k in order:
+        sel = [r for r in rows if (r["detector"], r["variant"], r["path"]) == k]
+        if sel:
+            groups.append({"detector": k[0], "variant": k[1], "path": k[2], **summarise(sel, keys)})
+    kind = old.get("rig") or rig_cfg.get("kind") or ("hardware" if kinds == {"rig"} else "sim")
+    size = old.get("image_size") or ([rig_cfg["camera"]["width"], rig_cfg["camera"]["height"]]
+                                     if isinstance(rig_cfg.get("camera"), dict)
+                                     and "width" in rig_cfg["camera"] else [])
+    results = {"task": task, "source": str(src), "trials": rows, "groups": groups,
+               "image_size": size, "recomputed_from": "telemetry"}
+    if kind != "sim":
+        results.update(rig=kind, rig_label=RIG_LABELS.get(kind, kind),
+                       registration=old.get("registration", {}))
+    out = Path(plain["out_dir"])
+    (out).mkdir(parents=True, exist_ok=True)
+    link = out / "telemetry"
+    if out.resolve() != base.resolve() and not link.exists():
+        link.symlink_to(tel_dir.resolve(), target_is_directory=True)
+    write_json_atomic(out / "results.json", results)
+    write_table(results, out / "table.md")
+    try:
+        if kind == "sim" and task == "navigation":
+            write_figures(results, out, {"rig": rig_cfg if rig_cfg.get("kind") == "sim" else plain["rig"]})
+        elif task == "navigation":
+            from servo.experiments_rig import write_rig_paths_figure
+
+            write_rig_paths_figure(results, out)
+        else:
+            write_figures(results, out, plain)
+    except (ValueError, KeyError, FileNotFoundError) as e:
+        log(f"report: no figure ({e})")
+    log(f"report: {len(rows)} trials of {task} from {tel_dir} -> {out}")
+    return results

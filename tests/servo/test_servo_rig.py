@@ -1,0 +1,133 @@
+"""The real-rig code path on the HIL bench: registration, the two experiments, task=report, the
+operator's view; plus the registration maths and the operator prompts without a bench."""
+
+import json
+
+import cv2
+import numpy as np
+import pytest
+from hydra import compose, initialize_config_dir
+
+from servo.cli import CONFIG_DIR, servo_main
+from servo.operator import ConsoleOperator, OperatorAbort
+from servo.registration import accepted, fit, load_mould, path_model, transform_error_rms
+from servo.report import write_table
+from servo.rigs.hil import random_rigid
+
+HIL = ["rig=hil", "rig.time_scale=5", "rig.camera.width=64", "rig.camera.height=48",
+       "detector=oracle"]
+
+
+def cfg_with(tmp_path, *overrides):
+    with initialize_config_dir(config_dir=str(CONFIG_DIR), version_base="1.3"):
+        return compose("servo", overrides=[f"runs_dir={tmp_path}", *overrides])
+
+
+def test_fit_recovers_a_known_transform_and_limits_refuse(tmp_path):
+    rng = np.random.default_rng(0)
+    m = load_mould("B")
+    R, t = random_rigid(3)                      # tracker-from-mould
+    model = path_model("B", 130.0)
+    corners = m["corners"] @ R.T + t + rng.normal(0, 0.2, (8, 3))
+    trace = model[rng.choice(len(model), 60)] @ R.T + t + rng.normal(0, 0.3, (60, 3))
+    f = fit(m["corners"], corners, trace, model)
+    err = transform_error_rms(f["R"], f["t"], R, t, np.vstack([m["corners"], model]))
+    assert err < 0.3 and f["corner_rms_mm"] < 0.6 and f["trace_n"] == 60
+    swapped = corners[[1, 0, 2, 3, 4, 5, 6, 7]]        # two corners touched in the wrong order
+    g = fit(m["corners"], swapped, trace, model)
+    entry = {"corner_rms_mm": g["corner_rms_mm"], "trace": {"rms_mm": g["trace_rms_mm"]},
+             "limits": {"max_corner_rms_mm": 1.0, "max_trace_rms_mm": 2.0}}
+    ok, why = accepted(entry)
+    assert not ok and "corner residual RMS" in why
+    bad = tmp_path / "m.yaml"
+    bad.write_text("corners_mm: [[0, 0, 0]]\n")
+    with pytest.raises(ValueError, match="corners_mm must be 8 rows"):
+        load_mould("A", str(bad))
+
+
+def test_console_operator_prompts_and_quits():
+    answers = iter(["", "q"])
+    op = ConsoleOperator(input_fn=lambda _msg: next(answers), log=lambda _m: None)
+    op.confirm("first")
+    with pytest.raises(OperatorAbort, match="second"):
+        op.confirm("second")
+
+
+def test_hil_register_recovers_the_hidden_transform(tmp_path):
+    assert servo_main(cfg_with(tmp_path, *HIL, "task=register", "phantom_id=B")) == 0
+    reg_file = tmp_path / "default" / "servo" / "register" / "registration.json"
+    e = json.loads(reg_file.read_text())["paths"]["B"]
+    assert e["hil_check"]["transform_error_rms_mm"] <= 0.5            # the issue's criterion
+    assert e["hil_check"]["tracker_noise_mm"] == pytest.approx(0.28)
+    assert len(e["corners"]) == 8 and e["corner_rms_mm"] < 1.0 and e["trace"]["n"] == 80
+    R = np.asarray(e["R"])
+    assert np.allclose(R @ R.T, np.eye(3), atol=1e-9)
+    # an impossible limit: refused, exit 1, registration.json keeps the accepted fit
+    assert servo_main(cfg_with(tmp_path, *HIL, "task=register", "phantom_id=B",
+                               "register.max_corner_rms_mm=0.01")) == 1
+    assert (reg_file.parent / "registration.refused.json").is_file()
+    assert json.loads(reg_file.read_text())["paths"]["B"]["corner_rms_mm"] == e["corner_rms_mm"]
+
+
+def _report(tmp_path, folder, name):
+    assert servo_main(cfg_with(tmp_path, "task=report", f"runs={folder}", f"name={name}")) == 0
+    return tmp_path / name / "servo" / "report"
+
+
+def test_hil_navigation_end_to_end_and_report(tmp_path):
+    # navigation without a registration is bad input, before anything moves
+    assert servo_main(cfg_with(tmp_path, *HIL, "task=navigation", "experiments.paths=[A]")) == 2
+    for p in ("A", "D"):
+        assert servo_main(cfg_with(tmp_path, *HIL, "task=register", f"phantom_id={p}")) == 0
+    assert servo_main(cfg_with(tmp_path, *HIL, "task=navigation", "experiments.trials=1",
+                               "experiments.paths=[A,D]", "goal_plane_mm=8",
+                               "controller.qdot_step=4")) == 0
+    out = tmp_path / "default" / "servo" / "navigation"
+    res = json.loads((out / "results.json").read_text())
+    assert [g["path"] for g in res["groups"]] == ["A", "D"] and res["rig"] == "hil"
+    for r in res["trials"]:
+        assert r["success"] and r["mae"] < 2.5 and r["tracker_samples"] > 20, r
+        assert 30 < r["fs_hz"] < 50                      # e_z at the tracker's rate, not 10 Hz
+        assert (out / "telemetry" / r["telemetry"].replace(".csv", ".tracker.csv")).is_file()
+        cap = cv2.VideoCapture(str(out / r["video"]))
+        assert cap.isOpened() and cap.read()[0]
+    table = (out / "table.md").read_text()
+    assert "HIL bench" in table and "MAE (mm)" in table and "81.2" in table
+    assert (out / "paths.png").is_file() and (out / "registration.json").is_file()
+    write_table(res, tmp_path / "again.md")                  # the table comes out of results.json
+    assert (tmp_path / "again.md").read_text() == table
+    rep = _report(tmp_path, out, "rep")
+    assert (rep / "table.md").read_text() == table           # task=report reproduces it exactly
+    assert (rep / "paths.png").is_file()
+
+
+def test_hil_centering_end_to_end_and_report(tmp_path):
+    assert servo_main(cfg_with(tmp_path, *HIL, "task=centering", "experiments.trials=1",
+                               "experiments.max_time_s=10")) == 0
+    out = tmp_path / "default" / "servo" / "centering"
+    res = json.loads((out / "results.json").read_text())
+    r = res["trials"][0]
+    assert r["rho0_px"] >= 200 * 64 / 640 * 0.8 and r["sse"] < 20 and r["rt"] > 0, r
+    table = (out / "table.md").read_text()
+    assert "Rise time (s)" in table and "HIL bench" in table and (out / "response.png").is_file()
+    rep = _report(tmp_path, out, "rep")
+    assert (rep / "table.md").read_text() == table
+
+
+def test_report_reproduces_a_sim_table(tmp_path):
+    from servo.experiments import run_task
+
+    run_task(cfg_with(tmp_path, "rig.camera.width=64", "rig.camera.height=48", "detector=oracle",
+                      "task=centering", "experiments.trials=2", "experiments.max_time_s=8"))
+    out = tmp_path / "default" / "servo" / "centering"
+    rep = _report(tmp_path, out, "rep")
+    assert (rep / "table.md").read_text() == (out / "table.md").read_text()
+    # a bare folder of telemetry (no results.json, no config.yaml) still gives the same metrics
+    bare = tmp_path / "bare"
+    bare.mkdir()
+    for f in (out / "telemetry").glob("oracle_*.csv"):
+        (bare / f.name).write_bytes(f.read_bytes())
+    rep2 = _report(tmp_path, bare, "rep2")
+    a = json.loads((rep2 / "results.json").read_text())["groups"][0]
+    b = json.loads((out / "results.json").read_text())["groups"][0]
+    assert a["sse"] == b["sse"] and a["rt"] == b["rt"] and a["n"] == 2
