@@ -12,7 +12,9 @@ motors:
   watchdog_ms: 300       # firmware stops the motors when commands stop for this long
 tracker:
   enabled: false         # NDI Aurora via scikit-surgerynditracker (pip install 'lumenseg[hw]')
-  tool: 0
+  tool: 0                # the tip sensor (port handle order)
+  pointer_tool: 0        # task=register: the tool that touches the mould corners (0: the tip itself)
+  rate_hz: 40.0          # tracker update rate (Aurora: 40 Hz): registration sampling
   settings:
     tracker type: aurora
     ports to probe: 4

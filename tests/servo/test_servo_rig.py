@@ -131,3 +131,17 @@ def test_report_reproduces_a_sim_table(tmp_path):
     a = json.loads((rep2 / "results.json").read_text())["groups"][0]
     b = json.loads((out / "results.json").read_text())["groups"][0]
     assert a["sse"] == b["sse"] and a["rt"] == b["rt"] and a["n"] == 2
+
+
+def test_hil_task_run_goes_through_the_serial_emulator(tmp_path):
+    from servo.telemetry import read_telemetry
+
+    code = servo_main(cfg_with(tmp_path, *HIL, "J=[[-240,0],[0,-240]]", "loop.max_time_s=3",
+                               "loop.on_timeout=done", "rig.q0=[0.03,0.0,0.0]"))
+    assert code == 0
+    out = tmp_path / "default" / "servo" / "run"
+    s = json.loads((out / "summary.json").read_text())
+    tel = read_telemetry(out / "telemetry.csv")
+    assert s["rig"] == "hil" and s["outcome"] == "DONE" and len(tel["t"]) >= 20
+    assert {"flags", "e_mm", "contact", "tip_x"} <= set(tel)       # firmware flags, ground truth
+    assert abs(tel["rx"][-2]) < abs(tel["rx"][1])                  # it centred through the pty
