@@ -35,6 +35,7 @@ def rewrite_argv(argv: list[str]) -> list[str]:
 def servo_main(cfg: DictConfig) -> int:
     """Dispatch on cfg.task and cfg.dry_run; returns the process exit code."""
     from servo.experiments import CalibrationFailed
+    from servo.experiments_rig import RigSessionFailed
     from servo.operator import OperatorAbort
     from servo.registration import RegistrationRefused
     from servo.rigs.base import RigFault
@@ -75,7 +76,7 @@ def servo_main(cfg: DictConfig) -> int:
     except (ValueError, FileNotFoundError, RigFault) as e:
         print(f"lumenseg-servo: error: {e}", file=sys.stderr)
         return 2
-    except (RegistrationRefused, OperatorAbort) as e:
+    except (RegistrationRefused, OperatorAbort, RigSessionFailed) as e:
         print(f"lumenseg-servo: {e}", file=sys.stderr)
         return 1
     except CalibrationFailed as e:

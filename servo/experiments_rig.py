@@ -38,6 +38,10 @@ TRACKER_COLUMNS = ["t", "x_trk", "y_trk", "z_trk", "x", "y", "z"]
 RIG_LABELS = {"hil": "HIL bench (hardware code path, emulated devices)", "hardware": "real rig"}
 
 
+class RigSessionFailed(RuntimeError):
+    """The rig failed between trials (link lost, start not reached); the motors are stopped."""
+
+
 class PolledTracker:
     """Owns a tracker wrapper (``pose()``) in a thread polling at ``poll_hz``; ``pose()`` returns the
     newest sample; between ``start_log()`` and ``stop_log()`` every new sample (t on ``clock``,
@@ -334,9 +338,10 @@ def run_rig_task(cfg) -> dict:
     """task=centering|navigation on rig=hardware|hil; writes the outputs the sim experiments do."""
     from servo.detection import make_detector
     from servo.experiments import CalibrationFailed, _plain, trials_per_path, with_variant
-    from servo.operator import make_operator
+    from servo.operator import OperatorAbort, make_operator
     from servo.registration import path_model, registration_for
     from servo.report import write_figures, write_table
+    from servo.rigs.base import RigFault
 
     plain = _plain(cfg)
     task, kind = plain["task"], plain["rig"]["kind"]
@@ -371,6 +376,7 @@ def run_rig_task(cfg) -> dict:
     image_size = None
     t_start = time.perf_counter()
     rig = None
+    stopped: Exception | None = None
     try:
         for path, n in counts.items():
             if rig is None or kind == "hil":   # hil: a new simulated mould; hardware: the same rig
@@ -453,12 +459,16 @@ def run_rig_task(cfg) -> dict:
                     rows.append(row)
                     log(f"{task} {trial}: {row['outcome']} ({row['reason']}), "
                         f"{row['sim_time_s']:.1f} s")
+    except (RigFault, OperatorAbort) as e:
+        stopped = e
     finally:
         if rig is not None:
             rig.close()
     results = build_results(task, seed, rows, kind, image_size, variants, list(counts),
                             {p: c[1] for p, c in calib.items()}, regs)
     results["wall_time_s"] = time.perf_counter() - t_start
+    if stopped is not None:
+        results["stopped"] = f"{type(stopped).__name__}: {stopped}"
     write_json_atomic(out / "results.json", results)
     write_table(results, out / "table.md")
     if task == "centering":
@@ -466,6 +476,11 @@ def run_rig_task(cfg) -> dict:
     else:
         write_rig_paths_figure(results, out)
     log(f"{task} on rig={kind}: {len(rows)} trials -> {out}")
+    if isinstance(stopped, OperatorAbort):
+        raise stopped
+    if stopped is not None:
+        raise RigSessionFailed(f"the session stopped after {len(rows)} trials: {stopped} "
+                               f"(results of those trials in {out})") from stopped
     return results
 
 

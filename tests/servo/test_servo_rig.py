@@ -145,3 +145,18 @@ def test_hil_task_run_goes_through_the_serial_emulator(tmp_path):
     assert s["rig"] == "hil" and s["outcome"] == "DONE" and len(tel["t"]) >= 20
     assert {"flags", "e_mm", "contact", "tip_x"} <= set(tel)       # firmware flags, ground truth
     assert abs(tel["rx"][-2]) < abs(tel["rx"][1])                  # it centred through the pty
+
+
+def test_operator_quit_stops_the_session_and_keeps_the_trials_done(tmp_path, monkeypatch):
+    from servo.operator import HilOperator
+
+    def confirm(self, msg):
+        if msg.startswith("Trial") and "(2/2)" in msg:
+            raise OperatorAbort(f"operator quit at: {msg}")
+
+    monkeypatch.setattr(HilOperator, "confirm", confirm)
+    assert servo_main(cfg_with(tmp_path, *HIL, "task=centering", "experiments.trials=2",
+                               "experiments.max_time_s=4", "view.video=false")) == 1
+    res = json.loads((tmp_path / "default" / "servo" / "centering" / "results.json").read_text())
+    assert len(res["trials"]) == 1 and "OperatorAbort" in res["stopped"]
+    assert res["trials"][0]["video"] is None
