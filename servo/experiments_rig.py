@@ -460,6 +460,8 @@ def run_rig_task(cfg) -> dict:
                     log(f"{task} {trial}: {row['outcome']} ({row['reason']}), "
                         f"{row['sim_time_s']:.1f} s")
     except (RigFault, OperatorAbort) as e:
+        if rig is None:
+            raise           # the devices did not open: bad input (exit 2), nothing moved
         stopped = e
     finally:
         if rig is not None:

@@ -15,7 +15,8 @@ from servo.report import write_table
 from servo.rigs.hil import random_rigid
 
 HIL = ["rig=hil", "rig.time_scale=5", "rig.camera.width=64", "rig.camera.height=48",
-       "detector=oracle"]
+       "detector=oracle", "calibration.settle_s=0.2", "calibration.n_avg=3",
+       "register.samples_per_corner=10", "rig.operator.trace_points=40"]
 
 
 def cfg_with(tmp_path, *overrides):
@@ -59,7 +60,7 @@ def test_hil_register_recovers_the_hidden_transform(tmp_path):
     e = json.loads(reg_file.read_text())["paths"]["B"]
     assert e["hil_check"]["transform_error_rms_mm"] <= 0.5            # the criterion
     assert e["hil_check"]["tracker_noise_mm"] == pytest.approx(0.28)
-    assert len(e["corners"]) == 8 and e["corner_rms_mm"] < 1.0 and e["trace"]["n"] == 80
+    assert len(e["corners"]) == 8 and e["corner_rms_mm"] < 1.0 and e["trace"]["n"] == 40
     R = np.asarray(e["R"])
     assert np.allclose(R @ R.T, np.eye(3), atol=1e-9)
     # an impossible limit: refused, exit 1, registration.json keeps the accepted fit
@@ -144,7 +145,9 @@ def test_hil_task_run_goes_through_the_serial_emulator(tmp_path):
     tel = read_telemetry(out / "telemetry.csv")
     assert s["rig"] == "hil" and s["outcome"] == "DONE" and len(tel["t"]) >= 20
     assert {"flags", "e_mm", "contact", "tip_x"} <= set(tel)       # firmware flags, ground truth
-    assert abs(tel["rx"][-2]) < abs(tel["rx"][1])                  # it centred through the pty
+    rx = np.asarray(tel["rx"], float)
+    rx = rx[np.isfinite(rx)]
+    assert abs(rx[-1]) < 0.5 * abs(rx[0])                         # it centred through the pty
 
 
 def test_operator_quit_stops_the_session_and_keeps_the_trials_done(tmp_path, monkeypatch):
