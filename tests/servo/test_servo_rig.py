@@ -163,3 +163,44 @@ def test_operator_quit_stops_the_session_and_keeps_the_trials_done(tmp_path, mon
     res = json.loads((tmp_path / "default" / "servo" / "centering" / "results.json").read_text())
     assert len(res["trials"]) == 1 and "OperatorAbort" in res["stopped"]
     assert res["trials"][0]["video"] is None
+
+
+def test_register_with_a_console_style_operator_records_the_trace(tmp_path):
+    """The hardware branch: corners on Enter, then the trace recorded for register.trace_s while
+    the (here simulated) hand moves the pointer along the lumen."""
+    import threading
+    import time
+
+    from omegaconf import OmegaConf
+
+    from servo.registration import register
+    from servo.run import build_rig
+
+    plain = OmegaConf.to_container(cfg_with(tmp_path, *HIL, "phantom_id=C", "register.trace_s=2"),
+                                   resolve=True)
+    rig = build_rig(plain, "C")
+    dev = rig.bench["tracker_device"]
+    model = path_model("C", 130.0)
+    prompts = []
+
+    class Hand(ConsoleOperator):
+        def touch(self, label, point_model_mm):
+            dev.pointer_world = np.asarray(point_model_mm, float)
+            super().touch(label, point_model_mm)
+
+        def confirm(self, msg):
+            prompts.append(msg)
+            if msg.startswith("Trace the lumen"):
+                def sweep():
+                    t0 = rig.clock.now()
+                    while (u := (rig.clock.now() - t0) / 2.2) < 1.0:
+                        dev.pointer_world = model[int(u * (len(model) - 1))]
+                        time.sleep(0.002)
+                threading.Thread(target=sweep, daemon=True).start()
+
+    try:
+        e = register(plain, rig, Hand(log=lambda _m: None), log=lambda _m: None)
+    finally:
+        rig.close()
+    assert len(prompts) == 1 + 8 + 1 and e["trace"]["n"] >= 40
+    assert e["hil_check"]["transform_error_rms_mm"] < 0.5 and accepted(e)[0]
