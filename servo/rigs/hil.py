@@ -129,6 +129,7 @@ class SimCapture:
         self.rng = np.random.default_rng([seed, 29])
         self.next_t = hw.clock()
         self.closed = False
+        self.last_error: str | None = None
         self._lock = threading.Lock()
         self._masks: deque = deque(maxlen=8)
 
@@ -151,7 +152,11 @@ class SimCapture:
             p, R = self.hw.pose_at(clock() - self.latency)
             idx = w.frame
             w.frame += 1
-        out = w.renderer.render(p, R, seed=w.seed, t=idx)
+        try:
+            out = w.renderer.render(p, R, seed=w.seed, t=idx)
+        except Exception as e:  # a failed grab, as a real camera reports it: the thread goes on
+            self.last_error = f"{type(e).__name__}: {e}"
+            return False, None
         img = out.image_rgb[:, :, ::-1]
         if self.noise > 0:
             img = np.clip(img.astype(np.float32) + self.rng.normal(0.0, self.noise, img.shape),
