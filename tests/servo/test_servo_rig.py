@@ -208,3 +208,17 @@ def test_register_with_a_console_style_operator_records_the_trace(tmp_path):
         rig.close()
     assert len(prompts) == 1 + 8 + 1 and e["trace"]["n"] >= 40
     assert e["hil_check"]["transform_error_rms_mm"] < 0.5 and accepted(e)[0]
+
+
+def test_report_reproduces_a_sim_navigation_table(tmp_path):
+    """Guards the copy of the sim metric recipe in report_runs.sim_trial_metrics: if the sim
+    experiment changes how it computes navigation metrics, this fails until both agree."""
+    from servo.experiments import run_task
+
+    run_task(cfg_with(tmp_path, "rig.camera.width=64", "rig.camera.height=48", "detector=oracle",
+                      "task=navigation", "experiments.trials=1", "experiments.paths=[A]",
+                      "rig.goal_mm=15", "controller.qdot_step=5"))
+    out = tmp_path / "default" / "servo" / "navigation"
+    rep = _report(tmp_path, out, "rep")
+    assert (rep / "table.md").read_text() == (out / "table.md").read_text()
+    assert (rep / "paths.png").is_file()
