@@ -29,9 +29,16 @@ class WindowAugmenter:
     """Apply one albumentations pipeline with the same parameters to T frames and one mask."""
 
     def __init__(self, params: Mapping, n_frames: int = 3) -> None:
+        self.n_frames = n_frames
+        self.extra = [f"image{i}" for i in range(1, n_frames)]
+        self.pipeline = self._compose(params, bool(params.get("rot90", True)))
+        # a 90-degree rotation swaps H and W: non-square inputs get every transform but that one
+        self.pipeline_nonsquare = self._compose(params, False)
+
+    def _compose(self, params: Mapping, rot90: bool) -> A.Compose:
         p = float(params.get("p", DEFAULTS["p"]))
         ops: list = []
-        if params.get("rot90", True):
+        if rot90:
             ops.append(A.RandomRotate90(p=p))
         if params.get("flip", True):
             ops += [A.HorizontalFlip(p=p), A.VerticalFlip(p=p)]
@@ -44,9 +51,7 @@ class WindowAugmenter:
         jit = {k: float(params.get(k, 0.0) or 0.0) for k in ("brightness", "contrast", "saturation", "hue")}
         if any(jit.values()):
             ops.append(A.ColorJitter(**jit, p=p))
-        self.n_frames = n_frames
-        self.extra = [f"image{i}" for i in range(1, n_frames)]
-        self.pipeline = A.Compose(ops, additional_targets={k: "image" for k in self.extra}, seed=0)
+        return A.Compose(ops, additional_targets={k: "image" for k in self.extra}, seed=0)
 
     def __call__(
         self, frames: list[np.ndarray], mask: np.ndarray, seed: int
@@ -54,10 +59,12 @@ class WindowAugmenter:
         """frames: T RGB uint8 HxWx3 (oldest first); mask uint8 HxW {0,1}; seed: this draw's seed."""
         if len(frames) != self.n_frames:
             raise ValueError(f"augmenter built for {self.n_frames} frames, got {len(frames)}")
-        self.pipeline.set_random_seed(int(seed))
+        h, w = frames[-1].shape[:2]
+        pipe = self.pipeline if h == w else self.pipeline_nonsquare
+        pipe.set_random_seed(int(seed))
         kw = {"image": frames[-1], "mask": mask}
         kw.update({k: f for k, f in zip(self.extra, frames[:-1], strict=True)})
-        out = self.pipeline(**kw)
+        out = pipe(**kw)
         new = [out[k] for k in self.extra] + [out["image"]]
         return new, (out["mask"] > 0).astype(np.uint8)
 

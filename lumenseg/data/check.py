@@ -2,6 +2,9 @@
 
 from __future__ import annotations
 
+import hashlib
+import json
+import os
 from collections import Counter
 from dataclasses import dataclass, field
 from pathlib import Path
@@ -13,12 +16,14 @@ from PIL import Image
 from lumenseg.data.format import (
     CASE_JSON,
     DATASET_JSON,
+    FORMAT_VERSION,
     IMAGE_DIR,
     INDEX_DIGITS,
     MASK_DIR,
     DatasetError,
     frame_indices,
     read_json,
+    write_json_atomic,
 )
 
 
@@ -68,9 +73,14 @@ def _check_case(rep: CheckReport, cdir: Path, n_frames: int, stats: dict) -> Non
             rep.add(d, "missing folder")
         else:
             for p in sorted(d.iterdir()):
-                if not (p.suffix == ".png" and p.stem.isdigit() and len(p.stem) == INDEX_DIGITS):
+                named = p.stem.isdigit() and len(p.stem) == INDEX_DIGITS
+                if named and p.suffix.lower() == ".png" and p.suffix != ".png":
+                    rep.add(p, f"extension {p.suffix!r} must be lower-case: rename it to "
+                               f"{p.stem}.png")
+                elif not (p.suffix == ".png" and named):
                     rep.add(p, f"unexpected file (expected {'N' * INDEX_DIGITS}.png)", fatal=False)
-    imgs, masks = set(frame_indices(img_dir)), set(frame_indices(mask_dir))
+    imgs = {i for i in frame_indices(img_dir) if (img_dir / f"{i:06d}.png").is_file()}
+    masks = {i for i in frame_indices(mask_dir) if (mask_dir / f"{i:06d}.png").is_file()}
     for i in sorted(imgs - masks):
         rep.add(img_dir / f"{i:06d}.png", "image without mask")
     for i in sorted(masks - imgs):
@@ -99,18 +109,46 @@ def _check_case(rep: CheckReport, cdir: Path, n_frames: int, stats: dict) -> Non
             rep.add(mp, "unreadable or truncated mask")
             continue
         if m.ndim == 3:
-            rep.add(mp, f"mask has {m.shape[2]} channels; expected a single-channel PNG", fatal=False)
+            c = m[..., :3]
+            if np.any(c != c[..., :1]):  # e.g. the lumen painted red: it would read as empty
+                rep.add(mp, f"mask has {m.shape[2]} channels with non-grey pixels (a colour "
+                            "drawing?); expected a single-channel 0/255 PNG")
+                continue
+            rep.add(mp, f"mask has {m.shape[2]} grey channels; expected a single-channel PNG",
+                    fatal=False)
             m = m[..., 0]
+        if m.dtype != np.uint8:
+            rep.add(mp, f"mask is {m.dtype}; expected an 8-bit single-channel 0/255 PNG")
+            continue
         values = set(np.unique(m).tolist())
         if not (values <= {0, 255} or values <= {0, 1}):
-            bad = sorted(values - {0, 1, 255})[:5]
-            rep.add(mp, f"mask is not binary: values {bad} (expected 0/255, or 0/1)")
+            bad = sorted(values - {0, 1, 255})[:5] or sorted(values)
+            rep.add(mp, f"mask is not binary: values {bad} (expected 0/255, or 0/1, not both)")
         if img is not None and img.shape[:2] != m.shape[:2]:
             rep.add(mp, f"size {m.shape[1]}x{m.shape[0]} differs from its image "
                         f"{img.shape[1]}x{img.shape[0]} (WxH)")
         if img is not None:
             stats["sizes"][f"{img.shape[1]}x{img.shape[0]}"] += 1
         stats["areas"].append(float((m > 0).mean()))
+
+
+def check_meta(meta: dict, where: Path | str) -> None:
+    """dataset.json's format_version, case names and test_cases; DatasetError naming the key."""
+    ver = meta.get("format_version", FORMAT_VERSION)
+    if ver != FORMAT_VERSION:
+        raise DatasetError(f"{where}: format_version {ver!r} is not supported (this version "
+                           f"reads {FORMAT_VERSION})")
+    ids = meta.get("cases")
+    if not isinstance(ids, list) or not all(isinstance(c, str) for c in ids):
+        raise DatasetError(f"{where}: key 'cases' must be a list of case folder names")
+    for c in ids:
+        if not c or c in (".", "..") or "/" in c or "\\" in c or c.startswith("."):
+            raise DatasetError(f"{where}: case name {c!r} must be a plain folder name inside the "
+                               "dataset (no '/', '..' or leading '.')")
+    tc = meta.get("test_cases")
+    if tc is not None and (not isinstance(tc, list) or not all(isinstance(c, str) for c in tc)):
+        raise DatasetError(f"{where}: key 'test_cases' must be a list of case names, got "
+                           f"{tc!r}")
 
 
 def check_dataset(root: str | Path, n_frames: int = 3) -> CheckReport:
@@ -123,10 +161,12 @@ def check_dataset(root: str | Path, n_frames: int = 3) -> CheckReport:
     except DatasetError as e:
         rep.add(root / DATASET_JSON, str(e).split(": ", 1)[-1])
         return rep
-    ids = meta.get("cases")
-    if not isinstance(ids, list) or not all(isinstance(c, str) for c in ids):
-        rep.add(root / DATASET_JSON, "key 'cases' must be a list of case folder names")
+    try:
+        check_meta(meta, root / DATASET_JSON)
+    except DatasetError as e:
+        rep.add(root / DATASET_JSON, str(e).split(": ", 1)[-1])
         return rep
+    ids = meta["cases"]
     if not ids:
         rep.add(root / DATASET_JSON, "empty dataset: no cases")
     if len(set(ids)) != len(ids):
@@ -141,7 +181,7 @@ def check_dataset(root: str | Path, n_frames: int = 3) -> CheckReport:
     for p in sorted(root.iterdir()):
         if p.is_dir() and not p.name.startswith(".") and p.name not in listed and (p / CASE_JSON).exists():
             rep.add(p, "case folder not listed in dataset.json", fatal=False)
-    for t in meta.get("test_cases", []) or []:
+    for t in meta.get("test_cases") or []:
         if t not in listed:
             rep.add(root / DATASET_JSON, f"test case {t!r} is not one of the cases")
     total = sum(stats["frames"].values())
@@ -181,3 +221,58 @@ def format_report(rep: CheckReport) -> str:
     lines += [str(p) for p in rep.problems]
     lines.append("OK" if rep.ok else f"INVALID: {n_err} error(s)")
     return "\n".join(lines)
+
+
+_PASSED: dict[tuple[str, int], str] = {}   # (root, n_frames) -> fingerprint, this process
+
+
+def dataset_fingerprint(root: str | Path) -> str:
+    """sha256 of every file's relative path, size and mtime under ``root`` (hidden ones skipped)."""
+    root = Path(root)
+    h = hashlib.sha256()
+    for dirpath, dirnames, filenames in os.walk(root):
+        dirnames[:] = sorted(d for d in dirnames if not d.startswith("."))
+        for f in sorted(filenames):
+            if f.startswith("."):
+                continue
+            p = Path(dirpath) / f
+            st = p.stat()
+            h.update(f"{p.relative_to(root)}\0{st.st_size}\0{st.st_mtime_ns}\n".encode())
+    return h.hexdigest()
+
+
+def require_valid(root: str | Path, n_frames: int = 3, cache_dir: str | Path | None = None,
+                  what: str = "data.root") -> None:
+    """Raise DatasetError (one line: the first errors and how to see all) unless ``root`` passes
+    :func:`check_dataset`. A pass is remembered by the dataset's fingerprint (file list, sizes,
+    mtimes) in this process and in ``cache_dir``, so an unchanged dataset is not checked again."""
+    root = Path(root)
+    if not root.is_dir():
+        raise DatasetError(f"{what}={root}: dataset folder does not exist")
+    key = (str(root.resolve()), int(n_frames))
+    fp = dataset_fingerprint(root)
+    cache = None
+    if cache_dir is not None:
+        cache = Path(cache_dir) / (hashlib.sha256(repr(key).encode()).hexdigest()[:16] + ".json")
+    if _PASSED.get(key) == fp:
+        return
+    if cache is not None and cache.is_file():
+        try:
+            if json.loads(cache.read_text()).get("fingerprint") == fp:
+                _PASSED[key] = fp
+                return
+        except (OSError, ValueError):
+            pass
+    rep = check_dataset(root, n_frames)
+    if not rep.ok:
+        errs = [p for p in rep.problems if p.fatal]
+        first = "; ".join(f"{p.path}: {p.message}" for p in errs[:3])
+        more = f" (and {len(errs) - 3} more)" if len(errs) > 3 else ""
+        raise DatasetError(f"{what}={root} fails the dataset check with {len(errs)} error(s): "
+                           f"{first}{more}; run `lumenseg-data check {root}` for the full list")
+    _PASSED[key] = fp
+    if cache is not None:
+        try:
+            write_json_atomic(cache, {"root": key[0], "n_frames": key[1], "fingerprint": fp})
+        except OSError:
+            pass  # the cache is an optimisation only

@@ -8,8 +8,8 @@ from pathlib import Path
 import hydra
 from omegaconf import DictConfig, OmegaConf
 
-from deploy.manifest import ManifestError
-from lumenseg.data.format import DatasetError
+from deploy.runlock import run_lock
+from lumenseg.errors import run_command
 from lumenseg.paths import CONFIG_DIR
 
 
@@ -30,21 +30,30 @@ def resolve_out(cfg: DictConfig) -> Path:
 
 
 def run_export(cfg: DictConfig) -> int:
-    """Export as configured; 0 on success, 1 (with a message on stderr) on any failure."""
-    from lumenseg.export.export import CheckpointError, ExportError, ParityError, export_model
+    """Export as configured; 0 on success, else a one-line message on stderr and the exit code
+    of lumenseg.errors (2 bad input, including an output folder locked by another export; 1 a
+    failure while exporting, e.g. the parity check)."""
+    from lumenseg.export.export import export_model
 
     if bool(cfg.run) == bool(cfg.checkpoints):
-        print("error: give exactly one of run=RUN_FOLDER_OR_CHECKPOINT or "
+        print("lumenseg-export: error: give exactly one of run=RUN_FOLDER_OR_CHECKPOINT or "
               "checkpoints=[SF,MF]", file=sys.stderr)
-        return 1
+        return 2
     src = cfg.run if cfg.run else list(OmegaConf.to_container(cfg.checkpoints))
     try:
         out = resolve_out(cfg)
-        report = export_model(src, out, cfg)
-    except (ExportError, ParityError, CheckpointError, DatasetError, ManifestError,
-            ValueError, FileNotFoundError) as e:
-        print(f"error: {e}", file=sys.stderr)
-        return 1
+    except ValueError as e:
+        print(f"lumenseg-export: error: {e}", file=sys.stderr)
+        return 2
+    report: dict = {}
+
+    def _export() -> None:
+        with run_lock(out, "export"):
+            report.update(export_model(src, out, cfg))
+
+    code = run_command("lumenseg-export", _export)
+    if code:
+        return code
     print(f"wrote {out / 'model.onnx'} + manifest.json (sha256 {report['manifest']['sha256'][:12]})")
     return 0
 

@@ -8,6 +8,7 @@ best weights, written when the run ends).
 from __future__ import annotations
 
 import os
+from contextlib import nullcontext
 from pathlib import Path
 
 import torch
@@ -15,6 +16,7 @@ from omegaconf import DictConfig, OmegaConf
 from torch import nn
 from torch.nn.parallel import DistributedDataParallel
 
+from deploy.runlock import run_lock
 from lumenseg.data.format import load_dataset
 from lumenseg.data.splits import ensure_splits, load_splits, split_items
 from lumenseg.losses import build_loss
@@ -32,6 +34,7 @@ from .data import make_loaders, mix_seed, seed_everything
 from .distributed import DistInfo, barrier, cleanup, init_distributed, resolve_device
 from .engine import NonFiniteLossError, evaluate, train_one_epoch
 from .runfiles import build_meta, image_size_hw, write_config, write_curves, write_metrics
+from .validate import check_data, check_train_config
 
 COMPARED_META = ("kind", "image_size", "n_frames", "filters", "mf_stem", "split")
 
@@ -87,9 +90,13 @@ def train(cfg: DictConfig) -> dict:
     info = init_distributed(str(cfg.device), str(cfg.train.get("dist_backend", "auto")))
     try:
         setup_torch(cfg)
-        if cfg.model.kind == "ensemble" and not cfg.model.get("train_end_to_end", False):
-            return assemble_ensemble(cfg, info)
-        return _train(cfg, info)
+        check_train_config(cfg)  # bad input (exit 2) before anything is written
+        # one writer per run folder (rank 0 writes; other ranks of this run do not lock)
+        with run_lock(cfg.run_dir, "training run") if info.is_main else nullcontext():
+            check_data(cfg, [cfg.model.kind])
+            if cfg.model.kind == "ensemble" and not cfg.model.get("train_end_to_end", False):
+                return assemble_ensemble(cfg, info)
+            return _train(cfg, info)
     finally:
         cleanup(info)
 

@@ -16,9 +16,9 @@ def test_cli_exports_and_fails_cleanly(toy_runs, tmp_path, capsys):
     assert run_export(_cfg([f"run={toy_runs['sf']}", f"out={out}",
                             f"runs_dir={tmp_path}"])) == 0
     assert (out / "manifest.json").is_file() and (out / "model.onnx").is_file()
-    assert run_export(_cfg([f"run={tmp_path / 'none'}", f"out={tmp_path / 'n'}"])) == 1
+    assert run_export(_cfg([f"run={tmp_path / 'none'}", f"out={tmp_path / 'n'}"])) == 2
     assert "no such checkpoint" in capsys.readouterr().err
-    assert run_export(_cfg([f"out={tmp_path / 'n'}"])) == 1
+    assert run_export(_cfg([f"out={tmp_path / 'n'}"])) == 2
     assert run_export(_cfg([f"run={toy_runs['runs']}", "kind=mf", f"runs_dir={tmp_path}",
                             "name=x"])) == 0
     # an experiment folder + kind exports inside that folder, whatever name= says

@@ -9,13 +9,13 @@ import pytest
 from lumenseg.training.cli import main
 
 
-def test_cli_missing_dataset_exits_1(tmp_path, monkeypatch, capsys) -> None:
+def test_cli_missing_dataset_exits_2(tmp_path, monkeypatch, capsys) -> None:
     missing = tmp_path / "nope"
     monkeypatch.setattr(sys, "argv", ["lumenseg-train", f"data.root={missing}",
                                       f"runs_dir={tmp_path / 'runs'}", "train.progress=false"])
     with pytest.raises(SystemExit) as e:
         main()
-    assert e.value.code == 1
+    assert e.value.code == 2  # bad input (docs/contracts.md, exit codes)
     err = capsys.readouterr().err
     assert "lumenseg-train: error:" in err and str(missing) in err
 
