@@ -34,30 +34,41 @@ def servo_main(cfg: DictConfig) -> int:
     """Dispatch on cfg.task and cfg.dry_run; returns the process exit code."""
     from servo.experiments import CalibrationFailed
     from servo.rigs.base import RigFault
-    from servo.run import exit_code, log, run_once
+    from servo.signals import stop_requested, stop_signals
 
     try:
-        if cfg.dry_run:
-            if cfg.rig.kind != "hardware":
-                raise ValueError("dry_run=true checks real devices: use it with rig=hardware")
-            from servo.rigs.hardware import dry_run
-
-            report = dry_run(OmegaConf.to_container(cfg.rig, resolve=True), log=log)
-            return 0 if report["ok"] else 4
-        if cfg.task == "run":
-            return exit_code(run_once(cfg))
-        if cfg.task in ("centering", "navigation"):
-            from servo.experiments import run_task
-
-            run_task(cfg)
-            return 0
-        raise ValueError(f"task: expected run, centering or navigation, got {cfg.task!r}")
+        with stop_signals():  # SIGTERM/SIGHUP/SIGINT: the loop stops the motors, then ABORT
+            return _dispatch(cfg)
     except (ValueError, FileNotFoundError, RigFault) as e:
         print(f"lumenseg-servo: error: {e}", file=sys.stderr)
-        return 2
+        return 3 if stop_requested() else 2
     except CalibrationFailed as e:
         print(f"lumenseg-servo: aborted: {e}", file=sys.stderr)
         return 3
+
+
+def _dispatch(cfg: DictConfig) -> int:
+    from servo.run import exit_code, log, run_once
+    from servo.signals import stop_requested
+    from servo.validate import check_servo_config
+
+    if cfg.task in ("run", "centering", "navigation") and not cfg.dry_run:
+        check_servo_config(cfg)  # every numeric setting, before any device is opened
+    if cfg.dry_run:
+        if cfg.rig.kind != "hardware":
+            raise ValueError("dry_run=true checks real devices: use it with rig=hardware")
+        from servo.rigs.hardware import dry_run
+
+        report = dry_run(OmegaConf.to_container(cfg.rig, resolve=True), log=log)
+        return 0 if report["ok"] else 1  # a device failed its check
+    if cfg.task == "run":
+        return exit_code(run_once(cfg))
+    if cfg.task in ("centering", "navigation"):
+        from servo.experiments import run_task
+
+        run_task(cfg)
+        return 3 if stop_requested() else 0
+    raise ValueError(f"task: expected run, centering or navigation, got {cfg.task!r}")
 
 
 @hydra.main(version_base="1.3", config_path=str(CONFIG_DIR), config_name="servo")

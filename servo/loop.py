@@ -1,8 +1,10 @@
 """The servo loop: CALIBRATE -> CENTER <-> ADVANCE (LOST) -> DONE | ABORT at a fixed rate.
 
 Every tick: read the newest frame (stale-frame watchdog), detect, decide, command, log one
-telemetry row. Any exit path (goal, timeout, Ctrl-C, exception, rig fault) commands zero first,
-then writes the last row and closes telemetry.csv.
+telemetry row. Any exit path (goal, timeout, SIGTERM/SIGHUP/SIGINT, exception, rig fault)
+commands zero first, then writes the last row and closes telemetry.csv. Frames and encoder
+readbacks are validated on arrival (a non-finite or misshapen value is a rig fault), and every
+numeric setting is checked when the loop is built (servo.validate).
 """
 
 from __future__ import annotations
@@ -19,7 +21,9 @@ from servo.configcheck import checked_keys
 from servo.control import ControlConfig, Controller
 from servo.jacobian import CalibrationConfig, JacobianCalibrator, OnlineJacobian
 from servo.rigs.base import RigFault
+from servo.signals import stop_requested, stop_signals
 from servo.telemetry import TelemetryWriter, rig_columns
+from servo.validate import check_dataclasses
 from servo.watchdog import StallCheck
 
 
@@ -76,6 +80,7 @@ class LoopResult:
     time_in_state: dict
     jacobian_updates: int = 0
     error: str | None = None
+    signal: str | None = None        # the stop signal that ended the run (SIGTERM, ...)
 
     def to_dict(self) -> dict:
         d = dict(self.__dict__)
@@ -92,6 +97,7 @@ class ServoLoop:
         self.rig, self.detector = rig, detector
         self.ccfg, self.cfg = control, loop
         self.kcfg = calibration or CalibrationConfig()
+        check_dataclasses(control, loop, self.kcfg)   # ValueError naming the key (bad input)
         self.telemetry_path = Path(telemetry_path)
         self.dt = 1.0 / loop.rate_hz
         self.log = log or (lambda msg: None)
@@ -112,6 +118,7 @@ class ServoLoop:
         self._last_t_frame: float | None = None
         self._last_qdot = np.zeros(3)
         self.error: str | None = None
+        self.signal: str | None = None
 
     # ---- exit paths -------------------------------------------------------------------------
     def _safe_stop(self) -> None:
@@ -125,6 +132,15 @@ class ServoLoop:
         self._safe_stop()
         self.state, self.reason = State.ABORT, reason
         self.log(f"ABORT: {reason}")
+
+    def _check_signal(self) -> bool:
+        """ABORT (motors to zero first) when a stop signal arrived; True if it did."""
+        name = stop_requested()
+        if name is None or self.state == State.ABORT:
+            return name is not None
+        self.signal = name
+        self._abort(f"signal {name}: stopped by the operator or the system")
+        return True
 
     def _done(self, reason: str) -> None:
         self._safe_stop()
@@ -143,19 +159,28 @@ class ServoLoop:
         writer = TelemetryWriter(self.telemetry_path, extra=extra)
         clock = self.rig.clock
         t0 = clock.now()
+        with stop_signals():
+            self._run(writer, clock, t0)
+        J = None if self.controller is None else self.controller.J.tolist()
+        return LoopResult(self.state, self.reason, clock.now() - t0, writer.rows, J, self.calibration,
+                          str(self.telemetry_path), self.time_in_state,
+                          self.online.updates if self.online else 0, self.error, self.signal)
+
+    def _run(self, writer: TelemetryWriter, clock, t0: float) -> None:
         k = 0
         try:
             try:
                 self._start(clock.now())
-                while self.state not in (State.DONE, State.ABORT):
+                while self.state not in (State.DONE, State.ABORT) and not self._check_signal():
                     t = clock.now()
                     row = self._tick(t, t - t0)
                     writer.write(row)
                     k = max(k + 1, int(math.floor((clock.now() - t0) / self.dt)))
                     if self.state not in (State.DONE, State.ABORT):
                         clock.sleep_until(t0 + k * self.dt)
-            except KeyboardInterrupt:
-                self._abort("interrupted (Ctrl-C)")
+            except KeyboardInterrupt:  # SIGINT where the stop handlers are not installed
+                self.signal = "SIGINT"
+                self._abort("signal SIGINT: interrupted (Ctrl-C)")
             except RigFault as e:
                 self._abort(f"rig fault: {e}")
             except Exception as e:
@@ -169,10 +194,6 @@ class ServoLoop:
                 writer.write(self._final_row(clock.now() - t0))
             finally:
                 writer.close()
-        J = None if self.controller is None else self.controller.J.tolist()
-        return LoopResult(self.state, self.reason, clock.now() - t0, writer.rows, J, self.calibration,
-                          str(self.telemetry_path), self.time_in_state,
-                          self.online.updates if self.online else 0, self.error)
 
     def _start(self, t: float) -> None:
         if self.J0 is not None:
@@ -183,6 +204,9 @@ class ServoLoop:
 
     def _set_jacobian(self, J: np.ndarray, info: dict) -> None:
         self.calibration = info
+        if not np.all(np.isfinite(J)):
+            self._abort(f"J_hat is not finite: {np.asarray(J).tolist()}")
+            return
         self.controller = Controller(self.ccfg, J, self.rig.image_size, self.dt)
         ju = dict(self.cfg.jacobian_update or {})
         if ju.pop("enabled", False):
@@ -192,12 +216,15 @@ class ServoLoop:
 
     def _tick(self, t: float, t_rel: float) -> dict:
         t_frame, frame = self.rig.read_frame()
+        self._check_frame(t, t_frame, frame)
         fresh = frame is not None and t_frame != self._last_t_frame
         age = t - t_frame if t_frame is not None else float("inf")
         if fresh:
             self._last_t_frame = t_frame
         det = self.detector.update(frame) if fresh else None
         q = np.asarray(self.rig.joints(), dtype=float)
+        if q.shape != (3,) or not np.all(np.isfinite(q)):
+            raise RigFault(f"encoder readback {q.tolist()} is not 3 finite values")
         state_before = self.state
         event = ""
         if age > self.cfg.stale_frame_s:
@@ -209,11 +236,26 @@ class ServoLoop:
             if stalled:
                 self._abort(stalled)
                 qdot = np.zeros(3)
-        if self.state not in (State.DONE, State.ABORT):
+        if self.state not in (State.DONE, State.ABORT) and not self._check_signal():
             self.rig.command(qdot)
             self._last_qdot = qdot
+        else:
+            qdot = np.zeros(3)
         self.time_in_state[state_before.value] = self.time_in_state.get(state_before.value, 0.0) + self.dt
         return self._row(t_rel, q, qdot, det, fresh, age, event or self.reason)
+
+    def _check_frame(self, t: float, t_frame, frame) -> None:
+        """A frame must be None (none yet) or uint8 HxWx3 of the rig's image size, with a finite
+        capture time; anything else is a rig fault."""
+        if frame is None:
+            return
+        w, h = self.rig.image_size
+        if not isinstance(frame, np.ndarray) or frame.dtype != np.uint8 or frame.shape != (h, w, 3):
+            shape = getattr(frame, "shape", None)
+            raise RigFault(f"camera frame {getattr(frame, 'dtype', type(frame).__name__)} "
+                           f"{shape}: expected uint8 {h}x{w}x3")
+        if t_frame is None or not math.isfinite(float(t_frame)):
+            raise RigFault(f"camera frame time {t_frame!r} is not finite")
 
     def _decide(self, t: float, q: np.ndarray, det, fresh: bool) -> tuple[np.ndarray, str]:
         zero = np.zeros(3)
@@ -230,6 +272,8 @@ class ServoLoop:
                     self._abort(f"calibration failed: {res.reason}")
                     return zero, "calibration failed"
                 self._set_jacobian(res.J, res.to_dict())
+                if self.state == State.ABORT:
+                    return zero, "calibration failed"
                 if self.cfg.calibrate_only:
                     self._done("calibrated")
                 return zero, "calibrated"

@@ -13,6 +13,7 @@ from pathlib import Path
 
 import numpy as np
 
+from deploy.runlock import run_lock
 from servo.control import ControlConfig
 from servo.detection import make_detector
 from servo.fileio import write_json_atomic, write_text_atomic
@@ -80,38 +81,62 @@ def sim_metrics(rig, telemetry_path: Path) -> dict:
 
 
 def run_once(cfg: Mapping) -> dict:
-    """``task=run``: one loop on the configured rig; returns the summary written to disk."""
+    """``task=run``: one loop on the configured rig; returns the summary written to disk.
+
+    Every setting is checked before the rig is opened (ValueError: bad input). ``summary.json``
+    is written on every exit path: DONE, ABORT (including a stop signal and an abort on the
+    first tick), and an exception after the folder was created (outcome ERROR, re-raised).
+    The folder is locked for the run (deploy.runlock).
+    """
     from omegaconf import OmegaConf
 
-    out = Path(cfg["out_dir"])
-    out.mkdir(parents=True, exist_ok=True)
+    from servo.validate import check_servo_config
+
     plain = OmegaConf.to_container(cfg, resolve=True) if OmegaConf.is_config(cfg) else dict(cfg)
+    check_servo_config(plain)
+    out = Path(plain["out_dir"])
+    with run_lock(out, "servo run"):
+        return _run_once(plain, out)
+
+
+def _run_once(plain: dict, out: Path) -> dict:
+    from omegaconf import OmegaConf
+
     write_text_atomic(out / "config.yaml", OmegaConf.to_yaml(OmegaConf.create(plain)))
-    rig = build_rig(plain)
+    summary: dict = {"outcome": "ERROR", "reason": "the run did not start",
+                     "rig": plain["rig"]["kind"], "detector": plain["detector"],
+                     "phantom": plain.get("phantom_id"), "model": plain.get("model_path"),
+                     "telemetry": "telemetry.csv"}
     t_wall = time.perf_counter()
     try:
-        res = run_loop(plain, rig, out / "telemetry.csv", int(plain.get("seed", 0)))
-    finally:
-        close = getattr(rig, "close", None)
-        if callable(close):
-            close()
-    wall = time.perf_counter() - t_wall
-    summary = {"outcome": res.state.value, "reason": res.reason, "sim_time_s": res.t_end,
-               "wall_time_s": wall, "realtime_factor": res.t_end / wall if wall > 0 else None,
-               "steps": res.steps, "J_hat_px_per_rev": res.J, "calibration": res.calibration,
-               "time_in_state_s": res.time_in_state, "jacobian_updates": res.jacobian_updates,
-               "rig": plain["rig"]["kind"], "detector": plain["detector"],
-               "phantom": plain.get("phantom_id"), "model": plain.get("model_path"),
-               "telemetry": "telemetry.csv", "error": res.error}
-    if plain["rig"]["kind"] == "sim":
+        rig = build_rig(plain)
         try:
-            summary["metrics"] = sim_metrics(rig, out / "telemetry.csv")
-            _plot_sim(rig, out, f"path {plain.get('phantom_id')} - {res.state.value}")
-            summary["figure"] = "path.png"
-        except ValueError as e:
-            summary["metrics_error"] = str(e)
-    write_json_atomic(out / "summary.json", summary)
-    log(f"{res.state.value}: {res.reason}; {res.t_end:.1f} s simulated in {wall:.1f} s -> {out}")
+            res = run_loop(plain, rig, out / "telemetry.csv", int(plain.get("seed", 0)))
+        finally:
+            close = getattr(rig, "close", None)
+            if callable(close):
+                close()
+        wall = time.perf_counter() - t_wall
+        summary.update({
+            "outcome": res.state.value, "reason": res.reason, "signal": res.signal,
+            "sim_time_s": res.t_end, "wall_time_s": wall,
+            "realtime_factor": res.t_end / wall if wall > 0 else None,
+            "steps": res.steps, "J_hat_px_per_rev": res.J, "calibration": res.calibration,
+            "time_in_state_s": res.time_in_state, "jacobian_updates": res.jacobian_updates,
+            "error": res.error})
+        if plain["rig"]["kind"] == "sim":
+            try:
+                summary["metrics"] = sim_metrics(rig, out / "telemetry.csv")
+                _plot_sim(rig, out, f"path {plain.get('phantom_id')} - {res.state.value}")
+                summary["figure"] = "path.png"
+            except Exception as e:  # noqa: BLE001 - e.g. a run that aborted on its first tick
+                summary["metrics_error"] = f"{type(e).__name__}: {e}"
+        log(f"{res.state.value}: {res.reason}; {res.t_end:.1f} s simulated in {wall:.1f} s -> {out}")
+    except BaseException as e:
+        summary["reason"] = f"{type(e).__name__}: {e}"
+        raise
+    finally:
+        write_json_atomic(out / "summary.json", summary)
     return summary
 
 
@@ -127,5 +152,5 @@ def _plot_sim(rig, out: Path, title: str) -> None:
 
 
 def exit_code(summary: Mapping) -> int:
-    """0 when the run ended DONE, 3 on ABORT."""
+    """0 when the run ended DONE, 3 on ABORT (a stop signal included)."""
     return 0 if summary.get("outcome") == State.DONE.value else 3

@@ -70,7 +70,7 @@ def test_hardware_dry_run_moves_nothing(tmp_path, capsys):
     assert np.all(emu.q == 0) and np.all(emu.qdot == 0)
     code = servo_main(cfg_with("rig=hardware", "dry_run=true", f"rig.camera.source={video}",
                                "rig.motors.port=/dev/nonexistent-port"))
-    assert code == 4
+    assert code == 1  # a device failed its check (exit codes: docs/contracts.md)
 
 
 def test_console_shorthands_end_to_end(tmp_path, dark_model_dir):
