@@ -7,6 +7,8 @@ import math
 import time
 from pathlib import Path
 
+from servo.rigs.base import RigFault
+
 #: Columns every loop writes (extra rig columns are appended after these).
 COLUMNS = [
     "t", "state", "q1", "q2", "q3", "qdot1", "qdot2", "qdot3", "fresh", "found",
@@ -76,6 +78,8 @@ def rig_columns(rig) -> dict:
             p = pose()
             if p is not None:
                 out.update(tip_x=float(p[0][0]), tip_y=float(p[0][1]), tip_z=float(p[0][2]))
+        except RigFault:
+            raise             # a bad tracker value is a rig fault: the loop aborts
         except Exception:
             pass
     tele = getattr(rig, "telemetry", None)

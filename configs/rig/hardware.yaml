@@ -10,6 +10,7 @@ motors:
   baudrate: 115200
   timeout_s: 0.2         # reply timeout per request
   watchdog_ms: 300       # firmware stops the motors when commands stop for this long
+  link_timeout_s: 0.5    # a link fault commands zero at once; not back within this: ABORT
 tracker:
   enabled: false         # NDI Aurora via scikit-surgerynditracker (pip install 'lumenseg[hw]')
   tool: 0

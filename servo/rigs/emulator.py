@@ -3,6 +3,12 @@
 ``ControllerEmulator.handle(line) -> reply`` is the firmware logic (velocity integration,
 encoders, sequence checks, checksum errors, the watchdog); ``serve_pty()`` runs it on a
 pseudo-terminal in a thread so the real serial client can be tested end to end.
+
+Fault modes (``set_fault(mode)``, for tests and benchmarks/link_faults.py): ``silent`` (commands
+are executed but never answered), ``dead`` (nothing is executed or answered), ``late`` (replies
+``late_s`` late), ``garbage`` (a non-protocol line), ``bad_checksum``, ``error`` (E replies),
+``nan_encoders`` (A replies with NaN encoders and a valid checksum), ``stall`` (a motor does not
+move; replies stay valid). ``commands`` logs every executed command (t, kind, velocities).
 """
 
 from __future__ import annotations
@@ -17,6 +23,8 @@ import numpy as np
 from servo.rigs import protocol as P
 
 NAME, VERSION = "lumenseg-emu", "1.0"
+FAULT_MODES = ("silent", "dead", "late", "garbage", "bad_checksum", "error", "nan_encoders",
+               "stall")
 
 
 class ControllerEmulator:
@@ -35,7 +43,26 @@ class ControllerEmulator:
         self.t_last_cmd = clock()
         self.t_sim = clock()
         self.stall_motor: int | None = None   # fault injection
+        self.fault: str | None = None
+        self.t_fault: float | None = None
+        self.late_s = 0.3
+        self.commands: list[tuple[float, str, tuple]] = []   # executed V/S: (t, kind, qdot)
         self.lock = threading.Lock()
+
+    def set_fault(self, mode: str | None, late_s: float = 0.3, motor: int = 0) -> None:
+        """Start fault ``mode`` (one of FAULT_MODES) now; None clears it."""
+        if mode is not None and mode not in FAULT_MODES:
+            raise ValueError(f"emulator fault: expected one of {FAULT_MODES}, got {mode!r}")
+        with self.lock:
+            self.fault, self.t_fault, self.late_s = mode, self.clock(), float(late_s)
+            self.stall_motor = motor if mode == "stall" else None
+
+    def first_zero_after(self, t: float) -> float | None:
+        """Time of the first executed zero-velocity command (S or V 0 0 0) at or after ``t``."""
+        for tc, _kind, v in self.commands:
+            if tc >= t and not any(v):
+                return tc
+        return None
 
     def advance(self) -> None:
         """Integrate the velocities up to now; trip the watchdog when commands stopped."""
@@ -64,47 +91,68 @@ class ControllerEmulator:
             self.q[2], self.flags = hi, self.flags | P.FLAG_STAGE_MAX
 
     def _ack(self, seq: int) -> bytes:
+        if self.fault == "nan_encoders":
+            return P.encode("A", seq, "nan", "nan", "nan", f"{self.flags:X}")
         return P.encode("A", seq, *[float(x) for x in self.q], f"{self.flags:X}")
 
-    def handle(self, line: bytes) -> bytes:
-        """One request line -> one reply line."""
+    def handle(self, line: bytes) -> bytes | None:
+        """One request line -> one reply line (None: no reply, in the silent/dead modes)."""
         with self.lock:
-            self.advance()
+            if self.fault == "dead":
+                self.advance()
+                return None
+            reply = self._handle(line)
+            if self.fault == "silent":
+                return None
+            if self.fault == "garbage":
+                return b"\x7f#@!garbage \xff\n"
+            if self.fault == "bad_checksum":
+                body = reply.decode("ascii").rsplit("*", 1)[0]
+                bad = f"{(int(P.checksum(body), 16) ^ 0x5A):02X}"
+                return f"{body}*{bad}\n".encode("ascii")
+            if self.fault == "error":
+                return P.encode("E", P.decode(reply).seq, "FAULT")
+            return reply
+
+    def _handle(self, line: bytes) -> bytes:
+        self.advance()
+        try:
+            msg = P.decode(line)
+        except P.ProtocolError:
+            return P.encode("E", 0, "CKSUM")
+        if msg.kind in ("V", "S") and not P.seq_newer(msg.seq, self.last_seq):
+            return P.encode("E", msg.seq, "SEQ")
+        if msg.kind == "V":
+            if len(msg.fields) != 3:
+                return P.encode("E", msg.seq, "ARGS")
             try:
-                msg = P.decode(line)
-            except P.ProtocolError:
-                return P.encode("E", 0, "CKSUM")
-            if msg.kind in ("V", "S") and not P.seq_newer(msg.seq, self.last_seq):
-                return P.encode("E", msg.seq, "SEQ")
-            if msg.kind == "V":
-                if len(msg.fields) != 3:
-                    return P.encode("E", msg.seq, "ARGS")
-                try:
-                    v = np.array([float(x) for x in msg.fields])
-                except ValueError:
-                    return P.encode("E", msg.seq, "ARGS")
-                if not np.all(np.isfinite(v)):
-                    return P.encode("E", msg.seq, "ARGS")
-                self.qdot = np.clip(v, -self.qdot_max, self.qdot_max)
-            elif msg.kind == "S":
-                self.qdot[:] = 0.0
-            elif msg.kind == "Q":
-                return self._ack(msg.seq)
-            elif msg.kind == "P":
-                return P.encode("I", msg.seq, NAME, VERSION, int(self.watchdog_s * 1000))
-            elif msg.kind == "W":
-                try:
-                    self.watchdog_s = max(0.05, int(msg.fields[0]) / 1000.0)
-                except (IndexError, ValueError):
-                    return P.encode("E", msg.seq, "ARGS")
-                return P.encode("I", msg.seq, NAME, VERSION, int(self.watchdog_s * 1000))
-            else:
-                return P.encode("E", msg.seq, "CMD")
-            self.last_seq = msg.seq
-            self.t_last_cmd = self.clock()
-            if msg.kind == "V":
-                self.flags &= ~P.FLAG_WATCHDOG
+                v = np.array([float(x) for x in msg.fields])
+            except ValueError:
+                return P.encode("E", msg.seq, "ARGS")
+            if not np.all(np.isfinite(v)):
+                return P.encode("E", msg.seq, "ARGS")
+            self.qdot = np.clip(v, -self.qdot_max, self.qdot_max)
+            self.commands.append((self.clock(), "V", tuple(float(x) for x in self.qdot)))
+        elif msg.kind == "S":
+            self.qdot[:] = 0.0
+            self.commands.append((self.clock(), "S", (0.0, 0.0, 0.0)))
+        elif msg.kind == "Q":
             return self._ack(msg.seq)
+        elif msg.kind == "P":
+            return P.encode("I", msg.seq, NAME, VERSION, int(self.watchdog_s * 1000))
+        elif msg.kind == "W":
+            try:
+                self.watchdog_s = max(0.05, int(msg.fields[0]) / 1000.0)
+            except (IndexError, ValueError):
+                return P.encode("E", msg.seq, "ARGS")
+            return P.encode("I", msg.seq, NAME, VERSION, int(self.watchdog_s * 1000))
+        else:
+            return P.encode("E", msg.seq, "CMD")
+        self.last_seq = msg.seq
+        self.t_last_cmd = self.clock()
+        if msg.kind == "V":
+            self.flags &= ~P.FLAG_WATCHDOG
+        return self._ack(msg.seq)
 
 
 class PtyServer:
@@ -140,10 +188,21 @@ class PtyServer:
             while b"\n" in buf:
                 line, buf = buf.split(b"\n", 1)
                 if line.strip():
-                    try:
-                        os.write(self.master, self.emu.handle(line))
-                    except OSError:
+                    reply = self.emu.handle(line)
+                    if reply is None:
+                        continue
+                    if self.emu.fault == "late":
+                        threading.Timer(self.emu.late_s, self._write, (reply,)).start()
+                        continue
+                    if not self._write(reply):
                         return
+
+    def _write(self, data: bytes) -> bool:
+        try:
+            os.write(self.master, data)
+            return True
+        except OSError:
+            return False
 
     def close(self) -> None:
         """Stop serving and close both ends (the host then sees the link closing)."""

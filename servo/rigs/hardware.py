@@ -10,22 +10,57 @@ from servo.rigs.base import RigFault, WallClock
 from servo.rigs.camera import CameraThread
 from servo.rigs.motors import MotorLink
 
+#: A link fault (no reply, late reply, garbage, bad checksum, error reply, bad encoders) that
+#: lasts longer than this ends the run (RigFault -> ABORT); docs/real-rig.md.
+LINK_TIMEOUT_S = 0.5
+
 
 class HardwareRig:
-    """Rig protocol over real devices; joints() is the encoder readback of the last reply."""
+    """Rig protocol over real devices; joints() is the encoder readback of the last valid reply.
 
-    def __init__(self, camera: CameraThread, motors: MotorLink, tracker=None, goal_mm=None):
+    Link faults: a request that fails commands zero velocity at once (a stop request is the
+    retry), and every later command is replaced by a stop until a valid reply comes back; if
+    none does within ``link_timeout_s`` (s, counted from the first failed request), command()
+    raises RigFault and the loop aborts. The firmware watchdog is the last line of defence.
+    """
+
+    def __init__(self, camera: CameraThread, motors: MotorLink, tracker=None, goal_mm=None,
+                 link_timeout_s: float = LINK_TIMEOUT_S):
         self.camera, self.motors, self.tracker = camera, motors, tracker
         self.clock = WallClock()
         self.image_size = camera.image_size
         self.goal_mm = goal_mm
+        self.link_timeout_s = float(link_timeout_s)
+        self.motors.max_errors = 0          # faults are handled here, by time
+        self.link_fault_since: float | None = None
+        self.link_faults = 0                # fault episodes so far
         self._q = motors.query()
+        if not motors.last_ok:
+            raise RigFault(f"motor controller at {motors.port}: {motors.last_error}")
 
     def read_frame(self) -> tuple[float, np.ndarray]:
         return self.camera.latest()
 
     def command(self, qdot) -> None:
-        self._q = self.motors.velocity(qdot)
+        """Send ``qdot`` [rev/s, rev/s, mm/s], or zero while the link is in fault (see class)."""
+        if self.link_fault_since is None:
+            t = time.monotonic()
+            self._q = self.motors.velocity(qdot)
+            if self.motors.last_ok:
+                return
+            self.link_fault_since = t
+            self.link_faults += 1
+        self._stop_request()
+
+    def _stop_request(self) -> None:
+        self._q = self.motors.stop()
+        if self.motors.last_ok:
+            self.link_fault_since = None    # the link is back; the next command goes through
+            return
+        waited = time.monotonic() - self.link_fault_since
+        if waited > self.link_timeout_s:
+            raise RigFault(f"motor link not back within {self.link_timeout_s} s "
+                           f"({waited:.2f} s): {self.motors.last_error}")
 
     def joints(self) -> np.ndarray:
         return np.asarray(self._q, dtype=float).copy()
@@ -33,6 +68,8 @@ class HardwareRig:
     def stop(self) -> None:
         try:
             self._q = self.motors.stop()
+            if not self.motors.last_ok:     # one retry; then the firmware watchdog stops them
+                self._q = self.motors.stop()
         except RigFault:
             pass  # the link is gone: the firmware watchdog stops the motors
 
@@ -43,7 +80,7 @@ class HardwareRig:
         return self.goal_mm is not None and float(self._q[2]) >= float(self.goal_mm)
 
     def telemetry(self) -> dict:
-        return {"flags": self.motors.flags}
+        return {"flags": self.motors.flags, "link_fault": self.link_fault_since is not None}
 
     def close(self) -> None:
         self.stop()
@@ -70,7 +107,8 @@ def open_hardware(cfg: dict) -> HardwareRig:
         motors = MotorLink(m["port"], int(m.get("baudrate", 115200)), float(m.get("timeout_s", 0.2)))
         motors.set_watchdog(int(m.get("watchdog_ms", 300)))
         tracker = _open_tracker(cfg.get("tracker") or {})
-        return HardwareRig(camera, motors, tracker, cfg.get("goal_mm"))
+        return HardwareRig(camera, motors, tracker, cfg.get("goal_mm"),
+                           float(m.get("link_timeout_s", LINK_TIMEOUT_S)))
     except BaseException:
         camera.close()
         raise

@@ -14,7 +14,7 @@ class EMTracker:
     4, "serial port": "/dev/ttyUSB1"}; ``tool`` indexes the tool (port handle order).
     """
 
-    def __init__(self, settings: dict, tool: int = 0):
+    def __init__(self, settings: dict, tool: int = 0, max_range_mm: float = 2000.0):
         try:
             from sksurgerynditracker.nditracker import NDITracker
         except ImportError as e:
@@ -26,15 +26,24 @@ class EMTracker:
         except Exception as e:  # the library raises plain exceptions for missing devices
             raise RigFault(f"EM tracker ({settings.get('tracker type', '?')}): {e}") from e
         self.tool = int(tool)
+        self.max_range_mm = float(max_range_mm)
 
     def pose(self) -> tuple[np.ndarray, np.ndarray] | None:
         _ports, _ts, _frames, tracking, _quality = self.dev.get_frame()
         if self.tool >= len(tracking):
             return None
         T = np.asarray(tracking[self.tool], dtype=float)
-        if T.shape != (4, 4) or not np.all(np.isfinite(T)):
-            return None
-        return T[:3, 3].copy(), T[:3, :3].copy()
+        if T.shape != (4, 4):
+            raise RigFault(f"EM tracker: tool {self.tool} pose has shape {T.shape}, expected 4x4")
+        if not np.all(np.isfinite(T)):
+            return None       # NaN is how the NDI API reports a tool it does not see
+        p, R = T[:3, 3].copy(), T[:3, :3].copy()
+        if np.linalg.norm(p) > self.max_range_mm:
+            raise RigFault(f"EM tracker: tip position {p.round(1).tolist()} mm is outside the "
+                           f"{self.max_range_mm:g} mm measurement range")
+        if not np.allclose(R @ R.T, np.eye(3), atol=1e-2):
+            raise RigFault(f"EM tracker: tool {self.tool} rotation is not orthonormal")
+        return p, R
 
     def close(self) -> None:
         try:
