@@ -50,6 +50,8 @@ def check_frame(frame: np.ndarray, what: str = "frame") -> None:
         raise ValueError(f"{what}: expected dtype uint8, got {frame.dtype}")
     if frame.ndim != 3 or frame.shape[2] != 3:
         raise ValueError(f"{what}: expected shape HxWx3 (BGR), got {frame.shape}")
+    if frame.shape[0] == 0 or frame.shape[1] == 0:
+        raise ValueError(f"{what}: empty {frame.shape[1]}x{frame.shape[0]} (WxH) image")
 
 
 def bgr_to_rgb_resized(frame_bgr: np.ndarray, size: int | Sequence[int]) -> np.ndarray:

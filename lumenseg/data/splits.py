@@ -161,6 +161,18 @@ def split_items(
     return frames_of(fold["train"]), frames_of(fold["val"])
 
 
+def _same_dataset(made_from: Path, ds: DatasetInfo) -> bool:
+    """True unless ``made_from`` is another existing dataset than ``ds`` (a copy of the same
+    dataset, same name and cases, counts as the same; a moved one that no longer exists too)."""
+    if made_from.resolve() == Path(ds.root).resolve():
+        return True
+    try:
+        other = read_json(made_from / "dataset.json", "dataset.json")
+    except DatasetError:
+        return True   # moved or deleted: the case check (validate_splits) still applies
+    return (other.get("name"), other.get("cases")) == (ds.meta.get("name"), ds.meta.get("cases"))
+
+
 def ensure_splits(cfg_data: Mapping, runs_dir: str | Path, name: str) -> Path:
     """Return ``runs_dir/name/splits.json``, creating it from ``cfg_data`` if it is missing.
 
@@ -171,6 +183,12 @@ def ensure_splits(cfg_data: Mapping, runs_dir: str | Path, name: str) -> Path:
     path = Path(runs_dir) / name / "splits.json"
     if path.exists():
         splits = load_splits(path)
+        made_from = splits.get("dataset")
+        if made_from and not _same_dataset(Path(made_from), ds):
+            raise DatasetError(
+                f"{path} was made from the dataset {made_from}, but data.root is "
+                f"{cfg_data['root']}: use the same data.root, or another name= for another "
+                "dataset (the splits, runs and evaluation of a name belong to one dataset)")
         validate_splits(splits, ds, where=str(path))
         return path
     opts = {**SPLIT_DEFAULTS, **dict(cfg_data.get("split") or {})}

@@ -18,6 +18,7 @@ from omegaconf import DictConfig, OmegaConf
 
 from lumenseg.data.format import load_dataset, read_json, write_json_atomic
 from lumenseg.data.splits import ensure_splits, load_splits, split_items
+from lumenseg.errors import check_runs_dir_arg, run_command
 from lumenseg.evaluation.cv import CV_KINDS, aggregate, check_cv_config, chosen, run_job
 from lumenseg.paths import CONFIG_DIR
 
@@ -35,7 +36,12 @@ def _log(msg: str) -> None:
 
 
 def preflight(cfg: DictConfig) -> None:
-    """Splits (leaks -> error), a non-empty test set and the CV grid, before any training."""
+    """The dataset check, splits (leaks -> error), a non-empty test set and the CV grid, before
+    any training."""
+    from lumenseg.training.validate import check_data, check_train_config
+
+    check_train_config(cfg)
+    check_data(cfg, ["sf", "mf"])
     path = ensure_splits(cfg.data, cfg.runs_dir, cfg.name)
     splits = load_splits(path)
     ds = load_dataset(cfg.data.root)
@@ -159,14 +165,13 @@ def _hydra_main(cfg: DictConfig) -> None:
     def composer(extra: Sequence[str]) -> DictConfig:
         return compose(config_name=hc.job.config_name, overrides=[*user, *extra])
 
-    try:
-        run_ablation(cfg, composer)
-    except ValueError as e:  # AblationError, CVError, DatasetError, CheckpointError, ...
-        print(f"lumenseg-ablate: error: {e}", file=sys.stderr, flush=True)
-        sys.exit(2)
+    code = run_command("lumenseg-ablate", run_ablation, cfg, composer)  # lumenseg.errors
+    if code:
+        sys.exit(code)
 
 
 def main() -> None:
+    check_runs_dir_arg("lumenseg-ablate", sys.argv)
     _hydra_main()
 
 

@@ -7,6 +7,7 @@ import sys
 import hydra
 from omegaconf import DictConfig
 
+from lumenseg.errors import check_runs_dir_arg, run_command
 from lumenseg.paths import CONFIG_DIR
 
 
@@ -14,14 +15,13 @@ from lumenseg.paths import CONFIG_DIR
 def _hydra_main(cfg: DictConfig) -> None:
     from lumenseg.evaluation.evaluate import run_evaluation
 
-    try:
-        run_evaluation(cfg)
-    except ValueError as e:  # EvaluationError, CheckpointError, DatasetError: bad input
-        print(f"lumenseg-evaluate: error: {e}", file=sys.stderr)
-        sys.exit(2)
+    code = run_command("lumenseg-evaluate", run_evaluation, cfg)  # exit codes: lumenseg.errors
+    if code:
+        sys.exit(code)
 
 
 def main() -> None:
+    check_runs_dir_arg("lumenseg-evaluate", sys.argv)
     _hydra_main()
 
 

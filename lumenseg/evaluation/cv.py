@@ -69,6 +69,9 @@ def check_cv_config(cfg: DictConfig) -> list[int]:
     if bad:
         raise CVError(f"cv.models: {bad} cannot be cross-validated; expected a subset of "
                       f"{list(CV_KINDS)} (the ensemble is assembled from the retrained SF and MF)")
+    from lumenseg.training.validate import check_data
+
+    check_data(cfg, cv.models)  # the dataset check first (cached), before splits.json is made
     splits = load_splits(ensure_splits(cfg.data, cfg.runs_dir, cfg.name))
     n = len(splits["folds"])
     folds = [int(f) for f in cv.folds]
@@ -183,11 +186,14 @@ class AggregateCallback(Callback):
 
 
 def _or_exit(fn, cfg: DictConfig):
+    from lumenseg.errors import classify
+
     try:
         return fn(cfg)
-    except ValueError as e:  # CVError, DatasetError, CheckpointError: bad input
-        print(f"lumenseg-cv: error: {e}", file=sys.stderr, flush=True)
-        raise SystemExit(2) from None
+    except Exception as e:  # noqa: BLE001 - one line and the exit code of lumenseg.errors
+        code, msg = classify(e)
+        print(f"lumenseg-cv: error: {msg}", file=sys.stderr, flush=True)
+        raise SystemExit(code) from None
 
 
 @hydra.main(version_base="1.3", config_path=str(CONFIG_DIR), config_name="cv")
@@ -203,6 +209,9 @@ def main() -> None:
     """Entry point: always a multirun (the grid), unless ``aggregate=true`` or a Hydra info flag."""
     if not any(a in _NO_SWEEP or a.startswith("--cfg") for a in sys.argv[1:]):
         sys.argv.insert(1, "--multirun")
+    from lumenseg.errors import check_runs_dir_arg
+
+    check_runs_dir_arg("lumenseg-cv", sys.argv)
     _hydra_main()
 
 

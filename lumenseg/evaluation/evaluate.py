@@ -17,6 +17,7 @@ from torch.utils.data import DataLoader
 
 from deploy.fileio import atomic_path
 from deploy.preprocess import resize_mask
+from deploy.runlock import run_lock
 from lumenseg.data.dataset import SequenceDataset
 from lumenseg.data.format import DatasetError, read_image, read_json, read_mask, write_json_atomic
 from lumenseg.data.format import load_dataset as _load_dataset
@@ -40,7 +41,10 @@ def _hw(size) -> list[int]:
 
 def preflight(cfg: DictConfig) -> dict:
     """Validate splits, test set and checkpoints; return what the evaluation needs."""
+    from lumenseg.training.validate import check_data
+
     ev = cfg.evaluate
+    check_data(cfg, [k for k, v in dict(ev.models).items() if v is not None])
     splits_path = ensure_splits(cfg.data, cfg.runs_dir, cfg.name)  # leaks -> DatasetError
     splits = load_splits(splits_path)
     ds = _load_dataset(cfg.data.root)
@@ -178,8 +182,16 @@ def build_summary(rows: Mapping[str, list[dict]], meta: Mapping) -> dict:
 
 
 def run_evaluation(cfg: DictConfig) -> dict:
-    """Evaluate every model of ``cfg.evaluate.models`` on the test frames; write all outputs."""
+    """Evaluate every model of ``cfg.evaluate.models`` on the test frames; write all outputs.
+
+    The output folder is locked for the evaluation (deploy.runlock): a second evaluation into
+    it exits 2 naming the holder."""
     pre = preflight(cfg)
+    with run_lock(cfg.evaluate.out_dir, "evaluation"):
+        return _run_evaluation(cfg, pre)
+
+
+def _run_evaluation(cfg: DictConfig, pre: dict) -> dict:
     ev = cfg.evaluate
     out = Path(ev.out_dir)
     ds, items = pre["ds"], pre["items"]

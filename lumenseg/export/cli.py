@@ -9,7 +9,7 @@ import hydra
 from omegaconf import DictConfig, OmegaConf
 
 from deploy.runlock import run_lock
-from lumenseg.errors import run_command
+from lumenseg.errors import check_runs_dir_arg, run_command
 from lumenseg.paths import CONFIG_DIR
 
 
@@ -65,7 +65,18 @@ def _hydra_main(cfg: DictConfig) -> None:
         sys.exit(code)
 
 
+def hydra_dir_argv(argv: list[str]) -> list[str]:
+    """With ``out=PATH`` (and no hydra.run.dir given), Hydra's own logs go under PATH/.hydra
+    instead of runs/<name>/ (issue 14.8: they went to runs/default/ even with out=)."""
+    outs = [a.split("=", 1)[1] for a in argv[1:] if a.startswith("out=")]
+    if outs and outs[-1] and not any(a.startswith("hydra.run.dir=") for a in argv):
+        return [*argv, f"hydra.run.dir={Path(outs[-1]) / '.hydra' / 'lumenseg-export'}"]
+    return list(argv)
+
+
 def main() -> None:
+    sys.argv = hydra_dir_argv(sys.argv)
+    check_runs_dir_arg("lumenseg-export", sys.argv)
     _hydra_main()
 
 

@@ -68,8 +68,8 @@ class HardwareRig:
     def stop(self) -> None:
         try:
             self._q = self.motors.stop()
-            if not self.motors.last_ok:     # one retry; then the firmware watchdog stops them
-                self._q = self.motors.stop()
+            if not self.motors.last_ok and self.link_fault_since is None:
+                self._q = self.motors.stop()  # one retry; then the firmware watchdog stops them
         except RigFault:
             pass  # the link is gone: the firmware watchdog stops the motors
 

@@ -134,3 +134,10 @@ def test_unloadable_onnx_with_matching_hash_refused(red_folder):
     _edit_manifest(red_folder, sha256=sha256_file(p))
     with pytest.raises(ManifestError, match="cannot load"):
         LumenDetector(red_folder)
+
+
+
+def test_empty_frame_is_a_value_error(red_folder):
+    """A 0x0 frame is the documented ValueError, not a cv2.error (issue 14.8)."""
+    with pytest.raises(ValueError, match="empty 0x0"):
+        LumenDetector(red_folder).update(np.zeros((0, 0, 3), np.uint8))
