@@ -16,11 +16,11 @@ from PIL import Image
 from lumenseg.data.format import (
     CASE_JSON,
     DATASET_JSON,
-    FORMAT_VERSION,
     IMAGE_DIR,
     INDEX_DIGITS,
     MASK_DIR,
     DatasetError,
+    check_meta,
     frame_indices,
     read_json,
     write_json_atomic,
@@ -130,25 +130,6 @@ def _check_case(rep: CheckReport, cdir: Path, n_frames: int, stats: dict) -> Non
         if img is not None:
             stats["sizes"][f"{img.shape[1]}x{img.shape[0]}"] += 1
         stats["areas"].append(float((m > 0).mean()))
-
-
-def check_meta(meta: dict, where: Path | str) -> None:
-    """dataset.json's format_version, case names and test_cases; DatasetError naming the key."""
-    ver = meta.get("format_version", FORMAT_VERSION)
-    if ver != FORMAT_VERSION:
-        raise DatasetError(f"{where}: format_version {ver!r} is not supported (this version "
-                           f"reads {FORMAT_VERSION})")
-    ids = meta.get("cases")
-    if not isinstance(ids, list) or not all(isinstance(c, str) for c in ids):
-        raise DatasetError(f"{where}: key 'cases' must be a list of case folder names")
-    for c in ids:
-        if not c or c in (".", "..") or "/" in c or "\\" in c or c.startswith("."):
-            raise DatasetError(f"{where}: case name {c!r} must be a plain folder name inside the "
-                               "dataset (no '/', '..' or leading '.')")
-    tc = meta.get("test_cases")
-    if tc is not None and (not isinstance(tc, list) or not all(isinstance(c, str) for c in tc)):
-        raise DatasetError(f"{where}: key 'test_cases' must be a list of case names, got "
-                           f"{tc!r}")
 
 
 def check_dataset(root: str | Path, n_frames: int = 3) -> CheckReport:

@@ -98,6 +98,25 @@ def frame_indices(folder: Path) -> list[int]:
     return sorted(out)
 
 
+def check_meta(meta: dict, where: Path | str) -> None:
+    """dataset.json's format_version, case names and test_cases; DatasetError naming the key."""
+    ver = meta.get("format_version", FORMAT_VERSION)
+    if ver != FORMAT_VERSION:
+        raise DatasetError(f"{where}: format_version {ver!r} is not supported (this version "
+                           f"reads {FORMAT_VERSION})")
+    ids = meta.get("cases")
+    if not isinstance(ids, list) or not all(isinstance(c, str) for c in ids):
+        raise DatasetError(f"{where}: key 'cases' must be a list of case folder names")
+    for c in ids:
+        if not c or c in (".", "..") or "/" in c or "\\" in c or c.startswith("."):
+            raise DatasetError(f"{where}: case name {c!r} must be a plain folder name inside the "
+                               "dataset (no '/', '..' or leading '.')")
+    tc = meta.get("test_cases")
+    if tc is not None and (not isinstance(tc, list) or not all(isinstance(c, str) for c in tc)):
+        raise DatasetError(f"{where}: key 'test_cases' must be a list of case names, got "
+                           f"{tc!r}")
+
+
 def load_dataset(root: str | Path) -> DatasetInfo:
     """Read ``dataset.json`` and every ``case.json``; raise DatasetError on a broken structure.
 
@@ -108,9 +127,8 @@ def load_dataset(root: str | Path) -> DatasetInfo:
     if not root.is_dir():
         raise DatasetError(f"{root}: dataset folder does not exist")
     meta = read_json(root / DATASET_JSON, "dataset.json")
-    ids = meta.get("cases")
-    if not isinstance(ids, list) or not all(isinstance(c, str) for c in ids):
-        raise DatasetError(f"{root / DATASET_JSON}: key 'cases' must be a list of case names")
+    check_meta(meta, root / DATASET_JSON)
+    ids = meta["cases"]
     cases = []
     for cid in ids:
         cdir = root / cid

@@ -133,13 +133,12 @@ def test_hardware_fault_stops_the_motors(fault, inject, state, fragment, by_comm
     emu.advance()
     assert np.all(emu.qdot == 0)
     assert t_fault is not None
-    if fault.startswith("SIG") or fault == "stalled motor":
-        return
-    # the host sent at most the one non-zero command that was in flight, then zero
-    after = [(k, f) for t, k, f in ml.sent if t >= t_fault]
-    nonzero = [k for k, f in after if k == "V" and any(f)]
-    first_zero = next(i for i, (k, f) in enumerate(after) if k == "S" or not any(f))
-    assert len(nonzero) <= 1 and first_zero <= 1, after[:4]
+    if not (fault.startswith("SIG") or fault == "stalled motor"):
+        # the host sent at most the one non-zero command that was in flight, then zero
+        after = [(k, f) for t, k, f in ml.sent if t >= t_fault]
+        nonzero = [k for k, f in after if k == "V" and any(f)]
+        first_zero = next(i for i, (k, f) in enumerate(after) if k == "S" or not any(f))
+        assert len(nonzero) <= 1 and first_zero <= 1, after[:4]
     if by_command:    # the controller executed the stop: motors at zero before the watchdog
         assert emu.first_zero_after(t_fault) is not None and not emu.flags & P.FLAG_WATCHDOG
 
