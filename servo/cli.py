@@ -66,7 +66,10 @@ def _dispatch(cfg: DictConfig) -> int:
     if cfg.task in ("centering", "navigation"):
         from servo.experiments import run_task
 
-        run_task(cfg)
+        from deploy.runlock import run_lock
+
+        with run_lock(cfg.out_dir, f"servo {cfg.task} experiment"):
+            run_task(cfg)
         return 3 if stop_requested() else 0
     raise ValueError(f"task: expected run, centering or navigation, got {cfg.task!r}")
 
