@@ -13,7 +13,7 @@ fault and trial it records (time.monotonic, s, relative to the fault start):
   then the firmware watchdog, ``watchdog_ms``, stops the motors),
 - ``abort_s``: the loop ends in ABORT (link_timeout_s, the stall window or the signal).
 
-Writes benchmarks/results/link_faults.json.
+Writes benchmarks/results/link_faults.json (or --out).
 """
 
 from __future__ import annotations
@@ -147,6 +147,7 @@ def main() -> None:
     ap.add_argument("--trials", type=int, default=5)
     ap.add_argument("--timeout", type=float, default=0.2, help="rig.motors.timeout_s (s)")
     ap.add_argument("--modes", nargs="*", default=MODES)
+    ap.add_argument("--out", type=Path, default=RESULTS, help="JSON to write")
     args = ap.parse_args()
     rng = np.random.default_rng(0)
     out = {"when": time.strftime("%Y-%m-%d %H:%M:%S %Z"), "machine": platform.node(),
@@ -165,9 +166,9 @@ def main() -> None:
         f = out["faults"][mode]
         print(f"{mode:18s} host zero {f['host_zero_s']}  motors zero {f['motors_zero_s']}  "
               f"abort {f['abort_s']['median']} s  {f['reasons'][0][:60]}", flush=True)
-    RESULTS.parent.mkdir(exist_ok=True)
-    RESULTS.write_text(json.dumps(out, indent=2) + "\n")
-    print(f"wrote {RESULTS}")
+    args.out.parent.mkdir(parents=True, exist_ok=True)
+    args.out.write_text(json.dumps(out, indent=2) + "\n")
+    print(f"wrote {args.out}")
 
 
 if __name__ == "__main__":

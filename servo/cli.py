@@ -64,9 +64,8 @@ def _dispatch(cfg: DictConfig) -> int:
     if cfg.task == "run":
         return exit_code(run_once(cfg))
     if cfg.task in ("centering", "navigation"):
-        from servo.experiments import run_task
-
         from deploy.runlock import run_lock
+        from servo.experiments import run_task
 
         with run_lock(cfg.out_dir, f"servo {cfg.task} experiment"):
             run_task(cfg)
