@@ -132,6 +132,8 @@ def dry_run(cfg: dict, log=print) -> dict:
         motors = MotorLink(m["port"], int(m.get("baudrate", 115200)), float(m.get("timeout_s", 0.2)))
         info = motors.ping()
         q = motors.query()
+        if not motors.last_ok:  # e.g. NaN encoders with a valid checksum
+            raise RigFault(f"motor controller at {m['port']}: {motors.last_error}")
         report["motors"] = {"port": m["port"], **info, "encoders": q.tolist(), "flags": motors.flags}
         motors.close()
     except RigFault as e:

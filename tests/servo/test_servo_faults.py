@@ -305,3 +305,18 @@ def test_signal_on_the_sim_rig_exits_3_with_summary(sig, tmp_path, monkeypatch) 
     assert code == 3 and s["outcome"] == "ABORT" and s["signal"] == sig
     assert tel["state"][-1] == "ABORT" and f"signal {sig}" in tel["event"][-1]
     assert tel["qdot3"][-1] == 0 and tel["qdot3"][-2] == 0   # the tick that saw it sent zero
+
+
+def test_dry_run_reports_nan_encoders(monkeypatch) -> None:
+    from servo.rigs.hardware import dry_run
+
+    emu = ControllerEmulator()
+    emu.set_fault("nan_encoders")
+    srv = PtyServer(emu)
+    monkeypatch.setattr("servo.rigs.hardware.CameraThread",
+                        lambda *a, **k: CameraThread(0, capture_factory=FakeCapture))
+    try:
+        rep = dry_run({"camera": {"source": 0}, "motors": {"port": srv.port}}, log=lambda m: None)
+    finally:
+        srv.close()
+    assert not rep["ok"] and "not finite" in rep["motors"]["error"]
