@@ -239,10 +239,12 @@ class SimTrackerDevice:
 class HilTracker(EMTracker):
     """The real EMTracker wrapper around the simulated device (no NDI library needed)."""
 
-    def __init__(self, device: SimTrackerDevice, tool: int = 0):  # noqa: D107 - no super(): no NDI
+    def __init__(self, device: SimTrackerDevice, tool: int = 0,  # noqa: D107 - no super(): no NDI
+                 max_range_mm: float = 2000.0):
         self.dev = device
         self.dev.start_tracking()
         self.tool = int(tool)
+        self.max_range_mm = float(max_range_mm)
 
 
 class HilRig(HardwareRig):
