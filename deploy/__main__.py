@@ -3,7 +3,9 @@
     python -m deploy MODEL_FOLDER VIDEO_OR_CAMERA_INDEX [--out annotated.mp4] [--max-frames N]
 
 Green overlay: the mask; small red dot: this frame's centre; green cross: the filtered centre
-(moving average of 4); white cross: the image centre. Torch-free.
+(moving average of 4); white cross: the image centre. A rejected mask ("no lumen": too large,
+low confidence; deploy/decision.py) is drawn in red with the reason. ``MODEL_FOLDER`` may be
+``reference`` (models/reference/). Torch-free.
 """
 
 from __future__ import annotations
@@ -24,11 +26,11 @@ def annotate(frame_bgr: np.ndarray, det: Detection) -> np.ndarray:
     """Draw a detection on a copy of the frame."""
     out = frame_bgr.copy()
     h, w = out.shape[:2]
-    if det.found:
-        green = np.zeros_like(out)
-        green[..., 1] = 255
+    if det.mask is not None and det.mask.any():
+        colour = np.zeros_like(out)
+        colour[..., 1 if det.found else 2] = 255  # green: the lumen; red: a rejected mask
         sel = det.mask.astype(bool)
-        out[sel] = (0.6 * out[sel] + 0.4 * green[sel]).astype(np.uint8)
+        out[sel] = (0.6 * out[sel] + 0.4 * colour[sel]).astype(np.uint8)
     s = max(4, w // 40)
     cv2.drawMarker(out, (w // 2, h // 2), (255, 255, 255), cv2.MARKER_CROSS, s, 1)
     if det.center is not None:
@@ -37,8 +39,10 @@ def annotate(frame_bgr: np.ndarray, det: Detection) -> np.ndarray:
     if det.raw_center is not None:
         cv2.circle(out, tuple(int(round(v)) for v in det.raw_center), max(2, s // 4),
                    (0, 0, 255), -1)
+    reason = getattr(det, "reason", "")
     text = (f"area {100 * det.area:.1f}%  {1000 * det.latency_s:.1f} ms" if det.found
-            else f"no lumen  {1000 * det.latency_s:.1f} ms")
+            else f"no lumen: {reason or '?'} (area {100 * det.area:.1f}%)  "
+                 f"{1000 * det.latency_s:.1f} ms")
     cv2.putText(out, text, (5, 15), cv2.FONT_HERSHEY_SIMPLEX, 0.45, (255, 255, 255), 1,
                 cv2.LINE_AA)
     return out
@@ -65,6 +69,7 @@ def run(model: str, source: str, out: Path, threads: int | None = None,
     writer = None
     n = found = 0
     lat: list[float] = []
+    reasons: dict[str, int] = {}
     try:
         while max_frames is None or n < max_frames:
             ok, frame = cap.read()
@@ -79,6 +84,7 @@ def run(model: str, source: str, out: Path, threads: int | None = None,
             writer.write(annotate(frame, d))
             n += 1
             found += d.found
+            reasons[d.reason] = reasons.get(d.reason, 0) + 1
             lat.append(d.latency_s)
     finally:
         cap.release()
@@ -89,7 +95,7 @@ def run(model: str, source: str, out: Path, threads: int | None = None,
         raise SystemExit(f"error: no frames could be read from {source!r}")
     os.replace(tmp, out)
     return {"frames": n, "found_fraction": found / n, "latency_p50_ms": 1000 * float(np.median(lat)),
-            "out": str(out)}
+            "reasons": reasons, "out": str(out)}
 
 
 def main(argv: list[str] | None = None) -> int:
@@ -110,6 +116,9 @@ def main(argv: list[str] | None = None) -> int:
         return 2
     print(f"{stats['frames']} frames, lumen found in {100 * stats['found_fraction']:.0f}%, "
           f"p50 {stats['latency_p50_ms']:.1f} ms/frame -> {stats['out']}")
+    misses = {k: v for k, v in stats["reasons"].items() if k != "ok"}
+    if misses:
+        print("no lumen: " + ", ".join(f"{k} {v}" for k, v in sorted(misses.items())))
     return 0
 
 

@@ -11,8 +11,10 @@ import numpy as np
 import onnxruntime as ort
 
 from deploy.centre import CentreFilter, mask_centre, remove_small_components
+from deploy.decision import DecisionRule, decide
 from deploy.manifest import ManifestError, check_io, check_metadata, load_model_manifest
 from deploy.preprocess import check_frame, preprocess_frame
+from deploy.reference import resolve_model_path
 from deploy.window import FrameWindow
 
 
@@ -20,9 +22,11 @@ from deploy.window import FrameWindow
 class Detection:
     """One detection. Pixels are camera pixels (x right, y down); never NaN.
 
-    found: a lumen was segmented; center: filtered centre (moving average) or None;
-    raw_center: this frame's centre or None; mask: uint8 {0,1} HxW (camera size);
-    area: mask fraction of the image in [0, 1]; latency_s: wall time of update() in s.
+    found: a lumen was segmented and passed deploy.decision's rule; center: filtered centre
+    (moving average) or None; raw_center: this frame's centre or None (None when not found);
+    mask: uint8 {0,1} HxW (camera size, also when rejected); area: mask fraction of the image in
+    [0, 1]; latency_s: wall time of update() in s; reason: "ok" or why no lumen
+    (deploy.decision.REASONS: "empty", "too_large", "non_finite", "low_confidence").
     """
 
     found: bool
@@ -31,6 +35,7 @@ class Detection:
     mask: np.ndarray
     area: float
     latency_s: float
+    reason: str = "ok"
 
 
 def make_session(onnx_path: str | os.PathLike, threads: int = 1,
@@ -58,13 +63,17 @@ class LumenDetector:
     threads: onnxruntime intra-op threads (None -> 1, leaving a core to the controller);
     threshold: probability threshold (None -> the manifest's); min_area: drop mask components
     smaller than this fraction of the image (0 = keep all); window/method: centre smoothing over
-    the last ``window`` found centres ("mean" as in the paper, or "median").
+    the last ``window`` found centres ("mean" as in the paper, or "median"); decision: the
+    "no lumen" rule (deploy.decision.DecisionRule or a mapping of its keys; None = defaults).
+    ``model_path`` may be ``"reference"`` (the shipped model under models/reference/).
     """
 
     def __init__(self, model_path: str | os.PathLike, threads: int | None = None,
                  threshold: float | None = None, min_area: float = 0.0, window: int = 4,
-                 method: str = "mean", providers: list[str] | None = None) -> None:
-        self.onnx_path, self.manifest = load_model_manifest(model_path)
+                 method: str = "mean", providers: list[str] | None = None,
+                 decision: DecisionRule | dict | None = None) -> None:
+        self.rule = decision if isinstance(decision, DecisionRule) else DecisionRule.from_dict(decision)
+        self.onnx_path, self.manifest = load_model_manifest(resolve_model_path(model_path))
         m = self.manifest
         self.threads = 1 if threads is None else int(threads)
         if self.threads < 1:
@@ -119,8 +128,9 @@ class LumenDetector:
             mask = (prob >= self.threshold).astype(np.uint8)
             if self.min_area > 0.0:
                 mask = remove_small_components(mask, int(round(self.min_area * h * w)))
-        raw = mask_centre(mask)
+        dec = decide(mask, prob, self.rule)  # the "no lumen" rule (deploy/decision.py)
+        raw = mask_centre(mask) if dec.found else None
         centre = self._filter.update(raw)
-        area = float(mask.mean()) if raw is not None else 0.0
         return Detection(found=raw is not None, center=centre, raw_center=raw, mask=mask,
-                         area=area, latency_s=time.perf_counter() - t0)
+                         area=dec.area, latency_s=time.perf_counter() - t0,
+                         reason=dec.reason if raw is not None or not dec.found else "empty")

@@ -1,7 +1,8 @@
 """Detections for the loop: the deploy.LumenDetector interface, and an oracle from ground truth.
 
 A detection has ``found``, ``center`` (x, y) px filtered | None, ``raw_center``, ``mask`` (uint8
-HxW), ``area`` (fraction of the image) and ``latency_s``, like deploy.Detection.
+HxW), ``area`` (fraction of the image), ``latency_s`` and ``reason``, like deploy.Detection. Both
+detectors decide "no lumen" with the one rule of deploy/decision.py.
 """
 
 from __future__ import annotations
@@ -24,6 +25,7 @@ class Detection:
     mask: np.ndarray | None
     area: float
     latency_s: float
+    reason: str = "ok"
 
 
 def moments_centre(mask: np.ndarray) -> tuple[float, float] | None:
@@ -71,8 +73,11 @@ class OracleDetector:
     """
 
     def __init__(self, mask_source: Callable[[], np.ndarray | None], window: int = 4,
-                 noise_px: float = 0.0, seed: int = 0):
+                 noise_px: float = 0.0, seed: int = 0, max_area: float | None = None):
+        from deploy.decision import DecisionRule
+
         self.mask_source = mask_source
+        self.rule = DecisionRule() if max_area is None else DecisionRule(max_area=float(max_area))
         try:  # the deploy part's filter, when present, so oracle and network filter alike
             from deploy.centre import CentreFilter
 
@@ -89,29 +94,37 @@ class OracleDetector:
         t0 = time.perf_counter()
         mask = self.mask_source()
         if mask is None:
-            return Detection(False, None, None, None, 0.0, time.perf_counter() - t0)
+            return Detection(False, None, None, None, 0.0, time.perf_counter() - t0, "empty")
+        from deploy.decision import decide
+
         mask = (np.asarray(mask) > 0).astype(np.uint8)
-        raw = moments_centre(mask)
+        dec = decide(mask, None, self.rule)  # area rules only: a ground-truth mask is certain
+        raw = moments_centre(mask) if dec.found else None
         if raw is not None and self.noise_px > 0:
             n = self.rng.normal(0.0, self.noise_px, 2)
             raw = (raw[0] + float(n[0]), raw[1] + float(n[1]))
         center = self.filter.update(raw)
-        area = float(mask.mean())
-        return Detection(raw is not None, center, raw, mask, area, time.perf_counter() - t0)
+        return Detection(raw is not None, center, raw, mask, dec.area, time.perf_counter() - t0,
+                         dec.reason)
 
 
 def make_detector(kind: str, model_path: str | None = None, rig=None, threads: int | None = None,
-                  window: int = 4, noise_px: float = 0.0, seed: int = 0):
-    """Build ``onnx`` (deploy.LumenDetector, imported lazily) or ``oracle`` (needs the rig's mask)."""
+                  window: int = 4, noise_px: float = 0.0, seed: int = 0,
+                  max_area: float | None = None):
+    """Build ``onnx`` (deploy.LumenDetector, imported lazily) or ``oracle`` (needs the rig's mask).
+    ``max_area``: the "no lumen" area rule (fraction of the frame; None = deploy.decision's
+    default); ``model_path`` may be ``reference`` (models/reference/)."""
     if kind == "onnx":
         if not model_path:
             raise ValueError("detector=onnx needs model=PATH (an exported model.onnx or its folder)")
         from deploy import LumenDetector  # lazy: deploy pulls onnxruntime
 
-        return LumenDetector(str(model_path), threads=threads)
+        rule = None if max_area is None else {"max_area": float(max_area)}
+        return LumenDetector(str(model_path), threads=threads, decision=rule)
     if kind == "oracle":
         source = getattr(rig, "ground_truth_mask", None)
         if source is None:
             raise ValueError(f"detector=oracle needs a rig with ground truth (rig={type(rig).__name__})")
-        return OracleDetector(source, window=window, noise_px=noise_px, seed=seed)
+        return OracleDetector(source, window=window, noise_px=noise_px, seed=seed,
+                              max_area=max_area)
     raise ValueError(f"detector: expected 'onnx' or 'oracle', got {kind!r}")

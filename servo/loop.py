@@ -15,6 +15,7 @@ from pathlib import Path
 
 import numpy as np
 
+from deploy.decision import accepted
 from servo.configcheck import checked_keys
 from servo.control import ControlConfig, Controller
 from servo.jacobian import CalibrationConfig, JacobianCalibrator, OnlineJacobian
@@ -237,10 +238,10 @@ class ServoLoop:
         if self._goal(q):
             self._done("goal reached")
             return zero, "goal reached"
-        # a mask over most of the frame has its centroid near the image centre (zero error): it
-        # must count as a miss, or the gate would advance blind into the wall
-        found = bool(fresh and det is not None and det.found and det.center is not None
-                     and det.area <= self.ccfg.max_area)
+        # the detector decides "no lumen" (deploy/decision.py: empty, too large, non-finite, low
+        # confidence); accepted() repeats the area rule for detectors that do not apply it, since
+        # a full-frame mask has its centroid at the image centre and the gate would advance blind
+        found = bool(fresh and accepted(det, self.ccfg.max_area))
         if fresh:
             self._miss = 0 if found else self._miss + 1
         ctrl = self.controller

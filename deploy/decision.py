@@ -1,0 +1,107 @@
+"""The detector's "no lumen" decision: one rule, used by deploy.LumenDetector, the oracle and the
+servo loop (torch-free, numpy only).
+
+A segmentation is accepted as a lumen only if all of these hold, checked in this order; the first
+that fails is the ``reason``:
+
+1. ``non_finite``: every probability is finite (a NaN/inf output is a broken model or input);
+2. ``empty``: the mask (probability >= threshold, small components removed) has a pixel;
+3. ``too_large``: the mask covers at most ``max_area`` of the frame (a wall seen close up that the
+   network marks as lumen has its centroid at the image centre, i.e. a confident zero error);
+4. ``low_confidence`` (only where probabilities are given, not for ground-truth masks):
+   ``mean(prob | mask) >= min_confidence`` and the margin
+   ``mean(prob | mask) - mean(prob | not mask) >= min_margin``. A network that is unsure
+   everywhere (e.g. a uniform wall frame, where the output is nearly flat around the threshold)
+   fails the margin even when a part of the frame crosses the threshold.
+
+This rule is ours (the paper thresholds the ensemble's output at 0.5 and takes the centroid).
+"""
+
+from __future__ import annotations
+
+import math
+from dataclasses import asdict, dataclass, fields
+
+import numpy as np
+
+REASONS = ("ok", "non_finite", "empty", "too_large", "low_confidence")
+
+
+@dataclass(frozen=True)
+class DecisionRule:
+    """Thresholds of the rule (fractions of the frame; probabilities in [0, 1])."""
+
+    max_area: float = 0.5         # a larger mask is a miss (fraction of the frame)
+    min_confidence: float = 0.65  # mean probability inside the mask
+    min_margin: float = 0.3       # mean probability inside minus outside the mask
+
+    def __post_init__(self) -> None:
+        if not 0.0 < self.max_area <= 1.0:
+            raise ValueError(f"decision.max_area = {self.max_area}, expected a fraction in (0, 1]")
+        if not 0.0 <= self.min_confidence <= 1.0:
+            raise ValueError(f"decision.min_confidence = {self.min_confidence}, expected [0, 1]")
+        if not -1.0 <= self.min_margin <= 1.0:
+            raise ValueError(f"decision.min_margin = {self.min_margin}, expected [-1, 1]")
+
+    @classmethod
+    def from_dict(cls, d: dict | None) -> DecisionRule:
+        """Build from a config mapping; an unknown key is a clear error."""
+        d = dict(d or {})
+        known = {f.name for f in fields(cls)}
+        bad = sorted(set(d) - known)
+        if bad:
+            raise ValueError(f"decision: unknown key(s) {bad}, expected some of {sorted(known)}")
+        return cls(**{k: float(v) for k, v in d.items()})
+
+    def to_dict(self) -> dict:
+        return asdict(self)
+
+
+@dataclass(frozen=True)
+class Decision:
+    """found, why (one of REASONS), mask area (fraction of the frame) and confidence
+    (mean probability inside the mask; 1.0 for a ground-truth mask, 0.0 when empty)."""
+
+    found: bool
+    reason: str
+    area: float
+    confidence: float
+    margin: float
+
+
+def decide(mask: np.ndarray, prob: np.ndarray | None = None,
+           rule: DecisionRule | None = None) -> Decision:
+    """Apply the rule to a {0,1} mask (HxW) and, if given, the probabilities it came from (HxW,
+    same size). Without ``prob`` (ground truth, the oracle) only rules 2 and 3 apply."""
+    rule = rule or DecisionRule()
+    if prob is not None:
+        prob = np.asarray(prob, dtype=np.float32)
+        if not np.all(np.isfinite(prob)):
+            return Decision(False, "non_finite", 0.0, 0.0, 0.0)
+    sel = np.asarray(mask) > 0
+    n = int(sel.sum())
+    area = n / sel.size if sel.size else 0.0
+    if n == 0:
+        return Decision(False, "empty", 0.0, 0.0, 0.0)
+    if area > rule.max_area:
+        return Decision(False, "too_large", area, 1.0 if prob is None else float(prob[sel].mean()),
+                        0.0)
+    if prob is None:
+        return Decision(True, "ok", area, 1.0, 1.0)
+    if prob.shape != sel.shape:
+        raise ValueError(f"decide: prob shape {prob.shape} != mask shape {sel.shape}")
+    inside = float(prob[sel].mean())
+    outside = float(prob[~sel].mean()) if n < sel.size else 0.0
+    margin = inside - outside
+    ok = inside >= rule.min_confidence and margin >= rule.min_margin
+    return Decision(ok, "ok" if ok else "low_confidence", area, inside, margin)
+
+
+def accepted(det, max_area: float) -> bool:
+    """The servo loop's check of any detection object (deploy.Detection, servo's oracle, or a
+    third-party detector without a ``reason``): found, with a centre, and not over ``max_area``
+    (the same area rule as ``decide``, for detectors that do not apply it themselves)."""
+    if det is None or not bool(getattr(det, "found", False)) or det.center is None:
+        return False
+    area = float(getattr(det, "area", 0.0))
+    return math.isfinite(area) and area <= max_area
