@@ -1,7 +1,9 @@
 # lumenseg-ablate: the paper's whole protocol, skipping what is already done:
 #   splits -> cross-validation (SF, MF over cv.lr x cv.batch_size, case-grouped folds)
 #   -> retrain SF and MF on the final 70/30 split with the chosen hyperparameters
-#   -> assemble the ensemble -> evaluate on the test cases -> runs/<name>/evaluation/report.md
+#   -> the ensemble (the paper's two-branch network: the members fine-tuned jointly with L_DSC,
+#      at the MF's chosen lr x model.joint.lr_scale) and the plain average of the members (ours)
+#   -> evaluate SF, MF, ensemble, average on the test cases -> runs/<name>/evaluation/report.md
 #   lumenseg-ablate name=demo data.root=data/synth 'cv.lr=[1e-3]' 'cv.batch_size=[8]' train.max_epochs=5
 #   lumenseg-ablate experiment=paper data.root=data/synth     # the paper's grid and 256 px (GPU)
 # Keys: everything of cv.yaml (cv.*, train.*, data.*, model.*) and evaluate.* (configs/evaluation/),
@@ -16,3 +18,4 @@ ablate:
   cv: true                     # false: no CV; retrain with train.lr / train.batch_size as given
   final_max_epochs: null       # epochs of the final retraining (null: train.max_epochs)
   force_evaluate: false        # true: re-run the evaluation even if its checkpoints did not change
+  average: true                # also build and evaluate the untrained average (runs/<name>/average)

@@ -1,6 +1,7 @@
 # lumenseg-train: train an SF / MF model, or assemble (or train) the SF+MF ensemble.
 #   lumenseg-train model=sf data.root=data/synth name=demo
-#   lumenseg-train model=ensemble name=demo          # assembles runs/demo/{sf,mf}/final
+#   lumenseg-train model=ensemble name=demo          # fine-tunes runs/demo/{sf,mf}/final jointly
+#   lumenseg-train model=average name=demo           # their plain average, no training
 defaults:
   - common
   - model: sf
@@ -10,7 +11,7 @@ defaults:
   - experiment: null         # experiment=paper: a preset that must override this file, so it comes last
 
 split: final                 # final | fold_0 .. fold_<n_folds-1>  (from runs/<name>/splits.json)
-run_dir: ${runs_dir}/${name}/${model.kind}/${split}
+run_dir: ${runs_dir}/${name}/${oc.select:model.dir,${model.kind}}/${split}  # model.dir: ensemble | average
 resume: auto                 # auto: continue from run_dir/checkpoint_latest.pt if present | never
 force: false                 # true: retrain even if run_dir already holds a finished run
 device: auto                 # auto | cpu | cuda | cuda:N

@@ -1,10 +1,17 @@
-# SF + MF ensemble: sigmoid(mean of the members' logits).
-# Default: assembled without training from two finished runs (their checkpoint_final.pt).
+# The SF + MF two-branch network: F(x) = sigmoid(mean of the branches' logits) (the paper's F).
+#   mode=joint (default, the paper's network): the members' final runs are loaded, then the whole
+#     two-branch network is fine-tuned jointly with L_DSC (the usual loop; epoch 0 = the plain
+#     average, so the kept best checkpoint is never worse than it on the validation frames).
+#   mode=average (ours, the old default): the two members averaged, no training (model=average).
 kind: ensemble
-filters: [16, 32, 48, 64]    # used only when training end to end from scratch (no member runs)
+mode: joint                  # joint | average
+dir: ensemble                # run folder runs/<name>/<dir>/<split> (model=average: average)
+filters: [16, 32, 48, 64]    # used only when training from scratch (init_from_members=false)
 mf_stem: conv3d
 members:
   sf: ${runs_dir}/${name}/sf/${split}
   mf: ${runs_dir}/${name}/mf/${split}
-train_end_to_end: false      # true: train the assembled ensemble further (or from scratch) with the usual loop
-init_from_members: true      # end to end: start from the member runs when they exist
+init_from_members: true      # joint: start from the member runs (they must exist); false: from scratch
+joint:
+  lr_scale: 0.1              # fine-tuning lr = train.lr x lr_scale (members already trained)
+  max_epochs: null           # fine-tuning epochs (null: train.max_epochs)

@@ -1,4 +1,5 @@
-"""``lumenseg-ablate``: splits -> CV -> retrain SF/MF -> ensemble -> evaluate, skipping what is done.
+"""``lumenseg-ablate``: splits -> CV -> retrain SF/MF -> joint ensemble + plain average -> evaluate,
+skipping what is done.
 
 Every stage is skipped when its output exists: a CV job or a final run that finished (train
 skips it), an ensemble newer than its members, an evaluation whose summary.json was made from
@@ -117,15 +118,25 @@ def run_ablation(cfg: DictConfig, compose: Composer) -> Path:
         skipped[f"final_{kind}"] = bool(res.get("skipped"))
     times["retrain_s"] = time.perf_counter() - tic
     tic = time.perf_counter()
-    ecfg = compose(["model=ensemble", "split=final"])
-    ens = Path(ecfg.run_dir) / "checkpoint_final.pt"
-    stale = ens.is_file() and any(
-        (finals[k] / "checkpoint_final.pt").stat().st_mtime_ns > ens.stat().st_mtime_ns
-        for k in CV_KINDS)
-    if stale:
-        _log(f"{ens} is older than its members: assembling it again")
-        ecfg = compose(["model=ensemble", "split=final", "force=true"])
-    skipped["ensemble"] = bool(train(ecfg).get("skipped"))
+    ens_ov = [f"train.lr={float(hp['mf']['lr'])}", f"train.batch_size={int(hp['mf']['batch_size'])}"]
+    if cfg.ablate.get("final_max_epochs") is not None:
+        ens_ov.append(f"train.max_epochs={int(cfg.ablate.final_max_epochs)}")
+    kinds = {"ensemble": ["model=ensemble", *ens_ov]}  # the paper's network: joint fine-tuning
+    if cfg.ablate.get("average", True):
+        kinds["average"] = ["model=average"]  # ours: the members averaged, no training
+        OmegaConf.update(cfg, "evaluate.models.average",
+                         str(Path(cfg.runs_dir) / cfg.name / "average" / "final"), force_add=True)
+    for key, ov in kinds.items():
+        ecfg = compose([*ov, "split=final"])
+        ens = Path(ecfg.run_dir) / "checkpoint_final.pt"
+        stale = ens.is_file() and any(
+            (finals[k] / "checkpoint_final.pt").stat().st_mtime_ns > ens.stat().st_mtime_ns
+            for k in CV_KINDS)
+        if stale:
+            _log(f"{ens} is older than its members: building it again")
+            ecfg = compose([*ov, "split=final", "force=true"])
+        _log(f"{key}: {ecfg.model.mode} -> {ecfg.run_dir}")
+        skipped[key] = bool(train(ecfg).get("skipped"))
     times["ensemble_s"] = time.perf_counter() - tic
     tic = time.perf_counter()
     report = Path(cfg.evaluate.out_dir) / "report.md"

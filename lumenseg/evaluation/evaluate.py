@@ -26,6 +26,7 @@ from lumenseg.paths import repo_commit
 from lumenseg.training.checkpoint import CheckpointError, checkpoint_path, load_model
 
 KINDS = ("sf", "mf", "ensemble")
+EXPECTED_KIND = {"sf": "sf", "mf": "mf", "ensemble": "ensemble", "average": "ensemble"}
 
 
 class EvaluationError(ValueError):
@@ -69,9 +70,10 @@ def preflight(cfg: DictConfig) -> dict:
             model, meta = load_model(path)
         except CheckpointError as e:
             raise EvaluationError(f"evaluate.models.{key}: {e}") from e
-        if key in KINDS and meta["kind"] != key:
+        if meta["kind"] != EXPECTED_KIND.get(key, meta["kind"]):
             raise EvaluationError(
-                f"evaluate.models.{key}: {path} holds a {meta['kind']!r} model, expected {key!r}")
+                f"evaluate.models.{key}: {path} holds a {meta['kind']!r} model, expected "
+                f"{EXPECTED_KIND[key]!r}")
         size = _hw(meta["image_size"])
         if want is not None and size != want:
             raise EvaluationError(
@@ -141,8 +143,10 @@ def _hyperparameters(cfg: DictConfig, models: Mapping) -> dict:
                 "filters": list(e["meta"].get("filters", [])), "split": e["meta"].get("split")}
         if conf.is_file():
             c = OmegaConf.load(conf)
-            if e["meta"]["kind"] == "ensemble" and not OmegaConf.select(
-                    c, "model.train_end_to_end", default=False):
+            mode = e["meta"].get("mode") or OmegaConf.select(c, "model.mode") or (
+                "joint" if OmegaConf.select(c, "model.train_end_to_end", default=False)
+                else "average")
+            if e["meta"]["kind"] == "ensemble" and mode == "average":
                 info["assembled"] = True
                 info["members"] = dict(e["meta"].get("members") or {})
             else:
@@ -150,6 +154,15 @@ def _hyperparameters(cfg: DictConfig, models: Mapping) -> dict:
                     v = OmegaConf.select(c, f"train.{k}")
                     if v is not None:
                         info[k] = v
+                if e["meta"]["kind"] == "ensemble":  # joint: fine-tuned from the members
+                    info["joint"] = True
+                    info["members"] = dict(e["meta"].get("members") or {})
+                    scale = OmegaConf.select(c, "model.joint.lr_scale", default=1.0)
+                    if "lr" in info and scale is not None:
+                        info["lr"] = float(info["lr"]) * float(scale)
+                    ep = OmegaConf.select(c, "model.joint.max_epochs", default=None)
+                    if ep is not None:
+                        info["max_epochs"] = int(ep)
         runs[key] = info
     out["runs"] = runs
     return out

@@ -14,7 +14,8 @@ import numpy as np  # noqa: E402
 
 from deploy.fileio import atomic_path  # noqa: E402
 
-LABELS = {"sf": "SF", "mf": "MF", "ensemble": "Ensemble (SF+MF)"}
+LABELS = {"sf": "SF", "mf": "MF", "ensemble": "Ensemble (SF+MF, joint)",
+          "average": "Average (SF+MF, untrained)"}
 # overlay colours (BGR): ground truth green, prediction magenta
 GT_BGR = (0, 200, 0)
 PRED_BGR = (255, 0, 255)

@@ -78,6 +78,8 @@ def hyper_section(hp: Mapping) -> str:
         else:
             train_cols = (f"{r.get('lr', 'n/a')} | {r.get('batch_size', 'n/a')} "
                           f"| {r.get('max_epochs', 'n/a')}")
+            if r.get("joint"):
+                train_cols += " (joint fine-tuning of the SF and MF runs)"
         lines.append(f"| {LABELS.get(k, k)} | `{r['checkpoint']}` | {r['image_size'][0]}x"
                      f"{r['image_size'][1]} | {r.get('filters')} | {train_cols} |")
     return "\n".join(lines)

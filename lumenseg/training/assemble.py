@@ -1,4 +1,6 @@
-"""The SF + MF ensemble assembled, without training, from two finished member runs."""
+"""The SF + MF ensemble assembled, without training, from two finished member runs
+(``model=average``, ``model.mode=average``); ``ensemble_from_members`` also seeds the joint
+fine-tuning (``model.mode=joint``, lumenseg.training.loop)."""
 
 from __future__ import annotations
 
@@ -80,7 +82,8 @@ def assemble_ensemble(cfg: DictConfig, info: DistInfo) -> dict:
     meta = build_meta(cfg, "ensemble", desc["filters"], desc["mf_stem"], desc["image_size"],
                       members=desc["members"], member_filters=desc["member_filters"],
                       dataset_name=str(ds.meta.get("name", "")), world_size=info.world_size,
-                      parameters=count_parameters(model), val_dsc=va["dsc"], best_epoch=0)
+                      parameters=count_parameters(model), val_dsc=va["dsc"], best_epoch=0,
+                      mode="average")
     row = {"epoch": 0, "train_loss": "", "val_loss": round(va["loss"], 6),
            "val_dsc": round(va["dsc"], 6), "lr": "", "seconds": 0.0}
     state = {"best_val_dsc": va["dsc"], "final_val_dsc": va["dsc"], "best_epoch": 0,

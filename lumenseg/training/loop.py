@@ -87,21 +87,43 @@ def train(cfg: DictConfig) -> dict:
     info = init_distributed(str(cfg.device), str(cfg.train.get("dist_backend", "auto")))
     try:
         setup_torch(cfg)
-        if cfg.model.kind == "ensemble" and not cfg.model.get("train_end_to_end", False):
+        if cfg.model.kind == "ensemble" and ensemble_mode(cfg.model) == "average":
             return assemble_ensemble(cfg, info)
         return _train(cfg, info)
     finally:
         cleanup(info)
 
 
+def ensemble_mode(m: DictConfig) -> str:
+    """``model.mode`` of an ensemble config: joint | average (``train_end_to_end``, the old key:
+    true = joint, false = average)."""
+    mode = m.get("mode")
+    if mode is None:
+        mode = "joint" if m.get("train_end_to_end", False) else "average"
+    if mode not in ("joint", "average"):
+        raise ValueError(f"model.mode: expected joint or average, got {mode!r}")
+    return str(mode)
+
+
+def _joint_from_members(cfg: DictConfig) -> bool:
+    return cfg.model.kind == "ensemble" and bool(cfg.model.get("init_from_members", True))
+
+
 def _build(cfg: DictConfig) -> tuple[nn.Module, dict]:
-    """The model and the meta fields describing it (ensemble: optionally from member runs)."""
+    """The model and the meta fields describing it (joint ensemble: from the member runs)."""
     m = cfg.model
     if m.kind == "ensemble":
-        if m.get("init_from_members", True):
+        if _joint_from_members(cfg):
             paths = {k: Path(str(v)) for k, v in m.members.items()}
-            if all(checkpoint_path(p).is_file() or p.is_file() for p in paths.values()):
-                return ensemble_from_members(paths)
+            model, desc = ensemble_from_members(paths)  # a missing member: clear error
+            want = list(image_size_hw(OmegaConf.to_object(cfg.data.image_size)
+                                      if OmegaConf.is_config(cfg.data.image_size)
+                                      else cfg.data.image_size))
+            if [int(v) for v in desc["image_size"]] != want:
+                raise ValueError(f"model=ensemble mode=joint: the members were trained at "
+                                 f"{desc['image_size']} px but data.image_size is {want}; pass "
+                                 f"data.image_size={desc['image_size'][0]}")
+            return model, desc
         model = build_model("ensemble", m.filters, m.mf_stem)
         return model, {"filters": list(m.filters), "mf_stem": m.mf_stem, "members": {},
                        "member_filters": None}
@@ -114,6 +136,13 @@ def _train(cfg: DictConfig, info: DistInfo) -> dict:
     run_dir = Path(cfg.run_dir)
     tc = cfg.train
     max_epochs = int(tc.max_epochs)
+    lr0 = float(tc.lr)
+    joint = _joint_from_members(cfg)
+    if joint:  # fine-tuning pre-trained members: own epochs and a smaller lr
+        jc = cfg.model.get("joint") or {}
+        if jc.get("max_epochs") is not None:
+            max_epochs = int(jc.max_epochs)
+        lr0 *= float(jc.get("lr_scale", 1.0))
     done = None if cfg.force else finished_run(run_dir, max_epochs)
     if done is not None:
         log(info, f"{run_dir}: already finished ({done['epoch']} epoch(s), best val DSC "
@@ -129,7 +158,8 @@ def _train(cfg: DictConfig, info: DistInfo) -> dict:
     meta = build_meta(cfg, cfg.model.kind, desc["filters"], desc["mf_stem"], size,
                       members=desc["members"], member_filters=desc["member_filters"],
                       dataset_name=str(ds.meta.get("name", "")), world_size=info.world_size,
-                      parameters=count_parameters(model))
+                      parameters=count_parameters(model),
+                      **({"mode": "joint"} if cfg.model.kind == "ensemble" else {}))
     model.to(device)
     if device.type == "cuda" and tc.channels_last:
         model.to(memory_format=torch.channels_last)
@@ -137,7 +167,7 @@ def _train(cfg: DictConfig, info: DistInfo) -> dict:
     o = cfg.optim
     if o.name != "adam":
         raise ValueError(f"optim.name: only 'adam' is supported, got {o.name!r}")
-    optimizer = torch.optim.Adam(model.parameters(), lr=float(tc.lr), betas=tuple(o.betas),
+    optimizer = torch.optim.Adam(model.parameters(), lr=lr0, betas=tuple(o.betas),
                                  eps=float(o.eps), weight_decay=float(o.weight_decay))
     scheduler = torch.optim.lr_scheduler.ReduceLROnPlateau(
         optimizer, mode="max", factor=float(o.plateau.factor), patience=int(o.plateau.patience),
@@ -178,6 +208,14 @@ def _train(cfg: DictConfig, info: DistInfo) -> dict:
         return {"model": model.state_dict(), "optimizer": optimizer.state_dict(),
                 "scheduler": scheduler.state_dict(), "scaler": scaler.state_dict(),
                 "epoch": epoch, "rng": get_rng_state(), "meta": meta, "state": state}
+
+    if joint and start == 0:  # epoch 0 = the plain average: fine-tuning must beat it to count
+        va = evaluate(net, val_loader, loss_fn, device, info, float(cfg.threshold), amp, cl)
+        state.update(best_val_dsc=va["dsc"], best_epoch=0, average_val_dsc=va["dsc"])
+        if info.is_main:
+            save_checkpoint(checkpoint_path(run_dir, "best"), ckpt(0))
+        log(info, f"{run_dir}: joint fine-tuning from the members (lr {lr0:.2e}); "
+                  f"their average: val DSC {va['dsc']:.4f}")
 
     log(info, f"{run_dir}: {cfg.model.kind} ({meta['parameters']:,} parameters), "
               f"{len(train_items)} train / {len(val_items)} val frames, {size[0]}x{size[1]} px, "

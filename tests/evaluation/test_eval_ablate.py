@@ -57,6 +57,7 @@ def test_end_to_end_writes_every_output(done):
             assert (d / "checkpoint_final.pt").is_file() and (d / "cv_result.json").is_file()
         assert (run / kind / "final" / "checkpoint_final.pt").is_file()
     assert (run / "ensemble" / "final" / "checkpoint_final.pt").is_file()
+    assert (run / "average" / "final" / "checkpoint_final.pt").is_file()
     cv = json.loads((run / "cv" / "summary.json").read_text())
     for kind in ("sf", "mf"):
         g = cv["models"][kind]["grid"][0]
@@ -70,12 +71,14 @@ def test_end_to_end_writes_every_output(done):
     for f in ("summary.json", "dsc_boxplot.png", "overlays.png"):
         assert (ev / f).is_file()
     s = json.loads((ev / "summary.json").read_text())
-    assert s["n_frames"] == 10 and set(s["rows"]) == {"sf", "mf", "ensemble"}
-    assert len(list((ev / "predictions").rglob("*.png"))) == 30
+    assert s["n_frames"] == 10 and set(s["rows"]) == {"sf", "mf", "ensemble", "average"}
+    assert len(list((ev / "predictions").rglob("*.png"))) == 40
+    assert len(s["tests"]["wilcoxon"]) == 6  # every pair of the four models
     assert s["hyperparameters"]["cv"]["sf"]["lr"] == 0.001
     text = report.read_text()
     assert "Chosen by case-grouped cross-validation" in text
-    assert "assembled from the SF and MF runs" in text
+    assert "assembled from the SF and MF runs" in text  # the average
+    assert "joint fine-tuning of the SF and MF runs" in text  # the paper's ensemble
     assert json.loads((run / "ablate.json").read_text())["skipped"]["cv_jobs"] == 0
 
 
@@ -95,7 +98,7 @@ def test_rerun_skips_finished_jobs(done):
     assert _checkpoints(run) == before
     timing = json.loads((run / "ablate.json").read_text())
     assert timing["skipped"] == {"cv_jobs": 6, "final_sf": True, "final_mf": True,
-                                 "ensemble": True, "evaluate": True}
+                                 "ensemble": True, "average": True, "evaluate": True}
     assert (run / "evaluation" / "summary.json").stat().st_mtime_ns == summary_mtime
 
 
@@ -103,7 +106,7 @@ def test_cv_cli_multirun_and_skip(done, tmp_path):
     tmp, _ = done
     src = tmp / "runs" / "t"
     shutil.copytree(src, tmp_path / "runs" / "t", ignore=lambda d, names: [
-        n for n in names if Path(d) == src and n in ("evaluation", "sf", "mf", "ensemble")])
+        n for n in names if Path(d) == src and n in ("evaluation", "sf", "mf", "ensemble", "average")])
     env = {**os.environ, "OMP_NUM_THREADS": "1"}
     ov = [o.replace(str(tmp / "runs"), str(tmp_path / "runs")) for o in _overrides(tmp)
           if not o.startswith("evaluate.")]

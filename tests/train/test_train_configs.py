@@ -14,11 +14,12 @@ from lumenseg.paths import CONFIG_DIR
 @pytest.mark.parametrize("model", sorted(p.stem for p in (CONFIG_DIR / "model").glob("*.yaml")))
 def test_model_group(model: str, compose_train) -> None:
     cfg = compose_train(f"model={model}", "model.filters=[4,8]")
-    assert cfg.model.kind == model
+    assert cfg.model.kind == ("ensemble" if model == "average" else model)
     assert cfg.run_dir == f"runs/default/{model}/final"
     m = build_model(cfg.model.kind, cfg.model.filters, cfg.model.mf_stem)
     assert m(torch.rand(1, 3, 3, 16, 16)).shape == (1, 1, 16, 16)
-    if model == "ensemble":
+    if model in ("ensemble", "average"):
+        assert cfg.model.mode == ("joint" if model == "ensemble" else "average")
         assert cfg.model.members.sf == "runs/default/sf/final"
         assert cfg.model.members.mf == "runs/default/mf/final"
 

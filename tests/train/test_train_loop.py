@@ -125,14 +125,15 @@ def test_nan_guard_keeps_last_good_checkpoint(make_cfg, monkeypatch) -> None:
     assert not (run / "checkpoint_final.pt").exists()
 
 
-def test_ensemble_assembled_and_end_to_end(make_cfg) -> None:
-    with pytest.raises(CheckpointError, match="ensemble member sf.*train it first"):
-        train(make_cfg("model=ensemble"))
+def test_ensemble_average_and_joint(make_cfg) -> None:
+    for m in ("model=average", "model=ensemble"):
+        with pytest.raises(CheckpointError, match="ensemble member sf.*train it first"):
+            train(make_cfg(m))
     for kind in ("sf", "mf"):
         train(make_cfg(f"model={kind}", "train.max_epochs=1"))
-    out = train(make_cfg("model=ensemble"))
+    out = train(make_cfg("model=average"))
     run = Path(out["run_dir"])
-    assert run.name == "final" and run.parent.name == "ensemble"
+    assert run.name == "final" and run.parent.name == "average"
     assert (run / "checkpoint_final.pt").is_file() and (run / "metrics.csv").is_file()
     ens, meta = load_model(run)
     sf, _ = load_model(Path(make_cfg("model=sf").run_dir))
@@ -140,13 +141,27 @@ def test_ensemble_assembled_and_end_to_end(make_cfg) -> None:
     x = torch.rand(2, 3, 3, 32, 32)
     torch.testing.assert_close(ens(x), 0.5 * (sf(x) + mf(x)))
     assert meta["kind"] == "ensemble" and set(meta["members"]) == {"sf", "mf"}
+    assert meta["mode"] == "average"
     assert meta["members"]["sf"].endswith("sf/final/checkpoint_final.pt")
-    assert train(make_cfg("model=ensemble"))["skipped"] is True
-    e2e = train(make_cfg("model=ensemble", "model.train_end_to_end=true", "train.max_epochs=1",
-                         "run_dir=${runs_dir}/${name}/ensemble_e2e/${split}"))
-    assert e2e["epochs"] == 1
-    _, meta2 = load_model(e2e["run_dir"])
-    assert meta2["kind"] == "ensemble" and meta2["members"] == meta["members"]
+    assert train(make_cfg("model=average"))["skipped"] is True
+    # joint (the default of model=ensemble): the members, fine-tuned together with L_DSC
+    joint = train(make_cfg("model=ensemble", "model.joint.max_epochs=2", "model.joint.lr_scale=1"))
+    assert joint["epochs"] == 2 and Path(joint["run_dir"]).parent.name == "ensemble"
+    jm, meta2 = load_model(joint["run_dir"])
+    assert meta2["kind"] == "ensemble" and meta2["mode"] == "joint"
+    assert meta2["members"] == meta["members"]
+    ck = torch.load(Path(joint["run_dir"]) / "checkpoint_final.pt", weights_only=True)
+    st = ck["state"]
+    # epoch 0 is the plain average: the kept weights are never worse than it on validation
+    assert st["average_val_dsc"] == pytest.approx(out["best_val_dsc"])
+    assert st["best_val_dsc"] >= st["average_val_dsc"]
+    if st["best_epoch"] > 0:  # fine-tuning improved: the weights moved away from the members
+        assert not torch.allclose(jm(x), ens(x))
+    else:
+        torch.testing.assert_close(jm(x), ens(x))
+    assert train(make_cfg("model=ensemble", "model.joint.max_epochs=2"))["skipped"] is True
+    with pytest.raises(ValueError, match="model.mode"):
+        train(make_cfg("model=ensemble", "model.mode=mean", "force=true"))
 
 
 def test_result_does_not_depend_on_worker_count(make_cfg, tmp_path) -> None:
