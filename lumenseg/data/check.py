@@ -155,7 +155,9 @@ def check_dataset(root: str | Path, n_frames: int = 3) -> CheckReport:
         "frames_per_case": stats["frames"],
         "image_sizes": dict(stats["sizes"]),
         "lumen_area_fraction": {"mean": float(areas.mean()), "min": float(areas.min()),
-                                "max": float(areas.max()), "empty_masks": int((areas == 0).sum())},
+                                "max": float(areas.max()), "empty_masks": int((areas == 0).sum()),
+                                # frames with no lumen in view (e.g. wall close-ups), 0..1
+                                "empty_fraction": float((areas == 0).mean()) if total else 0.0},
         "sources": dict(stats["sources"]),
         "test_cases": meta.get("test_cases"),
     }
@@ -173,7 +175,8 @@ def format_report(rep: CheckReport) -> str:
             "  frames per case: " + ", ".join(f"{k}={v}" for k, v in fpc.items()),
             f"  image sizes (WxH: frames): {s['image_sizes']}",
             "  lumen area (fraction of image): mean {mean:.3f} min {min:.3f} max {max:.3f}, "
-            "empty masks {empty_masks}".format(**s["lumen_area_fraction"]),
+            "empty masks {empty_masks} ({pct:.1f}% of frames: no lumen in view)".format(
+                **s["lumen_area_fraction"], pct=100 * s["lumen_area_fraction"]["empty_fraction"]),
         ]
         if s.get("test_cases"):
             lines.append(f"  marked test cases: {s['test_cases']}")

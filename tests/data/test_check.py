@@ -28,8 +28,20 @@ def test_valid_dataset_passes_with_summary(ds, capsys):
     assert rep.summary["cases"] == 3 and rep.summary["frames"] == 12
     assert rep.summary["image_sizes"] == {"32x32": 12}
     assert 0 < rep.summary["lumen_area_fraction"]["mean"] < 1
+    assert rep.summary["lumen_area_fraction"]["empty_fraction"] == 0.0
     assert data_main(["check", str(ds)]) == 0
     assert "OK" in capsys.readouterr().out
+
+
+def test_empty_mask_fraction_is_reported(ds, capsys):
+    for i in range(3):  # 3 of the 12 frames show no lumen
+        cv2.imwrite(str(ds / "case00" / "masks" / f"{i:06d}.png"), np.zeros((32, 32), np.uint8))
+    rep = check_dataset(ds)
+    assert rep.ok
+    a = rep.summary["lumen_area_fraction"]
+    assert a["empty_masks"] == 3 and a["empty_fraction"] == pytest.approx(0.25)
+    assert data_main(["check", str(ds)]) == 0
+    assert "empty masks 3 (25.0% of frames: no lumen in view)" in capsys.readouterr().out
 
 
 def _truncate(p):
