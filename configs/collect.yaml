@@ -1,0 +1,39 @@
+# lumenseg-collect: closed-loop data aggregation on the simulated bench (lumenseg/collect.py).
+#   lumenseg-collect detector=oracle out=data/loop collect.trials=8
+#   lumenseg-collect model=runs/x/export/ensemble out=data/loop_x        # an exported network
+#   lumenseg-collect task=evaluate model=reference                        # closed-loop numbers only
+#   lumenseg-collect task=rounds rounds.base_data=data/synth rounds.n=3 name=dagger
+# Everything of lumenseg-servo (rig, controller, loop, calibration) applies; model= is model_path=.
+defaults:
+  - servo
+  - _self_
+
+name: collect
+task: collect                # collect | evaluate (closed loop, unperturbed, no frames) | rounds
+detector: oracle             # oracle (ground truth) | onnx (model=PATH, an exported model folder)
+out: data/loop               # task=collect: the dataset the visited views are written to
+out_dir: ${runs_dir}/${name}/collect   # task=evaluate: closed_loop.json, telemetry/
+
+collect:
+  trials: 8                  # trials (one case each); paths and training hues are cycled
+  eval_trials: 4             # task=evaluate (and per round): unperturbed trials
+  paths: [A, B, C, D]
+  hues: null                 # null: the ten training hues (the held-out hue is never collected)
+  max_time_s: 60.0           # per trial (s, simulated); the loop stops there (ABORT, kept)
+  prefix: loop               # case names <prefix>_<trial>
+  force: false               # true: collect again although out/collect.json exists
+  perturb:                   # what the controller sees, never the labels (pixels at 640 px width)
+    start_bend_rev: 0.15     # random initial bend up to this (rev), the tip at the opening
+    noise_px: 6.0            # Gaussian noise on the detected centre
+    dropout: 0.05            # probability that a detection is dropped (found=False)
+    excursion_prob: 0.03     # per frame: start an excursion towards the wall
+    excursion_s: 2.0         # its duration (s)
+    excursion_px: 120.0      # the offset of the centre the controller servos to
+
+rounds:                      # task=rounds (lumenseg/collect_rounds.py)
+  n: 2                       # rounds; round k trains on base + the views collected in rounds < k
+  base_data: data/synth      # the scripted-camera dataset (its test_cases stay the held-out set)
+  dir: ${runs_dir}/${name}/rounds        # round_<k>/ (runs), data_<k>/ (merged), loop_<k>/ (collected)
+  experiment: null           # the training preset of each round, e.g. reference (experiment=reference)
+  train_overrides: []        # more overrides of each round's ablation, e.g. "rounds.train_overrides=['train.max_epochs=5']"
+  collect_with: model        # model: the round's exported ensemble collects | oracle

@@ -1,0 +1,143 @@
+"""``lumenseg-collect task=rounds``: train -> export -> closed loop -> collect -> merge -> retrain.
+
+Round k (k = 0 .. rounds.n - 1), everything under ``rounds.dir`` and skipped when done:
+
+1. data: ``data_0`` is ``rounds.base_data``; ``data_k`` = the base cases + the views collected in
+   rounds < k (hard links, so no frame is copied twice). The base dataset's ``test_cases`` stay
+   the test set of every round (collected views never are), so held-out DSCs compare.
+2. train and evaluate: the ablation without CV (``lumenseg-ablate ablate.cv=false``) in
+   ``round_<k>/`` (SF, MF, the joint ensemble, the plain average; the same statistics).
+3. export the ensemble to ``round_<k>/export/ensemble`` (parity-checked).
+4. closed loop: ``collect.eval_trials`` unperturbed navigation trials with that model
+   (``round_<k>/closed_loop/closed_loop.json``).
+5. collect (not after the last round): perturbed trials with that model (``rounds.collect_with:
+   model``) or the oracle, written to ``loop_<k>/``.
+
+``rounds.json`` (in ``rounds.dir``) has one row per round: dataset size and empty-mask fraction,
+held-out median DSC per model, and the closed-loop summary (goal rate, contacts, contact time,
+MAE). The rounds must show the improvement, they do not assume it.
+"""
+
+from __future__ import annotations
+
+import os
+import shutil
+from pathlib import Path
+
+from omegaconf import OmegaConf
+
+from lumenseg.collect import _plain, closed_loop, collect, log
+from lumenseg.data.format import DATASET_JSON, DatasetError, read_json, write_dataset_json
+from lumenseg.data.format import write_json_atomic as _write_json
+
+
+def _link_or_copy(src: str, dst: str) -> None:
+    try:
+        os.link(src, dst)
+    except OSError:
+        shutil.copy2(src, dst)
+
+
+def merge_datasets(sources: list[Path], out: Path, name: str) -> Path:
+    """``out`` = every case of ``sources`` (hard-linked); test cases are the first source's.
+    Skipped when ``out/dataset.json`` already lists exactly these cases."""
+    base = read_json(Path(sources[0]) / DATASET_JSON, "dataset.json")
+    ids: list[tuple[Path, str]] = []
+    for src in sources:
+        meta = read_json(Path(src) / DATASET_JSON, "dataset.json")
+        ids += [(Path(src), c) for c in meta.get("cases", [])]
+    names = [c for _, c in ids]
+    dup = sorted({c for c in names if names.count(c) > 1})
+    if dup:
+        raise DatasetError(f"merge into {out}: case names {dup[:5]} occur in more than one source")
+    dj = out / DATASET_JSON
+    if dj.is_file() and read_json(dj, "dataset.json").get("cases") == names:
+        return out
+    out.mkdir(parents=True, exist_ok=True)
+    for src, cid in ids:
+        if not (out / cid).is_dir():
+            shutil.copytree(src / cid, out / cid, copy_function=_link_or_copy)
+    extra = {k: v for k, v in base.items() if k not in ("cases", "name", "format_version")}
+    write_dataset_json(out, name, names, **{**extra, "merged_from": [str(s) for s in sources]})
+    return out
+
+
+def _heldout_dsc(summary_path: Path) -> dict:
+    s = read_json(summary_path, "evaluation summary")
+    return {m: s["metrics"][m]["dsc"]["median"] for m in s["models"]}
+
+
+def _data_stats(root: Path) -> dict:
+    from lumenseg.data.check import check_dataset
+
+    rep = check_dataset(root)
+    a = rep.summary.get("lumen_area_fraction", {})
+    return {"cases": rep.summary.get("cases"), "frames": rep.summary.get("frames"),
+            "empty_fraction": a.get("empty_fraction"), "ok": rep.ok}
+
+
+def run_rounds(cfg, compose=None) -> dict:
+    """Run (or resume) the rounds of ``cfg.rounds``; returns and writes rounds.json.
+    ``compose(config_name, overrides)`` composes a config (default: hydra.compose)."""
+    from lumenseg.evaluation.ablate import run_ablation
+    from lumenseg.export.export import export_model
+
+    if compose is None:
+        from hydra import compose as _hc
+
+        def compose(name, overrides):
+            return _hc(config_name=name, overrides=list(overrides))
+
+    plain = _plain(cfg)
+    r = dict(plain.get("rounds") or {})
+    n = int(r.get("n", 2))
+    if n < 1:
+        raise ValueError(f"rounds.n = {n}, expected >= 1")
+    base = Path(str(r["base_data"]))
+    if not (base / DATASET_JSON).is_file():
+        raise ValueError(f"rounds.base_data: {base / DATASET_JSON} does not exist (make it with "
+                         "lumenseg-synth)")
+    if not read_json(base / DATASET_JSON, "dataset.json").get("test_cases"):
+        raise ValueError(f"rounds.base_data: {base / DATASET_JSON} lists no test_cases; the "
+                         "rounds need a fixed held-out set to compare")
+    if r.get("collect_with", "model") not in ("model", "oracle"):
+        raise ValueError(f"rounds.collect_with: expected model or oracle, got "
+                         f"{r.get('collect_with')!r}")
+    rd = Path(str(r["dir"]))
+    rows = []
+    for k in range(n):
+        data_k = base if k == 0 else merge_datasets(
+            [base] + [rd / f"loop_{j}" for j in range(k)], rd / f"data_{k}", f"rounds_data_{k}")
+        ov = [f"runs_dir={rd}", f"name=round_{k}", f"data.root={data_k}", "ablate.cv=false",
+              *([f"experiment={r['experiment']}"] if r.get("experiment") else []),
+              *[str(o) for o in r.get("train_overrides") or []]]
+        log(f"round {k}: train + evaluate on {data_k}")
+        acfg = compose("ablate", ov)
+        run_ablation(acfg, lambda more, ov=ov: compose("ablate", [*ov, *more]))
+        run = rd / f"round_{k}"
+        exp = run / "export" / "ensemble"
+        if not (exp / "manifest.json").is_file():
+            export_model(run / "ensemble" / "final", exp,
+                         {"data": {"root": str(data_k)}, "seed": int(plain.get("seed", 0))})
+        model_cfg = dict(plain, detector="onnx", model_path=str(exp))
+        cl = run / "closed_loop" / "closed_loop.json"
+        loop = read_json(cl, "closed loop") if cl.is_file() else closed_loop(model_cfg, cl.parent)
+        row = {"round": k, "data": str(data_k), "dataset": _data_stats(data_k),
+               "heldout_median_dsc": _heldout_dsc(Path(acfg.evaluate.out_dir) / "summary.json"),
+               "closed_loop": loop["summary"], "model": str(exp)}
+        if k < n - 1:
+            ccfg = model_cfg if r.get("collect_with", "model") == "model" else \
+                dict(plain, detector="oracle", model_path=None)
+            ccfg = dict(ccfg, out=str(rd / f"loop_{k}"),
+                        collect={**dict(plain.get("collect") or {}), "prefix": f"r{k}",
+                                 "force": False})
+            c = collect(ccfg)
+            row["collected"] = {"out": c["out"], "cases": len(c["cases"]), **c["summary"]}
+        rows.append(row)
+        _write_json(rd / "rounds.json", {"rounds": rows, "config": OmegaConf.to_container(
+            OmegaConf.create(r))})
+        log(f"round {k}: held-out median DSC {row['heldout_median_dsc']}, closed loop "
+            f"goal {loop['summary'].get('success_rate')}, contacts "
+            f"{loop['summary'].get('contacts')}")
+    log(f"rounds: {rd / 'rounds.json'}")
+    return {"rounds": rows}

@@ -1,0 +1,157 @@
+"""lumenseg-collect: closed-loop views become dataset cases; the rounds run and skip what is done
+(tiny camera, tiny model, a few simulated seconds)."""
+
+import json
+import subprocess
+import sys
+from pathlib import Path
+
+import numpy as np
+import pytest
+from hydra import compose, initialize_config_dir
+from omegaconf import OmegaConf
+
+from lumenseg.collect import PerturbedDetector, check_collect, collect
+from lumenseg.collect_rounds import merge_datasets, run_rounds
+from lumenseg.data.check import check_dataset
+from lumenseg.data.format import load_dataset, read_mask
+from lumenseg.paths import CONFIG_DIR
+from lumenseg.synth import synthesize
+from servo.detection import Detection
+
+CAM = ["rig.camera.width=64", "rig.camera.height=48"]
+TINY_TRAIN = ["data.image_size=32", "data.workers=0", "model.filters=[4,8]",
+              "train.max_epochs=1", "train.batch_size=4", "train.progress=false", "threads=1",
+              "evaluate.n_overlays=1", "evaluate.device=cpu", "device=cpu"]
+
+
+def _compose(name, overrides):
+    with initialize_config_dir(str(CONFIG_DIR), version_base="1.3"):
+        return compose(name, overrides=list(overrides))
+
+
+def _collect_cfg(tmp, *extra):
+    return _compose("collect", [f"out={tmp / 'loop'}", f"runs_dir={tmp / 'runs'}",
+                                "collect.trials=2", "collect.max_time_s=3", *CAM, *extra])
+
+
+def test_collect_writes_consecutive_views_with_ground_truth(tmp_path):
+    s = collect(_collect_cfg(tmp_path))
+    rep = check_dataset(tmp_path / "loop")
+    assert rep.ok, rep.problems
+    ds = load_dataset(tmp_path / "loop")
+    assert [c.case_id for c in ds.cases] == s["cases"] == ["loop_000", "loop_001"]
+    assert ds.meta["test_cases"] == []
+    for c in ds.cases:
+        assert c.meta["source"] == "closed_loop" and c.meta["fps"] == 10.0
+        assert c.frames == list(range(len(c.frames))) and len(c.frames) >= 25  # 3 s at 10 Hz
+        assert read_mask(c.mask_path(0)).shape == (48, 64)
+    assert [r["path"] for r in s["trials"]] == ["A", "B"]
+    assert 0.0 <= s["summary"]["empty_fraction"] <= 1.0
+    again = collect(_collect_cfg(tmp_path))  # done: skipped, nothing rewritten
+    assert again["cases"] == s["cases"]
+
+
+def test_perturbations_change_what_the_controller_sees_not_the_labels():
+    class Rig:
+        image_size = (640, 480)
+
+        def ground_truth_mask(self):
+            return np.ones((4, 4), np.uint8)
+
+    class Inner:
+        def update(self, frame):
+            return Detection(True, (10.0, 20.0), (10.0, 20.0), None, 0.1, 0.0)
+
+    rng = np.random.default_rng(0)
+    d = PerturbedDetector(Inner(), Rig(), rng, 0.1, excursion_prob=1.0, excursion_s=0.25,
+                          excursion_px=100.0)
+    dets = [d.update(np.zeros((4, 4, 3), np.uint8)) for _ in range(6)]
+    off = [np.hypot(x.center[0] - 10, x.center[1] - 20) for x in dets]
+    assert off[0] == pytest.approx(100.0) and d.excursions >= 2 and len(d.frames) == 6
+    assert all(m.all() for m in d.masks)
+    drop = PerturbedDetector(Inner(), Rig(), rng, 0.1, dropout=1.0)
+    x = drop.update(np.zeros((4, 4, 3), np.uint8))
+    assert not x.found and x.reason == "dropout" and drop.dropouts == 1
+
+
+def test_bad_collect_config_is_a_clear_error(tmp_path):
+    with pytest.raises(ValueError, match="collect.perturb: unknown keys"):
+        check_collect({"rig": {"kind": "sim"}, "detector": "oracle",
+                       "collect": {"perturb": {"noise": 1}}})
+    with pytest.raises(ValueError, match="detector=onnx needs model"):
+        check_collect({"rig": {"kind": "sim"}, "detector": "onnx", "collect": {}})
+    r = subprocess.run([sys.executable, "-m", "lumenseg.collect", "collect.paths=[E]",
+                        f"runs_dir={tmp_path}"], capture_output=True, text=True, timeout=120)
+    assert r.returncode == 2 and "unknown path 'E'" in r.stderr
+
+
+def test_merge_hard_links_and_keeps_test_cases(tmp_path):
+    synthesize(_compose("synth", [f"out={tmp_path / 'a'}", "cases=2", "frames=3", "test_cases=1",
+                                  "camera.width=32", "camera.height=32"]))
+    collect(_collect_cfg(tmp_path, "collect.trials=1", "collect.max_time_s=1"))
+    out = merge_datasets([tmp_path / "a", tmp_path / "loop"], tmp_path / "m", "m")
+    ds = load_dataset(out)
+    assert [c.case_id for c in ds.cases] == ["synth_000", "synth_001", "loop_000"]
+    assert ds.meta["test_cases"] == ["synth_001"]
+    with pytest.raises(ValueError, match="more than one source"):
+        merge_datasets([tmp_path / "a", tmp_path / "a"], tmp_path / "m2", "m2")
+
+
+def _fake_export(run, out, cfg=None):
+    """A stand-in for lumenseg-export (its torch.onnx export takes ~25 s; it has its own tests):
+    a graph whose lumen is where the newest frame is dark (R < 0.3), same manifest format."""
+    import onnx
+    from onnx import TensorProto, helper, numpy_helper
+
+    from lumenseg.export.folder import build_manifest, write_model_folder
+
+    inits = [numpy_helper.from_array(np.array(2, dtype=np.int64), "t"),
+             numpy_helper.from_array(np.array([0], dtype=np.int64), "c0"),
+             numpy_helper.from_array(np.array([1], dtype=np.int64), "c1"),
+             numpy_helper.from_array(np.array(0.3, dtype=np.float32), "thr"),
+             numpy_helper.from_array(np.array(-30.0, dtype=np.float32), "k")]
+    nodes = [helper.make_node("Gather", ["frames", "t"], ["last"], axis=1),
+             helper.make_node("Slice", ["last", "c0", "c1", "c1"], ["red"]),
+             helper.make_node("Sub", ["red", "thr"], ["d"]),
+             helper.make_node("Mul", ["d", "k"], ["logit"]),
+             helper.make_node("Sigmoid", ["logit"], ["prob"])]
+    g = helper.make_graph(nodes, "dark", [helper.make_tensor_value_info(
+        "frames", TensorProto.FLOAT, ["N", 3, 3, 32, 32])], [helper.make_tensor_value_info(
+        "prob", TensorProto.FLOAT, ["N", 1, 32, 32])], initializer=inits)
+    model = helper.make_model(g, opset_imports=[helper.make_opsetid("", 18)])
+    onnx.checker.check_model(model)
+    m = build_manifest(T=3, height=32, width=32, model_kind="ensemble", opset=18,
+                       source_run=str(run))
+    return {"manifest": write_model_folder(model, out, m)}
+
+
+def test_rounds_train_export_collect_merge_and_skip(tmp_path, monkeypatch):
+    import lumenseg.export.export as ex
+
+    monkeypatch.setattr(ex, "export_model", _fake_export)
+    base = tmp_path / "base"
+    synthesize(_compose("synth", [f"out={base}", "cases=4", "frames=5", "test_cases=1",
+                                  "camera.width=64", "camera.height=48"]))
+    ov = [f"runs_dir={tmp_path / 'runs'}", "name=dag", f"rounds.base_data={base}", "rounds.n=2",
+          "collect.trials=1", "collect.eval_trials=1", "collect.max_time_s=2", "collect.paths=[A]",
+          *CAM]
+    cfg = _compose("collect", ["task=rounds", *ov])
+    OmegaConf.update(cfg, "rounds.train_overrides",
+                     [*TINY_TRAIN, "ablate.average=false", "evaluate.save_predictions=false"])
+    res = run_rounds(cfg, compose=_compose)
+    rd = tmp_path / "runs" / "dag" / "rounds"
+    rounds = json.loads((rd / "rounds.json").read_text())["rounds"]
+    assert [r["round"] for r in rounds] == [0, 1] and res["rounds"][1]["round"] == 1
+    assert set(rounds[0]["heldout_median_dsc"]) == {"sf", "mf", "ensemble"}
+    assert rounds[1]["dataset"]["frames"] > rounds[0]["dataset"]["frames"]  # + collected views
+    assert rounds[0]["collected"]["cases"] == 1 and "collected" not in rounds[1]
+    assert (rd / "round_1" / "export" / "ensemble" / "manifest.json").is_file()
+    assert rounds[1]["closed_loop"]["trials"] == 1
+    ds1 = load_dataset(rd / "data_1")
+    assert ds1.meta["test_cases"] == load_dataset(base).meta["test_cases"]
+    assert any(c.meta.get("source") == "closed_loop" for c in ds1.cases)
+    mt = {p: p.stat().st_mtime_ns for p in rd.rglob("checkpoint_final.pt")}
+    run_rounds(cfg, compose=_compose)  # resumed: nothing retrained
+    assert {p: p.stat().st_mtime_ns for p in rd.rglob("checkpoint_final.pt")} == mt
+    assert Path(rounds[1]["model"]).is_dir()
