@@ -20,7 +20,9 @@ collect:
   paths: [A, B, C, D]
   hues: null                 # null: the ten training hues (the held-out hue is never collected)
   max_time_s: 60.0           # per trial (s, simulated); the loop stops there (ABORT, kept)
-  prefix: loop               # case names <prefix>_<trial>
+  prefix: loop               # case names <prefix>_<trial> (_<clip> with clip_frames)
+  clip_frames: null          # null: a trial is one case; N: keep clips of N consecutive frames...
+  clip_every: null           # ... starting every M frames (M >= N; fewer near-duplicate frames)
   force: false               # true: collect again although out/collect.json exists
   perturb:                   # what the controller sees, never the labels (pixels at 640 px width)
     start_bend_rev: 0.15     # random initial bend up to this (rev), the tip at the opening
@@ -37,3 +39,4 @@ rounds:                      # task=rounds (lumenseg/collect_rounds.py)
   experiment: null           # the training preset of each round, e.g. reference (experiment=reference)
   train_overrides: []        # more overrides of each round's ablation, e.g. "rounds.train_overrides=['train.max_epochs=5']"
   collect_with: model        # model: the round's exported ensemble collects | oracle
+  oracle_trials: 0           # > 0: first collect this many perturbed oracle trials, part of round 0's data

@@ -229,6 +229,22 @@ def summarise(rows: list[dict]) -> dict:
     return out
 
 
+def clips(cases: list[tuple], clip: int | None, every: int | None):
+    """Whole trials (``clip`` None) or, per trial, clips of ``clip`` consecutive frames starting
+    every ``every`` frames (cases ``<id>_<j>``): fewer, still consecutive frames per trial."""
+    for cid, meta, frames, masks in cases:
+        if not clip:
+            yield cid, meta, frames, masks
+            continue
+        clip, every = int(clip), int(every or clip)
+        if clip < 3 or every < clip:
+            raise ValueError(f"collect.clip_frames = {clip} (>= 3) and clip_every = {every} "
+                             "(>= clip_frames) expected")
+        for j, a in enumerate(range(0, max(len(frames) - clip + 1, 0), every)):
+            yield (f"{cid}_{j:02d}", {**meta, "first_step": a}, frames[a:a + clip],
+                   masks[a:a + clip])
+
+
 def collect(cfg) -> dict:
     """``task=collect``: run perturbed trials and write them as cases of the dataset ``out``
     (dataset.json lists old and new cases; the new ones are never test cases)."""
@@ -242,12 +258,15 @@ def collect(cfg) -> dict:
     out.mkdir(parents=True, exist_ok=True)
     rows, cases = run_trials(plain, out / ".collect", record=True, perturb=True)
     ids = []
-    for cid, meta, frames, masks in cases:
+    clip, every = plain["collect"].get("clip_frames"), plain["collect"].get("clip_every")
+    n_frames = 0
+    for cid, meta, frames, masks in clips(cases, clip, every):
         if len(frames) < 3:
             log(f"{cid}: only {len(frames)} frame(s), not written (MF windows need 3)")
             continue
         write_case(out, cid, frames, masks, meta)
         ids.append(cid)
+        n_frames += len(frames)
     old = read_json(out / DATASET_JSON, "dataset.json") if (out / DATASET_JSON).is_file() else {}
     listed = [c for c in old.get("cases", []) if c not in ids] + ids
     write_dataset_json(out, str(old.get("name", out.name)), listed, source="closed_loop",
@@ -256,7 +275,7 @@ def collect(cfg) -> dict:
          "model": plain.get("model_path"), "perturb": plain["collect"].get("perturb"),
          "summary": summarise(rows), "trials": rows}
     write_json_atomic(summary_path, s)
-    log(f"{len(ids)} cases, {sum(len(c[2]) for c in cases)} frames -> {out} "
+    log(f"{len(ids)} cases, {n_frames} frames -> {out} "
         f"(empty masks {100 * (s['summary']['empty_fraction'] or 0):.1f}%, goal "
         f"{100 * (s['summary']['success_rate'] or 0):.0f}%)")
     return s

@@ -2,8 +2,9 @@
 
 Round k (k = 0 .. rounds.n - 1), everything under ``rounds.dir`` and skipped when done:
 
-1. data: ``data_0`` is ``rounds.base_data``; ``data_k`` = the base cases + the views collected in
-   rounds < k (hard links, so no frame is copied twice). The base dataset's ``test_cases`` stay
+1. data: ``data_0`` is ``rounds.base_data`` (plus, with ``rounds.oracle_trials`` > 0, the views
+   of that many perturbed oracle trials, ``loop_oracle/``); ``data_k`` = those + the views
+   collected in rounds < k (hard links, so no frame is copied twice). The base dataset's ``test_cases`` stay
    the test set of every round (collected views never are), so held-out DSCs compare.
 2. train and evaluate: the ablation without CV (``lumenseg-ablate ablate.cv=false``) in
    ``round_<k>/`` (SF, MF, the joint ensemble, the plain average; the same statistics).
@@ -22,6 +23,7 @@ from __future__ import annotations
 
 import os
 import shutil
+import time
 from pathlib import Path
 
 from omegaconf import OmegaConf
@@ -105,23 +107,38 @@ def run_rounds(cfg, compose=None) -> dict:
                          f"{r.get('collect_with')!r}")
     rd = Path(str(r["dir"]))
     rows = []
+    sources = [base]
+    if int(r.get("oracle_trials") or 0) > 0:  # the expert's own visited views, before round 0
+        collect(dict(plain, detector="oracle", model_path=None, out=str(rd / "loop_oracle"),
+                     collect={**dict(plain.get("collect") or {}), "prefix": "oracle",
+                              "trials": int(r["oracle_trials"]), "force": False}))
+        sources.append(rd / "loop_oracle")
     for k in range(n):
-        data_k = base if k == 0 else merge_datasets(
-            [base] + [rd / f"loop_{j}" for j in range(k)], rd / f"data_{k}", f"rounds_data_{k}")
+        srcs = sources + [rd / f"loop_{j}" for j in range(k)]
+        data_k = base if len(srcs) == 1 else merge_datasets(srcs, rd / f"data_{k}",
+                                                            f"rounds_data_{k}")
         ov = [f"runs_dir={rd}", f"name=round_{k}", f"data.root={data_k}", "ablate.cv=false",
               *([f"experiment={r['experiment']}"] if r.get("experiment") else []),
               *[str(o) for o in r.get("train_overrides") or []]]
         log(f"round {k}: train + evaluate on {data_k}")
+        secs: dict[str, float] = {}
+        tic = time.perf_counter()
         acfg = compose("ablate", ov)
         run_ablation(acfg, lambda more, ov=ov: compose("ablate", [*ov, *more]))
+        secs["train_evaluate"] = time.perf_counter() - tic
+        tic = time.perf_counter()
         run = rd / f"round_{k}"
         exp = run / "export" / "ensemble"
         if not (exp / "manifest.json").is_file():
             export_model(run / "ensemble" / "final", exp,
                          {"data": {"root": str(data_k)}, "seed": int(plain.get("seed", 0))})
+        secs["export"] = time.perf_counter() - tic
+        tic = time.perf_counter()
         model_cfg = dict(plain, detector="onnx", model_path=str(exp))
         cl = run / "closed_loop" / "closed_loop.json"
         loop = read_json(cl, "closed loop") if cl.is_file() else closed_loop(model_cfg, cl.parent)
+        secs["closed_loop"] = time.perf_counter() - tic
+        tic = time.perf_counter()
         row = {"round": k, "data": str(data_k), "dataset": _data_stats(data_k),
                "heldout_median_dsc": _heldout_dsc(Path(acfg.evaluate.out_dir) / "summary.json"),
                "closed_loop": loop["summary"], "model": str(exp)}
@@ -133,6 +150,8 @@ def run_rounds(cfg, compose=None) -> dict:
                                  "force": False})
             c = collect(ccfg)
             row["collected"] = {"out": c["out"], "cases": len(c["cases"]), **c["summary"]}
+            secs["collect"] = time.perf_counter() - tic
+        row["seconds"] = {k2: round(v, 1) for k2, v in secs.items()}  # this call (0 if skipped)
         rows.append(row)
         _write_json(rd / "rounds.json", {"rounds": rows, "config": OmegaConf.to_container(
             OmegaConf.create(r))})

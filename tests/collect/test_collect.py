@@ -50,6 +50,11 @@ def test_collect_writes_consecutive_views_with_ground_truth(tmp_path):
     assert 0.0 <= s["summary"]["empty_fraction"] <= 1.0
     again = collect(_collect_cfg(tmp_path))  # done: skipped, nothing rewritten
     assert again["cases"] == s["cases"]
+    c = collect(_collect_cfg(tmp_path, f"out={tmp_path / 'clips'}", "collect.trials=1",
+                             "collect.clip_frames=5", "collect.clip_every=10"))
+    ds = load_dataset(tmp_path / "clips")
+    assert c["cases"][:2] == ["loop_000_00", "loop_000_01"] and len(ds.cases) >= 2
+    assert all(len(x.frames) == 5 for x in ds.cases) and ds.cases[1].meta["first_step"] == 10
 
 
 def test_perturbations_change_what_the_controller_sees_not_the_labels():
@@ -155,3 +160,25 @@ def test_rounds_train_export_collect_merge_and_skip(tmp_path, monkeypatch):
     run_rounds(cfg, compose=_compose)  # resumed: nothing retrained
     assert {p: p.stat().st_mtime_ns for p in rd.rglob("checkpoint_final.pt")} == mt
     assert Path(rounds[1]["model"]).is_dir()
+    # the last round published as a model folder with its card (as models/reference/ is made)
+    import torch
+
+    from lumenseg.model_card import publish
+    from lumenseg.models import build_model
+
+    out = publish(rd, tmp_path / "models" / "reference", recipe=["lumenseg-collect task=rounds"])
+    assert {p.name for p in out.iterdir()} >= {"model.onnx", "manifest.json", "weights.pt",
+                                               "weights.json", "MODEL_CARD.md"}
+    w = json.loads((out / "weights.json").read_text())
+    net = build_model(**w["build"])
+    net.load_state_dict(torch.load(out / "weights.pt", weights_only=True))
+    card = (out / "MODEL_CARD.md").read_text()
+    assert "lumenseg-collect task=rounds" in card and "| ensemble |" in card
+    assert f"| {rounds[1]['closed_loop']['trials']} |" in card
+
+
+def test_model_card_renders_missing_numbers_as_na():
+    from lumenseg.model_card import render_model_card
+
+    card = render_model_card({"name": "x", "heldout": {"ensemble": 0.91}})
+    assert "| ensemble | 0.910 |" in card and "n/a" in card and "Known failure modes" in card

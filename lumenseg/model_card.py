@@ -1,0 +1,166 @@
+"""Publish a trained round as a model folder with a MODEL_CARD.md (the shipped reference model).
+
+    python -m lumenseg.model_card runs/reference/rounds --out models/reference
+
+Copies the round's exported ensemble (model.onnx + manifest.json), writes its weights as a plain
+state dict (``weights.pt``, ``torch.load(..., weights_only=True)``) with ``weights.json`` (what
+to build it with: ``lumenseg.models.build_model(**weights.json["build"])``), and renders
+MODEL_CARD.md from rounds.json, the round's evaluation summary and its config. Nothing in the
+card is typed by hand: a number missing from the inputs is shown as "n/a".
+"""
+
+from __future__ import annotations
+
+import argparse
+import shutil
+import sys
+from pathlib import Path
+
+from lumenseg.data.format import read_json, write_json_atomic
+from lumenseg.paths import REPO_ROOT, repo_commit
+
+DEFAULT_OUT = REPO_ROOT / "models" / "reference"
+
+FAILURE_MODES = [
+    "Trained on simulated phantoms only (servo.sim): real colonoscopy frames are out of "
+    "distribution; the detector's 'no lumen' rule (deploy/decision.py) rejects masks over "
+    "`max_area` of the frame and unsure outputs, but a confident wrong mask is still possible.",
+    "Hues: tested on the held-out hue only; other colours, specular highlights or fluids that the "
+    "renderer does not model are untested.",
+    "The closed-loop numbers come from the simulated bench of this commit; the real rig's camera, "
+    "latency and friction differ.",
+]
+
+
+def _f(v, nd: int = 3) -> str:
+    return "n/a" if v is None else (f"{v:.{nd}f}" if isinstance(v, float) else str(v))
+
+
+def render_model_card(info: dict) -> str:
+    """MODEL_CARD.md text from ``info`` (keys: name, commit, recipe, data, heldout, closed_loop,
+    rounds, seconds, model, failure_modes); every missing value renders as n/a."""
+    heldout = info.get("heldout") or {}
+    cl = info.get("closed_loop") or {}
+    data = info.get("data") or {}
+    lines = [
+        f"# Model card: {info.get('name', 'reference')} lumen detector",
+        "",
+        "The SF + MF two-branch residual U-Net of Lazo et al. 2022 (the paper's network: the "
+        "branches' logits averaged, then a sigmoid), trained with L_DSC, members pre-trained and "
+        "then fine-tuned jointly (`model=ensemble`), exported to ONNX for `deploy.LumenDetector`.",
+        "Our additions: the training data (scripted camera paths plus closed-loop views from "
+        "`lumenseg-collect`), the recipe below and the 'no lumen' rule of the detector.",
+        "",
+        "## Use",
+        "",
+        "```",
+        "lumenseg-servo model=reference phantom=C           # the simulated bench",
+        "python -m deploy reference VIDEO.mp4              # annotate a video",
+        "lumenseg-train train.init_from=reference ...      # fine-tune on your data",
+        "```",
+        "",
+        f"- Input: {_f(info.get('model', {}).get('input'))}; output: lumen probability, threshold "
+        f"{_f(info.get('model', {}).get('threshold'))}.",
+        "- Files: `model.onnx`, `manifest.json` (sha256, preprocessing), `weights.pt` (plain state "
+        "dict, `torch.load(..., weights_only=True)`), `weights.json` (how to build the model).",
+        "",
+        "## Data",
+        "",
+        f"- Training dataset: `{_f(data.get('root'))}`: {_f(data.get('cases'))} cases, "
+        f"{_f(data.get('frames'))} frames, {_f(data.get('empty_fraction'))} of them with an empty "
+        "mask (no lumen in view).",
+        f"- Sources: {_f(data.get('sources'))}.",
+        f"- Held-out test set: the cases {_f(data.get('test_cases'))} (a hue never seen in "
+        "training), never collected or trained on.",
+        "",
+        "## Recipe",
+        "",
+        f"- Commit: `{_f(info.get('commit'))}`; preset: `experiment=reference`.",
+        "- Commands:",
+        "",
+        "```",
+        *[str(c) for c in info.get("recipe") or []],
+        "```",
+        "",
+        f"- Wall time: {_f(info.get('seconds'))} (s per stage, as measured by the run).",
+        "",
+        "## Held-out DSC (median over frames)",
+        "",
+        "| Model | median DSC |",
+        "|---|---|",
+        *[f"| {k} | {_f(v)} |" for k, v in heldout.items()],
+        "",
+        "## Closed loop (simulated bench, unperturbed navigation trials)",
+        "",
+        "| trials | goal reached | progress mm | contacts / trial | contact time s / trial | MAE mm |",
+        "|---|---|---|---|---|---|",
+        f"| {_f(cl.get('trials'))} | {_f(cl.get('success_rate'), 2)} | "
+        f"{_f(cl.get('progress_mm'), 1)} | {_f(cl.get('contacts'), 2)} | "
+        f"{_f(cl.get('contact_time_s'), 2)} | {_f(cl.get('mae'), 2)} |",
+        "",
+        "## Known failure modes",
+        "",
+        *[f"- {m}" for m in (info.get("failure_modes") or FAILURE_MODES)],
+        "",
+    ]
+    return "\n".join(lines)
+
+
+def publish(rounds_dir: str | Path, out: str | Path = DEFAULT_OUT, round_k: int | None = None,
+            recipe: list[str] | None = None) -> Path:
+    """Copy round ``round_k`` (default: the last) of ``rounds_dir`` into ``out`` with its card."""
+    import torch
+
+    rd = Path(rounds_dir)
+    rows = read_json(rd / "rounds.json", "rounds.json")["rounds"]
+    row = rows[-1] if round_k is None else next(r for r in rows if r["round"] == round_k)
+    exp = Path(row["model"])
+    out = Path(out)
+    out.mkdir(parents=True, exist_ok=True)
+    for f in ("model.onnx", "manifest.json"):
+        shutil.copy2(exp / f, out / f)
+    ck = torch.load(rd / f"round_{row['round']}" / "ensemble" / "final" / "checkpoint_final.pt",
+                    map_location="cpu", weights_only=True)
+    meta = ck["meta"]
+    torch.save(ck["model"], out / "weights.pt")
+    write_json_atomic(out / "weights.json", {
+        "build": {"kind": meta["kind"], "filters": meta["filters"], "mf_stem": meta["mf_stem"],
+                  "n_frames": meta["n_frames"], "member_filters": meta.get("member_filters")},
+        "meta": {k: meta[k] for k in ("image_size", "threshold", "normalization", "mode", "commit")
+                 if k in meta}})
+    manifest = read_json(out / "manifest.json", "manifest.json")
+    ds = read_json(Path(row["data"]) / "dataset.json", "dataset.json")
+    info = {
+        "name": out.name, "commit": repo_commit(), "recipe": recipe or [],
+        "model": {"input": f"{manifest['T']} frames x {manifest['height']}x{manifest['width']} px "
+                           f"{manifest.get('color_order', '')}",
+                  "threshold": manifest.get("threshold")},
+        "data": {"root": row["data"], **(row.get("dataset") or {}),
+                 "sources": sorted({str(s) for s in [ds.get("source"), *ds.get("merged_from", [])]
+                                    if s}),
+                 "test_cases": ds.get("test_cases")},
+        "heldout": row.get("heldout_median_dsc"), "closed_loop": row.get("closed_loop"),
+        "seconds": row.get("seconds"),
+    }
+    (out / "MODEL_CARD.md").write_text(render_model_card(info))
+    return out
+
+
+def main(argv: list[str] | None = None) -> int:
+    p = argparse.ArgumentParser(prog="python -m lumenseg.model_card", description=__doc__.split(
+        "\n\n")[0])
+    p.add_argument("rounds_dir", help="the rounds folder of lumenseg-collect task=rounds")
+    p.add_argument("--out", type=Path, default=DEFAULT_OUT)
+    p.add_argument("--round", type=int, default=None, help="which round (default: the last)")
+    a = p.parse_args(argv)
+    try:
+        out = publish(a.rounds_dir, a.out, a.round)
+    except (OSError, ValueError, KeyError, StopIteration) as e:
+        print(f"error: {a.rounds_dir}: {e!r}", file=sys.stderr)
+        return 2
+    print(f"wrote {out} (model.onnx, manifest.json, weights.pt, weights.json, MODEL_CARD.md)")
+    return 0
+
+
+if __name__ == "__main__":
+    sys.exit(main())
