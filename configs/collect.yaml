@@ -7,6 +7,7 @@
 defaults:
   - servo
   - _self_
+  - experiment: null         # experiment=reference: the reference recipe's rounds/collect keys
 
 name: collect
 task: collect                # collect | evaluate (closed loop, unperturbed, no frames) | rounds

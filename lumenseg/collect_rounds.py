@@ -108,11 +108,15 @@ def run_rounds(cfg, compose=None) -> dict:
     rd = Path(str(r["dir"]))
     rows = []
     sources = [base]
+    pre: dict = {}
     if int(r.get("oracle_trials") or 0) > 0:  # the expert's own visited views, before round 0
+        tic, ctic = time.perf_counter(), time.process_time()
         collect(dict(plain, detector="oracle", model_path=None, out=str(rd / "loop_oracle"),
                      collect={**dict(plain.get("collect") or {}), "prefix": "oracle",
                               "trials": int(r["oracle_trials"]), "force": False}))
         sources.append(rd / "loop_oracle")
+        pre = {"oracle_collect_seconds": round(time.perf_counter() - tic, 1),
+               "oracle_collect_cpu_seconds": round(time.process_time() - ctic, 1)}
     for k in range(n):
         srcs = sources + [rd / f"loop_{j}" for j in range(k)]
         data_k = base if len(srcs) == 1 else merge_datasets(srcs, rd / f"data_{k}",
@@ -122,23 +126,27 @@ def run_rounds(cfg, compose=None) -> dict:
               *[str(o) for o in r.get("train_overrides") or []]]
         log(f"round {k}: train + evaluate on {data_k}")
         secs: dict[str, float] = {}
-        tic = time.perf_counter()
+        cpu: dict[str, float] = {}
+        tic, ctic = time.perf_counter(), time.process_time()
         acfg = compose("ablate", ov)
         run_ablation(acfg, lambda more, ov=ov: compose("ablate", [*ov, *more]))
         secs["train_evaluate"] = time.perf_counter() - tic
-        tic = time.perf_counter()
+        cpu["train_evaluate"] = time.process_time() - ctic
+        tic, ctic = time.perf_counter(), time.process_time()
         run = rd / f"round_{k}"
         exp = run / "export" / "ensemble"
         if not (exp / "manifest.json").is_file():
             export_model(run / "ensemble" / "final", exp,
                          {"data": {"root": str(data_k)}, "seed": int(plain.get("seed", 0))})
         secs["export"] = time.perf_counter() - tic
-        tic = time.perf_counter()
+        cpu["export"] = time.process_time() - ctic
+        tic, ctic = time.perf_counter(), time.process_time()
         model_cfg = dict(plain, detector="onnx", model_path=str(exp))
         cl = run / "closed_loop" / "closed_loop.json"
         loop = read_json(cl, "closed loop") if cl.is_file() else closed_loop(model_cfg, cl.parent)
         secs["closed_loop"] = time.perf_counter() - tic
-        tic = time.perf_counter()
+        cpu["closed_loop"] = time.process_time() - ctic
+        tic, ctic = time.perf_counter(), time.process_time()
         row = {"round": k, "data": str(data_k), "dataset": _data_stats(data_k),
                "heldout_median_dsc": _heldout_dsc(Path(acfg.evaluate.out_dir) / "summary.json"),
                "closed_loop": loop["summary"], "model": str(exp)}
@@ -151,9 +159,13 @@ def run_rounds(cfg, compose=None) -> dict:
             c = collect(ccfg)
             row["collected"] = {"out": c["out"], "cases": len(c["cases"]), **c["summary"]}
             secs["collect"] = time.perf_counter() - tic
-        row["seconds"] = {k2: round(v, 1) for k2, v in secs.items()}  # this call (0 if skipped)
+            cpu["collect"] = time.process_time() - ctic
+        # wall and CPU seconds of this call per stage (about 0 where a stage was skipped); CPU
+        # time is the better estimate of a quiet machine's wall time on a shared one
+        row["seconds"] = {k2: round(v, 1) for k2, v in secs.items()}
+        row["cpu_seconds"] = {k2: round(v, 1) for k2, v in cpu.items()}
         rows.append(row)
-        _write_json(rd / "rounds.json", {"rounds": rows, "config": OmegaConf.to_container(
+        _write_json(rd / "rounds.json", {"rounds": rows, **pre, "config": OmegaConf.to_container(
             OmegaConf.create(r))})
         log(f"round {k}: held-out median DSC {row['heldout_median_dsc']}, closed loop "
             f"goal {loop['summary'].get('success_rate')}, contacts "

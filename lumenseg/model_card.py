@@ -82,7 +82,8 @@ def render_model_card(info: dict) -> str:
         *[str(c) for c in info.get("recipe") or []],
         "```",
         "",
-        f"- Wall time: {_f(info.get('seconds'))} (s per stage, as measured by the run).",
+        f"- Wall time: {_f(info.get('seconds'))}; CPU time: {_f(info.get('cpu_seconds'))} "
+        "(s per stage of the run; 0 where a stage was already done).",
         "",
         "## Held-out DSC (median over frames)",
         "",
@@ -140,7 +141,7 @@ def publish(rounds_dir: str | Path, out: str | Path = DEFAULT_OUT, round_k: int 
                                     if s}),
                  "test_cases": ds.get("test_cases")},
         "heldout": row.get("heldout_median_dsc"), "closed_loop": row.get("closed_loop"),
-        "seconds": row.get("seconds"),
+        "seconds": row.get("seconds"), "cpu_seconds": row.get("cpu_seconds"),
     }
     (out / "MODEL_CARD.md").write_text(render_model_card(info))
     return out

@@ -152,3 +152,13 @@ def test_cli_reports_reasons(red_folder, disk_frame, tmp_path, capsys):
     assert main([str(red_folder), str(video), "--out", str(tmp_path / "a.mp4")]) == 0
     out = capsys.readouterr().out
     assert "lumen found in 50%" in out and "too_large 3" in out
+
+
+def test_servo_model_reference_missing_is_a_clear_error(monkeypatch, tmp_path):
+    import deploy.reference as ref
+    from servo.detection import make_detector
+
+    monkeypatch.setattr(ref, "REFERENCE_DIR", tmp_path / "models" / "reference")
+    monkeypatch.chdir(tmp_path)
+    with pytest.raises(ValueError, match="model=reference.*pass model=PATH"):
+        make_detector("onnx", "reference")

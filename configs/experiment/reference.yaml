@@ -1,0 +1,48 @@
+# @package _global_
+# The reference detector's recipe (ours, not the paper's): designed to run in about 1.5 h on
+# 2 CPU cores with fp32 training (estimate from a measured short run, docs/training.md
+# "The reference model"; bf16 training makes it faster). 128 px input, the paper's network (SF +
+# MF, then the two-branch network fine-tuned jointly with L_DSC), trained on scripted camera
+# paths plus the views the robot meets in closed loop (perturbed oracle trials):
+#   lumenseg-synth out=data/reference cases=24 frames=50 test_cases=2 seed=7
+#   lumenseg-collect task=rounds experiment=reference
+#   python -m lumenseg.model_card runs/reference/rounds --out models/reference
+# lumenseg-train / lumenseg-ablate experiment=reference use the training part alone.
+name: reference
+threads: 1                   # one torch thread: two were no faster on the 2-core VM (docs/training.md)
+data:
+  image_size: 128
+  workers: 0
+  split:
+    val_fraction: 0.2
+train:
+  max_epochs: 12
+  batch_size: 8
+  lr: 1.0e-3
+  early_stopping_patience: 4
+  progress: false
+optim:
+  plateau:
+    patience: 2
+model:
+  joint:
+    max_epochs: 3            # joint fine-tuning of the pre-trained members
+    lr_scale: 0.1
+cv:
+  lr: [1.0e-3]
+  batch_size: [8]
+ablate:
+  cv: false                  # one grid point: the values above
+  average: true
+# lumenseg-collect task=rounds experiment=reference:
+rounds:
+  n: 1                       # one training; rounds.n=2 adds a DAgger round (collect with the model, retrain: about 2x)
+  base_data: data/reference
+  experiment: reference
+  oracle_trials: 8           # perturbed oracle trials whose views join round 0's data
+collect:
+  trials: 8
+  eval_trials: 4             # unperturbed closed-loop trials with the trained model
+  max_time_s: 40.0
+  clip_frames: 8             # keep 8 consecutive frames every 40 (fewer near-duplicates)
+  clip_every: 40
