@@ -21,6 +21,12 @@ from lumenseg.paths import REPO_ROOT, repo_commit
 
 DEFAULT_OUT = REPO_ROOT / "models" / "reference"
 
+REFERENCE_RECIPE = [  # configs/experiment/reference.yaml, docs/training.md "The reference model"
+    "lumenseg-synth out=data/reference cases=24 frames=50 test_cases=2 seed=7",
+    "lumenseg-collect task=rounds experiment=reference",
+    "python -m lumenseg.model_card runs/reference/rounds --out models/reference",
+]
+
 FAILURE_MODES = [
     "Trained on simulated phantoms only (servo.sim): real colonoscopy frames are out of "
     "distribution; the detector's 'no lumen' rule (deploy/decision.py) rejects masks over "
@@ -132,7 +138,8 @@ def publish(rounds_dir: str | Path, out: str | Path = DEFAULT_OUT, round_k: int 
     manifest = read_json(out / "manifest.json", "manifest.json")
     ds = read_json(Path(row["data"]) / "dataset.json", "dataset.json")
     info = {
-        "name": out.name, "commit": repo_commit(), "recipe": recipe or [],
+        "name": out.name, "commit": repo_commit(),
+        "recipe": REFERENCE_RECIPE if recipe is None else recipe,
         "model": {"input": f"{manifest['T']} frames x {manifest['height']}x{manifest['width']} px "
                            f"{manifest.get('color_order', '')}",
                   "threshold": manifest.get("threshold")},

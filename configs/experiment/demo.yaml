@@ -14,3 +14,6 @@ train:
 cv:
   lr: [1.0e-3]
   batch_size: [8]
+model:
+  joint:
+    max_epochs: 2          # the ensemble's joint fine-tuning after SF and MF (keeps the demo short)
