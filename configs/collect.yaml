@@ -24,6 +24,8 @@ collect:
   prefix: loop               # case names <prefix>_<trial> (_<clip> with clip_frames)
   clip_frames: null          # null: a trial is one case; N: keep clips of N consecutive frames...
   clip_every: null           # ... starting every M frames (M >= N; fewer near-duplicate frames)
+  wall_clips: 0              # + N scripted clips turning from the lumen into the wall (lumenseg/wall_views.py)
+  wall_frames: 8             # frames per wall clip (the last ones usually show no lumen)
   force: false               # true: collect again although out/collect.json exists
   perturb:                   # what the controller sees, never the labels (pixels at 640 px width)
     start_bend_rev: 0.15     # random initial bend up to this (rev), the tip at the opening

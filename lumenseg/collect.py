@@ -229,11 +229,33 @@ def summarise(rows: list[dict]) -> dict:
     return out
 
 
+def wall_cases(plain: dict) -> list[tuple]:
+    """``collect.wall_clips`` scripted clips turning from the lumen into the wall
+    (lumenseg.wall_views; ``collect.wall_frames`` frames each, training hues, the rig camera)."""
+    from lumenseg.wall_views import wall_clip
+
+    c = dict(plain.get("collect") or {})
+    n, f = int(c.get("wall_clips") or 0), int(c.get("wall_frames") or 8)
+    cam = dict((plain.get("rig") or {}).get("camera") or {})
+    size = (int(cam.get("width", 320)), int(cam.get("height", 240)))
+    out = []
+    seed = int(plain.get("seed", 0))
+    for j in range(n):
+        renders, info = wall_clip(seed * 100000 + j, f, size, list(c.get("hues") or TRAIN_HUES),
+                                  camera=cam)
+        meta = {"source": "wall_clip", "subject": info["path"], **info, "fps": 10.0,
+                "seed": seed * 100000 + j, "held_out_hue": False}
+        out.append((f"{c.get('prefix', 'loop')}_wall_{j:03d}", meta,
+                    [np.ascontiguousarray(r.image_rgb[..., ::-1]) for r in renders],
+                    [r.mask for r in renders]))
+    return out
+
+
 def clips(cases: list[tuple], clip: int | None, every: int | None):
     """Whole trials (``clip`` None) or, per trial, clips of ``clip`` consecutive frames starting
     every ``every`` frames (cases ``<id>_<j>``): fewer, still consecutive frames per trial."""
     for cid, meta, frames, masks in cases:
-        if not clip:
+        if not clip or meta.get("source") != "closed_loop":
             yield cid, meta, frames, masks
             continue
         clip, every = int(clip), int(every or clip)
@@ -257,9 +279,10 @@ def collect(cfg) -> dict:
         return read_json(summary_path, "collect summary")
     out.mkdir(parents=True, exist_ok=True)
     rows, cases = run_trials(plain, out / ".collect", record=True, perturb=True)
+    cases += wall_cases(plain)
     ids = []
     clip, every = plain["collect"].get("clip_frames"), plain["collect"].get("clip_every")
-    n_frames = 0
+    n_frames = n_empty = 0
     for cid, meta, frames, masks in clips(cases, clip, every):
         if len(frames) < 3:
             log(f"{cid}: only {len(frames)} frame(s), not written (MF windows need 3)")
@@ -267,16 +290,18 @@ def collect(cfg) -> dict:
         write_case(out, cid, frames, masks, meta)
         ids.append(cid)
         n_frames += len(frames)
+        n_empty += sum(not m.any() for m in masks)
     old = read_json(out / DATASET_JSON, "dataset.json") if (out / DATASET_JSON).is_file() else {}
     listed = [c for c in old.get("cases", []) if c not in ids] + ids
     write_dataset_json(out, str(old.get("name", out.name)), listed, source="closed_loop",
                        test_cases=list(old.get("test_cases", [])))
     s = {"out": str(out), "cases": ids, "detector": plain["detector"],
          "model": plain.get("model_path"), "perturb": plain["collect"].get("perturb"),
-         "summary": summarise(rows), "trials": rows}
+         "summary": summarise(rows), "trials": rows, "frames_written": n_frames,
+         "empty_fraction_written": n_empty / n_frames if n_frames else None}
     write_json_atomic(summary_path, s)
     log(f"{len(ids)} cases, {n_frames} frames -> {out} "
-        f"(empty masks {100 * (s['summary']['empty_fraction'] or 0):.1f}%, goal "
+        f"(empty masks {100 * (s['empty_fraction_written'] or 0):.1f}%, goal "
         f"{100 * (s['summary']['success_rate'] or 0):.0f}%)")
     return s
 

@@ -22,7 +22,7 @@ from lumenseg.paths import REPO_ROOT, repo_commit
 DEFAULT_OUT = REPO_ROOT / "models" / "reference"
 
 REFERENCE_RECIPE = [  # configs/experiment/reference.yaml, docs/training.md "The reference model"
-    "lumenseg-synth out=data/reference cases=24 frames=50 test_cases=2 seed=7",
+    "lumenseg-synth out=data/reference cases=22 frames=40 test_cases=2 seed=7",
     "lumenseg-collect task=rounds experiment=reference",
     "python -m lumenseg.model_card runs/reference/rounds --out models/reference",
 ]

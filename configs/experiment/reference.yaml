@@ -1,10 +1,10 @@
 # @package _global_
-# The reference detector's recipe (ours, not the paper's): designed to run in about 1.5 h on
+# The reference detector's recipe (ours, not the paper's): designed to run in about 1.4 h on
 # 2 CPU cores with fp32 training (estimate from a measured short run, docs/training.md
 # "The reference model"; bf16 training makes it faster). 128 px input, the paper's network (SF +
 # MF, then the two-branch network fine-tuned jointly with L_DSC), trained on scripted camera
 # paths plus the views the robot meets in closed loop (perturbed oracle trials):
-#   lumenseg-synth out=data/reference cases=24 frames=50 test_cases=2 seed=7
+#   lumenseg-synth out=data/reference cases=22 frames=40 test_cases=2 seed=7
 #   lumenseg-collect task=rounds experiment=reference
 #   python -m lumenseg.model_card runs/reference/rounds --out models/reference
 # lumenseg-train / lumenseg-ablate experiment=reference use the training part alone.
@@ -44,5 +44,6 @@ collect:
   trials: 8
   eval_trials: 4             # unperturbed closed-loop trials with the trained model
   max_time_s: 40.0
-  clip_frames: 8             # keep 8 consecutive frames every 40 (fewer near-duplicates)
-  clip_every: 40
+  clip_frames: 8             # keep 8 consecutive frames every 50 (fewer near-duplicates)
+  clip_every: 50
+  wall_clips: 40             # + 40 clips of 8 frames turning into the wall (about a quarter of them show no lumen)

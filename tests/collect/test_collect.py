@@ -57,6 +57,18 @@ def test_collect_writes_consecutive_views_with_ground_truth(tmp_path):
     assert all(len(x.frames) == 5 for x in ds.cases) and ds.cases[1].meta["first_step"] == 10
 
 
+def test_wall_clips_add_views_without_a_lumen(tmp_path):
+    s = collect(_collect_cfg(tmp_path, "collect.trials=1", "collect.max_time_s=0.5",
+                             "collect.wall_clips=6", "collect.wall_frames=4"))
+    ds = load_dataset(tmp_path / "loop")
+    walls = [c for c in ds.cases if c.meta["source"] == "wall_clip"]
+    assert len(walls) == 6 and all(len(c.frames) == 4 for c in walls)
+    empty = sum(not read_mask(c.mask_path(f)).any() for c in walls for f in c.frames)
+    assert empty > 0 and s["empty_fraction_written"] > 0  # the wall seen close up: empty masks
+    first = [read_mask(c.mask_path(0)).any() for c in walls]
+    assert all(first)  # each clip starts looking along the tube, at the lumen
+
+
 def test_perturbations_change_what_the_controller_sees_not_the_labels():
     class Rig:
         image_size = (640, 480)
