@@ -14,11 +14,12 @@ from lumenseg.paths import CONFIG_DIR
 @pytest.mark.parametrize("model", sorted(p.stem for p in (CONFIG_DIR / "model").glob("*.yaml")))
 def test_model_group(model: str, compose_train) -> None:
     cfg = compose_train(f"model={model}", "model.filters=[4,8]")
-    assert cfg.model.kind == model
+    assert cfg.model.kind == ("ensemble" if model == "average" else model)
     assert cfg.run_dir == f"runs/default/{model}/final"
     m = build_model(cfg.model.kind, cfg.model.filters, cfg.model.mf_stem)
     assert m(torch.rand(1, 3, 3, 16, 16)).shape == (1, 1, 16, 16)
-    if model == "ensemble":
+    if model in ("ensemble", "average"):
+        assert cfg.model.mode == ("joint" if model == "ensemble" else "average")
         assert cfg.model.members.sf == "runs/default/sf/final"
         assert cfg.model.members.mf == "runs/default/mf/final"
 
@@ -45,3 +46,12 @@ def test_experiment_paper_overrides(compose_train) -> None:
     assert cfg.run_dir == "runs/paper/mf/final"
     cfg = compose_train("experiment=paper", "name=mine", "train.lr=1e-4")
     assert cfg.name == "mine" and cfg.train.lr == 1e-4
+
+
+def test_experiment_reference_and_input_sizes(compose_train) -> None:
+    assert compose_train().data.image_size == 128  # the default input
+    assert compose_train("experiment=paper").data.image_size == 256  # the paper's
+    cfg = compose_train("experiment=reference", "model=ensemble")
+    assert cfg.name == "reference" and cfg.data.image_size == 128 and cfg.threads == 1
+    assert cfg.model.mode == "joint" and cfg.model.joint.max_epochs == 3
+    assert cfg.run_dir == "runs/reference/ensemble/final"
