@@ -1,10 +1,12 @@
-"""``lumenseg-data``: check a dataset, or import videos / flat folders / CVC into the format."""
+"""``lumenseg-data``: check a dataset, or import videos / flat folders / CVC / annotation-tool
+exports (VIA, labelme, COCO, CVAT) into the format."""
 
 from __future__ import annotations
 
 import argparse
 import sys
 
+from lumenseg.data.annotations import EMPTY_POLICIES, import_annotations
 from lumenseg.data.check import check_dataset, format_report
 from lumenseg.data.format import DatasetError
 from lumenseg.data.importers import import_cvc, import_flat, import_video
@@ -36,6 +38,23 @@ def _parser() -> argparse.ArgumentParser:
     k.add_argument("--src", required=True)
     k.add_argument("--out", required=True)
     k.add_argument("--case", default="cvc")
+    tools = {"via": "VGG Image Annotator 2 export: the CSV or the JSON (polygon/rect/circle/ellipse)",
+             "labelme": "a folder of labelme JSON files (and their images)",
+             "coco": "a COCO instances JSON (polygons and RLE)",
+             "cvat": "a CVAT 'Segmentation mask 1.1' export (zip or unzipped folder)"}
+    for tool, helptext in tools.items():
+        t = isub.add_parser(tool, help=helptext)
+        t.add_argument("--src", required=True, help="the export file or folder")
+        t.add_argument("--out", required=True)
+        t.add_argument("--images", help="folder of the images (default: beside --src)")
+        t.add_argument("--empty", required=True, choices=EMPTY_POLICIES,
+                       help="a listed frame without regions: skip it (splits the case there) "
+                            "or import it with an empty (all-wall) mask")
+        t.add_argument("--label", help="only regions with this label (default: every region)")
+        t.add_argument("--case", help="case name prefix (default: the file names' stem)")
+        t.add_argument("--fps", type=float)
+        t.add_argument("--no-fov", dest="fov", action="store_false",
+                       help="keep labels in the black border outside the field of view")
     return ap
 
 
@@ -59,10 +78,13 @@ def main(argv: list[str] | None = None) -> int:
             cases = import_video(args.video, args.masks, args.out, args.case, args.fps)
         elif args.kind == "flat":
             cases = import_flat(args.src, args.out, fps=args.fps)
-        else:
+        elif args.kind == "cvc":
             cases = import_cvc(args.src, args.out, args.case)
+        else:
+            cases = import_annotations(args.kind, args.src, args.out, args.empty, args.images,
+                                       args.case, args.label, args.fps, args.fov)
         print(f"imported {len(cases)} case(s) into {args.out}: {', '.join(cases)}")
-        return _check(args.out, 3 if args.kind != "cvc" else 1)
+        return _check(args.out, 1 if args.kind == "cvc" else 3)
     except (DatasetError, OSError) as e:
         print(f"lumenseg-data: error: {e}", file=sys.stderr)
         return EXIT_INVALID

@@ -1,0 +1,136 @@
+"""The endoscope's field of view (FOV): the lit disc or octagon inside the black sensor border.
+
+Real endoscope frames show a black circular or octagonal border around the image; a model trained
+on dark-is-lumen would call it lumen. Pixels outside the FOV are never lumen: in imported training
+labels (``lumenseg.data`` importers), in the detector's mask and so in the centre (moments).
+
+The FOV is either given (a circle ``{"kind": "circle", "cx", "cy", "r"}`` in px, or a mask) or
+detected from frames of one video: the per-pixel maximum of the blurred grey level over the first
+frames is bright wherever the scope sees tissue in any frame, while the border stays black in all
+of them; the FOV is the convex hull of the largest bright region after an opening that removes
+thin overlay text. Plain numpy + OpenCV (torch-free).
+"""
+
+from __future__ import annotations
+
+import cv2
+import numpy as np
+
+DARK_LEVEL = 24  # grey level (0..255) at or below which a pixel may be the black border
+MIN_BORDER_FRACTION = 0.01  # a border covering less of the frame is treated as "no border"
+
+
+def circle_fov(shape: tuple[int, int], cx: float, cy: float, r: float) -> np.ndarray:
+    """A circular FOV mask (uint8 {0,1}, HxW) centred at (cx, cy) px with radius r px."""
+    h, w = shape
+    yy, xx = np.mgrid[0:h, 0:w]
+    return (((xx - cx) ** 2 + (yy - cy) ** 2) <= r * r).astype(np.uint8)
+
+
+def octagon_fov(shape: tuple[int, int], cx: float, cy: float, r: float,
+                cut: float = 0.75) -> np.ndarray:
+    """An octagonal FOV: the disc of radius r clipped by a square of half-side r and the
+    diagonals at ``cut * sqrt(2) * r`` (corners cut as on many video endoscopes)."""
+    h, w = shape
+    yy, xx = np.mgrid[0:h, 0:w]
+    dx, dy = np.abs(xx - cx), np.abs(yy - cy)
+    inside = (dx <= r) & (dy <= r) & (dx + dy <= cut * 2.0 * r)
+    return inside.astype(np.uint8)
+
+
+def fov_from_spec(spec: dict, shape: tuple[int, int]) -> np.ndarray:
+    """A FOV mask from a camera-config / manifest entry ``{"kind": "circle"|"octagon"|"none",
+    "cx", "cy", "r"}`` (px at this frame size; missing centre = image centre)."""
+    h, w = shape
+    kind = spec.get("kind", "circle")
+    if kind == "none":
+        return np.ones((h, w), np.uint8)
+    cx, cy = float(spec.get("cx", (w - 1) / 2)), float(spec.get("cy", (h - 1) / 2))
+    r = float(spec.get("r", min(h, w) / 2))
+    if kind == "circle":
+        return circle_fov(shape, cx, cy, r)
+    if kind == "octagon":
+        return octagon_fov(shape, cx, cy, r, float(spec.get("cut", 0.75)))
+    raise ValueError(f"fov kind {kind!r}: expected 'circle', 'octagon' or 'none'")
+
+
+def _grey(frame_bgr: np.ndarray) -> np.ndarray:
+    g = cv2.cvtColor(frame_bgr, cv2.COLOR_BGR2GRAY) if frame_bgr.ndim == 3 else frame_bgr
+    return cv2.GaussianBlur(g, (5, 5), 0)
+
+
+def fov_from_max_image(max_grey: np.ndarray, dark_level: int = DARK_LEVEL) -> np.ndarray:
+    """The FOV mask (uint8 {0,1}) from the per-pixel max grey level of one video's frames.
+
+    All ones when no black border is found (less than 1 % of the frame dark around the FOV).
+    """
+    h, w = max_grey.shape
+    bright = (max_grey > dark_level).astype(np.uint8)
+    k = max(3, int(round(0.02 * min(h, w))) | 1)  # removes overlay text and specks in the border
+    bright = cv2.morphologyEx(bright, cv2.MORPH_OPEN, cv2.getStructuringElement(
+        cv2.MORPH_ELLIPSE, (k, k)))
+    n, labels, stats, _ = cv2.connectedComponentsWithStats(bright, connectivity=8)
+    if n <= 1:
+        return np.ones((h, w), np.uint8)
+    biggest = 1 + int(np.argmax(stats[1:, cv2.CC_STAT_AREA]))
+    pts = cv2.findNonZero((labels == biggest).astype(np.uint8))
+    hull = cv2.convexHull(pts)
+    fov = np.zeros((h, w), np.uint8)
+    cv2.fillConvexPoly(fov, hull, 1)
+    if 1.0 - fov.mean() < MIN_BORDER_FRACTION:
+        return np.ones((h, w), np.uint8)
+    return fov
+
+
+def detect_fov(frames_bgr, max_frames: int = 16, dark_level: int = DARK_LEVEL) -> np.ndarray:
+    """Detect the FOV of one video from (up to ``max_frames`` of) its BGR uint8 frames."""
+    acc = None
+    for i, f in enumerate(frames_bgr):
+        if i >= max_frames:
+            break
+        g = _grey(np.asarray(f))
+        acc = g if acc is None else np.maximum(acc, g)
+    if acc is None:
+        raise ValueError("detect_fov: no frames")
+    return fov_from_max_image(acc, dark_level)
+
+
+class FovTracker:
+    """Per-video FOV for a stream of frames: refined over the first ``n_frames`` frames (running
+    max of the grey level), then fixed; ``reset()`` at a new video. A fixed ``spec`` (camera
+    config / manifest) or ``mask`` skips detection.
+    """
+
+    def __init__(self, n_frames: int = 8, spec: dict | None = None,
+                 mask: np.ndarray | None = None, dark_level: int = DARK_LEVEL) -> None:
+        self.n_frames, self.spec, self.dark_level = int(n_frames), spec, int(dark_level)
+        self._fixed = None if mask is None else (np.asarray(mask) > 0).astype(np.uint8)
+        self.reset()
+
+    def reset(self) -> None:
+        self._max: np.ndarray | None = None
+        self._seen = 0
+        self.fov: np.ndarray | None = self._fixed
+
+    def update(self, frame_bgr: np.ndarray) -> np.ndarray:
+        """Take one frame into the estimate (while still learning) and return the FOV mask."""
+        h, w = frame_bgr.shape[:2]
+        if self._fixed is not None and self._fixed.shape == (h, w):
+            return self._fixed
+        if self.spec is not None:
+            if self.fov is None or self.fov.shape != (h, w):
+                self.fov = fov_from_spec(self.spec, (h, w))
+            return self.fov
+        if self._max is not None and self._max.shape != (h, w):
+            self.reset()
+        if self._seen < self.n_frames:
+            g = _grey(frame_bgr)
+            self._max = g if self._max is None else np.maximum(self._max, g)
+            self._seen += 1
+            self.fov = fov_from_max_image(self._max, self.dark_level)
+        return self.fov
+
+    def apply(self, frame_bgr: np.ndarray, mask: np.ndarray) -> np.ndarray:
+        """``mask`` (uint8 {0,1}, camera size) with every pixel outside the FOV set to 0."""
+        fov = self.update(frame_bgr)
+        return mask if fov.all() else (mask & fov).astype(np.uint8)
