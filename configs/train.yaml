@@ -29,6 +29,8 @@ train:
   limit_train_batches: null    # debug/benchmark: at most N batches per epoch
   progress: true               # tqdm bar per epoch (rank 0 only)
   tensorboard: false           # write run_dir/tb/ when tensorboard is installed
+  init_from: null              # fine-tune: a checkpoint, a run folder, runs/<name>, or reference
+  freeze_encoder_epochs: 0     # with init_from: encoder (and MF stem) frozen for the first N epochs
   dist_backend: auto           # torchrun: auto (nccl on CUDA, gloo on CPU) | gloo | nccl
 
 loss:

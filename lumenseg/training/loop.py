@@ -31,6 +31,7 @@ from .checkpoint import (
 from .data import make_loaders, mix_seed, seed_everything
 from .distributed import DistInfo, barrier, cleanup, init_distributed, resolve_device
 from .engine import NonFiniteLossError, evaluate, train_one_epoch
+from .finetune import apply_init_from, frozen_this_epoch, set_encoder_frozen
 from .runfiles import build_meta, image_size_hw, write_config, write_curves, write_metrics
 
 COMPARED_META = ("kind", "image_size", "n_frames", "filters", "mf_stem", "split")
@@ -130,6 +131,7 @@ def _train(cfg: DictConfig, info: DistInfo) -> dict:
                       members=desc["members"], member_filters=desc["member_filters"],
                       dataset_name=str(ds.meta.get("name", "")), world_size=info.world_size,
                       parameters=count_parameters(model))
+    apply_init_from(model, tc, cfg.model.kind, meta, info.enabled)  # train.init_from (fine-tuning)
     model.to(device)
     if device.type == "cuda" and tc.channels_last:
         model.to(memory_format=torch.channels_last)
@@ -187,6 +189,7 @@ def _train(cfg: DictConfig, info: DistInfo) -> dict:
             break
         seed_everything(mix_seed(int(cfg.seed), epoch, info.rank))
         sampler.set_epoch(epoch)
+        set_encoder_frozen(model, frozen_this_epoch(epoch, meta["freeze_encoder_epochs"]))
         try:
             tr = train_one_epoch(net, train_loader, loss_fn, optimizer, device, info, epoch=epoch,
                                  max_epochs=max_epochs, amp=amp, channels_last=cl,
