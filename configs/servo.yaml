@@ -7,7 +7,7 @@ defaults:
   - _self_
 
 task: run                # run | centering | navigation (the paper's experiments)
-detector: onnx           # onnx (exported network, deploy.LumenDetector) | oracle (sim ground truth)
+detector: onnx           # onnx (exported network, deploy.LumenDetector) | oracle (sim ground truth) | darkest (dark-region baseline, deploy.darkest)
 model_path: null         # model.onnx or its export folder (detector=onnx)
 phantom_id: A            # sim: the paper's paths A (straight), B (left), C (right), D (S-curve)
 hue: null                # sim: phantom hue (deg); null = the phantom's default colour

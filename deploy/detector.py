@@ -11,6 +11,7 @@ import numpy as np
 import onnxruntime as ort
 
 from deploy.centre import CentreFilter, mask_centre, remove_small_components
+from deploy.fov import make_fov_tracker
 from deploy.manifest import ManifestError, check_io, check_metadata, load_model_manifest
 from deploy.preprocess import check_frame, preprocess_frame
 from deploy.window import FrameWindow
@@ -58,12 +59,15 @@ class LumenDetector:
     threads: onnxruntime intra-op threads (None -> 1, leaving a core to the controller);
     threshold: probability threshold (None -> the manifest's); min_area: drop mask components
     smaller than this fraction of the image (0 = keep all); window/method: centre smoothing over
-    the last ``window`` found centres ("mean" as in the paper, or "median").
+    the last ``window`` found centres ("mean" as in the paper, or "median"); fov: the field of
+    view, outside which nothing is lumen ("auto": detected per video, see deploy.fov; a camera
+    config entry {"kind": "circle"|"octagon", "cx", "cy", "r"}; None: off).
     """
 
     def __init__(self, model_path: str | os.PathLike, threads: int | None = None,
                  threshold: float | None = None, min_area: float = 0.0, window: int = 4,
-                 method: str = "mean", providers: list[str] | None = None) -> None:
+                 method: str = "mean", providers: list[str] | None = None,
+                 fov: str | dict | None = "auto") -> None:
         self.onnx_path, self.manifest = load_model_manifest(model_path)
         m = self.manifest
         self.threads = 1 if threads is None else int(threads)
@@ -84,6 +88,7 @@ class LumenDetector:
         self._input, self._output = m["input_name"], m["output_name"]
         self._window = FrameWindow(self.T, (3, *self.size))
         self._filter = CentreFilter(window, method)
+        self._fov = make_fov_tracker(fov)
         self._warm_up()
 
     def _warm_up(self) -> None:
@@ -95,6 +100,7 @@ class LumenDetector:
         """Forget the frame window and the centre history (e.g. at the start of a new video)."""
         self._window.reset()
         self._filter.reset()
+        self._fov.reset()
 
     def predict(self, window: np.ndarray) -> np.ndarray:
         """Run the network on a float32 [N, T, 3, H, W] window -> probabilities [N, 1, H, W]."""
@@ -119,6 +125,7 @@ class LumenDetector:
             mask = (prob >= self.threshold).astype(np.uint8)
             if self.min_area > 0.0:
                 mask = remove_small_components(mask, int(round(self.min_area * h * w)))
+        mask = self._fov.apply(frame_bgr, mask)  # the black border around the FOV is never lumen
         raw = mask_centre(mask)
         centre = self._filter.update(raw)
         area = float(mask.mean()) if raw is not None else 0.0

@@ -56,13 +56,14 @@ def fov_from_spec(spec: dict, shape: tuple[int, int]) -> np.ndarray:
 
 def _grey(frame_bgr: np.ndarray) -> np.ndarray:
     g = cv2.cvtColor(frame_bgr, cv2.COLOR_BGR2GRAY) if frame_bgr.ndim == 3 else frame_bgr
-    return cv2.GaussianBlur(g, (5, 5), 0)
+    return cv2.medianBlur(np.ascontiguousarray(g), 3)  # removes noise, keeps the FOV edge sharp
 
 
 def fov_from_max_image(max_grey: np.ndarray, dark_level: int = DARK_LEVEL) -> np.ndarray:
     """The FOV mask (uint8 {0,1}) from the per-pixel max grey level of one video's frames.
 
-    All ones when no black border is found (less than 1 % of the frame dark around the FOV).
+    All ones when no black border is found: less than 1 % of the frame outside, a corner of the
+    frame inside, or the image centre outside (a dark lumen at one edge is not a border).
     """
     h, w = max_grey.shape
     bright = (max_grey > dark_level).astype(np.uint8)
@@ -77,7 +78,12 @@ def fov_from_max_image(max_grey: np.ndarray, dark_level: int = DARK_LEVEL) -> np
     hull = cv2.convexHull(pts)
     fov = np.zeros((h, w), np.uint8)
     cv2.fillConvexPoly(fov, hull, 1)
-    if 1.0 - fov.mean() < MIN_BORDER_FRACTION:
+    fov = cv2.erode(fov, np.ones((3, 3), np.uint8))  # a 1 px margin: the edge pixel is border
+    c = max(2, int(round(0.03 * min(h, w))))
+    corners = [fov[:c, :c], fov[:c, -c:], fov[-c:, :c], fov[-c:, -c:]]
+    # a scope's border blackens all four corners; a dark lumen at one edge does not
+    if 1.0 - fov.mean() < MIN_BORDER_FRACTION or any(q.mean() > 0.5 for q in corners) \
+            or not fov[h // 2, w // 2]:
         return np.ones((h, w), np.uint8)
     return fov
 
@@ -133,4 +139,31 @@ class FovTracker:
     def apply(self, frame_bgr: np.ndarray, mask: np.ndarray) -> np.ndarray:
         """``mask`` (uint8 {0,1}, camera size) with every pixel outside the FOV set to 0."""
         fov = self.update(frame_bgr)
-        return mask if fov.all() else (mask & fov).astype(np.uint8)
+        if fov is not getattr(self, "_checked", None):  # .all() once per new estimate
+            self._checked, self._full = fov, bool(fov.all())
+        return mask if self._full else (mask & fov).astype(np.uint8)
+
+
+class _NoFov:
+    """The FOV switched off: every pixel may be lumen."""
+
+    def reset(self) -> None:
+        pass
+
+    def update(self, frame_bgr: np.ndarray) -> np.ndarray:
+        return np.ones(frame_bgr.shape[:2], np.uint8)
+
+    def apply(self, frame_bgr: np.ndarray, mask: np.ndarray) -> np.ndarray:
+        return mask
+
+
+def make_fov_tracker(fov: str | dict | None = "auto") -> FovTracker | _NoFov:
+    """``"auto"`` (detect per video), a spec dict (camera config / manifest), or None (off)."""
+    if fov is None or fov == "none" or fov is False:
+        return _NoFov()
+    if fov == "auto":
+        return FovTracker()
+    if isinstance(fov, dict):
+        fov_from_spec(fov, (8, 8))  # a bad kind fails here, at construction
+        return FovTracker(spec=dict(fov))
+    raise ValueError(f"fov={fov!r}: expected 'auto', None or a dict with 'kind'")

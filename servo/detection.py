@@ -102,16 +102,21 @@ class OracleDetector:
 
 def make_detector(kind: str, model_path: str | None = None, rig=None, threads: int | None = None,
                   window: int = 4, noise_px: float = 0.0, seed: int = 0):
-    """Build ``onnx`` (deploy.LumenDetector, imported lazily) or ``oracle`` (needs the rig's mask)."""
+    """Build ``onnx`` (deploy.LumenDetector, imported lazily), ``oracle`` (needs the rig's mask)
+    or ``darkest`` (deploy.darkest, the dark-region baseline)."""
     if kind == "onnx":
         if not model_path:
             raise ValueError("detector=onnx needs model=PATH (an exported model.onnx or its folder)")
         from deploy import LumenDetector  # lazy: deploy pulls onnxruntime
 
         return LumenDetector(str(model_path), threads=threads)
+    if kind == "darkest":  # the classical dark-region baseline (deploy.darkest), no model
+        from deploy.darkest import DarkestRegionDetector
+
+        return DarkestRegionDetector(window=window)
     if kind == "oracle":
         source = getattr(rig, "ground_truth_mask", None)
         if source is None:
             raise ValueError(f"detector=oracle needs a rig with ground truth (rig={type(rig).__name__})")
         return OracleDetector(source, window=window, noise_px=noise_px, seed=seed)
-    raise ValueError(f"detector: expected 'onnx' or 'oracle', got {kind!r}")
+    raise ValueError(f"detector: expected 'onnx', 'oracle' or 'darkest', got {kind!r}")

@@ -184,13 +184,13 @@ def run_task(cfg) -> dict:
     t_start = time.perf_counter()
     models = dict(exp.get("models") or {})
     for d in detectors:
-        if d not in ("oracle", "onnx") and d not in models:
+        if d not in ("oracle", "onnx", "darkest") and d not in models:
             raise ValueError(f"experiments.detectors: {d!r} is neither oracle, onnx nor a key of "
                              f"experiments.models ({sorted(models)})")
     for det_kind in detectors:
-        base = dict(plain, detector="oracle" if det_kind == "oracle" else "onnx")
+        base = dict(plain, detector=det_kind if det_kind in ("oracle", "darkest") else "onnx")
         shared = None
-        if det_kind != "oracle":
+        if det_kind not in ("oracle", "darkest"):
             path = models.get(det_kind, base.get("model_path"))
             base["model_path"] = path
             shared = make_detector("onnx", path, None, base.get("threads"))

@@ -4,6 +4,7 @@ models:                       # model key -> run folder (its checkpoint_<checkpo
   sf: ${runs_dir}/${name}/sf/final
   mf: ${runs_dir}/${name}/mf/final
   ensemble: ${runs_dir}/${name}/ensemble/final
+baselines: [darkest]          # classical detectors scored beside the networks (deploy/darkest.py); [] = none
 checkpoint: final             # final | best | latest (of each run folder)
 batch_size: 8
 device: auto                  # auto | cpu | cuda | cuda:N

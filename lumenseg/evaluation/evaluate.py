@@ -22,6 +22,12 @@ from lumenseg.data.format import DatasetError, read_image, read_json, read_mask,
 from lumenseg.data.format import load_dataset as _load_dataset
 from lumenseg.data.splits import ensure_splits, load_splits, split_items
 from lumenseg.evaluation import plots, report, scoring, stats
+from lumenseg.evaluation.baseline import (
+    append_section,
+    baseline_rows,
+    baseline_section,
+    check_baselines,
+)
 from lumenseg.paths import repo_commit
 from lumenseg.training.checkpoint import CheckpointError, checkpoint_path, load_model
 
@@ -79,6 +85,10 @@ def preflight(cfg: DictConfig) -> dict:
                 f"data.image_size is {want}; pass data.image_size={size[0]} (or the same "
                 f"experiment= preset as for training)")
         models[key] = {"model": model, "meta": meta, "path": path}
+    try:
+        check_baselines(ev.get("baselines") or [])
+    except ValueError as e:
+        raise EvaluationError(str(e)) from None
     if not models:
         raise EvaluationError("evaluate.models: no model to evaluate")
     return {"splits": splits, "splits_path": splits_path, "ds": ds, "items": items,
@@ -212,6 +222,15 @@ def run_evaluation(cfg: DictConfig) -> dict:
         "definitions": scoring.__doc__.strip().splitlines()[2:],
     }
     summary = build_summary(rows, meta)
+
+    def gt_of(c: str, f: int) -> np.ndarray:
+        if (c, f) not in gts:
+            gts[(c, f)] = read_mask(ds.case(c).mask_path(f))
+        return gts[(c, f)]
+
+    base = {b: baseline_rows(b, ds, items, gt_of) for b in ev.get("baselines") or []}
+    summary["baselines"] = {b: {"metrics": scoring.summarize_rows(r), "rows": r}
+                            for b, r in base.items()}
     write_json_atomic(out / "summary.json", summary)
     kw = summary["tests"]["kruskal"]
     title = f"{ds.meta.get('name', '')}: {len(items)} test frames"
@@ -224,6 +243,9 @@ def run_evaluation(cfg: DictConfig) -> dict:
         s["gt"] = gts[it]
     plots.overlay_montage(list(samples.values()), out / "overlays.png")
     report.write_report(summary, out / "report.md")
+    if base:
+        append_section(out / "report.md", baseline_section(
+            {b: v["metrics"] for b, v in summary["baselines"].items()}, summary["metrics"]))
     print(f"[evaluate] report: {out / 'report.md'}", flush=True)
     return summary
 

@@ -1,0 +1,106 @@
+"""The field of view (deploy.fov) and the dark-region baseline (deploy.darkest)."""
+
+from __future__ import annotations
+
+import cv2
+import numpy as np
+import onnx
+import pytest
+from onnx import TensorProto, helper, numpy_helper
+
+from deploy.darkest import DarkestRegionDetector, darkest_region
+from deploy.fov import circle_fov, detect_fov, fov_from_spec, octagon_fov
+
+H, W = 96, 128
+
+
+def _scene(cx=80, cy=40, r=8, border="circle", seed=0):
+    """A BGR frame: lit wall (texture), dark lumen disc at (cx, cy), black border around the FOV."""
+    rng = np.random.default_rng(seed)
+    img = rng.integers(140, 200, (H, W, 3), dtype=np.uint8)
+    img = cv2.GaussianBlur(img, (0, 0), 1.5)
+    cv2.circle(img, (cx, cy), r, (12, 10, 14), -1)
+    fov = {"circle": circle_fov((H, W), (W - 1) / 2, (H - 1) / 2, 52),
+           "octagon": octagon_fov((H, W), (W - 1) / 2, (H - 1) / 2, 46), None: None}[border]
+    if fov is not None:
+        img[fov == 0] = rng.integers(0, 6, (int((fov == 0).sum()), 3), dtype=np.uint8)
+        cv2.putText(img, "T1", (0, H - 3), cv2.FONT_HERSHEY_PLAIN, 0.7, (255, 255, 255), 1)
+    return img, fov
+
+
+@pytest.mark.parametrize("border", ["circle", "octagon"])
+def test_detect_fov_recovers_the_border(border):
+    frames = [_scene(40 + 10 * i, 40, border=border, seed=i)[0] for i in range(4)]
+    true = _scene(border=border)[1]
+    est = detect_fov(frames)
+    iou = (est & true).sum() / (est | true).sum()
+    assert iou > 0.95  # overlay text in the border does not widen it
+
+
+def test_no_border_and_a_dark_edge_are_not_a_fov():
+    assert detect_fov([_scene(border=None)[0]]).all()
+    img, _ = _scene(border=None)
+    img[:, :30] = 3  # the lumen along one edge (a wall approach) is not a border
+    assert detect_fov([img]).all()
+
+
+def test_fov_from_spec():
+    m = fov_from_spec({"kind": "circle", "r": 10}, (40, 40))
+    assert m[20, 20] == 1 and m[0, 0] == 0 and abs(m.sum() - np.pi * 100) < 40
+    with pytest.raises(ValueError, match="kind"):
+        fov_from_spec({"kind": "hexagon"}, (8, 8))
+
+
+def _dark_model(T=3, h=64, w=64, k=40.0) -> onnx.ModelProto:
+    """prob = sigmoid(k (0.25 - R(t))): everything dark is lumen (what a naive net learns)."""
+    inits = [numpy_helper.from_array(np.array(T - 1, np.int64), "t_last"),
+             numpy_helper.from_array(np.array([0], np.int64), "c0"),
+             numpy_helper.from_array(np.array([1], np.int64), "c1"),
+             numpy_helper.from_array(np.array([1], np.int64), "ax1"),
+             numpy_helper.from_array(np.array(0.25, np.float32), "q"),
+             numpy_helper.from_array(np.array(k, np.float32), "k")]
+    nodes = [helper.make_node("Gather", ["frames", "t_last"], ["last"], axis=1),
+             helper.make_node("Slice", ["last", "c0", "c1", "ax1"], ["red"]),
+             helper.make_node("Sub", ["q", "red"], ["d"]),
+             helper.make_node("Mul", ["d", "k"], ["logit"]),
+             helper.make_node("Sigmoid", ["logit"], ["prob"])]
+    g = helper.make_graph(nodes, "dark",
+                          [helper.make_tensor_value_info("frames", TensorProto.FLOAT, ["N", T, 3, h, w])],
+                          [helper.make_tensor_value_info("prob", TensorProto.FLOAT, ["N", 1, h, w])],
+                          initializer=inits)
+    return helper.make_model(g, opset_imports=[helper.make_opsetid("", 18)])
+
+
+def test_detector_never_reports_the_border_as_lumen(tmp_path):
+    from deploy import LumenDetector
+    from lumenseg.export.folder import build_manifest, write_model_folder
+
+    m = build_manifest(T=3, height=64, width=64, model_kind="mf", opset=18, source_run="test")
+    write_model_folder(_dark_model(), tmp_path / "dark", m)
+    with_fov, without = LumenDetector(tmp_path / "dark"), LumenDetector(tmp_path / "dark", fov=None)
+    for i in range(5):
+        img, fov = _scene(80, 40, seed=i)
+        d, d0 = with_fov.update(img), without.update(img)
+    assert d.found and not (d.mask & (1 - fov)).any()
+    assert np.hypot(d.raw_center[0] - 80, d.raw_center[1] - 40) < 2.0
+    assert np.hypot(d0.raw_center[0] - 80, d0.raw_center[1] - 40) > 10.0  # the border pulls it
+
+
+def test_darkest_finds_the_dark_opening_inside_the_fov():
+    det = DarkestRegionDetector()
+    for i in range(3):
+        img, fov = _scene(44 + 5 * i, 52, seed=i)
+        d = det.update(img)
+    assert d.found and not (d.mask & (1 - fov)).any()
+    assert np.hypot(d.raw_center[0] - 54, d.raw_center[1] - 52) < 1.5
+    assert d.center is not None  # the moving average of the found centres
+
+
+def test_darkest_says_no_lumen_on_a_flat_wall():
+    img = np.full((H, W, 3), 150, np.uint8)
+    mask, reason = darkest_region(img)
+    assert not mask.any() and "contrast" in reason
+    d = DarkestRegionDetector(fov=None).update(img)
+    assert not d.found and d.center is None and d.area == 0.0
+    with pytest.raises(TypeError):
+        DarkestRegionDetector(bogus=1.0)
