@@ -17,6 +17,13 @@ fps: 10                      # frame rate recorded in case.json (s between frame
 montage: false               # also write the README montage (montage_path) after the dataset
 montage_only: false          # write only the montage, no dataset
 montage_path: docs/img/samples.png
+border:                      # a real scope's black field-of-view border (camera.border), drawn per case
+  share: 0.25                # fraction of the cases rendered with a border (never lumen in the masks)
+  kinds: [circle, octagon]
+  radius: [0.72, 0.95]       # uniform, fraction of half the image diagonal
+realism:                     # servo/sim/realism.py effects for real frames (docs/world.md), drawn once per case
+  share: 0.25                # fraction of the cases with them (0: plain renders)
+  params: {}                 # per-effect probabilities (servo.sim.realism.Realism), e.g. {tool: 0.3}
 trajectory:                  # camera motion along the phantom (servo/sim/trajectory.py)
   mode: free                 # free: the camera trajectory below | robot: the simulated robot's views
                              #   (insertion steered by a noisy ground-truth centring loop)

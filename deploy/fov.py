@@ -54,6 +54,15 @@ def fov_from_spec(spec: dict, shape: tuple[int, int]) -> np.ndarray:
     raise ValueError(f"fov kind {kind!r}: expected 'circle', 'octagon' or 'none'")
 
 
+def scope_border(shape: tuple[int, int], kind: str, radius: float) -> np.ndarray:
+    """Pixels (bool HxW) outside a centred circle/octagon FOV whose size is ``radius`` x half the
+    image diagonal (an octagon at 0.85 of that, so its cut corners stay inside the frame's corners);
+    the synthetic border of the renderer and of the augmentation."""
+    h, w = shape
+    r = radius * 0.5 * float(np.hypot(w, h)) * (0.85 if kind == "octagon" else 1.0)
+    return fov_from_spec({"kind": kind, "r": r}, shape) == 0
+
+
 def _grey(frame_bgr: np.ndarray) -> np.ndarray:
     g = cv2.cvtColor(frame_bgr, cv2.COLOR_BGR2GRAY) if frame_bgr.ndim == 3 else frame_bgr
     return cv2.medianBlur(np.ascontiguousarray(g), 3)  # removes noise, keeps the FOV edge sharp

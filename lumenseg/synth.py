@@ -22,13 +22,14 @@ from lumenseg.data.format import write_case, write_dataset_json
 from lumenseg.paths import CONFIG_DIR
 from servo.sim.appearance import HELD_OUT_HUE, TRAIN_HUES
 from servo.sim.phantom import Phantom, paper_phantom, random_phantom
+from servo.sim.realism import Realism, apply_realism
 from servo.sim.render import Renderer, RenderResult
 from servo.sim.robot import Robot, RobotParams
 from servo.sim.trajectory import TrajectoryParams, camera_trajectory, robot_views
 from servo.sim.world import SimWorld
 
 CAMERA_KEYS = ("width", "height", "fov_deg", "mask_depth_mm", "far_mm", "march_mm",
-               "vignetting", "gamma", "artefacts")
+               "vignetting", "gamma", "artefacts", "border", "border_radius")
 
 
 def _plain(cfg: object) -> dict:
@@ -98,6 +99,23 @@ def render_case(entry: Mapping, frames: int, camera_cfg: Mapping, phantom_cfg: M
         yield rd.render(p, r, seed=entry["seed"], t=t)
 
 
+def case_look(entry: Mapping, border_cfg: Mapping | None, realism_cfg: Mapping | None
+              ) -> tuple[dict, Realism | None]:
+    """Per case (seeded): camera overrides for a black FOV border (``border.share`` of the
+    cases) and the realism effects (``realism.share`` of the cases), or None."""
+    rng = np.random.default_rng([int(entry["seed"]), 29])
+    b, r = dict(border_cfg or {}), dict(realism_cfg or {})
+    cam: dict = {}
+    if rng.uniform() < float(b.get("share", 0.0)):
+        kinds = list(b.get("kinds", ["circle", "octagon"]))
+        lo, hi = b.get("radius", [0.72, 0.95])
+        cam = {"border": str(kinds[int(rng.integers(len(kinds)))]),
+               "border_radius": round(float(rng.uniform(lo, hi)), 4)}
+    real = Realism.from_dict(dict(r.get("params") or {})) \
+        if rng.uniform() < float(r.get("share", 0.0)) else None
+    return cam, real
+
+
 def synthesize(cfg: DictConfig | Mapping) -> dict:
     """Write the dataset described by ``cfg`` (see configs/synth.yaml); returns a summary."""
     c = _plain(cfg)
@@ -114,12 +132,19 @@ def synthesize(cfg: DictConfig | Mapping) -> dict:
     plan = case_plan(cases, n_test, int(c.get("seed", 0)), phc)
     ids, test_ids, areas = [], [], []
     for e in plan:
-        results = list(render_case(e, frames, cam, phc, traj, mode, c.get("robot"), fps))
+        look, real = case_look(e, c.get("border"), c.get("realism"))
+        cam_e = {**cam, **look}
+        results = list(render_case(e, frames, cam_e, phc, traj, mode, c.get("robot"), fps))
+        if real is not None:  # one draw per case (seed fixed over its frames): a consistent video
+            for r in results:
+                r.image_rgb, r.mask = apply_realism(r.image_rgb, r.mask, np.random.default_rng(
+                    [e["seed"], 31]), real)
         areas.extend(float(r.mask.mean()) for r in results)
         meta = {"source": "synthetic", "subject": e["path"] if e["path"] != "random"
                 else f"R{e['seed']}", "hue": e["hue"], "fps": fps, "seed": e["seed"],
                 "path": e["path"], "held_out_hue": e["held_out_hue"], "trajectory": mode,
-                "camera": {k: cam[k] for k in sorted(cam)}}
+                "camera": {k: cam_e[k] for k in sorted(cam_e)},
+                "realism": None if real is None else real.as_dict()}
         write_case(out, e["case_id"], (np.ascontiguousarray(r.image_rgb[..., ::-1]) for r in results),
                    (r.mask for r in results), meta)
         ids.append(e["case_id"])

@@ -8,3 +8,5 @@ march_mm: 90.0               # how far ahead (arc length) rays are traced
 vignetting: 0.45             # brightness loss at the image corners (fraction)
 gamma: 2.2
 artefacts: true              # flicker, blur, bubbles and noise (seeded per frame)
+border: none                 # none | circle | octagon: a real scope's black border around the field of view
+border_radius: 0.8           # border radius, fraction of half the image diagonal (0.8: the circle meets the sides)

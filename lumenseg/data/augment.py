@@ -22,6 +22,7 @@ DEFAULTS: dict = {
     "contrast": 0.2,
     "saturation": 0.2,
     "p": 0.5,
+    "realism": 0.0,  # probability that a window gets servo.sim.realism effects (docs/world.md)
 }
 
 
@@ -45,6 +46,7 @@ class WindowAugmenter:
         if any(jit.values()):
             ops.append(A.ColorJitter(**jit, p=p))
         self.n_frames = n_frames
+        self.realism = float(params.get("realism", 0.0) or 0.0)
         self.extra = [f"image{i}" for i in range(1, n_frames)]
         self.pipeline = A.Compose(ops, additional_targets={k: "image" for k in self.extra}, seed=0)
 
@@ -59,7 +61,13 @@ class WindowAugmenter:
         kw.update({k: f for k, f in zip(self.extra, frames[:-1], strict=True)})
         out = self.pipeline(**kw)
         new = [out[k] for k in self.extra] + [out["image"]]
-        return new, (out["mask"] > 0).astype(np.uint8)
+        mask = (out["mask"] > 0).astype(np.uint8)
+        if self.realism > 0 and np.random.default_rng([int(seed), 7]).uniform() < self.realism:
+            from servo.sim.realism import apply_realism  # same draw for every frame of the window
+
+            pairs = [apply_realism(f, mask, np.random.default_rng([int(seed), 8])) for f in new]
+            new, mask = [f for f, _ in pairs], pairs[-1][1]
+        return new, mask
 
 
 def make_augmenter(cfg: Mapping | None, n_frames: int = 3) -> WindowAugmenter | None:

@@ -57,7 +57,8 @@ class Renderer:
     def __init__(self, phantom: Phantom, width: int = 320, height: int = 240,
                  fov_deg: float = 100.0, mask_depth_mm: float = 25.0, far_mm: float = 500.0,
                  march_mm: float = 90.0, vignetting: float = 0.45,
-                 gamma: float = 2.2, artefacts: bool = True) -> None:
+                 gamma: float = 2.2, artefacts: bool = True, border: str = "none",
+                 border_radius: float = 0.8) -> None:
         if width < 8 or height < 8:
             raise ValueError(f"Renderer: width and height must be >= 8 px, got {width}x{height}")
         if not 10.0 <= fov_deg <= 170.0:
@@ -88,6 +89,7 @@ class Renderer:
         app = phantom.appearance
         self._tex = app.texture.reshape(-1, 3)
         self._tex_ns = app.texture.shape[0]
+        self._outside = self._border(border, border_radius)
 
     # ---- ray casting and shading --------------------------------------------------------------
     def _intervals(self, s0: float) -> tuple[np.ndarray, ...]:
@@ -222,11 +224,28 @@ class Renderer:
         rad *= np.float32(LUT_SCALE)
         np.minimum(rad, np.float32(LUT_SIZE - 1), out=rad)
         img = np.take(self._lut, rad.astype(np.int16)).reshape(h, w, 3)
+        if self._outside is not None:  # the scope's black border: never lumen
+            img[self._outside] = 0
         if rng is not None:
             img = self._artefacts(img, rng)
         depth = g["depth"].reshape(h, w)
         mask = (depth > self.mask_depth_mm).view(np.uint8)
+        if self._outside is not None:
+            mask = mask.copy()
+            mask[self._outside] = 0
         return RenderResult(img, mask, depth, mask_center(mask))
+
+    def _border(self, kind: str, radius: float) -> np.ndarray | None:
+        """Pixels outside a real scope's field of view (``border`` circle | octagon, radius as a
+        fraction of half the image diagonal), or None for ``none``."""
+        if kind == "none":
+            return None
+        if kind not in ("circle", "octagon") or not 0.3 <= radius <= 1.0:
+            raise ValueError(f"Renderer: border {kind!r} radius {radius}: expected none|circle|"
+                             f"octagon and a radius in [0.3, 1] of half the diagonal")
+        from deploy.fov import scope_border
+
+        return scope_border((self.height, self.width), kind, radius)
 
     def _artefacts(self, img: np.ndarray, rng: np.random.Generator) -> np.ndarray:
         art = self.phantom.appearance.artefacts
