@@ -62,7 +62,8 @@ def darkest_region(frame_bgr: np.ndarray, fov: np.ndarray | None = None, work_wi
     region = (labels == labels[r, c]).astype(np.uint8)
     if region.sum() > max_area * inside.sum():
         return empty, "dark region too large"
-    return cv2.resize(region, (w, h), interpolation=cv2.INTER_NEAREST), ""
+    full = cv2.resize(region, (w, h), interpolation=cv2.INTER_NEAREST)
+    return (full if fov is None else full & (fov > 0)).astype(np.uint8), ""
 
 
 class DarkestRegionDetector:
