@@ -382,15 +382,23 @@ def import_annotations(tool: str, src: str | Path, out: str | Path, empty: str,
     try:
         if tool == "cvat" and src.suffix.lower() == ".zip":
             tmp = Path(tempfile.mkdtemp(prefix="cvat_"))
-            with zipfile.ZipFile(src) as z:
-                z.extractall(tmp)
+            try:
+                with zipfile.ZipFile(src) as z:
+                    z.extractall(tmp)
+            except zipfile.BadZipFile as e:
+                raise DatasetError(f"{src}: not a readable zip ({e})") from None
             root = tmp
         else:
             root = src
         readers = {"via": read_via, "labelme": read_labelme, "coco": read_coco, "cvat": read_cvat}
         if tool not in readers:
             raise DatasetError(f"import {tool!r}: expected one of {sorted(readers)}")
-        frames = readers[tool](root, label)
+        try:
+            frames = readers[tool](root, label)
+        except DatasetError:
+            raise
+        except (KeyError, TypeError, ValueError, IndexError, UnicodeDecodeError) as e:
+            raise DatasetError(f"{src}: not a valid {tool} export ({type(e).__name__}: {e})") from None
         base_dir = root if root.is_dir() else root.parent
         dirs = [Path(images)] if images else []
         dirs += [base_dir / "JPEGImages", base_dir / "images", base_dir]

@@ -196,3 +196,15 @@ def test_bad_input_is_exit_2_with_the_file_named(tmp_path, capsys):
                     str(tmp_path / "o"), "--empty", "skip"])
     assert rc == 2 and "x.csv" in capsys.readouterr().err
     assert not (tmp_path / "o").exists()
+
+
+@pytest.mark.parametrize("tool,content", [("coco", '{"images": [{"id": 1}]}'),
+                                          ("via", '{"a": {"filename": "x_1.png", "regions": [{}]}}'),
+                                          ("cvat", "not a zip")])
+def test_malformed_exports_are_one_line_errors(tmp_path, capsys, tool, content):
+    src = tmp_path / ("a.zip" if tool == "cvat" else "a.json")
+    src.write_text(content)
+    rc = data_main(["import", tool, "--src", str(src), "--out", str(tmp_path / "o"), "--empty",
+                    "skip"])
+    err = capsys.readouterr().err
+    assert rc == 2 and str(src) in err and len(err.strip().splitlines()) == 1
