@@ -231,7 +231,7 @@ def read_coco(path: Path, label: str | None = None) -> dict[str, Frame]:
         raise DatasetError(f"{path}: no category named {label!r} (have {sorted(map(str, cats.values()))})")
     by_id: dict[int, Frame] = {}
     for im in images:
-        by_id[im["id"]] = Frame(Path(im["file_name"]).name, (int(im["height"]), int(im["width"])))
+        by_id[im["id"]] = Frame(str(im["file_name"]), (int(im["height"]), int(im["width"])))
     for a in anns:
         fr = by_id.get(a["image_id"])
         where = f"{path} annotation {a.get('id')}"
@@ -301,9 +301,9 @@ def read_cvat(root: Path, label: str | None = None) -> dict[str, Frame]:
 
 def _find_image(name: str, folders: list[Path]) -> Path:
     for d in folders:
-        p = d / name
-        if p.is_file():
-            return p
+        for p in (d / name, d / Path(name).name):  # as written in the export, then the bare name
+            if p.is_file():
+                return p
         if not Path(name).suffix:  # CVAT lists stems
             for ext in sorted(IMAGE_EXTS):
                 for cand in (d / f"{name}{ext}", d / f"{name}{ext.upper()}"):
