@@ -15,6 +15,7 @@ augment:                     # lumenseg.data.augment (one draw shared by the win
   contrast: 0.2
   saturation: 0.2
   p: 0.5                     # probability of each transform
+  realism: 0.0               # probability that a window gets the real-frame effects (docs/world.md)
 split:                       # written once to runs/<name>/splits.json (lumenseg.data.splits)
   test_cases: null           # null: dataset.json's test_cases, else test_fraction of the cases
   test_fraction: 0.2
