@@ -16,6 +16,8 @@ changes the image only. Ranges (defaults of :class:`Realism`):
 - tools: a metallic shaft from the border, 6-14 % of the width wide, 25-60 % of the diagonal long;
 - motion blur: a line kernel of 3-7 % of the width at a random angle;
 - compression: JPEG quality 15-60;
+- haze (scattered light in fluid and optics): a veil of the frame's mean colour (x 0.8-1.2 per
+  channel) blended in at 10-35 %, so the lumen is dark tissue colour rather than black;
 - vignetting: extra radial fall-off 1 - s r^2, s in 0.3-0.7 (r = 1 at the corners);
 - colour cast: per-channel gains 0.75-1.25;
 - field-of-view border: circle or octagon, radius 0.72-0.95 of half the diagonal (pixels black).
@@ -46,6 +48,7 @@ class Realism:
     jpeg: float = 0.4
     vignetting: float = 0.5
     colour_cast: float = 0.5
+    haze: float = 0.6
     border: float = 0.3
 
     @classmethod
@@ -189,6 +192,10 @@ def apply_realism(img_rgb: np.ndarray, mask: np.ndarray, rng: np.random.Generato
         img = _bubbles(img, rng, w)
     if _on(rng, p.tool, s):
         img, mask = _tool(img, mask, rng, w)
+    if _on(rng, p.haze, s):  # scattered light: the far lumen is dark tissue colour, not black
+        a = float(rng.uniform(0.1, 0.35))
+        veil = img.reshape(-1, 3).mean(axis=0) * rng.uniform(0.8, 1.2, 3).astype(np.float32)
+        img = img * (1 - a) + veil * a
     if _on(rng, p.vignetting, s):
         yy, xx = np.mgrid[0:h, 0:w]
         r2 = ((xx - (w - 1) / 2) ** 2 + (yy - (h - 1) / 2) ** 2) / ((w / 2) ** 2 + (h / 2) ** 2)
