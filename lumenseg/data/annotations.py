@@ -21,6 +21,7 @@ import json
 import re
 import shutil
 import tempfile
+import warnings
 import zipfile
 from collections import defaultdict
 from dataclasses import dataclass, field
@@ -249,7 +250,9 @@ def read_coco(path: Path, label: str | None = None) -> dict[str, Frame]:
                 rle = {**rle, "counts": rle["counts"].encode()}
             if list(rle["size"]) != [h, w]:
                 raise DatasetError(f"{where}: RLE size {rle['size']} but image {h}x{w}")
-            fr.masks.append(cocomask.decode(rle).astype(np.uint8))
+            with warnings.catch_warnings():  # pycocotools 2.0.x vs numpy 2 copy-keyword notice
+                warnings.simplefilter("ignore", DeprecationWarning)
+                fr.masks.append(cocomask.decode(rle).astype(np.uint8))
         else:
             raise DatasetError(f"{where}: segmentation must be a polygon list or an RLE dict")
     return {f.file: f for f in by_id.values()}
