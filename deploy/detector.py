@@ -12,6 +12,7 @@ import onnxruntime as ort
 
 from deploy.centre import CentreFilter, mask_centre, remove_small_components
 from deploy.decision import DecisionRule, decide
+from deploy.fov import make_fov_tracker
 from deploy.manifest import ManifestError, check_io, check_metadata, load_model_manifest
 from deploy.preprocess import check_frame, preprocess_frame
 from deploy.reference import resolve_model_path
@@ -64,14 +65,17 @@ class LumenDetector:
     threshold: probability threshold (None -> the manifest's); min_area: drop mask components
     smaller than this fraction of the image (0 = keep all); window/method: centre smoothing over
     the last ``window`` found centres ("mean" as in the paper, or "median"); decision: the
-    "no lumen" rule (deploy.decision.DecisionRule or a mapping of its keys; None = defaults).
+    "no lumen" rule (deploy.decision.DecisionRule or a mapping of its keys; None = defaults);
+    fov: the field of view, outside which nothing is lumen ("auto": detected per video, see
+    deploy.fov; a camera config entry {"kind": "circle"|"octagon", "cx", "cy", "r"}; None: off).
     ``model_path`` may be ``"reference"`` (the shipped model under models/reference/).
     """
 
     def __init__(self, model_path: str | os.PathLike, threads: int | None = None,
                  threshold: float | None = None, min_area: float = 0.0, window: int = 4,
                  method: str = "mean", providers: list[str] | None = None,
-                 decision: DecisionRule | dict | None = None) -> None:
+                 decision: DecisionRule | dict | None = None,
+                 fov: str | dict | None = "auto") -> None:
         self.rule = decision if isinstance(decision, DecisionRule) else DecisionRule.from_dict(decision)
         self.onnx_path, self.manifest = load_model_manifest(resolve_model_path(model_path))
         m = self.manifest
@@ -93,6 +97,7 @@ class LumenDetector:
         self._input, self._output = m["input_name"], m["output_name"]
         self._window = FrameWindow(self.T, (3, *self.size))
         self._filter = CentreFilter(window, method)
+        self._fov = make_fov_tracker(fov)
         self._warm_up()
 
     def _warm_up(self) -> None:
@@ -104,6 +109,7 @@ class LumenDetector:
         """Forget the frame window and the centre history (e.g. at the start of a new video)."""
         self._window.reset()
         self._filter.reset()
+        self._fov.reset()
 
     def predict(self, window: np.ndarray) -> np.ndarray:
         """Run the network on a float32 [N, T, 3, H, W] window -> probabilities [N, 1, H, W]."""
@@ -128,6 +134,7 @@ class LumenDetector:
             mask = (prob >= self.threshold).astype(np.uint8)
             if self.min_area > 0.0:
                 mask = remove_small_components(mask, int(round(self.min_area * h * w)))
+        mask = self._fov.apply(frame_bgr, mask)  # the black border around the FOV is never lumen
         dec = decide(mask, prob, self.rule)  # the "no lumen" rule (deploy/decision.py)
         raw = mask_centre(mask) if dec.found else None
         centre = self._filter.update(raw)

@@ -111,7 +111,8 @@ class OracleDetector:
 def make_detector(kind: str, model_path: str | None = None, rig=None, threads: int | None = None,
                   window: int = 4, noise_px: float = 0.0, seed: int = 0,
                   max_area: float | None = None):
-    """Build ``onnx`` (deploy.LumenDetector, imported lazily) or ``oracle`` (needs the rig's mask).
+    """Build ``onnx`` (deploy.LumenDetector, imported lazily), ``oracle`` (needs the rig's mask)
+    or ``darkest`` (deploy.darkest, the dark-region baseline).
     ``max_area``: the "no lumen" area rule (fraction of the frame; None = deploy.decision's
     default); ``model_path`` may be ``reference`` (models/reference/)."""
     if kind == "onnx":
@@ -121,10 +122,14 @@ def make_detector(kind: str, model_path: str | None = None, rig=None, threads: i
 
         rule = None if max_area is None else {"max_area": float(max_area)}
         return LumenDetector(str(model_path), threads=threads, decision=rule)
+    if kind == "darkest":  # the classical dark-region baseline (deploy.darkest), no model
+        from deploy.darkest import DarkestRegionDetector
+
+        return DarkestRegionDetector(window=window)
     if kind == "oracle":
         source = getattr(rig, "ground_truth_mask", None)
         if source is None:
             raise ValueError(f"detector=oracle needs a rig with ground truth (rig={type(rig).__name__})")
         return OracleDetector(source, window=window, noise_px=noise_px, seed=seed,
                               max_area=max_area)
-    raise ValueError(f"detector: expected 'onnx' or 'oracle', got {kind!r}")
+    raise ValueError(f"detector: expected 'onnx', 'oracle' or 'darkest', got {kind!r}")

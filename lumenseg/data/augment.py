@@ -22,6 +22,7 @@ DEFAULTS: dict = {
     "contrast": 0.2,
     "saturation": 0.2,
     "p": 0.5,
+    "realism": 0.0,  # probability that a window gets servo.sim.realism effects (docs/world.md)
 }
 
 
@@ -30,6 +31,7 @@ class WindowAugmenter:
 
     def __init__(self, params: Mapping, n_frames: int = 3) -> None:
         self.n_frames = n_frames
+        self.realism = float(params.get("realism", 0.0) or 0.0)
         self.extra = [f"image{i}" for i in range(1, n_frames)]
         self.pipeline = self._compose(params, bool(params.get("rot90", True)))
         # a 90-degree rotation swaps H and W: non-square inputs get every transform but that one
@@ -66,7 +68,13 @@ class WindowAugmenter:
         kw.update({k: f for k, f in zip(self.extra, frames[:-1], strict=True)})
         out = pipe(**kw)
         new = [out[k] for k in self.extra] + [out["image"]]
-        return new, (out["mask"] > 0).astype(np.uint8)
+        mask = (out["mask"] > 0).astype(np.uint8)
+        if self.realism > 0 and np.random.default_rng([int(seed), 7]).uniform() < self.realism:
+            from servo.sim.realism import apply_realism  # same draw for every frame of the window
+
+            pairs = [apply_realism(f, mask, np.random.default_rng([int(seed), 8])) for f in new]
+            new, mask = [f for f, _ in pairs], pairs[-1][1]
+        return new, mask
 
 
 def make_augmenter(cfg: Mapping | None, n_frames: int = 3) -> WindowAugmenter | None:
