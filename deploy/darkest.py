@@ -23,15 +23,8 @@ import cv2
 import numpy as np
 
 from deploy.centre import CentreFilter, mask_centre
+from deploy.detector import Detection
 from deploy.fov import make_fov_tracker
-
-
-def _detection(**kw):
-    """A deploy.Detection with the fields this version of it has (``reason`` when present)."""
-    from deploy.detector import Detection
-
-    fields = getattr(Detection, "__dataclass_fields__", {})
-    return Detection(**{k: v for k, v in kw.items() if k in fields})
 
 
 def darkest_region(frame_bgr: np.ndarray, fov: np.ndarray | None = None, work_width: int = 160,
@@ -92,6 +85,6 @@ class DarkestRegionDetector:
         mask, reason = darkest_region(frame_bgr, fov, **self.params)
         raw = mask_centre(mask) if not reason else None
         centre = self._filter.update(raw)
-        return _detection(found=raw is not None, reason=reason or None, center=centre,
-                          raw_center=raw, mask=mask, area=float(mask.mean()) if raw else 0.0,
-                          latency_s=time.perf_counter() - t0)
+        return Detection(found=raw is not None, reason=reason or "ok", center=centre,
+                         raw_center=raw, mask=mask, area=float(mask.mean()) if raw else 0.0,
+                         latency_s=time.perf_counter() - t0)
