@@ -49,6 +49,8 @@ experiments:             # task=centering|navigation (servo.experiments)
   models: {}             # name -> export folder, e.g. {sf: runs/x/sf/export, mf: ..., ensemble: ...}
   variants: null         # controller variants, e.g. [paper, online, continuity, anisotropic, extended]
   max_time_s: null       # per trial; null = 60 s (centering), 400 s (navigation)
-  start_offset_px: 200   # centring: initial detected offset at 640 px width (scaled)
-  start_bend_rev: [0.05, 0.12]  # centring: random initial bend magnitude (rev)
-  nav_bend_rev: 0.02     # navigation: max random initial bend (rev)
+  start_offset_px: 320   # centring: initial detected offset at 640 px width (scaled), the paper's
+  start_bend_rad: [0.25, 0.6]   # centring: random initial bend (rad, any direction), segment in free space
+  start_gap_mm: [2.0, 20.0]     # centring: the tip this far in front of the opening (mould face)
+  start_tries: 200       # centring: random poses tried per trial before giving up (exit 2)
+  nav_bend_rev: 0.02     # navigation: max random initial bend (rev), tip at the opening z = 0

@@ -20,7 +20,8 @@ montage_path: docs/img/samples.png
 trajectory:                  # camera motion along the phantom (servo/sim/trajectory.py)
   mode: free                 # free: the camera trajectory below | robot: the simulated robot's views
                              #   (insertion steered by a noisy ground-truth centring loop)
-  start_mm: [0.0, 20.0]      # arc length past the opening where the case starts (uniform range)
+  start_mm: [-30.0, 20.0]    # arc length from the opening where the case starts (uniform; < 0: in front
+                             #   of the mould face, so the views include the face and the mouth)
   advance_mm: [50.0, 110.0]  # insertion over the case (uniform range), with stop-and-go speed
   wobble_mm: 1.5             # lateral offset amplitude of the camera from the centreline
   tilt_deg: 25.0             # bending (yaw/pitch) amplitude of the view direction

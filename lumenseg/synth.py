@@ -2,7 +2,9 @@
 
     lumenseg-synth out=data/synth cases=12 frames=60 seed=0
 
-Each case is one camera trajectory through one phantom (servo.sim.trajectory): training cases
+Each case is one camera trajectory through one phantom (servo.sim.trajectory), starting in front
+of the opening or inside, kept where the robot can be by the bench's contact model (the same
+servo.sim.contact as the simulated rig; robot mode runs the simulated robot itself): training cases
 cycle over the ten training hues on the paper's paths A-D or on random smooth paths; the last
 ``test_cases`` cases show the held-out hue and are listed under ``"test_cases"`` in dataset.json,
 so the splits hold them out. Frames are stored at the camera size. Same seed, same bytes.
@@ -21,6 +23,7 @@ from omegaconf import DictConfig, OmegaConf
 from lumenseg.data.format import write_case, write_dataset_json
 from lumenseg.paths import CONFIG_DIR
 from servo.sim.appearance import HELD_OUT_HUE, TRAIN_HUES
+from servo.sim.contact import ContactParams
 from servo.sim.phantom import Phantom, paper_phantom, random_phantom
 from servo.sim.render import Renderer, RenderResult
 from servo.sim.robot import Robot, RobotParams
@@ -87,14 +90,16 @@ def render_case(entry: Mapping, frames: int, camera_cfg: Mapping, phantom_cfg: M
     ph = make_phantom(entry, phantom_cfg)
     rd = make_renderer(ph, camera_cfg)
     rng = np.random.default_rng([entry["seed"], 17])
+    rp = RobotParams.from_dict(dict(robot_cfg or {}))
+    wall = ContactParams.from_dict(dict(phantom_cfg.get("wall") or {}))
     if mode == "robot":
-        world = SimWorld(ph, Robot(RobotParams.from_dict(dict(robot_cfg or {})), entry["seed"]),
-                         rd, seed=entry["seed"])
+        world = SimWorld(ph, Robot(rp, entry["seed"]), rd, seed=entry["seed"], contact=wall)
         yield from robot_views(world, frames, 1.0 / fps, rng)
         return
     if mode != "free":
         raise ValueError(f"trajectory mode must be 'free' or 'robot', got {mode!r}")
-    for t, (p, r) in enumerate(camera_trajectory(ph, frames, rng, traj)):
+    poses = camera_trajectory(ph, frames, rng, traj, rp.robot_radius_mm, wall.max_indent_mm)
+    for t, (p, r) in enumerate(poses):
         yield rd.render(p, r, seed=entry["seed"], t=t)
 
 
@@ -148,7 +153,10 @@ def main(cfg: DictConfig) -> None:
         if cfg.get("montage"):
             print(f"lumenseg-synth: wrote {write_montage(cfg)}")
     except ValueError as e:
-        raise SystemExit(f"lumenseg-synth: {e}") from e
+        import sys
+
+        print(f"lumenseg-synth: error: {e}", file=sys.stderr)
+        raise SystemExit(2) from e
     print(f"lumenseg-synth: {len(s['cases'])} cases, {s['frames']} frames -> {s['out']} "
           f"(test cases {s['test_cases']}, mean lumen area {s['lumen_area_mean']:.3f}, "
           f"{s['seconds']:.1f} s)")

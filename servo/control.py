@@ -1,4 +1,20 @@
-"""The paper's control law: potential well -> feature velocity -> resolved rates for the motors.
+"""The control law: potential well -> feature velocity -> resolved rates for the motors.
+
+Two potential wells (``ControlConfig.potential``):
+
+* ``huber`` (ours, the default): U = rho^2/2 inside delta, delta rho - delta^2/2 outside; the
+  feature velocity is v = -gain grad U directly (proportional inside, bounded outside, continuous
+  gradient). This is not the paper's equation: it is a first-order (velocity) law.
+* ``paper`` (the paper's equations, literally): U = 1/2 psi1 |r|^2 inside delta with
+  psi1 = min(1, rho/delta) (so U = rho^3 / (2 delta)), U = psi2 |r| + kappa outside with
+  psi2 = delta psi1 = delta and kappa = -delta^2/2 (continuity of U at rho = delta); its gradient
+  is (3 rho / (2 delta)) r inside and delta r/rho outside (it jumps from 1.5 delta to delta at the
+  border). The paper sets grad U = m dv/dt (m = 1) and obtains v by integrating: we integrate
+  dv/dt = -gain grad U / m - b v each control step (the sign makes the well attractive). With
+  b = 0 this is an undamped mass in a well: the feature velocity keeps its energy, so the response
+  oscillates about the centre (marginally stable) and any delay makes it grow; the paper does not
+  say how it damps it. ``paper_damping_per_s`` (b, ours) adds viscous damping; b = 0 is the
+  literal equation.
 
 Units: image errors r in px (camera frame, x right, y down), feature velocities v in px/s, joint
 velocities qdot in [rev/s, rev/s, mm/s] (bending motor 1, bending motor 2, insertion stage).
@@ -42,6 +58,30 @@ def potential_well_velocity(r: np.ndarray, delta: float, gain: float | Sequence[
     return -g * scale * r
 
 
+def huber_potential(r: np.ndarray, delta: float) -> np.ndarray:
+    """Ours: U = rho^2/2 (rho < delta), delta rho - delta^2/2 outside (px^2)."""
+    rho = np.linalg.norm(np.asarray(r, dtype=float), axis=-1)
+    return np.where(rho < delta, 0.5 * rho ** 2, delta * rho - 0.5 * delta ** 2)
+
+
+def paper_potential(r: np.ndarray, delta: float) -> np.ndarray:
+    """The paper's U: 1/2 psi1 rho^2 with psi1 = min(1, rho/delta) inside delta, psi2 rho + kappa
+    outside with psi2 = delta psi1 = delta and kappa = -delta^2/2 (continuity), px^2 / px."""
+    rho = np.linalg.norm(np.asarray(r, dtype=float), axis=-1)
+    psi1 = np.minimum(1.0, rho / delta)
+    kappa = -0.5 * delta ** 2
+    return np.where(rho < delta, 0.5 * psi1 * rho ** 2, delta * psi1 * rho + kappa)
+
+
+def paper_potential_gradient(r: np.ndarray, delta: float) -> np.ndarray:
+    """grad U of the paper's well (px): (3 rho / (2 delta)) r inside delta, delta r/rho outside."""
+    r = np.asarray(r, dtype=float)
+    if not delta > 0:
+        raise ValueError(f"paper_potential_gradient: delta must be > 0 px, got {delta}")
+    rho = np.linalg.norm(r, axis=-1, keepdims=True)
+    return np.where(rho < delta, 1.5 * rho / delta, delta / np.maximum(rho, 1e-300)) * r
+
+
 def damped_pinv(J: np.ndarray, sigma_min: float = 1.0, damping: float = 1.0) -> np.ndarray:
     """Damped pseudo-inverse of J (SVD); damping grows as the smallest singular value falls.
 
@@ -73,7 +113,9 @@ def scale_to_limits(qdot: np.ndarray, limits: Sequence[float]) -> np.ndarray:
 class ControlConfig:
     """Controller constants. Pixel values are for a 640 px wide image (scaled at run time)."""
 
-    gain: float = 1.0                      # 1/s, v = -gain r inside the well
+    potential: str = "huber"               # huber (ours, v = -gain grad U) | paper (dv/dt = -grad U)
+    paper_damping_per_s: float = 2.0       # potential=paper: viscous damping b (ours; 0 = literal)
+    gain: float = 1.0                      # 1/s (huber: v = -gain r inside); paper: 1/s^2
     gain_xy: tuple[float, float] | None = None  # anisotropic well (gx, gy) 1/s; None = isotropic
     delta_px: float = 25.0                 # well border at 640 px width
     delta_c_ratio: float = 0.6             # insertion allowed while rho < delta_c = ratio * delta
@@ -95,7 +137,12 @@ class ControlConfig:
         for k in ("gain_xy", "qdot_max"):
             if d.get(k) is not None:
                 d[k] = tuple(float(x) for x in d[k])
-        return cls(**d)
+        c = cls(**d)
+        if c.potential not in ("huber", "paper"):
+            raise ValueError(f"controller.potential: expected huber or paper, got {c.potential!r}")
+        if not c.paper_damping_per_s >= 0:
+            raise ValueError(f"controller.paper_damping_per_s must be >= 0, got {c.paper_damping_per_s}")
+        return c
 
 
 class Controller:
@@ -110,6 +157,7 @@ class Controller:
         self.dt = float(dt)
         self.J = np.asarray(J_hat, dtype=float).reshape(2, 2)
         self.v_filt = np.zeros(2)
+        self.v_int = np.zeros(2)         # potential=paper: the integrated feature velocity
         self.v_prev = np.zeros(2)        # last commanded feature velocity (0 when stopped)
         self._cont_v0: np.ndarray | None = None
         self._cont_t = 0.0
@@ -121,6 +169,7 @@ class Controller:
     def restart(self) -> None:
         """Call when servoing (re)starts: resets the smoother and arms the continuity term."""
         self.v_filt = np.zeros(2)
+        self.v_int = np.zeros(2)
         self._cont_v0 = None
         self._cont_t = 0.0
         self.v_prev = np.zeros(2)
@@ -128,8 +177,14 @@ class Controller:
     def feature_velocity(self, r: np.ndarray) -> np.ndarray:
         """v (px/s) from the well, with the optional smoothing and continuity term."""
         c = self.cfg
-        gain = c.gain_xy if c.gain_xy is not None else c.gain
-        v = potential_well_velocity(r, self.delta, gain)
+        gain = np.asarray(c.gain_xy if c.gain_xy is not None else c.gain, dtype=float)
+        if c.potential == "paper":
+            # grad U = m dv/dt, m = 1, integrated (semi-implicit Euler) with damping b
+            acc = -gain * paper_potential_gradient(r, self.delta) - c.paper_damping_per_s * self.v_int
+            self.v_int = self.v_int + acc * self.dt
+            v = self.v_int.copy()
+        else:
+            v = potential_well_velocity(r, self.delta, gain)
         if c.continuity_tau_s > 0:
             if self._cont_v0 is None:
                 self._cont_v0 = v - self.v_prev   # the jump the switch would cause

@@ -1,10 +1,16 @@
 """The paper's experiments on the simulated rig: ``task=centering`` and ``task=navigation``.
 
-Centring: path A, tip at the opening, random initial bends whose detected centre starts at least
-``start_offset_px`` (at 640 px width, scaled) from the image centre; no insertion; SSE, RT, ST,
-OS_x, OS_y per trial. Navigation: paths A-D from a small random initial bend to the goal plane;
-CT, MAE, MaxAE, LDLJ, SPARC, NP, wall contacts per trial. J_hat is calibrated once per path at
-the straight pose (the paper's model-less estimate) and kept for that path's trials. Every
+Centring (the paper's protocol): path A, the tip at the opening (in front of the mould face, a
+random gap of ``start_gap_mm``) with the steerable segment in free space, random initial bends
+whose detected centre starts at least ``start_offset_px`` (320 px at 640 px width, scaled) from
+the image centre; every start pose is checked against the contact model (free of the wall);
+no insertion; SSE, RT, ST, OS_x, OS_y per trial. Navigation: paths A-D, the tip at the opening
+(z = 0) with a random orientation (bend up to ``nav_bend_rev``), inserted perpendicular to the
+opening up to the goal plane; CT, MAE, MaxAE, LDLJ, SPARC, NP (count and per mm), wall contacts,
+contact time, indentation and force per trial, all from the tip pose recorded at the tracker's
+rate (``rig.tracker_hz``, 40 Hz); every trial reports its worst wall-bound row. J_hat is
+calibrated once per path at the straight pose at the opening (the paper's model-less estimate)
+and kept for that path's trials. Every
 (detector, controller variant, path) group gets the same seeds. Outputs: results.json, table.md,
 response.png | paths.png, telemetry/<trial>.csv under runs/<name>/servo/<task>/.
 """
@@ -24,11 +30,16 @@ from servo.metrics import navigation_metrics, step_response
 from servo.run import build_rig, log, run_loop
 from servo.telemetry import read_telemetry
 
+#: Tolerance (mm) of the wall bound e <= radius - robot_radius + indentation.
+BOUND_TOL_MM = 0.05
+
 PAPER_TRIALS = {"centering": {"A": 10}, "navigation": {"A": 5, "B": 15, "C": 15, "D": 15}}
 
 #: Controller variants compared against the paper's (overlays on the controller config).
 VARIANTS = {
-    "paper": {},
+    "paper": {},                                   # the paper's loop, the config's potential
+    "potential_huber": {"potential": "huber"},     # ours (default): continuous gradient
+    "potential_paper": {"potential": "paper"},     # the paper's equations, integrated
     "online": {"jacobian_update": {"enabled": True}},
     "continuity": {"continuity_tau_s": 0.5},
     "anisotropic": {"gain_xy": [0.8, 1.0]},
@@ -36,7 +47,8 @@ VARIANTS = {
                  "gain_xy": [0.8, 1.0]},
 }
 CENTERING_KEYS = ("sse", "rt", "st", "os_x", "os_y")
-NAVIGATION_KEYS = ("ct", "mae", "maxae", "ldlj", "sparc", "np", "contacts", "contact_time_s")
+NAVIGATION_KEYS = ("ct", "mae", "maxae", "ldlj", "sparc", "np_count", "np", "contacts",
+                   "contact_time_s", "max_indent_mm", "max_force_n")
 
 
 def _plain(cfg) -> dict:
@@ -72,9 +84,21 @@ class CalibrationFailed(RuntimeError):
     """The model-less Jacobian could not be estimated (e.g. no lumen in view)."""
 
 
+def opening_q3(plain: dict) -> float:
+    """Stage position (mm) that puts the straight robot's tip at the opening z = 0."""
+    return 0.0
+
+
+def _q3_tip_at(plain: dict, theta: float, z_tip: float) -> float:
+    """Stage position (mm) that puts the tip of a segment bent by ``theta`` rad at z = z_tip."""
+    L = float((plain["rig"].get("robot") or {}).get("segment_length_mm", 70.0))
+    b = np.sin(theta) / theta if theta > 1e-6 else 1.0
+    return opening_q3(plain) + z_tip + L * (1.0 - b)
+
+
 def calibrate(plain: dict, path: str, seed: int, out: Path) -> tuple[np.ndarray, dict]:
-    """J_hat (px/rev) of ``path`` at the straight pose, with its quality record."""
-    rig = build_rig(plain, path, seed, q0=[0.0, 0.0, 0.0])
+    """J_hat (px/rev) of ``path`` at the straight pose with the tip at the opening."""
+    rig = build_rig(plain, path, seed, q0=[0.0, 0.0, opening_q3(plain)])
     cfg = dict(plain, J=None)
     res = run_loop(cfg, rig, out / "telemetry" / f"calibration_{path}.csv", seed,
                    overrides={"calibrate_only": True, "insertion": False, "max_time_s": 60.0})
@@ -83,30 +107,82 @@ def calibrate(plain: dict, path: str, seed: int, out: Path) -> tuple[np.ndarray,
     return np.asarray(res.J), res.calibration
 
 
-def centering_start(plain: dict, seed: int, exp: dict) -> tuple[list[float], float]:
-    """A random initial bend [rev, rev, 0] whose lumen centre starts far from the image centre."""
+def _bend_q(plain: dict, theta: float, phi: float) -> tuple[float, float]:
+    """Motor positions (rev) whose tendon bend plus gravity sag is theta in direction phi."""
+    rp = plain["rig"].get("robot") or {}
+    k = 2.0 * np.pi * float(rp.get("pulley_radius_mm", 2.0)) / float(rp.get("tendon_offset_mm", 4.0))
+    sag = float(rp.get("sag_rad", 0.02))
+    return float(theta * np.cos(phi) / k), float((theta * np.sin(phi) - sag) / k)
+
+
+def centering_start(plain: dict, seed: int, exp: dict, detector=None) -> tuple[list[float], float]:
+    """The paper's centring start: the tip at the opening (a random gap in front of the mould
+    face), the segment in free space, bent at random so that the detected centre (``detector``,
+    or the ground-truth mask centre) is at least start_offset_px (at 640 px width, scaled) from
+    the image centre. Every candidate is checked against the contact model (no wall contact).
+    Raises ValueError when no such pose is found."""
+    from servo.sim.world import ImpossiblePose
+
     rng = np.random.default_rng([seed, 17])
     rig = build_rig(plain, "A", seed)
     w, h = rig.image_size
     c = np.array([(w - 1) / 2.0, (h - 1) / 2.0])
-    thr = scaled_px(float(exp.get("start_offset_px", 200.0)), w)
-    lo, hi = exp.get("start_bend_rev", [0.05, 0.12])
-    best = ([0.0, 0.0, 0.0], -1.0)
-    for _ in range(60):
-        a, phi = rng.uniform(lo, hi), rng.uniform(0.0, 2 * np.pi)
-        q = [float(a * np.cos(phi)), float(a * np.sin(phi)), 0.0]
-        rig.world.reset(np.asarray(q))
-        rig._poses.clear()
-        rig._record()
-        rig.read_frame()
-        if rig.gt_center is None:
+    thr = scaled_px(float(exp.get("start_offset_px", 320.0)), w)
+    lo, hi = exp.get("start_bend_rad", [0.25, 0.6])
+    glo, ghi = exp.get("start_gap_mm", [2.0, 20.0])
+    tries = int(exp.get("start_tries", 200))
+    for _ in range(tries):
+        theta, phi = rng.uniform(lo, hi), rng.uniform(0.0, 2 * np.pi)
+        gap = rng.uniform(glo, ghi)
+        q1, q2 = _bend_q(plain, theta, phi)
+        q = [q1, q2, _q3_tip_at(plain, theta, -gap)]
+        try:
+            rig.reset(q)
+        except ImpossiblePose:
             continue
-        rho = float(np.linalg.norm(np.asarray(rig.gt_center) - c))
+        if rig.world.in_contact:
+            continue
+        _, frame = rig.read_frame()
+        centre = rig.gt_center
+        if detector is not None:
+            if hasattr(detector, "reset"):
+                detector.reset()
+            d = detector.update(frame)
+            centre = d.raw_center if d.found else None
+        if centre is None:
+            continue
+        rho = float(np.linalg.norm(np.asarray(centre) - c))
         if rho >= thr:
             return q, rho
-        if rho > best[1]:
-            best = (q, rho)
-    return best
+    raise ValueError(f"centring: no start pose with the detected centre >= {thr:.0f} px from the "
+                     f"image centre in {tries} tries (experiments.start_bend_rad={[lo, hi]}, "
+                     f"start_gap_mm={[glo, ghi]})")
+
+
+def navigation_start(plain: dict, seed: int, exp: dict) -> list[float]:
+    """The paper's navigation start: the tip at the opening (z = 0) with a random orientation
+    (bend up to nav_bend_rev in a random direction)."""
+    rng = np.random.default_rng([seed, 23])
+    a, phi = rng.uniform(0.0, exp.get("nav_bend_rev", 0.02)), rng.uniform(0, 2 * np.pi)
+    q1, q2 = float(a * np.cos(phi)), float(a * np.sin(phi))
+    rp = plain["rig"].get("robot") or {}
+    k = 2.0 * np.pi * float(rp.get("pulley_radius_mm", 2.0)) / float(rp.get("tendon_offset_mm", 4.0))
+    theta = float(np.hypot(q1 * k, q2 * k + float(rp.get("sag_rad", 0.02))))
+    return [q1, q2, _q3_tip_at(plain, theta, 0.0)]
+
+
+def wall_check(track: dict, tel: dict, radius: float, robot_radius: float) -> dict:
+    """Worst row of the wall bound e <= radius - robot_radius + indent over the tracker record
+    and the telemetry rows with the tip in the phantom (z >= 0); in front of the face the
+    tracker's bound_mm is the face penetration beyond the indentation."""
+    worst = float(np.nanmax(track["bound_mm"])) if len(track["bound_mm"]) else float("nan")
+    z = np.asarray(tel.get("tip_z", []), dtype=float)
+    e = np.asarray(tel.get("e_mm", []), dtype=float)
+    ind = np.asarray(tel.get("indent_mm", np.zeros_like(e)), dtype=float)
+    inside = np.isfinite(e) & np.isfinite(z) & (z >= 0)
+    if inside.any():
+        worst = max(worst, float(np.max(e[inside] - (radius - robot_radius + ind[inside]))))
+    return {"worst_bound_mm": worst, "bound_ok": bool(worst <= BOUND_TOL_MM)}
 
 
 def centering_metrics(tel: dict) -> dict:
@@ -130,17 +206,27 @@ def run_trial(plain: dict, task: str, path: str, seed: int, q0, tel_path: Path, 
     t0 = time.perf_counter()
     res = run_loop(plain, rig, tel_path, seed, detector=detector, overrides=ov)
     wall = time.perf_counter() - t0
+    track_path = tel_path.with_name(tel_path.stem + "_track.csv")
+    rig.write_track(track_path)
     row = {"outcome": res.state.value, "reason": res.reason, "sim_time_s": res.t_end,
            "wall_time_s": wall, "q0": list(q0), "telemetry": str(tel_path.name),
-           "jacobian_updates": res.jacobian_updates}
+           "track": track_path.name, "jacobian_updates": res.jacobian_updates,
+           "fs_hz": rig.tracker_hz, "contacts": int(rig.world.contacts),
+           "contact_time_s": float(rig.world.contact_time_s),
+           "max_indent_mm": float(rig.world.max_indent_mm),
+           "max_force_n": float(rig.world.max_force_n), "stall_steps": int(rig.world.stall_steps)}
     tel = read_telemetry(tel_path)
+    track = rig.track_arrays()
+    row.update(wall_check(track, tel, rig.world.phantom.radius_mm,
+                          rig.world.robot.params.robot_radius_mm))
     try:
         if task == "centering":
             row.update(centering_metrics(tel))
         else:
-            tip = np.stack([tel["tip_x"], tel["tip_y"], tel["tip_z"]], axis=1)[:-1]
-            row.update(navigation_metrics(tel["t"][:-1], tip, rig.centerline(), tel["state"][:-1],
-                                          tel["contact"][:-1]))
+            tip = np.stack([track["tip_x"], track["tip_y"], track["tip_z"]], axis=1)
+            m = navigation_metrics(track["t"], tip, rig.centerline(), None, track["contact"])
+            m.pop("contacts", None), m.pop("contact_time_s", None)   # the world counts them
+            row.update(m)
             row["success"] = res.state == State.DONE and res.reason == "goal reached"
     except ValueError as e:
         row["metrics_error"] = str(e)
@@ -201,15 +287,17 @@ def run_task(cfg) -> dict:
                 for k in range(n):
                     s = seed * 10000 + "ABCD".index(path) * 100 + k
                     if task == "centering":
-                        q0, _ = centering_start(vcfg_p, s, exp)
+                        # the same start for every detector (chosen on the ground-truth centre,
+                        # the oracle's detection); each trial records its detector's rho0_px
+                        q0, rho0 = centering_start(vcfg_p, s, exp)
                     else:
-                        rng = np.random.default_rng([s, 23])
-                        a, phi = rng.uniform(0.0, exp.get("nav_bend_rev", 0.02)), rng.uniform(0, 2 * np.pi)
-                        q0 = [float(a * np.cos(phi)), float(a * np.sin(phi)), 0.0]
+                        q0, rho0 = navigation_start(vcfg_p, s, exp), None
                     trial = f"{det_kind}_{variant}_{path}_{k:02d}"
                     row = run_trial(vcfg_p, task, path, s, q0, out / "telemetry" / f"{trial}.csv",
                                     shared)
                     row.update(trial=trial, detector=det_kind, variant=variant, path=path, seed=s)
+                    if rho0 is not None:
+                        row["start_rho_px"] = rho0
                     rows.append(row)
                     log(f"{task} {trial}: {row['outcome']} ({row['reason']}), "
                         f"{row['sim_time_s']:.1f} s sim in {row['wall_time_s']:.1f} s")
@@ -221,12 +309,18 @@ def run_task(cfg) -> dict:
                 sel = [r for r in rows if (r["detector"], r["variant"], r["path"]) == (det_kind, variant, path)]
                 groups.append({"detector": det_kind, "variant": variant, "path": path,
                                **summarise(sel, keys)})
+    finite = [r["worst_bound_mm"] for r in rows if np.isfinite(r.get("worst_bound_mm", np.nan))]
+    worst = max(finite) if finite else float("nan")
+    worst_trial = next((r["trial"] for r in rows if r.get("worst_bound_mm") == worst), None)
     results = {"task": task, "seed": seed, "trials": rows, "groups": groups,
+               "wall_bound": {"worst_mm": worst, "trial": worst_trial, "tol_mm": BOUND_TOL_MM,
+                              "ok": bool(worst <= BOUND_TOL_MM)},
                "calibration": {p: c[1] for p, c in calib.items()},
                "image_size": list(build_rig(plain, "A", seed).image_size),
                "wall_time_s": time.perf_counter() - t_start}
     write_json_atomic(out / "results.json", results)
     write_table(results, out / "table.md")
     write_figures(results, out, plain)
-    log(f"{task}: {len(rows)} trials -> {out}")
+    log(f"{task}: {len(rows)} trials -> {out}; worst wall-bound row {worst:+.3f} mm "
+        f"({worst_trial}; <= {BOUND_TOL_MM} mm holds: {worst <= BOUND_TOL_MM})")
     return results

@@ -19,11 +19,23 @@ def _as_1d(x, name: str) -> np.ndarray:
     return a
 
 
+def sparc_cutoff(fs: float, fc: float = 10.0) -> float:
+    """The cut-off SPARC really uses (Hz): fc clipped to the Nyquist frequency fs / 2. Above it
+    the FFT bins are the mirror image of the band below (the reference code does not guard this:
+    at 10 Hz sampling a 10 Hz cut-off integrates the folded half of the spectrum)."""
+    if not fs > 0:
+        raise ValueError(f"sparc: fs must be > 0 Hz, got {fs}")
+    return float(min(fc, fs / 2.0))
+
+
 def sparc(speed, fs: float, padlevel: int = 4, fc: float = 10.0, amp_th: float = 0.05) -> float:
-    """Spectral arc length (Balasubramanian 2012) of a speed profile sampled at fs Hz (<= 0)."""
+    """Spectral arc length (Balasubramanian 2012) of a speed profile sampled at fs Hz (<= 0).
+
+    The band is [0, min(fc, fs/2)]: never past Nyquist (``sparc_cutoff``)."""
     v = _as_1d(speed, "sparc speed")
     if not np.any(v != 0):
         raise ValueError("sparc: the speed profile is identically zero")
+    fc = sparc_cutoff(fs, fc)
     nfft = int(2 ** (np.ceil(np.log2(v.size)) + padlevel))
     f = np.arange(nfft) * (fs / nfft)
     mag = np.abs(np.fft.fft(v, nfft))
@@ -52,15 +64,20 @@ def ldlj(speed, fs: float) -> float:
     return float(-np.log(T**3 / vpeak**2 * np.sum(jerk**2) * dt))
 
 
-def number_of_peaks(speed, path_length: float, prominence: float = 0.05) -> float:
-    """Speed peaks with prominence >= ``prominence`` x peak speed, per mm of path travelled."""
+def peak_count(speed, prominence: float = 0.05) -> int:
+    """The paper's NP as a raw count: speed peaks with prominence >= ``prominence`` x peak speed."""
     from scipy.signal import find_peaks
 
     v = _as_1d(speed, "number_of_peaks speed")
+    peaks, _ = find_peaks(v, prominence=prominence * float(np.max(np.abs(v))))
+    return int(len(peaks))
+
+
+def number_of_peaks(speed, path_length: float, prominence: float = 0.05) -> float:
+    """Speed peaks with prominence >= ``prominence`` x peak speed, per mm of path travelled."""
     if not path_length > 0:
         raise ValueError(f"number_of_peaks: path_length must be > 0 mm, got {path_length}")
-    peaks, _ = find_peaks(v, prominence=prominence * float(np.max(np.abs(v))))
-    return float(len(peaks) / path_length)
+    return float(peak_count(speed, prominence) / path_length)
 
 
 def _first_crossing(t: np.ndarray, y: np.ndarray, level: float) -> float:
@@ -76,7 +93,10 @@ def _first_crossing(t: np.ndarray, y: np.ndarray, level: float) -> float:
 
 
 def _settling_time(t: np.ndarray, y: np.ndarray, band: float = 0.1) -> float:
-    """Time from t0 after which |y - 1| <= band for good (interpolated); nan if never settles."""
+    """Time from t0 after which |y - 1| <= band for good (interpolated); nan if never settles or
+    the response is undefined (non-finite)."""
+    if not np.all(np.isfinite(y)):
+        return float("nan")
     out = np.abs(y - 1.0) > band
     if not out.any():
         return 0.0
@@ -97,6 +117,11 @@ def normalised_response(x) -> np.ndarray:
     return (x[0] - x) / x[0]
 
 
+#: A coordinate whose start offset is below this fraction of rho(t0) has no meaningful
+#: normalised response (x_n divides by x(t0)): its overshoot is undefined (NaN), not 490 %.
+MIN_AXIS_FRACTION = 0.1
+
+
 def _overshoot(xn: np.ndarray) -> float:
     if not np.all(np.isfinite(xn)):
         return float("nan")
@@ -109,6 +134,11 @@ def step_response(t, px, py, rho) -> dict:
 
     Returns sse (%), rt (s), st (s), os_x (%), os_y (%). RT: between rho_n first reaching 0.2 and
     0.8; ST: from t0 until rho_n stays within 1 +/- 0.1; SSE = |1 - rho_n| at the last sample.
+    OS_x, OS_y as the paper normalises them: (max x_n - 1) in % of the coordinate's own start
+    offset x(t0). Undefined values are NaN (never 0): everything when rho(t0) ~ 0 (degenerate),
+    RT/ST when rho_n never crosses, OS of a coordinate that starts within MIN_AXIS_FRACTION of
+    rho(t0) of the centre. Also os_x_rho, os_y_rho (ours): the overshoot past the centre in % of
+    rho(t0), defined for every start.
     """
     t = _as_1d(t, "step_response t")
     arrays = [np.asarray(a, dtype=float).reshape(-1) for a in (px, py, rho)]
@@ -116,13 +146,21 @@ def step_response(t, px, py, rho) -> dict:
         if a.size != t.size:
             raise ValueError(f"step_response: {name} has {a.size} samples, t has {t.size}")
     px_n, py_n, rho_n = (normalised_response(a) for a in arrays)
-    return {
+    rho0 = abs(float(arrays[2][0]))
+    out = {
         "sse": float(abs(1.0 - rho_n[-1]) * 100.0),
         "rt": _first_crossing(t, rho_n, 0.8) - _first_crossing(t, rho_n, 0.2),
         "st": _settling_time(t, rho_n),
         "os_x": _overshoot(px_n),
         "os_y": _overshoot(py_n),
     }
+    for k, a in (("x", arrays[0]), ("y", arrays[1])):
+        if rho0 < 1e-9 or abs(float(a[0])) < MIN_AXIS_FRACTION * rho0:
+            out[f"os_{k}"] = float("nan")
+        past = -np.sign(a[0]) * a if abs(float(a[0])) > 0 else np.abs(a)
+        out[f"os_{k}_rho"] = float(max(0.0, float(np.max(past))) / rho0 * 100.0) if rho0 > 1e-9 \
+            else float("nan")
+    return out
 
 
 def distances_to_polyline(points, polyline) -> np.ndarray:
@@ -160,8 +198,10 @@ def navigation_metrics(t, tip_xyz, centerline_xyz, states=None, contact=None) ->
     """CT, MAE, MaxAE, LDLJ, SPARC, NP and wall contacts of one navigation trial.
 
     Uses the samples after calibration (``states`` != CALIBRATE). Speed = |d tip / dt| of the
-    ground-truth (or EM-tracked) tip position in mm/s at the control rate; NP is per mm of tip
-    path. CT (s) runs from the end of calibration to the last sample.
+    ground-truth (or EM-tracked) tip position in mm/s at the rate of the samples given (the sim
+    rig's tracker record: 40 Hz; ``fs_hz`` says which); NP as the paper's raw count
+    (``np_count``) and per mm of tip path (``np``); ``sparc_fc_hz`` the cut-off SPARC used
+    (clipped to Nyquist). CT (s) runs from the end of calibration to the last sample.
     """
     t = np.asarray(t, dtype=float)
     p = np.asarray(tip_xyz, dtype=float).reshape(-1, 3)
@@ -179,6 +219,8 @@ def navigation_metrics(t, tip_xyz, centerline_xyz, states=None, contact=None) ->
     out["ldlj"] = ldlj(speed, 1.0 / dt) if moving else float("nan")
     out["sparc"] = sparc(speed, 1.0 / dt) if moving else float("nan")
     out["np"] = number_of_peaks(speed, out["path_mm"]) if moving and out["path_mm"] > 0 else float("nan")
+    out["np_count"] = peak_count(speed) if moving else float("nan")
+    out["sparc_fc_hz"] = sparc_cutoff(1.0 / dt)
     if contact is not None:
         c = np.asarray(contact, dtype=float)[keep] > 0.5
         out["contacts"] = int(np.sum(c[1:] & ~c[:-1]) + (1 if c[0] else 0))

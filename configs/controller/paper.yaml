@@ -1,6 +1,10 @@
-# The paper's controller (Lazo et al. 2022): isotropic Huber well, pinv(J_hat) fixed after
-# calibration, insert only while rho < delta_c and never while bending.
-gain: 1.0                # 1/s: v = -gain r inside the well (bounded at gain * delta outside)
+# The paper's controller structure (Lazo et al. 2022): isotropic well, pinv(J_hat) fixed after
+# calibration, insert only while rho < delta_c and never while bending. The well's default form
+# is ours (huber); potential=paper is the paper's equations.
+potential: huber         # huber (ours, default): v = -gain grad U, continuous | paper: the paper's
+                         #   U (psi1 = min(1, rho/delta)), grad U = m dv/dt integrated (m = 1)
+paper_damping_per_s: 2.0 # potential=paper: viscous damping b of the integrated velocity (ours; 0 = literal)
+gain: 1.0                # 1/s: v = -gain r inside the well (bounded at gain * delta outside); paper: 1/s^2
 gain_xy: null            # [gx, gy]: anisotropic well (beyond the paper)
 delta_px: 25.0           # well border at 640 px width (scaled with the image width)
 delta_c_ratio: 0.6       # insertion gate delta_c = 0.6 delta

@@ -8,3 +8,7 @@ artefacts:                   # per-frame image artefacts (servo.sim.appearance.A
   flicker: 0.08
   blur_prob: 0.1
   bubbles: 2
+wall:                        # wall contact (servo.sim.contact.ContactParams), also used by the sim rig
+  stiffness_n_mm: 0.3        # silicone wall: normal force per mm of indentation (> 0)
+  max_indent_mm: 1.5         # then the rigid mould: nothing indents further ([0, 7.5) and < robot radius)
+  friction: 0.4              # Coulomb coefficient, robot on silicone (>= 0)

@@ -3,6 +3,7 @@
 defaults:
   - /robot@robot: default
   - /camera@camera: default
+  - /phantom@phantom: default  # its wall: contact parameters (the other keys are lumenseg-synth's)
   - _self_
 kind: sim
 dt_phys_s: 0.02          # world step (s); the robot sub-steps internally
@@ -10,5 +11,6 @@ latency_s: 0.05          # a frame shows the pose this long ago (s)
 pixel_noise_std: 2.0     # Gaussian intensity noise on the frame (0-255), independent of detection
 drop_prob: 0.0           # probability that no new frame arrives at a control tick
 goal_mm: 130.0           # goal plane z (mm from the phantom opening, perpendicular to the stage)
-q0: [0.0, 0.0, 0.0]      # initial joints [rev, rev, mm]
+q0: [0.0, 0.0, 0.0]      # initial joints [rev, rev, mm]: straight, tip at the opening z = 0
+tracker_hz: 40.0         # ground-truth tip pose record (the paper's NDI Aurora rate), separate from the control rate
 oracle_noise_px: 0.0     # detector=oracle: Gaussian noise (px) on the ground-truth centre

@@ -13,9 +13,12 @@ ki: 2.0
 kd: 0.0
 dead_zone_rev_s: 0.01        # commands below this speed do not move the motor
 backlash_rev: 0.004          # play of each cable pair (total, motor revolutions)
-stage_stroke_mm: 200.0       # linear stage q3 in [0, stroke]
+stage_stroke_mm: 200.0       # linear stage q3 in [stage_min_mm, stroke]
 stage_max_speed_mm_s: 10.0
 stage_kp: 20.0               # stage P loop gain (1/s)
 sag_rad: 0.02                # gravity sag: extra bending of the tip towards +y (down)
 velocity_noise: 0.005        # motor speed noise, fraction of max speed (seeded)
 substep_s: 0.002             # internal integration step
+bending_stiffness_nmm2: 3000.0   # segment EI (N mm^2): cantilever deflection under wall contact (3 EI / L^3 = 0.026 N/mm)
+stall_force_n: 2.0           # axial wall friction (N) above which the insertion stalls (tip sticks)
+stage_min_mm: -30.0          # stage lower limit (mm): the tip up to 30 mm in front of the opening (q3 = 0: at it)

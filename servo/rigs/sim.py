@@ -3,7 +3,9 @@
 Non-idealities on top of the world's robot (backlash, dead zone, sag, motor limits): camera
 latency (the frame shows the pose ``latency_s`` ago), image intensity noise, and frame drops.
 Ground truth (tip pose, centreline, lumen mask, wall contact) is available for metrics and the
-oracle detector.
+oracle detector. Like the paper's EM tracker (NDI Aurora, 40 Hz), the rig records the tip pose at
+``tracker_hz`` on the simulated clock, independently of the control rate: ``track`` (rows of
+TRACK_COLUMNS), written by ``write_track``; the navigation metrics are computed from it.
 """
 
 from __future__ import annotations
@@ -15,13 +17,19 @@ import numpy as np
 
 from servo.rigs.toy import SimClock
 
+#: Columns of the tracker record (tip position mm, wall state) at ``tracker_hz``.
+TRACK_COLUMNS = ("t", "tip_x", "tip_y", "tip_z", "e_mm", "indent_mm", "contact_force_n",
+                 "contact", "bound_mm")
+
 
 class SimRig:
     """Rig protocol over a SimWorld; ``read_frame`` renders on demand (one frame per call)."""
 
     def __init__(self, world, dt_phys_s: float = 0.02, latency_s: float = 0.0,
                  pixel_noise_std: float = 0.0, drop_prob: float = 0.0, goal_mm: float | None = 130.0,
-                 seed: int = 0):
+                 seed: int = 0, tracker_hz: float = 40.0):
+        if not tracker_hz > 0:
+            raise ValueError(f"rig.tracker_hz must be > 0 Hz, got {tracker_hz}")
         self.world = world
         r = world.renderer
         self.image_size = (int(r.width), int(r.height))
@@ -40,15 +48,63 @@ class SimRig:
         self._mask: np.ndarray | None = None
         self.gt_center: tuple[float, float] | None = None
         self.frames_dropped = 0
+        self.tracker_hz = float(tracker_hz)
+        self.track: list[tuple] = []
+        self._k_track = 0
+        self._sample_track()
 
     def _record(self) -> None:
         p, R = self.world.tip_pose()
         self._poses.append((float(self.world.t), p.copy(), R.copy()))
 
+    def _sample_track(self) -> None:
+        w = self.world
+        p, _ = w.tip_pose()
+        self.track.append((float(w.t), float(p[0]), float(p[1]), float(p[2]), w.tip_error_mm(),
+                           w.indent_mm, w.contact_force_n, bool(w.in_contact), w.wall_bound_mm()))
+        self._k_track += 1
+
     def _advance(self, t: float) -> None:
         while self.world.t < t - 1e-9:
-            self.world.step(self.qdot, min(self.dt_phys, t - self.world.t))
+            t_next = self.track_t0 + self._k_track / self.tracker_hz
+            h = min(self.dt_phys, t - self.world.t, max(t_next - self.world.t, 1e-6))
+            self.world.step(self.qdot, h)
             self._record()
+            if self.world.t >= t_next - 1e-9:
+                self._sample_track()
+
+    @property
+    def track_t0(self) -> float:
+        return float(self.track[0][0]) if self.track else float(self.world.t)
+
+    def reset_track(self) -> None:
+        """Start a new tracker record at the current time."""
+        self.track = []
+        self._k_track = 0
+        self._sample_track()
+
+    def track_arrays(self) -> dict[str, np.ndarray]:
+        """The tracker record as arrays keyed by TRACK_COLUMNS."""
+        a = np.asarray(self.track, dtype=float).reshape(-1, len(TRACK_COLUMNS))
+        return {k: a[:, i] for i, k in enumerate(TRACK_COLUMNS)}
+
+    def write_track(self, path) -> None:
+        """Write the tracker record as CSV (TRACK_COLUMNS), atomically."""
+        from servo.fileio import write_text_atomic
+
+        lines = [",".join(TRACK_COLUMNS)]
+        lines += [",".join(f"{v:.6g}" if isinstance(v, float) else str(int(v)) for v in row)
+                  for row in self.track]
+        write_text_atomic(path, "\n".join(lines) + "\n")
+
+    def reset(self, q0) -> None:
+        """Put the robot at rest at ``q0`` now (ImpossiblePose if it cannot exist); restarts the
+        pose history and the tracker record."""
+        self.world.reset(np.asarray(q0, dtype=float))
+        self.world.t = self.clock.t
+        self._poses.clear()
+        self._record()
+        self.reset_track()
 
     def _pose_at(self, t: float):
         for tp, p, R in reversed(self._poses):
@@ -102,6 +158,7 @@ class SimRig:
         gt = self.gt_center
         return {"e_mm": self.world.tip_error_mm(), "contact": bool(self.world.in_contact),
                 "contacts": int(self.world.contacts), "progress_mm": self.world.progress_mm,
+                "indent_mm": self.world.indent_mm, "contact_force_n": self.world.contact_force_n,
                 "gt_x": None if gt is None else float(gt[0]),
                 "gt_y": None if gt is None else float(gt[1])}
 
@@ -113,7 +170,8 @@ class SimRig:
 
 def build_sim_rig(rig_cfg: Mapping, phantom_id: str = "A", hue: float | None = None, seed: int = 0,
                   q0=None) -> SimRig:
-    """SimRig from the ``rig`` config (configs/rig/sim.yaml: robot, camera and the rig keys)."""
+    """SimRig from the ``rig`` config (configs/rig/sim.yaml: robot, camera, phantom (its ``wall``
+    contact parameters) and the rig keys)."""
     from servo.sim.phantom import paper_phantom
     from servo.sim.render import Renderer
     from servo.sim.robot import Robot, RobotParams
@@ -123,15 +181,16 @@ def build_sim_rig(rig_cfg: Mapping, phantom_id: str = "A", hue: float | None = N
     phantom = paper_phantom(str(phantom_id), hue=hue, seed=seed)
     robot = Robot(RobotParams.from_dict(dict(cfg.get("robot") or {})), seed=seed)
     renderer = Renderer(phantom, **dict(cfg.get("camera") or {}))
-    world = SimWorld(phantom, robot, renderer, seed=seed)
+    wall = dict((cfg.get("phantom") or {}).get("wall") or {})
+    world = SimWorld(phantom, robot, renderer, seed=seed, contact=wall)
     q_init = cfg.get("q0") if q0 is None else q0
     if q_init is not None:
         world.reset(np.asarray(q_init, dtype=float))
     known = {"kind", "robot", "camera", "q0", "dt_phys_s", "latency_s", "pixel_noise_std",
-             "drop_prob", "goal_mm", "oracle_noise_px"}
+             "drop_prob", "goal_mm", "oracle_noise_px", "phantom", "tracker_hz"}
     unknown = sorted(set(cfg) - known)
     if unknown:
         raise ValueError(f"rig (sim): unknown keys {unknown}; expected some of {sorted(known)}")
     return SimRig(world, float(cfg.get("dt_phys_s", 0.02)), float(cfg.get("latency_s", 0.0)),
                   float(cfg.get("pixel_noise_std", 0.0)), float(cfg.get("drop_prob", 0.0)),
-                  cfg.get("goal_mm", 130.0), seed)
+                  cfg.get("goal_mm", 130.0), seed, float(cfg.get("tracker_hz", 40.0)))

@@ -1,10 +1,12 @@
 """Phantoms: a tube of inner diameter 15 mm around a smooth 3-D centreline, plus an appearance.
 
-World frame (mm): z = stage/insertion axis, x = lateral right, y = down. The robot tip starts at
-the origin looking along +z. Every centreline starts ``SLEEVE_MM`` behind the origin (a straight
-entry sleeve, so the camera always starts inside the tube); the paper's paths then run about
-130 mm along z from the opening z = 0 and continue straight for ``TAIL_MM`` (what the camera sees
-beyond the end of the path).
+World frame (mm): z = stage/insertion axis, x = lateral right, y = down. The tube ends at the
+opening z = 0 in the face of its mould (the plane z = 0, ``MOULD_HALF_MM`` to each side); in front
+of it (z < 0) is free space where the robot starts, as on the paper's bench (tip at the opening,
+steerable segment outside). Every centreline starts at the opening heading along +z (s = 0 there);
+the paper's paths run about 130 mm along z and continue straight for ``TAIL_MM`` (what the camera
+sees beyond the end of the path). ``clearance`` is the signed distance of a point to the phantom's
+solid (tube wall and mould face), used by the contact model (servo.sim.contact).
 
 Paths (all in the x-z plane, y = 0 except random ones):
   A  straight.
@@ -24,7 +26,8 @@ import numpy as np
 from servo.sim.appearance import Appearance, make_appearance
 
 RADIUS_MM = 7.5
-SLEEVE_MM = 30.0
+SLEEVE_MM = 0.0        # no entry sleeve any more: the tube starts at the opening z = 0
+MOULD_HALF_MM = 40.0   # the mould face around the opening: a square of 80 mm
 TRAVEL_MM = 130.0
 TAIL_MM = 100.0
 DS_MM = 0.25
@@ -54,8 +57,8 @@ def _frames(t: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
 
 @dataclass
 class Phantom:
-    """A tube around a centreline sampled every ``ds`` mm of arc length ``s`` (s = 0 at the sleeve
-    start). ``radius_profile`` is the wall radius at each sample (folds make it vary)."""
+    """A tube around a centreline sampled every ``ds`` mm of arc length ``s`` (s = 0 at the
+    opening). ``radius_profile`` is the wall radius at each sample (folds make it vary)."""
 
     name: str
     points: np.ndarray          # (n, 3) mm
@@ -69,22 +72,63 @@ class Phantom:
     s: np.ndarray = field(init=False)
     radius_profile: np.ndarray = field(init=False)
     radius_slope: np.ndarray = field(init=False)
+    _z: np.ndarray = field(init=False, repr=False)
+    _z_monotonic: bool = field(init=False, repr=False)
 
     def __post_init__(self) -> None:
         self.normals, self.binormals = _frames(self.tangents)
         self.s = np.arange(len(self.points)) * self.ds
         self.radius_profile = self.radius_mm * (1.0 - self.appearance.fold_profile(self.s))
         self.radius_slope = np.gradient(self.radius_profile, self.ds)
+        self._z = self.points[:, 2].copy()
+        self._z_monotonic = bool(np.all(np.diff(self._z) > 0))
 
     @property
     def length_mm(self) -> float:
-        """Arc length of the whole centreline (sleeve, path and tail), mm."""
+        """Arc length of the whole centreline (path and tail), mm."""
         return float(self.s[-1])
 
     @property
     def s_opening(self) -> float:
-        """Arc length at the opening z = 0 (where the robot tip starts), mm."""
+        """Arc length at the opening z = 0 (where the robot tip starts), mm: 0 (no sleeve)."""
         return SLEEVE_MM
+
+    def entry_coords(self, p: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
+        """(axial mm, lateral mm) of points (..., 3) in the frame of the opening: axial along the
+        entry tangent from the opening (negative in front of the face), lateral from its axis."""
+        w = np.asarray(p, dtype=float) - self.points[0]
+        a = w @ self.tangents[0]
+        lat = np.linalg.norm(w - a[..., None] * self.tangents[0], axis=-1)
+        return a, lat
+
+    def axis_error(self, p: np.ndarray) -> float:
+        """Distance (mm) from ``p`` (3,) to the centreline, extended straight back through the
+        opening for points in front of the face (there: the lateral distance from the axis)."""
+        a, lat = self.entry_coords(p)
+        if a < 0:
+            return float(lat)
+        return self.closest(p)[1]
+
+    def clearance(self, pts: np.ndarray) -> np.ndarray:
+        """Signed distance (mm) from points (N, 3) to the phantom's solid (tube wall beyond the
+        opening, mould face z = 0 around it): > 0 free, < 0 inside the wall or the mould.
+        Inside the tube: R - e (e the distance to the nearest centreline sample); in front of the
+        face: the distance to the face (outside the mouth) or to the mouth's rim."""
+        pts = np.asarray(pts, dtype=float).reshape(-1, 3)
+        a, lat = self.entry_coords(pts)
+        cl = self.points
+        if self._z_monotonic:  # only the centreline samples near the points can be the closest
+            lo = int(np.searchsorted(self._z, pts[:, 2].min() - 2.0 * self.radius_mm - 5.0))
+            hi = int(np.searchsorted(self._z, pts[:, 2].max() + 2.0 * self.radius_mm + 5.0))
+            cl = cl[max(lo - 1, 0): max(hi + 1, 2)]
+        d2 = np.sum((pts[:, None, :] - cl[None, :, :]) ** 2, axis=2)
+        e = np.sqrt(np.min(d2, axis=1))
+        r = self.radius_mm
+        inside = r - e
+        front = np.where(lat >= r, -a, np.hypot(a, r - lat))
+        out = np.where(a >= 0, inside, front)
+        beside = (a < 0) & (lat > MOULD_HALF_MM)      # beside the mould: free space
+        return np.where(beside, 1e3, out)
 
     def centerline_points(self, n: int, z_min: float = 0.0, z_max: float = TRAVEL_MM) -> np.ndarray:
         """``n`` points (n, 3) mm evenly spaced in arc length along the centreline between the
@@ -115,10 +159,13 @@ class Phantom:
         return float(best_s), best_d
 
     def frame_at(self, s: float) -> tuple[np.ndarray, np.ndarray]:
-        """(point (3,), rotation (3,3) with columns N, B, T) of the centreline at arc length s."""
+        """(point (3,), rotation (3,3) with columns N, B, T) of the centreline at arc length s;
+        s < 0 extends the entry axis straight out in front of the opening."""
         i = int(np.clip(round(s / self.ds), 0, len(self.s) - 1))
-        return self.points[i].copy(), np.stack([self.normals[i], self.binormals[i],
-                                                self.tangents[i]], 1)
+        p = self.points[i].copy()
+        if s < 0:
+            p = self.points[0] + s * self.tangents[0]
+        return p, np.stack([self.normals[i], self.binormals[i], self.tangents[i]], 1)
 
     def radius_at(self, s: np.ndarray | float) -> np.ndarray:
         """Wall radius (mm, folds included) at arc length(s) s."""
@@ -157,7 +204,7 @@ def paper_phantom(name: str, hue: float | None = None, seed: int = 0, **appearan
 
 
 def _smooth_curvature(rng: np.random.Generator, s: np.ndarray, kmax: float) -> np.ndarray:
-    """A smooth random curvature profile (1/mm), zero in the sleeve, |k| <= kmax."""
+    """A smooth random curvature profile (1/mm), ramped up over the first 20 mm, |k| <= kmax."""
     k = np.zeros_like(s)
     for _ in range(3):
         wl = rng.uniform(60.0, 200.0)

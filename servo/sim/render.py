@@ -15,8 +15,14 @@ specular (the half vector equals the view direction), albedo from the texture in
 (arc length, angle), ring folds (normals), vignetting, an exposure tone curve, gamma 2.2 and
 seeded artefacts.
 
-Lumen mask: pixels whose ray travels farther than ``mask_depth_mm`` (25 mm by default) before it
-meets the wall, i.e. the dark distant part an annotator labels as lumen. ``center_px`` is the
+The opening: the tube ends at z = 0 in the face of its mould. A camera in front of it (z < 0)
+sees the face (the plane z = 0, ``MOULD_HALF_MM`` to each side, with the phantom's texture and
+the same shading), the mouth and, through it, the tube; rays that miss the mould, or leave the tube
+backwards through the opening, see the room (uniform, dimly lit: ``ROOM_RADIANCE``; never lumen).
+
+Lumen mask: pixels whose ray enters the tube and travels farther than ``mask_depth_mm`` (25 mm by
+default, measured from the camera) before it meets the wall, i.e. the dark distant part an
+annotator labels as lumen. ``center_px`` is the
 centroid (moments) of the mask in pixel index coordinates (x = column, y = row); the optical axis
 is at ((W - 1) / 2, (H - 1) / 2).
 """
@@ -29,12 +35,13 @@ from dataclasses import dataclass
 import cv2
 import numpy as np
 
-from servo.sim.appearance import TEX_DS_MM, TEX_MAX, TEX_NA
-from servo.sim.phantom import Phantom
+from servo.sim.appearance import TEX_DS_MM, TEX_LEN_MM, TEX_MAX, TEX_NA
+from servo.sim.phantom import MOULD_HALF_MM, Phantom
 
 LUT_SCALE = 1024.0   # tone-curve table entries per unit of linear radiance
 LUT_SIZE = 4096
 MIN_DEPTH_MM = 0.1   # a camera pushed out of the tube sees the wall at this distance
+ROOM_RADIANCE = 0.12  # linear radiance of the lit room seen past the mould (not lumen-dark)
 
 
 @dataclass
@@ -112,28 +119,54 @@ class Renderer:
 
     def cast(self, p: np.ndarray, r: np.ndarray) -> dict[str, np.ndarray]:
         """Per-ray depth (mm along the ray, far_mm when no wall within reach), hit arc length s
-        (-1 if none), angle around the centreline (rad) and cosine of incidence (folds included)."""
+        (-1 if none), angle around the centreline (rad), cosine of incidence (folds included),
+        ``kind`` (0 nothing: the room behind the phantom; 1 through the tube; 2 the mould face)
+        and the texture coordinate ``s_tex`` (mm)."""
         ph = self.phantom
         o = np.asarray(p, dtype=np.float64)
         n_rays = self._dx.size
         depth = np.full(n_rays, self.far_mm, np.float32)
         s_hit = np.full(n_rays, -1.0, np.float32)
+        s_tex = np.full(n_rays, -1.0, np.float32)
         ang = np.zeros(n_rays, np.float32)
         ndl = np.zeros(n_rays, np.float32)
+        kind = np.ones(n_rays, np.uint8)
+        r = np.asarray(r, dtype=np.float64)               # world vectors in camera coordinates
+        idx = None
+        dx, dy, dz = self._dx, self._dy, self._dz
+        w0 = o - ph.points[0]
+        a0 = float(w0 @ ph.tangents[0])
+        if a0 < 0:  # camera in front of the mould face: rays meet the plane of the opening
+            tc, nc0, bc0 = (ph.tangents[0] @ r, ph.normals[0] @ r, ph.binormals[0] @ r)
+            dt = (dx * tc[0] + dy * tc[1] + dz * tc[2]).astype(np.float32)
+            fwd = dt > 1e-6
+            tp = np.where(fwd, -a0 / np.maximum(dt, 1e-6), 0.0).astype(np.float32)
+            x = np.float32(w0 @ ph.normals[0]) + tp * (dx * nc0[0] + dy * nc0[1] + dz * nc0[2])
+            y = np.float32(w0 @ ph.binormals[0]) + tp * (dx * bc0[0] + dy * bc0[1] + dz * bc0[2])
+            rho2 = x * x + y * y
+            mouth = fwd & (rho2 < np.float32(ph.radius_mm ** 2))
+            face = fwd & ~mouth & (np.abs(x) <= MOULD_HALF_MM) & (np.abs(y) <= MOULD_HALF_MM)
+            kind[:] = 0
+            kind[face] = 2
+            kind[mouth] = 1
+            depth[face] = tp[face]
+            s_tex[face] = np.float32(TEX_LEN_MM - 1.0) - (np.sqrt(rho2[face]) - np.float32(ph.radius_mm))
+            ang[face] = np.arctan2(y[face], x[face])
+            ndl[face] = dt[face]
+            idx = np.flatnonzero(mouth)
+            dx, dy, dz = dx[idx], dy[idx], dz[idx]
         s0, _ = ph.closest(o)
         sa_all, length_all, c_all, ax_all, n_all, b_all = self._intervals(s0)
         w_all = o - c_all                                  # camera relative to each axis point
         wa_all = np.sum(w_all * ax_all, axis=1)
         wp_all = w_all - wa_all[:, None] * ax_all
         cc_all = np.sum(wp_all * wp_all, axis=1) - float(ph.radius_mm) ** 2
-        r = np.asarray(r, dtype=np.float64)               # world vectors in camera coordinates
         a_c, wp_c = (ax_all @ r).astype(np.float32), (wp_all @ r).astype(np.float32)
         n_c, b_c = (n_all @ r).astype(np.float32), (b_all @ r).astype(np.float32)
         wn_all, wb_all = np.sum(w_all * n_all, axis=1), np.sum(w_all * b_all, axis=1)
         inv_r = np.float32(1.0 / ph.radius_mm)
-        idx = None
-        dx, dy, dz = self._dx, self._dy, self._dz
-        for j in range(len(sa_all)):
+        n_tube = n_rays if idx is None else idx.size
+        for j in range(len(sa_all) if n_tube else 0):
             ac, wc = a_c[j], wp_c[j]
             da = dx * ac[0] + dy * ac[1] + dz * ac[2]
             dw = dx * wc[0] + dy * wc[1] + dz * wc[2]
@@ -170,7 +203,12 @@ class Renderer:
             keep = ~hit
             idx = np.flatnonzero(keep) if idx is None else idx[keep]
             dx, dy, dz = dx[keep], dy[keep], dz[keep]
-        return {"depth": depth, "s": s_hit, "angle": ang, "cos": ndl}
+        out_back = (kind == 1) & (s_hit < 0) & (depth < self.far_mm)
+        if out_back.any():  # out through the opening (camera inside, looking back): the room
+            kind[out_back], depth[out_back], ndl[out_back] = 0, self.far_mm, 0.0
+        tube = kind == 1
+        s_tex[tube] = s_hit[tube]
+        return {"depth": depth, "s": s_hit, "angle": ang, "cos": ndl, "kind": kind, "s_tex": s_tex}
 
     def trace(self, p: np.ndarray, r: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
         """Distance along each ray to the wall (mm, far_mm if none) and the hit arc length s."""
@@ -181,7 +219,7 @@ class Renderer:
         """Linear-RGB radiance (N, 3) float32 of every ray from ``cast`` (0 where no hit);
         vignetting included, ``gain`` scales the light (flicker)."""
         app = self.phantom.appearance
-        s, th, ndl = g["s"], g["depth"], g["cos"]
+        s, th, ndl = g.get("s_tex", g["s"]), g["depth"], g["cos"]
         ia = (g["angle"] * np.float32(TEX_NA / (2 * np.pi))).astype(np.int32) & (TEX_NA - 1)
         i_s = np.clip((s * np.float32(1.0 / TEX_DS_MM)).astype(np.int32), 0, self._tex_ns - 1)
         i_s *= TEX_NA
@@ -195,13 +233,16 @@ class Renderer:
         np.minimum(fall, np.float32(8.0), out=fall)
         fall *= self._vignette
         fall *= np.float32(app.gain * gain)
-        fall[s < 0] = 0.0
+        fall[s < 0] = 0.0                      # no surface: the dark room
         dif = (np.float32(app.ambient) + np.float32(app.diffuse) * ndl) * fall
         dif *= np.float32(1.0 / TEX_MAX)
         albedo *= dif[:, None]
         spec *= np.float32(app.specular)
         spec *= fall
         albedo += spec[:, None]
+        kind = g.get("kind")
+        if kind is not None:
+            albedo[kind == 0] = np.float32(ROOM_RADIANCE * gain) * self._vignette[kind == 0, None]
         return albedo
 
     def render(self, p: np.ndarray, r: np.ndarray, seed: int = 0, t: int = 0) -> RenderResult:
@@ -225,7 +266,7 @@ class Renderer:
         if rng is not None:
             img = self._artefacts(img, rng)
         depth = g["depth"].reshape(h, w)
-        mask = (depth > self.mask_depth_mm).view(np.uint8)
+        mask = ((depth > self.mask_depth_mm) & (g["kind"] == 1).reshape(h, w)).view(np.uint8)
         return RenderResult(img, mask, depth, mask_center(mask))
 
     def _artefacts(self, img: np.ndarray, rng: np.random.Generator) -> np.ndarray:

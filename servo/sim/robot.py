@@ -8,9 +8,13 @@ phi = atan2(theta_y, theta_x). In the segment base frame the tip is at
 with orientation Rz(phi) Ry(theta) Rz(-phi). The straight limit uses series expansions.
 The 58 mm rigid body sits behind the segment on the linear stage (q3, mm, along +z).
 
-World frame: at q = 0 the tip is at the origin looking along +z; the segment base is at
-z = q3 - L. Positive q1 bends the tip towards +x (image right), positive q2 towards +y (down).
-Gravity sags the tip by an extra bending ``sag_rad`` towards +y.
+World frame: the phantom opening is at z = 0; at q = 0 the straight robot's tip is at the opening
+looking along +z, and the segment base is at z = q3 - L. The stage runs from ``stage_min_mm``
+(< 0: the tip retracted in front of the opening, the segment in free space) to the stroke. Positive q1 bends the tip towards +x (image right), positive q2 towards +y (down).
+Gravity sags the tip by an extra bending ``sag_rad`` towards +y. Wall contact (servo.sim.contact,
+solved by the world) bends the segment back by ``contact_bend`` (rad, (2,)): the backbone and tip
+position follow theta = theta_tendon + sag + contact_bend, the camera looks along
+theta - TIP_PIVOT contact_bend (a tip held by the wall still turns a little; servo.sim.contact).
 
 Actuators: q1, q2 are motor revolutions; cable travel = 2 pi r_pulley q_cable and
 theta = travel / tendon_offset, where q_cable follows the motor through a backlash (play).
@@ -52,6 +56,9 @@ class RobotParams:
     sag_rad: float = 0.02
     velocity_noise: float = 0.005
     substep_s: float = 0.002
+    bending_stiffness_nmm2: float = 3000.0    # segment EI (N mm^2): deflection under contact
+    stall_force_n: float = 2.0        # axial friction above which the insertion stalls
+    stage_min_mm: float = -30.0       # stage lower limit: tip up to 30 mm before the opening
 
     @classmethod
     def from_dict(cls, d: dict | None) -> RobotParams:
@@ -59,7 +66,8 @@ class RobotParams:
         d = checked_keys(cls, d, "robot params")
         p = cls(**{k: float(v) for k, v in d.items()})
         for k in ("segment_length_mm", "max_speed_rev_s", "motor_tau_s", "pulley_radius_mm",
-                  "tendon_offset_mm", "stage_stroke_mm", "substep_s", "max_bend_rad"):
+                  "tendon_offset_mm", "stage_stroke_mm", "substep_s", "max_bend_rad",
+                  "bending_stiffness_nmm2", "stall_force_n", "robot_radius_mm"):
             if not getattr(p, k) > 0:
                 raise ValueError(f"robot params: {k} must be > 0, got {getattr(p, k)}")
         return p
@@ -76,7 +84,7 @@ class RobotParams:
     def q_limits(self) -> np.ndarray:
         """(3, 2) joint limits [rev, rev, mm]."""
         qb = self.max_bend_rad / self.rad_per_rev
-        return np.array([[-qb, qb], [-qb, qb], [0.0, self.stage_stroke_mm]])
+        return np.array([[-qb, qb], [-qb, qb], [min(self.stage_min_mm, 0.0), self.stage_stroke_mm]])
 
 
 def cc_tip(theta_x: float, theta_y: float, length: float) -> tuple[np.ndarray, np.ndarray]:
@@ -120,6 +128,7 @@ class Robot:
         self._integral = np.zeros(2)
         self._prev_err = np.zeros(2)
         self.limit_flags = np.zeros(3, dtype=bool)
+        self.contact_bend = np.zeros(2)
         self.t = 0.0
         self._rng = np.random.default_rng([self.seed, 3])
 
@@ -187,10 +196,29 @@ class Robot:
         k = self.params.rad_per_rev
         return float(self.cable[0] * k), float(self.cable[1] * k)
 
+    def commanded_bend(self) -> np.ndarray:
+        """Bend (theta_x, theta_y) rad the tendons and gravity give without contact."""
+        tx, ty = self.bending_angles()
+        return np.array([tx, ty + self.params.sag_rad])
+
+
+    def effective_bend(self) -> np.ndarray:
+        """Bend (rad) of the segment's backbone: commanded bend plus the contact deflection."""
+        return self.commanded_bend() + self.contact_bend
+
+    def base_position(self) -> np.ndarray:
+        """Segment base (3,) mm in the world frame (on the stage axis)."""
+        p = self.params
+        return np.array([0.0, 0.0, self.q[2] - p.segment_length_mm])
+
     def tip_pose(self) -> tuple[np.ndarray, np.ndarray]:
         """Tip (camera) position (3,) mm and rotation (3,3) in the world frame; columns of R are
         camera x (image right), camera y (image down) and the viewing direction."""
-        tx, ty = self.bending_angles()
-        p_loc, r = cc_tip(tx, ty + self.params.sag_rad, self.params.segment_length_mm)
-        base = np.array([0.0, 0.0, self.q[2] - self.params.segment_length_mm])
-        return base + p_loc, r
+        from servo.sim.contact import TIP_PIVOT
+
+        b = self.effective_bend()
+        p_loc, r = cc_tip(float(b[0]), float(b[1]), self.params.segment_length_mm)
+        if np.any(self.contact_bend != 0):
+            bv = b - TIP_PIVOT * self.contact_bend
+            r = cc_tip(float(bv[0]), float(bv[1]), self.params.segment_length_mm)[1]
+        return self.base_position() + p_loc, r

@@ -1,6 +1,9 @@
 """Camera trajectories through a phantom for synthetic datasets: insertion along the centreline
 with stop-and-go speed, small lateral wobble, bending (tilt) and roll of the view direction, and
-occasionally an approach to the wall (offset and tilt towards it, then back)."""
+occasionally an approach to the wall (offset and tilt towards it, then back). A case may start in
+front of the opening (s < 0: views of the mould face and through the mouth). Positions are kept
+where the robot's tip can be (servo.sim.contact.feasible_position: the wall indents at most
+max_indent_mm, nothing passes through it)."""
 
 from __future__ import annotations
 
@@ -16,7 +19,7 @@ from servo.sim.robot import cc_tip
 
 @dataclass
 class TrajectoryParams:
-    start_mm: tuple[float, float] = (0.0, 20.0)
+    start_mm: tuple[float, float] = (-30.0, 20.0)   # < 0: starts in front of the opening
     advance_mm: tuple[float, float] = (50.0, 110.0)
     wobble_mm: float = 1.5
     tilt_deg: float = 25.0
@@ -59,8 +62,12 @@ def upright_frame(phantom: Phantom, s: float) -> tuple[np.ndarray, np.ndarray]:
 
 
 def camera_trajectory(phantom: Phantom, n: int, rng: np.random.Generator,
-                      params: TrajectoryParams | None = None) -> list[tuple[np.ndarray, np.ndarray]]:
-    """``n`` camera poses (p (3,) mm, R (3,3)) of one case, from ``rng``."""
+                      params: TrajectoryParams | None = None, robot_radius_mm: float = 5.0,
+                      max_indent_mm: float = 1.5) -> list[tuple[np.ndarray, np.ndarray]]:
+    """``n`` camera poses (p (3,) mm, R (3,3)) of one case, from ``rng``; every position is one
+    a tip of ``robot_radius_mm`` can have with the wall indenting at most ``max_indent_mm``."""
+    from servo.sim.contact import feasible_position
+
     prm = params or TrajectoryParams()
     u = np.linspace(0.0, 1.0, n)
     s_start = phantom.s_opening + rng.uniform(*prm.start_mm)
@@ -90,6 +97,7 @@ def camera_trajectory(phantom: Phantom, n: int, rng: np.random.Generator,
         rz = np.array([[cr, -sr, 0.0], [sr, cr, 0.0], [0.0, 0.0, 1.0]])
         _, rb = cc_tip(float(tx[i]), float(ty[i]), 1.0)
         p = c + off_x[i] * r0[:, 0] + off_y[i] * r0[:, 1]
+        p = feasible_position(phantom, p, robot_radius_mm, max_indent_mm)
         poses.append((p, r0 @ rb @ rz))
     return poses
 
@@ -99,7 +107,8 @@ class RobotTrajectoryParams:
     """Robot-driven views: the simulated robot inserts while a noisy ground-truth centring loop
     steers it (like the servo on the rig, with the robot's dynamics, backlash and sag)."""
 
-    start_mm: tuple[float, float] = (0.0, 60.0)    # initial stage position q3 (uniform range)
+    start_mm: tuple[float, float] = (-30.0, 60.0)  # initial stage position q3 (uniform range;
+                                                    # < 0: the tip in front of the opening)
     speed_mm_s: tuple[float, float] = (4.0, 10.0)  # insertion speed when centred
     gain_rev_s: float = 0.6                         # bending speed per unit image offset
     noise_rev_s: float = 0.12                       # smooth random bending perturbation

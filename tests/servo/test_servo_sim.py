@@ -95,7 +95,7 @@ def test_sim_detector_returns_nothing(tmp_path):
 
 
 def test_sim_stalled_motor(tmp_path):
-    inner = small_rig(q0=[0.08, 0.0, 0.0])
+    inner = small_rig(q0=[0.03, 0.0, 20.0])  # inside the tube: the lumen in view
     rig = FaultyRig(inner, stall_motor=0)
     res = _loop(rig, OracleDetector(rig.ground_truth_mask), tmp_path)
     assert res.state == State.ABORT and "joint 1 stalled" in res.reason
