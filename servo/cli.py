@@ -37,6 +37,12 @@ def servo_main(cfg: DictConfig) -> int:
     from servo.run import exit_code, log, run_once
 
     try:
+        if cfg.rig.kind == "sim":  # contact and robot parameters: a config error before any run
+            from servo.sim.contact import ContactParams
+            from servo.sim.robot import RobotParams
+
+            ContactParams.from_dict(dict((cfg.rig.get("phantom") or {}).get("wall") or {}))
+            RobotParams.from_dict(OmegaConf.to_container(cfg.rig.robot, resolve=True))
         if cfg.dry_run:
             if cfg.rig.kind != "hardware":
                 raise ValueError("dry_run=true checks real devices: use it with rig=hardware")

@@ -6,7 +6,7 @@ defaults:
   - /phantom@phantom: default  # its wall: contact parameters (the other keys are lumenseg-synth's)
   - _self_
 kind: sim
-dt_phys_s: 0.02          # world step (s); the robot sub-steps internally
+dt_phys_s: 0.025         # world step (s; 40 Hz, the tracker rate); the robot sub-steps internally
 latency_s: 0.05          # a frame shows the pose this long ago (s)
 pixel_noise_std: 2.0     # Gaussian intensity noise on the frame (0-255), independent of detection
 drop_prob: 0.0           # probability that no new frame arrives at a control tick

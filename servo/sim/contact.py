@@ -147,7 +147,11 @@ class ContactModel:
         th = tc.copy() if prev is None else np.asarray(prev, dtype=float).copy()
         pen_c = self.penetration(tc, base)
         if pen_c.max() <= 0.0:
-            path_free = prev is None or all(
+            # free if the straight path from the previous equilibrium is (short paths from a
+            # free previous bend are: the tip moves < 0.5 mm per physics step)
+            short = prev is not None and float(
+                np.max(np.abs(tc - th))) < 0.01
+            path_free = prev is None or short or all(
                 self.penetration(th + f * (tc - th), base).max() <= 0.0 for f in (0.25, 0.5, 0.75))
             if path_free:
                 return ContactState(bend=tc.copy())
@@ -164,9 +168,14 @@ class ContactModel:
             # tangential move along the level set d = const, using its osculating circle (the
             # feasible set of bends is about a disc: the equilibrium lies towards theta_c)
             eps = 0.01
-            ge = self._grad(th + eps * t, base, i)
-            kappa = float((ge / max(np.linalg.norm(ge), 1e-12) - n) @ t) / eps
-            if kappa > 1e-3:
+            a_t = float((tc - th) @ t)
+            kappa = 0.0
+            if abs(a_t) > 1e-4:       # only a real tangential move needs the level set's curvature
+                ge = self._grad(th + eps * t, base, i)
+                kappa = float((ge / max(np.linalg.norm(ge), 1e-12) - n) @ t) / eps
+            if abs(a_t) <= 1e-4:
+                th_t = th
+            elif kappa > 1e-3:
                 c = th - n / kappa
                 u = tc - c
                 th_t = c + u / (np.linalg.norm(u) * kappa) if np.linalg.norm(u) > 1e-12 else th
@@ -197,7 +206,7 @@ class ContactModel:
                 th = tc.copy()                   # contact lost: the segment springs back
                 pen = self.penetration(th, base)
                 break
-            if step < 1e-5:
+            if step < 1e-4:
                 break
         d = float(max(pen.max(), 0.0))
         # force: the spring below d_max, else what the mould must carry (K_b |theta_c - theta|
