@@ -46,7 +46,7 @@ VARIANTS = {
     "extended": {"jacobian_update": {"enabled": True}, "continuity_tau_s": 0.5,
                  "gain_xy": [0.8, 1.0]},
 }
-CENTERING_KEYS = ("sse", "rt", "st", "os_x", "os_y")
+CENTERING_KEYS = ("sse", "rt", "st", "os_x", "os_y", "os_x_rho", "os_y_rho")
 NAVIGATION_KEYS = ("ct", "mae", "maxae", "ldlj", "sparc", "np_count", "np", "contacts",
                    "contact_time_s", "max_indent_mm", "max_force_n")
 

@@ -24,14 +24,20 @@ PAPER_NAVIGATION = {
 LABELS = {"sse": "Steady-state error (%)", "rt": "Rise time (s)", "st": "Settling time (s)",
           "os_x": "Overshoot in x (%)", "os_y": "Overshoot in y (%)", "ct": "CT (s)",
           "mae": "MAE (mm)", "maxae": "MaxAE (mm)", "ldlj": "LDJ", "sparc": "SPARC",
-          "np": "NP (peaks/mm; paper: count)", "contacts": "wall contacts",
-          "contact_time_s": "contact time (s)"}
+          "np": "NP per mm of tip path (ours)", "np_count": "NP (peak count, the paper's)",
+          "contacts": "wall contacts", "contact_time_s": "contact time (s)",
+          "max_indent_mm": "max wall indentation (mm)", "max_force_n": "max contact force (N)",
+          "os_x_rho": "Overshoot in x (% of rho0, ours)", "os_y_rho": "Overshoot in y (% of rho0, ours)"}
 
 
-def _ms(d) -> str:
+def _ms(d, total: int | None = None) -> str:
+    """mean ± std; undefined trials (NaN) are counted, never averaged: "n/a (k of N)"."""
     if d is None or d.get("mean") is None:
-        return "n/a"
-    return f"{d['mean']:.3g} ± {d['std']:.2g}"
+        return f"n/a ({total} of {total})" if total else "n/a"
+    out = f"{d['mean']:.3g} ± {d['std']:.2g}"
+    if total is not None and d.get("n", total) < total:
+        out += f" (n/a: {total - d['n']} of {total})"
+    return out
 
 
 def _paper(v) -> str:
@@ -48,8 +54,10 @@ def write_table(results: dict, path: Path) -> Path:
         head = ["Metric", "Paper (avg ± std)"] + [f"{g['detector']} / {g['variant']} (n={g['n']})"
                                                   for g in groups]
         lines += ["| " + " | ".join(head) + " |", "|" + "---|" * len(head)]
-        for k, pv in PAPER_CENTERING.items():
-            lines.append("| " + " | ".join([LABELS[k], _paper(pv)] + [_ms(g.get(k)) for g in groups]) + " |")
+        for k in list(PAPER_CENTERING) + ["os_x_rho", "os_y_rho"]:
+            pv = PAPER_CENTERING.get(k)
+            lines.append("| " + " | ".join([LABELS[k], _paper(pv)]
+                                           + [_ms(g.get(k), g["n"]) for g in groups]) + " |")
     else:
         lines += [f"## Navigation task (paper Table III; ours: simulated rig, {size} px camera)", ""]
         keyed = {}
@@ -61,10 +69,13 @@ def write_table(results: dict, path: Path) -> Path:
             head = ["Metric"] + [f"{p} paper" if i % 2 == 0 else f"{p} ours (n={by_path[p]['n']})"
                                  for p in paths for i in range(2)]
             lines += ["| " + " | ".join(head) + " |", "|" + "---|" * len(head)]
-            for k in ("ct", "mae", "maxae", "ldlj", "sparc", "np", "contacts", "contact_time_s"):
+            for k in ("ct", "mae", "maxae", "ldlj", "sparc", "np_count", "np", "contacts",
+                      "contact_time_s", "max_indent_mm", "max_force_n"):
                 cells = [LABELS[k]]
+                pk = "np" if k == "np_count" else k     # the paper's NP column is a count
                 for p in paths:
-                    cells += [_paper(PAPER_NAVIGATION.get(k, {}).get(p)), _ms(by_path[p].get(k))]
+                    cells += [_paper(PAPER_NAVIGATION.get(pk, {}).get(p)) if k != "np" else "",
+                              _ms(by_path[p].get(k), by_path[p]["n"])]
                 lines.append("| " + " | ".join(cells) + " |")
             cells = ["goal reached"]
             for p in paths:
@@ -80,8 +91,15 @@ def write_table(results: dict, path: Path) -> Path:
                 cells = [f"{_ms(by_path[p].get('mae'))} ({by_path[p].get('success', 0):.0%})"
                          if p in by_path else "" for p in paths]
                 lines.append(f"| {det} / {var} | " + " | ".join(cells) + " |")
+    wb = results.get("wall_bound")
+    if wb:
+        lines += ["", f"Wall bound e <= radius - robot_radius + indentation (+{wb['tol_mm']} mm) on "
+                  f"every row: worst row {wb['worst_mm']:+.3f} mm ({wb['trial']}): "
+                  f"{'holds' if wb['ok'] else 'VIOLATED'}."]
     lines += ["", "Paper columns: Lazo et al. 2022 (real robot, silicone phantoms). "
-              "Ours: mean ± std over trials (same seeds for every row/column)."]
+              "Ours: mean ± std over trials (same seeds for every row/column); undefined values "
+              "are counted as n/a, never averaged. Tip metrics from the tracker record "
+              "(40 Hz); SPARC's band stops at min(10 Hz, fs/2)."]
     return write_text_atomic(path, "\n".join(lines) + "\n")
 
 

@@ -109,3 +109,19 @@ def test_impossible_start_pose_is_refused_with_a_clear_message(monkeypatch):
                                                        "in_contact": True})())
     with pytest.raises(ImpossiblePose, match="impossible.*inside the\\s+wall"):
         w.reset(np.array([0.3, 0.0, 40.0]))
+
+
+def test_synthetic_views_include_the_face_and_only_possible_positions():
+    from servo.sim.trajectory import TrajectoryParams, camera_trajectory
+
+    ph = paper_phantom("C", seed=2)
+    prm = TrajectoryParams(start_mm=(-30.0, -25.0), advance_mm=(60.0, 70.0), wall_approach_prob=1.0,
+                           wall_offset_mm=6.0)
+    poses = camera_trajectory(ph, 30, np.random.default_rng(0), prm, 5.0, 1.5)
+    assert poses[0][0][2] < -20.0                      # starts in front of the opening
+    rd = Renderer(ph, 48, 36, artefacts=False)
+    assert (rd.cast(*poses[0])["kind"] == 2).any()       # the mould face is in view
+    for p, _ in poses:
+        a, _ = ph.entry_coords(p)
+        if a >= 0:
+            assert ph.closest(p)[1] <= 7.5 - 5.0 + 1.5 + 1e-6   # never through the wall

@@ -51,7 +51,7 @@ def test_motor_never_exceeds_30_rpm_and_stage_stays_in_stroke():
         cmd = rng.uniform(-5, 5, 3) * np.array([1.0, 1.0, 50.0])
         rob.step(cmd, 0.05)
         assert np.all(np.abs(rob.qdot[:2]) <= 0.5 + 1e-12)  # 30 RPM
-        assert 0.0 <= rob.q[2] <= 200.0
+        assert rob.params.stage_min_mm <= rob.q[2] <= 200.0  # -30: tip in front of the opening
     rob.reset()
     for _ in range(300):
         rob.step(np.array([0.5, -0.5, 10.0]), 0.1)
