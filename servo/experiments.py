@@ -284,7 +284,8 @@ def run_task(cfg) -> dict:
             vcfg = with_variant(base, variant)
             for path, n in counts.items():
                 vcfg_p = dict(vcfg, J=calib[path][0].tolist())
-                for k in range(n):
+                k0 = int(exp.get("first_trial") or 0)   # to split a protocol over processes
+                for k in range(k0, k0 + n):
                     s = seed * 10000 + "ABCD".index(path) * 100 + k
                     if task == "centering":
                         # the same start for every detector (chosen on the ground-truth centre,
@@ -324,3 +325,49 @@ def run_task(cfg) -> dict:
     log(f"{task}: {len(rows)} trials -> {out}; worst wall-bound row {worst:+.3f} mm "
         f"({worst_trial}; <= {BOUND_TOL_MM} mm holds: {worst <= BOUND_TOL_MM})")
     return results
+
+
+def merge_results(inputs: list[Path], out: Path) -> dict:
+    """Merge the results.json of runs of one task (e.g. split with experiments.first_trial, or one
+    run per controller variant) into ``out``/results.json and table.md, re-summarised."""
+    from servo.report import write_table
+
+    parts = [__import__("json").loads(Path(p).read_text()) for p in inputs]
+    tasks = {r["task"] for r in parts}
+    if len(tasks) != 1:
+        raise ValueError(f"merge_results: the inputs mix tasks {sorted(tasks)}")
+    task = tasks.pop()
+    rows = [t for r in parts for t in r["trials"]]
+    keys = CENTERING_KEYS if task == "centering" else NAVIGATION_KEYS
+    order: list[tuple] = []
+    for t in rows:
+        g = (t["detector"], t["variant"], t["path"])
+        if g not in order:
+            order.append(g)
+    groups = [{"detector": d, "variant": v, "path": p,
+               **summarise([t for t in rows if (t["detector"], t["variant"], t["path"]) == (d, v, p)],
+                           keys)} for d, v, p in order]
+    finite = [t["worst_bound_mm"] for t in rows if np.isfinite(t.get("worst_bound_mm", np.nan))]
+    worst = max(finite) if finite else float("nan")
+    res = {"task": task, "seed": parts[0].get("seed"), "trials": rows, "groups": groups,
+           "wall_bound": {"worst_mm": worst, "trial": next((t["trial"] for t in rows
+                                                            if t.get("worst_bound_mm") == worst), None),
+                          "tol_mm": BOUND_TOL_MM, "ok": bool(worst <= BOUND_TOL_MM)},
+           "calibration": parts[0].get("calibration"), "image_size": parts[0].get("image_size"),
+           "wall_time_s": float(sum(r.get("wall_time_s", 0.0) for r in parts)),
+           "merged_from": [str(p) for p in inputs]}
+    out.mkdir(parents=True, exist_ok=True)
+    write_json_atomic(out / "results.json", res)
+    write_table(res, out / "table.md")
+    return res
+
+
+if __name__ == "__main__":  # python -m servo.experiments merge OUT_DIR RESULTS.json...
+    import sys
+
+    if len(sys.argv) < 4 or sys.argv[1] != "merge":
+        print("usage: python -m servo.experiments merge OUT_DIR RESULTS.json [RESULTS.json ...]",
+              file=sys.stderr)
+        raise SystemExit(2)
+    r = merge_results([Path(p) for p in sys.argv[3:]], Path(sys.argv[2]))
+    print(f"merged {len(r['trials'])} trials -> {sys.argv[2]}")

@@ -150,3 +150,24 @@ def test_paper_potential_hand_values_and_integration():
     np.testing.assert_allclose(damped.feature_velocity(r), v1 + 0.1 * (-g - 2.0 * v1))
     with pytest.raises(ValueError, match="controller.potential"):
         ControlConfig.from_dict({"potential": "quadratic"})
+
+
+def test_merge_results_resummarises_split_runs(tmp_path):
+    import json as _json
+
+    from servo.experiments import merge_results
+
+    def part(k, sse):
+        return {"task": "centering", "seed": 0, "groups": [], "image_size": [80, 60],
+                "trials": [{"trial": f"t{k}", "detector": "oracle", "variant": "v", "path": "A",
+                            "sse": sse, "rt": float("nan"), "worst_bound_mm": -1.0 - k}]}
+    ins = []
+    for k, sse in enumerate((1.0, 3.0)):
+        p = tmp_path / f"r{k}.json"
+        p.write_text(_json.dumps(part(k, sse)))
+        ins.append(p)
+    res = merge_results(ins, tmp_path / "m")
+    g = res["groups"][0]
+    assert g["n"] == 2 and g["sse"]["mean"] == 2.0 and g["rt"]["n"] == 0
+    assert res["wall_bound"]["worst_mm"] == -1.0 and res["wall_bound"]["ok"]
+    assert "n/a (2 of 2)" in (tmp_path / "m" / "table.md").read_text()
