@@ -62,6 +62,12 @@ def _dispatch(cfg: DictConfig) -> int:
 
     if cfg.task in ("run", "centering", "navigation") and not cfg.dry_run:
         check_servo_config(cfg)  # every numeric setting, before any device is opened
+    if cfg.rig.kind == "sim":  # contact and robot parameters: a config error before any run
+        from servo.sim.contact import ContactParams
+        from servo.sim.robot import RobotParams
+
+        ContactParams.from_dict(dict((cfg.rig.get("phantom") or {}).get("wall") or {}))
+        RobotParams.from_dict(OmegaConf.to_container(cfg.rig.robot, resolve=True))
     if cfg.dry_run:
         if cfg.rig.kind != "hardware":
             raise ValueError("dry_run=true checks real devices: use it with rig=hardware")
