@@ -76,4 +76,7 @@ experiments:             # task=centering|navigation (servo.experiments)
   start_bend_rad: [0.25, 0.6]   # centring: random initial bend (rad, any direction), segment in free space
   start_gap_mm: [2.0, 20.0]     # centring: the tip this far in front of the opening (mould face)
   start_tries: 200       # centring: random poses tried per trial before giving up (exit 2)
+  rig_start_bend_rev: [0.08, 0.19]  # rig=hardware|hil centring: random bend per motor (rev; model-less, motor units)
+  rig_start_stage_mm: [-20.0, -2.0] # rig=hardware|hil centring: stage position (mm; 0 = tip at the opening)
+  rig_start_tries: 6     # rig=hardware|hil centring: bends tried (each one a real move) before taking the farthest
   nav_bend_rev: 0.02     # navigation: max random initial bend (rev), tip at the opening z = 0

@@ -4,11 +4,11 @@ rig=hardware|hil``, trial by trial and operator-paced.
 Per path: the operator mounts the mould (prompt), the robot goes to the straight pose at the
 opening and J_hat is calibrated once (as in sim). Per trial: the robot goes back to the start
 (bends straightened, stage retracted to 0 mm, then bent to the trial's start), the operator
-confirms, the loop runs. Starts: centring - random bends (experiments.start_bend_rev) until the
-*detected* centre is at least experiments.start_offset_px (at 640 px, scaled) from the image
+confirms, the loop runs. Starts: centring - random bends (experiments.rig_start_bend_rev) with
+the tip in front of the opening (stage at experiments.rig_start_stage_mm) until the *detected* centre is at least experiments.start_offset_px (at 640 px, scaled) from the image
 centre, as the paper set them ("commanding the robot to point beyond a radial distance of 320
 pixels from the center, detected by the center detection algorithm"), at most
-experiments.start_tries bends; navigation - a small random bend (experiments.nav_bend_rev).
+experiments.rig_start_tries bends; navigation - a small random bend (experiments.nav_bend_rev).
 
 Navigation needs the tracker and an accepted registration of each path (task=register): the
 goal is the registered goal plane (the tip's z in the mould frame >= the mould's goal_mm), and
@@ -206,11 +206,12 @@ def centering_start(rig, detector, seed: int, exp: dict, move_kw: dict) -> tuple
     """A random bend whose detected lumen centre is >= the start offset from the image centre."""
     rng = np.random.default_rng([seed, 17])
     thr = scaled_px(float(exp.get("start_offset_px", 200.0)), rig.image_size[0])
-    lo, hi = exp.get("start_bend_rev", [0.05, 0.12])
+    lo, hi = exp.get("rig_start_bend_rev", [0.08, 0.19])
+    slo, shi = exp.get("rig_start_stage_mm", [-20.0, -2.0])
     best: tuple[list, float] = ([0.0, 0.0, 0.0], -1.0)
-    for _ in range(int(exp.get("start_tries", 6))):
+    for _ in range(int(exp.get("rig_start_tries", 6))):
         a, phi = rng.uniform(lo, hi), rng.uniform(0.0, 2 * np.pi)
-        q = [float(a * np.cos(phi)), float(a * np.sin(phi)), 0.0]
+        q = [float(a * np.cos(phi)), float(a * np.sin(phi)), float(rng.uniform(slo, shi))]
         go_to_start(rig, q, **move_kw)
         rho = detected_offset(rig, detector)
         if rho is None:

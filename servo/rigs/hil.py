@@ -307,7 +307,8 @@ def open_hil(rig_cfg: Mapping, phantom_id: str = "A", hue: float | None = None,
     hw = HilWorld(world, clock, float(cfg.get("dt_phys_s", 0.02)))
     m = dict(cfg.get("motors") or {})
     fw = SimFirmware(hw, int(m.get("watchdog_ms", 300)),
-                     stage_range_mm=(0.0, float(robot.params.stage_stroke_mm)))
+                     stage_range_mm=(min(0.0, float(robot.params.stage_min_mm)),
+                                     float(robot.params.stage_stroke_mm)))
     server = PtyServer(fw)
     tc = dict(cfg.get("tracker") or {})
     R, t = random_rigid(int(tc.get("seed", 7)), float(tc.get("max_translation_mm", 300.0)))

@@ -25,7 +25,7 @@ class MotorLink:
 
     def __init__(self, port: str, baudrate: int = 115200, timeout_s: float = 0.2,
                  max_errors: int = 3, serial_factory=None, max_abs_rev: float = 100.0,
-                 stage_range_mm: tuple[float, float] = (-10.0, 400.0)):
+                 stage_range_mm: tuple[float, float] = (-50.0, 400.0)):
         import serial  # pyserial
 
         factory = serial_factory or serial.serial_for_url
