@@ -2,6 +2,7 @@
 
 from pathlib import Path
 
+import pytest
 from hydra import compose, initialize_config_dir
 
 from lumenseg.demo import run_demo
@@ -23,6 +24,7 @@ def _cfg(tmp_path: Path):
                                           f"data_root={tmp_path / 'data'}", *TOY])
 
 
+@pytest.mark.slow
 def test_demo_end_to_end_at_toy_size(tmp_path, capsys):
     cfg = _cfg(tmp_path)
     report = run_demo(cfg)

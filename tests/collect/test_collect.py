@@ -143,6 +143,7 @@ def _fake_export(run, out, cfg=None):
     return {"manifest": write_model_folder(model, out, m)}
 
 
+@pytest.mark.slow
 def test_rounds_train_export_collect_merge_and_skip(tmp_path, monkeypatch):
     import lumenseg.export.export as ex
 

@@ -46,6 +46,7 @@ def _checkpoints(run: Path) -> dict:
     return {str(p): p.stat().st_mtime_ns for p in sorted(run.rglob("checkpoint_*.pt"))}
 
 
+@pytest.mark.slow
 def test_end_to_end_writes_every_output(done):
     tmp, report = done
     run = tmp / "runs" / "t"
@@ -82,6 +83,7 @@ def test_end_to_end_writes_every_output(done):
     assert json.loads((run / "ablate.json").read_text())["skipped"]["cv_jobs"] == 0
 
 
+@pytest.mark.slow
 def test_rerun_skips_finished_jobs(done):
     tmp, report = done
     run = tmp / "runs" / "t"
@@ -102,6 +104,7 @@ def test_rerun_skips_finished_jobs(done):
     assert (run / "evaluation" / "summary.json").stat().st_mtime_ns == summary_mtime
 
 
+@pytest.mark.slow
 def test_cv_cli_multirun_and_skip(done, tmp_path):
     tmp, _ = done
     src = tmp / "runs" / "t"
@@ -155,6 +158,7 @@ def test_configs_compose_and_slurm_launcher_is_valid_yaml():
     assert slurm["defaults"] == ["submitit_slurm"] and slurm["max_num_timeout"] >= 1
 
 
+@pytest.mark.slow
 def test_cv_cli_bad_input_stops_before_launching(tmp_path):
     make_toy_dataset(tmp_path / "data", n_cases=4, n_frames=3, size=(32, 32),
                      test_cases=["case03"])
