@@ -12,7 +12,10 @@ rate (``rig.tracker_hz``, 40 Hz); every trial reports its worst wall-bound row. 
 calibrated once per path at the straight pose at the opening (the paper's model-less estimate)
 and kept for that path's trials. Every
 (detector, controller variant, path) group gets the same seeds. Outputs: results.json, table.md,
-response.png | paths.png, telemetry/<trial>.csv under runs/<name>/servo/<task>/.
+response.png | paths.png, telemetry/<trial>.csv and telemetry/<trial>_track.csv under
+runs/<name>/servo/<task>/. A trial's metrics are ``trial_metrics`` of those two files (and the
+phantom's geometry, ``sim_geometry``) alone, so ``task=report`` (servo.report_runs) recomputes
+the same rows.
 """
 
 from __future__ import annotations
@@ -27,6 +30,7 @@ from servo.control import scaled_px
 from servo.fileio import write_json_atomic, write_text_atomic
 from servo.loop import State
 from servo.metrics import navigation_metrics, step_response
+from servo.rigs.sim import read_track
 from servo.run import build_rig, log, run_loop
 from servo.telemetry import read_telemetry
 
@@ -171,18 +175,30 @@ def navigation_start(plain: dict, seed: int, exp: dict) -> list[float]:
     return [q1, q2, _q3_tip_at(plain, theta, 0.0)]
 
 
-def wall_check(track: dict, tel: dict, radius: float, robot_radius: float) -> dict:
+def wall_check(track: dict | None, tel: dict, radius: float, robot_radius: float) -> dict:
     """Worst row of the wall bound e <= radius - robot_radius + indent over the tracker record
-    and the telemetry rows with the tip in the phantom (z >= 0); in front of the face the
-    tracker's bound_mm is the face penetration beyond the indentation."""
-    worst = float(np.nanmax(track["bound_mm"])) if len(track["bound_mm"]) else float("nan")
+    (if any) and the telemetry rows with the tip in the phantom (z >= 0); in front of the face
+    the tracker's bound_mm is the face penetration beyond the indentation."""
+    b = np.asarray((track or {}).get("bound_mm", []), dtype=float)
+    b = b[np.isfinite(b)]
+    worst = float(np.max(b)) if b.size else float("nan")
     z = np.asarray(tel.get("tip_z", []), dtype=float)
     e = np.asarray(tel.get("e_mm", []), dtype=float)
     ind = np.asarray(tel.get("indent_mm", np.zeros_like(e)), dtype=float)
     inside = np.isfinite(e) & np.isfinite(z) & (z >= 0)
     if inside.any():
-        worst = max(worst, float(np.max(e[inside] - (radius - robot_radius + ind[inside]))))
+        w_tel = float(np.max(e[inside] - (radius - robot_radius + ind[inside])))
+        worst = w_tel if not np.isfinite(worst) else max(worst, w_tel)
     return {"worst_bound_mm": worst, "bound_ok": bool(worst <= BOUND_TOL_MM)}
+
+
+def wall_bound_summary(rows: list[dict]) -> dict:
+    """results.json ``wall_bound``: the worst row over the trials and whether the bound holds."""
+    finite = [r["worst_bound_mm"] for r in rows if np.isfinite(r.get("worst_bound_mm", np.nan))]
+    worst = max(finite) if finite else float("nan")
+    return {"worst_mm": worst,
+            "trial": next((r["trial"] for r in rows if r.get("worst_bound_mm") == worst), None),
+            "tol_mm": BOUND_TOL_MM, "ok": bool(worst <= BOUND_TOL_MM)}
 
 
 def centering_metrics(tel: dict) -> dict:
@@ -192,6 +208,89 @@ def centering_metrics(tel: dict) -> dict:
                       np.asarray(tel["rho"])[keep])
     m["rho0_px"] = float(np.asarray(tel["rho"])[keep][0])
     return m
+
+
+def sim_geometry(rig_cfg: dict, path: str) -> dict:
+    """The phantom geometry ``trial_metrics`` needs for a sim trial on ``path``, from the rig
+    config alone (as servo.rigs.sim.build_sim_rig builds it): the centreline (400 points, the
+    opening to the goal plane), the lumen radius and the robot radius (mm)."""
+    from servo.sim.phantom import paper_phantom
+    from servo.sim.robot import RobotParams
+
+    goal = rig_cfg.get("goal_mm", 130.0)
+    ph = paper_phantom(str(path))
+    return {"centerline": ph.centerline_points(400, 0.0, 130.0 if goal is None else float(goal)),
+            "radius_mm": float(ph.radius_mm),
+            "robot_radius_mm": float(RobotParams.from_dict(dict(rig_cfg.get("robot") or {}))
+                                     .robot_radius_mm)}
+
+
+def _track_counts(track: dict) -> dict:
+    """The world counters as far as the 40 Hz tracker record shows them (for trials recorded
+    before the telemetry carried the world's own counts)."""
+    t = np.asarray(track["t"], dtype=float)
+    c = np.asarray(track["contact"], dtype=float) > 0.5
+    dt = float(np.median(np.diff(t))) if t.size > 1 else 0.0
+    return {"contacts": int(np.sum(c[1:] & ~c[:-1]) + (1 if c.size and c[0] else 0)),
+            "contact_time_s": float(np.sum(c) * dt),
+            "max_indent_mm": float(np.nanmax(track["indent_mm"])) if t.size else float("nan"),
+            "max_force_n": float(np.nanmax(track["contact_force_n"])) if t.size else float("nan")}
+
+
+def trial_metrics(task: str, tel: dict, track: dict | None, *, centerline, radius_mm: float,
+                  robot_radius_mm: float) -> dict:
+    """The metrics of one sim trial, from its files alone: ``tel`` (read_telemetry of
+    telemetry/<trial>.csv) and ``track`` (servo.rigs.sim.read_track of <trial>_track.csv, or
+    None), plus the phantom geometry (``sim_geometry``). The one recipe of run_trial and
+    task=report.
+
+    - world counters (servo.rigs.sim.WORLD_COUNTERS: contacts, contact_time_s, max_indent_mm,
+      max_force_n, stall_steps): the telemetry's last row, i.e. the world's own counts at the
+      physics step; for files recorded before the telemetry carried them, from the tracker
+      record (40 Hz), listed in ``counts_from_track``;
+    - the wall bound (``wall_check``): worst_bound_mm, bound_ok;
+    - centring: ``centering_metrics`` of the loop rows;
+    - navigation: ``navigation_metrics`` of the tracker record (``tip_source`` "track"; a trial
+      without one: the loop rows, "telemetry") against ``centerline``, and success (the last
+      row DONE with ``end: goal reached``).
+    A metric that cannot be computed gives ``metrics_error`` (the rest of the row stays)."""
+    from servo.rigs.sim import WORLD_COUNTERS
+
+    out: dict = {}
+    for k in WORLD_COUNTERS:
+        v = tel.get(k) or [float("nan")]
+        if isinstance(v[-1], float) and np.isfinite(v[-1]):
+            out[k] = int(v[-1]) if k in ("contacts", "stall_steps") else float(v[-1])
+    have_track = track is not None and len(track["t"]) > 0
+    missing = [k for k in WORLD_COUNTERS if k not in out]
+    if missing and have_track:
+        from_track = {k: v for k, v in _track_counts(track).items() if k in missing}
+        out.update(from_track)
+        if from_track:
+            out["counts_from_track"] = sorted(from_track)
+    out.update(wall_check(track, tel, radius_mm, robot_radius_mm))
+    try:
+        if task == "centering":
+            out.update(centering_metrics(tel))
+        else:
+            if have_track:
+                tip = np.stack([track["tip_x"], track["tip_y"], track["tip_z"]], axis=1)
+                m = navigation_metrics(track["t"], tip, centerline, None, track["contact"])
+                out["tip_source"] = "track"
+            else:
+                tip = np.stack([tel["tip_x"], tel["tip_y"], tel["tip_z"]], axis=1)[:-1]
+                m = navigation_metrics(tel["t"][:-1], tip, centerline, tel["state"][:-1],
+                                       tel["contact"][:-1])
+                out["tip_source"] = "telemetry"
+            for k in ("contacts", "contact_time_s"):   # the world counts them (above)
+                if k in out:
+                    m.pop(k, None)
+            out.update(m)
+            out["success"] = (str(tel["state"][-1]) == State.DONE.value
+                              and str(tel["event"][-1]) == "end: goal reached")
+    except ValueError as e:
+        out["metrics_error"] = str(e)
+    return out
 
 
 def run_trial(plain: dict, task: str, path: str, seed: int, q0, tel_path: Path, detector) -> dict:
@@ -211,25 +310,10 @@ def run_trial(plain: dict, task: str, path: str, seed: int, q0, tel_path: Path, 
     row = {"outcome": res.state.value, "reason": res.reason, "sim_time_s": res.t_end,
            "wall_time_s": wall, "q0": list(q0), "telemetry": str(tel_path.name),
            "track": track_path.name, "jacobian_updates": res.jacobian_updates,
-           "fs_hz": rig.tracker_hz, "contacts": int(rig.world.contacts),
-           "contact_time_s": float(rig.world.contact_time_s),
-           "max_indent_mm": float(rig.world.max_indent_mm),
-           "max_force_n": float(rig.world.max_force_n), "stall_steps": int(rig.world.stall_steps)}
-    tel = read_telemetry(tel_path)
-    track = rig.track_arrays()
-    row.update(wall_check(track, tel, rig.world.phantom.radius_mm,
-                          rig.world.robot.params.robot_radius_mm))
-    try:
-        if task == "centering":
-            row.update(centering_metrics(tel))
-        else:
-            tip = np.stack([track["tip_x"], track["tip_y"], track["tip_z"]], axis=1)
-            m = navigation_metrics(track["t"], tip, rig.centerline(), None, track["contact"])
-            m.pop("contacts", None), m.pop("contact_time_s", None)   # the world counts them
-            row.update(m)
-            row["success"] = res.state == State.DONE and res.reason == "goal reached"
-    except ValueError as e:
-        row["metrics_error"] = str(e)
+           "fs_hz": rig.tracker_hz}
+    # from the files just written, as task=report reads them
+    row.update(trial_metrics(task, read_telemetry(tel_path), read_track(track_path),
+                             **sim_geometry(plain["rig"], path)))
     return row
 
 
@@ -310,12 +394,9 @@ def run_task(cfg) -> dict:
                 sel = [r for r in rows if (r["detector"], r["variant"], r["path"]) == (det_kind, variant, path)]
                 groups.append({"detector": det_kind, "variant": variant, "path": path,
                                **summarise(sel, keys)})
-    finite = [r["worst_bound_mm"] for r in rows if np.isfinite(r.get("worst_bound_mm", np.nan))]
-    worst = max(finite) if finite else float("nan")
-    worst_trial = next((r["trial"] for r in rows if r.get("worst_bound_mm") == worst), None)
-    results = {"task": task, "seed": seed, "trials": rows, "groups": groups,
-               "wall_bound": {"worst_mm": worst, "trial": worst_trial, "tol_mm": BOUND_TOL_MM,
-                              "ok": bool(worst <= BOUND_TOL_MM)},
+    wb = wall_bound_summary(rows)
+    worst, worst_trial = wb["worst_mm"], wb["trial"]
+    results = {"task": task, "seed": seed, "trials": rows, "groups": groups, "wall_bound": wb,
                "calibration": {p: c[1] for p, c in calib.items()},
                "image_size": list(build_rig(plain, "A", seed).image_size),
                "wall_time_s": time.perf_counter() - t_start}
@@ -347,12 +428,8 @@ def merge_results(inputs: list[Path], out: Path) -> dict:
     groups = [{"detector": d, "variant": v, "path": p,
                **summarise([t for t in rows if (t["detector"], t["variant"], t["path"]) == (d, v, p)],
                            keys)} for d, v, p in order]
-    finite = [t["worst_bound_mm"] for t in rows if np.isfinite(t.get("worst_bound_mm", np.nan))]
-    worst = max(finite) if finite else float("nan")
     res = {"task": task, "seed": parts[0].get("seed"), "trials": rows, "groups": groups,
-           "wall_bound": {"worst_mm": worst, "trial": next((t["trial"] for t in rows
-                                                            if t.get("worst_bound_mm") == worst), None),
-                          "tol_mm": BOUND_TOL_MM, "ok": bool(worst <= BOUND_TOL_MM)},
+           "wall_bound": wall_bound_summary(rows),
            "calibration": parts[0].get("calibration"), "image_size": parts[0].get("image_size"),
            "wall_time_s": float(sum(r.get("wall_time_s", 0.0) for r in parts)),
            "merged_from": [str(p) for p in inputs]}

@@ -3,15 +3,18 @@ telemetry files alone (sim, HIL or hardware; docs/contracts.md lists the columns
 
 ``runs`` is an experiment folder (with ``telemetry/``) or a folder of telemetry CSVs. Trial files
 are named ``<detector>_<variant>_<path>_<k>.csv`` (other names: detector and variant "?", the
-path from ``report_path``); ``calibration_*.csv`` and ``*.tracker.csv`` are not trials. What the
+path from ``report_path``); ``calibration_*.csv``, ``*_track.csv`` (sim tracker record) and
+``*.tracker.csv`` (rig tracker samples) are not trials. What the
 folder says about itself is used when present - results.json (task, group order, image size),
 config.yaml (task, rig), registration.json (hardware/HIL: the mould-from-tracker fits) - and
 otherwise inferred: the task is navigation when the stage moved more than 1 mm.
 
-Metrics, per trial, exactly as the experiment computed them: sim - servo.experiments'
-centring metrics, or navigation_metrics of the ground-truth tip (tip_x/y/z) against the
-phantom's centreline; hardware/HIL (telemetry with trk_x) - servo.experiments_rig.rig_trial_metrics
-(navigation from ``<trial>.tracker.csv``, registered). Outputs in ``out_dir``
+Metrics, per trial, exactly as the experiment computed them: sim - servo.experiments.trial_metrics
+(the one recipe of run_trial) of the telemetry and ``<trial>_track.csv`` beside it (the 40 Hz
+tracker record; a trial without one: its loop rows) with the phantom geometry of the rig config
+(servo.experiments.sim_geometry), and the wall-bound summary; hardware/HIL (telemetry with
+trk_x) - servo.experiments_rig.rig_trial_metrics (navigation from ``<trial>.tracker.csv``,
+registered). Outputs in ``out_dir``
 (runs/<name>/servo/report/): results.json, table.md, response.png | paths.png.
 """
 
@@ -40,7 +43,7 @@ def _load(base: Path, name: str):
 def trial_files(tel_dir: Path) -> list[Path]:
     return sorted(p for p in tel_dir.glob("*.csv")
                   if not p.name.startswith("calibration_") and not p.name.endswith(".tracker.csv")
-                  and not p.name.startswith("."))
+                  and not p.name.endswith("_track.csv") and not p.name.startswith("."))
 
 
 def _infer_task(tel: dict) -> str:
@@ -49,27 +52,20 @@ def _infer_task(tel: dict) -> str:
     return "navigation" if q3.size and float(q3.max() - q3.min()) > 1.0 else "centering"
 
 
-def sim_trial_metrics(task: str, tel: dict, path: str, goal_mm: float) -> dict:
-    """As servo.experiments.run_trial computes them from a sim trial's telemetry."""
-    from servo.experiments import centering_metrics
-    from servo.metrics import navigation_metrics
-    from servo.sim.phantom import paper_phantom
-
-    if task == "centering":
-        return centering_metrics(tel)
-    c = paper_phantom(path).centerline_points(400, 0.0, float(goal_mm))
-    tip = np.stack([tel["tip_x"], tel["tip_y"], tel["tip_z"]], axis=1)[:-1]
-    out = navigation_metrics(tel["t"][:-1], tip, c, tel["state"][:-1], tel["contact"][:-1])
-    out["success"] = tel["state"][-1] == "DONE" and str(tel["event"][-1]) == "end: goal reached"
-    return out
-
-
 def run_report(plain: dict, log=print) -> dict:
     """Recompute results.json, table.md and the figure of the folder ``plain['runs']``."""
-    from servo.experiments import CENTERING_KEYS, NAVIGATION_KEYS, summarise
+    from servo.experiments import (
+        CENTERING_KEYS,
+        NAVIGATION_KEYS,
+        sim_geometry,
+        summarise,
+        trial_metrics,
+        wall_bound_summary,
+    )
     from servo.experiments_rig import RIG_LABELS, read_tracker_csv, rig_trial_metrics
     from servo.registration import path_model
     from servo.report import write_figures, write_table
+    from servo.rigs.sim import read_track
 
     if not plain.get("runs"):
         raise ValueError("task=report needs runs=<experiment folder or telemetry folder>")
@@ -87,6 +83,9 @@ def run_report(plain: dict, log=print) -> dict:
     task = old.get("task") or conf.get("task")
     task = task if task in ("centering", "navigation") else None
     rig_cfg = conf.get("rig") or {}
+    # the sim trials' phantom geometry: the experiment's rig, else (a bare folder) this config's
+    sim_rig = rig_cfg if rig_cfg.get("kind") == "sim" else (
+        plain.get("rig") if (plain.get("rig") or {}).get("kind") == "sim" else {})
     lowpass = (conf.get("rig_metrics") or plain.get("rig_metrics") or {}).get("lowpass_hz", 2.0)
     old_rows = {r.get("telemetry"): r for r in old.get("trials", [])}
     rows, kinds = [], set()
@@ -112,7 +111,11 @@ def run_report(plain: dict, log=print) -> dict:
                 cl = path_model(entry["model_path"], entry["goal_mm"]) if entry else None
                 row.update(rig_trial_metrics(t_task, tel, trk, cl, lowpass))
             else:
-                row.update(sim_trial_metrics(t_task, tel, path, float(rig_cfg.get("goal_mm", 130.0))))
+                trk_f = f.with_name(f.stem + "_track.csv")
+                track = read_track(trk_f) if trk_f.is_file() else None
+                if track is not None:
+                    row["track"] = trk_f.name
+                row.update(trial_metrics(t_task, tel, track, **sim_geometry(sim_rig, path)))
         except ValueError as e:
             row["metrics_error"] = str(e)
         rows.append(row)
@@ -136,6 +139,8 @@ def run_report(plain: dict, log=print) -> dict:
     if kind != "sim":
         results.update(rig=kind, rig_label=RIG_LABELS.get(kind, kind),
                        registration=old.get("registration", {}))
+    elif any(np.isfinite(r.get("worst_bound_mm", np.nan)) for r in rows):
+        results["wall_bound"] = wall_bound_summary(rows)
     out = Path(plain["out_dir"])
     (out).mkdir(parents=True, exist_ok=True)
     link = out / "telemetry"

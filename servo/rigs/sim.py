@@ -5,7 +5,10 @@ latency (the frame shows the pose ``latency_s`` ago), image intensity noise, and
 Ground truth (tip pose, centreline, lumen mask, wall contact) is available for metrics and the
 oracle detector. Like the paper's EM tracker (NDI Aurora, 40 Hz), the rig records the tip pose at
 ``tracker_hz`` on the simulated clock, independently of the control rate: ``track`` (rows of
-TRACK_COLUMNS), written by ``write_track``; the navigation metrics are computed from it.
+TRACK_COLUMNS), written by ``write_track`` (full precision: ``read_track`` gives back the same
+floats); the navigation metrics are computed from it. Every telemetry row also carries the
+world's running counters (WORLD_COUNTERS, counted at the physics step), so the last row holds a
+trial's totals.
 """
 
 from __future__ import annotations
@@ -20,6 +23,22 @@ from servo.rigs.toy import SimClock
 #: Columns of the tracker record (tip position mm, wall state) at ``tracker_hz``.
 TRACK_COLUMNS = ("t", "tip_x", "tip_y", "tip_z", "e_mm", "indent_mm", "contact_force_n",
                  "contact", "bound_mm")
+
+#: The world's running counters (servo.sim.world.SimWorld, counted at every physics step) that
+#: ``telemetry()`` adds to each row: contact events, time in contact, maximum indentation and
+#: contact force so far, stalled insertion steps.
+WORLD_COUNTERS = ("contacts", "contact_time_s", "max_indent_mm", "max_force_n", "stall_steps")
+
+
+def read_track(path) -> dict[str, np.ndarray]:
+    """A tracker record written by ``SimRig.write_track``: arrays keyed by TRACK_COLUMNS."""
+    with open(path) as f:
+        head = f.readline().strip().split(",")
+        if tuple(head) != TRACK_COLUMNS:
+            raise ValueError(f"{path}: not a tracker record (columns {head}, expected "
+                             f"{list(TRACK_COLUMNS)})")
+        a = np.loadtxt(f, delimiter=",", dtype=float, ndmin=2).reshape(-1, len(TRACK_COLUMNS))
+    return {k: a[:, i] for i, k in enumerate(TRACK_COLUMNS)}
 
 
 class SimRig:
@@ -89,11 +108,12 @@ class SimRig:
         return {k: a[:, i] for i, k in enumerate(TRACK_COLUMNS)}
 
     def write_track(self, path) -> None:
-        """Write the tracker record as CSV (TRACK_COLUMNS), atomically."""
+        """Write the tracker record as CSV (TRACK_COLUMNS), atomically, every float at full
+        precision (repr: ``read_track`` returns the very values the metrics saw)."""
         from servo.fileio import write_text_atomic
 
         lines = [",".join(TRACK_COLUMNS)]
-        lines += [",".join(f"{v:.6g}" if isinstance(v, float) else str(int(v)) for v in row)
+        lines += [",".join(repr(float(v)) if isinstance(v, float) else str(int(v)) for v in row)
                   for row in self.track]
         write_text_atomic(path, "\n".join(lines) + "\n")
 
@@ -159,6 +179,10 @@ class SimRig:
         return {"e_mm": self.world.tip_error_mm(), "contact": bool(self.world.in_contact),
                 "contacts": int(self.world.contacts), "progress_mm": self.world.progress_mm,
                 "indent_mm": self.world.indent_mm, "contact_force_n": self.world.contact_force_n,
+                "contact_time_s": float(self.world.contact_time_s),
+                "max_indent_mm": float(self.world.max_indent_mm),
+                "max_force_n": float(self.world.max_force_n),
+                "stall_steps": int(self.world.stall_steps),
                 "gt_x": None if gt is None else float(gt[0]),
                 "gt_y": None if gt is None else float(gt[1])}
 

@@ -211,8 +211,8 @@ def test_register_with_a_console_style_operator_records_the_trace(tmp_path):
 
 
 def test_report_reproduces_a_sim_navigation_table(tmp_path):
-    """Guards the copy of the sim metric recipe in report_runs.sim_trial_metrics: if the sim
-    experiment changes how it computes navigation metrics, this fails until both agree."""
+    """run_trial and task=report share one recipe (servo.experiments.trial_metrics of the
+    telemetry and <trial>_track.csv): the report gives the same table and the same trial rows."""
     from servo.experiments import run_task
 
     run_task(cfg_with(tmp_path, "rig.camera.width=64", "rig.camera.height=48", "detector=oracle",
@@ -222,3 +222,7 @@ def test_report_reproduces_a_sim_navigation_table(tmp_path):
     rep = _report(tmp_path, out, "rep")
     assert (rep / "table.md").read_text() == (out / "table.md").read_text()
     assert (rep / "paths.png").is_file()
+    a = json.loads((out / "results.json").read_text())["trials"][0]
+    b = json.loads((rep / "results.json").read_text())["trials"][0]
+    assert {k: b[k] for k in a if k in b} == {k: a[k] for k in a if k in b}
+    assert {"mae", "ldlj", "contacts", "max_force_n", "stall_steps", "worst_bound_mm"} <= set(b)
