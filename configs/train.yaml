@@ -23,8 +23,8 @@ train:
   batch_size: 8
   lr: 1.0e-3
   early_stopping_patience: 15  # epochs without a better val DSC before stopping
-  amp: true                    # CUDA only: autocast to bfloat16
-  channels_last: true          # CUDA only
+  amp: auto                    # auto: bf16 autocast on CUDA and on CPUs with AVX512-BF16/AMX, fp32 elsewhere | true | false
+  channels_last: auto          # auto: channels_last where amp=auto picks bf16 | true | false
   grad_clip: 0.0               # max gradient norm (0: off)
   limit_train_batches: null    # debug/benchmark: at most N batches per epoch
   progress: true               # tqdm bar per epoch (rank 0 only)

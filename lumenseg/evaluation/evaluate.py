@@ -24,6 +24,12 @@ from lumenseg.data.splits import ensure_splits, load_splits, split_items
 from lumenseg.evaluation import plots, report, scoring, stats
 from lumenseg.paths import repo_commit
 from lumenseg.training.checkpoint import CheckpointError, checkpoint_path, load_model
+from lumenseg.training.precision import (
+    autocast,
+    input_channels_last,
+    prepare_model,
+    resolve_precision,
+)
 
 KINDS = ("sf", "mf", "ensemble")
 
@@ -112,17 +118,24 @@ def _write_png(path: Path, mask: np.ndarray) -> None:
 
 
 @torch.no_grad()
-def predict_model(entry: Mapping, ds, items, batch_size: int, device: torch.device):
-    """Yield ((case, frame), predicted {0,1} mask at the network input size) for every item."""
+def predict_model(entry: Mapping, ds, items, batch_size: int, device: torch.device,
+                  amp: object = "false"):
+    """Yield ((case, frame), predicted {0,1} mask at the network input size) for every item.
+
+    ``amp``: auto | true | false, the training rule (lumenseg.training.precision): bf16 autocast
+    and channels_last on CUDA and on CPUs with AVX512-BF16/AMX when auto."""
     meta = entry["meta"]
-    model = entry["model"].to(device)
+    prec = resolve_precision(device, amp, amp, key="evaluate")
+    model = prepare_model(entry["model"].to(device), prec)
     cases = sorted({c for c, _ in items})
     data = SequenceDataset([ds.case(c) for c in cases], n_frames=int(meta.get("n_frames", 3)),
                            image_size=tuple(_hw(meta["image_size"])), items=items)
     thr = float(meta.get("threshold", 0.5))
     loader = DataLoader(data, batch_size=batch_size, shuffle=False, num_workers=0)
     for batch in loader:
-        prob = torch.sigmoid(model(batch["frames"].to(device))).cpu().numpy()[:, 0]
+        with autocast(device, prec.amp):
+            logits = model(input_channels_last(batch["frames"].to(device), prec.channels_last))
+        prob = torch.sigmoid(logits.float()).cpu().numpy()[:, 0]
         for c, f, p in zip(batch["case"], batch["frame"].tolist(), prob, strict=True):
             yield (c, int(f)), (p >= thr).astype(np.uint8)
 
@@ -192,7 +205,10 @@ def run_evaluation(cfg: DictConfig) -> dict:
     for key, entry in pre["models"].items():
         print(f"[evaluate] {key}: {len(items)} test frames from {entry['path']}", flush=True)
         rows[key] = []
-        for (c, f), pred in predict_model(entry, ds, items, int(ev.batch_size), dev):
+        amp = ev.get("amp", "auto")
+        print(f"[evaluate] {key}: "
+              f"{resolve_precision(dev, amp, amp, key='evaluate').describe()}", flush=True)
+        for (c, f), pred in predict_model(entry, ds, items, int(ev.batch_size), dev, amp):
             if (c, f) not in gts:
                 gts[(c, f)] = read_mask(ds.case(c).mask_path(f))
             gt = gts[(c, f)]

@@ -16,6 +16,7 @@ from .checkpoint import CheckpointError, checkpoint_path, get_rng_state, load_mo
 from .data import make_loaders
 from .distributed import DistInfo, barrier, resolve_device
 from .engine import evaluate
+from .precision import fp32_state_dict, prepare_model, resolve_precision
 from .runfiles import build_meta, write_config, write_metrics
 
 
@@ -75,8 +76,11 @@ def assemble_ensemble(cfg: DictConfig, info: DistInfo) -> dict:
     _, val_loader, _ = make_loaders(ds, [], val_items, data, int(cfg.train.batch_size),
                                     int(cfg.seed), info, pin_memory=device.type == "cuda")
     loss_fn = build_loss(cfg.loss.name, float(cfg.loss.smooth), float(cfg.loss.bce_weight))
+    prec = resolve_precision(device, cfg.train.get("amp", "auto"),
+                             cfg.train.get("channels_last", "auto"))
+    prepare_model(model, prec)
     va = evaluate(model, val_loader, loss_fn, device, info, float(cfg.threshold),
-                  bool(cfg.train.amp), bool(cfg.train.channels_last))
+                  prec.amp, prec.channels_last)
     meta = build_meta(cfg, "ensemble", desc["filters"], desc["mf_stem"], desc["image_size"],
                       members=desc["members"], member_filters=desc["member_filters"],
                       dataset_name=str(ds.meta.get("name", "")), world_size=info.world_size,
@@ -87,7 +91,7 @@ def assemble_ensemble(cfg: DictConfig, info: DistInfo) -> dict:
              "bad_epochs": 0, "stopped_early": False, "assembled": True, "history": [row]}
     if info.is_main:
         write_config(run_dir, cfg)
-        ck = {"model": model.state_dict(), "optimizer": {}, "scheduler": {}, "scaler": {},
+        ck = {"model": fp32_state_dict(model), "optimizer": {}, "scheduler": {}, "scaler": {},
               "epoch": 0, "rng": get_rng_state(), "meta": meta, "state": state}
         for which in ("latest", "best", "final"):
             save_checkpoint(checkpoint_path(run_dir, which), ck)

@@ -2,7 +2,6 @@
 
 from __future__ import annotations
 
-import contextlib
 import math
 import time
 from collections.abc import Iterable
@@ -14,23 +13,17 @@ from tqdm import tqdm
 from lumenseg.metrics import dice_score
 
 from .distributed import DistInfo, all_reduce_sum
+from .precision import autocast, input_channels_last
 
 
 class NonFiniteLossError(RuntimeError):
     """The training loss became NaN or inf; the run stopped and kept its last good checkpoint."""
 
 
-def autocast(device: torch.device, amp: bool):
-    """bfloat16 autocast on CUDA when ``amp``; a no-op context otherwise."""
-    if amp and device.type == "cuda":
-        return torch.autocast(device_type="cuda", dtype=torch.bfloat16)
-    return contextlib.nullcontext()
-
-
 def _to(batch: dict, device: torch.device, channels_last: bool) -> tuple[torch.Tensor, torch.Tensor]:
-    # channels_last is applied to the model's weights (the 5-D window has no such layout);
-    # cuDNN then runs the 2-D convolutions in NHWC.
-    x = batch["frames"].to(device, non_blocking=True)
+    # channels_last is applied to the model's 2-D conv weights (the 5-D window has no such
+    # layout); cuDNN/oneDNN then run the 2-D convolutions in NHWC.
+    x = input_channels_last(batch["frames"].to(device, non_blocking=True), channels_last)
     y = batch["mask"].to(device, non_blocking=True)
     return x, y
 
@@ -45,8 +38,8 @@ def train_one_epoch(
     *,
     epoch: int,
     max_epochs: int,
-    amp: bool = True,
-    channels_last: bool = True,
+    amp: bool = False,
+    channels_last: bool = False,
     grad_clip: float = 0.0,
     limit_batches: int | None = None,
     progress: bool = True,
@@ -95,8 +88,8 @@ def evaluate(
     device: torch.device,
     info: DistInfo,
     threshold: float = 0.5,
-    amp: bool = True,
-    channels_last: bool = True,
+    amp: bool = False,
+    channels_last: bool = False,
 ) -> dict:
     """Validation: dict(loss, dsc (mean hard DSC per image), images), reduced over ranks."""
     model.eval()

@@ -31,6 +31,7 @@ from .checkpoint import (
 from .data import make_loaders, mix_seed, seed_everything
 from .distributed import DistInfo, barrier, cleanup, init_distributed, resolve_device
 from .engine import NonFiniteLossError, evaluate, train_one_epoch
+from .precision import fp32_state_dict, prepare_model, resolve_precision
 from .runfiles import build_meta, image_size_hw, write_config, write_curves, write_metrics
 
 COMPARED_META = ("kind", "image_size", "n_frames", "filters", "mf_stem", "split")
@@ -131,8 +132,8 @@ def _train(cfg: DictConfig, info: DistInfo) -> dict:
                       dataset_name=str(ds.meta.get("name", "")), world_size=info.world_size,
                       parameters=count_parameters(model))
     model.to(device)
-    if device.type == "cuda" and tc.channels_last:
-        model.to(memory_format=torch.channels_last)
+    prec = resolve_precision(device, tc.get("amp", "auto"), tc.get("channels_last", "auto"))
+    prepare_model(model, prec)
     loss_fn = build_loss(cfg.loss.name, float(cfg.loss.smooth), float(cfg.loss.bce_weight))
     o = cfg.optim
     if o.name != "adam":
@@ -172,16 +173,16 @@ def _train(cfg: DictConfig, info: DistInfo) -> dict:
     net = DistributedDataParallel(model, device_ids=[device.index] if device.type == "cuda"
                                   else None) if info.enabled else model
     tb = _tensorboard(run_dir, info) if tc.get("tensorboard") else None
-    amp, cl = bool(tc.amp), bool(tc.channels_last)
+    amp, cl = prec.amp, prec.channels_last
 
     def ckpt(epoch: int) -> dict:
-        return {"model": model.state_dict(), "optimizer": optimizer.state_dict(),
+        return {"model": fp32_state_dict(model), "optimizer": optimizer.state_dict(),
                 "scheduler": scheduler.state_dict(), "scaler": scaler.state_dict(),
                 "epoch": epoch, "rng": get_rng_state(), "meta": meta, "state": state}
 
     log(info, f"{run_dir}: {cfg.model.kind} ({meta['parameters']:,} parameters), "
               f"{len(train_items)} train / {len(val_items)} val frames, {size[0]}x{size[1]} px, "
-              f"device {device}, world size {info.world_size}")
+              f"device {device}, world size {info.world_size}, {prec.describe()}")
     for epoch in range(start, max_epochs):
         if state["stopped_early"]:
             break
