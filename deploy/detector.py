@@ -1,4 +1,4 @@
-"""LumenDetector: camera frame (BGR uint8) -> lumen mask and centre, with onnxruntime only."""
+"""LumenDetector: camera frame (BGR uint8) -> lumen mask and centre (onnxruntime or OpenVINO)."""
 
 from __future__ import annotations
 
@@ -10,6 +10,7 @@ import cv2
 import numpy as np
 import onnxruntime as ort
 
+from deploy import backends
 from deploy.centre import CentreFilter, mask_centre, remove_small_components
 from deploy.manifest import ManifestError, check_io, check_metadata, load_model_manifest
 from deploy.preprocess import check_frame, preprocess_frame
@@ -59,20 +60,22 @@ class LumenDetector:
     threshold: probability threshold (None -> the manifest's); min_area: drop mask components
     smaller than this fraction of the image (0 = keep all); window/method: centre smoothing over
     the last ``window`` found centres ("mean" as in the paper, or "median").
+    backend: auto | onnxruntime | openvino; precision: auto | fp32 | bf16 | int8 (see
+    deploy.backends). Only runtimes whose parity check passed at export (the manifest's
+    ``checks``) are used; ``auto`` takes the fastest of them this machine runs, falling back
+    (logged on the ``deploy`` logger) when one fails to load. ``runtime`` says which was picked.
     """
 
     def __init__(self, model_path: str | os.PathLike, threads: int | None = None,
                  threshold: float | None = None, min_area: float = 0.0, window: int = 4,
-                 method: str = "mean", providers: list[str] | None = None) -> None:
+                 method: str = "mean", providers: list[str] | None = None,
+                 backend: str = "auto", precision: str = "auto") -> None:
         self.onnx_path, self.manifest = load_model_manifest(model_path)
         m = self.manifest
         self.threads = 1 if threads is None else int(threads)
         if self.threads < 1:
             raise ValueError(f"LumenDetector: threads = {threads}, expected >= 1")
-        self.session = make_session(self.onnx_path, self.threads, providers)
-        where = str(self.onnx_path)
-        check_io(self.session.get_inputs(), self.session.get_outputs(), m, where)
-        check_metadata(self.session.get_modelmeta().custom_metadata_map, m, where)
+        self.session, self.choice = self._open(backend, precision, providers)
         self.T = m["T"]
         self.size = (m["height"], m["width"])
         self.threshold = float(m["threshold"] if threshold is None else threshold)
@@ -81,15 +84,50 @@ class LumenDetector:
         if not 0.0 <= min_area < 1.0:
             raise ValueError(f"LumenDetector: min_area {min_area}, expected a fraction in [0, 1)")
         self.min_area = float(min_area)
-        self._input, self._output = m["input_name"], m["output_name"]
         self._window = FrameWindow(self.T, (3, *self.size))
         self._filter = CentreFilter(window, method)
         self._warm_up()
 
+    def _open(self, backend: str, precision: str,
+              providers: list[str] | None) -> tuple[backends.Session, backends.Choice]:
+        """The session of the fastest usable runtime (see deploy.backends), checked against the
+        manifest (sha256 of a variant file, graph inputs/outputs, ONNX metadata)."""
+        m, folder = self.manifest, self.onnx_path.parent
+        rows = backends.candidates(m, folder, backend, precision)
+        checks = backends.manifest_checks(m)
+        errors = []
+        for k, path, _ in rows:
+            b, p = k.split("/")
+            where = str(path)
+            try:
+                if path.resolve() != self.onnx_path.resolve():
+                    backends.verify_file(path, checks[k], str(self.onnx_path.parent))
+                s = backends.open_session(path, b, p, self.threads, providers)
+                check_io(s.inputs(), s.outputs(), m, where)
+                check_metadata(s.metadata(), dict(m, precision=checks[k].get(
+                    "file_precision", m["precision"])), where)
+            except ManifestError as e:
+                if backend != "auto" and precision != "auto" or len(rows) == 1:
+                    raise
+                errors.append(f"{k}: {e}")
+                backends.log.warning("LumenDetector: %s unusable (%s); trying the next", k, e)
+                continue
+            auto = "auto" in (backend, precision)
+            why = (f"fastest passed runtime here (backend={backend}, precision={precision})"
+                   if auto else "requested") + (f"; skipped {errors}" if errors else "")
+            backends.log.info("LumenDetector: %s (%s)", k, why)
+            return s, backends.Choice(b, p, path, why)
+        raise ManifestError(f"{folder}: no runtime could be opened: {errors}")
+
+    @property
+    def runtime(self) -> str:
+        """The runtime in use, 'backend/precision' (e.g. 'openvino/bf16')."""
+        return self.choice.name
+
     def _warm_up(self) -> None:
         x = np.zeros((1, self.T, 3, *self.size), dtype=np.float32)
         for _ in range(2):
-            self.session.run([self._output], {self._input: x})
+            self.session.run(x)
 
     def reset(self) -> None:
         """Forget the frame window and the centre history (e.g. at the start of a new video)."""
@@ -98,7 +136,7 @@ class LumenDetector:
 
     def predict(self, window: np.ndarray) -> np.ndarray:
         """Run the network on a float32 [N, T, 3, H, W] window -> probabilities [N, 1, H, W]."""
-        return self.session.run([self._output], {self._input: window})[0]
+        return self.session.run(window)
 
     def update(self, frame_bgr: np.ndarray) -> Detection:
         """Push one camera frame (BGR uint8 HxWx3, any size) and detect the lumen in it."""

@@ -40,7 +40,10 @@ MANIFEST_KEYS: dict[str, tuple[type, ...]] = {
     "commit": (str,),
     "precision": (str,),
 }
-PRECISIONS = ("fp32", "fp16", "int8")
+PRECISIONS = ("fp32", "fp16", "bf16", "int8")
+# optional: {"backend/precision": {"passed": bool, "model": relative file, "sha256", ...}}, the
+# per-runtime parity checks lumenseg-export ran (deploy.backends reads them)
+OPTIONAL_KEYS: dict[str, tuple[type, ...]] = {"checks": (dict,)}
 MODEL_KINDS = ("sf", "mf", "ensemble")
 
 
@@ -104,6 +107,15 @@ def validate_manifest(m: dict, where: str = MANIFEST_NAME) -> dict:
         raise ManifestError(f"{where}: precision {m['precision']!r}, expected one of {PRECISIONS}")
     if m["model_kind"] not in MODEL_KINDS:
         raise ManifestError(f"{where}: model_kind {m['model_kind']!r}, expected one of {MODEL_KINDS}")
+    for k, types in OPTIONAL_KEYS.items():
+        if k in m and not isinstance(m[k], types):
+            raise ManifestError(f"{where}: key {k!r} = {m[k]!r}: expected "
+                                f"{'|'.join(t.__name__ for t in types)}")
+    for k, c in (m.get("checks") or {}).items():
+        if not isinstance(c, dict) or not isinstance(c.get("passed"), bool) or \
+                (c["passed"] and not isinstance(c.get("model"), str)):
+            raise ManifestError(f"{where}: checks[{k!r}] = {c!r}: expected an object with a "
+                                "bool 'passed' (and a 'model' file when passed)")
     return m
 
 
@@ -132,7 +144,8 @@ def load_model_manifest(path: str | os.PathLike, verify_hash: bool = True) -> tu
 
 def metadata_props(m: dict) -> dict[str, str]:
     """The manifest facts as ONNX metadata_props (everything but sha256, JSON-encoded values)."""
-    return {METADATA_PREFIX + k: json.dumps(v, sort_keys=True) for k, v in m.items() if k != "sha256"}
+    return {METADATA_PREFIX + k: json.dumps(v, sort_keys=True) for k, v in m.items()
+            if k not in ("sha256", "checks")}
 
 
 def check_metadata(custom: dict[str, str], m: dict, where: str) -> None:

@@ -40,8 +40,10 @@ from lumenseg.export.parity import (
     median_dsc,
     onnx_probs,
     parity,
+    torch_probs,
 )
 from lumenseg.export.quantize import convert_fp16, quantize_int8, session_latency
+from lumenseg.export.runtimes import INT8_FOLDERS, check_runtimes, summary_lines, wanted_runtimes
 from lumenseg.models import Ensemble
 from lumenseg.paths import repo_commit
 from lumenseg.training.checkpoint import CheckpointError, checkpoint_path, load_model
@@ -145,12 +147,13 @@ def export_onnx(model: nn.Module, path: str | Path, T: int, size: tuple[int, int
 
 def _variant(kind: str, fp32: Path, out: Path, manifest: dict, w, calib_x: np.ndarray,
              base_dsc: float, base_s: float, max_drop: float) -> dict:
-    proto = (quantize_int8(fp32, calib_x, manifest["input_name"]) if kind == "int8"
-             else convert_fp16(fp32))
     folder = out / kind
     (folder / MANIFEST_NAME).unlink(missing_ok=True)
     m = dict(manifest, precision=kind)
-    save_onnx(proto, folder / MODEL_NAME, m)
+    if kind != "int8" or not (folder / MODEL_NAME).is_file():  # else made by the runtime checks
+        proto = (quantize_int8(fp32, calib_x, manifest["input_name"]) if kind == "int8"
+                 else convert_fp16(fp32))
+        save_onnx(proto, folder / MODEL_NAME, m)
     onnx.checker.check_model(str(folder / MODEL_NAME), full_check=True)
     probs = onnx_probs(folder / MODEL_NAME, w.x)
     dsc = median_dsc(probs, w.masks, m["threshold"])
@@ -167,6 +170,18 @@ def _variant(kind: str, fp32: Path, out: Path, manifest: dict, w, calib_x: np.nd
     return rep
 
 
+def _int8_manifests(out: Path, manifest: dict, attempts: list[dict]) -> None:
+    """A manifest in each INT8 sub-folder whose file passed a check (checks of that file only),
+    so the sub-folder is a model folder of its own, as the ``precisions`` variants are."""
+    for folder in INT8_FOLDERS.values():
+        mine = {e["runtime"]: dict(e, model=MODEL_NAME) for e in attempts
+                if e.get("passed") and Path(e["model"]).parent.name == folder}
+        if mine:
+            for e in mine.values():
+                e.pop("runtime", None)
+            write_manifest(out / folder, dict(manifest, precision="int8", checks=mine))
+
+
 def export_model(run_or_checkpoints: str | Path | Sequence, out: str | Path,
                  cfg: Mapping | None = None) -> dict:
     """Export, check and write a model folder (see the module docstring); return the report.
@@ -177,8 +192,11 @@ def export_model(run_or_checkpoints: str | Path | Sequence, out: str | Path,
     """
     out = Path(out)
     out.mkdir(parents=True, exist_ok=True)
-    for stale in [out] + [out / p for p in PRECISIONS if p != "fp32"]:
+    for stale in [out] + [out / p for p in PRECISIONS if p != "fp32"] + \
+            [out / f for f in INT8_FOLDERS.values()]:
         (stale / MANIFEST_NAME).unlink(missing_ok=True)  # never left behind by a failed export
+        if stale != out:
+            (stale / MODEL_NAME).unlink(missing_ok=True)
     src = load_source(run_or_checkpoints, _select(cfg, "kind"), str(_select(cfg, "split", "final")),
                       str(_select(cfg, "checkpoint", "final")))
     meta = src.meta
@@ -222,14 +240,25 @@ def export_model(run_or_checkpoints: str | Path | Sequence, out: str | Path,
                           f"{rep['max_abs_diff']:.3g}, agreement {rep['mask_agreement']:.5f}); "
                           "no manifest.json written")
     report["manifest"] = write_manifest(out, manifest)
+    wanted = wanted_runtimes(_select(cfg, "runtimes", "fp32"))  # the CLI default (yaml) is auto
+    calib = None
+    if precisions or any(k.endswith("/int8") for k in wanted):
+        citems, _ = choose_items(ds, {}, None, int(_select(cfg, "quantize.calibration_frames", 32)),
+                                 seed + 1)
+        calib = load_windows(ds, citems, T, size).x
+    pt = torch_probs(ProbabilityModel(src.model).eval(), w.x)
+    checks, attempts = check_runtimes(out, onnx_path, manifest, w, pt, calib,
+                                      lambda k, d=None: _select(cfg, k, d))
+    report["runtimes"] = {"checks": checks, **attempts}
+    print(f"  runtimes checked against PyTorch on {len(w.x)} frames ({where}):")
+    print("\n".join(summary_lines(checks)))
+    _int8_manifests(out, manifest, attempts["attempts"])
+    report["manifest"] = write_manifest(out, dict(manifest, checks=checks))
 
     if precisions:
         base_dsc = median_dsc(onnx_probs(onnx_path, w.x), w.masks, threshold)
         base_s = session_latency(onnx_path, w.x[:1])
         report["fp32"] = {"median_dsc": base_dsc, "latency_s": base_s}
-        citems, _ = choose_items(ds, {}, None, int(_select(cfg, "quantize.calibration_frames", 32)),
-                                 seed + 1)
-        calib = load_windows(ds, citems, T, size).x
         drop = float(_select(cfg, "quantize.max_dsc_drop", 0.02))
         for p in precisions:
             report["variants"][p] = _variant(p, onnx_path, out, manifest, w, calib, base_dsc,

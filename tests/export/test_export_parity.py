@@ -19,7 +19,7 @@ def test_export_passes_parity_and_runs_in_detector(toy_runs, tmp_path, kind):
     assert p["passed"] and p["max_abs_diff"] <= 1e-4 and p["mask_agreement"] >= 0.999
     assert "validation frames" in p["source"] and p["frames"] > 0
     onnx_path, m = load_model_manifest(tmp_path / kind)
-    assert set(m) == set(MANIFEST_KEYS)
+    assert set(m) == set(MANIFEST_KEYS) | {"checks"}
     assert (m["model_kind"], m["T"], m["height"], m["width"], m["precision"]) == (
         kind, 3, 32, 32, "fp32")
     assert (m["members"] is None) == (kind != "ensemble")

@@ -1,0 +1,346 @@
+"""Inference runtimes for an exported model: onnxruntime (portable default) and OpenVINO
+(optional, ``pip install lumenseg[fast]``), at fp32, bf16 or int8, and the choice among them.
+
+A *runtime* is ``backend/precision``, e.g. ``openvino/bf16``:
+
+- ``onnxruntime/fp32``: model.onnx in onnxruntime's CPU provider (always available).
+- ``onnxruntime/int8``: an INT8 (QDQ) file of the folder in onnxruntime.
+- ``openvino/fp32``: model.onnx read directly by OpenVINO, inference precision forced to f32
+  (OpenVINO's default on a CPU with AMX/AVX512-BF16 would silently be bf16).
+- ``openvino/bf16``: model.onnx with OpenVINO's bf16 inference precision (AMX / AVX512-BF16
+  kernels); only on a CPU whose OpenVINO capabilities list BF16.
+- ``openvino/int8``: an INT8 (QDQ) file of the folder in OpenVINO (VNNI/AMX-INT8 kernels).
+- ``onnxruntime/fp16``: the FP16 variant folder (``precisions=[fp16]``), meant for GPUs.
+
+Which runtimes a model folder may use is recorded by ``lumenseg-export`` in the manifest's
+``checks`` (one entry per runtime: its parity check against PyTorch and the export-time latency);
+``select_runtime`` refuses a runtime whose check failed or was not run, and ``auto`` picks the
+fastest passed runtime this machine can run. Torch-free; OpenVINO is imported only when used.
+"""
+
+from __future__ import annotations
+
+import functools
+import logging
+import os
+from dataclasses import dataclass
+from pathlib import Path
+
+import numpy as np
+
+from deploy.manifest import MODEL_NAME, ManifestError, sha256_file
+
+log = logging.getLogger("deploy")
+
+BACKENDS = ("onnxruntime", "openvino")
+RUN_PRECISIONS = ("fp32", "bf16", "int8", "fp16")  # fp16: the onnxruntime FP16 variant folder
+# auto: when the manifest has no export-time latency, prefer in this order (from
+# benchmarks/results/detector.json on a Sapphire Rapids: int8 and bf16 in OpenVINO x2.5-3.5
+# faster than onnxruntime fp32).
+PREFERENCE = ("openvino/int8", "openvino/bf16", "onnxruntime/int8", "openvino/fp32",
+              "onnxruntime/fp32", "onnxruntime/fp16")
+
+
+class BackendError(ManifestError):
+    """A runtime that cannot be used here; the message names what is available instead."""
+
+
+@dataclass
+class IOArg:
+    """name / shape / type of a graph input or output, like onnxruntime's NodeArg."""
+
+    name: str
+    shape: list
+    type: str
+
+
+def key(backend: str, precision: str) -> str:
+    """'openvino/bf16'."""
+    return f"{backend}/{precision}"
+
+
+@functools.lru_cache(maxsize=1)
+def openvino_status() -> tuple[bool, str]:
+    """(importable, version or the import error)."""
+    try:
+        import openvino as ov
+    except ImportError as e:
+        return False, f"openvino is not installed ({e}; pip install 'lumenseg[fast]')"
+    return True, ov.__version__
+
+
+@functools.lru_cache(maxsize=1)
+def openvino_capabilities() -> tuple[str, ...]:
+    """OpenVINO's CPU OPTIMIZATION_CAPABILITIES (e.g. FP32, BF16, INT8), () without openvino."""
+    ok, _ = openvino_status()
+    if not ok:
+        return ()
+    import openvino as ov
+
+    try:
+        return tuple(str(c) for c in ov.Core().get_property("CPU", "OPTIMIZATION_CAPABILITIES"))
+    except Exception:  # noqa: BLE001 - a CPU plugin that cannot report is treated as FP32-only
+        return ("FP32",)
+
+
+def machine_runtimes() -> dict[str, str]:
+    """Every runtime key -> '' when this machine can run it, else why not."""
+    ok, why = openvino_status()
+    caps = openvino_capabilities()
+    out = {"onnxruntime/fp32": "", "onnxruntime/int8": "", "onnxruntime/bf16":
+           "onnxruntime has no bf16 CPU kernels (use openvino/bf16)"}
+    out["onnxruntime/fp16"] = ""
+    for p in RUN_PRECISIONS:
+        out[key("openvino", p)] = "" if ok else why
+    out["openvino/fp16"] = "not offered (OpenVINO's CPU plugin runs FP16 graphs as bf16/fp32)"
+    if ok and "BF16" not in caps:
+        out["openvino/bf16"] = (f"this CPU has no native bf16 (OpenVINO capabilities "
+                                f"{', '.join(caps)}; needs AVX512-BF16 or AMX)")
+    return out
+
+
+def available_here() -> list[str]:
+    """The runtime keys this machine can run."""
+    return [k for k, why in machine_runtimes().items() if not why]
+
+
+class Session:
+    """One compiled model: ``run(x [N, T, 3, H, W] float32) -> prob [N, 1, H, W] float32``."""
+
+    backend: str = ""
+    precision: str = ""
+
+    def __init__(self, path: Path) -> None:
+        self.path = Path(path)
+
+    def inputs(self) -> list[IOArg]:
+        raise NotImplementedError
+
+    def outputs(self) -> list[IOArg]:
+        raise NotImplementedError
+
+    def metadata(self) -> dict[str, str]:
+        """The ONNX metadata_props the runtime exposes (may be empty)."""
+        return {}
+
+    def run(self, x: np.ndarray) -> np.ndarray:
+        raise NotImplementedError
+
+    @property
+    def name(self) -> str:
+        return key(self.backend, self.precision)
+
+
+class OrtSession(Session):
+    """onnxruntime CPU session (pinned threads, spinning off, full graph optimisation)."""
+
+    backend = "onnxruntime"
+
+    def __init__(self, path: Path, threads: int = 1, precision: str = "fp32",
+                 providers: list[str] | None = None) -> None:
+        super().__init__(path)
+        import onnxruntime as ort
+
+        self.precision = precision
+        so = ort.SessionOptions()
+        so.intra_op_num_threads = int(threads)
+        so.inter_op_num_threads = 1
+        so.execution_mode = ort.ExecutionMode.ORT_SEQUENTIAL
+        so.graph_optimization_level = ort.GraphOptimizationLevel.ORT_ENABLE_ALL
+        so.add_session_config_entry("session.intra_op.allow_spinning", "0")
+        so.add_session_config_entry("session.inter_op.allow_spinning", "0")
+        so.log_severity_level = 3
+        try:
+            self.session = ort.InferenceSession(str(path), sess_options=so,
+                                                providers=providers or ["CPUExecutionProvider"])
+        except Exception as e:  # onnxruntime raises its own exception types
+            raise ManifestError(f"{path}: onnxruntime cannot load the model: {e}") from e
+        self._in = self.session.get_inputs()[0].name
+        self._out = self.session.get_outputs()[0].name
+
+    def inputs(self) -> list[IOArg]:
+        return [IOArg(a.name, list(a.shape), a.type) for a in self.session.get_inputs()]
+
+    def outputs(self) -> list[IOArg]:
+        return [IOArg(a.name, list(a.shape), a.type) for a in self.session.get_outputs()]
+
+    def metadata(self) -> dict[str, str]:
+        return dict(self.session.get_modelmeta().custom_metadata_map)
+
+    def run(self, x: np.ndarray) -> np.ndarray:
+        return self.session.run([self._out], {self._in: x})[0]
+
+
+class OpenVinoSession(Session):
+    """OpenVINO CPU model compiled for batch 1 (latency hint, one stream, ``threads`` threads,
+    no core pinning: the core is shared with the controller); larger batches run frame by frame.
+
+    precision: fp32 -> INFERENCE_PRECISION_HINT f32; bf16 -> bf16; int8 (a QDQ file) -> f32
+    for the layers left unquantised (faster than bf16 there in our benchmark, and closer).
+    """
+
+    backend = "openvino"
+
+    def __init__(self, path: Path, threads: int = 1, precision: str = "fp32") -> None:
+        super().__init__(path)
+        ok, why = openvino_status()
+        if not ok:
+            raise BackendError(f"backend openvino: {why}; available here: "
+                               f"{', '.join(available_here())}")
+        import openvino as ov
+
+        self.precision = precision
+        core = ov.Core()
+        try:
+            model = core.read_model(str(path))
+        except Exception as e:  # noqa: BLE001 - OpenVINO raises RuntimeError subclasses
+            raise ManifestError(f"{path}: OpenVINO cannot read the model: {e}") from e
+        self._meta = _ov_metadata(model)
+        self._inputs = [_ov_arg(p, "tensor(float)") for p in model.inputs]
+        self._outputs = [_ov_arg(p, "tensor(float)") for p in model.outputs]
+        if len(model.inputs) == 1:
+            shape = [1, *[d.get_length() for d in list(model.inputs[0].get_partial_shape())[1:]]]
+            model.reshape({model.inputs[0].get_any_name(): shape})
+        hint = "bf16" if precision == "bf16" else "f32"
+        cfg = {"INFERENCE_PRECISION_HINT": hint, "INFERENCE_NUM_THREADS": int(threads),
+               "NUM_STREAMS": 1, "PERFORMANCE_HINT": "LATENCY", "ENABLE_CPU_PINNING": False}
+        try:
+            self.compiled = core.compile_model(model, "CPU", cfg)
+        except Exception as e:  # noqa: BLE001
+            raise BackendError(f"{path}: OpenVINO cannot compile it for {key('openvino', precision)}"
+                               f": {e}") from e
+        self._request = self.compiled.create_infer_request()
+
+    def inputs(self) -> list[IOArg]:
+        return self._inputs
+
+    def outputs(self) -> list[IOArg]:
+        return self._outputs
+
+    def metadata(self) -> dict[str, str]:
+        return self._meta
+
+    def run(self, x: np.ndarray) -> np.ndarray:
+        x = np.ascontiguousarray(x, dtype=np.float32)
+        outs = []
+        for i in range(len(x)):
+            self._request.infer({0: x[i:i + 1]})
+            outs.append(np.array(self._request.get_output_tensor(0).data, copy=True))
+        return np.concatenate(outs) if outs else np.zeros((0, 1, *x.shape[-2:]), np.float32)
+
+
+def _ov_arg(port, type_name: str) -> IOArg:
+    dims = [d.get_length() if d.is_static else "N" for d in port.get_partial_shape()]
+    return IOArg(port.get_any_name(), dims, type_name if str(port.get_element_type()) in
+                 ("<Type: 'float32'>", "f32", "float32") else str(port.get_element_type()))
+
+
+def _ov_metadata(model) -> dict[str, str]:
+    """The lumenseg.* ONNX metadata_props OpenVINO keeps under rt_info['framework']."""
+    out: dict[str, str] = {}
+    try:
+        for k in model.get_rt_info()["framework"]:
+            if str(k).startswith("lumenseg."):
+                out[str(k)] = model.get_rt_info(["framework", str(k)]).astype(str)
+    except Exception:  # noqa: BLE001 - metadata is a second check after the sha256
+        return {}
+    return out
+
+
+def open_session(path: str | os.PathLike, backend: str, precision: str, threads: int = 1,
+                 providers: list[str] | None = None) -> Session:
+    """A session of ``backend`` running the file ``path`` at ``precision`` (no manifest check)."""
+    why = machine_runtimes().get(key(backend, precision))
+    if why is None:
+        raise BackendError(f"unknown runtime {key(backend, precision)!r}: backends {BACKENDS}, "
+                           f"precisions {RUN_PRECISIONS}")
+    if why:
+        raise BackendError(f"{key(backend, precision)} cannot run on this machine: {why}; "
+                           f"available here: {', '.join(available_here())}")
+    if backend == "onnxruntime":
+        return OrtSession(Path(path), threads, precision, providers)
+    return OpenVinoSession(Path(path), threads, precision)
+
+
+# ---- which runtime ------------------------------------------------------------------------
+
+
+def manifest_checks(m: dict) -> dict[str, dict]:
+    """The manifest's per-runtime checks; a manifest without ``checks`` (older exports, or a
+    reduced-precision sub-folder) allows onnxruntime at its own precision, whose check the
+    manifest's existence proves."""
+    checks = m.get("checks")
+    if checks:
+        return dict(checks)
+    return {key("onnxruntime", m["precision"]): {
+        "passed": True, "model": MODEL_NAME, "sha256": m["sha256"],
+        "note": "older manifest without per-runtime checks: its own export check"}}
+
+
+@dataclass(frozen=True)
+class Choice:
+    """The runtime picked: backend, precision, model file, and why (for logs and telemetry)."""
+
+    backend: str
+    precision: str
+    path: Path
+    reason: str
+
+    @property
+    def name(self) -> str:
+        return key(self.backend, self.precision)
+
+
+def _check_summary(c: dict) -> str:
+    if not c.get("ran", True):
+        return f"not run at export ({c.get('reason', 'no reason recorded')})"
+    bits = [f"{k} {c[k]:.4g}" for k in ("mask_agreement", "dsc_change") if k in c]
+    return "failed (" + ", ".join(bits + ([c["reason"]] if c.get("reason") else [])) + ")"
+
+
+def candidates(m: dict, folder: Path, backend: str = "auto",
+               precision: str = "auto") -> list[tuple[str, Path, float]]:
+    """Passed, runnable (key, file, export latency s or inf) matching the request, fastest first.
+
+    Raises BackendError for a bad name, or when an explicitly requested runtime cannot run here
+    or has no passed check."""
+    if backend not in ("auto", *BACKENDS):
+        raise BackendError(f"backend {backend!r}: expected auto, {', '.join(BACKENDS)}")
+    if precision not in ("auto", *RUN_PRECISIONS):
+        raise BackendError(f"precision {precision!r}: expected auto, {', '.join(RUN_PRECISIONS)}")
+    checks = manifest_checks(m)
+    here = machine_runtimes()
+    passed = [k for k, c in checks.items() if c.get("passed")]
+    wanted = [k for k in here if (backend == "auto" or k.startswith(backend + "/"))
+              and (precision == "auto" or k.endswith("/" + precision))]
+    rows = []
+    refused = []
+    for k in wanted:
+        c = checks.get(k)
+        if here[k]:
+            refused.append(f"{k}: {here[k]}")
+        elif c is None:
+            refused.append(f"{k}: no parity check in the manifest (not exported)")
+        elif not c.get("passed"):
+            refused.append(f"{k}: parity check {_check_summary(c)}")
+        else:
+            lat = c.get("latency_s")
+            lat = float(lat) if isinstance(lat, (int, float)) else float("inf")
+            rows.append((k, folder / str(c.get("model", MODEL_NAME)), lat))
+    if not rows:
+        raise BackendError(
+            f"{folder}: no usable runtime for backend={backend} precision={precision}: "
+            + "; ".join(refused) + f". Passed checks in the manifest: {', '.join(passed) or 'none'}"
+            f"; runnable here: {', '.join(available_here())}")
+    rows.sort(key=lambda r: (r[2], PREFERENCE.index(r[0]) if r[0] in PREFERENCE else 99))
+    return rows
+
+
+def verify_file(path: Path, check: dict, where: str) -> None:
+    """Refuse a variant file whose sha256 differs from the one its check recorded."""
+    want = check.get("sha256")
+    if not path.is_file():
+        raise ManifestError(f"{where}: the manifest's check names {path}, which does not exist")
+    if want and sha256_file(path) != want:
+        raise ManifestError(f"{path}: sha256 does not match the manifest's check ({where}): the "
+                            "file is corrupted or belongs to another export")

@@ -1,0 +1,208 @@
+"""Parity checks of every runtime (backend/precision, see deploy.backends) against PyTorch, and
+the INT8 files they need; the results become the manifest's ``checks``.
+
+Rules (configs/export.yaml):
+- fp32 runtimes (onnxruntime/fp32, openvino/fp32): the strict export rule, max |p_torch - p| <=
+  parity.max_abs (1e-4) and thresholded masks agreeing on >= parity.min_agreement (99.9 %).
+- bf16 and int8: masks agreeing on >= reduced.min_agreement (99 %) of pixels and a median DSC
+  (validation frames) at most quantize.max_dsc_drop (0.02) below PyTorch FP32's; outputs finite.
+- INT8 files: ``int8/`` onnxruntime static QDQ (per-channel weights, MinMax calibration) and
+  ``int8_nncf/`` NNCF post-training quantisation of the ONNX graph (QDQ too, so both backends
+  read it); per INT8 runtime the fastest passing file is kept.
+Latencies are medians of single-window runs with one thread, all runtimes interleaved in the
+same loop (so auto's "fastest" is a same-run comparison).
+"""
+
+from __future__ import annotations
+
+import contextlib
+import io
+import logging
+import time
+from collections.abc import Callable, Mapping, Sequence
+from pathlib import Path
+
+import numpy as np
+import onnx
+
+from deploy import backends
+from deploy.manifest import MODEL_NAME, sha256_file
+from lumenseg.export.folder import save_onnx
+from lumenseg.export.parity import Windows, median_dsc
+from lumenseg.export.quantize import quantize_int8
+
+ALL_RUNTIMES = ("onnxruntime/fp32", "openvino/fp32", "openvino/bf16", "onnxruntime/int8",
+                "openvino/int8")
+INT8_METHODS = ("onnxruntime", "nncf")
+INT8_FOLDERS = {"onnxruntime": "int8", "nncf": "int8_nncf"}
+
+
+def wanted_runtimes(value: object) -> list[str]:
+    """cfg.runtimes: 'auto' (every runtime), 'fp32' (onnxruntime/fp32 only) or a list of keys."""
+    if value is None or str(value) == "auto":
+        return list(ALL_RUNTIMES)
+    if str(value) in ("fp32", "none", "[]"):
+        return ["onnxruntime/fp32"]
+    items = [str(v) for v in value] if isinstance(value, Sequence) and not isinstance(
+        value, str) else [str(value)]
+    bad = [v for v in items if v not in ALL_RUNTIMES]
+    if bad:
+        raise ValueError(f"runtimes: {bad} unknown; expected auto or a list of "
+                         f"{', '.join(ALL_RUNTIMES)}")
+    return ["onnxruntime/fp32"] + [v for v in items if v != "onnxruntime/fp32"]
+
+
+def quantize_nncf(fp32_path: Path, calib_x: np.ndarray, input_name: str) -> onnx.ModelProto:
+    """NNCF post-training INT8 quantisation of the ONNX graph (QDQ, mixed preset defaults)."""
+    import nncf
+
+    for name in ("nncf",):
+        logging.getLogger(name).setLevel(logging.ERROR)
+    data = nncf.Dataset([{input_name: calib_x[i:i + 1]} for i in range(len(calib_x))])
+    with contextlib.redirect_stdout(io.StringIO()), contextlib.redirect_stderr(io.StringIO()):
+        return nncf.quantize(onnx.load(str(fp32_path)), data, subset_size=len(calib_x))
+
+
+def make_int8_files(out: Path, fp32_path: Path, manifest: dict, calib_x: np.ndarray,
+                    methods: Sequence[str]) -> tuple[dict[str, Path], dict[str, str]]:
+    """({method: out/<folder>/model.onnx}, {method: why it was not made})."""
+    files, skipped = {}, {}
+    for method in methods:
+        if method not in INT8_METHODS:
+            raise ValueError(f"int8_methods: {method!r} unknown; expected {INT8_METHODS}")
+        folder = out / INT8_FOLDERS[method]
+        path = folder / MODEL_NAME
+        try:
+            if method == "onnxruntime":
+                proto = quantize_int8(fp32_path, calib_x, manifest["input_name"])
+            else:
+                proto = quantize_nncf(fp32_path, calib_x, manifest["input_name"])
+        except ImportError as e:
+            skipped[method] = f"{method} quantiser not installed ({e})"
+            continue
+        except Exception as e:  # noqa: BLE001 - a quantiser failure only drops this variant
+            skipped[method] = f"{method} quantisation failed: {type(e).__name__}: {e}"
+            continue
+        save_onnx(proto, path, dict(manifest, precision="int8"))
+        files[method] = path
+    return files, skipped
+
+
+def _probs(session: backends.Session, x: np.ndarray, batch: int = 8) -> np.ndarray:
+    return np.concatenate([session.run(x[i:i + batch]).astype(np.float32)
+                           for i in range(0, len(x), batch)])
+
+
+def interleaved_latency(runs: Mapping[str, Callable[[], object]], repeats: int = 20) -> dict:
+    """Median wall time (s) of each callable, timed round-robin (3 warm-up rounds)."""
+    ts: dict[str, list[float]] = {k: [] for k in runs}
+    for i in range(-3, repeats):
+        for k, fn in runs.items():
+            t0 = time.perf_counter()
+            fn()
+            if i >= 0:
+                ts[k].append(time.perf_counter() - t0)
+    return {k: float(np.median(v)) for k, v in ts.items()}
+
+
+def check_runtimes(out: Path, onnx_path: Path, manifest: dict, w: Windows, pt: np.ndarray,
+                   calib_x: np.ndarray | None, cfg_get: Callable) -> tuple[dict, dict]:
+    """(manifest checks {runtime: entry}, report with every attempt).
+
+    ``pt``: PyTorch FP32 probabilities on ``w``; ``calib_x``: INT8 calibration windows (None: no
+    INT8); ``cfg_get(key, default)`` reads the export config.
+    """
+    threshold = float(manifest["threshold"])
+    wanted = wanted_runtimes(cfg_get("runtimes", "fp32"))
+    max_abs = float(cfg_get("parity.max_abs", 1e-4))
+    agree_fp32 = float(cfg_get("parity.min_agreement", 0.999))
+    agree_red = float(cfg_get("reduced.min_agreement", 0.99))
+    max_drop = float(cfg_get("quantize.max_dsc_drop", 0.02))
+    pt_dsc = median_dsc(pt, w.masks, threshold)
+    here = backends.machine_runtimes()
+    attempts: list[dict] = []
+    files = {"fp32": {"model": onnx_path}}
+    int8_skipped: dict[str, str] = {}
+    if any(k.endswith("/int8") for k in wanted):
+        if calib_x is None or len(calib_x) == 0:
+            int8_skipped = {"all": "no calibration windows"}
+        else:
+            methods = [str(m) for m in cfg_get("int8_methods", list(INT8_METHODS))]
+            made, int8_skipped = make_int8_files(out, onnx_path, manifest, calib_x, methods)
+            files["int8"] = made
+    checks: dict[str, dict] = {}
+    sessions: dict[str, backends.Session] = {}
+    for k in wanted:
+        b, p = k.split("/")
+        cands = files.get("int8" if p == "int8" else "fp32", {})
+        if here.get(k):
+            checks[k] = {"passed": False, "ran": False, "reason": here[k]}
+            continue
+        if not cands:
+            checks[k] = {"passed": False, "ran": False,
+                         "reason": "; ".join(int8_skipped.values()) or "no INT8 file"}
+            continue
+        for method, path in cands.items():
+            entry = {"runtime": k, "model": str(path.relative_to(out)), "method": method,
+                     "file_precision": "int8" if p == "int8" else manifest["precision"]}
+            try:
+                s = backends.open_session(path, b, p, 1)
+                probs = _probs(s, w.x)
+            except Exception as e:  # noqa: BLE001 - a runtime that cannot run this graph fails
+                entry.update(passed=False, ran=False, reason=f"{type(e).__name__}: {e}")
+                attempts.append(entry)
+                continue
+            finite = bool(np.isfinite(probs).all())
+            diff = float(np.abs(probs - pt).max()) if finite else float("inf")
+            agree = float(((probs >= threshold) == (pt >= threshold)).mean())
+            dsc = median_dsc(probs, w.masks, threshold) if finite else float("nan")
+            entry.update(ran=True, frames=len(w.x), finite=finite, max_abs_diff=diff,
+                         mask_agreement=agree, median_dsc=dsc, torch_median_dsc=pt_dsc,
+                         dsc_change=dsc - pt_dsc)
+            if p == "fp32":
+                entry.update(rule=f"max |dp| <= {max_abs:g}, agreement >= {agree_fp32:g}",
+                             passed=finite and diff <= max_abs and agree >= agree_fp32)
+            else:
+                entry.update(rule=f"agreement >= {agree_red:g}, DSC drop <= {max_drop:g}",
+                             passed=finite and agree >= agree_red and pt_dsc - dsc <= max_drop)
+            attempts.append(entry)
+            sessions[f"{k}@{method}"] = s
+    x1 = w.x[:1]
+    lat = interleaved_latency({k: (lambda s=s: s.run(x1)) for k, s in sessions.items()},
+                              int(cfg_get("reduced.latency_repeats", 20))) if sessions else {}
+    for e in attempts:
+        e["latency_s"] = lat.get(f"{e['runtime']}@{e['method']}")
+    for k in wanted:
+        if k in checks:
+            continue
+        tried = [e for e in attempts if e["runtime"] == k]
+        ok = sorted((e for e in tried if e["passed"]), key=lambda e: e["latency_s"] or 1e9)
+        best = ok[0] if ok else (tried[0] if tried else {"passed": False, "ran": False,
+                                                         "reason": "nothing to check"})
+        entry = {kk: v for kk, v in best.items() if kk != "runtime"}
+        if entry.get("model"):
+            entry["sha256"] = sha256_file(out / entry["model"])
+        checks[k] = entry
+    base = checks.get("onnxruntime/fp32", {}).get("latency_s")
+    for e in list(checks.values()) + attempts:
+        if base and e.get("latency_s"):
+            e["speedup_vs_onnxruntime_fp32"] = base / e["latency_s"]
+    return checks, {"attempts": attempts, "int8_skipped": int8_skipped}
+
+
+def summary_lines(checks: Mapping[str, dict]) -> list[str]:
+    """One printable line per runtime."""
+    lines = []
+    for k, c in checks.items():
+        if not c.get("ran", True):
+            lines.append(f"  {k}: not run ({c.get('reason')})")
+            continue
+        lat = c.get("latency_s")
+        sp = c.get("speedup_vs_onnxruntime_fp32")
+        lines.append(
+            f"  {k} [{c.get('model')}]: agreement {100 * c['mask_agreement']:.3f}%, max |dp| "
+            f"{c['max_abs_diff']:.2e}, median DSC {c['median_dsc']:.4f} "
+            f"({c['dsc_change']:+.4f} vs torch)"
+            + (f", {1000 * lat:.1f} ms" if lat else "") + (f" (x{sp:.2f})" if sp else "")
+            + ("" if c["passed"] else "  REFUSED"))
+    return lines
