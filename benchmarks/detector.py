@@ -1,12 +1,16 @@
-"""Latency of LumenDetector.update() (preprocess + onnxruntime + mask + centre) for SF, MF and the
-ensemble at 128 and 256 px, FP32 and INT8, against PyTorch eager on the same input.
+"""Latency of LumenDetector.update() (preprocess + inference + mask + centre) for every runtime
+side by side: onnxruntime FP32 / INT8, OpenVINO FP32 / bf16 / INT8 (onnxruntime's static QDQ
+file and NNCF's), and PyTorch eager FP32 and bf16 autocast, timed in one interleaved loop.
 
     OMP_NUM_THREADS=1 .venv/bin/python benchmarks/detector.py [--threads 1 2] [--iters 40]
+        [--sizes 128 256] [--kinds ensemble]
 
 Randomly initialised models (speed does not depend on the weights), default filters
-(16, 32, 48, 64), camera frames 640x480 (the paper's camera) of the toy lumen scene.
-Both runtimes run without busy-waiting threads (OMP_WAIT_POLICY=PASSIVE for torch, spinning off
-for onnxruntime). Writes benchmarks/results/detector.json.
+(16, 32, 48, 64), camera frames 640x480 (the paper's camera) of the toy lumen scene. Every
+runtime's masks are compared with onnxruntime FP32's on the benchmark windows (agreement, max
+|dp|); the bf16/INT8 checks that gate deployment are lumenseg-export's, on validation frames.
+No busy-waiting threads (OMP_WAIT_POLICY=PASSIVE for torch, spinning off for onnxruntime,
+one stream and no pinning for OpenVINO). Writes benchmarks/results/detector.json.
 """
 
 from __future__ import annotations
@@ -15,8 +19,6 @@ import argparse
 import json
 import os
 
-# No busy-waiting OpenMP workers: torch gets the same "spinning off" as the onnxruntime session,
-# and a spinning torch thread cannot steal the core of the interleaved onnxruntime runs.
 os.environ.setdefault("OMP_WAIT_POLICY", "PASSIVE")
 import platform
 import tempfile
@@ -24,23 +26,33 @@ import time
 from pathlib import Path
 
 import numpy as np
-import onnx
 import onnxruntime as ort
 import torch
 
-from deploy import LumenDetector
+from deploy import LumenDetector, backends
+from deploy.manifest import sha256_file
 from lumenseg.data.toy import toy_frames
 from lumenseg.export.export import ProbabilityModel, export_onnx
 from lumenseg.export.folder import build_manifest, onnx_opset, save_onnx, write_manifest
 from lumenseg.export.quantize import quantize_int8
+from lumenseg.export.runtimes import quantize_nncf
 from lumenseg.models import build_model
+from lumenseg.training.precision import Precision, autocast, prepare_model
 
 RESULTS = Path(__file__).resolve().parent / "results" / "detector.json"
+# (label, backend, precision, int8 file folder)
+RUNTIMES = [
+    ("onnxruntime/fp32", "onnxruntime", "fp32", None),
+    ("onnxruntime/int8 (ort QDQ)", "onnxruntime", "int8", "int8"),
+    ("openvino/fp32", "openvino", "fp32", None),
+    ("openvino/bf16", "openvino", "bf16", None),
+    ("openvino/int8 (ort QDQ)", "openvino", "int8", "int8"),
+    ("openvino/int8 (NNCF)", "openvino", "int8", "int8_nncf"),
+]
 
 
 def _stats(ts: list[tuple[float, float]]) -> dict:
-    """Wall-time p50/p99/fps, and the p50 CPU time of the calling thread (with one thread, the
-    compute a free core would need: a load-independent estimate)."""
+    """Wall-time p50/p99/fps, and the p50 CPU time of the calling thread."""
     a = np.asarray([t[0] for t in ts]) * 1000.0
     c = np.asarray([t[1] for t in ts]) * 1000.0
     return {"p50_ms": float(np.percentile(a, 50)), "p99_ms": float(np.percentile(a, 99)),
@@ -50,7 +62,8 @@ def _stats(ts: list[tuple[float, float]]) -> dict:
 
 def make_folder(model: torch.nn.Module, kind: str, size: int, folder: Path,
                 calib: np.ndarray | None = None) -> Path:
-    """Export ``model`` (fp32, or int8 when ``calib`` is given) to a model folder."""
+    """Export ``model`` (fp32, or int8 QDQ when ``calib`` is given) to a model folder whose
+    manifest allows onnxruntime at that precision (as the old benchmark did)."""
     folder.mkdir(parents=True, exist_ok=True)
     proto = export_onnx(model, folder / "raw.onnx", 3, (size, size))
     m = build_manifest(T=3, height=size, width=size, model_kind=kind, opset=onnx_opset(proto),
@@ -65,83 +78,136 @@ def make_folder(model: torch.nn.Module, kind: str, size: int, folder: Path,
     return folder
 
 
+def make_runtime_folder(model: torch.nn.Module, kind: str, size: int, folder: Path,
+                        calib: np.ndarray) -> tuple[Path, dict]:
+    """model.onnx + int8/ (onnxruntime static QDQ) + int8_nncf/ (NNCF), and a manifest whose
+    checks mark every runtime usable (benchmark only: nothing is enforced on random weights)."""
+    make_folder(model, kind, size, folder)
+    m = json.loads((folder / "manifest.json").read_text())
+    made = {}
+    for sub, fn in (("int8", quantize_int8), ("int8_nncf", quantize_nncf)):
+        try:
+            proto = fn(folder / "model.onnx", calib, m["input_name"])
+        except ImportError as e:
+            print(f"  {sub}: skipped ({e})")
+            continue
+        save_onnx(proto, folder / sub / "model.onnx", dict(m, precision="int8"))
+        made[sub] = sha256_file(folder / sub / "model.onnx")
+    return folder, {"manifest": m, "int8": made}
+
+
+def _detector(folder: Path, info: dict, backend: str, precision: str, sub: str | None,
+              threads: int) -> LumenDetector:
+    m = dict(info["manifest"])
+    path = f"{sub}/model.onnx" if sub else "model.onnx"
+    m["checks"] = {backends.key(backend, precision): {
+        "passed": True, "model": path, "file_precision": "int8" if sub else "fp32",
+        "sha256": info["int8"].get(sub) if sub else m["sha256"],
+        "note": "benchmark: not a parity check"}}
+    (folder / "manifest.json").write_text(json.dumps(m))
+    return LumenDetector(folder, threads=threads, backend=backend, precision=precision)
+
+
 def _clock(fn) -> tuple[float, float]:
-    """(wall s, calling-thread CPU s) of one call."""
     c0, t0 = time.thread_time(), time.perf_counter()
     fn()
     return time.perf_counter() - t0, time.thread_time() - c0
 
 
 def bench_one(kind: str, size: int, frames: list[np.ndarray], tmp: Path, threads: int,
-              iters: int) -> list[dict]:
-    """Time fp32/int8 update() and inference and torch eager, interleaved (fair under load)."""
+              iters: int, eager_every: int = 2) -> list[dict]:
+    """All runtimes + torch eager FP32/bf16 for one model and input size, interleaved."""
     from deploy.preprocess import preprocess_window
 
     torch.manual_seed(0)
     model = build_model(kind).eval()
     calib = np.concatenate([preprocess_window(frames[i:i + 3], size) for i in range(0, 24, 3)])
-    folders = {p: make_folder(model, kind, size, tmp / f"{kind}{size}{p}",
-                              calib if p == "int8" else None) for p in ("fp32", "int8")}
-    dets = {p: LumenDetector(f, threads=threads) for p, f in folders.items()}
+    folder, info = make_runtime_folder(model, kind, size, tmp / f"{kind}{size}t{threads}", calib)
+    here = backends.machine_runtimes()
+    dets = {}
+    for label, b, p, sub in RUNTIMES:
+        if here[backends.key(b, p)] or (sub and sub not in info["int8"]):
+            print(f"  {label}: not available here ({here[backends.key(b, p)] or 'no file'})")
+            continue
+        dets[label] = _detector(folder, info, b, p, sub, threads)
     wrapped = ProbabilityModel(model).eval()
+    bf16_model = prepare_model(ProbabilityModel(build_model(kind)).eval(),
+                               Precision("cpu", True, True, "benchmark"))
+    bf16_model.load_state_dict(wrapped.state_dict())
     x_np = preprocess_window(frames[:3], size)
     x_t = torch.from_numpy(x_np)
-    t_upd: dict = {p: [] for p in dets}
-    t_inf: dict = {p: [] for p in dets}
-    t_eager: list[tuple[float, float]] = []
+
+    def run_bf16():
+        with autocast(torch.device("cpu"), True):
+            return bf16_model(x_t)
+
+    eager = {"torch-eager/fp32": lambda: wrapped(x_t), "torch-eager/bf16": run_bf16}
+    t_upd = {k: [] for k in dets}
+    t_inf = {k: [] for k in dets}
+    t_eag = {k: [] for k in eager}
     with torch.inference_mode():
         for i in range(-3, iters):  # 3 warm-up rounds
-            for p, d in dets.items():
+            for k, d in dets.items():
                 u = _clock(lambda d=d, i=i: d.update(frames[i % len(frames)]))
                 f = _clock(lambda d=d: d.predict(x_np))
                 if i >= 0:
-                    t_upd[p].append(u)
-                    t_inf[p].append(f)
-            if i < 0 or i % 2 == 0:  # eager is slow: every other round
-                e = _clock(lambda: wrapped(x_t))
-                if i >= 0:
-                    t_eager.append(e)
-    rows = [{"kind": kind, "size": size, "precision": p, "runtime": "onnxruntime",
-             "update": _stats(t_upd[p]), "inference": _stats(t_inf[p]),
-             "model_bytes": os.path.getsize(folders[p] / "model.onnx")} for p in dets]
-    eager = _stats(t_eager)
-    rows.append({"kind": kind, "size": size, "precision": "fp32", "runtime": "torch-eager",
-                 "inference": eager,
-                 "ort_speedup_inference": eager["p50_ms"] / rows[0]["inference"]["p50_ms"],
-                 "ort_speedup_update": eager["p50_ms"] / rows[0]["update"]["p50_ms"]})
+                    t_upd[k].append(u)
+                    t_inf[k].append(f)
+            if i < 0 or i % eager_every == 0:  # eager is slow: every other round
+                for k, fn in eager.items():
+                    e = _clock(fn)
+                    if i >= 0:
+                        t_eag[k].append(e)
+        # masks against onnxruntime FP32 on every benchmark window
+        wins = np.concatenate([preprocess_window(frames[j:j + 3], size)
+                               for j in range(0, len(frames) - 3, 3)])
+        ref = dets["onnxruntime/fp32"].predict(wins)
+        pt = wrapped(torch.from_numpy(wins)).numpy()
+        with autocast(torch.device("cpu"), True):
+            pt_bf = bf16_model(torch.from_numpy(wins)).float().numpy()
+    outs = {k: d.predict(wins) for k, d in dets.items()}
+    outs["torch-eager/fp32"], outs["torch-eager/bf16"] = pt, pt_bf
+    base = _stats(t_inf["onnxruntime/fp32"])["p50_ms"]
+    base_u = _stats(t_upd["onnxruntime/fp32"])["p50_ms"]
+    rows = []
+    for k in list(dets) + list(eager):
+        r = {"kind": kind, "size": size, "runtime": k}
+        if k in dets:
+            r["update"], r["inference"] = _stats(t_upd[k]), _stats(t_inf[k])
+            r["update_speedup_vs_ort_fp32"] = base_u / r["update"]["p50_ms"]
+        else:
+            r["inference"] = _stats(t_eag[k])
+        r["inference_speedup_vs_ort_fp32"] = base / r["inference"]["p50_ms"]
+        o = outs[k]
+        r["mask_agreement_vs_ort_fp32"] = float(((o >= 0.5) == (ref >= 0.5)).mean())
+        r["max_abs_diff_vs_ort_fp32"] = float(np.abs(o - ref).max())
+        rows.append(r)
     return rows
 
 
 def markdown_table(result: dict) -> str:
-    """The README table: update() wall p50/p99 and fps for FP32 and INT8, the thread CPU time
-    (1 thread only), and the ratio of torch eager to onnxruntime inference."""
-    lines = ["| threads | model | input | FP32 update p50 / p99 (ms) | FP32 fps | INT8 update p50 / "
-             "p99 (ms) | INT8 fps | update CPU p50 FP32 / INT8 (ms) | torch eager p50 (ms) | "
-             "eager / ORT |", "|---|---|---|---|---|---|---|---|---|---|"]
-    rows = result["rows"]
-    for r in rows:
-        if r["runtime"] != "torch-eager":
-            continue
-        key = (r["threads"], r["kind"], r["size"])
-        by = {q["precision"]: q for q in rows if q["runtime"] == "onnxruntime"
-              and (q["threads"], q["kind"], q["size"]) == key}
-        f, i = by["fp32"]["update"], by["int8"]["update"]
-        cpu = (f"{f['thread_cpu_p50_ms']:.1f} / {i['thread_cpu_p50_ms']:.1f}" if key[0] == 1
-               else "n/a")
-        lines.append(f"| {key[0]} | {key[1]} | {key[2]}x{key[2]} | {f['p50_ms']:.1f} / "
-                     f"{f['p99_ms']:.1f} | {f['fps']:.0f} | {i['p50_ms']:.1f} / {i['p99_ms']:.1f} | "
-                     f"{i['fps']:.0f} | {cpu} | {r['inference']['p50_ms']:.1f} | "
-                     f"x{r['ort_speedup_inference']:.1f} |")
+    """update() p50 per runtime, its ratio to onnxruntime FP32 in the same run, mask agreement."""
+    lines = ["| threads | model | input | runtime | update p50 / p99 (ms) | inference p50 (ms) | "
+             "x vs ORT FP32 (update) | masks agree with ORT FP32 | max abs dp |",
+             "|---|---|---|---|---|---|---|---|---|"]
+    for r in result["rows"]:
+        u = r.get("update")
+        sp = r.get("update_speedup_vs_ort_fp32", r["inference_speedup_vs_ort_fp32"])
+        lines.append(
+            f"| {r['threads']} | {r['kind']} | {r['size']} | {r['runtime']} | "
+            + (f"{u['p50_ms']:.1f} / {u['p99_ms']:.1f}" if u else "-") + " | "
+            f"{r['inference']['p50_ms']:.1f} | x{sp:.2f}" + ("" if u else " (inference)")
+            + f" | {100 * r['mask_agreement_vs_ort_fp32']:.3f} % | "
+            f"{r['max_abs_diff_vs_ort_fp32']:.1e} |")
     return "\n".join(lines)
 
 
 def main(argv: list[str] | None = None) -> int:
     p = argparse.ArgumentParser(description=__doc__.split("\n\n")[0])
-    p.add_argument("--threads", type=int, nargs="+", default=[1, 2],
-                   help="onnxruntime and torch intra-op threads (one pass each)")
+    p.add_argument("--threads", type=int, nargs="+", default=[1, 2])
     p.add_argument("--iters", type=int, default=40)
     p.add_argument("--sizes", type=int, nargs="+", default=[128, 256])
-    p.add_argument("--kinds", nargs="+", default=["sf", "mf", "ensemble"])
+    p.add_argument("--kinds", nargs="+", default=["ensemble"])
     p.add_argument("--camera", default="640x480", help="camera frame WxH px")
     p.add_argument("--note", default="", help="free text stored in the JSON (e.g. machine load)")
     p.add_argument("--out", type=Path, default=RESULTS)
@@ -163,17 +229,20 @@ def main(argv: list[str] | None = None) -> int:
                     for r in bench_one(kind, size, frames, Path(tmp), threads, a.iters):
                         rows.append({"threads": threads, **r})
                         u = r.get("update")
-                        print(f"t{threads} {kind:8s} {size:3d} {r['precision']} {r['runtime']:11s} "
-                              + (f"update p50 {u['p50_ms']:6.2f} ms p99 {u['p99_ms']:6.2f} ms "
-                                 f"{u['fps']:6.1f} fps | " if u else "")
-                              + f"inference p50 {r['inference']['p50_ms']:6.2f} ms", flush=True)
-    result = {"benchmark": "deploy.LumenDetector.update", "camera": [cw, ch],
-              "threads": a.threads, "iters": a.iters, "onnxruntime": ort.__version__,
-              "torch": torch.__version__, "onnx": onnx.__version__,
-              "cpu": platform.processor() or platform.machine(), "cpu_count": os.cpu_count(),
-              "loadavg_start": load0, "loadavg_end": os.getloadavg(), "note": a.note,
-              "omp_wait_policy": os.environ.get("OMP_WAIT_POLICY"),
-              "rows": rows}
+                        print(f"t{threads} {kind:8s} {size:3d} {r['runtime']:28s} "
+                              + (f"update p50 {u['p50_ms']:6.2f} ms | " if u else "")
+                              + f"inference p50 {r['inference']['p50_ms']:6.2f} ms "
+                              f"x{r['inference_speedup_vs_ort_fp32']:.2f} agree "
+                              f"{100 * r['mask_agreement_vs_ort_fp32']:.3f}%", flush=True)
+    ok, ov_version = backends.openvino_status()
+    result = {"benchmark": "deploy.LumenDetector.update, every runtime interleaved",
+              "camera": [cw, ch], "threads": a.threads, "iters": a.iters,
+              "onnxruntime": ort.__version__, "openvino": ov_version if ok else None,
+              "openvino_capabilities": list(backends.openvino_capabilities()),
+              "torch": torch.__version__, "cpu": platform.processor() or platform.machine(),
+              "cpu_count": os.cpu_count(), "loadavg_start": load0,
+              "loadavg_end": os.getloadavg(), "note": a.note,
+              "omp_wait_policy": os.environ.get("OMP_WAIT_POLICY"), "rows": rows}
     a.out.parent.mkdir(parents=True, exist_ok=True)
     tmp_out = a.out.with_suffix(".json.tmp")
     tmp_out.write_text(json.dumps(result, indent=2) + "\n")

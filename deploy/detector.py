@@ -159,6 +159,6 @@ class LumenDetector:
                 mask = remove_small_components(mask, int(round(self.min_area * h * w)))
         raw = mask_centre(mask)
         centre = self._filter.update(raw)
-        area = float(mask.mean()) if raw is not None else 0.0
+        area = cv2.countNonZero(mask) / mask.size if raw is not None else 0.0
         return Detection(found=raw is not None, center=centre, raw_center=raw, mask=mask,
                          area=area, latency_s=time.perf_counter() - t0)

@@ -59,6 +59,8 @@ def run_loop(cfg: Mapping, rig, telemetry_path: Path, seed: int = 0, detector=No
         detector = make_detector(cfg["detector"], cfg.get("model_path"), rig, cfg.get("threads"),
                                  noise_px=float(cfg["rig"].get("oracle_noise_px", 0.0) or 0.0),
                                  seed=seed)
+    if getattr(detector, "runtime", None):  # deploy.LumenDetector: which backend/precision
+        log(f"detector runtime {detector.runtime} ({detector.choice.reason})")
     J = cfg.get("J")
     loop = ServoLoop(rig, detector, ctrl, LoopConfig.from_dict(loop_d),
                      CalibrationConfig.from_dict(cfg.get("calibration")), telemetry_path,
