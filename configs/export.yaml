@@ -29,7 +29,7 @@ runtimes: auto               # runtimes (deploy.backends) to parity-check into t
 int8_methods: [onnxruntime, nncf]  # INT8 files for the int8 runtimes: int8/ (onnxruntime static QDQ),
                              #   int8_nncf/ (NNCF post-training quantisation); the fastest passing one is kept
 reduced:
-  min_agreement: 0.99        # bf16/int8 runtimes: fraction of pixels whose masks agree with PyTorch FP32
+  min_agreement: 0.999       # bf16/int8 runtimes: fraction of pixels whose masks agree with PyTorch FP32 (the issue-13 target)
   latency_repeats: 20        # single-window runs per runtime (interleaved) for the export-time latency
 quantize:
   calibration_frames: 32     # INT8 static calibration windows (from the whole dataset)

@@ -4,7 +4,7 @@ the INT8 files they need; the results become the manifest's ``checks``.
 Rules (configs/export.yaml):
 - fp32 runtimes (onnxruntime/fp32, openvino/fp32): the strict export rule, max |p_torch - p| <=
   parity.max_abs (1e-4) and thresholded masks agreeing on >= parity.min_agreement (99.9 %).
-- bf16 and int8: masks agreeing on >= reduced.min_agreement (99 %) of pixels and a median DSC
+- bf16 and int8: masks agreeing on >= reduced.min_agreement (99.9 %) of pixels and a median DSC
   (validation frames) at most quantize.max_dsc_drop (0.02) below PyTorch FP32's; outputs finite.
 - INT8 files: ``int8/`` onnxruntime static QDQ (per-channel weights, MinMax calibration) and
   ``int8_nncf/`` NNCF post-training quantisation of the ONNX graph (QDQ too, so both backends
@@ -116,7 +116,7 @@ def check_runtimes(out: Path, onnx_path: Path, manifest: dict, w: Windows, pt: n
     wanted = wanted_runtimes(cfg_get("runtimes", "fp32"))
     max_abs = float(cfg_get("parity.max_abs", 1e-4))
     agree_fp32 = float(cfg_get("parity.min_agreement", 0.999))
-    agree_red = float(cfg_get("reduced.min_agreement", 0.99))
+    agree_red = float(cfg_get("reduced.min_agreement", 0.999))
     max_drop = float(cfg_get("quantize.max_dsc_drop", 0.02))
     pt_dsc = median_dsc(pt, w.masks, threshold)
     here = backends.machine_runtimes()

@@ -47,7 +47,7 @@ def test_manifest_records_every_runtime(exported):
     for k, c in checks.items():
         if c["ran"]:
             assert 0 <= c["mask_agreement"] <= 1 and np.isfinite(c["dsc_change"]), k
-            assert c["passed"] == (c["mask_agreement"] >= (0.999 if k.endswith("fp32") else 0.99)
+            assert c["passed"] == (c["mask_agreement"] >= 0.999
                                    and (k.endswith("fp32") or c["dsc_change"] >= -0.02)
                                    and c["max_abs_diff"] <= (1e-4 if k.endswith("fp32")
                                                              else np.inf)), k
