@@ -8,7 +8,8 @@ Rules (configs/export.yaml):
   (validation frames) at most quantize.max_dsc_drop (0.02) below PyTorch FP32's; outputs finite.
 - INT8 files: ``int8/`` onnxruntime static QDQ (per-channel weights, MinMax calibration) and
   ``int8_nncf/`` NNCF post-training quantisation of the ONNX graph (QDQ too, so both backends
-  read it); per INT8 runtime the fastest passing file is kept.
+  read it; first and last convolutions in FP32); per INT8 runtime the fastest passing file is
+  kept.
 Latencies are medians of single-window runs with one thread, all runtimes interleaved in the
 same loop (so auto's "fastest" is a same-run comparison).
 """
@@ -52,15 +53,28 @@ def wanted_runtimes(value: object) -> list[str]:
     return ["onnxruntime/fp32"] + [v for v in items if v != "onnxruntime/fp32"]
 
 
+def fp32_layers(model: onnx.ModelProto) -> list[str]:
+    """Conv nodes kept in FP32 by the NNCF quantisation: those reading RGB (3 input channels:
+    SF's first conv, MF's Conv3d stem) and the 1-channel logit heads. Quantising them cost the
+    trained 128 px ensemble 0.07 % of mask pixels (99.863 % -> 99.927 % agreement with them in
+    FP32, at the same speed)."""
+    inits = {i.name: i for i in model.graph.initializer}
+    return [n.name for n in model.graph.node if n.op_type == "Conv" and len(n.input) > 1
+            and n.input[1] in inits and len(inits[n.input[1]].dims) >= 2
+            and (inits[n.input[1]].dims[1] == 3 or inits[n.input[1]].dims[0] == 1)]
+
+
 def quantize_nncf(fp32_path: Path, calib_x: np.ndarray, input_name: str) -> onnx.ModelProto:
-    """NNCF post-training INT8 quantisation of the ONNX graph (QDQ, mixed preset defaults)."""
+    """NNCF post-training INT8 quantisation of the ONNX graph (QDQ, default preset), the
+    first (RGB) and last (logit) convolutions left in FP32 (see :func:`fp32_layers`)."""
     import nncf
 
-    for name in ("nncf",):
-        logging.getLogger(name).setLevel(logging.ERROR)
+    logging.getLogger("nncf").setLevel(logging.ERROR)
+    model = onnx.load(str(fp32_path))
     data = nncf.Dataset([{input_name: calib_x[i:i + 1]} for i in range(len(calib_x))])
+    scope = nncf.IgnoredScope(names=fp32_layers(model), validate=False)
     with contextlib.redirect_stdout(io.StringIO()), contextlib.redirect_stderr(io.StringIO()):
-        return nncf.quantize(onnx.load(str(fp32_path)), data, subset_size=len(calib_x))
+        return nncf.quantize(model, data, subset_size=len(calib_x), ignored_scope=scope)
 
 
 def make_int8_files(out: Path, fp32_path: Path, manifest: dict, calib_x: np.ndarray,
