@@ -3,8 +3,12 @@
     out/model.onnx      single file, input [N, T, 3, H, W] float32 (static T, H, W; dynamic N),
                         output the lumen probability [N, 1, H, W] (the sigmoid is in the graph)
     out/manifest.json   written last, only when onnx.checker and the PyTorch parity check passed
-    out/export.json     the checks' report (parity, reduced-precision variants)
+    out/export.json     the checks' report (parity, runtimes, reduced-precision variants)
+    out/int8/, out/int8_nncf/  INT8 files (onnxruntime static QDQ, NNCF) for the int8 runtimes
     out/int8/, out/fp16/  optional reduced-precision model folders (their own manifest each)
+
+The manifest's ``checks`` record every runtime's parity check (lumenseg.export.runtimes);
+deploy.LumenDetector uses only runtimes whose check passed.
 """
 
 from __future__ import annotations
@@ -187,7 +191,8 @@ def export_model(run_or_checkpoints: str | Path | Sequence, out: str | Path,
     """Export, check and write a model folder (see the module docstring); return the report.
 
     cfg keys (all optional): kind, split, checkpoint (final|best|latest), opset, data.root,
-    parity.{frames,max_abs,min_agreement}, precisions ([int8, fp16]),
+    parity.{frames,max_abs,min_agreement}, precisions ([int8, fp16]), runtimes (default here
+    fp32; the CLI's yaml says auto), int8_methods, reduced.{min_agreement,latency_repeats},
     quantize.{calibration_frames, max_dsc_drop}, seed. Raises ExportError / ParityError.
     """
     out = Path(out)
