@@ -54,9 +54,9 @@ def open_source(source: str) -> cv2.VideoCapture:
 
 
 def run(model: str, source: str, out: Path, threads: int | None = None,
-        max_frames: int | None = None) -> dict:
+        max_frames: int | None = None, backend: str = "auto", precision: str = "auto") -> dict:
     """Annotate every frame of ``source`` into ``out`` (mp4, written atomically); return stats."""
-    det = LumenDetector(model, threads=threads)
+    det = LumenDetector(model, threads=threads, backend=backend, precision=precision)
     cap = open_source(source)
     fps = cap.get(cv2.CAP_PROP_FPS)
     fps = fps if fps and np.isfinite(fps) and fps > 0 else 10.0
@@ -89,7 +89,7 @@ def run(model: str, source: str, out: Path, threads: int | None = None,
         raise SystemExit(f"error: no frames could be read from {source!r}")
     os.replace(tmp, out)
     return {"frames": n, "found_fraction": found / n, "latency_p50_ms": 1000 * float(np.median(lat)),
-            "out": str(out)}
+            "out": str(out), "runtime": det.runtime}
 
 
 def main(argv: list[str] | None = None) -> int:
@@ -98,18 +98,20 @@ def main(argv: list[str] | None = None) -> int:
     p.add_argument("source", help="video file or camera index (0, 1, ...)")
     p.add_argument("--out", type=Path, default=None,
                    help="annotated video (default: <video>_annotated.mp4, or camera<i>_annotated.mp4)")
-    p.add_argument("--threads", type=int, default=None, help="onnxruntime threads (default 1)")
+    p.add_argument("--threads", type=int, default=None, help="inference threads (default 1)")
     p.add_argument("--max-frames", type=int, default=None, help="stop after N frames")
+    p.add_argument("--backend", default="auto", help="auto | onnxruntime | openvino")
+    p.add_argument("--precision", default="auto", help="auto | fp32 | bf16 | int8")
     a = p.parse_args(argv)
     out = a.out or (Path(f"camera{a.source}_annotated.mp4") if a.source.isdigit()
                     else Path(a.source).with_name(Path(a.source).stem + "_annotated.mp4"))
     try:
-        stats = run(a.model, a.source, out, a.threads, a.max_frames)
+        stats = run(a.model, a.source, out, a.threads, a.max_frames, a.backend, a.precision)
     except (ManifestError, ValueError) as e:
         print(f"error: {e}", file=sys.stderr)
         return 2
     print(f"{stats['frames']} frames, lumen found in {100 * stats['found_fraction']:.0f}%, "
-          f"p50 {stats['latency_p50_ms']:.1f} ms/frame -> {stats['out']}")
+          f"p50 {stats['latency_p50_ms']:.1f} ms/frame ({stats['runtime']}) -> {stats['out']}")
     return 0
 
 
