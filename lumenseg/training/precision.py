@@ -138,11 +138,26 @@ class FP32Conv3d(nn.Conv3d):
             return super().forward(x.float())
 
 
+def _channels_last_input(module: nn.Module, args: tuple):
+    """Forward pre-hook: a 4-D conv input in channels_last (upsample/cat outputs are not)."""
+    x = args[0] if args else None
+    if isinstance(x, torch.Tensor) and x.dim() == 4 and not x.is_contiguous(
+            memory_format=torch.channels_last):
+        return (x.contiguous(memory_format=torch.channels_last), *args[1:])
+    return None
+
+
 def prepare_model(model: nn.Module, prec: Precision) -> nn.Module:
-    """Apply ``prec`` to ``model`` in place: channels_last weights, and on a CPU with bf16
-    autocast every Conv3d kept in FP32 (see :class:`FP32Conv3d`)."""
+    """Apply ``prec`` to ``model`` in place: channels_last weights and conv inputs (a pre-hook
+    on every Conv2d: without it the convolutions after upsample + concatenation ran in NCHW,
+    SF training was 22 % slower), and on a CPU with bf16 autocast every Conv3d kept in FP32
+    (see :class:`FP32Conv3d`). Parameters and state dict are unchanged."""
     if prec.channels_last:
         to_channels_last(model)
+        for m in model.modules():
+            if isinstance(m, nn.Conv2d) and not getattr(m, "_lumenseg_cl_hook", False):
+                m.register_forward_pre_hook(_channels_last_input)
+                m._lumenseg_cl_hook = True
     if prec.amp and prec.device_type == "cpu":
         for m in model.modules():
             if type(m) is nn.Conv3d:
