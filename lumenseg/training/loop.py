@@ -34,6 +34,7 @@ from .data import make_loaders, mix_seed, seed_everything
 from .distributed import DistInfo, barrier, cleanup, init_distributed, resolve_device
 from .engine import NonFiniteLossError, evaluate, train_one_epoch
 from .finetune import apply_init_from, frozen_this_epoch, set_encoder_frozen
+from .precision import fp32_state_dict, prepare_model, resolve_precision
 from .runfiles import build_meta, image_size_hw, write_config, write_curves, write_metrics
 from .validate import check_data, check_train_config
 
@@ -170,8 +171,8 @@ def _train(cfg: DictConfig, info: DistInfo) -> dict:
                       **({"mode": "joint"} if cfg.model.kind == "ensemble" else {}))
     apply_init_from(model, tc, cfg.model.kind, meta, info.enabled)  # train.init_from (fine-tuning)
     model.to(device)
-    if device.type == "cuda" and tc.channels_last:
-        model.to(memory_format=torch.channels_last)
+    prec = resolve_precision(device, tc.get("amp", "auto"), tc.get("channels_last", "auto"))
+    prepare_model(model, prec)
     loss_fn = build_loss(cfg.loss.name, float(cfg.loss.smooth), float(cfg.loss.bce_weight))
     o = cfg.optim
     if o.name != "adam":
@@ -211,10 +212,10 @@ def _train(cfg: DictConfig, info: DistInfo) -> dict:
     net = DistributedDataParallel(model, device_ids=[device.index] if device.type == "cuda"
                                   else None) if info.enabled else model
     tb = _tensorboard(run_dir, info) if tc.get("tensorboard") else None
-    amp, cl = bool(tc.amp), bool(tc.channels_last)
+    amp, cl = prec.amp, prec.channels_last
 
     def ckpt(epoch: int) -> dict:
-        return {"model": model.state_dict(), "optimizer": optimizer.state_dict(),
+        return {"model": fp32_state_dict(model), "optimizer": optimizer.state_dict(),
                 "scheduler": scheduler.state_dict(), "scaler": scaler.state_dict(),
                 "epoch": epoch, "rng": get_rng_state(), "meta": meta, "state": state}
 
@@ -228,7 +229,7 @@ def _train(cfg: DictConfig, info: DistInfo) -> dict:
 
     log(info, f"{run_dir}: {cfg.model.kind} ({meta['parameters']:,} parameters), "
               f"{len(train_items)} train / {len(val_items)} val frames, {size[0]}x{size[1]} px, "
-              f"device {device}, world size {info.world_size}")
+              f"device {device}, world size {info.world_size}, {prec.describe()}")
     for epoch in range(start, max_epochs):
         if state["stopped_early"]:
             break
