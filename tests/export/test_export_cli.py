@@ -7,8 +7,9 @@ from lumenseg.paths import CONFIG_DIR
 
 
 def _cfg(overrides):
+    # runtimes=fp32: OpenVINO stays out of this process (see test_export_runtimes.py)
     with initialize_config_dir(config_dir=str(CONFIG_DIR), version_base="1.3"):
-        return compose("export", overrides=overrides)
+        return compose("export", overrides=["runtimes=fp32", *overrides])
 
 
 def test_cli_exports_and_fails_cleanly(toy_runs, tmp_path, capsys):

@@ -1,148 +1,23 @@
-"""Every runtime (backend/precision) parity-checked at export and recorded in the manifest; the
-detector uses only passed ones, picks the fastest with auto, and refuses the rest clearly."""
+"""Runs runtimes_cases.py (every runtime checked at export, the detector's choice and refusals)
+in its own pytest process: with OpenVINO and torch's bf16 training in one process, a later
+training test of the suite segfaulted (torch 2.14.1, OpenVINO 2026.4.1; each alone is fine).
+deploy on the rig has no torch, and lumenseg-export trains nothing after loading OpenVINO."""
 
 from __future__ import annotations
 
-import json
-import logging
+import os
+import subprocess
+import sys
+from pathlib import Path
 
-import numpy as np
-import pytest
-
-import deploy.backends as backends
-from deploy import LumenDetector
-from deploy.backends import BackendError
-from deploy.manifest import ManifestError, load_model_manifest
-from lumenseg.export.export import export_model
-
-HAVE_OV = backends.openvino_status()[0]
-needs_ov = pytest.mark.skipif(not HAVE_OV, reason="openvino not installed (pip install .[fast])")
-FRAME = np.zeros((32, 32, 3), np.uint8)
+HERE = Path(__file__).resolve().parent
 
 
-@pytest.fixture(scope="module")
-def exported(toy_runs, tmp_path_factory):
-    """The toy ensemble exported with every runtime checked."""
-    out = tmp_path_factory.mktemp("rt") / "ens"
-    rep = export_model(toy_runs["runs"], out, {"kind": "ensemble", "runtimes": "auto",
-                                               "reduced": {"latency_repeats": 3}})
-    return out, rep
-
-
-def _rewrite(folder, fn):
-    p = folder / "manifest.json"
-    m = json.loads(p.read_text())
-    fn(m)
-    p.write_text(json.dumps(m))
-
-
-def test_manifest_records_every_runtime(exported):
-    out, rep = exported
-    _, m = load_model_manifest(out)
-    checks = m["checks"]
-    assert set(checks) == set(backends.PREFERENCE) - {"onnxruntime/fp16"}
-    fp32 = checks["onnxruntime/fp32"]
-    assert fp32["passed"] and fp32["max_abs_diff"] <= 1e-4 and fp32["model"] == "model.onnx"
-    assert fp32["latency_s"] > 0 and fp32["frames"] > 0
-    for k, c in checks.items():
-        if c["ran"]:
-            assert 0 <= c["mask_agreement"] <= 1 and np.isfinite(c["dsc_change"]), k
-            assert c["passed"] == (c["mask_agreement"] >= 0.999
-                                   and (k.endswith("fp32") or c["dsc_change"] >= -0.02)
-                                   and c["max_abs_diff"] <= (1e-4 if k.endswith("fp32")
-                                                             else np.inf)), k
-    assert checks["onnxruntime/int8"]["model"] in ("int8/model.onnx", "int8_nncf/model.onnx")
-    if HAVE_OV:
-        assert checks["openvino/fp32"]["ran"] and checks["openvino/fp32"]["passed"]
-    else:
-        assert not checks["openvino/fp32"]["ran"] and "openvino" in checks["openvino/fp32"]["reason"]
-
-
-def test_auto_picks_the_fastest_passed_runtime(exported, caplog):
-    out, _ = exported
-    _, m = load_model_manifest(out)
-    ok = {k: c["latency_s"] for k, c in m["checks"].items() if c["passed"]}
-    with caplog.at_level(logging.INFO, logger="deploy"):
-        det = LumenDetector(out)
-    assert det.runtime == min(ok, key=ok.get)
-    assert det.runtime in caplog.text
-    d = det.update(FRAME)
-    assert d.mask.shape == (32, 32)
-    # an explicit, passed runtime is used as asked
-    det = LumenDetector(out, backend="onnxruntime", precision="fp32")
-    assert det.runtime == "onnxruntime/fp32" and det.choice.reason == "requested"
-
-
-@needs_ov
-def test_openvino_fp32_matches_onnxruntime(exported):
-    out, _ = exported
-    x = np.random.default_rng(0).random((2, 3, 3, 32, 32), dtype=np.float32)
-    a = LumenDetector(out, backend="onnxruntime", precision="fp32").predict(x)
-    b = LumenDetector(out, backend="openvino", precision="fp32").predict(x)
-    assert b.shape == (2, 1, 32, 32) and np.abs(a - b).max() < 1e-4
-
-
-def test_failed_or_missing_check_is_refused(exported, tmp_path):
-    import shutil
-
-    out = tmp_path / "copy"
-    shutil.copytree(exported[0], out)
-
-    def fail_bf16(m):
-        m["checks"]["openvino/bf16"].update(passed=False, ran=True, mask_agreement=0.9,
-                                            dsc_change=-0.1)
-        del m["checks"]["openvino/int8"]
-    _rewrite(out, fail_bf16)
-    if HAVE_OV:
-        with pytest.raises(BackendError, match=r"openvino/bf16: parity check failed "
-                                               r"\(mask_agreement 0.9"):
-            LumenDetector(out, precision="bf16")
-        with pytest.raises(BackendError, match="no parity check in the manifest"):
-            LumenDetector(out, backend="openvino", precision="int8")
-    assert LumenDetector(out).runtime not in ("openvino/bf16", "openvino/int8")
-    with pytest.raises(BackendError, match="expected auto, onnxruntime, openvino"):
-        LumenDetector(out, backend="tensorrt")
-    with pytest.raises(BackendError, match="expected auto, fp32, bf16, int8"):
-        LumenDetector(out, precision="int4")
-
-
-def test_runtime_this_machine_cannot_run(exported, monkeypatch, caplog):
-    out, _ = exported
-    real = backends.machine_runtimes()
-    fake = {k: ("openvino is not installed (test)" if k.startswith("openvino") else v)
-            for k, v in real.items()}
-    monkeypatch.setattr(backends, "machine_runtimes", lambda: fake)
-    with pytest.raises(BackendError, match=r"openvino/bf16: openvino is not installed.*runnable "
-                                           r"here: onnxruntime/fp32"):
-        LumenDetector(out, backend="openvino", precision="bf16")
-    assert LumenDetector(out).runtime.startswith("onnxruntime/")
-
-
-def test_corrupted_variant_falls_back_with_auto(exported, tmp_path, caplog):
-    import shutil
-
-    out = tmp_path / "copy"
-    shutil.copytree(exported[0], out)
-    _rewrite(out, lambda m: m["checks"]["onnxruntime/int8"].update(passed=True, latency_s=1e-9))
-    _, m = load_model_manifest(out)
-    assert LumenDetector(out).runtime == "onnxruntime/int8"  # now the "fastest"
-    bad = m["checks"]["onnxruntime/int8"]["model"]
-    with open(out / bad, "ab") as f:
-        f.write(b"x")
-    with caplog.at_level(logging.WARNING, logger="deploy"):
-        det = LumenDetector(out)
-    assert m["checks"][det.runtime]["model"] != bad
-    assert "onnxruntime/int8 unusable" in caplog.text and "sha256" in caplog.text
-    with pytest.raises(ManifestError, match="sha256"):
-        LumenDetector(out, backend="onnxruntime", precision="int8")
-
-
-def test_older_manifest_without_checks_allows_onnxruntime_fp32_only(exported, tmp_path):
-    import shutil
-
-    out = tmp_path / "old"
-    shutil.copytree(exported[0], out)
-    _rewrite(out, lambda m: m.pop("checks"))
-    assert LumenDetector(out).runtime == "onnxruntime/fp32"
-    with pytest.raises(BackendError, match="no parity check"):
-        LumenDetector(out, backend="openvino", precision="fp32")
+def test_runtime_cases_in_a_fresh_process() -> None:
+    env = dict(os.environ, PYTHONPATH=os.pathsep.join(
+        [str(HERE.parents[1]), os.environ.get("PYTHONPATH", "")]))
+    r = subprocess.run([sys.executable, "-m", "pytest", str(HERE / "runtimes_cases.py"),
+                        "-p", "no:cacheprovider", "-rs"], cwd=HERE.parents[1], env=env,
+                       capture_output=True, text=True, timeout=900)
+    assert r.returncode == 0, (r.stdout + r.stderr)[-4000:]
+    assert " passed" in r.stdout, r.stdout[-2000:]
