@@ -78,10 +78,35 @@ def _data_stats(root: Path) -> dict:
             "empty_fraction": a.get("empty_fraction"), "ok": rep.ok}
 
 
+def _ablate(overrides: list[str]) -> None:
+    """The ablation of one round, composed from the project's configs (runs in a child)."""
+    from hydra import compose, initialize_config_dir
+
+    from lumenseg.evaluation.ablate import run_ablation
+    from lumenseg.paths import CONFIG_DIR
+
+    with initialize_config_dir(str(CONFIG_DIR), version_base="1.3"):
+        run_ablation(compose("ablate", overrides),
+                     lambda more: compose("ablate", [*overrides, *more]))
+
+
+def _train_in_fresh_process(overrides: list[str]) -> None:
+    """Train in a spawned child: after OpenVINO was loaded in this process (the export's
+    runtime checks, the closed loop's detector), torch bf16 training in the same process
+    segfaults (docs/export-deploy.md); a fresh process also returns the training's memory."""
+    import multiprocessing as mp
+
+    proc = mp.get_context("spawn").Process(target=_ablate, args=(list(overrides),))
+    proc.start()
+    proc.join()
+    if proc.exitcode != 0:
+        raise RuntimeError(f"rounds: the training of {overrides} exited with {proc.exitcode}")
+
+
 def run_rounds(cfg, compose=None) -> dict:
     """Run (or resume) the rounds of ``cfg.rounds``; returns and writes rounds.json.
-    ``compose(config_name, overrides)`` composes a config (default: hydra.compose)."""
-    from lumenseg.evaluation.ablate import run_ablation
+    ``compose(config_name, overrides)`` composes a config (default: hydra.compose); each
+    round's training runs in a fresh process (``_train_in_fresh_process``)."""
     from lumenseg.export.export import export_model
 
     if compose is None:
@@ -128,8 +153,8 @@ def run_rounds(cfg, compose=None) -> dict:
         secs: dict[str, float] = {}
         cpu: dict[str, float] = {}
         tic, ctic = time.perf_counter(), time.process_time()
-        acfg = compose("ablate", ov)
-        run_ablation(acfg, lambda more, ov=ov: compose("ablate", [*ov, *more]))
+        acfg = compose("ablate", ov)  # for its output paths; the training composes its own
+        _train_in_fresh_process(ov)
         secs["train_evaluate"] = time.perf_counter() - tic
         cpu["train_evaluate"] = time.process_time() - ctic
         tic, ctic = time.perf_counter(), time.process_time()
