@@ -131,6 +131,26 @@ class Session:
         return key(self.backend, self.precision)
 
 
+def make_session(onnx_path: str | Path, threads: int = 1, providers: list[str] | None = None):
+    """An onnxruntime InferenceSession with pinned threads, spinning off and full graph
+    optimisation; a model onnxruntime cannot load is a ManifestError naming the file."""
+    import onnxruntime as ort
+
+    so = ort.SessionOptions()
+    so.intra_op_num_threads = int(threads)
+    so.inter_op_num_threads = 1
+    so.execution_mode = ort.ExecutionMode.ORT_SEQUENTIAL
+    so.graph_optimization_level = ort.GraphOptimizationLevel.ORT_ENABLE_ALL
+    so.add_session_config_entry("session.intra_op.allow_spinning", "0")
+    so.add_session_config_entry("session.inter_op.allow_spinning", "0")
+    so.log_severity_level = 3
+    try:
+        return ort.InferenceSession(str(onnx_path), sess_options=so,
+                                    providers=providers or ["CPUExecutionProvider"])
+    except Exception as e:  # onnxruntime raises its own exception types
+        raise ManifestError(f"{onnx_path}: onnxruntime cannot load the model: {e}") from e
+
+
 class OrtSession(Session):
     """onnxruntime CPU session (pinned threads, spinning off, full graph optimisation)."""
 
@@ -139,22 +159,8 @@ class OrtSession(Session):
     def __init__(self, path: Path, threads: int = 1, precision: str = "fp32",
                  providers: list[str] | None = None) -> None:
         super().__init__(path)
-        import onnxruntime as ort
-
         self.precision = precision
-        so = ort.SessionOptions()
-        so.intra_op_num_threads = int(threads)
-        so.inter_op_num_threads = 1
-        so.execution_mode = ort.ExecutionMode.ORT_SEQUENTIAL
-        so.graph_optimization_level = ort.GraphOptimizationLevel.ORT_ENABLE_ALL
-        so.add_session_config_entry("session.intra_op.allow_spinning", "0")
-        so.add_session_config_entry("session.inter_op.allow_spinning", "0")
-        so.log_severity_level = 3
-        try:
-            self.session = ort.InferenceSession(str(path), sess_options=so,
-                                                providers=providers or ["CPUExecutionProvider"])
-        except Exception as e:  # onnxruntime raises its own exception types
-            raise ManifestError(f"{path}: onnxruntime cannot load the model: {e}") from e
+        self.session = make_session(path, threads, providers)
         self._in = self.session.get_inputs()[0].name
         self._out = self.session.get_outputs()[0].name
 

@@ -8,7 +8,6 @@ from dataclasses import dataclass
 
 import cv2
 import numpy as np
-import onnxruntime as ort
 
 from deploy import backends
 from deploy.centre import CentreFilter, mask_centre, remove_small_components
@@ -38,24 +37,6 @@ class Detection:
     area: float
     latency_s: float
     reason: str = "ok"
-
-
-def make_session(onnx_path: str | os.PathLike, threads: int = 1,
-                 providers: list[str] | None = None) -> ort.InferenceSession:
-    """An onnxruntime session with pinned threads, spinning off and full graph optimisation."""
-    so = ort.SessionOptions()
-    so.intra_op_num_threads = int(threads)
-    so.inter_op_num_threads = 1
-    so.execution_mode = ort.ExecutionMode.ORT_SEQUENTIAL
-    so.graph_optimization_level = ort.GraphOptimizationLevel.ORT_ENABLE_ALL
-    so.add_session_config_entry("session.intra_op.allow_spinning", "0")
-    so.add_session_config_entry("session.inter_op.allow_spinning", "0")
-    so.log_severity_level = 3
-    try:
-        return ort.InferenceSession(str(onnx_path), sess_options=so,
-                                    providers=providers or ["CPUExecutionProvider"])
-    except Exception as e:  # onnxruntime raises its own exception types
-        raise ManifestError(f"{onnx_path}: onnxruntime cannot load the model: {e}") from e
 
 
 class LumenDetector:

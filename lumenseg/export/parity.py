@@ -13,7 +13,7 @@ import numpy as np
 import onnxruntime as ort
 import torch
 
-from deploy.detector import make_session
+from deploy.backends import make_session
 from deploy.preprocess import preprocess_window, resize_mask
 from lumenseg.data.dataset import window_indices
 from lumenseg.data.format import DatasetError, DatasetInfo, load_dataset, read_image, read_mask
