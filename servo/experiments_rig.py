@@ -21,7 +21,6 @@ copy of the entries used).
 
 from __future__ import annotations
 
-import csv
 import threading
 import time
 from pathlib import Path
@@ -31,10 +30,11 @@ import numpy as np
 from servo.control import scaled_px
 from servo.fileio import write_json_atomic, write_text_atomic
 from servo.loop import State
+from servo.rig_metrics import read_tracker_csv, rig_trial_metrics, write_tracker_csv
+from servo.rig_moves import centering_start, go_to_start
 from servo.run import build_rig, log, split_controller
 from servo.telemetry import read_telemetry
 
-TRACKER_COLUMNS = ["t", "x_trk", "y_trk", "z_trk", "x", "y", "z"]
 RIG_LABELS = {"hil": "HIL bench (hardware code path, emulated devices)", "hardware": "real rig"}
 
 
@@ -140,167 +140,6 @@ class RegisteredRig:
         p = [None] * 3 if pose is None else [float(x) for x in pose[0]]
         out.update(trk_x=p[0], trk_y=p[1], trk_z=p[2])
         return out
-
-
-def move_to(rig, q_target, tol=(0.004, 0.004, 0.3), gain: float = 3.0,
-            vmax=(0.25, 0.25, 5.0), rate_hz: float = 20.0, timeout_s: float = 60.0) -> np.ndarray:
-    """Drive the joints to ``q_target`` [rev, rev, mm] by velocity commands with encoder feedback
-    (saturated P control on ``rig.clock``); stops the motors; RigFault when not reached in time."""
-    from servo.rigs.base import RigFault
-
-    qt = np.asarray(q_target, float)
-    tol, vmax = np.asarray(tol, float), np.asarray(vmax, float)
-    clock = rig.clock
-    t0 = clock.now()
-    k = 0
-    try:
-        while True:
-            err = qt - np.asarray(rig.joints(), float)
-            if np.all(np.abs(err) <= tol):
-                return np.asarray(rig.joints(), float)
-            if clock.now() - t0 > timeout_s:
-                raise RigFault(f"could not reach the start {qt.tolist()} within {timeout_s} s "
-                               f"(at {np.round(qt - err, 4).tolist()})")
-            v = np.clip(gain * err, -vmax, vmax)
-            v = np.where(np.abs(err) <= tol, 0.0, v)
-            # at least the firmware's smallest effective speed, so a small error is still closed
-            v = np.where(v != 0, np.sign(v) * np.maximum(np.abs(v), [0.02, 0.02, 0.3]), 0.0)
-            rig.command(v)
-            k += 1
-            clock.sleep_until(t0 + k / rate_hz)
-    finally:
-        rig.stop()
-
-
-def go_to_start(rig, q0, **kw) -> np.ndarray:
-    """Straighten the bends, retract the stage to q0's stage position, then bend to q0."""
-    q = np.asarray(rig.joints(), float)
-    q0 = np.asarray(q0, float)
-    if abs(q[0]) > 0.004 or abs(q[1]) > 0.004:
-        move_to(rig, [0.0, 0.0, q[2]], **kw)
-    move_to(rig, [0.0, 0.0, q0[2]], **kw)
-    return move_to(rig, q0, **kw)
-
-
-def detected_offset(rig, detector, settle_s: float = 0.5, n: int = 4) -> float | None:
-    """rho (px) of the detected centre after ``settle_s``: the median over ``n`` fresh frames."""
-    clock = rig.clock
-    clock.sleep_until(clock.now() + settle_s)
-    if hasattr(detector, "reset"):
-        detector.reset()
-    w, h = rig.image_size
-    c = np.array([(w - 1) / 2.0, (h - 1) / 2.0])
-    rhos, last, t0 = [], None, clock.now()
-    while len(rhos) < n and clock.now() - t0 < 5.0:
-        t, f = rig.read_frame()
-        if t != last:
-            last = t
-            det = detector.update(f)
-            if det.found and det.center is not None:
-                rhos.append(float(np.linalg.norm(np.asarray(det.center) - c)))
-        clock.sleep_until(clock.now() + 0.05)
-    return float(np.median(rhos)) if rhos else None
-
-
-def centering_start(rig, detector, seed: int, exp: dict, move_kw: dict) -> tuple[list, float]:
-    """A random bend whose detected lumen centre is >= the start offset from the image centre."""
-    rng = np.random.default_rng([seed, 17])
-    thr = scaled_px(float(exp.get("start_offset_px", 200.0)), rig.image_size[0])
-    lo, hi = exp.get("rig_start_bend_rev", [0.08, 0.19])
-    slo, shi = exp.get("rig_start_stage_mm", [-20.0, -2.0])
-    best: tuple[list, float] = ([0.0, 0.0, 0.0], -1.0)
-    for _ in range(int(exp.get("rig_start_tries", 6))):
-        a, phi = rng.uniform(lo, hi), rng.uniform(0.0, 2 * np.pi)
-        q = [float(a * np.cos(phi)), float(a * np.sin(phi)), float(rng.uniform(slo, shi))]
-        go_to_start(rig, q, **move_kw)
-        rho = detected_offset(rig, detector)
-        if rho is None:
-            continue
-        if rho >= thr:
-            return q, rho
-        if rho > best[1]:
-            best = (q, rho)
-    if best[1] >= 0:
-        go_to_start(rig, best[0], **move_kw)
-    return best
-
-
-def read_tracker_csv(path: Path) -> dict[str, np.ndarray]:
-    tel = read_telemetry(path)
-    return {k: np.asarray(v, dtype=float) for k, v in tel.items()}
-
-
-def write_tracker_csv(path: Path, samples: list, t0: float, entry: dict | None) -> None:
-    rows = []
-    for t, x, y, z in samples:
-        p = np.array([x, y, z])
-        m = p if entry is None else np.asarray(entry["R"]) @ p + np.asarray(entry["t"])
-        rows.append([f"{t - t0:.6g}", *(f"{v:.6g}" for v in p), *(f"{v:.6g}" for v in m)])
-    path.parent.mkdir(parents=True, exist_ok=True)
-    tmp = path.with_name(f".{path.name}.tmp")
-    with open(tmp, "w", newline="") as f:
-        w = csv.writer(f)
-        w.writerow(TRACKER_COLUMNS)
-        w.writerows(rows)
-    tmp.replace(path)
-
-
-def count_contacts(contact, dt: float) -> dict:
-    """Wall contacts (rising edges) and contact time (s) from a 0/1 column at the control rate."""
-    c = np.asarray(contact, dtype=float)
-    c = c[np.isfinite(c)] > 0.5
-    if c.size == 0:
-        return {}
-    return {"contacts": int(np.sum(c[1:] & ~c[:-1]) + (1 if c[0] else 0)),
-            "contact_time_s": float(np.sum(c) * dt)}
-
-
-def lowpass(t: np.ndarray, p: np.ndarray, cutoff_hz: float | None) -> np.ndarray:
-    """Zero-phase 2nd-order Butterworth low-pass (scipy filtfilt) of positions (N, 3) sampled at t."""
-    if cutoff_hz is None or len(t) < 16:
-        return p
-    from scipy.signal import butter, filtfilt
-
-    fs = 1.0 / float(np.median(np.diff(t)))
-    if not cutoff_hz < fs / 2:
-        return p
-    b, a = butter(2, cutoff_hz / (fs / 2))
-    return filtfilt(b, a, p, axis=0)
-
-
-def rig_trial_metrics(task: str, tel: dict, trk: dict | None, centerline: np.ndarray | None,
-                      lowpass_hz: float | None = 2.0) -> dict:
-    """Metrics of one hardware/HIL trial from its telemetry (and tracker samples, navigation).
-
-    Centring: as in sim, from the detected centre (servo.experiments.centering_metrics).
-    Navigation: from the registered tracker samples (mould frame) between the loop's first and
-    last row, low-passed at ``lowpass_hz`` (rig_metrics.lowpass_hz; ours: the raw EM noise of
-    0.28 mm at 40 Hz would dominate the speed profile): servo.metrics.navigation_metrics against the
-    path model; success = DONE by the
-    goal; contacts from the telemetry's ``contact`` column when the rig has one (HIL only).
-    """
-    from servo.experiments import centering_metrics
-    from servo.metrics import navigation_metrics
-
-    states = tel["state"]
-    out: dict = {}
-    if task == "centering":
-        out.update(centering_metrics(tel))
-        return out
-    ev = str(tel.get("event", [""])[-1])
-    out["success"] = states[-1] == State.DONE.value and ev == "end: goal reached"
-    if trk is None or centerline is None:
-        raise ValueError("navigation metrics need the tracker samples and the registered path")
-    t_end = float(tel["t"][-1])
-    sel = (trk["t"] >= 0.0) & (trk["t"] <= t_end + 1e-9)
-    p = np.stack([trk["x"], trk["y"], trk["z"]], axis=1)[sel]
-    p = lowpass(trk["t"][sel], p, lowpass_hz)
-    out.update(navigation_metrics(trk["t"][sel], p, centerline))
-    if "contact" in tel:
-        t = np.asarray(tel["t"], float)
-        dt = float(np.median(np.diff(t))) if t.size > 1 else 0.1
-        out.update(count_contacts(tel["contact"][:-1], dt))
-    return out
 
 
 def _loop(plain: dict, rig, tel_path: Path, seed: int, detector, overrides: dict, view=None):

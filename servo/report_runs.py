@@ -62,9 +62,10 @@ def run_report(plain: dict, log=print) -> dict:
         trial_metrics,
         wall_bound_summary,
     )
-    from servo.experiments_rig import RIG_LABELS, read_tracker_csv, rig_trial_metrics
+    from servo.experiments_rig import RIG_LABELS
     from servo.registration import path_model
     from servo.report import write_figures, write_table
+    from servo.rig_metrics import read_tracker_csv, rig_trial_metrics
     from servo.rigs.sim import read_track
 
     if not plain.get("runs"):
