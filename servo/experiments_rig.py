@@ -329,7 +329,7 @@ def run_rig_task(cfg) -> dict:
 def build_results(task: str, seed: int, rows: list, kind: str, image_size, variants, paths,
                   calibration: dict, regs: dict) -> dict:
     """results.json of a rig experiment: trials, per (detector, variant, path) groups."""
-    from servo.experiments import CENTERING_KEYS, NAVIGATION_KEYS, summarise
+    from servo.trial_metrics import CENTERING_KEYS, NAVIGATION_KEYS, summarise
 
     keys = CENTERING_KEYS if task == "centering" else NAVIGATION_KEYS
     groups = []

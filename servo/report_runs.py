@@ -9,10 +9,10 @@ folder says about itself is used when present - results.json (task, group order,
 config.yaml (task, rig), registration.json (hardware/HIL: the mould-from-tracker fits) - and
 otherwise inferred: the task is navigation when the stage moved more than 1 mm.
 
-Metrics, per trial, exactly as the experiment computed them: sim - servo.experiments.trial_metrics
+Metrics, per trial, exactly as the experiment computed them: sim - servo.trial_metrics.trial_metrics
 (the one recipe of run_trial) of the telemetry and ``<trial>_track.csv`` beside it (the 40 Hz
 tracker record; a trial without one: its loop rows) with the phantom geometry of the rig config
-(servo.experiments.sim_geometry), and the wall-bound summary; hardware/HIL (telemetry with
+(servo.trial_metrics.sim_geometry), and the wall-bound summary; hardware/HIL (telemetry with
 trk_x) - servo.experiments_rig.rig_trial_metrics (navigation from ``<trial>.tracker.csv``,
 registered). Outputs in ``out_dir``
 (runs/<name>/servo/report/): results.json, table.md, response.png | paths.png.
@@ -54,7 +54,12 @@ def _infer_task(tel: dict) -> str:
 
 def run_report(plain: dict, log=print) -> dict:
     """Recompute results.json, table.md and the figure of the folder ``plain['runs']``."""
-    from servo.experiments import (
+    from servo.experiments_rig import RIG_LABELS
+    from servo.registration import path_model
+    from servo.report import write_figures, write_table
+    from servo.rig_metrics import read_tracker_csv, rig_trial_metrics
+    from servo.rigs.sim import read_track
+    from servo.trial_metrics import (
         CENTERING_KEYS,
         NAVIGATION_KEYS,
         sim_geometry,
@@ -62,11 +67,6 @@ def run_report(plain: dict, log=print) -> dict:
         trial_metrics,
         wall_bound_summary,
     )
-    from servo.experiments_rig import RIG_LABELS
-    from servo.registration import path_model
-    from servo.report import write_figures, write_table
-    from servo.rig_metrics import read_tracker_csv, rig_trial_metrics
-    from servo.rigs.sim import read_track
 
     if not plain.get("runs"):
         raise ValueError("task=report needs runs=<experiment folder or telemetry folder>")

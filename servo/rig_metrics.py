@@ -63,15 +63,15 @@ def rig_trial_metrics(task: str, tel: dict, trk: dict | None, centerline: np.nda
                       lowpass_hz: float | None = 2.0) -> dict:
     """Metrics of one hardware/HIL trial from its telemetry (and tracker samples, navigation).
 
-    Centring: as in sim, from the detected centre (servo.experiments.centering_metrics).
+    Centring: as in sim, from the detected centre (servo.trial_metrics.centering_metrics).
     Navigation: from the registered tracker samples (mould frame) between the loop's first and
     last row, low-passed at ``lowpass_hz`` (rig_metrics.lowpass_hz; ours: the raw EM noise of
     0.28 mm at 40 Hz would dominate the speed profile): servo.metrics.navigation_metrics against the
     path model; success = DONE by the
     goal; contacts from the telemetry's ``contact`` column when the rig has one (HIL only).
     """
-    from servo.experiments import centering_metrics
     from servo.metrics import navigation_metrics
+    from servo.trial_metrics import centering_metrics
 
     states = tel["state"]
     out: dict = {}

@@ -211,7 +211,7 @@ def test_register_with_a_console_style_operator_records_the_trace(tmp_path):
 
 
 def test_report_reproduces_a_sim_navigation_table(tmp_path):
-    """run_trial and task=report share one recipe (servo.experiments.trial_metrics of the
+    """run_trial and task=report share one recipe (servo.trial_metrics.trial_metrics of the
     telemetry and <trial>_track.csv): the report gives the same table and the same trial rows."""
     from servo.experiments import run_task
 
