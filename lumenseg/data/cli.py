@@ -6,7 +6,7 @@ from __future__ import annotations
 import argparse
 import sys
 
-from lumenseg.data.annotations import EMPTY_POLICIES, import_annotations
+from lumenseg.data.annotation_import import EMPTY_POLICIES, import_annotations
 from lumenseg.data.check import check_dataset, format_report
 from lumenseg.data.format import DatasetError
 from lumenseg.data.importers import import_cvc, import_flat, import_video

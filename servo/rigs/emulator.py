@@ -82,13 +82,17 @@ class ControllerEmulator:
         v = self.qdot.copy()
         if self.stall_motor is not None:
             v[self.stall_motor] = 0.0
-        self.q += v * dt
+        self._advance(v, dt)
         lo, hi = self.stage_range
         self.flags &= ~(P.FLAG_STAGE_MIN | P.FLAG_STAGE_MAX)
-        if self.q[2] <= lo:
+        if self.q[2] <= lo + 1e-9:
             self.q[2], self.flags = lo, self.flags | P.FLAG_STAGE_MIN
-        elif self.q[2] >= hi:
+        elif self.q[2] >= hi - 1e-9:
             self.q[2], self.flags = hi, self.flags | P.FLAG_STAGE_MAX
+
+    def _advance(self, v: np.ndarray, dt: float) -> None:
+        """Move the joints at velocity ``v`` (rev/s, rev/s, mm/s) for ``dt`` s (ideal motors)."""
+        self.q += v * dt
 
     def _ack(self, seq: int) -> bytes:
         if self.fault == "nan_encoders":

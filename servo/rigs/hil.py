@@ -31,7 +31,6 @@ from collections.abc import Mapping
 
 import numpy as np
 
-from servo.rigs import protocol as P
 from servo.rigs.emulator import ControllerEmulator, PtyServer
 from servo.rigs.hardware import HardwareRig
 from servo.rigs.tracker import EMTracker
@@ -103,20 +102,10 @@ class SimFirmware(ControllerEmulator):
         self.hw = hw
         self.q = hw.world.robot.q.copy()
 
-    def _integrate(self, dt: float) -> None:
-        if dt <= 0:
-            return
-        v = self.qdot.copy()
-        if self.stall_motor is not None:
-            v[self.stall_motor] = 0.0
+    def _advance(self, v: np.ndarray, dt: float) -> None:
+        """The simulated robot (motor model, wall contact) moves; the encoders read its joints."""
         self.hw.step_to(self.t_sim + dt, v)
         self.q = self.hw.world.robot.q.copy()
-        lo, hi = self.stage_range
-        self.flags &= ~(P.FLAG_STAGE_MIN | P.FLAG_STAGE_MAX)
-        if self.q[2] <= lo + 1e-9:
-            self.flags |= P.FLAG_STAGE_MIN
-        elif self.q[2] >= hi - 1e-9:
-            self.flags |= P.FLAG_STAGE_MAX
 
 
 class SimCapture:

@@ -1,0 +1,140 @@
+"""``lumenseg-data import via|labelme|coco|cvat``: an annotation tool's export (read by
+``lumenseg.data.annotations``) into dataset cases: frames ordered by the number at the end of the
+file name, grouped by the name before it (one group = one video), split into runs of consecutive
+frames (one case per run, as the video importer does), labels cleared outside the field of view.
+"""
+
+from __future__ import annotations
+
+import re
+import shutil
+import tempfile
+import zipfile
+from collections import defaultdict
+from pathlib import Path
+
+import numpy as np
+
+from deploy.fov import detect_fov
+from lumenseg.data.annotations import (
+    Frame,
+    rasterise,
+    read_coco,
+    read_cvat,
+    read_labelme,
+    read_via,
+)
+from lumenseg.data.format import DatasetError, read_image, write_case
+from lumenseg.data.importers import IMAGE_EXTS, _register, consecutive_runs
+
+EMPTY_POLICIES = ("skip", "empty")
+_NAME_INDEX = re.compile(r"^(?P<base>.*?)[_\-. ]?(?P<idx>\d+)$")
+
+
+def _find_image(name: str, folders: list[Path]) -> Path:
+    for d in folders:
+        for p in (d / name, d / Path(name).name):  # as written in the export, then the bare name
+            if p.is_file():
+                return p
+        if not Path(name).suffix:  # CVAT lists stems
+            for ext in sorted(IMAGE_EXTS):
+                for cand in (d / f"{name}{ext}", d / f"{name}{ext.upper()}"):
+                    if cand.is_file():
+                        return cand
+    raise DatasetError(f"image {name!r} not found in {', '.join(map(str, folders))}")
+
+
+def write_frames(frames: dict[str, Frame], out: Path, tool: str, annotation_file: Path,
+                 image_dirs: list[Path], empty: str, case: str | None = None,
+                 fps: float | None = None, fov: bool = True) -> list[str]:
+    """Order, split into consecutive cases and write ``frames`` (see the module docstring)."""
+    if empty not in EMPTY_POLICIES:
+        raise DatasetError(f"--empty {empty!r}: expected one of {EMPTY_POLICIES}")
+    groups: dict[str, dict[int, Frame]] = defaultdict(dict)
+    for name, fr in frames.items():
+        m = _NAME_INDEX.match(Path(name).stem)
+        if not m:
+            raise DatasetError(f"{annotation_file}: image {name!r} has no frame number at the end "
+                               "of its name (needed to order frames into videos)")
+        base = re.sub(r"[^A-Za-z0-9_\-]", "_", m.group("base")) or "case"
+        idx = int(m.group("idx"))
+        if idx in groups[base]:
+            raise DatasetError(f"{annotation_file}: {name!r} and {groups[base][idx].file!r} "
+                               "have the same frame number")
+        groups[base][idx] = fr
+    written: list[str] = []
+    for base, by_idx in sorted(groups.items()):
+        keep = {i: f for i, f in by_idx.items() if f.n_regions > 0 or empty == "empty"}
+        runs = consecutive_runs(keep)
+        cname = case if case and len(groups) == 1 else (f"{case}_{base}" if case else base)
+        for k, run in enumerate(runs):
+            imgs, masks, files, counts = [], [], [], []
+            for i in run:
+                fr = keep[i]
+                img = fr.image if fr.image is not None else read_image(_find_image(fr.file, image_dirs))
+                if fr.size is not None and tuple(fr.size) != img.shape[:2]:
+                    raise DatasetError(f"{fr.file}: annotation says {fr.size[0]}x{fr.size[1]}, "
+                                       f"image is {img.shape[0]}x{img.shape[1]}")
+                imgs.append(img)
+                masks.append(rasterise(fr, img.shape[:2]))
+                files.append(fr.file)
+                counts.append(fr.n_regions)
+            fov_frac = None
+            if fov:
+                fmask = detect_fov(imgs)
+                masks = [m & fmask for m in masks]
+                fov_frac = round(float(fmask.mean()), 4)
+            cid = cname if len(runs) == 1 else f"{cname}_part{k}"
+            meta = {"source": tool, "subject": base, "hue": None, "fps": fps,
+                    "annotation_file": str(annotation_file), "source_frames": [run[0], run[-1]],
+                    "source_files": files, "region_counts": counts, "empty_frames": empty,
+                    "fov_fraction": fov_frac}
+            write_case(out, cid, imgs, masks, meta)
+            written.append(cid)
+    if not written:
+        raise DatasetError(f"{annotation_file}: no annotated frames (use --empty empty to import "
+                           "frames without regions as empty masks)")
+    _register(out, written, out.name, tool)
+    return written
+
+
+def import_annotations(tool: str, src: str | Path, out: str | Path, empty: str,
+                       images: str | Path | None = None, case: str | None = None,
+                       label: str | None = None, fps: float | None = None,
+                       fov: bool = True) -> list[str]:
+    """Import one tool's export (``tool`` in via|labelme|coco|cvat) into dataset ``out``.
+
+    src: the VIA CSV/JSON, the labelme folder, the COCO JSON, or the CVAT export (folder or .zip);
+    images: where the images are (default: next to ``src``; CVAT: ``JPEGImages/`` in the export).
+    """
+    src, out = Path(src), Path(out)
+    if not src.exists():
+        raise DatasetError(f"{src}: does not exist")
+    tmp = None
+    try:
+        if tool == "cvat" and src.suffix.lower() == ".zip":
+            tmp = Path(tempfile.mkdtemp(prefix="cvat_"))
+            try:
+                with zipfile.ZipFile(src) as z:
+                    z.extractall(tmp)
+            except zipfile.BadZipFile as e:
+                raise DatasetError(f"{src}: not a readable zip ({e})") from None
+            root = tmp
+        else:
+            root = src
+        readers = {"via": read_via, "labelme": read_labelme, "coco": read_coco, "cvat": read_cvat}
+        if tool not in readers:
+            raise DatasetError(f"import {tool!r}: expected one of {sorted(readers)}")
+        try:
+            frames = readers[tool](root, label)
+        except DatasetError:
+            raise
+        except (KeyError, TypeError, ValueError, IndexError, UnicodeDecodeError) as e:
+            raise DatasetError(f"{src}: not a valid {tool} export ({type(e).__name__}: {e})") from None
+        base_dir = root if root.is_dir() else root.parent
+        dirs = [Path(images)] if images else []
+        dirs += [base_dir / "JPEGImages", base_dir / "images", base_dir]
+        return write_frames(frames, out, tool, src, dirs, empty, case, fps, fov)
+    finally:
+        if tmp is not None:
+            shutil.rmtree(tmp, ignore_errors=True)
