@@ -20,4 +20,5 @@ servo:
   trials: 1                  # navigation trials per path
   paths: [A, B, C, D]
   detectors: [oracle, onnx]  # the ground-truth mask vs the exported ensemble
+  reference: true            # also run the shipped models/reference detector (when it is there)
   overrides: []              # extra overrides for lumenseg-servo

@@ -18,6 +18,7 @@ import hydra
 from omegaconf import DictConfig
 
 from deploy.fileio import write_text_atomic
+from deploy.reference import REFERENCE_DIR
 from lumenseg.paths import CONFIG_DIR, repo_commit
 
 
@@ -75,6 +76,11 @@ def run_demo(cfg: DictConfig) -> Path:
             f"data.root={data}", *common])
 
     nav = runs / "servo" / "navigation"
+    detectors, extra = list(cfg.servo.detectors), []
+    ref = reference_model(cfg.servo.reference)
+    if ref is not None:  # the shipped reference detector beside the demo's own small models
+        detectors.append("reference")
+        extra.append(f"++experiments.models.reference={ref}")
     if (nav / "results.json").exists():
         times["servo"] = _skip("navigation task", nav / "results.json")
     else:
@@ -82,9 +88,21 @@ def run_demo(cfg: DictConfig) -> Path:
             _script("lumenseg-servo"), "task=navigation", f"model={export}", *common,
             f"experiments.trials={cfg.servo.trials}",
             f"experiments.paths=[{','.join(cfg.servo.paths)}]",
-            f"experiments.detectors=[{','.join(cfg.servo.detectors)}]",
+            f"experiments.detectors=[{','.join(detectors)}]", *extra,
             *cfg.servo.overrides])
     return write_report(runs, data, report, export, nav, times)
+
+
+def reference_model(wanted: bool) -> Path | None:
+    """models/reference/ when ``servo.reference`` is on and the folder holds an exported model;
+    otherwise None (a line says why it is left out)."""
+    if not wanted:
+        return None
+    if (REFERENCE_DIR / "manifest.json").is_file() and (REFERENCE_DIR / "model.onnx").is_file():
+        return REFERENCE_DIR
+    print(f"[demo] {REFERENCE_DIR} holds no exported model: the navigation step runs without the "
+          "reference detector (docs/training.md, 'The reference model')", flush=True)
+    return None
 
 
 def _link(base: Path, target: Path, text: str) -> str:

@@ -5,7 +5,8 @@ from pathlib import Path
 import pytest
 from hydra import compose, initialize_config_dir
 
-from lumenseg.demo import run_demo
+import lumenseg.demo as demo
+from lumenseg.demo import reference_model, run_demo
 from lumenseg.paths import CONFIG_DIR
 
 TOY = [
@@ -14,6 +15,7 @@ TOY = [
     "ablate_overrides=['experiment=demo','data.image_size=32','model.filters=[4,8]',"
     "'train.max_epochs=1','data.augment.enabled=false']",
     "servo.paths=[A]", "servo.detectors=[oracle]",  # a 1-epoch toy net finds no lumen
+    "servo.reference=false",
     "servo.overrides=['rig.camera.width=64','rig.camera.height=48','experiments.max_time_s=20','detector=oracle']",
 ]
 
@@ -41,3 +43,15 @@ def test_demo_end_to_end_at_toy_size(tmp_path, capsys):
     out = capsys.readouterr().out
     assert "export ensemble to ONNX: already done" in out
     assert "navigation task: already done" in out
+
+
+def test_reference_model_joins_the_demo_only_when_exported(tmp_path, monkeypatch, capsys):
+    monkeypatch.setattr(demo, "REFERENCE_DIR", tmp_path / "reference")
+    assert reference_model(True) is None  # not there: left out, and the line says where to look
+    assert "holds no exported model" in capsys.readouterr().out
+    (tmp_path / "reference").mkdir()
+    (tmp_path / "reference" / "model.onnx").write_bytes(b"x")
+    assert reference_model(True) is None  # no manifest: not an exported model
+    (tmp_path / "reference" / "manifest.json").write_text("{}")
+    assert reference_model(True) == tmp_path / "reference"
+    assert reference_model(False) is None
