@@ -129,8 +129,12 @@ def publish(rounds_dir: str | Path, out: str | Path = DEFAULT_OUT, round_k: int 
     ck = torch.load(rd / f"round_{row['round']}" / "ensemble" / "final" / "checkpoint_final.pt",
                     map_location="cpu", weights_only=True)
     meta = ck["meta"]
-    torch.save(ck["model"], out / "weights.pt")
+    # float16 halves the file (the ONNX model keeps fp32); load_state_dict casts back to the
+    # model's dtype, and fp16's 3 significant digits are plenty to start a fine-tuning from
+    torch.save({k: v.half() if v.is_floating_point() else v for k, v in ck["model"].items()},
+               out / "weights.pt")
     write_json_atomic(out / "weights.json", {
+        "dtype": "float16 (load_state_dict casts to the model's dtype)",
         "build": {"kind": meta["kind"], "filters": meta["filters"], "mf_stem": meta["mf_stem"],
                   "n_frames": meta["n_frames"], "member_filters": meta.get("member_filters")},
         "meta": {k: meta[k] for k in ("image_size", "threshold", "normalization", "mode", "commit")

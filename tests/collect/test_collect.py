@@ -185,6 +185,11 @@ def test_rounds_train_export_collect_merge_and_skip(tmp_path, monkeypatch):
     w = json.loads((out / "weights.json").read_text())
     net = build_model(**w["build"])
     net.load_state_dict(torch.load(out / "weights.pt", weights_only=True))
+    ref = torch.load(rd / f"round_{rounds[-1]['round']}" / "ensemble" / "final" /
+                     "checkpoint_final.pt", map_location="cpu", weights_only=True)["model"]
+    for k, v in net.state_dict().items():  # fp16 on disk, fp32 again in the model
+        assert v.dtype == ref[k].dtype, k
+        assert torch.allclose(v.float(), ref[k].float(), rtol=1e-3, atol=1e-4), k
     card = (out / "MODEL_CARD.md").read_text()
     assert "lumenseg-collect task=rounds" in card and "| ensemble |" in card
     assert f"| {rounds[1]['closed_loop']['trials']} |" in card
