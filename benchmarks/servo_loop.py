@@ -61,7 +61,7 @@ def main(argv: list[str] | None = None) -> int:
     from hydra import compose, initialize_config_dir
 
     from deploy import LumenDetector
-    from servo.cli import CONFIG_DIR
+    from deploy.commands import CONFIG_DIR
     from servo.detection import OracleDetector
     from servo.run import build_rig, run_loop
 

@@ -1,9 +1,9 @@
 # lumenseg-collect: closed-loop data aggregation on the simulated bench (lumenseg/collect.py).
 #   lumenseg-collect detector=oracle out=data/loop collect.trials=8
-#   lumenseg-collect model=runs/x/export/ensemble out=data/loop_x        # an exported network
-#   lumenseg-collect task=evaluate model=reference                        # closed-loop numbers only
+#   lumenseg-collect model_path=runs/x/export/ensemble out=data/loop_x        # an exported network
+#   lumenseg-collect task=evaluate model_path=reference                        # closed-loop numbers only
 #   lumenseg-collect task=rounds rounds.base_data=data/synth rounds.n=3 name=dagger
-# Everything of lumenseg-servo (rig, controller, loop, calibration) applies; model= is model_path=.
+# Everything of lumenseg-servo (rig, controller, loop, calibration) applies (model_path=, not model=).
 defaults:
   - servo
   - _self_
@@ -11,7 +11,7 @@ defaults:
 
 name: collect
 task: collect                # collect | evaluate (closed loop, unperturbed, no frames) | rounds
-detector: oracle             # oracle (ground truth) | onnx (model=PATH, an exported model folder)
+detector: oracle             # oracle (ground truth) | onnx (model_path=PATH, an exported model folder)
 out: data/loop               # task=collect: the dataset the visited views are written to
 out_dir: ${runs_dir}/${name}/collect   # task=evaluate: closed_loop.json, telemetry/
 

@@ -4,7 +4,24 @@ runs_dir: runs         # where every output goes (relative to the current direct
 seed: 0
 hydra:
   job:
-    chdir: false
+    chdir: false             # the command sets job.name to its own name (deploy/commands.py)
+  help:                      # `<command> --help`: the keys of this command and their defaults
+    app_name: ${hydra.job.name}
+    header: >-
+      ${hydra.help.app_name}: set any key below as key=value (a list: 'key=[a,b]'),
+      +key=value adds a key, group=option picks a file of configs/<group>/.
+    footer: >-
+      Exit codes: 0 done, 1 failed while running, 2 bad input (a key, value or file; nothing
+      changed), 3 servo ABORT (docs/contracts.md). --cfg job prints the composed config,
+      --hydra-help Hydra's own flags.
+    template: |-
+      ${hydra.help.header}
+
+      == Config groups (those in this command's defaults apply) ==
+      $APP_CONFIG_GROUPS
+      == Keys and their defaults ==
+      $CONFIG
+      ${hydra.help.footer}
   run:
     dir: ${runs_dir}/${name}/.hydra/${hydra.job.name}/${now:%Y%m%d-%H%M%S}
   sweep:

@@ -1,5 +1,6 @@
 # lumenseg-servo: the visual-servoing loop on the simulated (default) or the real rig.
-# Shorthands: model=PATH -> model_path, phantom=A|B|C|D -> phantom_id.
+# The model is model_path=PATH and the path phantom_id=A|B|C|D (model= and phantom= are config
+# groups of other commands: the old shorthands are refused with the new name).
 defaults:
   - common
   - rig: sim

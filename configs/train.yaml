@@ -38,7 +38,3 @@ loss:
   name: dice                   # dice | bce_dice
   smooth: 1.0                  # s in DSC = (2TP + s) / (2TP + FP + FN + s); see lumenseg.losses
   bce_weight: 0.5              # bce_dice only: w BCE + (1 - w) Dice
-
-hydra:
-  job:
-    name: lumenseg-train       # names runs/<name>/.hydra/lumenseg-train/<time>/ (Hydra's own logs)

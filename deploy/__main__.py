@@ -18,8 +18,8 @@ from pathlib import Path
 import cv2
 import numpy as np
 
+from deploy.commands import ArgumentParser, argparse_command
 from deploy.detector import Detection, LumenDetector
-from deploy.manifest import ManifestError
 
 
 def annotate(frame_bgr: np.ndarray, det: Detection) -> np.ndarray:
@@ -98,8 +98,8 @@ def run(model: str, source: str, out: Path, threads: int | None = None,
             "reasons": reasons, "out": str(out), "runtime": det.runtime}
 
 
-def main(argv: list[str] | None = None) -> int:
-    p = argparse.ArgumentParser(prog="python -m deploy", description=__doc__.split("\n\n")[0])
+def _parser() -> argparse.ArgumentParser:
+    p = ArgumentParser(prog="python -m deploy", description=__doc__.split("\n\n")[0])
     p.add_argument("model", help="exported model folder (model.onnx + manifest.json) or .onnx")
     p.add_argument("source", help="video file or camera index (0, 1, ...)")
     p.add_argument("--out", type=Path, default=None,
@@ -108,20 +108,23 @@ def main(argv: list[str] | None = None) -> int:
     p.add_argument("--max-frames", type=int, default=None, help="stop after N frames")
     p.add_argument("--backend", default="auto", help="auto | onnxruntime | openvino")
     p.add_argument("--precision", default="auto", help="auto | fp32 | bf16 | int8")
-    a = p.parse_args(argv)
+    return p
+
+
+def _run(a: argparse.Namespace) -> None:
     out = a.out or (Path(f"camera{a.source}_annotated.mp4") if a.source.isdigit()
                     else Path(a.source).with_name(Path(a.source).stem + "_annotated.mp4"))
-    try:
-        stats = run(a.model, a.source, out, a.threads, a.max_frames, a.backend, a.precision)
-    except (ManifestError, ValueError) as e:
-        print(f"error: {e}", file=sys.stderr)
-        return 2
+    stats = run(a.model, a.source, out, a.threads, a.max_frames, a.backend, a.precision)
     print(f"{stats['frames']} frames, lumen found in {100 * stats['found_fraction']:.0f}%, "
           f"p50 {stats['latency_p50_ms']:.1f} ms/frame ({stats['runtime']}) -> {stats['out']}")
     misses = {k: v for k, v in stats["reasons"].items() if k != "ok"}
     if misses:
         print("no lumen: " + ", ".join(f"{k} {v}" for k, v in sorted(misses.items())))
-    return 0
+
+
+def main(argv: list[str] | None = None) -> int:
+    """Exit codes (deploy/commands.py): 2 a bad model folder, manifest or option."""
+    return argparse_command(_parser(), _run, argv)
 
 
 if __name__ == "__main__":

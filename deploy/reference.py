@@ -20,7 +20,7 @@ def resolve_model_path(model_path: str | os.PathLike) -> Path:
         return p
     if not (REFERENCE_DIR / "model.onnx").is_file():
         raise ManifestError(
-            f"model=reference: {REFERENCE_DIR} holds no model.onnx yet (the reference model is "
+            f"model_path=reference: {REFERENCE_DIR} holds no model.onnx yet (the reference model is "
             "built with `lumenseg-train experiment=reference` + `lumenseg-export`, see "
-            "docs/training.md); pass model=PATH to an exported model folder instead")
+            "docs/training.md); pass model_path=PATH to an exported model folder instead")
     return REFERENCE_DIR

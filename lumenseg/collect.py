@@ -1,8 +1,8 @@
 """``lumenseg-collect``: closed-loop data aggregation (DAgger-style) on the simulated rig.
 
     lumenseg-collect detector=oracle out=data/loop collect.trials=8        # task=collect
-    lumenseg-collect detector=onnx model=runs/x/export/ensemble out=data/loop_r1
-    lumenseg-collect task=evaluate model=runs/x/export/ensemble             # closed loop only
+    lumenseg-collect detector=onnx model_path=runs/x/export/ensemble out=data/loop_r1
+    lumenseg-collect task=evaluate model_path=runs/x/export/ensemble        # closed loop only
     lumenseg-collect task=rounds rounds.base_data=data/synth rounds.n=3     # train -> export ->
                                                                             # collect -> merge -> ...
 
@@ -18,23 +18,19 @@ the labels are the renderer's truth. ``task=rounds`` is in lumenseg.collect_roun
 from __future__ import annotations
 
 import math
-import sys
 import time
 from pathlib import Path
 
-import hydra
 import numpy as np
 from omegaconf import DictConfig, OmegaConf
 
 from lumenseg.data.format import (
     DATASET_JSON,
-    DatasetError,
     read_json,
     write_case,
     write_dataset_json,
     write_json_atomic,
 )
-from lumenseg.paths import CONFIG_DIR
 from servo.detection import Detection, make_detector
 from servo.sim.appearance import TRAIN_HUES
 
@@ -134,8 +130,8 @@ def check_collect(plain: dict) -> dict:
     if plain.get("detector") not in ("oracle", "onnx"):
         raise ValueError(f"detector: expected oracle or onnx, got {plain.get('detector')!r}")
     if plain.get("detector") == "onnx" and not plain.get("model_path"):
-        raise ValueError("detector=onnx needs model=PATH (an exported model folder) or "
-                         "model=reference")
+        raise ValueError("detector=onnx needs model_path=PATH (an exported model folder) or "
+                         "model_path=reference")
     return {"trials": int(c.get("trials", 4)), "paths": paths, "perturb": p,
             "max_time_s": float(c.get("max_time_s", 60.0)), "prefix": str(c.get("prefix", "loop")),
             "hues": list(c.get("hues") or TRAIN_HUES), "force": bool(c.get("force", False))}
@@ -319,32 +315,17 @@ def closed_loop(cfg, out: Path | None = None) -> dict:
     return s
 
 
-@hydra.main(version_base="1.3", config_path=str(CONFIG_DIR), config_name="collect")
-def _hydra_main(cfg: DictConfig) -> None:
+def run_collect(cfg: DictConfig) -> None:
+    """``lumenseg-collect``: dispatch on ``task`` (collect | evaluate | rounds)."""
     task = str(cfg.task)
-    try:
-        if task == "collect":
-            collect(cfg)
-        elif task == "evaluate":
-            s = closed_loop(cfg)
-            log(f"closed loop: {s['summary']}")
-        elif task == "rounds":
-            from lumenseg.collect_rounds import run_rounds
+    if task == "collect":
+        collect(cfg)
+    elif task == "evaluate":
+        s = closed_loop(cfg)
+        log(f"closed loop: {s['summary']}")
+    elif task == "rounds":
+        from lumenseg.collect_rounds import run_rounds
 
-            run_rounds(cfg)
-        else:
-            raise ValueError(f"task: expected collect, evaluate or rounds, got {task!r}")
-    except (ValueError, DatasetError) as e:
-        print(f"lumenseg-collect: error: {e}", file=sys.stderr, flush=True)
-        sys.exit(2)
-
-
-def main() -> None:
-    from servo.cli import rewrite_argv  # model= -> model_path=, phantom= -> phantom_id=
-
-    sys.argv = rewrite_argv(sys.argv)
-    _hydra_main()
-
-
-if __name__ == "__main__":
-    main()
+        run_rounds(cfg)
+    else:
+        raise ValueError(f"task: expected collect, evaluate or rounds, got {task!r}")

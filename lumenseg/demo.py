@@ -14,12 +14,11 @@ import sys
 import time
 from pathlib import Path
 
-import hydra
 from omegaconf import DictConfig
 
 from deploy.fileio import write_text_atomic
 from deploy.reference import REFERENCE_DIR
-from lumenseg.paths import CONFIG_DIR, repo_commit
+from lumenseg.paths import repo_commit
 
 
 def _script(name: str) -> str:
@@ -85,7 +84,7 @@ def run_demo(cfg: DictConfig) -> Path:
         times["servo"] = _skip("navigation task", nav / "results.json")
     else:
         times["servo"] = _run("navigation task on paths A-D (simulated rig)", [
-            _script("lumenseg-servo"), "task=navigation", f"model={export}", *common,
+            _script("lumenseg-servo"), "task=navigation", f"model_path={export}", *common,
             f"experiments.trials={cfg.servo.trials}",
             f"experiments.paths=[{','.join(cfg.servo.paths)}]",
             f"experiments.detectors=[{','.join(detectors)}]", *extra,
@@ -138,12 +137,9 @@ def write_report(runs: Path, data: Path, evaluation: Path, export: Path, nav: Pa
     return write_text_atomic(runs / "report.md", "\n".join(lines))
 
 
-@hydra.main(version_base="1.3", config_path=str(CONFIG_DIR), config_name="demo")
-def main(cfg: DictConfig) -> None:
+def demo_task(cfg: DictConfig) -> Path:
+    """``lumenseg-demo``: :func:`run_demo`, timed."""
     t0 = time.perf_counter()
     out = run_demo(cfg)
     print(f"\n[demo] finished in {time.perf_counter() - t0:.0f} s. Report: {out}")
-
-
-if __name__ == "__main__":
-    main()
+    return out

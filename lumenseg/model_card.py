@@ -16,6 +16,7 @@ import shutil
 import sys
 from pathlib import Path
 
+from deploy.commands import ArgumentParser, argparse_command
 from lumenseg.data.format import read_json, write_json_atomic
 from lumenseg.paths import REPO_ROOT, repo_commit
 
@@ -60,7 +61,7 @@ def render_model_card(info: dict) -> str:
         "## Use",
         "",
         "```",
-        "lumenseg-servo model=reference phantom=C           # the simulated bench",
+        "lumenseg-servo model_path=reference phantom_id=C           # the simulated bench",
         "python -m deploy reference VIDEO.mp4              # annotate a video",
         "lumenseg-train train.init_from=reference ...      # fine-tune on your data",
         "```",
@@ -158,20 +159,22 @@ def publish(rounds_dir: str | Path, out: str | Path = DEFAULT_OUT, round_k: int 
     return out
 
 
+def _run(a: argparse.Namespace) -> None:
+    try:
+        out = publish(a.rounds_dir, a.out, a.round)
+    except (KeyError, StopIteration) as e:  # a rounds folder without what it should hold
+        raise ValueError(f"{a.rounds_dir}: {e!r}") from e
+    print(f"wrote {out} (model.onnx, manifest.json, weights.pt, weights.json, MODEL_CARD.md)")
+
+
 def main(argv: list[str] | None = None) -> int:
-    p = argparse.ArgumentParser(prog="python -m lumenseg.model_card", description=__doc__.split(
+    """Exit codes (deploy/commands.py): 2 a rounds folder that cannot be published."""
+    p = ArgumentParser(prog="python -m lumenseg.model_card", description=__doc__.split(
         "\n\n")[0])
     p.add_argument("rounds_dir", help="the rounds folder of lumenseg-collect task=rounds")
     p.add_argument("--out", type=Path, default=DEFAULT_OUT)
     p.add_argument("--round", type=int, default=None, help="which round (default: the last)")
-    a = p.parse_args(argv)
-    try:
-        out = publish(a.rounds_dir, a.out, a.round)
-    except (OSError, ValueError, KeyError, StopIteration) as e:
-        print(f"error: {a.rounds_dir}: {e!r}", file=sys.stderr)
-        return 2
-    print(f"wrote {out} (model.onnx, manifest.json, weights.pt, weights.json, MODEL_CARD.md)")
-    return 0
+    return argparse_command(p, _run, argv)
 
 
 if __name__ == "__main__":

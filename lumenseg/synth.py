@@ -16,12 +16,10 @@ import time
 from collections.abc import Iterator, Mapping
 from pathlib import Path
 
-import hydra
 import numpy as np
 from omegaconf import DictConfig, OmegaConf
 
 from lumenseg.data.format import write_case, write_dataset_json
-from lumenseg.paths import CONFIG_DIR
 from servo.sim.appearance import HELD_OUT_HUE, TRAIN_HUES
 from servo.sim.contact import ContactParams
 from servo.sim.phantom import Phantom, paper_phantom, random_phantom
@@ -164,28 +162,18 @@ def synthesize(cfg: DictConfig | Mapping) -> dict:
             "seconds": time.perf_counter() - t0}
 
 
-@hydra.main(version_base="1.3", config_path=str(CONFIG_DIR), config_name="synth")
-def main(cfg: DictConfig) -> None:
-    try:
-        if cfg.get("montage_only") or cfg.get("montage"):
-            from lumenseg.synth_montage import write_montage
+def run_synth(cfg: DictConfig) -> None:
+    """``lumenseg-synth``: the dataset (and the README montage with montage=true), or only the
+    montage (montage_only=true)."""
+    if cfg.montage_only or cfg.montage:
+        from lumenseg.synth_montage import write_montage
 
-            if cfg.get("montage_only"):
-                path = write_montage(cfg)
-                print(f"lumenseg-synth: wrote {path}")
-                return
-        s = synthesize(cfg)
-        if cfg.get("montage"):
+        if cfg.montage_only:
             print(f"lumenseg-synth: wrote {write_montage(cfg)}")
-    except ValueError as e:
-        import sys
-
-        print(f"lumenseg-synth: error: {e}", file=sys.stderr)
-        raise SystemExit(2) from e
+            return
+    s = synthesize(cfg)
+    if cfg.montage:
+        print(f"lumenseg-synth: wrote {write_montage(cfg)}")
     print(f"lumenseg-synth: {len(s['cases'])} cases, {s['frames']} frames -> {s['out']} "
           f"(test cases {s['test_cases']}, mean lumen area {s['lumen_area_mean']:.3f}, "
           f"{s['seconds']:.1f} s)")
-
-
-if __name__ == "__main__":
-    main()

@@ -117,7 +117,7 @@ def make_detector(kind: str, model_path: str | None = None, rig=None, threads: i
     default); ``model_path`` may be ``reference`` (models/reference/)."""
     if kind == "onnx":
         if not model_path:
-            raise ValueError("detector=onnx needs model=PATH (an exported model.onnx or its folder)")
+            raise ValueError("detector=onnx needs model_path=PATH (an exported model.onnx or its folder)")
         from deploy import LumenDetector  # lazy: deploy pulls onnxruntime
 
         rule = None if max_area is None else {"max_area": float(max_area)}

@@ -87,6 +87,8 @@ def trials_per_path(task: str, exp: dict) -> dict[str, int]:
 class CalibrationFailed(RuntimeError):
     """The model-less Jacobian could not be estimated (e.g. no lumen in view)."""
 
+    exit_code = 3  # deploy/commands.py: an ABORT
+
 
 def opening_q3(plain: dict) -> float:
     """Stage position (mm) that puts the straight robot's tip at the opening z = 0."""

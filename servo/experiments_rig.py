@@ -41,6 +41,8 @@ RIG_LABELS = {"hil": "HIL bench (hardware code path, emulated devices)", "hardwa
 class RigSessionFailed(RuntimeError):
     """The rig failed between trials (link lost, start not reached); the motors are stopped."""
 
+    exit_code = 1  # deploy/commands.py
+
 
 class PolledTracker:
     """Owns a tracker wrapper (``pose()``) in a thread polling at ``poll_hz``; ``pose()`` returns the

@@ -11,6 +11,8 @@ import numpy as np
 class OperatorAbort(RuntimeError):
     """The operator answered 'q' at a prompt: stop the session (motors already stopped)."""
 
+    exit_code = 1  # deploy/commands.py
+
 
 def _log(msg: str) -> None:
     print(f"[operator] {msg}", file=sys.stderr, flush=True)

@@ -40,6 +40,8 @@ CONFIG_DIR = Path(__file__).resolve().parents[1] / "configs"
 class RegistrationRefused(RuntimeError):
     """The fit is worse than the documented limits; nothing was written to registration.json."""
 
+    exit_code = 1  # deploy/commands.py
+
 
 def load_mould(path_id: str, mould_file: str | None = None) -> dict:
     """Mould geometry {path, goal_mm, corners (8, 3) mm, names, file}; a clear error if malformed."""
@@ -248,7 +250,7 @@ def registration_for(plain: dict, path_id: str) -> dict:
     entry = read_registration(f)["paths"].get(path_id) if f else None
     if entry is None:
         raise ValueError(f"registration={f}: no registration of path {path_id}; run "
-                         f"lumenseg-servo task=register phantom={path_id} rig={plain['rig']['kind']} first")
+                         f"lumenseg-servo task=register phantom_id={path_id} rig={plain['rig']['kind']} first")
     return entry
 
 

@@ -177,7 +177,7 @@ def check_servo_config(cfg: Mapping) -> None:
                     raise ValueError(f"J={J!r}: expected numbers, got {x!r}")
         # a non-finite J is a run-time abort (the loop's first tick), not bad input
     if cfg.get("detector") == "onnx" and not cfg.get("model_path") and cfg.get("task") == "run":
-        raise ValueError("detector=onnx needs model=PATH (an exported model.onnx or its folder)")
+        raise ValueError("detector=onnx needs model_path=PATH (an exported model.onnx or its folder)")
     rig = cfg.get("rig") or {}
     kind = rig.get("kind")
     if kind == "sim":

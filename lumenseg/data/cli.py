@@ -6,16 +6,14 @@ from __future__ import annotations
 import argparse
 import sys
 
+from deploy.commands import BAD_INPUT, ArgumentParser, argparse_command
 from lumenseg.data.annotation_import import EMPTY_POLICIES, import_annotations
 from lumenseg.data.check import check_dataset, format_report
-from lumenseg.data.format import DatasetError
 from lumenseg.data.importers import import_cvc, import_flat, import_video
-
-EXIT_INVALID = 2
 
 
 def _parser() -> argparse.ArgumentParser:
-    ap = argparse.ArgumentParser(prog="lumenseg-data", description=__doc__)
+    ap = ArgumentParser(prog="lumenseg-data", description=__doc__)
     sub = ap.add_subparsers(dest="cmd", required=True)
     c = sub.add_parser("check", help="validate a dataset and print a summary (never modifies it)")
     c.add_argument("path")
@@ -66,28 +64,27 @@ def _check(path: str, frames: int, json_out: str | None = None) -> int:
 
         write_json_atomic(json_out, {"ok": rep.ok, "summary": rep.summary,
                                      "problems": [p.__dict__ for p in rep.problems]})
-    return 0 if rep.ok else EXIT_INVALID
+    return 0 if rep.ok else BAD_INPUT
+
+
+def _run(args: argparse.Namespace) -> int:
+    if args.cmd == "check":
+        return _check(args.path, args.frames, args.json_out)
+    if args.kind == "video":
+        cases = import_video(args.video, args.masks, args.out, args.case, args.fps)
+    elif args.kind == "flat":
+        cases = import_flat(args.src, args.out, fps=args.fps)
+    elif args.kind == "cvc":
+        cases = import_cvc(args.src, args.out, args.case)
+    else:
+        cases = import_annotations(args.kind, args.src, args.out, args.empty, args.images,
+                                   args.case, args.label, args.fps, args.fov)
+    print(f"imported {len(cases)} case(s) into {args.out}: {', '.join(cases)}")
+    return _check(args.out, 1 if args.kind == "cvc" else 3)
 
 
 def main(argv: list[str] | None = None) -> int:
-    args = _parser().parse_args(argv)
-    try:
-        if args.cmd == "check":
-            return _check(args.path, args.frames, args.json_out)
-        if args.kind == "video":
-            cases = import_video(args.video, args.masks, args.out, args.case, args.fps)
-        elif args.kind == "flat":
-            cases = import_flat(args.src, args.out, fps=args.fps)
-        elif args.kind == "cvc":
-            cases = import_cvc(args.src, args.out, args.case)
-        else:
-            cases = import_annotations(args.kind, args.src, args.out, args.empty, args.images,
-                                       args.case, args.label, args.fps, args.fov)
-        print(f"imported {len(cases)} case(s) into {args.out}: {', '.join(cases)}")
-        return _check(args.out, 1 if args.kind == "cvc" else 3)
-    except (DatasetError, OSError) as e:
-        print(f"lumenseg-data: error: {e}", file=sys.stderr)
-        return EXIT_INVALID
+    return argparse_command(_parser(), _run, argv)
 
 
 if __name__ == "__main__":

@@ -9,19 +9,15 @@ the same checkpoint files. The last line printed points at report.md.
 from __future__ import annotations
 
 import math
-import sys
 import time
 from collections.abc import Callable, Sequence
 from pathlib import Path
 
-import hydra
 from omegaconf import DictConfig, OmegaConf
 
 from lumenseg.data.format import load_dataset, read_json, write_json_atomic
 from lumenseg.data.splits import ensure_splits, load_splits, split_items
-from lumenseg.errors import check_runs_dir_arg, run_command
 from lumenseg.evaluation.cv import CV_KINDS, aggregate, check_cv_config, chosen, run_job
-from lumenseg.paths import CONFIG_DIR
 
 Composer = Callable[[Sequence[str]], DictConfig]
 # overrides that the ablation sets itself for each stage (a user's value would be ambiguous)
@@ -165,8 +161,9 @@ def _controlled(override: str) -> bool:
     return key in _CONTROLLED or key.startswith("hydra")
 
 
-@hydra.main(version_base="1.3", config_path=str(CONFIG_DIR), config_name="ablate")
-def _hydra_main(cfg: DictConfig) -> None:
+def ablate_task(cfg: DictConfig) -> Path:
+    """The ablation of the Hydra job ``cfg``: each stage's config is composed from the job's own
+    overrides (less those the ablation sets itself) plus the stage's."""
     from hydra import compose
     from hydra.core.hydra_config import HydraConfig
 
@@ -176,15 +173,4 @@ def _hydra_main(cfg: DictConfig) -> None:
     def composer(extra: Sequence[str]) -> DictConfig:
         return compose(config_name=hc.job.config_name, overrides=[*user, *extra])
 
-    code = run_command("lumenseg-ablate", run_ablation, cfg, composer)  # lumenseg.errors
-    if code:
-        sys.exit(code)
-
-
-def main() -> None:
-    check_runs_dir_arg("lumenseg-ablate", sys.argv)
-    _hydra_main()
-
-
-if __name__ == "__main__":
-    main()
+    return run_ablation(cfg, composer)

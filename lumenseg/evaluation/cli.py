@@ -1,28 +1,24 @@
-"""``lumenseg-evaluate``: thin Hydra main around :func:`lumenseg.evaluation.evaluate.run_evaluation`."""
+"""``lumenseg-evaluate``, ``lumenseg-cv`` and ``lumenseg-ablate``: one call each of the shared
+command shape (deploy/commands.py) around the logic of its module."""
 
-from __future__ import annotations
-
-import sys
-
-import hydra
-from omegaconf import DictConfig
-
-from lumenseg.errors import check_runs_dir_arg, run_command
-from lumenseg.paths import CONFIG_DIR
-
-
-@hydra.main(version_base="1.3", config_path=str(CONFIG_DIR), config_name="evaluate")
-def _hydra_main(cfg: DictConfig) -> None:
-    from lumenseg.evaluation.evaluate import run_evaluation
-
-    code = run_command("lumenseg-evaluate", run_evaluation, cfg)  # exit codes: lumenseg.errors
-    if code:
-        sys.exit(code)
+from deploy.commands import hydra_command
 
 
 def main() -> None:
-    check_runs_dir_arg("lumenseg-evaluate", sys.argv)
-    _hydra_main()
+    """``lumenseg-evaluate``: score the models on the held-out test cases (configs/evaluate.yaml)."""
+    hydra_command("lumenseg-evaluate", "evaluate", "lumenseg.evaluation.evaluate:run_evaluation")
+
+
+def cv_main() -> None:
+    """``lumenseg-cv``: the cross-validation grid, always a multirun (configs/cv.yaml)."""
+    from lumenseg.evaluation.cv import cv_argv
+
+    hydra_command("lumenseg-cv", "cv", "lumenseg.evaluation.cv:run_cv", argv_hook=cv_argv)
+
+
+def ablate_main() -> None:
+    """``lumenseg-ablate``: the paper's whole protocol, skipping what is done (configs/ablate.yaml)."""
+    hydra_command("lumenseg-ablate", "ablate", "lumenseg.evaluation.ablate:ablate_task")
 
 
 if __name__ == "__main__":

@@ -19,11 +19,9 @@ curve and an optimistic estimate; it is reported next to it for comparison but n
 
 from __future__ import annotations
 
-import sys
 from collections.abc import Mapping
 from pathlib import Path
 
-import hydra
 import numpy as np
 from hydra.experimental.callback import Callback
 from omegaconf import DictConfig, OmegaConf, open_dict
@@ -32,7 +30,6 @@ from deploy.fileio import write_text_atomic
 from lumenseg.data.format import read_json, write_json_atomic
 from lumenseg.data.splits import ensure_splits, load_splits
 from lumenseg.evaluation.report import cv_table
-from lumenseg.paths import CONFIG_DIR
 
 CV_KINDS = ("sf", "mf")
 RESULT_FILE = "cv_result.json"
@@ -186,34 +183,28 @@ class AggregateCallback(Callback):
 
 
 def _or_exit(fn, cfg: DictConfig):
-    from lumenseg.errors import classify
+    from deploy.commands import classify, error
 
     try:
         return fn(cfg)
-    except Exception as e:  # noqa: BLE001 - one line and the exit code of lumenseg.errors
+    except Exception as e:  # noqa: BLE001 - one line and the exit code of deploy.commands
         code, msg = classify(e)
-        print(f"lumenseg-cv: error: {msg}", file=sys.stderr, flush=True)
+        error("lumenseg-cv", msg)
         raise SystemExit(code) from None
 
 
-@hydra.main(version_base="1.3", config_path=str(CONFIG_DIR), config_name="cv")
-def _hydra_main(cfg: DictConfig) -> None:
-    _or_exit(aggregate if cfg.get("aggregate") else run_job, cfg)
+def run_cv(cfg: DictConfig) -> dict:
+    """One job of the grid (``aggregate=true``: only the summary of the finished jobs)."""
+    return aggregate(cfg) if cfg.get("aggregate") else run_job(cfg)
 
 
 _NO_SWEEP = ("-m", "--multirun", "-h", "--help", "--hydra-help", "-c", "--cfg", "-i", "--info",
              "--shell-completion", "-sc", "aggregate=true", "aggregate=True")
 
 
-def main() -> None:
-    """Entry point: always a multirun (the grid), unless ``aggregate=true`` or a Hydra info flag."""
-    if not any(a in _NO_SWEEP or a.startswith("--cfg") for a in sys.argv[1:]):
-        sys.argv.insert(1, "--multirun")
-    from lumenseg.errors import check_runs_dir_arg
-
-    check_runs_dir_arg("lumenseg-cv", sys.argv)
-    _hydra_main()
-
-
-if __name__ == "__main__":
-    main()
+def cv_argv(argv: list[str]) -> list[str]:
+    """The command line of ``lumenseg-cv``: always a multirun (the grid), unless
+    ``aggregate=true`` or a Hydra info flag."""
+    if not any(a in _NO_SWEEP or a.startswith("--cfg") for a in argv[1:]):
+        return [argv[0], "--multirun", *argv[1:]]
+    return list(argv)

@@ -1,32 +1,11 @@
-"""``lumenseg-train``: the thin Hydra main around :func:`lumenseg.training.loop.train`.
+"""``lumenseg-train``: train an SF / MF model, or assemble (or train) the SF+MF ensemble
+(configs/train.yaml; exit codes and errors: deploy/commands.py)."""
 
-Exit codes (lumenseg.errors): 2 bad input (dataset, config value, run folder locked by another
-run, an unwritable runs_dir), 1 a failure while training (non-finite loss, disk full).
-"""
-
-from __future__ import annotations
-
-import sys
-
-import hydra
-from omegaconf import DictConfig
-
-from lumenseg.errors import check_runs_dir_arg, run_command
-from lumenseg.paths import CONFIG_DIR
-
-
-@hydra.main(version_base="1.3", config_path=str(CONFIG_DIR), config_name="train")
-def _hydra_main(cfg: DictConfig) -> None:
-    from .loop import train
-
-    code = run_command("lumenseg-train", train, cfg)
-    if code:
-        sys.exit(code)
+from deploy.commands import hydra_command
 
 
 def main() -> None:
-    check_runs_dir_arg("lumenseg-train", sys.argv)
-    _hydra_main()
+    hydra_command("lumenseg-train", "train", "lumenseg.training.loop:train")
 
 
 if __name__ == "__main__":

@@ -125,7 +125,7 @@ def test_model_reference_has_a_clear_error_when_missing(monkeypatch, tmp_path):
 
     monkeypatch.setattr(ref, "REFERENCE_DIR", tmp_path / "models" / "reference")
     monkeypatch.chdir(tmp_path)
-    with pytest.raises(ManifestError, match="model=reference.*no model.onnx"):
+    with pytest.raises(ManifestError, match="model_path=reference.*no model.onnx"):
         LumenDetector("reference")
     assert ref.resolve_model_path("some/folder").as_posix() == "some/folder"
 
@@ -160,5 +160,5 @@ def test_servo_model_reference_missing_is_a_clear_error(monkeypatch, tmp_path):
 
     monkeypatch.setattr(ref, "REFERENCE_DIR", tmp_path / "models" / "reference")
     monkeypatch.chdir(tmp_path)
-    with pytest.raises(ValueError, match="model=reference.*pass model=PATH"):
+    with pytest.raises(ValueError, match="model_path=reference.*pass model_path=PATH"):
         make_detector("onnx", "reference")

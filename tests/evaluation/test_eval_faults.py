@@ -14,9 +14,9 @@ import numpy as np
 import pytest
 from hydra import compose, initialize_config_dir
 
+from deploy.commands import classify, one_line
 from lumenseg.data.toy import make_toy_dataset
-from lumenseg.errors import classify, one_line
-from lumenseg.evaluation.cli import _hydra_main as evaluate_main
+from lumenseg.evaluation.cli import main as evaluate_main
 from lumenseg.models import build_model
 from lumenseg.paths import CONFIG_DIR
 from lumenseg.training.checkpoint import save_checkpoint
@@ -117,7 +117,7 @@ def test_cv_checks_the_dataset_before_splits(world) -> None:
 
 
 def test_export_hydra_logs_go_under_out() -> None:
-    from lumenseg.export.cli import hydra_dir_argv
+    from lumenseg.export.task import hydra_dir_argv
 
     argv = hydra_dir_argv(["lumenseg-export", "run=r", "out=models/x"])
     assert argv[-1] == "hydra.run.dir=models/x/.hydra/lumenseg-export"

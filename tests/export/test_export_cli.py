@@ -2,7 +2,8 @@ from pathlib import Path
 
 from hydra import compose, initialize_config_dir
 
-from lumenseg.export.cli import run_export
+from deploy.commands import run_command
+from lumenseg.export.task import run_export
 from lumenseg.paths import CONFIG_DIR
 
 
@@ -12,15 +13,19 @@ def _cfg(overrides):
         return compose("export", overrides=["runtimes=fp32", *overrides])
 
 
+def _export(cfg) -> int:
+    return run_command("lumenseg-export", run_export, cfg)
+
+
 def test_cli_exports_and_fails_cleanly(toy_runs, tmp_path, capsys):
     out = tmp_path / "m"
-    assert run_export(_cfg([f"run={toy_runs['sf']}", f"out={out}",
+    assert _export(_cfg([f"run={toy_runs['sf']}", f"out={out}",
                             f"runs_dir={tmp_path}"])) == 0
     assert (out / "manifest.json").is_file() and (out / "model.onnx").is_file()
-    assert run_export(_cfg([f"run={tmp_path / 'none'}", f"out={tmp_path / 'n'}"])) == 2
+    assert _export(_cfg([f"run={tmp_path / 'none'}", f"out={tmp_path / 'n'}"])) == 2
     assert "no such checkpoint" in capsys.readouterr().err
-    assert run_export(_cfg([f"out={tmp_path / 'n'}"])) == 2
-    assert run_export(_cfg([f"run={toy_runs['runs']}", "kind=mf", f"runs_dir={tmp_path}",
+    assert _export(_cfg([f"out={tmp_path / 'n'}"])) == 2
+    assert _export(_cfg([f"run={toy_runs['runs']}", "kind=mf", f"runs_dir={tmp_path}",
                             "name=x"])) == 0
     # an experiment folder + kind exports inside that folder, whatever name= says
     assert (Path(toy_runs["runs"]) / "export" / "mf" / "manifest.json").is_file()
@@ -30,7 +35,7 @@ def test_cli_exports_and_fails_cleanly(toy_runs, tmp_path, capsys):
 def test_default_out_of_an_experiment_folder_is_inside_it(tmp_path):
     from omegaconf import OmegaConf
 
-    from lumenseg.export.cli import resolve_out
+    from lumenseg.export.task import resolve_out
 
     exp = tmp_path / "runs" / "exp1"
     (exp / "sf" / "final").mkdir(parents=True)

@@ -8,7 +8,7 @@ import pytest
 from hydra import compose, initialize_config_dir
 from omegaconf import OmegaConf
 
-from servo.cli import CONFIG_DIR, servo_main
+from deploy.commands import CONFIG_DIR
 from servo.control import (
     ControlConfig,
     Controller,
@@ -20,6 +20,7 @@ from servo.control import (
 from servo.experiments import centering_start, navigation_start, run_task
 from servo.metrics import peak_count, sparc, sparc_cutoff, step_response
 from servo.rigs.sim import build_sim_rig
+from servo.tasks import servo_main
 from servo.telemetry import read_telemetry
 
 SMALL = ["rig.camera.width=80", "rig.camera.height=60", "detector=oracle"]

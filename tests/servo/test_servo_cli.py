@@ -1,4 +1,4 @@
-"""lumenseg-servo: configs compose and validate, shorthands, errors, the hardware dry run."""
+"""lumenseg-servo: configs compose and validate, renamed keys, errors, the hardware dry run."""
 
 import subprocess
 import sys
@@ -8,11 +8,12 @@ import numpy as np
 import pytest
 from hydra import compose, initialize_config_dir
 
-from servo.cli import CONFIG_DIR, rewrite_argv, servo_main
+from deploy.commands import CONFIG_DIR
 from servo.jacobian import CalibrationConfig
 from servo.loop import LoopConfig
 from servo.rigs.emulator import ControllerEmulator, PtyServer
 from servo.run import split_controller
+from servo.tasks import servo_main
 
 
 def cfg_with(*overrides):
@@ -20,10 +21,12 @@ def cfg_with(*overrides):
         return compose("servo", overrides=list(overrides))
 
 
-def test_shorthands():
-    argv = ["lumenseg-servo", "model=runs/x/model.onnx", "phantom=D", "rig=sim", "name=model=x"]
-    assert rewrite_argv(argv) == ["lumenseg-servo", "model_path=runs/x/model.onnx", "phantom_id=D",
-                                  "rig=sim", "name=model=x"]
+@pytest.mark.parametrize("old, new", [("model=runs/x/model.onnx", "model_path="),
+                                      ("phantom=D", "phantom_id=")])
+def test_removed_shorthands_name_the_new_key(old, new, tmp_path):
+    r = subprocess.run([sys.executable, "-m", "servo.cli", old, f"runs_dir={tmp_path}"],
+                       capture_output=True, text=True, timeout=120)
+    assert r.returncode == 2 and new in r.stderr and len(r.stderr.strip().splitlines()) == 1
 
 
 @pytest.mark.parametrize("overrides", [[], ["rig=hardware"], ["controller=extended"]])
@@ -46,7 +49,7 @@ def test_configs_compose_and_validate(overrides):
 def test_cli_errors_exit_nonzero(tmp_path):
     r = subprocess.run([sys.executable, "-m", "servo.cli", f"runs_dir={tmp_path}", "detector=onnx"],
                        capture_output=True, text=True, timeout=120)
-    assert r.returncode == 2 and "needs model=PATH" in r.stderr
+    assert r.returncode == 2 and "needs model_path=PATH" in r.stderr
     assert servo_main(cfg_with("dry_run=true")) == 2
     assert servo_main(cfg_with(f"runs_dir={tmp_path}", "detector=magic")) == 2
 
@@ -73,8 +76,8 @@ def test_hardware_dry_run_moves_nothing(tmp_path, capsys):
     assert code == 1  # a device failed its check (exit codes: docs/contracts.md)
 
 
-def test_console_shorthands_end_to_end(tmp_path, dark_model_dir):
-    r = subprocess.run([sys.executable, "-m", "servo.cli", f"model={dark_model_dir}", "phantom=A",
+def test_console_end_to_end(tmp_path, dark_model_dir):
+    r = subprocess.run([sys.executable, "-m", "servo.cli", f"model_path={dark_model_dir}", "phantom_id=A",
                         f"runs_dir={tmp_path}", "name=sh", "rig.camera.width=160",
                         "rig.camera.height=120", "rig.goal_mm=15", "controller.qdot_step=5",
                         "rig.q0=[0.01,0.0,0.0]"], capture_output=True, text=True, timeout=300)

@@ -5,7 +5,7 @@ import json
 import pytest
 from hydra import compose, initialize_config_dir
 
-from servo.cli import CONFIG_DIR
+from deploy.commands import CONFIG_DIR
 from servo.experiments import VARIANTS, run_task, trials_per_path, with_variant
 
 SMALL = ["rig.camera.width=160", "rig.camera.height=120", "detector=oracle"]

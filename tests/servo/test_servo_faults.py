@@ -14,8 +14,8 @@ import numpy as np
 import pytest
 from hydra import compose, initialize_config_dir
 
+from deploy.commands import CONFIG_DIR
 from servo import signals
-from servo.cli import CONFIG_DIR, servo_main
 from servo.control import ControlConfig
 from servo.detection import Detection
 from servo.loop import LoopConfig, ServoLoop, State
@@ -24,6 +24,7 @@ from servo.rigs.camera import CameraThread
 from servo.rigs.emulator import ControllerEmulator, PtyServer
 from servo.rigs.hardware import HardwareRig
 from servo.rigs.motors import MotorLink
+from servo.tasks import servo_main
 from servo.telemetry import read_telemetry
 
 T_FAULT = 0.3      # s after the start of the loop

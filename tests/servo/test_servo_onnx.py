@@ -2,7 +2,7 @@
 
 from hydra import compose, initialize_config_dir
 
-from servo.cli import CONFIG_DIR
+from deploy.commands import CONFIG_DIR
 from servo.run import run_once
 
 

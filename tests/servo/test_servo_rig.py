@@ -8,11 +8,12 @@ import numpy as np
 import pytest
 from hydra import compose, initialize_config_dir
 
-from servo.cli import CONFIG_DIR, servo_main
+from deploy.commands import CONFIG_DIR
 from servo.operator import ConsoleOperator, OperatorAbort
 from servo.registration import accepted, fit, load_mould, path_model, transform_error_rms
 from servo.report import write_table
 from servo.rigs.hil import random_rigid
+from servo.tasks import servo_main
 
 # the bench at 4x real time; on a shared 2-core machine a thread can stall for half a second, so
 # the bench-time watchdogs get more slack here (camera 5 s, firmware 1 s) and the camera runs at 15 fps

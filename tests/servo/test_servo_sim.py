@@ -7,7 +7,7 @@ import pytest
 import yaml
 from hydra import compose, initialize_config_dir
 
-from servo.cli import CONFIG_DIR
+from deploy.commands import CONFIG_DIR
 from servo.control import ControlConfig
 from servo.detection import Detection, OracleDetector
 from servo.loop import LoopConfig, ServoLoop, State

@@ -1,0 +1,21 @@
+"""``lumenseg-synth``, ``lumenseg-collect`` and ``lumenseg-demo``: one call each of the shared
+command shape (deploy/commands.py) around the logic of its module."""
+
+from deploy.commands import hydra_command
+
+
+def synth_main() -> None:
+    """``lumenseg-synth``: render a synthetic dataset (configs/synth.yaml)."""
+    hydra_command("lumenseg-synth", "synth", "lumenseg.synth:run_synth")
+
+
+def collect_main() -> None:
+    """``lumenseg-collect``: closed-loop data aggregation on the simulated bench (configs/collect.yaml)."""
+    from servo.cli import RENAMED
+
+    hydra_command("lumenseg-collect", "collect", "lumenseg.collect:run_collect", renamed=RENAMED)
+
+
+def demo_main() -> None:
+    """``lumenseg-demo``: the whole pipeline on simulated data (configs/demo.yaml)."""
+    hydra_command("lumenseg-demo", "demo", "lumenseg.demo:demo_task")

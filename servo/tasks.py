@@ -1,0 +1,116 @@
+"""What ``lumenseg-servo`` does with its config (configs/servo.yaml): one function per
+``task=`` (run, centering, navigation, register, report) and the hardware dry run.
+
+Exit codes (deploy/commands.py): 0 DONE; 1 a device failed the dry run, a registration was
+refused, the operator or the rig ended a session; 2 bad input (a setting, a locked run folder, a
+device that cannot be opened); 3 ABORT (the loop stopped the robot; a calibration that failed;
+an error while a stop signal was being handled).
+"""
+
+from __future__ import annotations
+
+from omegaconf import DictConfig, OmegaConf
+
+from deploy.commands import ABORTED, run_command
+
+
+class StoppedBySignal(RuntimeError):
+    """An error raised while a stop signal (SIGTERM/SIGHUP/SIGINT) was being handled."""
+
+    exit_code = ABORTED
+
+
+def servo_main(cfg: DictConfig) -> int:
+    """Run the configured task; returns the process exit code (errors printed as one line)."""
+    return run_command("lumenseg-servo", servo_task, cfg)
+
+
+def servo_task(cfg: DictConfig) -> int:
+    """Dispatch on cfg.task and cfg.dry_run with the stop signals routed to the loop (it stops
+    the motors, then ABORT); returns the exit code of a finished task."""
+    from servo.rigs.base import RigFault
+    from servo.signals import stop_requested, stop_signals
+
+    with stop_signals():
+        try:
+            return _dispatch(cfg)
+        except (ValueError, FileNotFoundError, RigFault) as e:
+            if stop_requested():
+                raise StoppedBySignal(str(e)) from e
+            raise
+
+
+def _check_sim(cfg: DictConfig) -> None:
+    """Contact and robot parameters of the sim rig: a config error before any run."""
+    from servo.sim.contact import ContactParams
+    from servo.sim.robot import RobotParams
+
+    ContactParams.from_dict(dict((cfg.rig.get("phantom") or {}).get("wall") or {}))
+    RobotParams.from_dict(OmegaConf.to_container(cfg.rig.robot, resolve=True))
+
+
+def _dry_run(cfg: DictConfig) -> int:
+    if cfg.rig.kind != "hardware":
+        raise ValueError("dry_run=true checks real devices: use it with rig=hardware")
+    from servo.rigs.hardware import dry_run
+    from servo.run import log
+
+    report = dry_run(OmegaConf.to_container(cfg.rig, resolve=True), log=log)
+    return 0 if report["ok"] else 1  # a device failed its check
+
+
+def _experiment(cfg: DictConfig) -> int:
+    from deploy.runlock import run_lock
+    from servo.signals import stop_requested
+
+    with run_lock(cfg.out_dir, f"servo {cfg.task} experiment"):
+        if cfg.rig.kind in ("hardware", "hil"):
+            from servo.experiments_rig import run_rig_task
+
+            run_rig_task(cfg)
+        else:
+            from servo.experiments import run_task
+
+            run_task(cfg)
+    return ABORTED if stop_requested() else 0
+
+
+def _run(cfg: DictConfig) -> int:
+    from servo.run import exit_code, run_once
+
+    return exit_code(run_once(cfg))
+
+
+def _register(cfg: DictConfig) -> int:
+    from servo.registration import run_register
+    from servo.run import log
+
+    run_register(OmegaConf.to_container(cfg, resolve=True), log=log)
+    return 0
+
+
+def _report(cfg: DictConfig) -> int:
+    from servo.report_runs import run_report
+    from servo.run import log
+
+    run_report(OmegaConf.to_container(cfg, resolve=True), log=log)
+    return 0
+
+
+TASKS = {"run": _run, "centering": _experiment, "navigation": _experiment,
+         "register": _register, "report": _report}
+
+
+def _dispatch(cfg: DictConfig) -> int:
+    from servo.validate import check_servo_config
+
+    if cfg.task in ("run", "centering", "navigation") and not cfg.dry_run:
+        check_servo_config(cfg)  # every numeric setting, before any device is opened
+    if cfg.rig.kind == "sim":
+        _check_sim(cfg)
+    if cfg.dry_run:
+        return _dry_run(cfg)
+    if cfg.task not in TASKS:
+        raise ValueError(f"task: expected run, centering, navigation, register or report, "
+                         f"got {cfg.task!r}")
+    return TASKS[cfg.task](cfg)
