@@ -48,7 +48,10 @@ calibration:             # model-less Jacobian (servo.jacobian.CalibrationConfig
   noise_k: 4.0           # reject motion below noise_k x standard error
   min_motion_px: 2.0
   retries: 2             # doublings of the step after a rejection
-  max_cond: 25.0
+  max_cond: 25.0         # cond(J_hat) above this fails calibration
+  move_tol_rev: 0.004    # a move is done within this of its target (rev)
+  move_timeout_s: 5.0    # a move that takes longer: motor stalled
+  max_missing: 20        # consecutive frames without a lumen: calibration fails
 
 loop:                    # servo.loop.LoopConfig
   rate_hz: 10.0          # the paper's actuation period 0.1 s
@@ -62,7 +65,9 @@ loop:                    # servo.loop.LoopConfig
   retract_max_mm: 10.0
   stale_frame_s: 1.0     # camera watchdog
   stall_s: 1.5           # stalled-joint check window (s)
+  stall_min_qdot: 0.003  # rev/s (mm/s for the stage) commanded throughout the window
   stall_min_motion: 0.01 # rev (mm): commanded motion that must show on the encoders
+  stall_ratio: 0.1       # stalled: moved less than this fraction of the commanded motion
   goal_mm: null          # stage goal (mm); the sim rig ends at its goal plane (rig.goal_mm)
 
 experiments:             # task=centering|navigation (servo.experiments)

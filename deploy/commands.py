@@ -143,9 +143,9 @@ def _resolve(task: Callable[..., object] | str) -> Callable[..., object]:
 
 def hydra_command(prog: str, config_name: str, task: Callable[..., object] | str, *,
                   argv_hook: Callable[[list[str]], list[str]] | None = None,
-                  renamed: Mapping[str, str] | None = None) -> NoReturn:
-    """Run ``task(cfg)`` on configs/<config_name>.yaml composed with the command line; exit
-    with its exit code (:func:`run_command`). ``task``: a function or ``"module:function"``.
+                  renamed: Mapping[str, str] | None = None) -> None:
+    """Run ``task(cfg)`` on configs/<config_name>.yaml composed with the command line; return
+    when it succeeded, else exit with its exit code (:func:`run_command`). ``task``: a function or ``"module:function"``.
 
     Before Hydra starts: ``argv_hook`` may rewrite the command line (e.g. lumenseg-cv adds
     --multirun), a key of ``renamed`` is refused with its new name (exit 2), ``runs_dir`` must be
@@ -164,8 +164,10 @@ def hydra_command(prog: str, config_name: str, task: Callable[..., object] | str
                         f"commands; the shorthand was removed)")
             raise SystemExit(BAD_INPUT)
     check_runs_dir_arg(prog, argv)
-    if not any(_override_key(a) == "hydra.job.name" for a in argv):
-        argv.append(f"hydra.job.name={prog}")
+    keys = [_override_key(a) for a in argv]
+    if "hydra.job.name" not in keys:  # beside the other overrides: argparse wants them together
+        at = next((i for i, k in enumerate(keys) if i and k), 1)
+        argv.insert(at, f"hydra.job.name={prog}")
 
     import hydra
 
@@ -196,7 +198,6 @@ def hydra_command(prog: str, config_name: str, task: Callable[..., object] | str
         raise SystemExit(code) from None
     finally:
         _restore("HYDRA_FULL_ERROR", previous)
-    raise SystemExit(DONE)
 
 
 def _restore(name: str, value: str | None) -> None:

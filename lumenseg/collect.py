@@ -329,3 +329,9 @@ def run_collect(cfg: DictConfig) -> None:
         run_rounds(cfg)
     else:
         raise ValueError(f"task: expected collect, evaluate or rounds, got {task!r}")
+
+
+if __name__ == "__main__":  # python -m lumenseg.collect is lumenseg-collect (lumenseg/cli.py)
+    from lumenseg.cli import collect_main
+
+    collect_main()

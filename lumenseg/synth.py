@@ -177,3 +177,9 @@ def run_synth(cfg: DictConfig) -> None:
     print(f"lumenseg-synth: {len(s['cases'])} cases, {s['frames']} frames -> {s['out']} "
           f"(test cases {s['test_cases']}, mean lumen area {s['lumen_area_mean']:.3f}, "
           f"{s['seconds']:.1f} s)")
+
+
+if __name__ == "__main__":  # python -m lumenseg.synth is lumenseg-synth (lumenseg/cli.py)
+    from lumenseg.cli import synth_main
+
+    synth_main()

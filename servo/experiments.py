@@ -44,17 +44,31 @@ from servo.trial_metrics import (
 
 PAPER_TRIALS = {"centering": {"A": 10}, "navigation": {"A": 5, "B": 15, "C": 15, "D": 15}}
 
-#: Controller variants compared against the paper's (overlays on the controller config).
-VARIANTS = {
-    "paper": {},                                   # the paper's loop, the config's potential
-    "potential_huber": {"potential": "huber"},     # ours (default): continuous gradient
-    "potential_paper": {"potential": "paper"},     # the paper's equations, integrated
-    "online": {"jacobian_update": {"enabled": True}},
-    "continuity": {"continuity_tau_s": 0.5},
-    "anisotropic": {"gain_xy": [0.8, 1.0]},
-    "extended": {"jacobian_update": {"enabled": True}, "continuity_tau_s": 0.5,
-                 "gain_xy": [0.8, 1.0]},
-}
+#: Controller variants: the files of configs/controller/ (``controller=<name>`` for one run).
+VARIANT_DIR = Path(__file__).resolve().parents[1] / "configs" / "controller"
+BASE_VARIANT = "paper"  # the file the others start from (their defaults list)
+
+
+def variants() -> list[str]:
+    """The controller variants: one per file of configs/controller/."""
+    return sorted(p.stem for p in VARIANT_DIR.glob("*.yaml"))
+
+
+def variant_overlay(variant: str) -> dict:
+    """What a variant changes: the keys of configs/controller/<variant>.yaml beside its
+    ``defaults`` (the base variant, paper, changes nothing)."""
+    if variant not in variants():
+        raise ValueError(f"experiments.variants: unknown variant {variant!r}; "
+                         f"expected some of {variants()} (the files of configs/controller/)")
+    if variant == BASE_VARIANT:
+        return {}
+    from omegaconf import OmegaConf
+
+    d = OmegaConf.to_container(OmegaConf.load(VARIANT_DIR / f"{variant}.yaml"), resolve=True)
+    d.pop("defaults", None)
+    return d
+
+
 def _plain(cfg) -> dict:
     from omegaconf import OmegaConf
 
@@ -63,11 +77,8 @@ def _plain(cfg) -> dict:
 
 def with_variant(plain: dict, variant: str) -> dict:
     """A copy of the config with the controller variant's overlay applied."""
-    if variant not in VARIANTS:
-        raise ValueError(f"experiments.variants: unknown variant {variant!r}; "
-                         f"expected some of {sorted(VARIANTS)}")
     out = copy.deepcopy(plain)
-    for k, v in VARIANTS[variant].items():
+    for k, v in variant_overlay(variant).items():
         if isinstance(v, dict):
             out["controller"][k] = {**(out["controller"].get(k) or {}), **v}
         else:

@@ -196,7 +196,7 @@ def run_rig_task(cfg) -> dict:
         with_variant(plain, v)
     if exp.get("detectors") not in (None, [], [plain["detector"]]):
         raise ValueError("experiments.detectors: on rig=hardware|hil one detector per session "
-                         "(set detector= and model=)")
+                         "(set detector= and model_path=)")
     regs = {}
     if task == "navigation":
         regs = {p: dict(registration_for(plain, p)) for p in counts}  # bad input before anything moves

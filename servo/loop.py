@@ -39,8 +39,10 @@ class State(str, Enum):
 
 @dataclass
 class LoopConfig:
+    """The loop's settings; the defaults are configs/servo.yaml ``loop`` (tests/test_defaults.py)."""
+
     rate_hz: float = 10.0            # control rate on the rig's clock (Hz)
-    max_time_s: float = 300.0        # then on_timeout
+    max_time_s: float = 400.0        # then on_timeout
     on_timeout: str = "abort"        # abort | done (the centring task ends on time)
     insertion: bool = True           # False: centre only (centring task)
     lost_frames: int = 3             # consecutive misses that make the lumen LOST

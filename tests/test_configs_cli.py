@@ -1,22 +1,13 @@
-"""Commands find their configs from any directory, take --config-dir, and write nothing to cwd."""
+"""Commands find their configs from any directory, take --config-dir, and write nothing to cwd
+(--help of every command: tests/test_commands.py)."""
 
 import subprocess
 import sys
 from pathlib import Path
 
-import pytest
-
 BIN = Path(sys.executable).parent
 
 
-@pytest.mark.parametrize("command", ["lumenseg-train", "lumenseg-synth", "lumenseg-export",
-                                     "lumenseg-servo", "lumenseg-demo", "lumenseg-ablate"])
-def test_help_from_another_directory(command, tmp_path):
-    r = subprocess.run([str(BIN / command), "--help"], cwd=tmp_path, capture_output=True,
-                       text=True, timeout=120)
-    assert r.returncode == 0, r.stderr[-2000:]
-    assert "name" in r.stdout
-    assert list(tmp_path.iterdir()) == []
 
 
 def test_user_config_dir_preset(tmp_path):

@@ -6,7 +6,7 @@ import pytest
 from hydra import compose, initialize_config_dir
 
 from deploy.commands import CONFIG_DIR
-from servo.experiments import VARIANTS, run_task, trials_per_path, with_variant
+from servo.experiments import run_task, trials_per_path, variants, with_variant
 
 SMALL = ["rig.camera.width=160", "rig.camera.height=120", "detector=oracle"]
 
@@ -66,4 +66,17 @@ def test_experiment_config_errors():
         with_variant({"controller": {}}, "magic")
     c = with_variant({"controller": {"jacobian_update": {"enabled": False, "alpha": 0.1}}}, "extended")
     assert c["controller"]["jacobian_update"] == {"enabled": True, "alpha": 0.1}
-    assert set(VARIANTS) >= {"paper", "online", "continuity", "anisotropic"}
+    assert set(variants()) >= {"paper", "online", "continuity", "anisotropic", "extended"}
+
+
+@pytest.mark.parametrize("variant", variants())
+def test_variant_is_the_config_option(variant):
+    """experiments.variants=[v] on the paper's controller = the run's controller=v."""
+    from omegaconf import OmegaConf
+
+    def controller(*ov):
+        with initialize_config_dir(config_dir=str(CONFIG_DIR), version_base="1.3"):
+            return OmegaConf.to_container(compose("servo", overrides=list(ov)), resolve=True)
+
+    assert with_variant(controller(), variant)["controller"] == \
+        controller(f"controller={variant}")["controller"]
