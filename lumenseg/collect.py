@@ -109,22 +109,22 @@ def _plain(cfg) -> dict:
 
 
 def check_collect(plain: dict) -> dict:
-    """The ``collect`` section with defaults, validated (a clear error names the key)."""
-    c = dict(plain.get("collect") or {})
-    p = dict(c.get("perturb") or {})
+    """The ``collect`` section, validated (a clear error names the key)."""
+    c = dict(plain["collect"])
+    p = dict(c["perturb"])
     bad = sorted(set(p) - set(PERTURB_KEYS))
     if bad:
         raise ValueError(f"collect.perturb: unknown keys {bad}; expected some of {PERTURB_KEYS}")
     for k in ("dropout", "excursion_prob"):
         if not 0.0 <= float(p.get(k, 0.0)) <= 1.0:
             raise ValueError(f"collect.perturb.{k} = {p[k]}, expected a probability in [0, 1]")
-    if int(c.get("trials", 1)) < 1:
-        raise ValueError(f"collect.trials = {c.get('trials')}, expected >= 1")
-    paths = list(c.get("paths") or ["A", "B", "C", "D"])
+    if int(c["trials"]) < 1:
+        raise ValueError(f"collect.trials = {c['trials']}, expected >= 1")
+    paths = list(c["paths"])
     for path in paths:
         if path not in ("A", "B", "C", "D"):
             raise ValueError(f"collect.paths: unknown path {path!r}; expected A, B, C or D")
-    if plain.get("rig", {}).get("kind") != "sim":
+    if plain["rig"]["kind"] != "sim":
         raise ValueError("lumenseg-collect runs on the simulated rig (rig=sim): it needs the "
                          "ground-truth masks")
     if plain.get("detector") not in ("oracle", "onnx"):
@@ -132,9 +132,9 @@ def check_collect(plain: dict) -> dict:
     if plain.get("detector") == "onnx" and not plain.get("model_path"):
         raise ValueError("detector=onnx needs model_path=PATH (an exported model folder) or "
                          "model_path=reference")
-    return {"trials": int(c.get("trials", 4)), "paths": paths, "perturb": p,
-            "max_time_s": float(c.get("max_time_s", 60.0)), "prefix": str(c.get("prefix", "loop")),
-            "hues": list(c.get("hues") or TRAIN_HUES), "force": bool(c.get("force", False))}
+    return {"trials": int(c["trials"]), "paths": paths, "perturb": p,
+            "max_time_s": float(c["max_time_s"]), "prefix": str(c["prefix"]),
+            "hues": list(c["hues"] or TRAIN_HUES), "force": bool(c["force"])}
 
 
 def _calibrations(plain: dict, paths, seed: int, out: Path) -> dict:
@@ -154,7 +154,7 @@ def run_trials(plain: dict, out: Path, record: bool, perturb: bool, seed: int | 
     from servo.telemetry import read_telemetry
 
     c = check_collect(plain)
-    seed = int(plain.get("seed", 0)) if seed is None else int(seed)
+    seed = int(plain["seed"]) if seed is None else int(seed)
     n = c["trials"] if trials is None else int(trials)
     tel_dir = out / "telemetry"
     tel_dir.mkdir(parents=True, exist_ok=True)
@@ -165,7 +165,7 @@ def run_trials(plain: dict, out: Path, record: bool, perturb: bool, seed: int | 
     if plain["detector"] == "onnx":
         shared = make_detector("onnx", plain["model_path"], None, plain.get("threads"))
     rows, cases = [], []
-    rate = float((plain.get("loop") or {}).get("rate_hz", 10.0))
+    rate = float(plain["loop"]["rate_hz"])
     for k in range(n):
         path = c["paths"][k % len(c["paths"])]
         hue = float(c["hues"][(k + seed) % len(c["hues"])])
@@ -230,18 +230,18 @@ def wall_cases(plain: dict) -> list[tuple]:
     (lumenseg.wall_views; ``collect.wall_frames`` frames each, training hues, the rig camera)."""
     from lumenseg.wall_views import wall_clip
 
-    c = dict(plain.get("collect") or {})
-    n, f = int(c.get("wall_clips") or 0), int(c.get("wall_frames") or 8)
-    cam = dict((plain.get("rig") or {}).get("camera") or {})
-    size = (int(cam.get("width", 320)), int(cam.get("height", 240)))
+    c = dict(plain["collect"])
+    n, f = int(c["wall_clips"] or 0), int(c["wall_frames"])
+    cam = dict(plain["rig"]["camera"])
+    size = (int(cam["width"]), int(cam["height"]))
     out = []
-    seed = int(plain.get("seed", 0))
+    seed = int(plain["seed"])
     for j in range(n):
-        renders, info = wall_clip(seed * 100000 + j, f, size, list(c.get("hues") or TRAIN_HUES),
+        renders, info = wall_clip(seed * 100000 + j, f, size, list(c["hues"] or TRAIN_HUES),
                                   camera=cam)
         meta = {"source": "wall_clip", "subject": info["path"], **info, "fps": 10.0,
                 "seed": seed * 100000 + j, "held_out_hue": False}
-        out.append((f"{c.get('prefix', 'loop')}_wall_{j:03d}", meta,
+        out.append((f"{c['prefix']}_wall_{j:03d}", meta,
                     [np.ascontiguousarray(r.image_rgb[..., ::-1]) for r in renders],
                     [r.mask for r in renders]))
     return out
@@ -270,7 +270,7 @@ def collect(cfg) -> dict:
     check_collect(plain)
     out = Path(plain["out"])
     summary_path = out / "collect.json"
-    if summary_path.is_file() and not plain["collect"].get("force", False):
+    if summary_path.is_file() and not plain["collect"]["force"]:
         log(f"{out}: already collected ({summary_path}); collect.force=true collects again")
         return read_json(summary_path, "collect summary")
     out.mkdir(parents=True, exist_ok=True)
@@ -305,10 +305,10 @@ def collect(cfg) -> dict:
 def closed_loop(cfg, out: Path | None = None) -> dict:
     """``task=evaluate``: unperturbed navigation trials with the detector (no frames kept)."""
     plain = _plain(cfg)
-    c = dict(plain.get("collect") or {})
+    c = dict(plain["collect"])
     out = Path(out or plain["out_dir"])
     rows, _ = run_trials(plain, out, record=False, perturb=False,
-                         trials=int(c.get("eval_trials", c.get("trials", 4))), tag="eval_")
+                         trials=int(c["eval_trials"]), tag="eval_")
     s = {"detector": plain["detector"], "model": plain.get("model_path"),
          "summary": summarise(rows), "trials": rows}
     write_json_atomic(out / "closed_loop.json", s)

@@ -116,8 +116,8 @@ def run_rounds(cfg, compose=None) -> dict:
             return _hc(config_name=name, overrides=list(overrides))
 
     plain = _plain(cfg)
-    r = dict(plain.get("rounds") or {})
-    n = int(r.get("n", 2))
+    r = dict(plain["rounds"])
+    n = int(r["n"])
     if n < 1:
         raise ValueError(f"rounds.n = {n}, expected >= 1")
     base = Path(str(r["base_data"]))
@@ -127,7 +127,7 @@ def run_rounds(cfg, compose=None) -> dict:
     if not read_json(base / DATASET_JSON, "dataset.json").get("test_cases"):
         raise ValueError(f"rounds.base_data: {base / DATASET_JSON} lists no test_cases; the "
                          "rounds need a fixed held-out set to compare")
-    if r.get("collect_with", "model") not in ("model", "oracle"):
+    if r["collect_with"] not in ("model", "oracle"):
         raise ValueError(f"rounds.collect_with: expected model or oracle, got "
                          f"{r.get('collect_with')!r}")
     rd = Path(str(r["dir"]))
@@ -162,7 +162,7 @@ def run_rounds(cfg, compose=None) -> dict:
         exp = run / "export" / "ensemble"
         if not (exp / "manifest.json").is_file():
             export_model(run / "ensemble" / "final", exp,
-                         {"data": {"root": str(data_k)}, "seed": int(plain.get("seed", 0))})
+                         {"data": {"root": str(data_k)}, "seed": int(plain["seed"])})
         secs["export"] = time.perf_counter() - tic
         cpu["export"] = time.process_time() - ctic
         tic, ctic = time.perf_counter(), time.process_time()
@@ -176,7 +176,7 @@ def run_rounds(cfg, compose=None) -> dict:
                "heldout_median_dsc": _heldout_dsc(Path(acfg.evaluate.out_dir) / "summary.json"),
                "closed_loop": loop["summary"], "model": str(exp)}
         if k < n - 1:
-            ccfg = model_cfg if r.get("collect_with", "model") == "model" else \
+            ccfg = model_cfg if r["collect_with"] == "model" else \
                 dict(plain, detector="oracle", model_path=None)
             ccfg = dict(ccfg, out=str(rd / f"loop_{k}"),
                         collect={**dict(plain.get("collect") or {}), "prefix": f"r{k}",

@@ -45,8 +45,8 @@ def case_plan(cases: int, test_cases: int, seed: int, phantom_cfg: Mapping) -> l
         raise ValueError(f"cases must be >= 1, got {cases}")
     if not 0 <= test_cases <= cases:
         raise ValueError(f"test_cases must be in [0, cases={cases}], got {test_cases}")
-    frac = float(phantom_cfg.get("paper_fraction", 0.5))
-    test_paths = list(phantom_cfg.get("test_paths", ["A", "B", "C", "D"]))
+    frac = float(phantom_cfg["paper_fraction"])
+    test_paths = list(phantom_cfg["test_paths"])
     if not test_paths:
         raise ValueError("phantom.test_paths must list at least one path")
     rng = np.random.default_rng([seed, 101])
@@ -70,7 +70,7 @@ def make_phantom(entry: Mapping, phantom_cfg: Mapping) -> Phantom:
     art = dict(phantom_cfg.get("artefacts") or {})
     if entry["path"] == "random":
         return random_phantom(entry["seed"], hue=entry["hue"], artefacts=art,
-                              max_curvature=float(phantom_cfg.get("max_curvature", 1 / 150)))
+                              max_curvature=float(phantom_cfg["max_curvature"]))
     return paper_phantom(entry["path"], hue=entry["hue"], seed=entry["seed"], artefacts=art)
 
 
@@ -109,9 +109,9 @@ def case_look(entry: Mapping, border_cfg: Mapping | None, realism_cfg: Mapping |
     rng = np.random.default_rng([int(entry["seed"]), 29])
     b, r = dict(border_cfg or {}), dict(realism_cfg or {})
     cam: dict = {}
-    if rng.uniform() < float(b.get("share", 0.0)):
-        kinds = list(b.get("kinds", ["circle", "octagon"]))
-        lo, hi = b.get("radius", [0.72, 0.95])
+    if rng.uniform() < float(b.get("share", 0.0)):  # no border config: no border
+        kinds = list(b["kinds"])
+        lo, hi = b["radius"]
         cam = {"border": str(kinds[int(rng.integers(len(kinds)))]),
                "border_radius": round(float(rng.uniform(lo, hi)), 4)}
     real = Realism.from_dict(dict(r.get("params") or {})) \
@@ -124,15 +124,15 @@ def synthesize(cfg: DictConfig | Mapping) -> dict:
     c = _plain(cfg)
     t0 = time.perf_counter()
     out = Path(c["out"])
-    cases, frames, n_test = int(c["cases"]), int(c["frames"]), int(c.get("test_cases", 0))
+    cases, frames, n_test = int(c["cases"]), int(c["frames"]), int(c["test_cases"])
     if frames < 1:
         raise ValueError(f"frames must be >= 1, got {frames}")
-    fps = float(c.get("fps", 10))
+    fps = float(c["fps"])
     cam, phc = dict(c.get("camera") or {}), dict(c.get("phantom") or {})
     tcfg = dict(c.get("trajectory") or {})
     mode = str(tcfg.pop("mode", "free"))
     traj = TrajectoryParams.from_dict(tcfg)
-    plan = case_plan(cases, n_test, int(c.get("seed", 0)), phc)
+    plan = case_plan(cases, n_test, int(c["seed"]), phc)
     ids, test_ids, areas = [], [], []
     for e in plan:
         look, real = case_look(e, c.get("border"), c.get("realism"))
@@ -153,9 +153,9 @@ def synthesize(cfg: DictConfig | Mapping) -> dict:
         ids.append(e["case_id"])
         if e["held_out_hue"]:
             test_ids.append(e["case_id"])
-    write_dataset_json(out, str(c.get("name", "synth")), ids, source="synthetic",
+    write_dataset_json(out, str(c["name"]), ids, source="synthetic",
                        test_cases=test_ids, held_out_hue=HELD_OUT_HUE,
-                       train_hues=list(TRAIN_HUES), seed=int(c.get("seed", 0)))
+                       train_hues=list(TRAIN_HUES), seed=int(c["seed"]))
     a = np.asarray(areas)
     return {"out": str(out), "cases": ids, "test_cases": test_ids, "frames": int(a.size),
             "lumen_area_mean": float(a.mean()), "empty_masks": int((a == 0).sum()),

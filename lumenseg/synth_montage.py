@@ -41,7 +41,7 @@ def montage_image(cfg: DictConfig | Mapping, columns: int = N_COLUMNS) -> np.nda
     tcfg = dict(c.get("trajectory") or {})
     tcfg.pop("mode", None)
     traj = TrajectoryParams.from_dict(tcfg)
-    plan = case_plan(max(columns, 2), 1, int(c.get("seed", 0)), phc)
+    plan = case_plan(max(columns, 2), 1, int(c["seed"]), phc)
     plan = plan[: columns - 1] + plan[-1:]           # the last column: the held-out hue
     cols = []
     for j, e in enumerate(plan):
@@ -67,7 +67,7 @@ def montage_image(cfg: DictConfig | Mapping, columns: int = N_COLUMNS) -> np.nda
 def write_montage(cfg: DictConfig | Mapping, path: str | Path | None = None) -> Path:
     """Render the montage and write it (atomically) to ``path`` or cfg.montage_path."""
     c = _plain(cfg)
-    path = Path(path or c.get("montage_path", "docs/img/samples.png"))
+    path = Path(path or c["montage_path"])
     path.parent.mkdir(parents=True, exist_ok=True)
     tmp = path.with_name(f".{path.stem}.tmp.png")
     if not cv2.imwrite(str(tmp), montage_image(c)):

@@ -108,7 +108,7 @@ def opening_q3(plain: dict) -> float:
 
 def _q3_tip_at(plain: dict, theta: float, z_tip: float) -> float:
     """Stage position (mm) that puts the tip of a segment bent by ``theta`` rad at z = z_tip."""
-    L = float((plain["rig"].get("robot") or {}).get("segment_length_mm", 70.0))
+    L = float(plain["rig"]["robot"]["segment_length_mm"])
     b = np.sin(theta) / theta if theta > 1e-6 else 1.0
     return opening_q3(plain) + z_tip + L * (1.0 - b)
 
@@ -126,9 +126,9 @@ def calibrate(plain: dict, path: str, seed: int, out: Path) -> tuple[np.ndarray,
 
 def _bend_q(plain: dict, theta: float, phi: float) -> tuple[float, float]:
     """Motor positions (rev) whose tendon bend plus gravity sag is theta in direction phi."""
-    rp = plain["rig"].get("robot") or {}
-    k = 2.0 * np.pi * float(rp.get("pulley_radius_mm", 2.0)) / float(rp.get("tendon_offset_mm", 4.0))
-    sag = float(rp.get("sag_rad", 0.02))
+    rp = plain["rig"]["robot"]
+    k = 2.0 * np.pi * float(rp["pulley_radius_mm"]) / float(rp["tendon_offset_mm"])
+    sag = float(rp["sag_rad"])
     return float(theta * np.cos(phi) / k), float((theta * np.sin(phi) - sag) / k)
 
 
@@ -144,10 +144,10 @@ def centering_start(plain: dict, seed: int, exp: dict, detector=None) -> tuple[l
     rig = build_rig(plain, "A", seed)
     w, h = rig.image_size
     c = np.array([(w - 1) / 2.0, (h - 1) / 2.0])
-    thr = scaled_px(float(exp.get("start_offset_px", 320.0)), w)
-    lo, hi = exp.get("start_bend_rad", [0.25, 0.6])
-    glo, ghi = exp.get("start_gap_mm", [2.0, 20.0])
-    tries = int(exp.get("start_tries", 200))
+    thr = scaled_px(float(exp["start_offset_px"]), w)
+    lo, hi = exp["start_bend_rad"]
+    glo, ghi = exp["start_gap_mm"]
+    tries = int(exp["start_tries"])
     for _ in range(tries):
         theta, phi = rng.uniform(lo, hi), rng.uniform(0.0, 2 * np.pi)
         gap = rng.uniform(glo, ghi)
@@ -180,11 +180,11 @@ def navigation_start(plain: dict, seed: int, exp: dict) -> list[float]:
     """The paper's navigation start: the tip at the opening (z = 0) with a random orientation
     (bend up to nav_bend_rev in a random direction)."""
     rng = np.random.default_rng([seed, 23])
-    a, phi = rng.uniform(0.0, exp.get("nav_bend_rev", 0.02)), rng.uniform(0, 2 * np.pi)
+    a, phi = rng.uniform(0.0, exp["nav_bend_rev"]), rng.uniform(0, 2 * np.pi)
     q1, q2 = float(a * np.cos(phi)), float(a * np.sin(phi))
-    rp = plain["rig"].get("robot") or {}
-    k = 2.0 * np.pi * float(rp.get("pulley_radius_mm", 2.0)) / float(rp.get("tendon_offset_mm", 4.0))
-    theta = float(np.hypot(q1 * k, q2 * k + float(rp.get("sag_rad", 0.02))))
+    rp = plain["rig"]["robot"]
+    k = 2.0 * np.pi * float(rp["pulley_radius_mm"]) / float(rp["tendon_offset_mm"])
+    theta = float(np.hypot(q1 * k, q2 * k + float(rp["sag_rad"])))
     return [q1, q2, _q3_tip_at(plain, theta, 0.0)]
 
 
@@ -225,7 +225,7 @@ def run_task(cfg) -> dict:
     out = Path(plain["out_dir"])
     (out / "telemetry").mkdir(parents=True, exist_ok=True)
     write_text_atomic(out / "config.yaml", __import__("yaml").safe_dump(plain, sort_keys=False))
-    seed = int(plain.get("seed", 0))
+    seed = int(plain["seed"])
     counts = trials_per_path(task, exp)
     detectors = list(exp.get("detectors") or [plain["detector"]])
     variants = list(exp.get("variants") or ["paper"])

@@ -164,16 +164,15 @@ def _view(plain: dict, rig, path: Path):
     from servo.control import ControlConfig
     from servo.view import OperatorView
 
-    vc = dict(plain.get("view") or {})
-    if not (vc.get("video", True) or vc.get("window", False)):
+    vc = dict(plain["view"])
+    if not (vc["video"] or vc["window"]):
         return None
     ctrl, _ = split_controller(plain["controller"])
     cc = ctrl if isinstance(ctrl, ControlConfig) else ControlConfig.from_dict(ctrl)
     w = rig.image_size[0]
     d = scaled_px(cc.delta_px, w)
-    return OperatorView(path if vc.get("video", True) else None,
-                        float(vc.get("fps", plain["loop"].get("rate_hz", 10.0))), rig.image_size,
-                        d, cc.delta_c_ratio * d, bool(vc.get("window", False)))
+    return OperatorView(path if vc["video"] else None, float(vc["fps"]), rig.image_size,
+                        d, cc.delta_c_ratio * d, bool(vc["window"]))
 
 
 def run_rig_task(cfg) -> dict:
@@ -208,10 +207,10 @@ def run_rig_task(cfg) -> dict:
     write_text_atomic(out / "config.yaml", __import__("yaml").safe_dump(plain, sort_keys=False))
     if regs:
         write_json_atomic(out / "registration.json", {"paths": regs})
-    seed = int(plain.get("seed", 0))
+    seed = int(plain["seed"])
     det_kind = plain["detector"]
     max_t = exp.get("max_time_s") or (60.0 if task == "centering" else 400.0)
-    lowpass_hz = (plain.get("rig_metrics") or {}).get("lowpass_hz", 2.0)
+    lowpass_hz = plain["rig_metrics"]["lowpass_hz"]
     move_kw = {"timeout_s": float(exp.get("move_timeout_s", 60.0))}
     rows: list[dict] = []
     calib: dict = {}
@@ -236,7 +235,7 @@ def run_rig_task(cfg) -> dict:
             drive = RegisteredRig(rig, entry) if entry is not None else rig
             centerline = path_model(entry["model_path"], entry["goal_mm"]) if entry else None
             detector = make_detector(det_kind, plain.get("model_path"), rig, plain.get("threads"),
-                                     noise_px=float(plain["rig"].get("oracle_noise_px", 0.0) or 0.0),
+                                     noise_px=float(plain["rig"]["oracle_noise_px"] or 0.0),
                                      seed=seed)
             operator.confirm(f"Path {path}: mount mould {path}" + (
                 f" (registered {entry['time']}, corner RMS {entry['corner_rms_mm']:.2f} mm)"
@@ -258,7 +257,7 @@ def run_rig_task(cfg) -> dict:
                         start = f"detected offset {rho0:.0f} px"
                     else:
                         rng = np.random.default_rng([s, 23])
-                        a = rng.uniform(0.0, exp.get("nav_bend_rev", 0.02))
+                        a = rng.uniform(0.0, exp["nav_bend_rev"])
                         phi = rng.uniform(0, 2 * np.pi)
                         q0 = [float(a * np.cos(phi)), float(a * np.sin(phi)), 0.0]
                         go_to_start(rig, q0, **move_kw)

@@ -88,8 +88,8 @@ class HilOperator:
 def make_operator(plain: dict, rig, log: Callable[[str], None] = _log):
     """HilOperator on rig=hil, a console operator otherwise (``operator_auto=true``: no prompts)."""
     if plain["rig"]["kind"] == "hil":
-        oc = dict(plain["rig"].get("operator") or {})
-        return HilOperator(rig.bench["tracker_device"], float(oc.get("touch_noise_mm", 0.2)),
-                           int(oc.get("trace_points", 80)), float(oc.get("trace_scatter_mm", 0.3)),
-                           int(plain.get("seed", 0)), log)
-    return ConsoleOperator(log=log, auto=bool(plain.get("operator_auto", False)))
+        oc = dict(plain["rig"]["operator"])
+        return HilOperator(rig.bench["tracker_device"], float(oc["touch_noise_mm"]),
+                           int(oc["trace_points"]), float(oc["trace_scatter_mm"]),
+                           int(plain["seed"]), log)
+    return ConsoleOperator(log=log, auto=bool(plain["operator_auto"]))

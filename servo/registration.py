@@ -161,11 +161,11 @@ def pointer_tool(rig, plain: dict):
 
 def register(plain: dict, rig, operator, log=print) -> dict:
     """Run the procedure on an open rig; returns the entry for registration.json (not written)."""
-    reg = dict(plain.get("register") or {})
-    path_id = str(plain.get("phantom_id", "A")).upper()
+    reg = dict(plain["register"])
+    path_id = str(plain["phantom_id"]).upper()
     mould = load_mould(path_id, reg.get("mould"))
-    rate = float((plain["rig"].get("tracker") or {}).get("rate_hz", 40.0))
-    n_corner = int(reg.get("samples_per_corner", 20))
+    rate = float(plain["rig"]["tracker"]["rate_hz"])
+    n_corner = int(reg["samples_per_corner"])
     tool = pointer_tool(rig, plain)
     clock = rig.clock
     operator.confirm(f"Registration of path {path_id}: mould {mould['file']} mounted, the pointer "
@@ -184,7 +184,7 @@ def register(plain: dict, rig, operator, log=print) -> dict:
         for _ in operator.trace_points(model):
             trace.append(_sample(tool, clock, 1, rate, "the lumen trace")[0])
     else:
-        trace_s = float(reg.get("trace_s", 20.0))
+        trace_s = float(reg["trace_s"])
         operator.confirm(f"Trace the lumen: after Enter, move the pointer slowly along the lumen "
                          f"centre from the opening to the goal end ({trace_s:.0f} s of recording)")
         n = int(trace_s * rate)
@@ -195,8 +195,8 @@ def register(plain: dict, rig, operator, log=print) -> dict:
                 trace.append(pose[0])
             clock.sleep_until(t0 + (k + 1) / rate)
     operator.release()
-    f = fit(mould["corners"], measured, np.asarray(trace), model, reg.get("corner_weight"),
-            int(reg.get("icp_max_iter", 50)), float(reg.get("icp_reject_mm", 5.0)))
+    f = fit(mould["corners"], measured, np.asarray(trace), model, reg["corner_weight"],
+            int(reg["icp_max_iter"]), float(reg["icp_reject_mm"]))
     entry = {"path": path_id, "model_path": mould["path"], "mould": mould["file"],
              "goal_mm": mould["goal_mm"], "R": f["R"].tolist(), "t": f["t"].tolist(),
              "convention": "x_mould = R @ x_tracker + t (mm)",
@@ -208,8 +208,8 @@ def register(plain: dict, rig, operator, log=print) -> dict:
              "trace": {"n": f["trace_n"], "rejected": f["trace_rejected"],
                        "rms_mm": f["trace_rms_mm"], "iterations": f["iterations"],
                        "corner_weight": f["corner_weight"]},
-             "limits": {"max_corner_rms_mm": float(reg.get("max_corner_rms_mm", 1.0)),
-                        "max_trace_rms_mm": float(reg.get("max_trace_rms_mm", 2.0))},
+             "limits": {"max_corner_rms_mm": float(reg["max_corner_rms_mm"]),
+                        "max_trace_rms_mm": float(reg["max_trace_rms_mm"])},
              "time": time.strftime("%Y-%m-%dT%H:%M:%SZ", time.gmtime()), "rig": plain["rig"]["kind"]}
     bench = getattr(rig, "bench", None)
     if bench is not None:   # HIL: the hidden transform is known, so say how well it was recovered
@@ -267,8 +267,8 @@ def run_register(plain: dict, log=print) -> dict:
     if plain["rig"]["kind"] not in ("hardware", "hil"):
         raise ValueError(f"task=register needs rig=hardware or rig=hil (the EM tracker), got "
                          f"rig={plain['rig']['kind']}")
-    path_id = str(plain.get("phantom_id", "A")).upper()
-    load_mould(path_id, (plain.get("register") or {}).get("mould"))   # bad input before opening
+    path_id = str(plain["phantom_id"]).upper()
+    load_mould(path_id, plain["register"]["mould"])   # bad input before opening
     out = Path(plain["registration"])
     out.parent.mkdir(parents=True, exist_ok=True)
     rig = build_rig(plain, path_id)

@@ -71,11 +71,11 @@ def detected_offset(rig, detector, settle_s: float = 0.5, n: int = 4) -> float |
 def centering_start(rig, detector, seed: int, exp: dict, move_kw: dict) -> tuple[list, float]:
     """A random bend whose detected lumen centre is >= the start offset from the image centre."""
     rng = np.random.default_rng([seed, 17])
-    thr = scaled_px(float(exp.get("start_offset_px", 200.0)), rig.image_size[0])
-    lo, hi = exp.get("rig_start_bend_rev", [0.08, 0.19])
-    slo, shi = exp.get("rig_start_stage_mm", [-20.0, -2.0])
+    thr = scaled_px(float(exp["start_offset_px"]), rig.image_size[0])
+    lo, hi = exp["rig_start_bend_rev"]
+    slo, shi = exp["rig_start_stage_mm"]
     best: tuple[list, float] = ([0.0, 0.0, 0.0], -1.0)
-    for _ in range(int(exp.get("rig_start_tries", 6))):
+    for _ in range(int(exp["rig_start_tries"])):
         a, phi = rng.uniform(lo, hi), rng.uniform(0.0, 2 * np.pi)
         q = [float(a * np.cos(phi)), float(a * np.sin(phi)), float(rng.uniform(slo, shi))]
         go_to_start(rig, q, **move_kw)

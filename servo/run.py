@@ -39,8 +39,8 @@ def build_rig(cfg: Mapping, phantom_id: str | None = None, seed: int | None = No
     if kind == "sim":
         from servo.rigs.sim import build_sim_rig
 
-        return build_sim_rig(rig_cfg, phantom_id or cfg.get("phantom_id", "A"), cfg.get("hue"),
-                             int(cfg.get("seed", 0) if seed is None else seed), q0)
+        return build_sim_rig(rig_cfg, phantom_id or cfg["phantom_id"], cfg["hue"],
+                             int(cfg["seed"] if seed is None else seed), q0)
     if kind == "hardware":
         from servo.rigs.hardware import open_hardware
 
@@ -48,8 +48,8 @@ def build_rig(cfg: Mapping, phantom_id: str | None = None, seed: int | None = No
     if kind == "hil":
         from servo.rigs.hil import open_hil
 
-        return open_hil(rig_cfg, phantom_id or cfg.get("phantom_id", "A"), cfg.get("hue"),
-                        int(cfg.get("seed", 0) if seed is None else seed))
+        return open_hil(rig_cfg, phantom_id or cfg["phantom_id"], cfg["hue"],
+                        int(cfg["seed"] if seed is None else seed))
     raise ValueError(f"rig.kind: expected 'sim', 'hil' or 'hardware', got {kind!r}")
 
 
@@ -63,7 +63,7 @@ def run_loop(cfg: Mapping, rig, telemetry_path: Path, seed: int = 0, detector=No
     loop_d["jacobian_update"] = ju
     if detector is None:
         detector = make_detector(cfg["detector"], cfg.get("model_path"), rig, cfg.get("threads"),
-                                 noise_px=float(cfg["rig"].get("oracle_noise_px", 0.0) or 0.0),
+                                 noise_px=float(cfg["rig"]["oracle_noise_px"] or 0.0),
                                  seed=seed, max_area=ctrl.max_area)
     if getattr(detector, "runtime", None):  # deploy.LumenDetector: which backend/precision
         log(f"detector runtime {detector.runtime} ({detector.choice.reason})")
@@ -118,7 +118,7 @@ def _run_once(plain: dict, out: Path) -> dict:
     try:
         rig = build_rig(plain)
         try:
-            res = run_loop(plain, rig, out / "telemetry.csv", int(plain.get("seed", 0)))
+            res = run_loop(plain, rig, out / "telemetry.csv", int(plain["seed"]))
         finally:
             close = getattr(rig, "close", None)
             if callable(close):

@@ -83,7 +83,7 @@ def run_ablation(cfg: DictConfig, compose: Composer) -> Path:
 
     t0 = time.perf_counter()
     preflight(cfg)
-    force = bool(cfg.get("force", False))
+    force = bool(cfg.force)
     times: dict = {}
     skipped: dict = {}
     tic = time.perf_counter()
@@ -124,7 +124,7 @@ def run_ablation(cfg: DictConfig, compose: Composer) -> Path:
     if cfg.ablate.get("final_max_epochs") is not None:
         ens_ov.append(f"train.max_epochs={int(cfg.ablate.final_max_epochs)}")
     kinds = {"ensemble": ["model=ensemble", *ens_ov]}  # the paper's network: joint fine-tuning
-    if cfg.ablate.get("average", True):
+    if cfg.ablate.average:
         kinds["average"] = ["model=average"]  # ours: the members averaged, no training
         OmegaConf.update(cfg, "evaluate.models.average",
                          str(Path(cfg.runs_dir) / cfg.name / "average" / "final"), force_add=True)

@@ -76,7 +76,7 @@ def preflight(cfg: DictConfig) -> dict:
     for key, run in dict(ev.models).items():
         if run is None:
             continue
-        path = checkpoint_path(run, ev.get("checkpoint", "final")) if Path(run).is_dir() else Path(run)
+        path = checkpoint_path(run, ev.checkpoint) if Path(run).is_dir() else Path(run)
         if not path.is_file():
             raise EvaluationError(
                 f"evaluate.models.{key}: {path} does not exist: model {key!r} was never trained "
@@ -113,7 +113,7 @@ def checkpoint_fingerprints(cfg: DictConfig) -> dict:
     for key, run in dict(cfg.evaluate.models).items():
         if run is None:
             continue
-        p = checkpoint_path(run, cfg.evaluate.get("checkpoint", "final")) if Path(run).is_dir() \
+        p = checkpoint_path(run, cfg.evaluate.checkpoint) if Path(run).is_dir() \
             else Path(run)
         st = p.stat() if p.is_file() else None
         out[key] = None if st is None else {"path": str(p), "size": st.st_size,
@@ -231,8 +231,8 @@ def _run_evaluation(cfg: DictConfig, pre: dict) -> dict:
     ev = cfg.evaluate
     out = Path(ev.out_dir)
     ds, items = pre["ds"], pre["items"]
-    dev = _device(str(ev.get("device", "cpu")))
-    n_ov = int(ev.get("n_overlays", 6))
+    dev = _device(str(ev.device))
+    n_ov = int(ev.n_overlays)
     pick = set(items[i] for i in np.linspace(0, len(items) - 1, min(n_ov, len(items))).astype(int))
     gts = {}
     samples = {it: {"title": f"{it[0]} #{it[1]}", "preds": {}} for it in sorted(pick)}
@@ -240,7 +240,7 @@ def _run_evaluation(cfg: DictConfig, pre: dict) -> dict:
     for key, entry in pre["models"].items():
         print(f"[evaluate] {key}: {len(items)} test frames from {entry['path']}", flush=True)
         rows[key] = []
-        amp = ev.get("amp", "auto")
+        amp = ev.amp
         print(f"[evaluate] {key}: "
               f"{resolve_precision(dev, amp, amp, key='evaluate').describe()}", flush=True)
         for (c, f), pred in predict_model(entry, ds, items, int(ev.batch_size), dev, amp):
@@ -250,7 +250,7 @@ def _run_evaluation(cfg: DictConfig, pre: dict) -> dict:
             full = resize_mask(pred, gt.shape[:2])
             row = {"case": c, "frame": f, **scoring.frame_scores(full, gt)}
             rows[key].append(row)
-            if ev.get("save_predictions", True):
+            if ev.save_predictions:
                 _write_png(out / "predictions" / key / c / f"{f:06d}.png", full)
             if (c, f) in samples:
                 samples[(c, f)]["preds"][key] = (full, row["dsc"])

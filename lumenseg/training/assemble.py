@@ -78,8 +78,7 @@ def assemble_ensemble(cfg: DictConfig, info: DistInfo) -> dict:
     _, val_loader, _ = make_loaders(ds, [], val_items, data, int(cfg.train.batch_size),
                                     int(cfg.seed), info, pin_memory=device.type == "cuda")
     loss_fn = build_loss(cfg.loss.name, float(cfg.loss.smooth), float(cfg.loss.bce_weight))
-    prec = resolve_precision(device, cfg.train.get("amp", "auto"),
-                             cfg.train.get("channels_last", "auto"))
+    prec = resolve_precision(device, cfg.train.amp, cfg.train.channels_last)
     prepare_model(model, prec)
     va = evaluate(model, val_loader, loss_fn, device, info, float(cfg.threshold),
                   prec.amp, prec.channels_last)

@@ -102,9 +102,9 @@ def make_loaders(
     """(train loader or None when no train items, val loader, the train sampler for set_epoch)."""
     size = cfg_data["image_size"]
     size = int(size) if isinstance(size, int) else [int(v) for v in size]
-    n_frames = int(cfg_data.get("n_frames", 3))
-    workers = int(cfg_data.get("workers", 0))
-    cache = bool(cfg_data.get("cache", True))
+    n_frames = int(cfg_data["n_frames"])
+    workers = int(cfg_data["workers"])
+    cache = bool(cfg_data["cache"])
     val_ds = SequenceDataset(ds_info.cases, n_frames, size, None, list(val_items), cache=cache)
     val_sampler = EpochSampler(len(val_ds), seed, info, shuffle=False)
     val = _loader(SeededSamples(val_ds, seed), val_sampler, batch_size, workers, pin_memory, False)

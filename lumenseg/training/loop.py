@@ -50,7 +50,7 @@ def setup_torch(cfg: DictConfig) -> None:
     """Threads and determinism (CPU runs are bitwise reproducible for a seed and thread count)."""
     if cfg.get("threads"):
         torch.set_num_threads(int(cfg.threads))
-    if cfg.get("deterministic", True):
+    if cfg.deterministic:
         os.environ.setdefault("CUBLAS_WORKSPACE_CONFIG", ":4096:8")
         torch.use_deterministic_algorithms(True, warn_only=True)
         torch.backends.cudnn.benchmark = False
@@ -89,7 +89,7 @@ def train(cfg: DictConfig) -> dict:
 
     Returns dict(run_dir, epochs, best_val_dsc, final_val_dsc, skipped).
     """
-    info = init_distributed(str(cfg.device), str(cfg.train.get("dist_backend", "auto")))
+    info = init_distributed(str(cfg.device), str(cfg.train.dist_backend))
     try:
         setup_torch(cfg)
         check_train_config(cfg)  # bad input (exit 2) before anything is written
@@ -115,7 +115,7 @@ def ensemble_mode(m: DictConfig) -> str:
 
 
 def _joint_from_members(cfg: DictConfig) -> bool:
-    return cfg.model.kind == "ensemble" and bool(cfg.model.get("init_from_members", True))
+    return cfg.model.kind == "ensemble" and bool(cfg.model.init_from_members)
 
 
 def _build(cfg: DictConfig) -> tuple[nn.Module, dict]:
@@ -148,10 +148,10 @@ def _train(cfg: DictConfig, info: DistInfo) -> dict:
     lr0 = float(tc.lr)
     joint = _joint_from_members(cfg)
     if joint:  # fine-tuning pre-trained members: own epochs and a smaller lr
-        jc = cfg.model.get("joint") or {}
-        if jc.get("max_epochs") is not None:
+        jc = cfg.model.joint
+        if jc.max_epochs is not None:
             max_epochs = int(jc.max_epochs)
-        lr0 *= float(jc.get("lr_scale", 1.0))
+        lr0 *= float(jc.lr_scale)
     done = None if cfg.force else finished_run(run_dir, max_epochs)
     if done is not None:
         log(info, f"{run_dir}: already finished ({done['epoch']} epoch(s), best val DSC "
@@ -171,7 +171,7 @@ def _train(cfg: DictConfig, info: DistInfo) -> dict:
                       **({"mode": "joint"} if cfg.model.kind == "ensemble" else {}))
     apply_init_from(model, tc, cfg.model.kind, meta, info.enabled)  # train.init_from (fine-tuning)
     model.to(device)
-    prec = resolve_precision(device, tc.get("amp", "auto"), tc.get("channels_last", "auto"))
+    prec = resolve_precision(device, tc.amp, tc.channels_last)
     prepare_model(model, prec)
     loss_fn = build_loss(cfg.loss.name, float(cfg.loss.smooth), float(cfg.loss.bce_weight))
     o = cfg.optim
@@ -211,7 +211,7 @@ def _train(cfg: DictConfig, info: DistInfo) -> dict:
         int(tc.batch_size), int(cfg.seed), info, pin_memory=device.type == "cuda")
     net = DistributedDataParallel(model, device_ids=[device.index] if device.type == "cuda"
                                   else None) if info.enabled else model
-    tb = _tensorboard(run_dir, info) if tc.get("tensorboard") else None
+    tb = _tensorboard(run_dir, info) if tc.tensorboard else None
     amp, cl = prec.amp, prec.channels_last
 
     def ckpt(epoch: int) -> dict:
@@ -240,7 +240,7 @@ def _train(cfg: DictConfig, info: DistInfo) -> dict:
             tr = train_one_epoch(net, train_loader, loss_fn, optimizer, device, info, epoch=epoch,
                                  max_epochs=max_epochs, amp=amp, channels_last=cl,
                                  grad_clip=float(tc.grad_clip), progress=bool(tc.progress),
-                                 limit_batches=tc.get("limit_train_batches"))
+                                 limit_batches=tc.limit_train_batches)
         except NonFiniteLossError as e:
             kept = f"{latest} (after epoch {epoch})" if latest.is_file() else "none"
             raise NonFiniteLossError(f"{run_dir}: {e}. Last good checkpoint kept: {kept}. "

@@ -86,11 +86,11 @@ def build_meta(
     meta = {
         "kind": kind,
         "image_size": [int(v) for v in image_size],
-        "n_frames": int(cfg.data.get("n_frames", 3)),
+        "n_frames": int(cfg.data.n_frames),
         "filters": [int(f) for f in filters],
         "mf_stem": str(mf_stem),
         "normalization": dict(NORMALIZATION),
-        "threshold": float(cfg.get("threshold", 0.5)),
+        "threshold": float(cfg.threshold),
         "members": {k: str(v) for k, v in (members or {}).items()},
         "split": str(cfg.split),
         "dataset": str(cfg.data.root),

@@ -59,7 +59,7 @@ def check_train_config(cfg: DictConfig) -> None:
     _number("train.early_stopping_patience", tc.early_stopping_patience, integer=True, minimum=1)
     _number("train.grad_clip", tc.grad_clip, minimum=0)
     _number("data.n_frames", cfg.data.n_frames, integer=True, minimum=1)
-    _number("data.workers", cfg.data.get("workers", 0), integer=True, minimum=0)
+    _number("data.workers", cfg.data.workers, integer=True, minimum=0)
     image_size_of(cfg)
 
 
@@ -70,5 +70,5 @@ def data_check_frames(kinds) -> int:
 
 def check_data(cfg: DictConfig, kinds) -> None:
     """The dataset check on ``cfg.data.root`` (cached under ``runs_dir/.cache/datacheck``)."""
-    n = int(cfg.data.get("n_frames", 3)) if data_check_frames(kinds) > 1 else 1
+    n = int(cfg.data.n_frames) if data_check_frames(kinds) > 1 else 1
     require_valid(cfg.data.root, n, Path(str(cfg.runs_dir)) / ".cache" / "datacheck")

@@ -195,7 +195,7 @@ class SimRig:
 def build_sim_rig(rig_cfg: Mapping, phantom_id: str = "A", hue: float | None = None, seed: int = 0,
                   q0=None) -> SimRig:
     """SimRig from the ``rig`` config (configs/rig/sim.yaml: robot, camera, phantom (its ``wall``
-    contact parameters) and the rig keys)."""
+    contact parameters) and the rig keys, every one of which it needs)."""
     from servo.sim.phantom import paper_phantom
     from servo.sim.render import Renderer
     from servo.sim.robot import Robot, RobotParams
@@ -215,6 +215,6 @@ def build_sim_rig(rig_cfg: Mapping, phantom_id: str = "A", hue: float | None = N
     unknown = sorted(set(cfg) - known)
     if unknown:
         raise ValueError(f"rig (sim): unknown keys {unknown}; expected some of {sorted(known)}")
-    return SimRig(world, float(cfg.get("dt_phys_s", 0.02)), float(cfg.get("latency_s", 0.0)),
-                  float(cfg.get("pixel_noise_std", 0.0)), float(cfg.get("drop_prob", 0.0)),
-                  cfg.get("goal_mm", 130.0), seed, float(cfg.get("tracker_hz", 40.0)))
+    return SimRig(world, float(cfg["dt_phys_s"]), float(cfg["latency_s"]),
+                  float(cfg["pixel_noise_std"]), float(cfg["drop_prob"]),
+                  cfg["goal_mm"], seed, float(cfg["tracker_hz"]))

@@ -93,11 +93,15 @@ def test_perturbations_change_what_the_controller_sees_not_the_labels():
 
 
 def test_bad_collect_config_is_a_clear_error(tmp_path):
+    from omegaconf import OmegaConf
+
+    def plain(*ov):
+        return OmegaConf.to_container(_compose("collect", list(ov)), resolve=True)
+
     with pytest.raises(ValueError, match="collect.perturb: unknown keys"):
-        check_collect({"rig": {"kind": "sim"}, "detector": "oracle",
-                       "collect": {"perturb": {"noise": 1}}})
+        check_collect(plain("detector=oracle", "+collect.perturb.noise=1"))
     with pytest.raises(ValueError, match="detector=onnx needs model"):
-        check_collect({"rig": {"kind": "sim"}, "detector": "onnx", "collect": {}})
+        check_collect(plain("detector=onnx"))
     r = subprocess.run([sys.executable, "-m", "lumenseg.collect", "collect.paths=[E]",
                         f"runs_dir={tmp_path}"], capture_output=True, text=True, timeout=120)
     assert r.returncode == 2 and "unknown path 'E'" in r.stderr

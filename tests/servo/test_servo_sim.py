@@ -23,7 +23,9 @@ def small_rig(path="A", **kw):
     robot = yaml.safe_load((CONFIG_DIR / "robot" / "default.yaml").read_text())
     cam = yaml.safe_load((CONFIG_DIR / "camera" / "default.yaml").read_text())
     cam.update(width=160, height=120)
-    return build_sim_rig({"robot": robot, "camera": cam, **kw}, path)
+    ideal = {"dt_phys_s": 0.02, "latency_s": 0.0, "pixel_noise_std": 0.0, "drop_prob": 0.0,
+             "goal_mm": 130.0, "tracker_hz": 40.0}  # a rig without camera non-idealities
+    return build_sim_rig({"robot": robot, "camera": cam, **ideal, **kw}, path)
 
 
 def servo_cfg(tmp_path, *overrides):

@@ -49,7 +49,7 @@ def test_same_seed_same_bytes(tmp_path):
 
 
 def test_held_out_hue_never_in_training_plan():
-    plan = case_plan(20, 4, 0, {"paper_fraction": 0.5})
+    plan = case_plan(20, 4, 0, {"paper_fraction": 0.5, "test_paths": ["A", "B", "C", "D"]})
     assert [p["held_out_hue"] for p in plan] == [False] * 16 + [True] * 4
     assert HELD_OUT_HUE not in [p["hue"] for p in plan[:16]]
     with pytest.raises(ValueError, match="test_cases"):
