@@ -144,8 +144,9 @@ def _resolve(task: Callable[..., object] | str) -> Callable[..., object]:
 def hydra_command(prog: str, config_name: str, task: Callable[..., object] | str, *,
                   argv_hook: Callable[[list[str]], list[str]] | None = None,
                   renamed: Mapping[str, str] | None = None) -> None:
-    """Run ``task(cfg)`` on configs/<config_name>.yaml composed with the command line; return
-    when it succeeded, else exit with its exit code (:func:`run_command`). ``task``: a function or ``"module:function"``.
+    """Run ``task(cfg)`` (a function or ``"module:function"``) on configs/<config_name>.yaml
+    composed with the command line; return when it succeeded, else exit with its exit code
+    (:func:`run_command`).
 
     Before Hydra starts: ``argv_hook`` may rewrite the command line (e.g. lumenseg-cv adds
     --multirun), a key of ``renamed`` is refused with its new name (exit 2), ``runs_dir`` must be

@@ -21,6 +21,12 @@ from deploy.reference import REFERENCE_DIR
 from lumenseg.paths import repo_commit
 
 
+class StepFailed(RuntimeError):
+    """A step's command failed (its own one-line error is above)."""
+
+    exit_code = 1  # deploy/commands.py
+
+
 def _script(name: str) -> str:
     """The console script ``name`` next to this interpreter (the venv), else on PATH."""
     local = Path(sys.executable).parent / name
@@ -35,7 +41,7 @@ def _run(step: str, argv: list[str]) -> float:
     t0 = time.perf_counter()
     r = subprocess.run(argv, env={**os.environ, "PYTHONUNBUFFERED": "1"})
     if r.returncode != 0:
-        raise SystemExit(f"[demo] step '{step}' failed with exit code {r.returncode}")
+        raise StepFailed(f"step '{step}' failed with exit code {r.returncode}")
     dt = time.perf_counter() - t0
     print(f"=== [demo] {step} done in {dt:.0f} s", flush=True)
     return dt

@@ -287,35 +287,34 @@ def open_hil(rig_cfg: Mapping, phantom_id: str = "A", hue: float | None = None,
     if unknown:
         raise ValueError(f"rig (hil): unknown keys {unknown}; expected some of {sorted(HIL_KEYS)}")
     phantom = paper_phantom(str(phantom_id), hue=hue, seed=seed)
-    robot = Robot(RobotParams.from_dict(dict(cfg.get("robot") or {})), seed=seed)
-    renderer = Renderer(phantom, **dict(cfg.get("camera") or {}))
+    robot = Robot(RobotParams.from_dict(dict(cfg["robot"])), seed=seed)
+    renderer = Renderer(phantom, **dict(cfg["camera"]))
     world = SimWorld(phantom, robot, renderer, seed=seed)
-    if cfg.get("q0") is not None:
+    if cfg["q0"] is not None:
         world.reset(np.asarray(cfg["q0"], dtype=float))
-    clock = ScaledClock(float(cfg.get("time_scale", 1.0)))
-    hw = HilWorld(world, clock, float(cfg.get("dt_phys_s", 0.02)))
-    m = dict(cfg.get("motors") or {})
-    fw = SimFirmware(hw, int(m.get("watchdog_ms", 300)),
+    clock = ScaledClock(float(cfg["time_scale"]))
+    hw = HilWorld(world, clock, float(cfg["dt_phys_s"]))
+    m = dict(cfg["motors"])
+    fw = SimFirmware(hw, int(m["watchdog_ms"]),
                      stage_range_mm=(min(0.0, float(robot.params.stage_min_mm)),
                                      float(robot.params.stage_stroke_mm)))
     server = PtyServer(fw)
-    tc = dict(cfg.get("tracker") or {})
-    R, t = random_rigid(int(tc.get("seed", 7)), float(tc.get("max_translation_mm", 300.0)))
-    device = SimTrackerDevice(hw, R, t, float(tc.get("noise_mm", 0.28)),
-                              float(tc.get("rate_hz", 40.0)), seed)
-    capture = SimCapture(hw, float(cfg.get("camera_fps", 30.0)), float(cfg.get("latency_s", 0.05)),
-                         float(cfg.get("pixel_noise_std", 0.0)), seed)
+    tc = dict(cfg["tracker"])
+    R, t = random_rigid(int(tc["seed"]), float(tc["max_translation_mm"]))
+    device = SimTrackerDevice(hw, R, t, float(tc["noise_mm"]), float(tc["rate_hz"]), seed)
+    capture = SimCapture(hw, float(cfg["camera_fps"]), float(cfg["latency_s"]),
+                         float(cfg["pixel_noise_std"]), seed)
     bench = {"clock": clock, "hw": hw, "firmware": fw, "server": server, "capture": capture,
              "tracker_device": device, "R_tracker_world": R, "t_tracker_world": t,
-             "pointer_tool": int(tc.get("pointer_tool", 1))}
+             "pointer_tool": int(tc["pointer_tool"])}
     camera = None
     try:
         camera = CameraThread("hil", capture_factory=lambda _src: capture, clock=clock,
                               open_timeout_s=5.0)
-        motors = MotorLink(server.port, int(m.get("baudrate", 115200)), float(m.get("timeout_s", 0.5)))
-        motors.set_watchdog(int(m.get("watchdog_ms", 300)))
-        tracker = HilTracker(device, int(tc.get("tool", 0))) if tc.get("enabled", True) else None
-        return HilRig(camera, motors, tracker, cfg.get("goal_mm"), bench)
+        motors = MotorLink(server.port, int(m["baudrate"]), float(m["timeout_s"]))
+        motors.set_watchdog(int(m["watchdog_ms"]))
+        tracker = HilTracker(device, int(tc["tool"])) if tc["enabled"] else None
+        return HilRig(camera, motors, tracker, cfg["goal_mm"], bench)
     except BaseException:
         if camera is not None:
             camera.close()
