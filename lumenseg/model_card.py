@@ -115,19 +115,27 @@ def render_model_card(info: dict) -> str:
 
 
 def publish(rounds_dir: str | Path, out: str | Path = DEFAULT_OUT, round_k: int | None = None,
-            recipe: list[str] | None = None) -> Path:
+            recipe: list[str] | None = None, export: str | Path | None = None) -> Path:
     """Copy round ``round_k`` (default: the last) of ``rounds_dir`` into ``out`` with its card."""
     import torch
 
     rd = Path(rounds_dir)
     rows = read_json(rd / "rounds.json", "rounds.json")["rounds"]
     row = rows[-1] if round_k is None else next(r for r in rows if r["round"] == round_k)
-    exp = Path(row["model"])
+    # the round's own export (onnxruntime/fp32 checked), or a re-export of the same checkpoint
+    # with more runtimes checked (lumenseg-export ... runtimes=auto)
+    exp = Path(row["model"] if export is None else export)
+    src_run = rd / f"round_{row['round']}" / "ensemble" / "final"
+    if export is not None:
+        got = read_json(exp / "manifest.json", "manifest.json").get("source_run")
+        if got is None or Path(got).resolve() != src_run.resolve():
+            raise ValueError(f"--export {exp}: manifest.json source_run is {got!r}, expected the "
+                             f"round's checkpoint {src_run}")
     out = Path(out)
     out.mkdir(parents=True, exist_ok=True)
     for f in ("model.onnx", "manifest.json"):
         shutil.copy2(exp / f, out / f)
-    ck = torch.load(rd / f"round_{row['round']}" / "ensemble" / "final" / "checkpoint_final.pt",
+    ck = torch.load(src_run / "checkpoint_final.pt",
                     map_location="cpu", weights_only=True)
     meta = ck["meta"]
     # float16 halves the file (the ONNX model keeps fp32); load_state_dict casts back to the
@@ -161,7 +169,7 @@ def publish(rounds_dir: str | Path, out: str | Path = DEFAULT_OUT, round_k: int 
 
 def _run(a: argparse.Namespace) -> None:
     try:
-        out = publish(a.rounds_dir, a.out, a.round)
+        out = publish(a.rounds_dir, a.out, a.round, export=a.export)
     except (KeyError, StopIteration) as e:  # a rounds folder without what it should hold
         raise ValueError(f"{a.rounds_dir}: {e!r}") from e
     print(f"wrote {out} (model.onnx, manifest.json, weights.pt, weights.json, MODEL_CARD.md)")
@@ -174,6 +182,9 @@ def main(argv: list[str] | None = None) -> int:
     p.add_argument("rounds_dir", help="the rounds folder of lumenseg-collect task=rounds")
     p.add_argument("--out", type=Path, default=DEFAULT_OUT)
     p.add_argument("--round", type=int, default=None, help="which round (default: the last)")
+    p.add_argument("--export", type=Path, default=None,
+                   help="model folder to ship instead of the round's own export (a re-export of "
+                        "the round's ensemble checkpoint with runtimes=auto)")
     return argparse_command(p, _run, argv)
 
 

@@ -184,6 +184,8 @@ def test_rounds_train_export_collect_merge_and_skip(tmp_path, monkeypatch):
     from lumenseg.models import build_model
 
     out = publish(rd, tmp_path / "models" / "reference", recipe=["lumenseg-collect task=rounds"])
+    with pytest.raises(ValueError, match="source_run"):  # another round's export is refused
+        publish(rd, tmp_path / "other", export=rounds[0]["model"])
     assert {p.name for p in out.iterdir()} >= {"model.onnx", "manifest.json", "weights.pt",
                                                "weights.json", "MODEL_CARD.md"}
     w = json.loads((out / "weights.json").read_text())
