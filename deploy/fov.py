@@ -38,20 +38,55 @@ def octagon_fov(shape: tuple[int, int], cx: float, cy: float, r: float,
     return inside.astype(np.uint8)
 
 
+def polygon_fov(shape: tuple[int, int], points, size: tuple[int, int] | None = None) -> np.ndarray:
+    """A FOV mask from a polygon (``[[x, y], ...]`` px, boundary pixels inside) given at frame
+    ``size`` = (height, width) (None: this shape); scaled to ``shape`` when they differ."""
+    h, w = shape
+    pts = np.asarray(points, np.float64).reshape(-1, 2)
+    if len(pts) < 3:
+        raise ValueError(f"fov polygon: {len(pts)} points, expected >= 3")
+    if size is not None and tuple(size) != (h, w):  # pixel centres: x' = (x + 0.5) s - 0.5
+        pts = (pts + 0.5) * np.array([w / size[1], h / size[0]]) - 0.5
+    fov = np.zeros((h, w), np.uint8)
+    cv2.fillPoly(fov, [np.round(pts * 16).astype(np.int32)], 1, lineType=cv2.LINE_8, shift=4)
+    return fov
+
+
+def fov_to_spec(fov: np.ndarray) -> dict:
+    """The spec of a FOV mask, for case.json / a camera config: ``{"kind": "none"}`` when every
+    pixel is inside, else ``{"kind": "polygon", "points", "height", "width", "fraction"}`` (the
+    outline of its largest region; ``fov_from_spec`` gives the mask back, exactly for a convex
+    FOV at the same size)."""
+    m = (np.asarray(fov) > 0).astype(np.uint8)
+    h, w = m.shape
+    if m.all():
+        return {"kind": "none", "fraction": 1.0}
+    contours, _ = cv2.findContours(m, cv2.RETR_EXTERNAL, cv2.CHAIN_APPROX_SIMPLE)
+    if not contours:
+        raise ValueError("fov_to_spec: empty field of view")
+    c = max(contours, key=cv2.contourArea).reshape(-1, 2)
+    return {"kind": "polygon", "points": c.astype(int).tolist(), "height": h, "width": w,
+            "fraction": round(float(m.mean()), 4)}
+
+
 def fov_from_spec(spec: dict, shape: tuple[int, int]) -> np.ndarray:
-    """A FOV mask from a camera-config / manifest entry ``{"kind": "circle"|"octagon"|"none",
-    "cx", "cy", "r"}`` (px at this frame size; missing centre = image centre)."""
+    """A FOV mask from a camera-config / manifest / case.json entry ``{"kind": "circle"|"octagon"
+    |"polygon"|"none", ...}``: circle/octagon ``cx, cy, r`` (px at this frame size; missing
+    centre = image centre), polygon ``points`` (px at ``height`` x ``width``, scaled)."""
     h, w = shape
     kind = spec.get("kind", "circle")
     if kind == "none":
         return np.ones((h, w), np.uint8)
+    if kind == "polygon":
+        size = (int(spec["height"]), int(spec["width"])) if "height" in spec else None
+        return polygon_fov(shape, spec.get("points", []), size)
     cx, cy = float(spec.get("cx", (w - 1) / 2)), float(spec.get("cy", (h - 1) / 2))
     r = float(spec.get("r", min(h, w) / 2))
     if kind == "circle":
         return circle_fov(shape, cx, cy, r)
     if kind == "octagon":
         return octagon_fov(shape, cx, cy, r, float(spec.get("cut", 0.75)))
-    raise ValueError(f"fov kind {kind!r}: expected 'circle', 'octagon' or 'none'")
+    raise ValueError(f"fov kind {kind!r}: expected 'circle', 'octagon', 'polygon' or 'none'")
 
 
 def scope_border(shape: tuple[int, int], kind: str, radius: float) -> np.ndarray:
@@ -173,6 +208,6 @@ def make_fov_tracker(fov: str | dict | None = "auto") -> FovTracker | _NoFov:
     if fov == "auto":
         return FovTracker()
     if isinstance(fov, dict):
-        fov_from_spec(fov, (8, 8))  # a bad kind fails here, at construction
+        fov_from_spec(fov, (int(fov.get("height", 8)), int(fov.get("width", 8))))  # fails here
         return FovTracker(spec=dict(fov))
     raise ValueError(f"fov={fov!r}: expected 'auto', None or a dict with 'kind'")

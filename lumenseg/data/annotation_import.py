@@ -15,7 +15,6 @@ from pathlib import Path
 
 import numpy as np
 
-from deploy.fov import detect_fov
 from lumenseg.data.annotations import (
     Frame,
     rasterise,
@@ -24,6 +23,7 @@ from lumenseg.data.annotations import (
     read_labelme,
     read_via,
 )
+from lumenseg.data.case_fov import clear_outside, fov_of_frames, spread
 from lumenseg.data.format import DatasetError, read_image, write_case
 from lumenseg.data.importers import IMAGE_EXTS, _register, consecutive_runs
 
@@ -46,8 +46,11 @@ def _find_image(name: str, folders: list[Path]) -> Path:
 
 def write_frames(frames: dict[str, Frame], out: Path, tool: str, annotation_file: Path,
                  image_dirs: list[Path], empty: str, case: str | None = None,
-                 fps: float | None = None, fov: bool = True) -> list[str]:
-    """Order, split into consecutive cases and write ``frames`` (see the module docstring)."""
+                 fps: float | None = None, fov: str | dict | bool | None = "auto") -> list[str]:
+    """Order, split into consecutive cases and write ``frames`` (see the module docstring);
+    ``fov``: "auto" (detected per video from up to 16 of its annotated frames), a spec, or
+    None / False (labels as drawn)."""
+    fov = "auto" if fov is True else (None if fov is False else fov)
     if empty not in EMPTY_POLICIES:
         raise DatasetError(f"--empty {empty!r}: expected one of {EMPTY_POLICIES}")
     groups: dict[str, dict[int, Frame]] = defaultdict(dict)
@@ -63,32 +66,38 @@ def write_frames(frames: dict[str, Frame], out: Path, tool: str, annotation_file
                                "have the same frame number")
         groups[base][idx] = fr
     written: list[str] = []
+    def load(fr: Frame) -> np.ndarray:
+        img = fr.image if fr.image is not None else read_image(_find_image(fr.file, image_dirs))
+        if fr.size is not None and tuple(fr.size) != img.shape[:2]:
+            raise DatasetError(f"{fr.file}: annotation says {fr.size[0]}x{fr.size[1]}, "
+                               f"image is {img.shape[0]}x{img.shape[1]}")
+        return img
+
     for base, by_idx in sorted(groups.items()):
         keep = {i: f for i, f in by_idx.items() if f.n_regions > 0 or empty == "empty"}
         runs = consecutive_runs(keep)
+        fmask, frec = fov_of_frames([load(keep[i]) for i in spread(sorted(keep))], fov)
         cname = case if case and len(groups) == 1 else (f"{case}_{base}" if case else base)
         for k, run in enumerate(runs):
             imgs, masks, files, counts = [], [], [], []
             for i in run:
                 fr = keep[i]
-                img = fr.image if fr.image is not None else read_image(_find_image(fr.file, image_dirs))
-                if fr.size is not None and tuple(fr.size) != img.shape[:2]:
-                    raise DatasetError(f"{fr.file}: annotation says {fr.size[0]}x{fr.size[1]}, "
-                                       f"image is {img.shape[0]}x{img.shape[1]}")
+                img = load(fr)
+                if fmask is not None and fmask.shape != img.shape[:2]:
+                    raise DatasetError(f"{fr.file}: {img.shape[1]}x{img.shape[0]} px, other "
+                                       f"frames of video {base!r} are {fmask.shape[1]}x"
+                                       f"{fmask.shape[0]}")
                 imgs.append(img)
                 masks.append(rasterise(fr, img.shape[:2]))
                 files.append(fr.file)
                 counts.append(fr.n_regions)
-            fov_frac = None
-            if fov:
-                fmask = detect_fov(imgs)
-                masks = [m & fmask for m in masks]
-                fov_frac = round(float(fmask.mean()), 4)
+            masks = clear_outside(masks, fmask)
+            fov_frac = None if frec is None else frec["fraction"]
             cid = cname if len(runs) == 1 else f"{cname}_part{k}"
             meta = {"source": tool, "subject": base, "hue": None, "fps": fps,
                     "annotation_file": str(annotation_file), "source_frames": [run[0], run[-1]],
                     "source_files": files, "region_counts": counts, "empty_frames": empty,
-                    "fov_fraction": fov_frac}
+                    "fov_fraction": fov_frac, "fov": frec}
             write_case(out, cid, imgs, masks, meta)
             written.append(cid)
     if not written:
@@ -101,7 +110,7 @@ def write_frames(frames: dict[str, Frame], out: Path, tool: str, annotation_file
 def import_annotations(tool: str, src: str | Path, out: str | Path, empty: str,
                        images: str | Path | None = None, case: str | None = None,
                        label: str | None = None, fps: float | None = None,
-                       fov: bool = True) -> list[str]:
+                       fov: str | dict | bool | None = "auto") -> list[str]:
     """Import one tool's export (``tool`` in via|labelme|coco|cvat) into dataset ``out``.
 
     src: the VIA CSV/JSON, the labelme folder, the COCO JSON, or the CVAT export (folder or .zip);

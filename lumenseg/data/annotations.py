@@ -18,21 +18,15 @@ from __future__ import annotations
 import base64
 import csv
 import json
-import re
-import shutil
-import tempfile
 import warnings
-import zipfile
-from collections import defaultdict
 from dataclasses import dataclass, field
 from pathlib import Path
 
 import cv2
 import numpy as np
 
-from deploy.fov import detect_fov
-from lumenseg.data.format import DatasetError, read_image, write_case
-from lumenseg.data.importers import IMAGE_EXTS, _register, consecutive_runs
+from lumenseg.data.format import DatasetError
+from lumenseg.data.importers import IMAGE_EXTS
 
 _SHIFT = 4  # fixed-point bits for cv2.fillPoly: vertices at 1/16 px
 

@@ -8,9 +8,14 @@ import sys
 
 from deploy.commands import BAD_INPUT, ArgumentParser, argparse_command
 from lumenseg.data.annotation_import import EMPTY_POLICIES, import_annotations
+from lumenseg.data.case_fov import parse_fov_option
 from lumenseg.data.check import check_dataset, format_report
 from lumenseg.data.importers import import_cvc, import_flat, import_video
 
+FOV_HELP = ("field of view, outside which labels are cleared: auto (detected per video, default), "
+            "none (labels as drawn), a JSON spec such as '{\"kind\": \"circle\", \"cx\": 320, "
+            "\"cy\": 240, \"r\": 230}' (px; kinds circle, octagon, polygon) or a camera config "
+            "file (.json/.yaml, the spec or a 'fov' key); recorded in case.json")
 
 def _parser() -> argparse.ArgumentParser:
     ap = ArgumentParser(prog="lumenseg-data", description=__doc__)
@@ -36,6 +41,8 @@ def _parser() -> argparse.ArgumentParser:
     k.add_argument("--src", required=True)
     k.add_argument("--out", required=True)
     k.add_argument("--case", default="cvc")
+    for sp in (v, f, k):
+        sp.add_argument("--fov", default="auto", help=FOV_HELP)
     tools = {"via": "VGG Image Annotator 2 export: the CSV or the JSON (polygon/rect/circle/ellipse)",
              "labelme": "a folder of labelme JSON files (and their images)",
              "coco": "a COCO instances JSON (polygons and RLE)",
@@ -51,8 +58,9 @@ def _parser() -> argparse.ArgumentParser:
         t.add_argument("--label", help="only regions with this label (default: every region)")
         t.add_argument("--case", help="case name prefix (default: the file names' stem)")
         t.add_argument("--fps", type=float)
-        t.add_argument("--no-fov", dest="fov", action="store_false",
-                       help="keep labels in the black border outside the field of view")
+        t.add_argument("--fov", default="auto", help=FOV_HELP)
+        t.add_argument("--no-fov", dest="fov", action="store_const", const="none",
+                       help="same as --fov none: keep labels in the black border as drawn")
     return ap
 
 
@@ -70,15 +78,16 @@ def _check(path: str, frames: int, json_out: str | None = None) -> int:
 def _run(args: argparse.Namespace) -> int:
     if args.cmd == "check":
         return _check(args.path, args.frames, args.json_out)
+    fov = parse_fov_option(args.fov)
     if args.kind == "video":
-        cases = import_video(args.video, args.masks, args.out, args.case, args.fps)
+        cases = import_video(args.video, args.masks, args.out, args.case, args.fps, fov=fov)
     elif args.kind == "flat":
-        cases = import_flat(args.src, args.out, fps=args.fps)
+        cases = import_flat(args.src, args.out, fps=args.fps, fov=fov)
     elif args.kind == "cvc":
-        cases = import_cvc(args.src, args.out, args.case)
+        cases = import_cvc(args.src, args.out, args.case, fov=fov)
     else:
         cases = import_annotations(args.kind, args.src, args.out, args.empty, args.images,
-                                   args.case, args.label, args.fps, args.fov)
+                                   args.case, args.label, args.fps, fov)
     print(f"imported {len(cases)} case(s) into {args.out}: {', '.join(cases)}")
     return _check(args.out, 1 if args.kind == "cvc" else 3)
 

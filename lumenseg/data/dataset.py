@@ -9,6 +9,7 @@ import torch
 from torch.utils.data import Dataset
 
 from deploy.preprocess import bgr_to_rgb_resized, resize_mask, to_chw_float
+from lumenseg.data.case_fov import case_fov_mask
 from lumenseg.data.format import CaseInfo, DatasetError, read_image, read_mask
 
 
@@ -27,6 +28,9 @@ class SequenceDataset(Dataset):
     ``mask`` float32 [1, H, W] in {0, 1}, ``case`` (str), ``frame`` (int).
     ``items`` restricts the targets to these (case, frame) pairs; windows still use the
     case's earlier frames. ``transform`` is a lumenseg.data.augment augmenter.
+    Labels are cleared outside the case's field of view (case.json ``fov``, or a synthetic
+    case's ``camera.border``; ``lumenseg.data.case_fov``) before resizing: the black border
+    is never lumen, even in a mask edited after the import.
     """
 
     def __init__(
@@ -49,6 +53,7 @@ class SequenceDataset(Dataset):
         self.cache = cache
         self._frames: dict[tuple[str, int], np.ndarray] = {}
         self._masks: dict[tuple[str, int], np.ndarray] = {}
+        self._fovs: dict[tuple[str, tuple[int, int]], np.ndarray | None] = {}
         pos = {(c.case_id, f): i for c in cases for i, f in enumerate(c.frames)}
         if items is None:
             items = [(c.case_id, f) for c in cases for f in c.frames]
@@ -76,10 +81,21 @@ class SequenceDataset(Dataset):
         key = (cid, f)
         if key in self._masks:
             return self._masks[key]
-        m = resize_mask(read_mask(self.cases[cid].mask_path(f)), self.size)
+        m = read_mask(self.cases[cid].mask_path(f))
+        fov = self.fov(cid, m.shape)
+        if fov is not None:
+            m = m & fov
+        m = resize_mask(m, self.size)
         if self.cache:
             self._masks[key] = m
         return m
+
+    def fov(self, cid: str, shape: tuple[int, int]) -> np.ndarray | None:
+        """The field of view of case ``cid`` at ``shape`` (uint8 {0,1}), None if none recorded."""
+        key = (cid, tuple(shape))
+        if key not in self._fovs:
+            self._fovs[key] = case_fov_mask(self.cases[cid].meta, tuple(shape))
+        return self._fovs[key]
 
     def window(self, i: int) -> tuple[list[np.ndarray], np.ndarray]:
         """The RGB uint8 frames (oldest first) and {0,1} mask of item ``i``, before augmentation."""

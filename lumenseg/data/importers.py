@@ -2,11 +2,14 @@
 
 Each importer adds cases to ``out`` (creating or extending its ``dataset.json``). Frames of one case
 must be consecutive video frames, so a run of annotated frames with a gap becomes several cases
-(``<case>_part<k>``).
+(``<case>_part<k>``). Labels outside the field of view are cleared (``fov``: detected per video,
+given as a camera-config spec, or None; see ``lumenseg.data.case_fov``) and the FOV is recorded
+in each case.json.
 """
 
 from __future__ import annotations
 
+import itertools
 import re
 from collections import defaultdict
 from collections.abc import Iterable
@@ -15,6 +18,7 @@ from pathlib import Path
 import cv2
 import numpy as np
 
+from lumenseg.data.case_fov import clear_outside, fov_of_frames, spread
 from lumenseg.data.format import (
     DATASET_JSON,
     DatasetError,
@@ -76,20 +80,33 @@ def _register(out: Path, new_cases: list[str], name: str, source: str) -> None:
     write_dataset_json(out, meta.get("name", name), cases, **extra)
 
 
-def _write_runs(out: Path, case: str, runs: list[list[int]], load, meta: dict) -> list[str]:
+def _write_runs(out: Path, case: str, runs: list[list[int]], load, meta: dict,
+                fov_mask: np.ndarray | None = None) -> list[str]:
+    """One case per run; ``load(i) -> (frame, mask)``; labels cleared outside ``fov_mask``."""
     written = []
     for k, run in enumerate(runs):
         cid = case if len(runs) == 1 else f"{case}_part{k}"
-        frames = (load(i)[0] for i in run)
-        masks = (load(i)[1] for i in run)
+        pairs = ((f, clear_outside([m], _fits(fov_mask, m, cid))[0])
+                 for f, m in (load(i) for i in run))
+        a, b = itertools.tee(pairs)  # consumed in lockstep by write_case: one frame in memory
+        frames, masks = (f for f, _ in a), (m for _, m in b)
         write_case(out, cid, frames, masks, {**meta, "source_frames": [run[0], run[-1]]})
         written.append(cid)
     return written
 
 
+def _fits(fov: np.ndarray | None, mask: np.ndarray, where: str) -> np.ndarray | None:
+    if fov is not None and fov.shape != mask.shape[:2]:
+        raise DatasetError(f"case {where!r}: a frame of {mask.shape[1]}x{mask.shape[0]} px in a "
+                           f"video whose field of view is {fov.shape[1]}x{fov.shape[0]} px")
+    return fov
+
+
 def import_video(video: str | Path, masks: str | Path, out: str | Path, case: str | None = None,
-                 fps: float | None = None, subject: str | None = None) -> list[str]:
-    """Import a video (mp4/avi) and a folder of per-frame masks named by frame number (0-based)."""
+                 fps: float | None = None, subject: str | None = None,
+                 fov: str | dict | None = "auto") -> list[str]:
+    """Import a video (mp4/avi) and a folder of per-frame masks named by frame number (0-based);
+    the FOV is detected from (up to 16 of) the annotated frames, spread over the video."""
     video, masks, out = Path(video), Path(masks), Path(out)
     cap = cv2.VideoCapture(str(video))
     if not cap.isOpened():
@@ -110,17 +127,20 @@ def import_video(video: str | Path, masks: str | Path, out: str | Path, case: st
     if missing:
         raise DatasetError(f"{masks}: masks for frames {missing[:10]} but the video has {i} frames")
     case = case or video.stem
+    fmask, frec = fov_of_frames([frames[k] for k in sorted(frames)], fov)
     meta = {"source": "video", "subject": subject or case, "hue": None, "fps": fps,
-            "video": str(video)}
+            "video": str(video), "fov": frec}
     written = _write_runs(out, case, consecutive_runs(frames),
-                          lambda k: (frames[k], _read_mask_any(mask_paths[k])), meta)
+                          lambda k: (frames[k], _read_mask_any(mask_paths[k])), meta, fmask)
     _register(out, written, out.name, "video")
     return written
 
 
 def import_flat(src: str | Path, out: str | Path, image_dir: str = "image",
-                label_dir: str = "label", fps: float | None = None) -> list[str]:
-    """Import the authors' flat layout: ``image/<base><4-digit index>.*`` + ``label/`` same stems."""
+                label_dir: str = "label", fps: float | None = None,
+                fov: str | dict | None = "auto") -> list[str]:
+    """Import the authors' flat layout: ``image/<base><4-digit index>.*`` + ``label/`` same stems
+    (one video per base; its FOV detected from up to 16 of its images)."""
     src, out = Path(src), Path(out)
     idir, ldir = src / image_dir, src / label_dir
     for d in (idir, ldir):
@@ -141,28 +161,52 @@ def import_flat(src: str | Path, out: str | Path, image_dir: str = "image",
         raise DatasetError(f"{idir}: no images")
     written: list[str] = []
     for base, paths in sorted(groups.items()):
-        meta = {"source": "flat", "subject": base, "hue": None, "fps": fps}
+        fmask, frec = fov_of_frames([read_image(p) for p in spread(
+            [paths[k] for k in sorted(paths)])], fov)
+        meta = {"source": "flat", "subject": base, "hue": None, "fps": fps, "fov": frec}
         written += _write_runs(out, base, consecutive_runs(paths),
                                lambda k, paths=paths: (read_image(paths[k]),
-                                                       _read_mask_any(labels[paths[k].stem])), meta)
+                                                       _read_mask_any(labels[paths[k].stem])),
+                               meta, fmask)
     _register(out, written, out.name, "flat")
     return written
 
 
-def import_cvc(src: str | Path, out: str | Path, case: str = "cvc") -> list[str]:
+def import_cvc(src: str | Path, out: str | Path, case: str = "cvc",
+               fov: str | dict | None = "auto") -> list[str]:
     """Import CVC-EndoSceneStill: ``bbdd/<n>.bmp`` images and ``gtlumen/<n>.bmp`` lumen masks.
 
     Still frames carry no video order; consecutive numbers are grouped into cases
     (``"consecutive_video_frames": false`` in case.json), so treat MF results on them with care.
+    The stills come from one kind of scope: the FOV is detected over up to 16 images of each
+    image size (the union of what they show, so a frame's own dark lumen is never cut out).
     """
     src, out = Path(src), Path(out)
     imgs, gts = _images_by_index(src / "bbdd"), _images_by_index(src / "gtlumen")
     missing = sorted(set(imgs) - set(gts))
     if missing:
         raise DatasetError(f"{src / 'gtlumen'}: no lumen mask for images {missing[:10]}")
-    meta = {"source": "cvc", "subject": case, "hue": None, "fps": None,
-            "consecutive_video_frames": False}
-    written = _write_runs(out, case, consecutive_runs(imgs),
-                          lambda k: (read_image(imgs[k]), _read_mask_any(gts[k])), meta)
+    by_size: dict[tuple[int, int], list[int]] = defaultdict(list)
+    for k in sorted(imgs):
+        by_size[_image_size(imgs[k])].append(k)
+    # runs of consecutive numbers within one image size (one FOV per size)
+    runs = sorted((run, sz) for sz, ks in by_size.items() for run in consecutive_runs(ks))
+    written: list[str] = []
+    for sz, ks in by_size.items():
+        fmask, frec = fov_of_frames([read_image(imgs[k]) for k in spread(ks)], fov)
+        meta = {"source": "cvc", "subject": case, "hue": None, "fps": None,
+                "consecutive_video_frames": False, "fov": frec}
+        for k, (run, rsz) in enumerate(runs):
+            if rsz == sz:
+                cid = case if len(runs) == 1 else f"{case}_part{k}"
+                written += _write_runs(out, cid, [run], lambda i: (read_image(imgs[i]),
+                                                                   _read_mask_any(gts[i])),
+                                       meta, fmask)
+    written.sort(key=lambda c: [int(t) if t.isdigit() else t for t in re.split(r"(\d+)", c)])
     _register(out, written, out.name, "cvc")
     return written
+
+
+def _image_size(path: Path) -> tuple[int, int]:
+    img = read_image(path)
+    return img.shape[0], img.shape[1]
