@@ -9,7 +9,7 @@ import pytest
 from onnx import TensorProto, helper, numpy_helper
 
 from deploy.darkest import DarkestRegionDetector, darkest_region
-from deploy.fov import circle_fov, detect_fov, fov_from_spec, octagon_fov
+from deploy.fov import circle_fov, detect_fov, fov_from_spec, fov_to_spec, octagon_fov
 
 H, W = 96, 128
 
@@ -71,19 +71,48 @@ def _dark_model(T=3, h=64, w=64, k=40.0) -> onnx.ModelProto:
     return helper.make_model(g, opset_imports=[helper.make_opsetid("", 18)])
 
 
-def test_detector_never_reports_the_border_as_lumen(tmp_path):
+@pytest.mark.parametrize("border", ["circle", "octagon"])
+def test_detector_never_reports_the_border_as_lumen(tmp_path, border):
     from deploy import LumenDetector
     from lumenseg.export.folder import build_manifest, write_model_folder
 
     m = build_manifest(T=3, height=64, width=64, model_kind="mf", opset=18, source_run="test")
     write_model_folder(_dark_model(), tmp_path / "dark", m)
+    spec = fov_to_spec(_scene(border=border)[1])  # the camera config / case.json form
     with_fov, without = LumenDetector(tmp_path / "dark"), LumenDetector(tmp_path / "dark", fov=None)
+    given = LumenDetector(tmp_path / "dark", fov=spec)
     for i in range(5):
-        img, fov = _scene(80, 40, seed=i)
-        d, d0 = with_fov.update(img), without.update(img)
-    assert d.found and not (d.mask & (1 - fov)).any()
-    assert np.hypot(d.raw_center[0] - 80, d.raw_center[1] - 40) < 2.0
+        img, fov = _scene(80, 40, border=border, seed=i)
+        d, d0, dg = with_fov.update(img), without.update(img), given.update(img)
+        for det in (d, dg):  # from the first frame on, detected or given
+            assert det.found and not (det.mask & (1 - fov)).any()
+            assert np.hypot(det.raw_center[0] - 80, det.raw_center[1] - 40) < 2.0
+        assert (d0.mask & (1 - fov)).sum() > 0.9 * (1 - fov).sum()  # the model alone: border
+    assert np.hypot(d.center[0] - 80, d.center[1] - 40) < 2.0  # the moving average too
     assert np.hypot(d0.raw_center[0] - 80, d0.raw_center[1] - 40) > 10.0  # the border pulls it
+
+
+@pytest.mark.parametrize("border", ["circle", "octagon"])
+def test_darkest_never_reports_the_border(border):
+    det = DarkestRegionDetector()
+    for i in range(3):
+        img, fov = _scene(60, 30, border=border, seed=i)
+        d = det.update(img)
+        assert d.found and not (d.mask & (1 - fov)).any()
+        assert np.hypot(d.raw_center[0] - 60, d.raw_center[1] - 30) < 2.0
+
+
+def test_fov_spec_round_trip_and_scaling():
+    for border in ("circle", "octagon"):
+        fov = _scene(border=border)[1]
+        spec = fov_to_spec(fov)
+        np.testing.assert_array_equal(fov_from_spec(spec, fov.shape), fov)  # exact at its size
+        big = fov_from_spec(spec, (2 * H, 2 * W))
+        ref = cv2.resize(fov, (2 * W, 2 * H), interpolation=cv2.INTER_NEAREST)
+        assert (big != ref).mean() < 0.02
+    assert fov_to_spec(np.ones((4, 4), np.uint8))["kind"] == "none"
+    with pytest.raises(ValueError, match="points"):
+        fov_from_spec({"kind": "polygon", "points": [[0, 0], [1, 1]]}, (8, 8))
 
 
 def test_darkest_finds_the_dark_opening_inside_the_fov():
