@@ -1,8 +1,9 @@
 """Fine-tuning: ``train.init_from`` (start from trained weights) and encoder freezing.
 
 ``train.init_from`` takes a checkpoint file, a run folder (its ``checkpoint_final.pt``), a run
-root ``runs/<name>`` (its ``<kind>/final/``), or ``reference`` / ``models/reference`` (the shipped
-reference detector's weights). Loading is strict: every parameter and buffer of the model must be
+root ``runs/<name>`` (its ``<kind>/final/``), a published model folder (``weights.pt``, a plain
+state dict, + ``weights.json``, as ``python -m lumenseg.model_card`` writes), or ``reference`` /
+``models/reference`` (the shipped reference detector's weights). Loading is strict: every parameter and buffer of the model must be
 in the source with the same shape, and nothing else; an SF or MF model may start from the matching
 branch of an ensemble checkpoint (so an ablation can start every model from one reference).
 Optimizer, scheduler and epoch counters start fresh: it is a new run, not a resume.
@@ -10,13 +11,20 @@ Optimizer, scheduler and epoch counters start fresh: it is a new run, not a resu
 
 from __future__ import annotations
 
+import json
 from pathlib import Path
 
 from torch import nn
 
 from lumenseg.paths import REPO_ROOT
 
-from .checkpoint import CheckpointError, checkpoint_path, clean_state_dict, read_checkpoint
+from .checkpoint import (
+    CheckpointError,
+    checkpoint_path,
+    clean_state_dict,
+    model_from_meta,
+    read_checkpoint,
+)
 
 REFERENCE_DIR = REPO_ROOT / "models" / "reference"
 ENCODER_KEYS = ("encoder.", "stem.")  # the ResUNet encoder levels and the MF Conv3D stem
@@ -34,6 +42,8 @@ def resolve_init_path(spec: str | Path, kind: str) -> Path:
         p = REPO_ROOT / p
     if p.is_file():
         return p
+    if (p / "weights.pt").is_file() and (p / "weights.json").is_file():
+        return p / "weights.pt"
     if not p.is_dir():
         what = ("the reference model has not been built yet (models/reference/ is missing); "
                 "use a run folder or a checkpoint" if p == REFERENCE_DIR else "no such file or folder")
@@ -47,6 +57,44 @@ def resolve_init_path(spec: str | Path, kind: str) -> Path:
         return pts[0]
     raise InitFromError(f"train.init_from={s}: {p} holds no checkpoint_final.pt (nor {kind}/final/ "
                         f"or a single *.pt file; found {[q.name for q in pts]})")
+
+
+def read_weights(path: str | Path) -> dict:
+    """A checkpoint file as ``{"model", "meta"}``; a published ``weights.pt`` (plain state dict)
+    with ``weights.json`` beside it gets its meta from that file (build + meta keys)."""
+    path = Path(path)
+    wj = path.with_name("weights.json")
+    if path.name == "weights.pt" and wj.is_file():
+        import torch
+
+        try:
+            info = json.loads(wj.read_text())
+            sd = torch.load(path, map_location="cpu", weights_only=True)
+            meta = {**dict(info.get("meta") or {}), **dict(info["build"])}
+        except Exception as e:  # noqa: BLE001 - unreadable or foreign files
+            raise CheckpointError(f"{path}: not readable with {wj.name} ({e})") from None
+        if isinstance(sd, dict) and "model" in sd and "meta" in sd:  # a full checkpoint
+            return {**sd, "meta": {**meta, **sd["meta"]}}
+        meta.setdefault("n_frames", 3)
+        missing = [k for k in ("kind", "filters") if k not in meta]
+        if missing or not isinstance(sd, dict):
+            raise CheckpointError(f"{wj}: 'build' lacks {missing}" if missing else
+                                  f"{path}: not a state dict")
+        return {"model": sd, "meta": meta}
+    return read_checkpoint(path)
+
+
+def load_weights_model(spec: str | Path) -> tuple[nn.Module, dict]:
+    """(model.eval(), meta) from anything ``train.init_from`` accepts (the ensemble first in a
+    run root); for evaluation scripts that need the torch model of a published folder."""
+    path = resolve_init_path(spec, "ensemble")
+    try:
+        ck = read_weights(path)
+    except CheckpointError as e:
+        raise InitFromError(f"{spec}: {e}") from None
+    model = model_from_meta(ck["meta"])
+    model.load_state_dict(clean_state_dict(ck["model"]))
+    return model.eval(), dict(ck["meta"], path=str(path))
 
 
 def _source_state(sd: dict, kind: str, src_kind: str) -> dict:
@@ -64,7 +112,7 @@ def load_init_weights(model: nn.Module, spec: str | Path, kind: str) -> dict:
     """
     path = resolve_init_path(spec, kind)
     try:
-        ck = read_checkpoint(path)
+        ck = read_weights(path)
     except CheckpointError as e:
         raise InitFromError(f"train.init_from={spec}: {e}") from None
     src_kind = str(ck["meta"].get("kind"))

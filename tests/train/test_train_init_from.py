@@ -79,3 +79,31 @@ def test_finetune_run_freezes_the_encoder_then_trains_it(make_cfg, tmp_path):
     assert any(not torch.equal(w0[k], w1[k]) for k in dec)
     w2, _ = run(2, "ft2")  # epoch 2: the encoder is trained too
     assert any(not torch.equal(w0[k], w2[k]) for k in enc)
+
+
+def test_published_folder_plain_weights_and_weights_json(tmp_path, monkeypatch):
+    """models/reference as lumenseg.model_card writes it: weights.pt is a plain state dict."""
+    import json
+
+    import lumenseg.training.finetune as ft
+    from lumenseg.training.finetune import load_weights_model
+
+    torch.manual_seed(1)
+    ens = build_model("ensemble", [4, 8], "conv3d")
+    ref = tmp_path / "models" / "reference"
+    ref.mkdir(parents=True)
+    torch.save(ens.state_dict(), ref / "weights.pt")
+    (ref / "weights.json").write_text(json.dumps({
+        "build": {"kind": "ensemble", "filters": [4, 8], "mf_stem": "conv3d", "n_frames": 3,
+                  "member_filters": None},
+        "meta": {"image_size": [32, 32], "threshold": 0.5}}))
+    monkeypatch.setattr(ft, "REFERENCE_DIR", ref)
+    sf = build_model("sf", [4, 8], "conv3d")
+    info = load_init_weights(sf, "reference", "sf")
+    assert info["source_kind"] == "ensemble" and info["path"].endswith("weights.pt")
+    torch.testing.assert_close(sf.state_dict(), ens.sf.state_dict(), rtol=0, atol=0)
+    model, meta = load_weights_model(ref)
+    assert meta["kind"] == "ensemble" and meta["image_size"] == [32, 32] and not model.training
+    (ref / "weights.json").write_text(json.dumps({"build": {"filters": [4, 8]}}))
+    with pytest.raises(InitFromError, match="lacks"):
+        load_init_weights(sf, ref, "sf")
