@@ -80,6 +80,8 @@ def read_weights(path: str | Path) -> dict:
         if missing or not isinstance(sd, dict):
             raise CheckpointError(f"{wj}: 'build' lacks {missing}" if missing else
                                   f"{path}: not a state dict")
+        # the published file may be float16 (model_card): training starts from fp32 tensors
+        sd = {k: v.float() if v.is_floating_point() else v for k, v in sd.items()}
         return {"model": sd, "meta": meta}
     return read_checkpoint(path)
 

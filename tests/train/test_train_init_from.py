@@ -92,7 +92,8 @@ def test_published_folder_plain_weights_and_weights_json(tmp_path, monkeypatch):
     ens = build_model("ensemble", [4, 8], "conv3d")
     ref = tmp_path / "models" / "reference"
     ref.mkdir(parents=True)
-    torch.save(ens.state_dict(), ref / "weights.pt")
+    torch.save({k: v.half() if v.is_floating_point() else v for k, v in ens.state_dict().items()},
+               ref / "weights.pt")  # float16, as lumenseg.model_card stores it
     (ref / "weights.json").write_text(json.dumps({
         "build": {"kind": "ensemble", "filters": [4, 8], "mf_stem": "conv3d", "n_frames": 3,
                   "member_filters": None},
@@ -101,7 +102,8 @@ def test_published_folder_plain_weights_and_weights_json(tmp_path, monkeypatch):
     sf = build_model("sf", [4, 8], "conv3d")
     info = load_init_weights(sf, "reference", "sf")
     assert info["source_kind"] == "ensemble" and info["path"].endswith("weights.pt")
-    torch.testing.assert_close(sf.state_dict(), ens.sf.state_dict(), rtol=0, atol=0)
+    torch.testing.assert_close(sf.state_dict(), ens.sf.state_dict(), rtol=1e-3, atol=1e-3)
+    assert all(v.dtype != torch.float16 for v in sf.state_dict().values())
     model, meta = load_weights_model(ref)
     assert meta["kind"] == "ensemble" and meta["image_size"] == [32, 32] and not model.training
     (ref / "weights.json").write_text(json.dumps({"build": {"filters": [4, 8]}}))
