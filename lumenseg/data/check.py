@@ -13,6 +13,7 @@ import cv2
 import numpy as np
 from PIL import Image
 
+from lumenseg.data.case_fov import case_fov_mask
 from lumenseg.data.format import (
     CASE_JSON,
     DATASET_JSON,
@@ -62,11 +63,23 @@ def _read_png(path: Path, flags: int) -> np.ndarray | None:
 
 
 def _check_case(rep: CheckReport, cdir: Path, n_frames: int, stats: dict) -> None:
+    meta: dict = {}
     try:
         meta = read_json(cdir / CASE_JSON, "case.json")
         stats["sources"][str(meta.get("source", "unknown"))] += 1
     except DatasetError as e:
         rep.add(cdir / CASE_JSON, str(e).split(": ", 1)[-1])
+    fovs: dict[tuple[int, int], np.ndarray | None] = {}
+
+    def fov_at(shape: tuple[int, int]) -> np.ndarray | None:
+        if shape not in fovs:
+            try:
+                fovs[shape] = case_fov_mask(meta, shape)
+            except (ValueError, TypeError, KeyError) as e:
+                rep.add(cdir / CASE_JSON, f"bad field-of-view record 'fov' ({e})")
+                meta.pop("fov", None)
+                fovs[shape] = case_fov_mask(meta, shape)
+        return fovs[shape]
     img_dir, mask_dir = cdir / IMAGE_DIR, cdir / MASK_DIR
     for d in (img_dir, mask_dir):
         if not d.is_dir():
@@ -127,6 +140,10 @@ def _check_case(rep: CheckReport, cdir: Path, n_frames: int, stats: dict) -> Non
         if img is not None and img.shape[:2] != m.shape[:2]:
             rep.add(mp, f"size {m.shape[1]}x{m.shape[0]} differs from its image "
                         f"{img.shape[1]}x{img.shape[0]} (WxH)")
+        fov = fov_at(m.shape[:2])
+        if fov is not None and np.any((m > 0) & (fov == 0)):
+            rep.add(mp, f"{int(((m > 0) & (fov == 0)).sum())} lumen pixel(s) outside the field "
+                        "of view recorded in case.json (training reads them as wall)", fatal=False)
         if img is not None:
             stats["sizes"][f"{img.shape[1]}x{img.shape[0]}"] += 1
         stats["areas"].append(float((m > 0).mean()))

@@ -4,6 +4,7 @@ training label path (SequenceDataset) clears them again from that record."""
 from __future__ import annotations
 
 import json
+from pathlib import Path
 
 import cv2
 import numpy as np
@@ -11,6 +12,7 @@ import pytest
 
 from deploy.fov import circle_fov, fov_from_spec, octagon_fov
 from lumenseg.data.case_fov import case_fov_mask, parse_fov_option
+from lumenseg.data.check import check_dataset
 from lumenseg.data.cli import main as data_main
 from lumenseg.data.dataset import SequenceDataset
 from lumenseg.data.format import DatasetError, load_dataset, read_mask, write_case
@@ -173,3 +175,6 @@ def test_training_labels_are_cleared_from_the_case_record(tmp_path):
     assert got["raw"].all()  # no FOV known: the label as stored
     small = SequenceDataset(ds.cases, n_frames=1, image_size=32)[0]["mask"][0].numpy()
     assert small[0, 0] == 0 and small[16, 16] == 1  # cleared at full size, then resized
+    rep = check_dataset(tmp_path, n_frames=1)  # the check says so, as a warning
+    outside = [p for p in rep.problems if "outside the field of view" in p.message]
+    assert rep.ok and {Path(p.path).parts[-3] for p in outside} == {"imp", "syn"}
