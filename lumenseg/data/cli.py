@@ -17,6 +17,7 @@ FOV_HELP = ("field of view, outside which labels are cleared: auto (detected per
             "\"cy\": 240, \"r\": 230}' (px; kinds circle, octagon, polygon) or a camera config "
             "file (.json/.yaml, the spec or a 'fov' key); recorded in case.json")
 
+
 def _parser() -> argparse.ArgumentParser:
     ap = ArgumentParser(prog="lumenseg-data", description=__doc__)
     sub = ap.add_subparsers(dest="cmd", required=True)
