@@ -9,6 +9,7 @@ from __future__ import annotations
 
 import os
 from contextlib import nullcontext
+from dataclasses import dataclass, field
 from pathlib import Path
 
 import torch
@@ -141,39 +142,61 @@ def _build(cfg: DictConfig) -> tuple[nn.Module, dict]:
                    "member_filters": None}
 
 
-def _train(cfg: DictConfig, info: DistInfo) -> dict:
-    run_dir = Path(cfg.run_dir)
+@dataclass
+class _Fit:
+    """What the steps of one training run share: the model, its optimiser and the run's state."""
+
+    cfg: DictConfig
+    info: DistInfo
+    run_dir: Path
+    device: torch.device
+    model: nn.Module
+    meta: dict
+    optimizer: torch.optim.Optimizer
+    scheduler: torch.optim.lr_scheduler.ReduceLROnPlateau
+    scaler: torch.amp.GradScaler
+    state: dict = field(default_factory=lambda: {
+        "best_val_dsc": -1.0, "best_epoch": 0, "bad_epochs": 0, "stopped_early": False,
+        "final_val_dsc": None, "history": []})
+
+    @property
+    def latest(self) -> Path:
+        return checkpoint_path(self.run_dir, "latest")
+
+    def ckpt(self, epoch: int) -> dict:
+        return {"model": fp32_state_dict(self.model), "optimizer": self.optimizer.state_dict(),
+                "scheduler": self.scheduler.state_dict(), "scaler": self.scaler.state_dict(),
+                "epoch": epoch, "rng": get_rng_state(), "meta": self.meta, "state": self.state}
+
+
+def _epoch_budget(cfg: DictConfig) -> tuple[int, float, bool]:
+    """(max_epochs, initial lr, joint): fine-tuning pre-trained members has its own epochs and a
+    smaller lr."""
     tc = cfg.train
     max_epochs = int(tc.max_epochs)
     lr0 = float(tc.lr)
     joint = _joint_from_members(cfg)
-    if joint:  # fine-tuning pre-trained members: own epochs and a smaller lr
+    if joint:
         jc = cfg.model.joint
         if jc.max_epochs is not None:
             max_epochs = int(jc.max_epochs)
         lr0 *= float(jc.lr_scale)
+    return max_epochs, lr0, joint
+
+
+def _skip_finished(cfg: DictConfig, info: DistInfo, run_dir: Path, max_epochs: int) -> dict | None:
+    """The result of a run that is already finished (None: train it)."""
     done = None if cfg.force else finished_run(run_dir, max_epochs)
-    if done is not None:
-        log(info, f"{run_dir}: already finished ({done['epoch']} epoch(s), best val DSC "
-                  f"{done.get('best_val_dsc', float('nan')):.4f}); not retraining (force=true does)")
-        return {"run_dir": str(run_dir), "epochs": done["epoch"], "skipped": True,
-                "best_val_dsc": done.get("best_val_dsc"), "final_val_dsc": done.get("final_val_dsc")}
-    device = resolve_device(str(cfg.device), info.local_rank)
-    ds, train_items, val_items = load_split(cfg, info)
-    size = image_size_hw(OmegaConf.to_object(cfg.data.image_size)
-                         if OmegaConf.is_config(cfg.data.image_size) else cfg.data.image_size)
-    seed_everything(int(cfg.seed))
-    model, desc = _build(cfg)
-    meta = build_meta(cfg, cfg.model.kind, desc["filters"], desc["mf_stem"], size,
-                      members=desc["members"], member_filters=desc["member_filters"],
-                      dataset_name=str(ds.meta.get("name", "")), world_size=info.world_size,
-                      parameters=count_parameters(model),
-                      **({"mode": "joint"} if cfg.model.kind == "ensemble" else {}))
-    apply_init_from(model, tc, cfg.model.kind, meta, info.enabled)  # train.init_from (fine-tuning)
-    model.to(device)
-    prec = resolve_precision(device, tc.amp, tc.channels_last)
-    prepare_model(model, prec)
-    loss_fn = build_loss(cfg.loss.name, float(cfg.loss.smooth), float(cfg.loss.bce_weight))
+    if done is None:
+        return None
+    log(info, f"{run_dir}: already finished ({done['epoch']} epoch(s), best val DSC "
+              f"{done.get('best_val_dsc', float('nan')):.4f}); not retraining (force=true does)")
+    return {"run_dir": str(run_dir), "epochs": done["epoch"], "skipped": True,
+            "best_val_dsc": done.get("best_val_dsc"), "final_val_dsc": done.get("final_val_dsc")}
+
+
+def _optimiser(cfg: DictConfig, model: nn.Module, lr0: float):
+    """(optimizer, scheduler, scaler) of ``cfg.optim``."""
     o = cfg.optim
     if o.name != "adam":
         raise ValueError(f"optim.name: only 'adam' is supported, got {o.name!r}")
@@ -183,51 +206,154 @@ def _train(cfg: DictConfig, info: DistInfo) -> dict:
         optimizer, mode="max", factor=float(o.plateau.factor), patience=int(o.plateau.patience),
         min_lr=float(o.plateau.min_lr))
     scaler = torch.amp.GradScaler("cuda", enabled=False)  # bf16 autocast needs no loss scaling
-    state = {"best_val_dsc": -1.0, "best_epoch": 0, "bad_epochs": 0, "stopped_early": False,
-             "final_val_dsc": None, "history": []}
-    start = 0
-    latest = checkpoint_path(run_dir, "latest")
+    return optimizer, scheduler, scaler
+
+
+def _resume(fit: _Fit) -> int:
+    """Load ``checkpoint_latest.pt`` when ``resume=auto`` finds one; the epoch to start from."""
+    cfg, latest = fit.cfg, fit.latest
     if str(cfg.resume) == "auto" and latest.is_file() and not cfg.force:
-        ck = read_checkpoint(latest, map_location=device)
-        diff = {k: (ck["meta"].get(k), meta[k]) for k in COMPARED_META if ck["meta"].get(k) != meta[k]}
+        ck = read_checkpoint(latest, map_location=fit.device)
+        diff = {k: (ck["meta"].get(k), fit.meta[k]) for k in COMPARED_META
+                if ck["meta"].get(k) != fit.meta[k]}
         if diff:
             raise ValueError(f"{latest}: cannot resume, the config differs from the checkpoint "
                              f"{diff} (checkpoint, config); use force=true or another run_dir")
-        model.load_state_dict(ck["model"])
-        optimizer.load_state_dict(ck["optimizer"])
-        scheduler.load_state_dict(ck["scheduler"])
+        fit.model.load_state_dict(ck["model"])
+        fit.optimizer.load_state_dict(ck["optimizer"])
+        fit.scheduler.load_state_dict(ck["scheduler"])
         if ck.get("scaler"):
-            scaler.load_state_dict(ck["scaler"])
+            fit.scaler.load_state_dict(ck["scaler"])
         set_rng_state(ck["rng"])
-        state.update(ck["state"])
+        fit.state.update(ck["state"])
         start = int(ck["epoch"])
-        log(info, f"{run_dir}: resuming after epoch {start}")
-    elif str(cfg.resume) not in ("auto", "never"):
+        log(fit.info, f"{fit.run_dir}: resuming after epoch {start}")
+        return start
+    if str(cfg.resume) not in ("auto", "never"):
         raise ValueError(f"resume must be 'auto' or 'never', got {cfg.resume!r}")
+    return 0
+
+
+def _prepare(cfg: DictConfig, info: DistInfo, run_dir: Path, device: torch.device, lr0: float,
+             ds, size: tuple[int, int]) -> tuple[_Fit, object]:
+    """Build the model, its meta, the optimiser and precision; (fit, precision)."""
+    seed_everything(int(cfg.seed))
+    model, desc = _build(cfg)
+    meta = build_meta(cfg, cfg.model.kind, desc["filters"], desc["mf_stem"], size,
+                      members=desc["members"], member_filters=desc["member_filters"],
+                      dataset_name=str(ds.meta.get("name", "")), world_size=info.world_size,
+                      parameters=count_parameters(model),
+                      **({"mode": "joint"} if cfg.model.kind == "ensemble" else {}))
+    apply_init_from(model, cfg.train, cfg.model.kind, meta, info.enabled)  # fine-tuning
+    model.to(device)
+    prec = resolve_precision(device, cfg.train.amp, cfg.train.channels_last)
+    prepare_model(model, prec)
+    optimizer, scheduler, scaler = _optimiser(cfg, model, lr0)
+    return _Fit(cfg, info, run_dir, device, model, meta, optimizer, scheduler, scaler), prec
+
+
+def _joint_baseline(fit: _Fit, net, val_loader, loss_fn, prec, lr0: float) -> None:
+    """Epoch 0 of a joint ensemble = the plain average: fine-tuning must beat it to count."""
+    va = evaluate(net, val_loader, loss_fn, fit.device, fit.info, float(fit.cfg.threshold),
+                  prec.amp, prec.channels_last)
+    fit.state.update(best_val_dsc=va["dsc"], best_epoch=0, average_val_dsc=va["dsc"])
+    if fit.info.is_main:
+        save_checkpoint(checkpoint_path(fit.run_dir, "best"), fit.ckpt(0))
+    log(fit.info, f"{fit.run_dir}: joint fine-tuning from the members (lr {lr0:.2e}); "
+                  f"their average: val DSC {va['dsc']:.4f}")
+
+
+def _train_epoch(fit: _Fit, net, train_loader, loss_fn, prec, epoch: int, max_epochs: int) -> dict:
+    """One training epoch; a non-finite loss names the last good checkpoint."""
+    tc = fit.cfg.train
+    try:
+        return train_one_epoch(net, train_loader, loss_fn, fit.optimizer, fit.device, fit.info,
+                               epoch=epoch, max_epochs=max_epochs, amp=prec.amp,
+                               channels_last=prec.channels_last, grad_clip=float(tc.grad_clip),
+                               progress=bool(tc.progress),
+                               limit_batches=tc.limit_train_batches)
+    except NonFiniteLossError as e:
+        latest = fit.latest
+        kept = f"{latest} (after epoch {epoch})" if latest.is_file() else "none"
+        raise NonFiniteLossError(f"{fit.run_dir}: {e}. Last good checkpoint kept: {kept}. "
+                                 f"Try a lower train.lr or check the data.") from None
+
+
+def _record_epoch(fit: _Fit, epoch: int, tr: dict, va: dict, lr: float) -> tuple[dict, bool]:
+    """Update best / early stopping / history with one epoch's numbers; (row, improved)."""
+    state = fit.state
+    improved = va["dsc"] > state["best_val_dsc"]
+    if improved:
+        state.update(best_val_dsc=va["dsc"], best_epoch=epoch + 1, bad_epochs=0)
+    else:
+        state["bad_epochs"] += 1
+    state["stopped_early"] = state["bad_epochs"] >= int(fit.cfg.train.early_stopping_patience)
+    state["final_val_dsc"] = va["dsc"]
+    row = {"epoch": epoch + 1, "train_loss": round(tr["loss"], 6),
+           "val_loss": round(va["loss"], 6), "val_dsc": round(va["dsc"], 6), "lr": lr,
+           "seconds": round(tr["seconds"], 3)}
+    state["history"] = [*state["history"], row]
+    return row, improved
+
+
+def _save_epoch(fit: _Fit, epoch: int, row: dict, improved: bool, tb) -> None:
+    """Rank 0: checkpoint_latest (and _best when improved), metrics.csv, tensorboard."""
+    if not fit.info.is_main:
+        return
+    c = fit.ckpt(epoch + 1)
+    save_checkpoint(fit.latest, c)
+    if improved:
+        save_checkpoint(checkpoint_path(fit.run_dir, "best"), c)
+    write_metrics(fit.run_dir, fit.state["history"])
+    if tb is not None:
+        for k in ("train_loss", "val_loss", "val_dsc", "lr"):
+            tb.add_scalar(k, row[k], epoch + 1)
+
+
+def _finish(fit: _Fit, tb) -> int:
+    """Rank 0: checkpoint_final (the best weights) and curves.png; the number of epochs."""
+    epochs = len(fit.state["history"])
+    if fit.info.is_main:
+        best = read_checkpoint(checkpoint_path(fit.run_dir, "best"))
+        final = fit.ckpt(epochs)
+        final["model"] = best["model"]
+        final["meta"] = {**fit.meta, "best_epoch": fit.state["best_epoch"],
+                         "val_dsc": fit.state["best_val_dsc"]}
+        save_checkpoint(checkpoint_path(fit.run_dir, "final"), final)
+        cfg = fit.cfg
+        write_curves(fit.run_dir, fit.state["history"], f"{cfg.name} {cfg.model.kind} {cfg.split}")
+        if tb is not None:
+            tb.close()
+    barrier(fit.info)
+    return epochs
+
+
+def _train(cfg: DictConfig, info: DistInfo) -> dict:
+    run_dir = Path(cfg.run_dir)
+    tc = cfg.train
+    max_epochs, lr0, joint = _epoch_budget(cfg)
+    skipped = _skip_finished(cfg, info, run_dir, max_epochs)
+    if skipped is not None:
+        return skipped
+    device = resolve_device(str(cfg.device), info.local_rank)
+    ds, train_items, val_items = load_split(cfg, info)
+    size = image_size_hw(OmegaConf.to_object(cfg.data.image_size)
+                         if OmegaConf.is_config(cfg.data.image_size) else cfg.data.image_size)
+    fit, prec = _prepare(cfg, info, run_dir, device, lr0, ds, size)
+    state = fit.state
+    loss_fn = build_loss(cfg.loss.name, float(cfg.loss.smooth), float(cfg.loss.bce_weight))
+    start = _resume(fit)
     if info.is_main:
         write_config(run_dir, cfg)
     train_loader, val_loader, sampler = make_loaders(
         ds, train_items, val_items, OmegaConf.to_container(cfg.data, resolve=True),
         int(tc.batch_size), int(cfg.seed), info, pin_memory=device.type == "cuda")
-    net = DistributedDataParallel(model, device_ids=[device.index] if device.type == "cuda"
-                                  else None) if info.enabled else model
+    net = DistributedDataParallel(fit.model, device_ids=[device.index] if device.type == "cuda"
+                                  else None) if info.enabled else fit.model
     tb = _tensorboard(run_dir, info) if tc.tensorboard else None
-    amp, cl = prec.amp, prec.channels_last
-
-    def ckpt(epoch: int) -> dict:
-        return {"model": fp32_state_dict(model), "optimizer": optimizer.state_dict(),
-                "scheduler": scheduler.state_dict(), "scaler": scaler.state_dict(),
-                "epoch": epoch, "rng": get_rng_state(), "meta": meta, "state": state}
-
-    if joint and start == 0:  # epoch 0 = the plain average: fine-tuning must beat it to count
-        va = evaluate(net, val_loader, loss_fn, device, info, float(cfg.threshold), amp, cl)
-        state.update(best_val_dsc=va["dsc"], best_epoch=0, average_val_dsc=va["dsc"])
-        if info.is_main:
-            save_checkpoint(checkpoint_path(run_dir, "best"), ckpt(0))
-        log(info, f"{run_dir}: joint fine-tuning from the members (lr {lr0:.2e}); "
-                  f"their average: val DSC {va['dsc']:.4f}")
-
-    log(info, f"{run_dir}: {cfg.model.kind} ({meta['parameters']:,} parameters), "
+    if joint and start == 0:
+        _joint_baseline(fit, net, val_loader, loss_fn, prec, lr0)
+    log(info, f"{run_dir}: {cfg.model.kind} ({fit.meta['parameters']:,} parameters), "
               f"{len(train_items)} train / {len(val_items)} val frames, {size[0]}x{size[1]} px, "
               f"device {device}, world size {info.world_size}, {prec.describe()}")
     for epoch in range(start, max_epochs):
@@ -235,56 +361,20 @@ def _train(cfg: DictConfig, info: DistInfo) -> dict:
             break
         seed_everything(mix_seed(int(cfg.seed), epoch, info.rank))
         sampler.set_epoch(epoch)
-        set_encoder_frozen(model, frozen_this_epoch(epoch, meta["freeze_encoder_epochs"]))
-        try:
-            tr = train_one_epoch(net, train_loader, loss_fn, optimizer, device, info, epoch=epoch,
-                                 max_epochs=max_epochs, amp=amp, channels_last=cl,
-                                 grad_clip=float(tc.grad_clip), progress=bool(tc.progress),
-                                 limit_batches=tc.limit_train_batches)
-        except NonFiniteLossError as e:
-            kept = f"{latest} (after epoch {epoch})" if latest.is_file() else "none"
-            raise NonFiniteLossError(f"{run_dir}: {e}. Last good checkpoint kept: {kept}. "
-                                     f"Try a lower train.lr or check the data.") from None
-        va = evaluate(net, val_loader, loss_fn, device, info, float(cfg.threshold), amp, cl)
-        lr = optimizer.param_groups[0]["lr"]
-        scheduler.step(va["dsc"])
-        improved = va["dsc"] > state["best_val_dsc"]
-        if improved:
-            state.update(best_val_dsc=va["dsc"], best_epoch=epoch + 1, bad_epochs=0)
-        else:
-            state["bad_epochs"] += 1
-        state["stopped_early"] = state["bad_epochs"] >= int(tc.early_stopping_patience)
-        state["final_val_dsc"] = va["dsc"]
-        row = {"epoch": epoch + 1, "train_loss": round(tr["loss"], 6),
-               "val_loss": round(va["loss"], 6), "val_dsc": round(va["dsc"], 6), "lr": lr,
-               "seconds": round(tr["seconds"], 3)}
-        state["history"] = [*state["history"], row]
-        if info.is_main:
-            c = ckpt(epoch + 1)
-            save_checkpoint(latest, c)
-            if improved:
-                save_checkpoint(checkpoint_path(run_dir, "best"), c)
-            write_metrics(run_dir, state["history"])
-            if tb is not None:
-                for k in ("train_loss", "val_loss", "val_dsc", "lr"):
-                    tb.add_scalar(k, row[k], epoch + 1)
+        set_encoder_frozen(fit.model, frozen_this_epoch(epoch, fit.meta["freeze_encoder_epochs"]))
+        tr = _train_epoch(fit, net, train_loader, loss_fn, prec, epoch, max_epochs)
+        va = evaluate(net, val_loader, loss_fn, device, info, float(cfg.threshold), prec.amp,
+                      prec.channels_last)
+        lr = fit.optimizer.param_groups[0]["lr"]
+        fit.scheduler.step(va["dsc"])
+        row, improved = _record_epoch(fit, epoch, tr, va, lr)
+        _save_epoch(fit, epoch, row, improved, tb)
         log(info, f"epoch {epoch + 1}/{max_epochs} train_loss {tr['loss']:.4f} val_loss "
                   f"{va['loss']:.4f} val_dsc {va['dsc']:.4f} lr {lr:.2e} {tr['seconds']:.1f} s "
                   f"({tr['images'] / max(tr['seconds'], 1e-9):.1f} img/s)"
                   + (" *" if improved else "") + (" early stop" if state["stopped_early"] else ""))
         barrier(info)
-    epochs = len(state["history"])
-    if info.is_main:
-        best = read_checkpoint(checkpoint_path(run_dir, "best"))
-        final = ckpt(epochs)
-        final["model"] = best["model"]
-        final["meta"] = {**meta, "best_epoch": state["best_epoch"],
-                         "val_dsc": state["best_val_dsc"]}
-        save_checkpoint(checkpoint_path(run_dir, "final"), final)
-        write_curves(run_dir, state["history"], f"{cfg.name} {cfg.model.kind} {cfg.split}")
-        if tb is not None:
-            tb.close()
-    barrier(info)
+    epochs = _finish(fit, tb)
     log(info, f"{run_dir}: done, {epochs} epoch(s), best val DSC {state['best_val_dsc']:.4f} "
               f"(epoch {state['best_epoch']})")
     return {"run_dir": str(run_dir), "epochs": epochs, "best_val_dsc": state["best_val_dsc"],
