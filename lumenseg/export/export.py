@@ -186,35 +186,28 @@ def _int8_manifests(out: Path, manifest: dict, attempts: list[dict]) -> None:
             write_manifest(out / folder, dict(manifest, precision="int8", checks=mine))
 
 
-def export_model(run_or_checkpoints: str | Path | Sequence, out: str | Path,
-                 cfg: Mapping | None = None) -> dict:
-    """Export, check and write a model folder (see the module docstring); return the report.
-
-    cfg keys (all optional): kind, split, checkpoint (final|best|latest), opset, data.root,
-    parity.{frames,max_abs,min_agreement}, precisions ([int8, fp16]), runtimes (default here
-    fp32; the CLI's yaml says auto), int8_methods, reduced.{min_agreement,latency_repeats},
-    quantize.{calibration_frames, max_dsc_drop}, seed. Raises ExportError / ParityError.
-    """
-    out = Path(out)
-    out.mkdir(parents=True, exist_ok=True)
+def _clear_stale(out: Path) -> None:
+    """Remove the manifests (and reduced-precision files) a failed export must never leave."""
     for stale in [out] + [out / p for p in PRECISIONS if p != "fp32"] + \
             [out / f for f in INT8_FOLDERS.values()]:
-        (stale / MANIFEST_NAME).unlink(missing_ok=True)  # never left behind by a failed export
+        (stale / MANIFEST_NAME).unlink(missing_ok=True)
         if stale != out:
             (stale / MODEL_NAME).unlink(missing_ok=True)
-    src = load_source(run_or_checkpoints, _select(cfg, "kind"), str(_select(cfg, "split", "final")),
-                      str(_select(cfg, "checkpoint", "final")))
-    meta = src.meta
-    T = int(meta.get("n_frames", 3))
-    size = tuple(int(v) for v in np.broadcast_to(np.atleast_1d(meta["image_size"]), (2,)))
-    threshold = float(meta.get("threshold", 0.5))
+
+
+def _wanted_precisions(cfg: Mapping | None) -> list[str]:
+    """``precisions`` of ``cfg``: a list of int8 / fp16 (ExportError otherwise)."""
     precisions = [str(p) for p in (_select(cfg, "precisions", []) or [])]
     bad = [p for p in precisions if p not in PRECISIONS or p == "fp32"]
     if bad:
         raise ExportError(f"precisions: {bad} unknown; expected a list of int8, fp16")
-    ds = find_dataset(_select(cfg, "data.root"), meta)  # before the slow part: fail early
-    print(f"export {meta['kind']} {size[0]}x{size[1]} T={T} from {src.source_run} -> {out}")
+    return precisions
 
+
+def _write_fp32(src: Source, out: Path, T: int, size: tuple[int, int], threshold: float,
+                cfg: Mapping | None) -> tuple[Path, dict]:
+    """Export the fp32 graph to ``out/model.onnx`` and run onnx.checker; (path, manifest)."""
+    meta = src.meta
     with tempfile.TemporaryDirectory(prefix="lumenseg-export-") as tmp:
         proto = export_onnx(src.model, Path(tmp) / "raw.onnx", T, size, _select(cfg, "opset"))
     manifest = build_manifest(
@@ -227,30 +220,29 @@ def export_model(run_or_checkpoints: str | Path | Sequence, out: str | Path,
         onnx.checker.check_model(str(onnx_path), full_check=True)
     except onnx.checker.ValidationError as e:
         raise ExportError(f"{onnx_path}: onnx.checker rejected the graph: {e}") from e
+    return onnx_path, manifest
 
-    seed = int(_select(cfg, "seed", 0))
-    items, where = choose_items(ds, meta, src.run_dir, int(_select(cfg, "parity.frames", 16)), seed)
-    w = load_windows(ds, items, T, size, where)
+
+def _check_parity(src: Source, onnx_path: Path, w, where: str, threshold: float,
+                  cfg: Mapping | None, report: dict) -> None:
+    """PyTorch vs the ONNX file on the parity frames; ParityError (export.json written) if not."""
     rep = parity(ProbabilityModel(src.model).eval(), onnx_path, w, threshold,
                  float(_select(cfg, "parity.max_abs", 1e-4)),
                  float(_select(cfg, "parity.min_agreement", 0.999)))
-    report = {"out": str(out), "model_kind": meta["kind"], "source_run": src.source_run,
-              "parity": rep, "variants": {}}
+    report["parity"] = rep
     print(f"  parity on {rep['frames']} frames ({where}): max |dp| {rep['max_abs_diff']:.2e} "
           f"(<= {rep['max_abs_tolerance']:.0e}), mask agreement {100 * rep['mask_agreement']:.3f}%"
           f" (>= {100 * rep['min_agreement']:.1f}%)")
     if not rep["passed"]:
-        write_json_atomic(out / "export.json", report)
+        write_json_atomic(Path(report["out"]) / "export.json", report)
         raise ParityError(f"{onnx_path}: parity with PyTorch failed (max |dp| "
                           f"{rep['max_abs_diff']:.3g}, agreement {rep['mask_agreement']:.5f}); "
                           "no manifest.json written")
-    report["manifest"] = write_manifest(out, manifest)
-    wanted = wanted_runtimes(_select(cfg, "runtimes", "fp32"))  # the CLI default (yaml) is auto
-    calib = None
-    if precisions or any(k.endswith("/int8") for k in wanted):
-        citems, _ = choose_items(ds, {}, None, int(_select(cfg, "quantize.calibration_frames", 32)),
-                                 seed + 1)
-        calib = load_windows(ds, citems, T, size).x
+
+
+def _check_all_runtimes(src: Source, out: Path, onnx_path: Path, manifest: dict, w, where: str,
+                        calib, cfg: Mapping | None, report: dict) -> None:
+    """Every wanted runtime against PyTorch; the manifests record the checks."""
     pt = torch_probs(ProbabilityModel(src.model).eval(), w.x)
     checks, attempts = check_runtimes(out, onnx_path, manifest, w, pt, calib,
                                       lambda k, d=None: _select(cfg, k, d))
@@ -260,11 +252,15 @@ def export_model(run_or_checkpoints: str | Path | Sequence, out: str | Path,
     _int8_manifests(out, manifest, attempts["attempts"])
     report["manifest"] = write_manifest(out, dict(manifest, checks=checks))
 
+
+def _precision_variants(precisions: list[str], out: Path, onnx_path: Path, manifest: dict, w,
+                        calib, threshold: float, cfg: Mapping | None, report: dict) -> None:
+    """The reduced-precision folders; ExportError (after export.json) when one loses DSC."""
+    drop = float(_select(cfg, "quantize.max_dsc_drop", 0.02))
     if precisions:
         base_dsc = median_dsc(onnx_probs(onnx_path, w.x), w.masks, threshold)
         base_s = session_latency(onnx_path, w.x[:1])
         report["fp32"] = {"median_dsc": base_dsc, "latency_s": base_s}
-        drop = float(_select(cfg, "quantize.max_dsc_drop", 0.02))
         for p in precisions:
             report["variants"][p] = _variant(p, onnx_path, out, manifest, w, calib, base_dsc,
                                              base_s, drop)
@@ -273,6 +269,46 @@ def export_model(run_or_checkpoints: str | Path | Sequence, out: str | Path,
     if failed:
         raise ExportError(f"reduced-precision variants {failed} lost more than {drop} median "
                           f"DSC; their folders have no manifest (the fp32 model in {out} is fine)")
+
+
+def export_model(run_or_checkpoints: str | Path | Sequence, out: str | Path,
+                 cfg: Mapping | None = None) -> dict:
+    """Export, check and write a model folder (see the module docstring); return the report.
+
+    cfg keys (all optional): kind, split, checkpoint (final|best|latest), opset, data.root,
+    parity.{frames,max_abs,min_agreement}, precisions ([int8, fp16]), runtimes (default here
+    fp32; the CLI's yaml says auto), int8_methods, reduced.{min_agreement,latency_repeats},
+    quantize.{calibration_frames, max_dsc_drop}, seed. Raises ExportError / ParityError.
+    """
+    out = Path(out)
+    out.mkdir(parents=True, exist_ok=True)
+    _clear_stale(out)
+    src = load_source(run_or_checkpoints, _select(cfg, "kind"), str(_select(cfg, "split", "final")),
+                      str(_select(cfg, "checkpoint", "final")))
+    meta = src.meta
+    T = int(meta.get("n_frames", 3))
+    size = tuple(int(v) for v in np.broadcast_to(np.atleast_1d(meta["image_size"]), (2,)))
+    threshold = float(meta.get("threshold", 0.5))
+    precisions = _wanted_precisions(cfg)
+    ds = find_dataset(_select(cfg, "data.root"), meta)  # before the slow part: fail early
+    print(f"export {meta['kind']} {size[0]}x{size[1]} T={T} from {src.source_run} -> {out}")
+    onnx_path, manifest = _write_fp32(src, out, T, size, threshold, cfg)
+
+    seed = int(_select(cfg, "seed", 0))
+    items, where = choose_items(ds, meta, src.run_dir, int(_select(cfg, "parity.frames", 16)), seed)
+    w = load_windows(ds, items, T, size, where)
+    report = {"out": str(out), "model_kind": meta["kind"], "source_run": src.source_run,
+              "parity": None, "variants": {}}
+    _check_parity(src, onnx_path, w, where, threshold, cfg, report)
+    report["manifest"] = write_manifest(out, manifest)
+    wanted = wanted_runtimes(_select(cfg, "runtimes", "fp32"))  # the CLI default (yaml) is auto
+    calib = None
+    if precisions or any(k.endswith("/int8") for k in wanted):
+        citems, _ = choose_items(ds, {}, None, int(_select(cfg, "quantize.calibration_frames", 32)),
+                                 seed + 1)
+        calib = load_windows(ds, citems, T, size).x
+    _check_all_runtimes(src, out, onnx_path, manifest, w, where, calib, cfg, report)
+    _precision_variants(precisions, out, onnx_path, manifest, w, calib, threshold, cfg, report)
     return report
 
 
