@@ -8,6 +8,7 @@ the same checkpoint files. The last line printed points at report.md.
 
 from __future__ import annotations
 
+import itertools
 import math
 import time
 from collections.abc import Callable, Sequence
@@ -76,53 +77,55 @@ def _evaluation_current(cfg: DictConfig) -> bool:
         return False
 
 
-def run_ablation(cfg: DictConfig, compose: Composer) -> Path:
-    """Run the protocol; ``compose(overrides)`` returns the full config with extra overrides."""
-    from lumenseg.evaluation.evaluate import run_evaluation
+def _cross_validate(cfg: DictConfig, compose: Composer, skipped: dict) -> tuple[dict, int]:
+    """The CV grid (when ``ablate.cv``): (chosen lr / batch size per kind, number of jobs)."""
+    if not cfg.ablate.cv:
+        return {k: {"lr": float(cfg.train.lr), "batch_size": int(cfg.train.batch_size)}
+                for k in CV_KINDS}, 0
+    cv = cfg.cv
+    n = len(cv.models) * len(cv.lr) * len(cv.batch_size) * len(cv.folds)
+    _log(f"cross-validation: {n} jobs ({list(cv.models)} x lr {list(cv.lr)} x batch "
+         f"{list(cv.batch_size)} x folds {list(cv.folds)})")
+    for kind, lr, bs, fold in itertools.product(cv.models, cv.lr, cv.batch_size, cv.folds):
+        rec = run_job(compose([f"model={kind}", f"train.lr={lr}", f"train.batch_size={bs}",
+                               f"fold={fold}"]))
+        skipped["cv_jobs"] = skipped.get("cv_jobs", 0) + bool(rec["skipped"])
+    summary = aggregate(cfg)
+    return {k: chosen(summary, k) for k in CV_KINDS}, n
+
+
+def _final_epochs(cfg: DictConfig) -> list[str]:
+    if cfg.ablate.get("final_max_epochs") is not None:
+        return [f"train.max_epochs={int(cfg.ablate.final_max_epochs)}"]
+    return []
+
+
+def _retrain_finals(cfg: DictConfig, compose: Composer, hp: dict, force: bool,
+                    skipped: dict) -> dict[str, Path]:
+    """SF and MF retrained on the final split with the chosen hyperparameters; their run dirs."""
     from lumenseg.training import train
 
-    t0 = time.perf_counter()
-    preflight(cfg)
-    force = bool(cfg.force)
-    times: dict = {}
-    skipped: dict = {}
-    tic = time.perf_counter()
-    if cfg.ablate.cv:
-        cv = cfg.cv
-        n = len(cv.models) * len(cv.lr) * len(cv.batch_size) * len(cv.folds)
-        _log(f"cross-validation: {n} jobs ({list(cv.models)} x lr {list(cv.lr)} x batch "
-             f"{list(cv.batch_size)} x folds {list(cv.folds)})")
-        for kind in cv.models:
-            for lr in cv.lr:
-                for bs in cv.batch_size:
-                    for fold in cv.folds:
-                        rec = run_job(compose([f"model={kind}", f"train.lr={lr}",
-                                               f"train.batch_size={bs}", f"fold={fold}"]))
-                        skipped["cv_jobs"] = skipped.get("cv_jobs", 0) + bool(rec["skipped"])
-        summary = aggregate(cfg)
-        hp = {k: chosen(summary, k) for k in CV_KINDS}
-    else:
-        hp = {k: {"lr": float(cfg.train.lr), "batch_size": int(cfg.train.batch_size)}
-              for k in CV_KINDS}
-    times["cv_s"] = time.perf_counter() - tic
-    tic = time.perf_counter()
     finals = {}
     for kind in CV_KINDS:
         lr, bs = float(hp[kind]["lr"]), int(hp[kind]["batch_size"])
-        ov = [f"model={kind}", f"train.lr={lr}", f"train.batch_size={bs}", "split=final"]
-        if cfg.ablate.get("final_max_epochs") is not None:
-            ov.append(f"train.max_epochs={int(cfg.ablate.final_max_epochs)}")
+        ov = [f"model={kind}", f"train.lr={lr}", f"train.batch_size={bs}", "split=final",
+              *_final_epochs(cfg)]
         fcfg = compose(ov + ([f"force={force}"] if force else []))
         _check_final(Path(fcfg.run_dir), lr, bs, force)
         _log(f"final {kind}: lr {lr:g}, batch size {bs} -> {fcfg.run_dir}")
         res = train(fcfg)
         finals[kind] = Path(res["run_dir"])
         skipped[f"final_{kind}"] = bool(res.get("skipped"))
-    times["retrain_s"] = time.perf_counter() - tic
-    tic = time.perf_counter()
-    ens_ov = [f"train.lr={float(hp['mf']['lr'])}", f"train.batch_size={int(hp['mf']['batch_size'])}"]
-    if cfg.ablate.get("final_max_epochs") is not None:
-        ens_ov.append(f"train.max_epochs={int(cfg.ablate.final_max_epochs)}")
+    return finals
+
+
+def _build_ensembles(cfg: DictConfig, compose: Composer, hp: dict, finals: dict[str, Path],
+                     skipped: dict) -> None:
+    """The joint ensemble (and the plain average), rebuilt when older than their members."""
+    from lumenseg.training import train
+
+    ens_ov = [f"train.lr={float(hp['mf']['lr'])}", f"train.batch_size={int(hp['mf']['batch_size'])}",
+              *_final_epochs(cfg)]
     kinds = {"ensemble": ["model=ensemble", *ens_ov]}  # the paper's network: joint fine-tuning
     if cfg.ablate.average:
         kinds["average"] = ["model=average"]  # ours: the members averaged, no training
@@ -139,19 +142,44 @@ def run_ablation(cfg: DictConfig, compose: Composer) -> Path:
             ecfg = compose([*ov, "split=final", "force=true"])
         _log(f"{key}: {ecfg.model.mode} -> {ecfg.run_dir}")
         skipped[key] = bool(train(ecfg).get("skipped"))
-    times["ensemble_s"] = time.perf_counter() - tic
-    tic = time.perf_counter()
+
+
+def _evaluate_once(cfg: DictConfig, skipped: dict) -> Path:
+    """The evaluation, unless its summary was made from the same checkpoints; report.md."""
+    from lumenseg.evaluation.evaluate import run_evaluation
+
     report = Path(cfg.evaluate.out_dir) / "report.md"
     skipped["evaluate"] = _evaluation_current(cfg) and report.is_file()
     if skipped["evaluate"]:
         _log(f"evaluation already done for these checkpoints ({report.parent / 'summary.json'})")
     else:
         run_evaluation(cfg)
+    return report
+
+
+def run_ablation(cfg: DictConfig, compose: Composer) -> Path:
+    """Run the protocol; ``compose(overrides)`` returns the full config with extra overrides."""
+    t0 = time.perf_counter()
+    preflight(cfg)
+    force = bool(cfg.force)
+    times: dict = {}
+    skipped: dict = {}
+    tic = time.perf_counter()
+    hp, n_jobs = _cross_validate(cfg, compose, skipped)
+    times["cv_s"] = time.perf_counter() - tic
+    tic = time.perf_counter()
+    finals = _retrain_finals(cfg, compose, hp, force, skipped)
+    times["retrain_s"] = time.perf_counter() - tic
+    tic = time.perf_counter()
+    _build_ensembles(cfg, compose, hp, finals, skipped)
+    times["ensemble_s"] = time.perf_counter() - tic
+    tic = time.perf_counter()
+    report = _evaluate_once(cfg, skipped)
     times["evaluate_s"] = time.perf_counter() - tic
     times["total_s"] = time.perf_counter() - t0
     write_json_atomic(Path(cfg.runs_dir) / cfg.name / "ablate.json",
                       {"seconds": {k: round(v, 2) for k, v in times.items()}, "skipped": skipped,
-                       "report": str(report), "cv_jobs": n if cfg.ablate.cv else 0})
+                       "report": str(report), "cv_jobs": n_jobs})
     print(f"lumenseg-ablate: done. Report: {report}", flush=True)
     return report
 
