@@ -212,9 +212,69 @@ def run_trial(plain: dict, task: str, path: str, seed: int, q0, tel_path: Path, 
     return row
 
 
+def _check_detectors(detectors: list[str], models: dict) -> None:
+    for d in detectors:
+        if d not in ("oracle", "onnx", "darkest") and d not in models:
+            raise ValueError(f"experiments.detectors: {d!r} is neither oracle, onnx nor a key of "
+                             f"experiments.models ({sorted(models)})")
+
+
+def _detector_config(plain: dict, det_kind: str, models: dict):
+    """(config, shared detector or None) for one entry of ``experiments.detectors``."""
+    from servo.detection import make_detector
+
+    base = dict(plain, detector=det_kind if det_kind in ("oracle", "darkest") else "onnx")
+    if det_kind in ("oracle", "darkest"):
+        return base, None
+    path = models.get(det_kind, base.get("model_path"))
+    base["model_path"] = path
+    return base, make_detector("onnx", path, None, base.get("threads"))
+
+
+def _trial_start(task: str, vcfg: dict, s: int, exp: dict):
+    """(q0, rho0_px or None): the start pose of one trial."""
+    if task == "centering":
+        # the same start for every detector (chosen on the ground-truth centre, the oracle's
+        # detection); each trial records its detector's rho0_px
+        return centering_start(vcfg, s, exp)
+    return navigation_start(vcfg, s, exp), None
+
+
+def _run_path_trials(vcfg: dict, task: str, path: str, n: int, seed: int, exp: dict, out: Path,
+                     detector, det_kind: str, variant: str) -> list[dict]:
+    """The ``n`` trials of one (detector, variant, path) group."""
+    rows = []
+    k0 = int(exp.get("first_trial") or 0)   # to split a protocol over processes
+    for k in range(k0, k0 + n):
+        s = seed * 10000 + "ABCD".index(path) * 100 + k
+        q0, rho0 = _trial_start(task, vcfg, s, exp)
+        trial = f"{det_kind}_{variant}_{path}_{k:02d}"
+        row = run_trial(vcfg, task, path, s, q0, out / "telemetry" / f"{trial}.csv", detector)
+        row.update(trial=trial, detector=det_kind, variant=variant, path=path, seed=s)
+        if rho0 is not None:
+            row["start_rho_px"] = rho0
+        rows.append(row)
+        log(f"{task} {trial}: {row['outcome']} ({row['reason']}), "
+            f"{row['sim_time_s']:.1f} s sim in {row['wall_time_s']:.1f} s")
+    return rows
+
+
+def _summarise_groups(rows: list[dict], detectors: list[str], variants: list[str], paths,
+                      keys) -> list[dict]:
+    """One summary per (detector, variant, path), in the order they ran."""
+    groups = []
+    for det_kind in detectors:
+        for variant in variants:
+            for path in paths:
+                sel = [r for r in rows
+                       if (r["detector"], r["variant"], r["path"]) == (det_kind, variant, path)]
+                groups.append({"detector": det_kind, "variant": variant, "path": path,
+                               **summarise(sel, keys)})
+    return groups
+
+
 def run_task(cfg) -> dict:
     """Run the centring or navigation experiment described by the config; write its outputs."""
-    from servo.detection import make_detector
     from servo.report import write_figures, write_table
 
     plain = _plain(cfg)
@@ -235,47 +295,16 @@ def run_task(cfg) -> dict:
     rows: list[dict] = []
     t_start = time.perf_counter()
     models = dict(exp.get("models") or {})
-    for d in detectors:
-        if d not in ("oracle", "onnx", "darkest") and d not in models:
-            raise ValueError(f"experiments.detectors: {d!r} is neither oracle, onnx nor a key of "
-                             f"experiments.models ({sorted(models)})")
+    _check_detectors(detectors, models)
     for det_kind in detectors:
-        base = dict(plain, detector=det_kind if det_kind in ("oracle", "darkest") else "onnx")
-        shared = None
-        if det_kind not in ("oracle", "darkest"):
-            path = models.get(det_kind, base.get("model_path"))
-            base["model_path"] = path
-            shared = make_detector("onnx", path, None, base.get("threads"))
+        base, shared = _detector_config(plain, det_kind, models)
         for variant in variants:
             vcfg = with_variant(base, variant)
             for path, n in counts.items():
-                vcfg_p = dict(vcfg, J=calib[path][0].tolist())
-                k0 = int(exp.get("first_trial") or 0)   # to split a protocol over processes
-                for k in range(k0, k0 + n):
-                    s = seed * 10000 + "ABCD".index(path) * 100 + k
-                    if task == "centering":
-                        # the same start for every detector (chosen on the ground-truth centre,
-                        # the oracle's detection); each trial records its detector's rho0_px
-                        q0, rho0 = centering_start(vcfg_p, s, exp)
-                    else:
-                        q0, rho0 = navigation_start(vcfg_p, s, exp), None
-                    trial = f"{det_kind}_{variant}_{path}_{k:02d}"
-                    row = run_trial(vcfg_p, task, path, s, q0, out / "telemetry" / f"{trial}.csv",
-                                    shared)
-                    row.update(trial=trial, detector=det_kind, variant=variant, path=path, seed=s)
-                    if rho0 is not None:
-                        row["start_rho_px"] = rho0
-                    rows.append(row)
-                    log(f"{task} {trial}: {row['outcome']} ({row['reason']}), "
-                        f"{row['sim_time_s']:.1f} s sim in {row['wall_time_s']:.1f} s")
+                rows += _run_path_trials(dict(vcfg, J=calib[path][0].tolist()), task, path, n,
+                                         seed, exp, out, shared, det_kind, variant)
     keys = CENTERING_KEYS if task == "centering" else NAVIGATION_KEYS
-    groups = []
-    for det_kind in detectors:
-        for variant in variants:
-            for path in counts:
-                sel = [r for r in rows if (r["detector"], r["variant"], r["path"]) == (det_kind, variant, path)]
-                groups.append({"detector": det_kind, "variant": variant, "path": path,
-                               **summarise(sel, keys)})
+    groups = _summarise_groups(rows, detectors, variants, counts, keys)
     wb = wall_bound_summary(rows)
     worst, worst_trial = wb["worst_mm"], wb["trial"]
     results = {"task": task, "seed": seed, "trials": rows, "groups": groups, "wall_bound": wb,
