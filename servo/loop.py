@@ -261,53 +261,79 @@ class ServoLoop:
             raise RigFault(f"camera frame time {t_frame!r} is not finite")
 
     def _decide(self, t: float, q: np.ndarray, det, fresh: bool) -> tuple[np.ndarray, str]:
-        zero = np.zeros(3)
+        """One tick's rates and event: the time limit, then the handler of the current state
+        (CALIBRATE; LOST; CENTER and ADVANCE, which steer alike)."""
         if t >= self.cfg.max_time_s:
-            msg = f"time limit {self.cfg.max_time_s} s reached"
-            (self._done if self.cfg.on_timeout == "done" else self._abort)(msg)
-            return zero, msg
+            return self._time_limit()
         if self.state == State.CALIBRATE:
-            qdot = self.calibrator.step(t, q, det, fresh)
-            if self.calibrator.done:
-                res = self.calibrator.result
-                if not res.ok:
-                    self.calibration = res.to_dict()
-                    self._abort(f"calibration failed: {res.reason}")
-                    return zero, "calibration failed"
-                self._set_jacobian(res.J, res.to_dict())
-                if self.state == State.ABORT:
-                    return zero, "calibration failed"
-                if self.cfg.calibrate_only:
-                    self._done("calibrated")
-                return zero, "calibrated"
-            return qdot, ""
+            return self._calibrating(t, q, det, fresh)
         if self._goal(q):
             self._done("goal reached")
-            return zero, "goal reached"
+            return np.zeros(3), "goal reached"
+        found = self._seen(det, fresh)
+        handler = self._lost if self.state == State.LOST else self._tracking
+        return handler(t, q, det, fresh, found)
+
+    def _time_limit(self) -> tuple[np.ndarray, str]:
+        msg = f"time limit {self.cfg.max_time_s} s reached"
+        (self._done if self.cfg.on_timeout == "done" else self._abort)(msg)
+        return np.zeros(3), msg
+
+    def _calibrating(self, t: float, q: np.ndarray, det, fresh: bool) -> tuple[np.ndarray, str]:
+        """CALIBRATE: the calibrator's excitation until it is done, then J_hat (or ABORT)."""
+        zero = np.zeros(3)
+        qdot = self.calibrator.step(t, q, det, fresh)
+        if not self.calibrator.done:
+            return qdot, ""
+        res = self.calibrator.result
+        if not res.ok:
+            self.calibration = res.to_dict()
+            self._abort(f"calibration failed: {res.reason}")
+            return zero, "calibration failed"
+        self._set_jacobian(res.J, res.to_dict())
+        if self.state == State.ABORT:
+            return zero, "calibration failed"
+        if self.cfg.calibrate_only:
+            self._done("calibrated")
+        return zero, "calibrated"
+
+    def _seen(self, det, fresh: bool) -> bool:
+        """Whether this tick's detection is a lumen; counts consecutive misses of fresh frames."""
         # the detector decides "no lumen" (deploy/decision.py: empty, too large, non-finite, low
         # confidence); accepted() repeats the area rule for detectors that do not apply it, since
         # a full-frame mask has its centroid at the image centre and the gate would advance blind
         found = bool(fresh and accepted(det, self.ccfg.max_area))
         if fresh:
             self._miss = 0 if found else self._miss + 1
-        ctrl = self.controller
-        if self.state == State.LOST:
-            if found:
-                self.state = State.CENTER
-                ctrl.restart()
-                self._prev_center = None
-                return zero, "lumen found again"
-            if t - self._t_lost > self.cfg.lost_timeout_s:
-                self._abort(f"lumen lost for more than {self.cfg.lost_timeout_s} s")
-                return zero, ""
-            if self.cfg.lost_policy == "retract" and q[2] > self._q_lost - self.cfg.retract_max_mm:
-                return np.array([0.0, 0.0, -self.cfg.retract_speed]), ""
+        return found
+
+    def _lost(self, t: float, q: np.ndarray, det, fresh: bool,
+              found: bool) -> tuple[np.ndarray, str]:
+        """LOST: back to CENTER when the lumen is seen again; wait (or retract) until the
+        timeout, then ABORT."""
+        zero = np.zeros(3)
+        if found:
+            self.state = State.CENTER
+            self.controller.restart()
+            self._prev_center = None
+            return zero, "lumen found again"
+        if t - self._t_lost > self.cfg.lost_timeout_s:
+            self._abort(f"lumen lost for more than {self.cfg.lost_timeout_s} s")
             return zero, ""
+        if self.cfg.lost_policy == "retract" and q[2] > self._q_lost - self.cfg.retract_max_mm:
+            return np.array([0.0, 0.0, -self.cfg.retract_speed]), ""
+        return zero, ""
+
+    def _tracking(self, t: float, q: np.ndarray, det, fresh: bool,
+                  found: bool) -> tuple[np.ndarray, str]:
+        """CENTER / ADVANCE: LOST after ``lost_frames`` misses; hold on a miss; else advance
+        when the insertion gate allows it, or bend towards the centre."""
         if self._miss >= self.cfg.lost_frames:
             self.state, self._t_lost, self._q_lost = State.LOST, t, float(q[2])
-            return zero, f"lumen lost ({self._miss} frames)"
+            return np.zeros(3), f"lumen lost ({self._miss} frames)"
         if not found:  # stale frame or a single miss: hold still, never advance blind
-            return zero, ""
+            return np.zeros(3), ""
+        ctrl = self.controller
         r = ctrl.error(det.center)
         rho = float(np.linalg.norm(r))
         confident = det.area >= self.ccfg.min_area
