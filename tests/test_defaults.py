@@ -10,10 +10,8 @@ import inspect
 from collections.abc import Mapping
 
 import pytest
-from hydra import compose, initialize_config_dir
 from omegaconf import OmegaConf
 
-from deploy.commands import CONFIG_DIR
 from servo.control import ControlConfig
 from servo.jacobian import CalibrationConfig
 from servo.loop import LoopConfig
@@ -22,6 +20,7 @@ from servo.sim.contact import ContactParams
 from servo.sim.render import Renderer
 from servo.sim.robot import RobotParams
 from servo.sim.trajectory import TrajectoryParams
+from tests.conftest import compose
 
 
 def _renderer_defaults() -> dict:
@@ -75,9 +74,8 @@ def _plain(v):
 
 @pytest.fixture(scope="module")
 def configs():
-    with initialize_config_dir(config_dir=str(CONFIG_DIR), version_base="1.3"):
-        return {name: OmegaConf.to_container(compose(name), resolve=True)
-                for name in ("servo", "synth")}
+    return {name: OmegaConf.to_container(compose(name), resolve=True)
+            for name in ("servo", "synth")}
 
 
 @pytest.mark.parametrize("row", sorted(TABLE))

@@ -3,11 +3,10 @@
 from pathlib import Path
 
 import pytest
-from hydra import compose, initialize_config_dir
 
 import lumenseg.demo as demo
 from lumenseg.demo import reference_model, run_demo
-from lumenseg.paths import CONFIG_DIR
+from tests.conftest import compose
 
 TOY = [
     "synth.cases=5", "synth.frames=6",
@@ -21,9 +20,7 @@ TOY = [
 
 
 def _cfg(tmp_path: Path):
-    with initialize_config_dir(config_dir=str(CONFIG_DIR), version_base="1.3"):
-        return compose("demo", overrides=[f"runs_dir={tmp_path / 'runs'}",
-                                          f"data_root={tmp_path / 'data'}", *TOY])
+    return compose("demo", f"runs_dir={tmp_path / 'runs'}", f"data_root={tmp_path / 'data'}", *TOY)
 
 
 @pytest.mark.slow

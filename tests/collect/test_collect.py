@@ -8,16 +8,15 @@ from pathlib import Path
 
 import numpy as np
 import pytest
-from hydra import compose, initialize_config_dir
 from omegaconf import OmegaConf
 
 from lumenseg.collect import PerturbedDetector, check_collect, collect
 from lumenseg.collect_rounds import merge_datasets, run_rounds
 from lumenseg.data.check import check_dataset
 from lumenseg.data.format import load_dataset, read_mask
-from lumenseg.paths import CONFIG_DIR
 from lumenseg.synth import synthesize
 from servo.detection import Detection
+from tests.conftest import compose, toy_onnx
 
 CAM = ["rig.camera.width=64", "rig.camera.height=48"]
 TINY_TRAIN = ["data.image_size=32", "data.workers=0", "model.filters=[4,8]",
@@ -26,8 +25,7 @@ TINY_TRAIN = ["data.image_size=32", "data.workers=0", "model.filters=[4,8]",
 
 
 def _compose(name, overrides):
-    with initialize_config_dir(str(CONFIG_DIR), version_base="1.3"):
-        return compose(name, overrides=list(overrides))
+    return compose(name, *overrides)
 
 
 def _collect_cfg(tmp, *extra):
@@ -98,8 +96,7 @@ def test_bad_collect_config_is_a_clear_error(tmp_path):
     def plain(*ov):
         return OmegaConf.to_container(_compose("collect", list(ov)), resolve=True)
 
-    with pytest.raises(ValueError, match="collect.perturb: unknown keys"):
-        check_collect(plain("detector=oracle", "+collect.perturb.noise=1"))
+    # collect.perturb's unknown keys: tests/test_unknown_keys.py
     with pytest.raises(ValueError, match="detector=onnx needs model"):
         check_collect(plain("detector=onnx"))
     r = subprocess.run([sys.executable, "-m", "lumenseg.collect", "collect.paths=[E]",
@@ -122,29 +119,8 @@ def test_merge_hard_links_and_keeps_test_cases(tmp_path):
 def _fake_export(run, out, cfg=None):
     """A stand-in for lumenseg-export (its torch.onnx export takes ~25 s; it has its own tests):
     a graph whose lumen is where the newest frame is dark (R < 0.3), same manifest format."""
-    import onnx
-    from onnx import TensorProto, helper, numpy_helper
-
-    from lumenseg.export.folder import build_manifest, write_model_folder
-
-    inits = [numpy_helper.from_array(np.array(2, dtype=np.int64), "t"),
-             numpy_helper.from_array(np.array([0], dtype=np.int64), "c0"),
-             numpy_helper.from_array(np.array([1], dtype=np.int64), "c1"),
-             numpy_helper.from_array(np.array(0.3, dtype=np.float32), "thr"),
-             numpy_helper.from_array(np.array(-30.0, dtype=np.float32), "k")]
-    nodes = [helper.make_node("Gather", ["frames", "t"], ["last"], axis=1),
-             helper.make_node("Slice", ["last", "c0", "c1", "c1"], ["red"]),
-             helper.make_node("Sub", ["red", "thr"], ["d"]),
-             helper.make_node("Mul", ["d", "k"], ["logit"]),
-             helper.make_node("Sigmoid", ["logit"], ["prob"])]
-    g = helper.make_graph(nodes, "dark", [helper.make_tensor_value_info(
-        "frames", TensorProto.FLOAT, ["N", 3, 3, 32, 32])], [helper.make_tensor_value_info(
-        "prob", TensorProto.FLOAT, ["N", 1, 32, 32])], initializer=inits)
-    model = helper.make_model(g, opset_imports=[helper.make_opsetid("", 18)])
-    onnx.checker.check_model(model)
-    m = build_manifest(T=3, height=32, width=32, model_kind="ensemble", opset=18,
-                       source_run=str(run))
-    return {"manifest": write_model_folder(model, out, m)}
+    return {"manifest": toy_onnx(3, 32, 32, channel="red", threshold=0.3, k=-30.0, folder=out,
+                                 model_kind="ensemble", source_run=str(run))}
 
 
 @pytest.mark.slow

@@ -69,8 +69,6 @@ def test_augmentation_seeded_and_colour_shared(ds):
     b, mb = aug(frames, mask, 123)
     assert all(np.array_equal(x, y) for x, y in zip(a, b, strict=True)) and np.array_equal(ma, mb)
     assert set(np.unique(ma).tolist()) <= {0, 1}
-    with pytest.raises(ValueError, match="unknown keys"):
-        make_augmenter({"rotate": 5})
 
 
 def test_splits_are_case_disjoint_and_bad_fold_raises(ds, tmp_path):

@@ -6,40 +6,17 @@ from __future__ import annotations
 import numpy as np
 import onnx
 import pytest
-from onnx import TensorProto, helper, numpy_helper
 
-from lumenseg.export.folder import build_manifest, write_model_folder
+from tests.conftest import toy_onnx
 
 
 def red_model(T: int = 3, h: int = 64, w: int = 64, k: float = 40.0) -> onnx.ModelProto:
     """[N, T, 3, H, W] -> [N, 1, H, W] probability that the newest frame's R channel > 0.5."""
-    inits = [
-        numpy_helper.from_array(np.array(T - 1, dtype=np.int64), "t_last"),
-        numpy_helper.from_array(np.array([0], dtype=np.int64), "c0"),
-        numpy_helper.from_array(np.array([1], dtype=np.int64), "c1"),
-        numpy_helper.from_array(np.array([1], dtype=np.int64), "ax1"),
-        numpy_helper.from_array(np.array(0.5, dtype=np.float32), "half"),
-        numpy_helper.from_array(np.array(k, dtype=np.float32), "k"),
-    ]
-    nodes = [
-        helper.make_node("Gather", ["frames", "t_last"], ["last"], axis=1),
-        helper.make_node("Slice", ["last", "c0", "c1", "ax1"], ["red"]),
-        helper.make_node("Sub", ["red", "half"], ["centred"]),
-        helper.make_node("Mul", ["centred", "k"], ["logit"]),
-        helper.make_node("Sigmoid", ["logit"], ["prob"]),
-    ]
-    graph = helper.make_graph(
-        nodes, "red",
-        [helper.make_tensor_value_info("frames", TensorProto.FLOAT, ["N", T, 3, h, w])],
-        [helper.make_tensor_value_info("prob", TensorProto.FLOAT, ["N", 1, h, w])],
-        initializer=inits,
-    )
-    return helper.make_model(graph, opset_imports=[helper.make_opsetid("", 18)])
+    return toy_onnx(T, h, w, channel="red", threshold=0.5, k=k)
 
 
 def make_red_folder(folder, T: int = 3, h: int = 64, w: int = 64, k: float = 40.0) -> dict:
-    m = build_manifest(T=T, height=h, width=w, model_kind="mf", opset=18, source_run="test")
-    return write_model_folder(red_model(T, h, w, k), folder, m)
+    return toy_onnx(T, h, w, channel="red", threshold=0.5, k=k, folder=folder)
 
 
 def red_disk_frame(w: int, h: int, cx: int, cy: int, r: int) -> np.ndarray:

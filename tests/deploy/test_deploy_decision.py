@@ -44,8 +44,6 @@ def test_rule_area_boundary_and_config():
     assert decide(m, rule=DecisionRule(max_area=0.5)).found
     assert decide(m, rule=DecisionRule(max_area=0.49)).reason == "too_large"
     assert DecisionRule.from_dict({"max_area": 0.3}).max_area == 0.3
-    with pytest.raises(ValueError, match="unknown key"):
-        DecisionRule.from_dict({"max_aera": 0.3})
     with pytest.raises(ValueError, match="max_area"):
         DecisionRule(max_area=0.0)
 

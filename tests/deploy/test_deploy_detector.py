@@ -68,23 +68,6 @@ def test_bad_frames_are_rejected_or_resized(red_folder, disk_frame):
     assert det.update(flipped).raw_center == pytest.approx((219, 80), abs=1.0)
 
 
-def test_missing_manifest_refused(tmp_path, red_folder):
-    (red_folder / "manifest.json").unlink()
-    with pytest.raises(ManifestError, match="no manifest.json"):
-        LumenDetector(red_folder)
-    with pytest.raises(ManifestError, match="no ONNX model"):
-        LumenDetector(tmp_path / "nowhere")
-
-
-def test_corrupted_onnx_refused(red_folder):
-    p = red_folder / "model.onnx"
-    data = bytearray(p.read_bytes())
-    data[len(data) // 2] ^= 0xFF
-    p.write_bytes(bytes(data))
-    with pytest.raises(ManifestError, match="sha256"):
-        LumenDetector(red_folder)
-
-
 def _edit_manifest(folder, **changes):
     mp = folder / "manifest.json"
     m = json.loads(mp.read_text())
@@ -92,28 +75,53 @@ def _edit_manifest(folder, **changes):
     mp.write_text(json.dumps(m))
 
 
-def test_manifest_shape_mismatch_refused(red_folder):
-    _edit_manifest(red_folder, height=128)
-    with pytest.raises(ManifestError, match="input shape"):
-        LumenDetector(red_folder)
+def _edited(**changes):
+    """A damage: the manifest with ``changes``; the folder to open."""
+    def damage(folder):
+        _edit_manifest(folder, **changes)
+        return folder
+    return damage
 
 
-def test_manifest_bad_values_refused(red_folder):
-    _edit_manifest(red_folder, threshold=1.5)
-    with pytest.raises(ManifestError, match="threshold"):
-        LumenDetector(red_folder)
-    _edit_manifest(red_folder, threshold=0.5, color_order="BGR")
-    with pytest.raises(ManifestError, match="color_order"):
-        LumenDetector(red_folder)
-    _edit_manifest(red_folder, color_order="RGB", model_kind="unet3")
-    with pytest.raises(ManifestError, match="model_kind"):
-        LumenDetector(red_folder)
+def _no_manifest(folder):
+    (folder / "manifest.json").unlink()
+    return folder
 
 
-def test_manifest_metadata_disagreement_refused(red_folder):
-    _edit_manifest(red_folder, commit="deadbeef")
-    with pytest.raises(ManifestError, match="metadata 'commit'"):
-        LumenDetector(red_folder)
+def _flip_a_byte(folder):
+    p = folder / "model.onnx"
+    data = bytearray(p.read_bytes())
+    data[len(data) // 2] ^= 0xFF
+    p.write_bytes(bytes(data))
+    return folder
+
+
+def _truncated_with_matching_hash(folder):
+    p = folder / "model.onnx"
+    p.write_bytes(p.read_bytes()[:50])
+    _edit_manifest(folder, sha256=sha256_file(p))
+    return folder
+
+
+# (what is wrong, damage(folder) -> the folder to open, the error names)
+MANIFEST_REFUSALS = [
+    ("missing manifest", _no_manifest, "no manifest.json"),
+    ("no folder", lambda folder: folder.parent / "nowhere", "no ONNX model"),
+    ("corrupted onnx", _flip_a_byte, "sha256"),
+    ("unloadable onnx, matching hash", _truncated_with_matching_hash, "cannot load"),
+    ("input shape", _edited(height=128), "input shape"),
+    ("threshold", _edited(threshold=1.5), "threshold"),
+    ("color_order", _edited(color_order="BGR"), "color_order"),
+    ("model_kind", _edited(model_kind="unet3"), "model_kind"),
+    ("metadata disagrees", _edited(commit="deadbeef"), "metadata 'commit'"),
+]
+
+
+@pytest.mark.parametrize(("damage", "fragment"), [r[1:] for r in MANIFEST_REFUSALS],
+                         ids=[r[0] for r in MANIFEST_REFUSALS])
+def test_bad_model_folder_refused(red_folder, damage, fragment):
+    with pytest.raises(ManifestError, match=fragment):
+        LumenDetector(damage(red_folder))
 
 
 def test_manifest_round_trip(red_folder):
@@ -126,15 +134,6 @@ def test_manifest_round_trip(red_folder):
     props = {p.key: json.loads(p.value) for p in onnx.load(str(onnx_path)).metadata_props}
     assert {k[len("lumenseg."):]: v for k, v in props.items()} == {
         k: v for k, v in m.items() if k != "sha256"}
-
-
-def test_unloadable_onnx_with_matching_hash_refused(red_folder):
-    p = red_folder / "model.onnx"
-    p.write_bytes(p.read_bytes()[:50])
-    _edit_manifest(red_folder, sha256=sha256_file(p))
-    with pytest.raises(ManifestError, match="cannot load"):
-        LumenDetector(red_folder)
-
 
 
 def test_empty_frame_is_a_value_error(red_folder):

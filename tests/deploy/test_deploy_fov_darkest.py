@@ -4,12 +4,11 @@ from __future__ import annotations
 
 import cv2
 import numpy as np
-import onnx
 import pytest
-from onnx import TensorProto, helper, numpy_helper
 
 from deploy.darkest import DarkestRegionDetector, darkest_region
 from deploy.fov import circle_fov, detect_fov, fov_from_spec, fov_to_spec, octagon_fov
+from tests.conftest import toy_onnx
 
 H, W = 96, 128
 
@@ -51,33 +50,12 @@ def test_fov_from_spec():
         fov_from_spec({"kind": "hexagon"}, (8, 8))
 
 
-def _dark_model(T=3, h=64, w=64, k=40.0) -> onnx.ModelProto:
-    """prob = sigmoid(k (0.25 - R(t))): everything dark is lumen (what a naive net learns)."""
-    inits = [numpy_helper.from_array(np.array(T - 1, np.int64), "t_last"),
-             numpy_helper.from_array(np.array([0], np.int64), "c0"),
-             numpy_helper.from_array(np.array([1], np.int64), "c1"),
-             numpy_helper.from_array(np.array([1], np.int64), "ax1"),
-             numpy_helper.from_array(np.array(0.25, np.float32), "q"),
-             numpy_helper.from_array(np.array(k, np.float32), "k")]
-    nodes = [helper.make_node("Gather", ["frames", "t_last"], ["last"], axis=1),
-             helper.make_node("Slice", ["last", "c0", "c1", "ax1"], ["red"]),
-             helper.make_node("Sub", ["q", "red"], ["d"]),
-             helper.make_node("Mul", ["d", "k"], ["logit"]),
-             helper.make_node("Sigmoid", ["logit"], ["prob"])]
-    g = helper.make_graph(nodes, "dark",
-                          [helper.make_tensor_value_info("frames", TensorProto.FLOAT, ["N", T, 3, h, w])],
-                          [helper.make_tensor_value_info("prob", TensorProto.FLOAT, ["N", 1, h, w])],
-                          initializer=inits)
-    return helper.make_model(g, opset_imports=[helper.make_opsetid("", 18)])
-
-
 @pytest.mark.parametrize("border", ["circle", "octagon"])
 def test_detector_never_reports_the_border_as_lumen(tmp_path, border):
     from deploy import LumenDetector
-    from lumenseg.export.folder import build_manifest, write_model_folder
 
-    m = build_manifest(T=3, height=64, width=64, model_kind="mf", opset=18, source_run="test")
-    write_model_folder(_dark_model(), tmp_path / "dark", m)
+    # prob = sigmoid(k (0.25 - R(t))): everything dark is lumen (what a naive net learns)
+    toy_onnx(channel="red", threshold=0.25, k=40.0, dark=True, folder=tmp_path / "dark")
     spec = fov_to_spec(_scene(border=border)[1])  # the camera config / case.json form
     with_fov, without = LumenDetector(tmp_path / "dark"), LumenDetector(tmp_path / "dark", fov=None)
     given = LumenDetector(tmp_path / "dark", fov=spec)

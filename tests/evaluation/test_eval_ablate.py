@@ -8,13 +8,13 @@ import sys
 from pathlib import Path
 
 import pytest
-from hydra import compose, initialize_config_dir
 
 from lumenseg.data.format import write_json_atomic
 from lumenseg.data.toy import make_toy_dataset
 from lumenseg.evaluation.ablate import run_ablation
 from lumenseg.evaluation.cv import CVError
 from lumenseg.paths import CONFIG_DIR
+from tests.conftest import compose
 
 BIN = Path(sys.executable).parent
 
@@ -28,9 +28,7 @@ def _overrides(tmp: Path, name: str = "t") -> list[str]:
 
 def _ablate(tmp: Path, *extra: str, name: str = "t") -> Path:
     ov = _overrides(tmp, name) + list(extra)
-    with initialize_config_dir(str(CONFIG_DIR), version_base="1.3"):
-        cfg = compose("ablate", overrides=ov)
-        return run_ablation(cfg, lambda more: compose("ablate", overrides=ov + list(more)))
+    return run_ablation(compose("ablate", *ov), lambda more: compose("ablate", *ov, *more))
 
 
 @pytest.fixture(scope="module")
@@ -146,14 +144,13 @@ def test_bad_input_before_any_work(tmp_path):
 def test_configs_compose_and_slurm_launcher_is_valid_yaml():
     import yaml
 
-    with initialize_config_dir(str(CONFIG_DIR), version_base="1.3"):
-        for name in ("cv", "ablate", "evaluate"):
-            for preset in ([], ["experiment=paper"]):
-                cfg = compose(name, overrides=preset)
-                assert cfg.data.image_size == (256 if preset else 128)
-        cfg = compose("cv", overrides=["experiment=paper"], return_hydra_config=True)
-        assert cfg.hydra.sweeper.params["fold"] == "0,1,2"  # resolved from cv.folds
-        assert compose("cv", overrides=["experiment=paper"]).cv.lr == [1e-3, 1e-4, 1e-5]
+    for name in ("cv", "ablate", "evaluate"):
+        for preset in ([], ["experiment=paper"]):
+            cfg = compose(name, *preset)
+            assert cfg.data.image_size == (256 if preset else 128)
+    cfg = compose("cv", "experiment=paper", return_hydra_config=True)
+    assert cfg.hydra.sweeper.params["fold"] == "0,1,2"  # resolved from cv.folds
+    assert compose("cv", "experiment=paper").cv.lr == [1e-3, 1e-4, 1e-5]
     slurm = yaml.safe_load((CONFIG_DIR / "hydra" / "launcher" / "slurm.yaml").read_text())
     assert slurm["defaults"] == ["submitit_slurm"] and slurm["max_num_timeout"] >= 1
 

@@ -3,21 +3,18 @@
 import json
 
 import pytest
-from hydra import compose, initialize_config_dir
 
 from lumenseg.data.format import read_image, read_mask
 from lumenseg.data.toy import make_toy_dataset
 from lumenseg.evaluation import scoring
 from lumenseg.evaluation.evaluate import EvaluationError, run_evaluation
-from lumenseg.paths import CONFIG_DIR
+from tests.conftest import compose
 
 
 def _cfg(tmp, *extra):
-    with initialize_config_dir(str(CONFIG_DIR), version_base="1.3"):
-        return compose("evaluate", overrides=[
-            f"runs_dir={tmp / 'runs'}", "name=t", f"data.root={tmp / 'data'}",
-            "data.image_size=32", "evaluate.n_overlays=1", "evaluate.models.mf=null",
-            "evaluate.models.ensemble=null", "evaluate.save_predictions=false", *extra])
+    return compose("evaluate", f"runs_dir={tmp / 'runs'}", "name=t", f"data.root={tmp / 'data'}",
+                   "data.image_size=32", "evaluate.n_overlays=1", "evaluate.models.mf=null",
+                   "evaluate.models.ensemble=null", "evaluate.save_predictions=false", *extra)
 
 
 def test_darkest_rows_report_and_stats_unchanged(tmp_path):

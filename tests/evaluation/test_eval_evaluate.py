@@ -7,15 +7,14 @@ from pathlib import Path
 import numpy as np
 import pytest
 import torch
-from hydra import compose, initialize_config_dir
 
 from lumenseg.data.format import read_mask, write_json_atomic
 from lumenseg.data.toy import make_toy_dataset
 from lumenseg.evaluation import scoring, stats
 from lumenseg.evaluation.evaluate import EvaluationError, run_evaluation
 from lumenseg.models import build_model
-from lumenseg.paths import CONFIG_DIR
 from lumenseg.training.checkpoint import save_checkpoint
+from tests.conftest import compose
 
 KINDS = ("sf", "mf", "ensemble")
 
@@ -41,10 +40,8 @@ def world(tmp_path_factory):
 
 
 def _cfg(tmp: Path, *extra: str):
-    with initialize_config_dir(str(CONFIG_DIR), version_base="1.3"):
-        return compose("evaluate", overrides=[f"runs_dir={tmp / 'runs'}", "name=t",
-                                              f"data.root={tmp / 'data'}", "data.image_size=32",
-                                              "evaluate.n_overlays=2", *extra])
+    return compose("evaluate", f"runs_dir={tmp / 'runs'}", "name=t", f"data.root={tmp / 'data'}",
+                   "data.image_size=32", "evaluate.n_overlays=2", *extra)
 
 
 @pytest.fixture(scope="module")

@@ -12,14 +12,13 @@ from pathlib import Path
 import cv2
 import numpy as np
 import pytest
-from hydra import compose, initialize_config_dir
 
 from deploy.commands import classify, one_line
 from lumenseg.data.toy import make_toy_dataset
 from lumenseg.evaluation.cli import main as evaluate_main
 from lumenseg.models import build_model
-from lumenseg.paths import CONFIG_DIR
 from lumenseg.training.checkpoint import save_checkpoint
+from tests.conftest import compose
 
 ROOT = Path(__file__).resolve().parents[2]
 KINDS = ("sf", "mf", "ensemble")
@@ -108,9 +107,7 @@ def test_cv_checks_the_dataset_before_splits(world) -> None:
     from lumenseg.evaluation.cv import check_cv_config
 
     _bad_mask(world)
-    with initialize_config_dir(str(CONFIG_DIR), version_base="1.3"):
-        cfg = compose("cv", overrides=[f"runs_dir={world / 'runs2'}", "name=c",
-                                       f"data.root={world / 'data'}"])
+    cfg = compose("cv", f"runs_dir={world / 'runs2'}", "name=c", f"data.root={world / 'data'}")
     with pytest.raises(DatasetError, match="not binary"):
         check_cv_config(cfg)
     assert not (world / "runs2" / "c" / "splits.json").exists()

@@ -1,16 +1,13 @@
 from pathlib import Path
 
-from hydra import compose, initialize_config_dir
-
 from deploy.commands import run_command
 from lumenseg.export.task import run_export
-from lumenseg.paths import CONFIG_DIR
+from tests.conftest import compose
 
 
 def _cfg(overrides):
     # runtimes=fp32: OpenVINO stays out of this process (see test_export_runtimes.py)
-    with initialize_config_dir(config_dir=str(CONFIG_DIR), version_base="1.3"):
-        return compose("export", overrides=["runtimes=fp32", *overrides])
+    return compose("export", "runtimes=fp32", *overrides)
 
 
 def _export(cfg) -> int:

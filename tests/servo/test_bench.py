@@ -5,10 +5,8 @@ import json
 
 import numpy as np
 import pytest
-from hydra import compose, initialize_config_dir
 from omegaconf import OmegaConf
 
-from deploy.commands import CONFIG_DIR
 from servo.control import (
     ControlConfig,
     Controller,
@@ -22,13 +20,13 @@ from servo.metrics import peak_count, sparc, sparc_cutoff, step_response
 from servo.rigs.sim import build_sim_rig
 from servo.tasks import servo_main
 from servo.telemetry import read_telemetry
+from tests.conftest import compose
 
 SMALL = ["rig.camera.width=80", "rig.camera.height=60", "detector=oracle"]
 
 
 def cfg_with(tmp_path, *overrides):
-    with initialize_config_dir(config_dir=str(CONFIG_DIR), version_base="1.3"):
-        return compose("servo", overrides=[f"runs_dir={tmp_path}", "name=b", *SMALL, *overrides])
+    return compose("servo", f"runs_dir={tmp_path}", "name=b", *SMALL, *overrides)
 
 
 def plain(tmp_path, *overrides):

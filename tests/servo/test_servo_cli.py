@@ -6,19 +6,17 @@ import sys
 import cv2
 import numpy as np
 import pytest
-from hydra import compose, initialize_config_dir
 
-from deploy.commands import CONFIG_DIR
 from servo.jacobian import CalibrationConfig
 from servo.loop import LoopConfig
 from servo.rigs.emulator import ControllerEmulator, PtyServer
 from servo.run import split_controller
 from servo.tasks import servo_main
+from tests.conftest import compose
 
 
 def cfg_with(*overrides):
-    with initialize_config_dir(config_dir=str(CONFIG_DIR), version_base="1.3"):
-        return compose("servo", overrides=list(overrides))
+    return compose("servo", *overrides)
 
 
 @pytest.mark.parametrize("old, new", [("model=runs/x/model.onnx", "model_path="),

@@ -98,11 +98,6 @@ def test_smoothing_and_continuity_start_from_zero():
         assert first < 0.3 * last and last == pytest.approx(25.0, rel=0.02)
 
 
-def test_config_rejects_unknown_keys():
-    with pytest.raises(ValueError, match="unknown keys"):
-        ControlConfig.from_dict({"gian": 1.0})
-
-
 @settings(max_examples=150, deadline=None)
 @given(st.lists(st.one_of(st.none(), st.tuples(st.floats(-1e7, 1e7), st.floats(-1e7, 1e7))),
                 min_size=1, max_size=30),

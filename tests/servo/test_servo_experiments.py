@@ -3,17 +3,15 @@
 import json
 
 import pytest
-from hydra import compose, initialize_config_dir
 
-from deploy.commands import CONFIG_DIR
 from servo.experiments import run_task, trials_per_path, variants, with_variant
+from tests.conftest import compose
 
 SMALL = ["rig.camera.width=160", "rig.camera.height=120", "detector=oracle"]
 
 
 def cfg_with(tmp_path, name, *overrides):
-    with initialize_config_dir(config_dir=str(CONFIG_DIR), version_base="1.3"):
-        return compose("servo", overrides=[f"runs_dir={tmp_path}", f"name={name}", *SMALL, *overrides])
+    return compose("servo", f"runs_dir={tmp_path}", f"name={name}", *SMALL, *overrides)
 
 
 def test_centering_outputs_and_determinism(tmp_path):
@@ -75,8 +73,7 @@ def test_variant_is_the_config_option(variant):
     from omegaconf import OmegaConf
 
     def controller(*ov):
-        with initialize_config_dir(config_dir=str(CONFIG_DIR), version_base="1.3"):
-            return OmegaConf.to_container(compose("servo", overrides=list(ov)), resolve=True)
+        return OmegaConf.to_container(compose("servo", *ov), resolve=True)
 
     assert with_variant(controller(), variant)["controller"] == \
         controller(f"controller={variant}")["controller"]

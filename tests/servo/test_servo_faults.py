@@ -12,9 +12,7 @@ import time
 
 import numpy as np
 import pytest
-from hydra import compose, initialize_config_dir
 
-from deploy.commands import CONFIG_DIR
 from servo import signals
 from servo.control import ControlConfig
 from servo.detection import Detection
@@ -26,6 +24,7 @@ from servo.rigs.hardware import HardwareRig
 from servo.rigs.motors import MotorLink
 from servo.tasks import servo_main
 from servo.telemetry import read_telemetry
+from tests.conftest import compose
 
 T_FAULT = 0.3      # s after the start of the loop
 
@@ -239,8 +238,7 @@ def test_api_rejects_nan_velocity_limit(tmp_path) -> None:
 # --- lumenseg-servo: config checked before the rig opens; summary.json on every exit path ---------
 
 def cfg_with(*overrides):
-    with initialize_config_dir(config_dir=str(CONFIG_DIR), version_base="1.3"):
-        return compose("servo", overrides=list(overrides))
+    return compose("servo", *overrides)
 
 
 CONFIG_FAULTS = [

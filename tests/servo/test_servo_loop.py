@@ -192,34 +192,40 @@ def _stopped_after_end(rig):
     return np.all(rig.qdot == 0)
 
 
-def test_frames_stop_arriving_watchdog(tmp_path):
-    rig = FaultyRig(LinearRig(J_TRUE, s0=(120, 40)), drop_prob=0.2, drop_after_s=4.0)
-    res, tel, inner = run(tmp_path, rig, OracleDetector(rig.ground_truth_mask), J=J_TRUE)
-    assert res.state == State.ABORT and "stale camera frame" in res.reason
-    assert _stopped_after_end(rig.rig) and tel["event"][-1].startswith("end: stale camera frame")
+def _watchdog_timing(res, tel):
+    assert tel["event"][-1].startswith("end: stale camera frame")
     assert 4.0 < tel["t"][-1] < 6.0
 
 
-def test_stalled_motor_aborts(tmp_path):
-    rig = FaultyRig(LinearRig(J_TRUE, s0=(150, 20)), stall_motor=0)
-    res, tel, _ = run(tmp_path, rig, OracleDetector(rig.ground_truth_mask), J=J_TRUE)
-    assert res.state == State.ABORT and "joint 1 stalled" in res.reason
-    assert _stopped_after_end(rig.rig)
-
-
-def test_stalled_motor_during_calibration(tmp_path):
-    rig = FaultyRig(LinearRig(J_TRUE, s0=(80, 60)), stall_motor=1)
-    res, _, _ = run(tmp_path, rig, OracleDetector(rig.ground_truth_mask))
-    assert res.state == State.ABORT and ("stalled" in res.reason)
-
-
-def test_link_closing_aborts_and_keeps_telemetry(tmp_path):
-    rig = FaultyRig(LinearRig(J_TRUE, s0=(150, 20)), fail_after_s=2.0)
-    res, tel, _ = run(tmp_path, rig, OracleDetector(rig.ground_truth_mask), J=J_TRUE)
-    assert res.state == State.ABORT and "rig fault: serial link closed" in res.reason
-    assert _stopped_after_end(rig.rig)
+def _telemetry_kept(res, tel):
     assert len(tel["t"]) == res.steps and tel["state"][-1] == "ABORT"
     assert tel["t"][-2] >= 1.9
+
+
+# (fault, FaultyRig arguments, start s0, J given (else calibrate), the reason names,
+#  motors checked stopped, further checks of (result, telemetry))
+LOOP_FAULTS = [
+    ("frames stop arriving (watchdog)", {"drop_prob": 0.2, "drop_after_s": 4.0}, (120, 40), True,
+     "stale camera frame", True, _watchdog_timing),
+    ("stalled motor", {"stall_motor": 0}, (150, 20), True, "joint 1 stalled", True, None),
+    ("stalled motor during calibration", {"stall_motor": 1}, (80, 60), False, "stalled", False,
+     None),
+    ("link closes", {"fail_after_s": 2.0}, (150, 20), True, "rig fault: serial link closed", True,
+     _telemetry_kept),
+]
+
+
+@pytest.mark.parametrize("faults, s0, given_J, fragment, stopped, check",
+                         [f[1:] for f in LOOP_FAULTS], ids=[f[0] for f in LOOP_FAULTS])
+def test_rig_fault_aborts(tmp_path, faults, s0, given_J, fragment, stopped, check):
+    rig = FaultyRig(LinearRig(J_TRUE, s0=s0), **faults)
+    res, tel, _ = run(tmp_path, rig, OracleDetector(rig.ground_truth_mask),
+                      J=J_TRUE if given_J else None)
+    assert res.state == State.ABORT and fragment in res.reason
+    if stopped:
+        assert _stopped_after_end(rig.rig)
+    if check is not None:
+        check(res, tel)
 
 
 @pytest.mark.parametrize("exc", [KeyboardInterrupt, ZeroDivisionError])

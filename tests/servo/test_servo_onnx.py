@@ -1,17 +1,14 @@
 """detector=onnx end to end: a hand-built ONNX 'dark-lumen' segmenter drives the sim rig."""
 
-from hydra import compose, initialize_config_dir
-
-from deploy.commands import CONFIG_DIR
 from servo.run import run_once
+from tests.conftest import compose
 
 
 def test_servo_with_exported_onnx_model(tmp_path, dark_model_dir):
-    with initialize_config_dir(config_dir=str(CONFIG_DIR), version_base="1.3"):
-        cfg = compose("servo", overrides=[
-            f"runs_dir={tmp_path}", "name=onnx", "detector=onnx", f"model_path={dark_model_dir}",
-            "phantom_id=A", "rig.camera.width=160", "rig.camera.height=120", "rig.goal_mm=40",
-            "controller.qdot_step=5", "rig.q0=[0.015,-0.01,0.0]"])
+    cfg = compose(
+        "servo", f"runs_dir={tmp_path}", "name=onnx", "detector=onnx", f"model_path={dark_model_dir}",
+        "phantom_id=A", "rig.camera.width=160", "rig.camera.height=120", "rig.goal_mm=40",
+        "controller.qdot_step=5", "rig.q0=[0.015,-0.01,0.0]")
     s = run_once(cfg)
     assert s["outcome"] == "DONE", s
     assert s["calibration"]["ok"] and s["metrics"]["progress_mm"] >= 40.0

@@ -6,14 +6,13 @@ import json
 import cv2
 import numpy as np
 import pytest
-from hydra import compose, initialize_config_dir
 
-from deploy.commands import CONFIG_DIR
 from servo.operator import ConsoleOperator, OperatorAbort
 from servo.registration import accepted, fit, load_mould, path_model, transform_error_rms
 from servo.report import write_table
 from servo.rigs.hil import random_rigid
 from servo.tasks import servo_main
+from tests.conftest import compose
 
 # the bench at 4x real time; on a shared 2-core machine a thread can stall for half a second, so
 # the bench-time watchdogs get more slack here (camera 5 s, firmware 1 s) and the camera runs at 15 fps
@@ -23,8 +22,7 @@ HIL = ["rig=hil", "rig.time_scale=4", "rig.camera.width=64", "rig.camera.height=
 
 
 def cfg_with(tmp_path, *overrides):
-    with initialize_config_dir(config_dir=str(CONFIG_DIR), version_base="1.3"):
-        return compose("servo", overrides=[f"runs_dir={tmp_path}", *overrides])
+    return compose("servo", f"runs_dir={tmp_path}", *overrides)
 
 
 def test_fit_recovers_a_known_transform_and_limits_refuse(tmp_path):

@@ -5,7 +5,6 @@ import json
 import numpy as np
 import pytest
 import yaml
-from hydra import compose, initialize_config_dir
 
 from deploy.commands import CONFIG_DIR
 from servo.control import ControlConfig
@@ -15,6 +14,7 @@ from servo.rigs.faults import FaultyRig
 from servo.rigs.sim import build_sim_rig
 from servo.run import run_once
 from servo.telemetry import read_telemetry
+from tests.conftest import compose
 
 SMALL = ["rig.camera.width=160", "rig.camera.height=120"]
 
@@ -29,8 +29,7 @@ def small_rig(path="A", **kw):
 
 
 def servo_cfg(tmp_path, *overrides):
-    with initialize_config_dir(config_dir=str(CONFIG_DIR), version_base="1.3"):
-        return compose("servo", overrides=[f"runs_dir={tmp_path}", "name=t", *SMALL, *overrides])
+    return compose("servo", f"runs_dir={tmp_path}", "name=t", *SMALL, *overrides)
 
 
 def test_closed_loop_oracle_path_A_reaches_goal(tmp_path):
@@ -60,11 +59,6 @@ def test_latency_and_frame_drops():
         stamps.append(t)
     assert rig.frames_dropped > 5 and len(set(stamps)) < len(stamps)
     assert rig.ground_truth_mask().shape == (120, 160)
-
-
-def test_sim_rig_rejects_unknown_keys():
-    with pytest.raises(ValueError, match="unknown keys"):
-        small_rig(latncy_s=0.1)
 
 
 def _loop(rig, det, tmp_path, **loop):

@@ -2,15 +2,14 @@
 
 import numpy as np
 import pytest
-from hydra import compose, initialize_config_dir
 
 from lumenseg.data.augment import make_augmenter
 from lumenseg.data.format import load_dataset, read_image, read_mask
-from lumenseg.paths import CONFIG_DIR
 from lumenseg.synth import synthesize
 from servo.sim.phantom import paper_phantom
 from servo.sim.realism import Realism, apply_realism
 from servo.sim.render import Renderer
+from tests.conftest import compose
 
 EFFECTS = [f for f in Realism.__dataclass_fields__ if f != "p"]
 
@@ -84,8 +83,7 @@ def test_renderer_border_is_black_and_never_lumen():
 def test_synth_uses_border_and_realism_in_their_share_of_cases(tmp_path):
     over = [f"out={tmp_path / 'd'}", "cases=4", "frames=2", "test_cases=1", "camera.width=48",
             "camera.height=36", "border.share=0.5", "realism.share=0.5"]
-    with initialize_config_dir(config_dir=str(CONFIG_DIR), version_base="1.3"):
-        synthesize(compose("synth", overrides=over))
+    synthesize(compose("synth", *over))
     ds = load_dataset(tmp_path / "d")
     bordered = [c for c in ds.cases if c.meta["camera"].get("border", "none") != "none"]
     real = [c for c in ds.cases if c.meta["realism"]]

@@ -36,12 +36,10 @@ def test_straight_limit_is_finite_and_continuous():
                                    atol=1e-9)
 
 
-def test_params_from_config_file_and_unknown_key():
+def test_params_from_config_file():  # unknown keys: tests/test_unknown_keys.py
     d = yaml.safe_load((CONFIG_DIR / "robot" / "default.yaml").read_text())
     p = RobotParams.from_dict(d)
     assert p.segment_length_mm == 70.0 and p.max_speed_rev_s == 0.5
-    with pytest.raises(ValueError, match="bogus"):
-        RobotParams.from_dict({"bogus": 1})
 
 
 def test_motor_never_exceeds_30_rpm_and_stage_stays_in_stroke():

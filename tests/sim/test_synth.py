@@ -5,20 +5,18 @@ import sys
 from pathlib import Path
 
 import pytest
-from hydra import compose, initialize_config_dir
 
 from lumenseg.data.check import check_dataset
 from lumenseg.data.format import load_dataset, read_image, read_mask
-from lumenseg.paths import CONFIG_DIR
 from lumenseg.synth import case_plan, synthesize
 from servo.sim.appearance import HELD_OUT_HUE, TRAIN_HUES
+from tests.conftest import compose
 
 
 def _cfg(out, **kw):
     over = [f"out={out}", "cases=3", "frames=4", "test_cases=1", "camera.width=64",
             "camera.height=48"] + [f"{k}={v}" for k, v in kw.items()]
-    with initialize_config_dir(config_dir=str(CONFIG_DIR), version_base="1.3"):
-        return compose("synth", overrides=over)
+    return compose("synth", *over)
 
 
 def test_tiny_run_is_a_valid_dataset(tmp_path):

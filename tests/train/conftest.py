@@ -5,10 +5,9 @@ from __future__ import annotations
 from pathlib import Path
 
 import pytest
-from hydra import compose, initialize_config_dir
 
 from lumenseg.data.toy import make_toy_dataset
-from lumenseg.paths import CONFIG_DIR
+from tests.conftest import compose
 
 TINY = [
     "data.image_size=32", "model.filters=[4,8]", "data.workers=0", "train.batch_size=4",
@@ -17,14 +16,13 @@ TINY = [
 
 
 def compose_train(*overrides: str):
-    """Compose configs/train.yaml with ``overrides`` (Hydra's compose API)."""
-    with initialize_config_dir(str(CONFIG_DIR), version_base="1.3"):
-        return compose("train", overrides=list(overrides))
+    """configs/train.yaml composed with ``overrides`` (tests.conftest.compose)."""
+    return compose("train", *overrides)
 
 
 @pytest.fixture(name="compose_train")
 def compose_train_fixture():
-    """The :func:`compose_train` helper as a fixture (test modules cannot import conftest)."""
+    """The :func:`compose_train` helper as a fixture."""
     return compose_train
 
 

@@ -23,13 +23,10 @@ def _worker(rank: int, world: int, port: int, overrides: list[str], out: str) ->
     os.environ.update(RANK=str(rank), LOCAL_RANK=str(rank), WORLD_SIZE=str(world),
                       MASTER_ADDR="127.0.0.1", MASTER_PORT=str(port))
     torch.set_num_threads(1)
-    from hydra import compose, initialize_config_dir
-
-    from lumenseg.paths import CONFIG_DIR
     from lumenseg.training import train
+    from tests.conftest import compose
 
-    with initialize_config_dir(str(CONFIG_DIR), version_base="1.3"):
-        cfg = compose("train", overrides=overrides)
+    cfg = compose("train", *overrides)
     res = train(cfg)
     Path(out, f"rank{rank}.json").write_text(json.dumps(res))
 
