@@ -21,6 +21,7 @@ import io
 import logging
 import time
 from collections.abc import Callable, Mapping, Sequence
+from dataclasses import dataclass
 from pathlib import Path
 
 import numpy as np
@@ -119,22 +120,27 @@ def interleaved_latency(runs: Mapping[str, Callable[[], object]], repeats: int =
     return {k: float(np.median(v)) for k, v in ts.items()}
 
 
-def check_runtimes(out: Path, onnx_path: Path, manifest: dict, w: Windows, pt: np.ndarray,
-                   calib_x: np.ndarray | None, cfg_get: Callable) -> tuple[dict, dict]:
-    """(manifest checks {runtime: entry}, report with every attempt).
+@dataclass(frozen=True)
+class _Rules:
+    """The pass rules of the runtime checks (from the export config)."""
 
-    ``pt``: PyTorch FP32 probabilities on ``w``; ``calib_x``: INT8 calibration windows (None: no
-    INT8); ``cfg_get(key, default)`` reads the export config.
-    """
-    threshold = float(manifest["threshold"])
-    wanted = wanted_runtimes(cfg_get("runtimes", "fp32"))
-    max_abs = float(cfg_get("parity.max_abs", 1e-4))
-    agree_fp32 = float(cfg_get("parity.min_agreement", 0.999))
-    agree_red = float(cfg_get("reduced.min_agreement", 0.999))
-    max_drop = float(cfg_get("quantize.max_dsc_drop", 0.02))
-    pt_dsc = median_dsc(pt, w.masks, threshold)
-    here = backends.machine_runtimes()
-    attempts: list[dict] = []
+    threshold: float
+    max_abs: float
+    agree_fp32: float
+    agree_red: float
+    max_drop: float
+
+    @classmethod
+    def from_config(cls, threshold: float, cfg_get: Callable) -> _Rules:
+        return cls(threshold, float(cfg_get("parity.max_abs", 1e-4)),
+                   float(cfg_get("parity.min_agreement", 0.999)),
+                   float(cfg_get("reduced.min_agreement", 0.999)),
+                   float(cfg_get("quantize.max_dsc_drop", 0.02)))
+
+
+def _candidate_files(out: Path, onnx_path: Path, manifest: dict, wanted: list[str],
+                     calib_x: np.ndarray | None, cfg_get: Callable) -> tuple[dict, dict]:
+    """({"fp32": {...}, "int8": {method: path}}, why INT8 methods were skipped)."""
     files = {"fp32": {"model": onnx_path}}
     int8_skipped: dict[str, str] = {}
     if any(k.endswith("/int8") for k in wanted):
@@ -144,6 +150,61 @@ def check_runtimes(out: Path, onnx_path: Path, manifest: dict, w: Windows, pt: n
             methods = [str(m) for m in cfg_get("int8_methods", list(INT8_METHODS))]
             made, int8_skipped = make_int8_files(out, onnx_path, manifest, calib_x, methods)
             files["int8"] = made
+    return files, int8_skipped
+
+
+def _check_file(entry: dict, path: Path, backend: str, precision: str, w: Windows,
+                pt: np.ndarray, pt_dsc: float, rules: _Rules) -> backends.Session | None:
+    """Run one file on one runtime and judge it against PyTorch (fills ``entry``); the session,
+    or None when the runtime cannot run the graph."""
+    try:
+        s = backends.open_session(path, backend, precision, 1)
+        probs = _probs(s, w.x)
+    except Exception as e:  # noqa: BLE001 - a runtime that cannot run this graph fails
+        entry.update(passed=False, ran=False, reason=f"{type(e).__name__}: {e}")
+        return None
+    threshold = rules.threshold
+    finite = bool(np.isfinite(probs).all())
+    diff = float(np.abs(probs - pt).max()) if finite else float("inf")
+    agree = float(((probs >= threshold) == (pt >= threshold)).mean())
+    dsc = median_dsc(probs, w.masks, threshold) if finite else float("nan")
+    entry.update(ran=True, frames=len(w.x), finite=finite, max_abs_diff=diff,
+                 mask_agreement=agree, median_dsc=dsc, torch_median_dsc=pt_dsc,
+                 dsc_change=dsc - pt_dsc)
+    if precision == "fp32":
+        entry.update(rule=f"max |dp| <= {rules.max_abs:g}, agreement >= {rules.agree_fp32:g}",
+                     passed=finite and diff <= rules.max_abs and agree >= rules.agree_fp32)
+    else:
+        entry.update(rule=f"agreement >= {rules.agree_red:g}, DSC drop <= {rules.max_drop:g}",
+                     passed=finite and agree >= rules.agree_red and pt_dsc - dsc <= rules.max_drop)
+    return s
+
+
+def _best_entry(out: Path, k: str, attempts: list[dict]) -> dict:
+    """The manifest entry of runtime ``k``: its fastest passing attempt (else its first)."""
+    tried = [e for e in attempts if e["runtime"] == k]
+    ok = sorted((e for e in tried if e["passed"]), key=lambda e: e["latency_s"] or 1e9)
+    best = ok[0] if ok else (tried[0] if tried else {"passed": False, "ran": False,
+                                                     "reason": "nothing to check"})
+    entry = {kk: v for kk, v in best.items() if kk != "runtime"}
+    if entry.get("model"):
+        entry["sha256"] = sha256_file(out / entry["model"])
+    return entry
+
+
+def check_runtimes(out: Path, onnx_path: Path, manifest: dict, w: Windows, pt: np.ndarray,
+                   calib_x: np.ndarray | None, cfg_get: Callable) -> tuple[dict, dict]:
+    """(manifest checks {runtime: entry}, report with every attempt).
+
+    ``pt``: PyTorch FP32 probabilities on ``w``; ``calib_x``: INT8 calibration windows (None: no
+    INT8); ``cfg_get(key, default)`` reads the export config.
+    """
+    rules = _Rules.from_config(float(manifest["threshold"]), cfg_get)
+    wanted = wanted_runtimes(cfg_get("runtimes", "fp32"))
+    pt_dsc = median_dsc(pt, w.masks, rules.threshold)
+    here = backends.machine_runtimes()
+    attempts: list[dict] = []
+    files, int8_skipped = _candidate_files(out, onnx_path, manifest, wanted, calib_x, cfg_get)
     checks: dict[str, dict] = {}
     sessions: dict[str, backends.Session] = {}
     for k in wanted:
@@ -159,44 +220,18 @@ def check_runtimes(out: Path, onnx_path: Path, manifest: dict, w: Windows, pt: n
         for method, path in cands.items():
             entry = {"runtime": k, "model": str(path.relative_to(out)), "method": method,
                      "file_precision": "int8" if p == "int8" else manifest["precision"]}
-            try:
-                s = backends.open_session(path, b, p, 1)
-                probs = _probs(s, w.x)
-            except Exception as e:  # noqa: BLE001 - a runtime that cannot run this graph fails
-                entry.update(passed=False, ran=False, reason=f"{type(e).__name__}: {e}")
-                attempts.append(entry)
-                continue
-            finite = bool(np.isfinite(probs).all())
-            diff = float(np.abs(probs - pt).max()) if finite else float("inf")
-            agree = float(((probs >= threshold) == (pt >= threshold)).mean())
-            dsc = median_dsc(probs, w.masks, threshold) if finite else float("nan")
-            entry.update(ran=True, frames=len(w.x), finite=finite, max_abs_diff=diff,
-                         mask_agreement=agree, median_dsc=dsc, torch_median_dsc=pt_dsc,
-                         dsc_change=dsc - pt_dsc)
-            if p == "fp32":
-                entry.update(rule=f"max |dp| <= {max_abs:g}, agreement >= {agree_fp32:g}",
-                             passed=finite and diff <= max_abs and agree >= agree_fp32)
-            else:
-                entry.update(rule=f"agreement >= {agree_red:g}, DSC drop <= {max_drop:g}",
-                             passed=finite and agree >= agree_red and pt_dsc - dsc <= max_drop)
+            s = _check_file(entry, path, b, p, w, pt, pt_dsc, rules)
             attempts.append(entry)
-            sessions[f"{k}@{method}"] = s
+            if s is not None:
+                sessions[f"{k}@{method}"] = s
     x1 = w.x[:1]
     lat = interleaved_latency({k: (lambda s=s: s.run(x1)) for k, s in sessions.items()},
                               int(cfg_get("reduced.latency_repeats", 20))) if sessions else {}
     for e in attempts:
         e["latency_s"] = lat.get(f"{e['runtime']}@{e['method']}")
     for k in wanted:
-        if k in checks:
-            continue
-        tried = [e for e in attempts if e["runtime"] == k]
-        ok = sorted((e for e in tried if e["passed"]), key=lambda e: e["latency_s"] or 1e9)
-        best = ok[0] if ok else (tried[0] if tried else {"passed": False, "ran": False,
-                                                         "reason": "nothing to check"})
-        entry = {kk: v for kk, v in best.items() if kk != "runtime"}
-        if entry.get("model"):
-            entry["sha256"] = sha256_file(out / entry["model"])
-        checks[k] = entry
+        if k not in checks:
+            checks[k] = _best_entry(out, k, attempts)
     base = checks.get("onnxruntime/fp32", {}).get("latency_s")
     for e in list(checks.values()) + attempts:
         if base and e.get("latency_s"):
