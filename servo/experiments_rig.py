@@ -175,16 +175,12 @@ def _view(plain: dict, rig, path: Path):
                         d, cc.delta_c_ratio * d, bool(vc["window"]))
 
 
-def run_rig_task(cfg) -> dict:
-    """task=centering|navigation on rig=hardware|hil; writes the outputs the sim experiments do."""
-    from servo.detection import make_detector
-    from servo.experiments import CalibrationFailed, _plain, trials_per_path, with_variant
-    from servo.operator import OperatorAbort, make_operator
-    from servo.registration import path_model, registration_for
-    from servo.report import write_figures, write_table
-    from servo.rigs.base import RigFault
+def _check_rig_task(plain: dict) -> tuple[dict, list[str], dict]:
+    """(trials per path, variants, registrations) of a rig session; bad input before anything
+    moves."""
+    from servo.experiments import trials_per_path, with_variant
+    from servo.registration import registration_for
 
-    plain = _plain(cfg)
     task, kind = plain["task"], plain["rig"]["kind"]
     if kind not in ("hardware", "hil"):
         raise ValueError(f"run_rig_task: rig.kind must be hardware or hil, got {kind!r}")
@@ -198,131 +194,185 @@ def run_rig_task(cfg) -> dict:
                          "(set detector= and model_path=)")
     regs = {}
     if task == "navigation":
-        regs = {p: dict(registration_for(plain, p)) for p in counts}  # bad input before anything moves
+        regs = {p: dict(registration_for(plain, p)) for p in counts}
         if plain.get("goal_plane_mm") is not None:
             for e in regs.values():
                 e["goal_mm"] = float(plain["goal_plane_mm"])
-    out = Path(plain["out_dir"])
-    (out / "telemetry").mkdir(parents=True, exist_ok=True)
-    write_text_atomic(out / "config.yaml", __import__("yaml").safe_dump(plain, sort_keys=False))
-    if regs:
-        write_json_atomic(out / "registration.json", {"paths": regs})
-    seed = int(plain["seed"])
-    det_kind = plain["detector"]
-    max_t = exp.get("max_time_s") or (60.0 if task == "centering" else 400.0)
-    lowpass_hz = plain["rig_metrics"]["lowpass_hz"]
-    move_kw = {"timeout_s": float(exp.get("move_timeout_s", 60.0))}
-    rows: list[dict] = []
-    calib: dict = {}
-    image_size = None
-    t_start = time.perf_counter()
-    rig = None
-    stopped: Exception | None = None
-    try:
-        for path, n in counts.items():
-            if rig is None or kind == "hil":   # hil: a new simulated mould; hardware: the same rig
-                if rig is not None:
-                    rig.close()
-                rig = build_rig(plain, path, seed)
-                if getattr(rig, "tracker", None) is not None:
-                    rig.tracker = PolledTracker(rig.tracker, rig.clock)
-            if task == "navigation" and getattr(rig, "tracker", None) is None:
-                raise ValueError("task=navigation on the rig needs the EM tracker "
-                                 "(rig.tracker.enabled=true) for e_z and the goal plane")
-            image_size = list(rig.image_size)
-            operator = make_operator(plain, rig, log)
-            entry = regs.get(path)
-            drive = RegisteredRig(rig, entry) if entry is not None else rig
-            centerline = path_model(entry["model_path"], entry["goal_mm"]) if entry else None
-            detector = make_detector(det_kind, plain.get("model_path"), rig, plain.get("threads"),
-                                     noise_px=float(plain["rig"]["oracle_noise_px"] or 0.0),
-                                     seed=seed)
-            operator.confirm(f"Path {path}: mount mould {path}" + (
-                f" (registered {entry['time']}, corner RMS {entry['corner_rms_mm']:.2f} mm)"
-                if entry else "") + "; the robot will straighten and retract to the opening")
-            go_to_start(rig, [0.0, 0.0, 0.0], **move_kw)
-            res = _loop(dict(plain, J=None), drive, out / "telemetry" / f"calibration_{path}.csv",
-                        seed, detector, {"calibrate_only": True, "insertion": False,
-                                         "max_time_s": 60.0})
-            if res.state != State.DONE:
-                raise CalibrationFailed(f"calibration on path {path} failed: {res.reason}")
-            calib[path] = (np.asarray(res.J), res.calibration)
-            for variant in variants:
-                vcfg = dict(with_variant(plain, variant), J=calib[path][0].tolist())
-                for k in range(n):
-                    s = seed * 10000 + "ABCD".index(path) * 100 + k
-                    trial = f"{det_kind}_{variant}_{path}_{k:02d}"
-                    if task == "centering":
-                        q0, rho0 = centering_start(rig, detector, s, exp, move_kw)
-                        start = f"detected offset {rho0:.0f} px"
-                    else:
-                        rng = np.random.default_rng([s, 23])
-                        a = rng.uniform(0.0, exp["nav_bend_rev"])
-                        phi = rng.uniform(0, 2 * np.pi)
-                        q0 = [float(a * np.cos(phi)), float(a * np.sin(phi)), 0.0]
-                        go_to_start(rig, q0, **move_kw)
-                        start = "at the opening"
-                    operator.confirm(f"Trial {trial} ({k + 1}/{n}): robot at the start "
-                                     f"q0 = {np.round(q0, 3).tolist()} ({start}); run it")
-                    ov = ({"insertion": False, "on_timeout": "done", "max_time_s": max_t}
-                          if task == "centering" else {"insertion": True, "max_time_s": max_t})
-                    if hasattr(detector, "reset"):
-                        detector.reset()
-                    tel_path = out / "telemetry" / f"{trial}.csv"
-                    tracker = getattr(rig, "tracker", None)
-                    if tracker is not None:
-                        tracker.start_log()
-                    view = _view(vcfg, rig, out / f"{trial}.mp4")
-                    t0_clock = rig.clock.now()
-                    w0 = time.perf_counter()
-                    try:
-                        res = _loop(vcfg, drive, tel_path, s, detector, ov, view)
-                    finally:
-                        video = view.close() if view is not None else None
-                        samples = tracker.stop_log() if tracker is not None else []
-                    wall = time.perf_counter() - w0
-                    if tracker is not None:
-                        write_tracker_csv(out / "telemetry" / f"{trial}.tracker.csv", samples,
-                                          t0_clock, entry)
-                    row = {"outcome": res.state.value, "reason": res.reason,
-                           "sim_time_s": res.t_end, "wall_time_s": wall, "q0": list(q0),
-                           "telemetry": tel_path.name, "jacobian_updates": res.jacobian_updates,
-                           "tracker_samples": len(samples),
-                           "video": None if video is None else video.name}
-                    tel = read_telemetry(tel_path)
-                    trk = (read_tracker_csv(out / "telemetry" / f"{trial}.tracker.csv")
-                           if tracker is not None else None)
-                    try:
-                        row.update(rig_trial_metrics(task, tel, trk, centerline, lowpass_hz))
-                    except ValueError as e:
-                        row["metrics_error"] = str(e)
-                    row.update(trial=trial, detector=det_kind, variant=variant, path=path, seed=s)
-                    rows.append(row)
-                    log(f"{task} {trial}: {row['outcome']} ({row['reason']}), "
-                        f"{row['sim_time_s']:.1f} s")
-    except (RigFault, OperatorAbort) as e:
-        if rig is None:
-            raise           # the devices did not open: bad input (exit 2), nothing moved
-        stopped = e
-    finally:
-        if rig is not None:
-            rig.close()
-    results = build_results(task, seed, rows, kind, image_size, variants, list(counts),
-                            {p: c[1] for p, c in calib.items()}, regs)
+    return counts, variants, regs
+
+
+class _RigSession:
+    """One operator-paced session on the rig: a path at a time (mount, calibrate), its trials."""
+
+    def __init__(self, plain: dict, regs: dict, out: Path) -> None:
+        self.plain, self.regs, self.out = plain, regs, out
+        self.task, self.kind = plain["task"], plain["rig"]["kind"]
+        self.exp = plain.get("experiments") or {}
+        self.seed = int(plain["seed"])
+        self.det_kind = plain["detector"]
+        self.max_t = self.exp.get("max_time_s") or (60.0 if self.task == "centering" else 400.0)
+        self.lowpass_hz = plain["rig_metrics"]["lowpass_hz"]
+        self.move_kw = {"timeout_s": float(self.exp.get("move_timeout_s", 60.0))}
+        self.rows: list[dict] = []
+        self.calib: dict = {}
+        self.image_size = None
+        self.rig = None
+
+    def _open_rig(self, path: str) -> None:
+        """hil: a new simulated mould per path; hardware: the same rig for the session."""
+        if self.rig is None or self.kind == "hil":
+            if self.rig is not None:
+                self.rig.close()
+            self.rig = build_rig(self.plain, path, self.seed)
+            if getattr(self.rig, "tracker", None) is not None:
+                self.rig.tracker = PolledTracker(self.rig.tracker, self.rig.clock)
+        if self.task == "navigation" and getattr(self.rig, "tracker", None) is None:
+            raise ValueError("task=navigation on the rig needs the EM tracker "
+                             "(rig.tracker.enabled=true) for e_z and the goal plane")
+        self.image_size = list(self.rig.image_size)
+
+    def run_path(self, path: str, n: int, variants: list[str]) -> None:
+        """Mount the mould, calibrate J_hat at the opening, run the path's trials."""
+        from servo.detection import make_detector
+        from servo.experiments import CalibrationFailed, with_variant
+        from servo.operator import make_operator
+        from servo.registration import path_model
+
+        plain = self.plain
+        self._open_rig(path)
+        rig = self.rig
+        operator = make_operator(plain, rig, log)
+        entry = self.regs.get(path)
+        drive = RegisteredRig(rig, entry) if entry is not None else rig
+        centerline = path_model(entry["model_path"], entry["goal_mm"]) if entry else None
+        detector = make_detector(self.det_kind, plain.get("model_path"), rig, plain.get("threads"),
+                                 noise_px=float(plain["rig"]["oracle_noise_px"] or 0.0),
+                                 seed=self.seed)
+        operator.confirm(f"Path {path}: mount mould {path}" + (
+            f" (registered {entry['time']}, corner RMS {entry['corner_rms_mm']:.2f} mm)"
+            if entry else "") + "; the robot will straighten and retract to the opening")
+        go_to_start(rig, [0.0, 0.0, 0.0], **self.move_kw)
+        res = _loop(dict(plain, J=None), drive, self.out / "telemetry" / f"calibration_{path}.csv",
+                    self.seed, detector, {"calibrate_only": True, "insertion": False,
+                                          "max_time_s": 60.0})
+        if res.state != State.DONE:
+            raise CalibrationFailed(f"calibration on path {path} failed: {res.reason}")
+        self.calib[path] = (np.asarray(res.J), res.calibration)
+        for variant in variants:
+            vcfg = dict(with_variant(plain, variant), J=self.calib[path][0].tolist())
+            for k in range(n):
+                self._trial(vcfg, variant, path, k, n, operator, drive, detector, entry,
+                            centerline)
+
+    def _start(self, detector, s: int) -> tuple[list, str]:
+        """Move to the trial's start: (q0, how it was chosen)."""
+        if self.task == "centering":
+            q0, rho0 = centering_start(self.rig, detector, s, self.exp, self.move_kw)
+            return q0, f"detected offset {rho0:.0f} px"
+        rng = np.random.default_rng([s, 23])
+        a = rng.uniform(0.0, self.exp["nav_bend_rev"])
+        phi = rng.uniform(0, 2 * np.pi)
+        q0 = [float(a * np.cos(phi)), float(a * np.sin(phi)), 0.0]
+        go_to_start(self.rig, q0, **self.move_kw)
+        return q0, "at the opening"
+
+    def _trial(self, vcfg: dict, variant: str, path: str, k: int, n: int, operator, drive,
+               detector, entry, centerline) -> None:
+        """One trial: start pose, the operator's go, the loop with tracker log and video, its row."""
+        rig, out, task = self.rig, self.out, self.task
+        s = self.seed * 10000 + "ABCD".index(path) * 100 + k
+        trial = f"{self.det_kind}_{variant}_{path}_{k:02d}"
+        q0, start = self._start(detector, s)
+        operator.confirm(f"Trial {trial} ({k + 1}/{n}): robot at the start "
+                         f"q0 = {np.round(q0, 3).tolist()} ({start}); run it")
+        ov = ({"insertion": False, "on_timeout": "done", "max_time_s": self.max_t}
+              if task == "centering" else {"insertion": True, "max_time_s": self.max_t})
+        if hasattr(detector, "reset"):
+            detector.reset()
+        tel_path = out / "telemetry" / f"{trial}.csv"
+        tracker = getattr(rig, "tracker", None)
+        if tracker is not None:
+            tracker.start_log()
+        view = _view(vcfg, rig, out / f"{trial}.mp4")
+        t0_clock = rig.clock.now()
+        w0 = time.perf_counter()
+        try:
+            res = _loop(vcfg, drive, tel_path, s, detector, ov, view)
+        finally:
+            video = view.close() if view is not None else None
+            samples = tracker.stop_log() if tracker is not None else []
+        wall = time.perf_counter() - w0
+        if tracker is not None:
+            write_tracker_csv(out / "telemetry" / f"{trial}.tracker.csv", samples, t0_clock, entry)
+        row = {"outcome": res.state.value, "reason": res.reason,
+               "sim_time_s": res.t_end, "wall_time_s": wall, "q0": list(q0),
+               "telemetry": tel_path.name, "jacobian_updates": res.jacobian_updates,
+               "tracker_samples": len(samples),
+               "video": None if video is None else video.name}
+        tel = read_telemetry(tel_path)
+        trk = (read_tracker_csv(out / "telemetry" / f"{trial}.tracker.csv")
+               if tracker is not None else None)
+        try:
+            row.update(rig_trial_metrics(task, tel, trk, centerline, self.lowpass_hz))
+        except ValueError as e:
+            row["metrics_error"] = str(e)
+        row.update(trial=trial, detector=self.det_kind, variant=variant, path=path, seed=s)
+        self.rows.append(row)
+        log(f"{task} {trial}: {row['outcome']} ({row['reason']}), {row['sim_time_s']:.1f} s")
+
+
+def _write_rig_results(session: _RigSession, variants: list[str], paths: list[str],
+                       t_start: float, stopped: Exception | None) -> dict:
+    """results.json, table.md and the figure of a (possibly stopped) session."""
+    from servo.report import write_figures, write_table
+
+    s, out = session, session.out
+    results = build_results(s.task, s.seed, s.rows, s.kind, s.image_size, variants, paths,
+                            {p: c[1] for p, c in s.calib.items()}, s.regs)
     results["wall_time_s"] = time.perf_counter() - t_start
     if stopped is not None:
         results["stopped"] = f"{type(stopped).__name__}: {stopped}"
     write_json_atomic(out / "results.json", results)
     write_table(results, out / "table.md")
-    if task == "centering":
-        write_figures(results, out, plain)
+    if s.task == "centering":
+        write_figures(results, out, s.plain)
     else:
         write_rig_paths_figure(results, out)
-    log(f"{task} on rig={kind}: {len(rows)} trials -> {out}")
+    log(f"{s.task} on rig={s.kind}: {len(s.rows)} trials -> {out}")
+    return results
+
+
+def run_rig_task(cfg) -> dict:
+    """task=centering|navigation on rig=hardware|hil; writes the outputs the sim experiments do."""
+    from servo.experiments import _plain
+    from servo.operator import OperatorAbort
+    from servo.rigs.base import RigFault
+
+    plain = _plain(cfg)
+    counts, variants, regs = _check_rig_task(plain)
+    out = Path(plain["out_dir"])
+    (out / "telemetry").mkdir(parents=True, exist_ok=True)
+    write_text_atomic(out / "config.yaml", __import__("yaml").safe_dump(plain, sort_keys=False))
+    if regs:
+        write_json_atomic(out / "registration.json", {"paths": regs})
+    session = _RigSession(plain, regs, out)
+    t_start = time.perf_counter()
+    stopped: Exception | None = None
+    try:
+        for path, n in counts.items():
+            session.run_path(path, n, variants)
+    except (RigFault, OperatorAbort) as e:
+        if session.rig is None:
+            raise           # the devices did not open: bad input (exit 2), nothing moved
+        stopped = e
+    finally:
+        if session.rig is not None:
+            session.rig.close()
+    results = _write_rig_results(session, variants, list(counts), t_start, stopped)
     if isinstance(stopped, OperatorAbort):
         raise stopped
     if stopped is not None:
-        raise RigSessionFailed(f"the session stopped after {len(rows)} trials: {stopped} "
+        raise RigSessionFailed(f"the session stopped after {len(session.rows)} trials: {stopped} "
                                f"(results of those trials in {out})") from stopped
     return results
 
