@@ -52,22 +52,8 @@ def _infer_task(tel: dict) -> str:
     return "navigation" if q3.size and float(q3.max() - q3.min()) > 1.0 else "centering"
 
 
-def run_report(plain: dict, log=print) -> dict:
-    """Recompute results.json, table.md and the figure of the folder ``plain['runs']``."""
-    from servo.experiments_rig import RIG_LABELS
-    from servo.registration import path_model
-    from servo.report import write_figures, write_table
-    from servo.rig_metrics import read_tracker_csv, rig_trial_metrics
-    from servo.rigs.sim import read_track
-    from servo.trial_metrics import (
-        CENTERING_KEYS,
-        NAVIGATION_KEYS,
-        sim_geometry,
-        summarise,
-        trial_metrics,
-        wall_bound_summary,
-    )
-
+def _report_source(plain: dict) -> tuple[Path, Path, Path, list[Path]]:
+    """(runs folder, telemetry folder, experiment folder, trial files) of ``plain['runs']``."""
     if not plain.get("runs"):
         raise ValueError("task=report needs runs=<experiment folder or telemetry folder>")
     src = Path(plain["runs"])
@@ -78,6 +64,76 @@ def run_report(plain: dict, log=print) -> dict:
     files = trial_files(tel_dir)
     if not files:
         raise ValueError(f"runs={src}: no trial telemetry (*.csv) in {tel_dir}")
+    return src, tel_dir, base, files
+
+
+def _add_trial_metrics(row: dict, f: Path, tel: dict, task: str, is_rig: bool, regs: dict,
+                       lowpass: float, sim_rig: dict) -> None:
+    """The experiment's own metrics of one trial (rig: registered tracker; sim: track file)."""
+    from servo.registration import path_model
+    from servo.rig_metrics import read_tracker_csv, rig_trial_metrics
+    from servo.rigs.sim import read_track
+    from servo.trial_metrics import sim_geometry, trial_metrics
+
+    path = row["path"]
+    try:
+        if is_rig:
+            entry = regs.get(path)
+            trk_f = f.with_name(f.stem + ".tracker.csv")
+            trk = read_tracker_csv(trk_f) if trk_f.is_file() else None
+            cl = path_model(entry["model_path"], entry["goal_mm"]) if entry else None
+            row.update(rig_trial_metrics(task, tel, trk, cl, lowpass))
+        else:
+            trk_f = f.with_name(f.stem + "_track.csv")
+            track = read_track(trk_f) if trk_f.is_file() else None
+            if track is not None:
+                row["track"] = trk_f.name
+            row.update(trial_metrics(task, tel, track, **sim_geometry(sim_rig, path)))
+    except ValueError as e:
+        row["metrics_error"] = str(e)
+
+
+def _ordered_groups(rows: list[dict], old: dict, keys) -> list[dict]:
+    """Group summaries in the experiment's order (results.json), then any new groups."""
+    from servo.trial_metrics import summarise
+
+    order = [(g["detector"], g["variant"], g["path"]) for g in old.get("groups", [])]
+    for r in rows:
+        k = (r["detector"], r["variant"], r["path"])
+        if k not in order:
+            order.append(k)
+    groups = []
+    for k in order:
+        sel = [r for r in rows if (r["detector"], r["variant"], r["path"]) == k]
+        if sel:
+            groups.append({"detector": k[0], "variant": k[1], "path": k[2], **summarise(sel, keys)})
+    return groups
+
+
+def _report_figure(results: dict, out: Path, kind: str, task: str, rig_cfg: dict, plain: dict,
+                   log) -> None:
+    from servo.report import write_figures
+
+    try:
+        if kind == "sim" and task == "navigation":
+            write_figures(results, out, {"rig": rig_cfg if rig_cfg.get("kind") == "sim" else plain["rig"]})
+        elif task == "navigation":
+            from servo.experiments_rig import write_rig_paths_figure
+
+            write_rig_paths_figure(results, out)
+        else:
+            write_figures(results, out, plain)
+    except (ValueError, KeyError, FileNotFoundError) as e:
+        log(f"report: no figure ({e})")
+
+
+def run_report(plain: dict, log=print) -> dict:
+    """Recompute results.json, table.md and the figure of the folder ``plain['runs']``."""
+    from servo.experiments_rig import RIG_LABELS
+    from servo.report import write_table
+    from servo.trial_metrics import CENTERING_KEYS, NAVIGATION_KEYS, wall_bound_summary
+
+    src, tel_dir, base, files = _report_source(plain)
     old = _load(base, "results.json") or {}
     conf = _load(base, "config.yaml") or {}
     regs = (_load(base, "registration.json") or {}).get("paths", {})
@@ -94,8 +150,7 @@ def run_report(plain: dict, log=print) -> dict:
         tel = read_telemetry(f)
         if not tel or "state" not in tel:
             raise ValueError(f"{f}: not a telemetry file (no 'state' column; see docs/contracts.md)")
-        t_task = task or _infer_task(tel)
-        task = t_task
+        task = task or _infer_task(tel)   # the first trial's answer holds for the folder
         m = TRIAL_NAME.match(f.stem)
         det, var, path = (m["det"], m["var"], m["path"]) if m else (
             "?", "?", str(old_rows.get(f.name, {}).get("path") or plain.get("report_path") or "A"))
@@ -104,33 +159,9 @@ def run_report(plain: dict, log=print) -> dict:
         row = {"trial": f.stem, "detector": det, "variant": var, "path": path,
                "outcome": str(tel["state"][-1]), "telemetry": f.name,
                "reason": str(tel["event"][-1]).removeprefix("end: ") if "event" in tel else ""}
-        try:
-            if is_rig:
-                entry = regs.get(path)
-                trk_f = f.with_name(f.stem + ".tracker.csv")
-                trk = read_tracker_csv(trk_f) if trk_f.is_file() else None
-                cl = path_model(entry["model_path"], entry["goal_mm"]) if entry else None
-                row.update(rig_trial_metrics(t_task, tel, trk, cl, lowpass))
-            else:
-                trk_f = f.with_name(f.stem + "_track.csv")
-                track = read_track(trk_f) if trk_f.is_file() else None
-                if track is not None:
-                    row["track"] = trk_f.name
-                row.update(trial_metrics(t_task, tel, track, **sim_geometry(sim_rig, path)))
-        except ValueError as e:
-            row["metrics_error"] = str(e)
+        _add_trial_metrics(row, f, tel, task, is_rig, regs, lowpass, sim_rig)
         rows.append(row)
-    keys = CENTERING_KEYS if task == "centering" else NAVIGATION_KEYS
-    order = [(g["detector"], g["variant"], g["path"]) for g in old.get("groups", [])]
-    for r in rows:
-        k = (r["detector"], r["variant"], r["path"])
-        if k not in order:
-            order.append(k)
-    groups = []
-    for k in order:
-        sel = [r for r in rows if (r["detector"], r["variant"], r["path"]) == k]
-        if sel:
-            groups.append({"detector": k[0], "variant": k[1], "path": k[2], **summarise(sel, keys)})
+    groups = _ordered_groups(rows, old, CENTERING_KEYS if task == "centering" else NAVIGATION_KEYS)
     kind = old.get("rig") or rig_cfg.get("kind") or ("hardware" if kinds == {"rig"} else "sim")
     size = old.get("image_size") or ([rig_cfg["camera"]["width"], rig_cfg["camera"]["height"]]
                                      if isinstance(rig_cfg.get("camera"), dict)
@@ -149,16 +180,6 @@ def run_report(plain: dict, log=print) -> dict:
         link.symlink_to(tel_dir.resolve(), target_is_directory=True)
     write_json_atomic(out / "results.json", results)
     write_table(results, out / "table.md")
-    try:
-        if kind == "sim" and task == "navigation":
-            write_figures(results, out, {"rig": rig_cfg if rig_cfg.get("kind") == "sim" else plain["rig"]})
-        elif task == "navigation":
-            from servo.experiments_rig import write_rig_paths_figure
-
-            write_rig_paths_figure(results, out)
-        else:
-            write_figures(results, out, plain)
-    except (ValueError, KeyError, FileNotFoundError) as e:
-        log(f"report: no figure ({e})")
+    _report_figure(results, out, kind, task, rig_cfg, plain, log)
     log(f"report: {len(rows)} trials of {task} from {tel_dir} -> {out}")
     return results
