@@ -103,20 +103,25 @@ def _train_in_fresh_process(overrides: list[str]) -> None:
         raise RuntimeError(f"rounds: the training of {overrides} exited with {proc.exitcode}")
 
 
-def run_rounds(cfg, compose=None) -> dict:
-    """Run (or resume) the rounds of ``cfg.rounds``; returns and writes rounds.json.
-    ``compose(config_name, overrides)`` composes a config (default: hydra.compose); each
-    round's training runs in a fresh process (``_train_in_fresh_process``)."""
-    from lumenseg.export.export import export_model
+class _Clock:
+    """Wall and CPU seconds per stage of one round (CPU time is the better estimate of a quiet
+    machine's wall time on a shared one)."""
 
-    if compose is None:
-        from hydra import compose as _hc
+    def __init__(self) -> None:
+        self.secs: dict[str, float] = {}
+        self.cpu: dict[str, float] = {}
 
-        def compose(name, overrides):
-            return _hc(config_name=name, overrides=list(overrides))
+    @staticmethod
+    def start() -> tuple[float, float]:
+        return time.perf_counter(), time.process_time()
 
-    plain = _plain(cfg)
-    r = dict(plain["rounds"])
+    def stop(self, stage: str, started: tuple[float, float]) -> None:
+        self.secs[stage] = time.perf_counter() - started[0]
+        self.cpu[stage] = time.process_time() - started[1]
+
+
+def _check_rounds(r: dict) -> tuple[int, Path]:
+    """(rounds.n, rounds.base_data), checked before anything runs."""
     n = int(r["n"])
     if n < 1:
         raise ValueError(f"rounds.n = {n}, expected >= 1")
@@ -130,70 +135,104 @@ def run_rounds(cfg, compose=None) -> dict:
     if r["collect_with"] not in ("model", "oracle"):
         raise ValueError(f"rounds.collect_with: expected model or oracle, got "
                          f"{r.get('collect_with')!r}")
+    return n, base
+
+
+def _oracle_views(plain: dict, r: dict, rd: Path) -> dict:
+    """The expert's own visited views, before round 0 (``loop_oracle/``); their timings."""
+    tic, ctic = time.perf_counter(), time.process_time()
+    collect(dict(plain, detector="oracle", model_path=None, out=str(rd / "loop_oracle"),
+                 collect={**dict(plain.get("collect") or {}), "prefix": "oracle",
+                          "trials": int(r["oracle_trials"]), "force": False}))
+    return {"oracle_collect_seconds": round(time.perf_counter() - tic, 1),
+            "oracle_collect_cpu_seconds": round(time.process_time() - ctic, 1)}
+
+
+def _export_round(run: Path, data_k: Path, plain: dict) -> Path:
+    """The round's ensemble exported to ``round_<k>/export/ensemble`` (skipped when done)."""
+    from lumenseg.export.export import export_model
+
+    exp = run / "export" / "ensemble"
+    if not (exp / "manifest.json").is_file():
+        export_model(run / "ensemble" / "final", exp,
+                     {"data": {"root": str(data_k)}, "seed": int(plain["seed"])})
+    return exp
+
+
+def _collect_round(plain: dict, r: dict, model_cfg: dict, rd: Path, k: int) -> dict:
+    """Perturbed trials with the round's model (or the oracle) into ``loop_<k>/``; the row's
+    ``collected``."""
+    ccfg = model_cfg if r["collect_with"] == "model" else \
+        dict(plain, detector="oracle", model_path=None)
+    ccfg = dict(ccfg, out=str(rd / f"loop_{k}"),
+                collect={**dict(plain.get("collect") or {}), "prefix": f"r{k}", "force": False})
+    c = collect(ccfg)
+    return {"out": c["out"], "cases": len(c["cases"]), **c["summary"]}
+
+
+def _round(k: int, n: int, plain: dict, r: dict, rd: Path, sources: list[Path], compose) -> dict:
+    """Round ``k``: data, train + evaluate, export, closed loop, collect; its row."""
+    base = sources[0]
+    srcs = sources + [rd / f"loop_{j}" for j in range(k)]
+    data_k = base if len(srcs) == 1 else merge_datasets(srcs, rd / f"data_{k}", f"rounds_data_{k}")
+    ov = [f"runs_dir={rd}", f"name=round_{k}", f"data.root={data_k}", "ablate.cv=false",
+          *([f"experiment={r['experiment']}"] if r.get("experiment") else []),
+          *[str(o) for o in r.get("train_overrides") or []]]
+    log(f"round {k}: train + evaluate on {data_k}")
+    clock = _Clock()
+    t = clock.start()
+    acfg = compose("ablate", ov)  # for its output paths; the training composes its own
+    _train_in_fresh_process(ov)
+    clock.stop("train_evaluate", t)
+    t = clock.start()
+    run = rd / f"round_{k}"
+    exp = _export_round(run, data_k, plain)
+    clock.stop("export", t)
+    t = clock.start()
+    model_cfg = dict(plain, detector="onnx", model_path=str(exp))
+    cl = run / "closed_loop" / "closed_loop.json"
+    loop = read_json(cl, "closed loop") if cl.is_file() else closed_loop(model_cfg, cl.parent)
+    clock.stop("closed_loop", t)
+    t = clock.start()
+    row = {"round": k, "data": str(data_k), "dataset": _data_stats(data_k),
+           "heldout_median_dsc": _heldout_dsc(Path(acfg.evaluate.out_dir) / "summary.json"),
+           "closed_loop": loop["summary"], "model": str(exp)}
+    if k < n - 1:
+        row["collected"] = _collect_round(plain, r, model_cfg, rd, k)
+        clock.stop("collect", t)
+    # wall and CPU seconds of this call per stage (about 0 where a stage was skipped)
+    row["seconds"] = {k2: round(v, 1) for k2, v in clock.secs.items()}
+    row["cpu_seconds"] = {k2: round(v, 1) for k2, v in clock.cpu.items()}
+    return row
+
+
+def run_rounds(cfg, compose=None) -> dict:
+    """Run (or resume) the rounds of ``cfg.rounds``; returns and writes rounds.json.
+    ``compose(config_name, overrides)`` composes a config (default: hydra.compose); each
+    round's training runs in a fresh process (``_train_in_fresh_process``)."""
+    if compose is None:
+        from hydra import compose as _hc
+
+        def compose(name, overrides):
+            return _hc(config_name=name, overrides=list(overrides))
+
+    plain = _plain(cfg)
+    r = dict(plain["rounds"])
+    n, base = _check_rounds(r)
     rd = Path(str(r["dir"]))
     rows = []
     sources = [base]
     pre: dict = {}
-    if int(r.get("oracle_trials") or 0) > 0:  # the expert's own visited views, before round 0
-        tic, ctic = time.perf_counter(), time.process_time()
-        collect(dict(plain, detector="oracle", model_path=None, out=str(rd / "loop_oracle"),
-                     collect={**dict(plain.get("collect") or {}), "prefix": "oracle",
-                              "trials": int(r["oracle_trials"]), "force": False}))
+    if int(r.get("oracle_trials") or 0) > 0:
+        pre = _oracle_views(plain, r, rd)
         sources.append(rd / "loop_oracle")
-        pre = {"oracle_collect_seconds": round(time.perf_counter() - tic, 1),
-               "oracle_collect_cpu_seconds": round(time.process_time() - ctic, 1)}
     for k in range(n):
-        srcs = sources + [rd / f"loop_{j}" for j in range(k)]
-        data_k = base if len(srcs) == 1 else merge_datasets(srcs, rd / f"data_{k}",
-                                                            f"rounds_data_{k}")
-        ov = [f"runs_dir={rd}", f"name=round_{k}", f"data.root={data_k}", "ablate.cv=false",
-              *([f"experiment={r['experiment']}"] if r.get("experiment") else []),
-              *[str(o) for o in r.get("train_overrides") or []]]
-        log(f"round {k}: train + evaluate on {data_k}")
-        secs: dict[str, float] = {}
-        cpu: dict[str, float] = {}
-        tic, ctic = time.perf_counter(), time.process_time()
-        acfg = compose("ablate", ov)  # for its output paths; the training composes its own
-        _train_in_fresh_process(ov)
-        secs["train_evaluate"] = time.perf_counter() - tic
-        cpu["train_evaluate"] = time.process_time() - ctic
-        tic, ctic = time.perf_counter(), time.process_time()
-        run = rd / f"round_{k}"
-        exp = run / "export" / "ensemble"
-        if not (exp / "manifest.json").is_file():
-            export_model(run / "ensemble" / "final", exp,
-                         {"data": {"root": str(data_k)}, "seed": int(plain["seed"])})
-        secs["export"] = time.perf_counter() - tic
-        cpu["export"] = time.process_time() - ctic
-        tic, ctic = time.perf_counter(), time.process_time()
-        model_cfg = dict(plain, detector="onnx", model_path=str(exp))
-        cl = run / "closed_loop" / "closed_loop.json"
-        loop = read_json(cl, "closed loop") if cl.is_file() else closed_loop(model_cfg, cl.parent)
-        secs["closed_loop"] = time.perf_counter() - tic
-        cpu["closed_loop"] = time.process_time() - ctic
-        tic, ctic = time.perf_counter(), time.process_time()
-        row = {"round": k, "data": str(data_k), "dataset": _data_stats(data_k),
-               "heldout_median_dsc": _heldout_dsc(Path(acfg.evaluate.out_dir) / "summary.json"),
-               "closed_loop": loop["summary"], "model": str(exp)}
-        if k < n - 1:
-            ccfg = model_cfg if r["collect_with"] == "model" else \
-                dict(plain, detector="oracle", model_path=None)
-            ccfg = dict(ccfg, out=str(rd / f"loop_{k}"),
-                        collect={**dict(plain.get("collect") or {}), "prefix": f"r{k}",
-                                 "force": False})
-            c = collect(ccfg)
-            row["collected"] = {"out": c["out"], "cases": len(c["cases"]), **c["summary"]}
-            secs["collect"] = time.perf_counter() - tic
-            cpu["collect"] = time.process_time() - ctic
-        # wall and CPU seconds of this call per stage (about 0 where a stage was skipped); CPU
-        # time is the better estimate of a quiet machine's wall time on a shared one
-        row["seconds"] = {k2: round(v, 1) for k2, v in secs.items()}
-        row["cpu_seconds"] = {k2: round(v, 1) for k2, v in cpu.items()}
+        row = _round(k, n, plain, r, rd, sources, compose)
         rows.append(row)
         _write_json(rd / "rounds.json", {"rounds": rows, **pre, "config": OmegaConf.to_container(
             OmegaConf.create(r))})
+        loop = row["closed_loop"]
         log(f"round {k}: held-out median DSC {row['heldout_median_dsc']}, closed loop "
-            f"goal {loop['summary'].get('success_rate')}, contacts "
-            f"{loop['summary'].get('contacts')}")
+            f"goal {loop.get('success_rate')}, contacts {loop.get('contacts')}")
     log(f"rounds: {rd / 'rounds.json'}")
     return {"rounds": rows}
