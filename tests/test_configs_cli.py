@@ -5,11 +5,14 @@ import subprocess
 import sys
 from pathlib import Path
 
+import pytest
+
 BIN = Path(sys.executable).parent
 
 
 
 
+@pytest.mark.slow
 def test_user_config_dir_preset(tmp_path):
     user = tmp_path / "my_configs" / "experiment"
     user.mkdir(parents=True)

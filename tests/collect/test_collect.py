@@ -33,6 +33,7 @@ def _collect_cfg(tmp, *extra):
                                 "collect.trials=2", "collect.max_time_s=3", *CAM, *extra])
 
 
+@pytest.mark.slow
 def test_collect_writes_consecutive_views_with_ground_truth(tmp_path):
     s = collect(_collect_cfg(tmp_path))
     rep = check_dataset(tmp_path / "loop")

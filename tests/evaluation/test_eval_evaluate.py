@@ -142,6 +142,7 @@ def test_leaking_split_and_empty_test(tmp_path, world):
     assert not (t / "runs" / "t" / "evaluation").exists()
 
 
+@pytest.mark.slow
 def test_cli_exits_nonzero_with_message(tmp_path, world):
     import subprocess
     import sys

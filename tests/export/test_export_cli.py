@@ -1,5 +1,7 @@
 from pathlib import Path
 
+import pytest
+
 from deploy.commands import run_command
 from lumenseg.export.task import run_export
 from tests.conftest import compose
@@ -14,6 +16,7 @@ def _export(cfg) -> int:
     return run_command("lumenseg-export", run_export, cfg)
 
 
+@pytest.mark.slow
 def test_cli_exports_and_fails_cleanly(toy_runs, tmp_path, capsys):
     out = tmp_path / "m"
     assert _export(_cfg([f"run={toy_runs['sf']}", f"out={out}",

@@ -12,6 +12,7 @@ from lumenseg.export import export as export_mod
 from lumenseg.export.export import ExportError, ParityError, export_model
 
 
+@pytest.mark.slow
 @pytest.mark.parametrize("kind", ["sf", "mf", "ensemble"])
 def test_export_passes_parity_and_runs_in_detector(toy_runs, tmp_path, kind):
     rep = export_model(toy_runs[kind], tmp_path / kind, {})
@@ -37,6 +38,7 @@ def test_export_passes_parity_and_runs_in_detector(toy_runs, tmp_path, kind):
         assert (d.center is None) == (not d.found)
 
 
+@pytest.mark.slow
 def test_ensemble_from_two_checkpoints(toy_runs, tmp_path):
     ckpts = [toy_runs["mf"] / "checkpoint_final.pt", toy_runs["sf"] / "checkpoint_final.pt"]
     rep = export_model(ckpts, tmp_path / "ens", {"data": {"root": str(toy_runs["root"])}})
@@ -46,6 +48,7 @@ def test_ensemble_from_two_checkpoints(toy_runs, tmp_path):
     assert m["members"] == {"sf": str(ckpts[1]), "mf": str(ckpts[0])}
 
 
+@pytest.mark.slow
 def test_ensemble_from_experiment_folder(toy_runs, tmp_path):
     rep = export_model(toy_runs["runs"], tmp_path / "e", {"kind": "ensemble"})
     assert rep["manifest"]["model_kind"] == "ensemble"
@@ -55,6 +58,7 @@ def test_ensemble_from_experiment_folder(toy_runs, tmp_path):
         export_model([toy_runs["sf"], toy_runs["sf"]], tmp_path / "y", {})
 
 
+@pytest.mark.slow
 def test_parity_failure_exits_without_manifest(toy_runs, tmp_path, monkeypatch):
     """A graph that differs from the PyTorch model (perturbed weights) must not get a manifest."""
     out = tmp_path / "bad"
@@ -79,6 +83,7 @@ def test_parity_failure_exits_without_manifest(toy_runs, tmp_path, monkeypatch):
     assert json.loads((out / "export.json").read_text())["parity"]["passed"] is False
 
 
+@pytest.mark.slow
 def test_int8_and_fp16_variants(toy_runs, tmp_path, capsys):
     rep = export_model(toy_runs["sf"], tmp_path / "sf",
                        {"precisions": ["int8", "fp16"], "quantize": {"max_dsc_drop": 1.0}})

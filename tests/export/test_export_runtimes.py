@@ -10,9 +10,12 @@ import subprocess
 import sys
 from pathlib import Path
 
+import pytest
+
 HERE = Path(__file__).resolve().parent
 
 
+@pytest.mark.slow
 def test_runtime_cases_in_a_fresh_process() -> None:
     env = dict(os.environ, PYTHONPATH=os.pathsep.join(
         [str(HERE.parents[1]), os.environ.get("PYTHONPATH", "")]))

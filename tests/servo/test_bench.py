@@ -58,6 +58,7 @@ def test_navigation_starts_at_the_opening(tmp_path):
         assert rig.world.tip_error_mm() < 2.5 and not rig.world.in_contact
 
 
+@pytest.mark.slow
 def test_path_d_with_the_oracle_keeps_the_wall_bound_on_every_row(tmp_path):
     res = run_task(cfg_with(tmp_path, "task=navigation", "experiments.trials=1",
                             "experiments.paths=[D]", "rig.goal_mm=40", "controller.qdot_step=5",

@@ -74,6 +74,7 @@ def test_hardware_dry_run_moves_nothing(tmp_path, capsys):
     assert code == 1  # a device failed its check (exit codes: docs/contracts.md)
 
 
+@pytest.mark.slow
 def test_console_end_to_end(tmp_path, dark_model_dir):
     r = subprocess.run([sys.executable, "-m", "servo.cli", f"model_path={dark_model_dir}", "phantom_id=A",
                         f"runs_dir={tmp_path}", "name=sh", "rig.camera.width=160",

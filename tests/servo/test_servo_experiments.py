@@ -14,6 +14,7 @@ def cfg_with(tmp_path, name, *overrides):
     return compose("servo", f"runs_dir={tmp_path}", f"name={name}", *SMALL, *overrides)
 
 
+@pytest.mark.slow
 def test_centering_outputs_and_determinism(tmp_path):
     ov = ["task=centering", "experiments.trials=1", "experiments.max_time_s=12"]
     r1 = run_task(cfg_with(tmp_path, "c1", *ov))
@@ -30,6 +31,7 @@ def test_centering_outputs_and_determinism(tmp_path):
     assert json.loads((out / "results.json").read_text())["groups"][0]["n"] == 1
 
 
+@pytest.mark.slow
 def test_navigation_outputs_with_variants(tmp_path):
     run_task(cfg_with(tmp_path, "n", "task=navigation", "experiments.trials=1",
                       "experiments.paths=[A]", "experiments.variants=[paper,extended]",
@@ -44,6 +46,7 @@ def test_navigation_outputs_with_variants(tmp_path):
     assert "MAE (mm)" in table and "Comparison" in table and "81.2" in table
 
 
+@pytest.mark.slow
 def test_detector_comparison_with_named_models(tmp_path, dark_model_dir):
     res = run_task(cfg_with(tmp_path, "d", "task=centering", "experiments.trials=1",
                             "experiments.max_time_s=12", "experiments.detectors=[oracle,dark]",

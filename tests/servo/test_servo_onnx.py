@@ -1,9 +1,12 @@
 """detector=onnx end to end: a hand-built ONNX 'dark-lumen' segmenter drives the sim rig."""
 
+import pytest
+
 from servo.run import run_once
 from tests.conftest import compose
 
 
+@pytest.mark.slow
 def test_servo_with_exported_onnx_model(tmp_path, dark_model_dir):
     cfg = compose(
         "servo", f"runs_dir={tmp_path}", "name=onnx", "detector=onnx", f"model_path={dark_model_dir}",

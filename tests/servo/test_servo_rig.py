@@ -55,6 +55,7 @@ def test_console_operator_prompts_and_quits():
         op.confirm("second")
 
 
+@pytest.mark.slow
 def test_hil_register_recovers_the_hidden_transform(tmp_path):
     assert servo_main(cfg_with(tmp_path, *HIL, "task=register", "phantom_id=B")) == 0
     reg_file = tmp_path / "default" / "servo" / "register" / "registration.json"
@@ -76,6 +77,7 @@ def _report(tmp_path, folder, name):
     return tmp_path / name / "servo" / "report"
 
 
+@pytest.mark.slow
 def test_hil_navigation_end_to_end_and_report(tmp_path):
     # navigation without a registration is bad input, before anything moves
     assert servo_main(cfg_with(tmp_path, *HIL, "task=navigation", "experiments.paths=[A]")) == 2
@@ -105,6 +107,7 @@ def test_hil_navigation_end_to_end_and_report(tmp_path):
     assert (rep / "paths.png").is_file()
 
 
+@pytest.mark.slow
 def test_hil_centering_end_to_end_and_report(tmp_path):
     assert servo_main(cfg_with(tmp_path, *HIL, "task=centering", "experiments.trials=1",
                                "experiments.max_time_s=10")) == 0
@@ -118,6 +121,7 @@ def test_hil_centering_end_to_end_and_report(tmp_path):
     assert (rep / "table.md").read_text() == table
 
 
+@pytest.mark.slow
 def test_report_reproduces_a_sim_table(tmp_path):
     from servo.experiments import run_task
 
@@ -209,6 +213,7 @@ def test_register_with_a_console_style_operator_records_the_trace(tmp_path):
     assert e["hil_check"]["transform_error_rms_mm"] < 0.5 and accepted(e)[0]
 
 
+@pytest.mark.slow
 def test_report_reproduces_a_sim_navigation_table(tmp_path):
     """run_trial and task=report share one recipe (servo.trial_metrics.trial_metrics of the
     telemetry and <trial>_track.csv): the report gives the same table and the same trial rows."""

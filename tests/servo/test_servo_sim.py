@@ -32,6 +32,7 @@ def servo_cfg(tmp_path, *overrides):
     return compose("servo", f"runs_dir={tmp_path}", "name=t", *SMALL, *overrides)
 
 
+@pytest.mark.slow
 def test_closed_loop_oracle_path_A_reaches_goal(tmp_path):
     cfg = servo_cfg(tmp_path, "detector=oracle", "phantom_id=A", "controller.qdot_step=5",
                     "rig.q0=[0.015,-0.01,0.0]")

@@ -54,6 +54,7 @@ def test_held_out_hue_never_in_training_plan():
         case_plan(2, 3, 0, {})
 
 
+@pytest.mark.slow
 def test_cli_writes_dataset_and_rejects_bad_values(tmp_path):
     exe = [sys.executable, "-m", "lumenseg.synth", f"runs_dir={tmp_path / 'runs'}"]
     ok = subprocess.run(exe + [f"out={tmp_path / 'd'}", "cases=2", "frames=3", "test_cases=1",

@@ -193,6 +193,7 @@ def test_dataset_check_is_cached(toy_root, tmp_path, monkeypatch) -> None:
     assert len(calls) == 1
 
 
+@pytest.mark.slow
 def test_non_square_input_trains(toy_root, tmp_path, monkeypatch) -> None:
     """data.image_size=[32,48] (issue 14.6): rot90 is skipped for non-square inputs."""
     runs = tmp_path / "runs"

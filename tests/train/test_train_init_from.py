@@ -57,6 +57,7 @@ def test_reference_absent_says_so_and_bad_paths_fail(tmp_path, monkeypatch):
     assert resolve_init_path("reference", "sf") == ref / "weights.pt"
 
 
+@pytest.mark.slow
 def test_finetune_run_freezes_the_encoder_then_trains_it(make_cfg, tmp_path):
     src = train(make_cfg("model=sf", "train.max_epochs=1", "train.limit_train_batches=2",
                          runs=tmp_path / "src"))

@@ -11,6 +11,7 @@ from lumenseg.data.toy import make_toy_dataset
 from lumenseg.training import train
 
 
+@pytest.mark.slow
 @pytest.mark.parametrize("kind", ["sf", "mf"])
 def test_val_dsc_rises_well_above_first_epoch(kind, compose_train, tmp_path) -> None:
     root = make_toy_dataset(tmp_path / "ds", n_cases=6, n_frames=10, size=(32, 32), seed=3)

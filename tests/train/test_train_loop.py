@@ -52,6 +52,7 @@ def _patch_loss(monkeypatch, fail_at_call: int, exc: type[Exception] | None = No
     monkeypatch.setattr(loop, "build_loss", lambda *a, **k: Loss())
 
 
+@pytest.mark.slow
 def test_one_epoch_writes_every_file(make_cfg, tmp_path) -> None:
     out = train(make_cfg("train.max_epochs=1"))
     run = Path(out["run_dir"])
@@ -79,6 +80,7 @@ def test_one_epoch_writes_every_file(make_cfg, tmp_path) -> None:
     assert train(make_cfg("train.max_epochs=1", "force=true"))["skipped"] is False
 
 
+@pytest.mark.slow
 def test_resume_after_kill_equals_uninterrupted(make_cfg, tmp_path, monkeypatch) -> None:
     straight = train(make_cfg("train.max_epochs=2", "model=mf", runs=tmp_path / "a"))
     # 28 train frames / batch 4 = 7 steps per epoch: die in the middle of epoch 2
@@ -107,6 +109,7 @@ def test_resume_after_kill_equals_uninterrupted(make_cfg, tmp_path, monkeypatch)
                          tmp_path / "c" / "t" / "mf" / "final" / "checkpoint_latest.pt")
 
 
+@pytest.mark.slow
 def test_resume_with_other_config_is_refused(make_cfg) -> None:
     train(make_cfg("train.max_epochs=1"))
     (Path(make_cfg().run_dir) / "checkpoint_final.pt").unlink()
@@ -125,6 +128,7 @@ def test_nan_guard_keeps_last_good_checkpoint(make_cfg, monkeypatch) -> None:
     assert not (run / "checkpoint_final.pt").exists()
 
 
+@pytest.mark.slow
 def test_ensemble_average_and_joint(make_cfg) -> None:
     for m in ("model=average", "model=ensemble"):
         with pytest.raises(CheckpointError, match="ensemble member sf.*train it first"):
@@ -164,6 +168,7 @@ def test_ensemble_average_and_joint(make_cfg) -> None:
         train(make_cfg("model=ensemble", "model.mode=mean", "force=true"))
 
 
+@pytest.mark.slow
 def test_result_does_not_depend_on_worker_count(make_cfg, tmp_path) -> None:
     a = train(make_cfg("train.max_epochs=1", "data.workers=0", runs=tmp_path / "w0"))
     b = train(make_cfg("train.max_epochs=1", "data.workers=2", runs=tmp_path / "w2"))

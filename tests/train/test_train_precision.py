@@ -78,6 +78,7 @@ def _best(run_dir: str) -> float:
     return max(float(r["val_dsc"]) for r in rows)
 
 
+@pytest.mark.slow
 def test_bf16_reaches_the_fp32_val_dsc(compose_train, tmp_path, capsys) -> None:
     root = make_toy_dataset(tmp_path / "ds", n_cases=6, n_frames=10, size=(32, 32), seed=3)
     common = [f"data.root={root}", "model=mf", "name=prec", "data.image_size=32",
