@@ -56,6 +56,7 @@ def test_collect_writes_consecutive_views_with_ground_truth(tmp_path):
     assert all(len(x.frames) == 5 for x in ds.cases) and ds.cases[1].meta["first_step"] == 10
 
 
+@pytest.mark.slow
 def test_wall_clips_add_views_without_a_lumen(tmp_path):
     s = collect(_collect_cfg(tmp_path, "collect.trials=1", "collect.max_time_s=0.5",
                              "collect.wall_clips=6", "collect.wall_frames=4"))
@@ -105,6 +106,7 @@ def test_bad_collect_config_is_a_clear_error(tmp_path):
     assert r.returncode == 2 and "unknown path 'E'" in r.stderr
 
 
+@pytest.mark.slow
 def test_merge_hard_links_and_keeps_test_cases(tmp_path):
     synthesize(_compose("synth", [f"out={tmp_path / 'a'}", "cases=2", "frames=3", "test_cases=1",
                                   "camera.width=32", "camera.height=32"]))

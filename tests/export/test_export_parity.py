@@ -99,6 +99,7 @@ def test_int8_and_fp16_variants(toy_runs, tmp_path, capsys):
         export_model(toy_runs["sf"], tmp_path / "z", {"precisions": ["int4"]})
 
 
+@pytest.mark.slow
 def test_missing_dataset_is_a_clear_error(toy_runs, tmp_path):
     from lumenseg.data.format import DatasetError
 

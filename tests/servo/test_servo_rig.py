@@ -141,6 +141,7 @@ def test_report_reproduces_a_sim_table(tmp_path):
     assert a["sse"] == b["sse"] and a["rt"] == b["rt"] and a["n"] == 2
 
 
+@pytest.mark.slow
 def test_hil_task_run_goes_through_the_serial_emulator(tmp_path):
     from servo.telemetry import read_telemetry
 
@@ -157,6 +158,7 @@ def test_hil_task_run_goes_through_the_serial_emulator(tmp_path):
     assert abs(rx[-1]) < 0.5 * abs(rx[0])                         # it centred through the pty
 
 
+@pytest.mark.slow
 def test_operator_quit_stops_the_session_and_keeps_the_trials_done(tmp_path, monkeypatch):
     from servo.operator import HilOperator
 
@@ -172,6 +174,7 @@ def test_operator_quit_stops_the_session_and_keeps_the_trials_done(tmp_path, mon
     assert res["trials"][0]["video"] is None
 
 
+@pytest.mark.slow
 def test_register_with_a_console_style_operator_records_the_trace(tmp_path):
     """The hardware branch: corners on Enter, then the trace recorded for register.trace_s while
     the (here simulated) hand moves the pointer along the lumen."""

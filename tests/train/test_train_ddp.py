@@ -7,6 +7,7 @@ import os
 import socket
 from pathlib import Path
 
+import pytest
 import torch
 import torch.multiprocessing as mp
 
@@ -31,6 +32,7 @@ def _worker(rank: int, world: int, port: int, overrides: list[str], out: str) ->
     Path(out, f"rank{rank}.json").write_text(json.dumps(res))
 
 
+@pytest.mark.slow
 def test_ddp_two_processes_gloo(toy_root, tmp_path) -> None:
     runs = tmp_path / "runs"
     overrides = [f"data.root={toy_root}", f"runs_dir={runs}", "name=ddp", "data.image_size=32",
