@@ -6,19 +6,17 @@ import sys
 import cv2
 import numpy as np
 import pytest
-from hydra import compose, initialize_config_dir
 
-from deploy.commands import CONFIG_DIR
 from servo.jacobian import CalibrationConfig
 from servo.loop import LoopConfig
 from servo.rigs.emulator import ControllerEmulator, PtyServer
 from servo.run import split_controller
 from servo.tasks import servo_main
+from tests.conftest import compose
 
 
 def cfg_with(*overrides):
-    with initialize_config_dir(config_dir=str(CONFIG_DIR), version_base="1.3"):
-        return compose("servo", overrides=list(overrides))
+    return compose("servo", *overrides)
 
 
 @pytest.mark.parametrize("old, new", [("model=runs/x/model.onnx", "model_path="),
@@ -76,6 +74,7 @@ def test_hardware_dry_run_moves_nothing(tmp_path, capsys):
     assert code == 1  # a device failed its check (exit codes: docs/contracts.md)
 
 
+@pytest.mark.slow
 def test_console_end_to_end(tmp_path, dark_model_dir):
     r = subprocess.run([sys.executable, "-m", "servo.cli", f"model_path={dark_model_dir}", "phantom_id=A",
                         f"runs_dir={tmp_path}", "name=sh", "rig.camera.width=160",

@@ -3,19 +3,18 @@
 import json
 
 import pytest
-from hydra import compose, initialize_config_dir
 
-from deploy.commands import CONFIG_DIR
 from servo.experiments import run_task, trials_per_path, variants, with_variant
+from tests.conftest import compose
 
 SMALL = ["rig.camera.width=160", "rig.camera.height=120", "detector=oracle"]
 
 
 def cfg_with(tmp_path, name, *overrides):
-    with initialize_config_dir(config_dir=str(CONFIG_DIR), version_base="1.3"):
-        return compose("servo", overrides=[f"runs_dir={tmp_path}", f"name={name}", *SMALL, *overrides])
+    return compose("servo", f"runs_dir={tmp_path}", f"name={name}", *SMALL, *overrides)
 
 
+@pytest.mark.slow
 def test_centering_outputs_and_determinism(tmp_path):
     ov = ["task=centering", "experiments.trials=1", "experiments.max_time_s=12"]
     r1 = run_task(cfg_with(tmp_path, "c1", *ov))
@@ -32,6 +31,7 @@ def test_centering_outputs_and_determinism(tmp_path):
     assert json.loads((out / "results.json").read_text())["groups"][0]["n"] == 1
 
 
+@pytest.mark.slow
 def test_navigation_outputs_with_variants(tmp_path):
     run_task(cfg_with(tmp_path, "n", "task=navigation", "experiments.trials=1",
                       "experiments.paths=[A]", "experiments.variants=[paper,extended]",
@@ -46,6 +46,7 @@ def test_navigation_outputs_with_variants(tmp_path):
     assert "MAE (mm)" in table and "Comparison" in table and "81.2" in table
 
 
+@pytest.mark.slow
 def test_detector_comparison_with_named_models(tmp_path, dark_model_dir):
     res = run_task(cfg_with(tmp_path, "d", "task=centering", "experiments.trials=1",
                             "experiments.max_time_s=12", "experiments.detectors=[oracle,dark]",
@@ -75,8 +76,7 @@ def test_variant_is_the_config_option(variant):
     from omegaconf import OmegaConf
 
     def controller(*ov):
-        with initialize_config_dir(config_dir=str(CONFIG_DIR), version_base="1.3"):
-            return OmegaConf.to_container(compose("servo", overrides=list(ov)), resolve=True)
+        return OmegaConf.to_container(compose("servo", *ov), resolve=True)
 
     assert with_variant(controller(), variant)["controller"] == \
         controller(f"controller={variant}")["controller"]

@@ -6,14 +6,13 @@ import json
 import cv2
 import numpy as np
 import pytest
-from hydra import compose, initialize_config_dir
 
-from deploy.commands import CONFIG_DIR
 from servo.operator import ConsoleOperator, OperatorAbort
 from servo.registration import accepted, fit, load_mould, path_model, transform_error_rms
 from servo.report import write_table
 from servo.rigs.hil import random_rigid
 from servo.tasks import servo_main
+from tests.conftest import compose
 
 # the bench at 4x real time; on a shared 2-core machine a thread can stall for half a second, so
 # the bench-time watchdogs get more slack here (camera 5 s, firmware 1 s) and the camera runs at 15 fps
@@ -23,8 +22,7 @@ HIL = ["rig=hil", "rig.time_scale=4", "rig.camera.width=64", "rig.camera.height=
 
 
 def cfg_with(tmp_path, *overrides):
-    with initialize_config_dir(config_dir=str(CONFIG_DIR), version_base="1.3"):
-        return compose("servo", overrides=[f"runs_dir={tmp_path}", *overrides])
+    return compose("servo", f"runs_dir={tmp_path}", *overrides)
 
 
 def test_fit_recovers_a_known_transform_and_limits_refuse(tmp_path):
@@ -57,6 +55,7 @@ def test_console_operator_prompts_and_quits():
         op.confirm("second")
 
 
+@pytest.mark.slow
 def test_hil_register_recovers_the_hidden_transform(tmp_path):
     assert servo_main(cfg_with(tmp_path, *HIL, "task=register", "phantom_id=B")) == 0
     reg_file = tmp_path / "default" / "servo" / "register" / "registration.json"
@@ -78,6 +77,7 @@ def _report(tmp_path, folder, name):
     return tmp_path / name / "servo" / "report"
 
 
+@pytest.mark.slow
 def test_hil_navigation_end_to_end_and_report(tmp_path):
     # navigation without a registration is bad input, before anything moves
     assert servo_main(cfg_with(tmp_path, *HIL, "task=navigation", "experiments.paths=[A]")) == 2
@@ -107,6 +107,7 @@ def test_hil_navigation_end_to_end_and_report(tmp_path):
     assert (rep / "paths.png").is_file()
 
 
+@pytest.mark.slow
 def test_hil_centering_end_to_end_and_report(tmp_path):
     assert servo_main(cfg_with(tmp_path, *HIL, "task=centering", "experiments.trials=1",
                                "experiments.max_time_s=10")) == 0
@@ -120,6 +121,7 @@ def test_hil_centering_end_to_end_and_report(tmp_path):
     assert (rep / "table.md").read_text() == table
 
 
+@pytest.mark.slow
 def test_report_reproduces_a_sim_table(tmp_path):
     from servo.experiments import run_task
 
@@ -139,6 +141,7 @@ def test_report_reproduces_a_sim_table(tmp_path):
     assert a["sse"] == b["sse"] and a["rt"] == b["rt"] and a["n"] == 2
 
 
+@pytest.mark.slow
 def test_hil_task_run_goes_through_the_serial_emulator(tmp_path):
     from servo.telemetry import read_telemetry
 
@@ -155,6 +158,7 @@ def test_hil_task_run_goes_through_the_serial_emulator(tmp_path):
     assert abs(rx[-1]) < 0.5 * abs(rx[0])                         # it centred through the pty
 
 
+@pytest.mark.slow
 def test_operator_quit_stops_the_session_and_keeps_the_trials_done(tmp_path, monkeypatch):
     from servo.operator import HilOperator
 
@@ -170,6 +174,7 @@ def test_operator_quit_stops_the_session_and_keeps_the_trials_done(tmp_path, mon
     assert res["trials"][0]["video"] is None
 
 
+@pytest.mark.slow
 def test_register_with_a_console_style_operator_records_the_trace(tmp_path):
     """The hardware branch: corners on Enter, then the trace recorded for register.trace_s while
     the (here simulated) hand moves the pointer along the lumen."""
@@ -211,6 +216,7 @@ def test_register_with_a_console_style_operator_records_the_trace(tmp_path):
     assert e["hil_check"]["transform_error_rms_mm"] < 0.5 and accepted(e)[0]
 
 
+@pytest.mark.slow
 def test_report_reproduces_a_sim_navigation_table(tmp_path):
     """run_trial and task=report share one recipe (servo.trial_metrics.trial_metrics of the
     telemetry and <trial>_track.csv): the report gives the same table and the same trial rows."""
