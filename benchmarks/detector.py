@@ -40,14 +40,24 @@ from lumenseg.models import build_model
 from lumenseg.training.precision import Precision, autocast, prepare_model
 
 RESULTS = Path(__file__).resolve().parent / "results" / "detector.json"
-# (label, backend, precision, int8 file folder)
+# (label, backend, precision, int8 file folder, LumenDetector options); every runtime with the
+# defaults (postprocess="camera", members="auto": an ensemble's members in parallel with 2+
+# threads on OpenVINO), and the fastest also with the code before the speed work
+# (postprocess="legacy", members="graph") and the other variants, for same-run ratios.
+FASTEST = "openvino/int8 (NNCF)"
 RUNTIMES = [
-    ("onnxruntime/fp32", "onnxruntime", "fp32", None),
-    ("onnxruntime/int8 (ort QDQ)", "onnxruntime", "int8", "int8"),
-    ("openvino/fp32", "openvino", "fp32", None),
-    ("openvino/bf16", "openvino", "bf16", None),
-    ("openvino/int8 (ort QDQ)", "openvino", "int8", "int8"),
-    ("openvino/int8 (NNCF)", "openvino", "int8", "int8_nncf"),
+    ("onnxruntime/fp32", "onnxruntime", "fp32", None, {}),
+    ("onnxruntime/int8 (ort QDQ)", "onnxruntime", "int8", "int8", {}),
+    ("openvino/fp32", "openvino", "fp32", None, {}),
+    ("openvino/bf16", "openvino", "bf16", None, {}),
+    ("openvino/int8 (ort QDQ)", "openvino", "int8", "int8", {}),
+    (FASTEST, "openvino", "int8", "int8_nncf", {}),
+    (FASTEST + " post=network", "openvino", "int8", "int8_nncf", {"postprocess": "network"}),
+    (FASTEST + " members=graph", "openvino", "int8", "int8_nncf", {"members": "graph"}),
+    (FASTEST + " before (legacy post, one graph)", "openvino", "int8", "int8_nncf",
+     {"postprocess": "legacy", "members": "graph"}),
+    ("onnxruntime/fp32 before (legacy post)", "onnxruntime", "fp32", None,
+     {"postprocess": "legacy"}),
 ]
 
 
@@ -97,7 +107,7 @@ def make_runtime_folder(model: torch.nn.Module, kind: str, size: int, folder: Pa
 
 
 def _detector(folder: Path, info: dict, backend: str, precision: str, sub: str | None,
-              threads: int) -> LumenDetector:
+              threads: int, options: dict) -> LumenDetector:
     m = dict(info["manifest"])
     path = f"{sub}/model.onnx" if sub else "model.onnx"
     m["checks"] = {backends.key(backend, precision): {
@@ -105,7 +115,7 @@ def _detector(folder: Path, info: dict, backend: str, precision: str, sub: str |
         "sha256": info["int8"].get(sub) if sub else m["sha256"],
         "note": "benchmark: not a parity check"}}
     (folder / "manifest.json").write_text(json.dumps(m))
-    return LumenDetector(folder, threads=threads, backend=backend, precision=precision)
+    return LumenDetector(folder, threads=threads, backend=backend, precision=precision, **options)
 
 
 def _clock(fn) -> tuple[float, float]:
@@ -125,11 +135,13 @@ def bench_one(kind: str, size: int, frames: list[np.ndarray], tmp: Path, threads
     folder, info = make_runtime_folder(model, kind, size, tmp / f"{kind}{size}t{threads}", calib)
     here = backends.machine_runtimes()
     dets = {}
-    for label, b, p, sub in RUNTIMES:
+    for label, b, p, sub, opts in RUNTIMES:
         if here[backends.key(b, p)] or (sub and sub not in info["int8"]):
             print(f"  {label}: not available here ({here[backends.key(b, p)] or 'no file'})")
             continue
-        dets[label] = _detector(folder, info, b, p, sub, threads)
+        if threads < 2 and "members" in opts and "postprocess" not in opts:
+            continue  # one thread: the graph is never split, members=graph is the default
+        dets[label] = _detector(folder, info, b, p, sub, threads, opts)
     wrapped = ProbabilityModel(model).eval()
     bf16_model = prepare_model(ProbabilityModel(build_model(kind)).eval(),
                                Precision("cpu", True, True, "benchmark"))
@@ -169,12 +181,17 @@ def bench_one(kind: str, size: int, frames: list[np.ndarray], tmp: Path, threads
     outs["torch-eager/fp32"], outs["torch-eager/bf16"] = pt, pt_bf
     base = _stats(t_inf["onnxruntime/fp32"])["p50_ms"]
     base_u = _stats(t_upd["onnxruntime/fp32"])["p50_ms"]
+    before = next((k for k in dets if k.startswith(FASTEST + " before")), None)
+    base_b = _stats(t_upd[before])["p50_ms"] if before else None
     rows = []
     for k in list(dets) + list(eager):
         r = {"kind": kind, "size": size, "runtime": k}
         if k in dets:
+            r["label"] = dets[k].runtime_label
             r["update"], r["inference"] = _stats(t_upd[k]), _stats(t_inf[k])
             r["update_speedup_vs_ort_fp32"] = base_u / r["update"]["p50_ms"]
+            if base_b and k.startswith(FASTEST):
+                r["update_speedup_vs_fastest_before"] = base_b / r["update"]["p50_ms"]
         else:
             r["inference"] = _stats(t_eag[k])
         r["inference_speedup_vs_ort_fp32"] = base / r["inference"]["p50_ms"]
@@ -190,15 +207,24 @@ def markdown_table(result: dict) -> str:
     lines = ["| threads | model | input | runtime | update p50 / p99 (ms) | inference p50 (ms) | "
              "x vs ORT FP32 (update) | masks agree with ORT FP32 | max abs dp |",
              "|---|---|---|---|---|---|---|---|---|"]
+    sp_before = []
     for r in result["rows"]:
         u = r.get("update")
         sp = r.get("update_speedup_vs_ort_fp32", r["inference_speedup_vs_ort_fp32"])
+        if "update_speedup_vs_fastest_before" in r:
+            sp_before.append(f"| {r['threads']} | {r['size']} | {r['runtime']} | "
+                             f"{u['p50_ms']:.1f} | x{r['update_speedup_vs_fastest_before']:.2f} |")
         lines.append(
             f"| {r['threads']} | {r['kind']} | {r['size']} | {r['runtime']} | "
             + (f"{u['p50_ms']:.1f} / {u['p99_ms']:.1f}" if u else "-") + " | "
             f"{r['inference']['p50_ms']:.1f} | x{sp:.2f}" + ("" if u else " (inference)")
             + f" | {100 * r['mask_agreement_vs_ort_fp32']:.3f} % | "
             f"{r['max_abs_diff_vs_ort_fp32']:.1e} |")
+    if sp_before:
+        lines += ["", f"{FASTEST}: update() p50 of each variant against the code before the speed "
+                  "work (legacy post-processing, one graph), same run:", "",
+                  "| threads | input | variant | update p50 (ms) | x vs before |",
+                  "|---|---|---|---|---|", *sp_before]
     return "\n".join(lines)
 
 

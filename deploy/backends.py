@@ -34,6 +34,7 @@ log = logging.getLogger("deploy")
 
 BACKENDS = ("onnxruntime", "openvino")
 RUN_PRECISIONS = ("fp32", "bf16", "int8", "fp16")  # fp16: the onnxruntime FP16 variant folder
+MEMBER_MODES = ("auto", "parallel", "graph")  # how an ensemble runs with 2+ threads (OpenVINO)
 # auto: when the manifest has no export-time latency, prefer in this order (from
 # benchmarks/results/detector.json on a Sapphire Rapids: int8 and bf16 in OpenVINO x2.5-3.5
 # faster than onnxruntime fp32).
@@ -109,6 +110,7 @@ class Session:
 
     backend: str = ""
     precision: str = ""
+    layout: str = ""  # how it runs, e.g. "one graph, 2 thread(s)" (logs and telemetry)
 
     def __init__(self, path: Path) -> None:
         self.path = Path(path)
@@ -161,6 +163,7 @@ class OrtSession(Session):
         super().__init__(path)
         self.precision = precision
         self.session = make_session(path, threads, providers)
+        self.layout = f"one graph, {int(threads)} thread(s)"
         self._in = self.session.get_inputs()[0].name
         self._out = self.session.get_outputs()[0].name
 
@@ -178,21 +181,32 @@ class OrtSession(Session):
 
 
 class OpenVinoSession(Session):
-    """OpenVINO CPU model compiled for batch 1 (latency hint, one stream, ``threads`` threads,
-    no core pinning: the core is shared with the controller); larger batches run frame by frame.
+    """OpenVINO CPU model compiled for batch 1 (latency hint, one stream, no core pinning: the
+    core is shared with the controller); larger batches run frame by frame.
 
     precision: fp32 -> INFERENCE_PRECISION_HINT f32; bf16 -> bf16; int8 (a QDQ file) -> f32
     for the layers left unquantised (faster than bf16 there in our benchmark, and closer).
+
+    members: how an ensemble graph (``sigmoid(c * (a + b))``, deploy.backends.ensemble_split)
+    runs with ``threads`` >= 2. ``"parallel"``: the two members are compiled as two models of
+    ``threads // 2`` threads each and run as two concurrent infer requests (one core each), the
+    mean and the sigmoid in numpy; ``"graph"``: the whole graph with ``threads`` intra-op
+    threads; ``"auto"``: parallel when ``threads`` >= 2 and the graph is an ensemble. (OpenVINO's
+    CPU plugin runs the nodes of one request one after the other; at 16-64 filters its INT8/bf16
+    kernels are too short for a second intra-op thread to help, see docs/export-deploy.md.)
     """
 
     backend = "openvino"
 
-    def __init__(self, path: Path, threads: int = 1, precision: str = "fp32") -> None:
+    def __init__(self, path: Path, threads: int = 1, precision: str = "fp32",
+                 members: str = "auto") -> None:
         super().__init__(path)
         ok, why = openvino_status()
         if not ok:
             raise BackendError(f"backend openvino: {why}; available here: "
                                f"{', '.join(available_here())}")
+        if members not in MEMBER_MODES:
+            raise BackendError(f"members={members!r}: expected one of {', '.join(MEMBER_MODES)}")
         import openvino as ov
 
         self.precision = precision
@@ -207,15 +221,35 @@ class OpenVinoSession(Session):
         if len(model.inputs) == 1:
             shape = [1, *[d.get_length() for d in list(model.inputs[0].get_partial_shape())[1:]]]
             model.reshape({model.inputs[0].get_any_name(): shape})
+        split = ensemble_split(model)
+        if members == "parallel" and split is None:
+            raise BackendError(f"{path}: members=parallel needs an ensemble graph "
+                               "(sigmoid(c * (a + b))); this one is not")
+        parallel = split is not None and (members == "parallel"
+                                          or (members == "auto" and int(threads) >= 2))
         hint = "bf16" if precision == "bf16" else "f32"
-        cfg = {"INFERENCE_PRECISION_HINT": hint, "INFERENCE_NUM_THREADS": int(threads),
-               "NUM_STREAMS": 1, "PERFORMANCE_HINT": "LATENCY", "ENABLE_CPU_PINNING": False}
-        try:
-            self.compiled = core.compile_model(model, "CPU", cfg)
-        except Exception as e:  # noqa: BLE001
-            raise BackendError(f"{path}: OpenVINO cannot compile it for {key('openvino', precision)}"
-                               f": {e}") from e
-        self._request = self.compiled.create_infer_request()
+
+        def compile_(m, n_threads):
+            cfg = {"INFERENCE_PRECISION_HINT": hint, "INFERENCE_NUM_THREADS": int(n_threads),
+                   "NUM_STREAMS": 1, "PERFORMANCE_HINT": "LATENCY", "ENABLE_CPU_PINNING": False}
+            try:
+                return core.compile_model(m, "CPU", cfg)
+            except Exception as e:  # noqa: BLE001
+                raise BackendError(f"{path}: OpenVINO cannot compile it for "
+                                   f"{key('openvino', precision)}: {e}") from e
+
+        self._members: list | None = None
+        if parallel:
+            ports, self._scale = split
+            param = model.get_parameters()[0]
+            per = max(1, int(threads) // 2)
+            self._members = [compile_(ov.Model([port], [param], f"member{i}"), per)
+                             .create_infer_request() for i, port in enumerate(ports)]
+            self.layout = f"2 members in parallel, {per} thread(s) each"
+        else:
+            self.compiled = compile_(model, threads)
+            self._request = self.compiled.create_infer_request()
+            self.layout = f"one graph, {int(threads)} thread(s)"
 
     def inputs(self) -> list[IOArg]:
         return self._inputs
@@ -226,13 +260,60 @@ class OpenVinoSession(Session):
     def metadata(self) -> dict[str, str]:
         return self._meta
 
+    @property
+    def parallel(self) -> bool:
+        """True when the ensemble's members run as two concurrent requests."""
+        return self._members is not None
+
+    def _run_one(self, x1: np.ndarray) -> np.ndarray:
+        if self._members is None:
+            self._request.infer({0: x1}, share_inputs=True)
+            return np.array(self._request.get_output_tensor(0).data, copy=True)
+        for r in self._members:  # both start before either is waited for: one core each
+            r.start_async({0: x1}, share_inputs=True)
+        for r in self._members:
+            r.wait()
+        a, b = (r.get_output_tensor(0).data for r in self._members)
+        z = np.add(a, b, dtype=np.float32)
+        z *= np.float32(-self._scale)  # prob = sigmoid(scale * (a + b)), as the graph's tail
+        with np.errstate(over="ignore"):
+            np.exp(z, out=z)
+        z += np.float32(1.0)
+        return np.reciprocal(z, out=z)
+
     def run(self, x: np.ndarray) -> np.ndarray:
         x = np.ascontiguousarray(x, dtype=np.float32)
-        outs = []
-        for i in range(len(x)):
-            self._request.infer({0: x[i:i + 1]})
-            outs.append(np.array(self._request.get_output_tensor(0).data, copy=True))
+        if len(x) == 1:
+            return self._run_one(x)
+        outs = [self._run_one(x[i:i + 1]) for i in range(len(x))]
         return np.concatenate(outs) if outs else np.zeros((0, 1, *x.shape[-2:]), np.float32)
+
+
+def ensemble_split(model) -> tuple[list, float] | None:
+    """([member output a, member output b], c) when an OpenVINO model ends in
+    ``Sigmoid(Multiply(Add(a, b), c))`` with a scalar constant ``c`` (lumenseg's ensemble:
+    sigmoid of the mean of the SF and MF logits), else None."""
+    try:
+        if len(model.outputs) != 1 or len(model.get_parameters()) != 1:
+            return None
+        node = model.get_results()[0].input_value(0).get_node()
+        if node.get_type_name() != "Sigmoid":
+            return None
+        node = node.input_value(0).get_node()
+        if node.get_type_name() != "Multiply":
+            return None
+        scale, add = None, None
+        for i in range(2):
+            n = node.input_value(i).get_node()
+            if n.get_type_name() == "Constant" and n.get_data().size == 1:
+                scale = float(n.get_data().reshape(-1)[0])
+            elif n.get_type_name() == "Add":
+                add = n
+        if scale is None or add is None:
+            return None
+        return [add.input_value(0), add.input_value(1)], scale
+    except Exception:  # noqa: BLE001 - an unexpected graph is simply not split
+        return None
 
 
 def _ov_arg(port, type_name: str) -> IOArg:
@@ -254,8 +335,9 @@ def _ov_metadata(model) -> dict[str, str]:
 
 
 def open_session(path: str | os.PathLike, backend: str, precision: str, threads: int = 1,
-                 providers: list[str] | None = None) -> Session:
-    """A session of ``backend`` running the file ``path`` at ``precision`` (no manifest check)."""
+                 providers: list[str] | None = None, members: str = "auto") -> Session:
+    """A session of ``backend`` running the file ``path`` at ``precision`` (no manifest check);
+    ``members``: see OpenVinoSession (onnxruntime always runs the one graph)."""
     why = machine_runtimes().get(key(backend, precision))
     if why is None:
         raise BackendError(f"unknown runtime {key(backend, precision)!r}: backends {BACKENDS}, "
@@ -265,7 +347,7 @@ def open_session(path: str | os.PathLike, backend: str, precision: str, threads:
                            f"available here: {', '.join(available_here())}")
     if backend == "onnxruntime":
         return OrtSession(Path(path), threads, precision, providers)
-    return OpenVinoSession(Path(path), threads, precision)
+    return OpenVinoSession(Path(path), threads, precision, members)
 
 
 # ---- which runtime ------------------------------------------------------------------------

@@ -19,7 +19,11 @@ def mask_centre(mask: np.ndarray) -> tuple[float, float] | None:
     m = np.asarray(mask)
     if m.ndim != 2:
         raise ValueError(f"mask_centre: expected a 2-D mask, got shape {m.shape}")
-    mom = cv2.moments((m > 0).astype(np.uint8), binaryImage=True)
+    if m.dtype == np.bool_:
+        m = m.view(np.uint8)
+    elif m.dtype != np.uint8:
+        m = (m > 0).astype(np.uint8)
+    mom = cv2.moments(np.ascontiguousarray(m), binaryImage=True)  # binaryImage: every non-zero pixel counts as 1
     m00 = mom["m00"]
     if not m00 > 0:
         return None

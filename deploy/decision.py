@@ -80,19 +80,31 @@ def decide(mask: np.ndarray, prob: np.ndarray | None = None,
             return Decision(False, "non_finite", 0.0, 0.0, 0.0)
     sel = np.asarray(mask) > 0
     n = int(sel.sum())
-    area = n / sel.size if sel.size else 0.0
-    if n == 0:
-        return Decision(False, "empty", 0.0, 0.0, 0.0)
-    if area > rule.max_area:
-        return Decision(False, "too_large", area, 1.0 if prob is None else float(prob[sel].mean()),
-                        0.0)
-    if prob is None:
-        return Decision(True, "ok", area, 1.0, 1.0)
+    if n == 0 or prob is None:
+        return decide_stats(n, sel.size, None if prob is None else 0.0, 0.0, rule)
     if prob.shape != sel.shape:
         raise ValueError(f"decide: prob shape {prob.shape} != mask shape {sel.shape}")
     inside = float(prob[sel].mean())
     outside = float(prob[~sel].mean()) if n < sel.size else 0.0
-    margin = inside - outside
+    return decide_stats(n, sel.size, inside, outside, rule)
+
+
+def decide_stats(n: int, size: int, inside: float | None, outside: float,
+                 rule: DecisionRule | None = None) -> Decision:
+    """Rules 2-4 from the mask's pixel count ``n`` of ``size`` and the mean probability
+    ``inside`` / ``outside`` the mask (``inside=None``: a ground-truth mask, area rules only).
+    ``decide`` computes these with numpy; deploy.LumenDetector with OpenCV's sums. The caller
+    has checked rule 1 (finite probabilities)."""
+    rule = rule or DecisionRule()
+    area = n / size if size else 0.0
+    if n == 0:
+        return Decision(False, "empty", 0.0, 0.0, 0.0)
+    if area > rule.max_area:
+        return Decision(False, "too_large", area, 1.0 if inside is None else float(inside), 0.0)
+    if inside is None:
+        return Decision(True, "ok", area, 1.0, 1.0)
+    inside = float(inside)
+    margin = inside - float(outside)
     ok = inside >= rule.min_confidence and margin >= rule.min_margin
     return Decision(ok, "ok" if ok else "low_confidence", area, inside, margin)
 

@@ -4,22 +4,21 @@ from __future__ import annotations
 
 import os
 import time
-from dataclasses import dataclass
+from collections.abc import Callable
 
 import cv2
 import numpy as np
 
 from deploy import backends
 from deploy.centre import CentreFilter, mask_centre, remove_small_components
-from deploy.decision import DecisionRule, decide
+from deploy.decision import Decision, DecisionRule, decide, decide_stats
 from deploy.fov import make_fov_tracker
 from deploy.manifest import ManifestError, check_io, check_metadata, load_model_manifest
-from deploy.preprocess import check_frame, preprocess_frame
+from deploy.preprocess import check_frame, preprocess_frame, preprocess_frame_into
 from deploy.reference import resolve_model_path
 from deploy.window import FrameWindow
 
 
-@dataclass(frozen=True)
 class Detection:
     """One detection. Pixels are camera pixels (x right, y down); never NaN.
 
@@ -28,15 +27,47 @@ class Detection:
     mask: uint8 {0,1} HxW (camera size, also when rejected); area: mask fraction of the image in
     [0, 1]; latency_s: wall time of update() in s; reason: "ok" or why no lumen
     (deploy.decision.REASONS: "empty", "too_large", "non_finite", "low_confidence").
+
+    ``mask`` may be given as a zero-argument function: it is then computed on first access
+    (LumenDetector's network-resolution path builds the camera-size mask only when a caller
+    reads it; ``latency_s`` does not include that) and kept. Read-only after construction.
     """
 
-    found: bool
-    center: tuple[float, float] | None
-    raw_center: tuple[float, float] | None
-    mask: np.ndarray
-    area: float
-    latency_s: float
-    reason: str = "ok"
+    __slots__ = ("found", "center", "raw_center", "_mask", "area", "latency_s", "reason")
+
+    def __init__(self, found: bool, center: tuple[float, float] | None,
+                 raw_center: tuple[float, float] | None,
+                 mask: np.ndarray | Callable[[], np.ndarray] | None, area: float,
+                 latency_s: float, reason: str = "ok") -> None:
+        for k, v in (("found", found), ("center", center), ("raw_center", raw_center),
+                     ("_mask", mask), ("area", area), ("latency_s", latency_s),
+                     ("reason", reason)):
+            object.__setattr__(self, k, v)
+
+    @property
+    def mask(self) -> np.ndarray | None:
+        m = self._mask
+        if callable(m):
+            m = m()
+            object.__setattr__(self, "_mask", m)
+        return m
+
+    @property
+    def mask_computed(self) -> bool:
+        """False while the mask is still a pending (lazy) computation."""
+        return not callable(self._mask)
+
+    def __setattr__(self, name: str, value) -> None:
+        raise AttributeError(f"Detection is read-only (cannot set {name!r})")
+
+    def __repr__(self) -> str:
+        m = "lazy" if callable(self._mask) else getattr(self._mask, "shape", None)
+        return (f"Detection(found={self.found}, center={self.center}, raw_center="
+                f"{self.raw_center}, mask={m}, area={self.area:.4g}, latency_s="
+                f"{self.latency_s:.4g}, reason={self.reason!r})")
+
+
+POSTPROCESS = ("camera", "network", "legacy")  # LumenDetector(postprocess=...)
 
 
 class LumenDetector:
@@ -54,7 +85,20 @@ class LumenDetector:
     backend: auto | onnxruntime | openvino; precision: auto | fp32 | bf16 | int8 (see
     deploy.backends). Only runtimes whose parity check passed at export (the manifest's
     ``checks``) are used; ``auto`` takes the fastest of them this machine runs, falling back
-    (logged on the ``deploy`` logger) when one fails to load. ``runtime`` says which was picked.
+    (logged on the ``deploy`` logger) when one fails to load. ``runtime`` says which was picked,
+    ``runtime_label`` also how it runs (threads, ensemble members, post-processing).
+    members: auto | parallel | graph: with OpenVINO and ``threads`` >= 2, run an ensemble's two
+    members as two concurrent requests, one core each (auto), or the one graph with ``threads``
+    intra-op threads (graph); see deploy.backends.OpenVinoSession.
+    postprocess: where the probability map becomes a mask, a decision and a centre.
+    "camera" (default): resized to the camera size once (INTER_LINEAR, into a reused buffer),
+    thresholded, small components removed, the FOV applied, deploy.decision's rule from
+    OpenCV's sums and the centre from the moments: the same mask and centre as the original
+    path, about 3x cheaper. "network": all of it at network resolution (the FOV shrunk to it),
+    the centre mapped to camera pixels, and the camera-size mask computed only when
+    ``Detection.mask`` is read; cheaper still, but the rule's mean probabilities are then taken
+    over network pixels, which accepts more pixel-noise maps than the camera path (see
+    docs/export-deploy.md). "legacy": the original code, kept for benchmarks and parity tests.
     """
 
     def __init__(self, model_path: str | os.PathLike, threads: int | None = None,
@@ -62,7 +106,15 @@ class LumenDetector:
                  method: str = "mean", providers: list[str] | None = None,
                  decision: DecisionRule | dict | None = None,
                  fov: str | dict | None = "auto",
-                 backend: str = "auto", precision: str = "auto") -> None:
+                 backend: str = "auto", precision: str = "auto", members: str = "auto",
+                 postprocess: str = "camera") -> None:
+        if postprocess not in POSTPROCESS:
+            raise ValueError(f"LumenDetector: postprocess={postprocess!r}, expected one of "
+                             f"{', '.join(POSTPROCESS)}")
+        if members not in backends.MEMBER_MODES:
+            raise ValueError(f"LumenDetector: members={members!r}, expected one of "
+                             f"{', '.join(backends.MEMBER_MODES)}")
+        self.postprocess, self.members = postprocess, members
         self.rule = decision if isinstance(decision, DecisionRule) else DecisionRule.from_dict(decision)
         self.onnx_path, self.manifest = load_model_manifest(resolve_model_path(model_path))
         m = self.manifest
@@ -81,6 +133,10 @@ class LumenDetector:
         self._window = FrameWindow(self.T, (3, *self.size))
         self._filter = CentreFilter(window, method)
         self._fov = make_fov_tracker(fov)
+        self._scratch = np.empty((*self.size, 3), np.uint8)  # the resized camera frame
+        self._fov_src: np.ndarray | None = None  # camera-size FOV whose network-size copy is
+        self._fov_net: np.ndarray | None = None  # cached here
+        self._prob_cam: np.ndarray | None = None  # the probability at camera size (reused)
         self._warm_up()
 
     def _open(self, backend: str, precision: str,
@@ -97,7 +153,7 @@ class LumenDetector:
             try:
                 if path.resolve() != self.onnx_path.resolve():
                     backends.verify_file(path, checks[k], str(self.onnx_path.parent))
-                s = backends.open_session(path, b, p, self.threads, providers)
+                s = backends.open_session(path, b, p, self.threads, providers, self.members)
                 check_io(s.inputs(), s.outputs(), m, where)
                 check_metadata(s.metadata(), dict(m, precision=checks[k].get(
                     "file_precision", m["precision"])), where)
@@ -118,6 +174,13 @@ class LumenDetector:
     def runtime(self) -> str:
         """The runtime in use, 'backend/precision' (e.g. 'openvino/bf16')."""
         return self.choice.name
+
+    @property
+    def runtime_label(self) -> str:
+        """One token-like line for logs and telemetry, e.g. 'openvino/int8 threads=2
+        members=parallel post=network'."""
+        par = "parallel" if getattr(self.session, "parallel", False) else "graph"
+        return f"{self.runtime} threads={self.threads} members={par} post={self.postprocess}"
 
     def _warm_up(self) -> None:
         x = np.zeros((1, self.T, 3, *self.size), dtype=np.float32)
@@ -142,6 +205,84 @@ class LumenDetector:
         except ValueError as e:
             raise ValueError(f"{e} (OpenCV BGR uint8 image expected)") from None
         frame_bgr = np.ascontiguousarray(frame_bgr)  # e.g. an RGB->BGR [..., ::-1] view
+        if self.postprocess == "legacy":
+            return self._update_legacy(frame_bgr, t0)
+        h, w = frame_bgr.shape[:2]
+        x = self._window.push_with(
+            lambda out: preprocess_frame_into(frame_bgr, self.size, out, self._scratch))
+        prob = self.predict(x)[0, 0]
+        fov = self._fov.current(frame_bgr)  # camera size, None = the whole frame
+        if self.postprocess == "camera":
+            mask, dec = self._post_camera(prob, fov, (h, w))
+            raw = mask_centre(mask) if dec.found else None
+        else:
+            mask_net, dec = self._post_network(prob, fov)
+            raw = mask_centre(mask_net) if dec.found else None
+            if raw is not None:  # network px -> camera px (the resize's pixel-centre convention)
+                hn, wn = prob.shape
+                raw = ((raw[0] + 0.5) * w / wn - 0.5, (raw[1] + 0.5) * h / hn - 0.5)
+            thr, min_area = self.threshold, self.min_area
+
+            def mask() -> np.ndarray:  # computed when Detection.mask is read
+                return _camera_mask(prob, fov, (h, w), thr, min_area)
+        centre = self._filter.update(raw)
+        return Detection(found=raw is not None, center=centre, raw_center=raw, mask=mask,
+                         area=dec.area, latency_s=time.perf_counter() - t0,
+                         reason=dec.reason if raw is not None or not dec.found else "empty")
+
+    def _post_camera(self, prob: np.ndarray, fov: np.ndarray | None,
+                     hw: tuple[int, int]) -> tuple[np.ndarray, Decision]:
+        """The legacy path's mask and decision (probability resized to the camera, threshold,
+        small components, FOV, deploy.decision's rule) with OpenCV's sums and one resize into a
+        reused buffer."""
+        h, w = hw
+        if not np.isfinite(prob).all():
+            return np.zeros((h, w), np.uint8), Decision(False, "non_finite", 0.0, 0.0, 0.0)
+        if prob.shape != (h, w):
+            if self._prob_cam is None or self._prob_cam.shape != (h, w):
+                self._prob_cam = np.empty((h, w), np.float32)
+            prob = cv2.resize(prob, (w, h), dst=self._prob_cam, interpolation=cv2.INTER_LINEAR)
+        mask = np.greater_equal(prob, np.float32(self.threshold)).view(np.uint8)
+        if self.min_area > 0.0:
+            mask = remove_small_components(mask, int(round(self.min_area * h * w)))
+        if fov is not None:
+            np.bitwise_and(mask, fov, out=mask)
+        n = cv2.countNonZero(mask)
+        if n == 0 or n == mask.size:
+            inside = float(cv2.mean(prob)[0]) if n else 0.0
+            return mask, decide_stats(n, mask.size, inside, 0.0, self.rule)
+        inside = float(cv2.mean(prob, mask)[0])
+        outside = (float(cv2.sumElems(prob)[0]) - inside * n) / (mask.size - n)
+        return mask, decide_stats(n, mask.size, inside, outside, self.rule)
+
+    def _post_network(self, prob: np.ndarray,
+                      fov: np.ndarray | None) -> tuple[np.ndarray, Decision]:
+        """Mask and decision at network resolution (the FOV shrunk to it)."""
+        hn, wn = prob.shape
+        if not np.isfinite(prob).all():
+            return np.zeros((hn, wn), np.uint8), Decision(False, "non_finite", 0.0, 0.0, 0.0)
+        mask = (prob >= self.threshold).view(np.uint8)
+        if self.min_area > 0.0:
+            mask = remove_small_components(mask, int(round(self.min_area * hn * wn)))
+        fov_net = self._fov_at(fov, (hn, wn))
+        if fov_net is not None:
+            mask = mask & fov_net
+        return mask, decide(mask, prob, self.rule)
+
+    def _fov_at(self, fov: np.ndarray | None, size: tuple[int, int]) -> np.ndarray | None:
+        """The camera-size FOV at network size (INTER_AREA: a pixel mostly inside is inside),
+        recomputed only when the tracker's estimate changes."""
+        if fov is None:
+            return None
+        if fov is not self._fov_src or self._fov_net is None or self._fov_net.shape != size:
+            self._fov_src = fov
+            self._fov_net = cv2.resize(fov.astype(np.uint8), size[::-1],
+                                       interpolation=cv2.INTER_AREA)
+        return self._fov_net
+
+    def _update_legacy(self, frame_bgr: np.ndarray, t0: float) -> Detection:
+        """The original path (before the speed work): the probability map resized to the camera size, then the mask,
+        decision and centre at camera resolution."""
         h, w = frame_bgr.shape[:2]
         x = self._window.push(preprocess_frame(frame_bgr, self.size))
         prob = self.predict(x)[0, 0]
@@ -160,3 +301,18 @@ class LumenDetector:
         return Detection(found=raw is not None, center=centre, raw_center=raw, mask=mask,
                          area=dec.area, latency_s=time.perf_counter() - t0,
                          reason=dec.reason if raw is not None or not dec.found else "empty")
+
+
+def _camera_mask(prob: np.ndarray, fov: np.ndarray | None, hw: tuple[int, int], threshold: float,
+                 min_area: float) -> np.ndarray:
+    """The camera-size mask of the "camera" path from the network-size probability map: resized
+    (INTER_LINEAR), thresholded, small components removed, outside the FOV cleared."""
+    h, w = hw
+    if not np.isfinite(prob).all():
+        return np.zeros((h, w), dtype=np.uint8)
+    if prob.shape != (h, w):
+        prob = cv2.resize(prob.astype(np.float32), (w, h), interpolation=cv2.INTER_LINEAR)
+    mask = (prob >= threshold).astype(np.uint8)
+    if min_area > 0.0:
+        mask = remove_small_components(mask, int(round(min_area * h * w)))
+    return mask if fov is None else (mask & fov).astype(np.uint8)

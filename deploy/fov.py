@@ -145,12 +145,17 @@ class FovTracker:
             self.fov = fov_from_max_image(self._max, self.dark_level)
         return self.fov
 
-    def apply(self, frame_bgr: np.ndarray, mask: np.ndarray) -> np.ndarray:
-        """``mask`` (uint8 {0,1}, camera size) with every pixel outside the FOV set to 0."""
+    def current(self, frame_bgr: np.ndarray) -> np.ndarray | None:
+        """``update(frame_bgr)``, or None when the FOV is the whole frame."""
         fov = self.update(frame_bgr)
         if fov is not getattr(self, "_checked", None):  # .all() once per new estimate
             self._checked, self._full = fov, bool(fov.all())
-        return mask if self._full else (mask & fov).astype(np.uint8)
+        return None if self._full else fov
+
+    def apply(self, frame_bgr: np.ndarray, mask: np.ndarray) -> np.ndarray:
+        """``mask`` (uint8 {0,1}, camera size) with every pixel outside the FOV set to 0."""
+        fov = self.current(frame_bgr)
+        return mask if fov is None else (mask & fov).astype(np.uint8)
 
 
 class _NoFov:
@@ -161,6 +166,9 @@ class _NoFov:
 
     def update(self, frame_bgr: np.ndarray) -> np.ndarray:
         return np.ones(frame_bgr.shape[:2], np.uint8)
+
+    def current(self, frame_bgr: np.ndarray) -> None:
+        return None
 
     def apply(self, frame_bgr: np.ndarray, mask: np.ndarray) -> np.ndarray:
         return mask

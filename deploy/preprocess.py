@@ -76,6 +76,23 @@ def preprocess_frame(frame_bgr: np.ndarray, size: int | Sequence[int]) -> np.nda
     return to_chw_float(bgr_to_rgb_resized(frame_bgr, size))
 
 
+def preprocess_frame_into(frame_bgr: np.ndarray, size: int | Sequence[int], out: np.ndarray,
+                          scratch: np.ndarray | None = None) -> np.ndarray:
+    """``preprocess_frame`` written into ``out`` (float32 [3, H, W]), bit for bit the same
+    values, without the intermediate RGB and float copies; ``scratch`` (uint8 [H, W, 3]) takes
+    the resized frame. The caller checks the frame (``check_frame``)."""
+    h, w = _as_hw(size)
+    src = frame_bgr.shape[:2]
+    if src != (h, w):
+        if scratch is None or scratch.shape != (h, w, 3):
+            scratch = np.empty((h, w, 3), np.uint8)
+        frame_bgr = cv2.resize(frame_bgr, (w, h), dst=scratch, interpolation=_interp(src, (h, w)))
+    scale = np.float32(NORMALIZATION["scale"])
+    for c in range(3):  # RGB plane c is BGR channel 2 - c; uint8 -> float32 then x scale
+        np.multiply(frame_bgr[:, :, 2 - c], scale, out=out[c], dtype=np.float32)
+    return out
+
+
 def preprocess_window(frames_bgr: Sequence[np.ndarray], size: int | Sequence[int]) -> np.ndarray:
     """Frames [t-T+1 .. t] (BGR uint8, oldest first) -> float32 [1, T, 3, H, W]."""
     return np.stack([preprocess_frame(f, size) for f in frames_bgr])[None]

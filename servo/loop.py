@@ -23,7 +23,7 @@ from servo.control import ControlConfig, Controller
 from servo.jacobian import CalibrationConfig, JacobianCalibrator, OnlineJacobian
 from servo.rigs.base import RigFault
 from servo.signals import stop_requested, stop_signals
-from servo.telemetry import TelemetryWriter, rig_columns
+from servo.telemetry import TelemetryWriter, detector_runtime, rig_columns
 from servo.validate import check_dataclasses
 from servo.watchdog import StallCheck
 
@@ -98,6 +98,7 @@ class ServoLoop:
                  calibration: CalibrationConfig | None = None, telemetry_path: str | Path = "telemetry.csv",
                  J: np.ndarray | None = None, log=None):
         self.rig, self.detector = rig, detector
+        self.runtime = detector_runtime(detector)  # the telemetry's runtime column
         self.ccfg, self.cfg = control, loop
         self.kcfg = calibration or CalibrationConfig()
         check_dataclasses(control, loop, self.kcfg)   # ValueError naming the key (bad input)
@@ -350,7 +351,7 @@ class ServoLoop:
     def _row(self, t, q, qdot, det, fresh, age, event) -> dict:
         row = {"t": t, "state": self.state.value, "q1": q[0], "q2": q[1], "q3": q[2],
                "qdot1": qdot[0], "qdot2": qdot[1], "qdot3": qdot[2], "fresh": fresh,
-               "frame_age_s": age, "event": event}
+               "frame_age_s": age, "event": event, "runtime": self.runtime}
         if det is not None:
             row.update(found=bool(det.found), latency_s=float(det.latency_s), area=float(det.area))
             if det.raw_center is not None:
@@ -371,7 +372,8 @@ class ServoLoop:
         except Exception:
             q = np.full(3, np.nan)
         row = {"t": t, "state": self.state.value, "q1": q[0], "q2": q[1], "q3": q[2],
-               "qdot1": 0.0, "qdot2": 0.0, "qdot3": 0.0, "event": f"end: {self.reason}"}
+               "qdot1": 0.0, "qdot2": 0.0, "qdot3": 0.0, "event": f"end: {self.reason}",
+               "runtime": self.runtime}
         try:
             row.update(rig_columns(self.rig))
         except Exception:

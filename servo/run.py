@@ -66,7 +66,8 @@ def run_loop(cfg: Mapping, rig, telemetry_path: Path, seed: int = 0, detector=No
                                  noise_px=float(cfg["rig"]["oracle_noise_px"] or 0.0),
                                  seed=seed, max_area=ctrl.max_area)
     if getattr(detector, "runtime", None):  # deploy.LumenDetector: which backend/precision
-        log(f"detector runtime {detector.runtime} ({detector.choice.reason})")
+        log(f"detector runtime {getattr(detector, 'runtime_label', detector.runtime)} "
+            f"({detector.choice.reason})")
     J = cfg.get("J")
     loop = ServoLoop(rig, detector, ctrl, LoopConfig.from_dict(loop_d),
                      CalibrationConfig.from_dict(cfg.get("calibration")), telemetry_path,

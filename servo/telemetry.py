@@ -9,12 +9,24 @@ from pathlib import Path
 
 from servo.rigs.base import RigFault
 
-#: Columns every loop writes (extra rig columns are appended after these).
+#: Columns every loop writes (extra rig columns are appended after these). ``runtime``: the
+#: detector's runtime (deploy.LumenDetector.runtime_label, e.g. "openvino/int8 threads=2
+#: members=parallel post=camera"; another detector's class name), the same on every row.
 COLUMNS = [
     "t", "state", "q1", "q2", "q3", "qdot1", "qdot2", "qdot3", "fresh", "found",
     "raw_x", "raw_y", "cx", "cy", "rx", "ry", "rho", "vx", "vy", "latency_s", "area",
-    "frame_age_s", "tip_x", "tip_y", "tip_z", "event",
+    "frame_age_s", "tip_x", "tip_y", "tip_z", "event", "runtime",
 ]
+
+
+def detector_runtime(detector) -> str:
+    """What the ``runtime`` column says about ``detector``: its ``runtime_label`` or
+    ``runtime`` (deploy.LumenDetector), else its class name (oracle, darkest region, ...)."""
+    for name in ("runtime_label", "runtime"):
+        v = getattr(detector, name, None)
+        if isinstance(v, str) and v:
+            return v
+    return type(detector).__name__ if detector is not None else ""
 
 
 def _fmt(v) -> str:
