@@ -147,3 +147,54 @@ def test_older_manifest_without_checks_allows_onnxruntime_fp32_only(exported, tm
     assert LumenDetector(out).runtime == "onnxruntime/fp32"
     with pytest.raises(BackendError, match="no parity check"):
         LumenDetector(out, backend="openvino", precision="fp32")
+
+
+@needs_ov
+def test_openvino_ensemble_members_in_parallel_match_the_graph(exported):
+    """threads=2: the ensemble's two members run as two concurrent requests (auto), with the
+    same probabilities as the one graph; one thread keeps the graph. A graph whose tail is not
+    sigmoid(c * (a + b)) (onnxruntime's QDQ file quantises the sigmoid's input and output) runs
+    as one graph."""
+    import openvino as ov
+
+    out, _ = exported
+    _, m = load_model_manifest(out)
+    x = np.random.default_rng(0).random((2, 3, 3, 32, 32), dtype=np.float32)
+    ran = []
+    for k, c in m["checks"].items():
+        b, p = k.split("/")
+        if b != "openvino" or not c.get("passed"):
+            continue
+        par = LumenDetector(out, threads=2, backend=b, precision=p)
+        graph = LumenDetector(out, threads=2, backend=b, precision=p, members="graph")
+        split = backends.ensemble_split(ov.Core().read_model(str(out / c["model"])))
+        assert par.session.parallel == (split is not None) and not graph.session.parallel, k
+        if not par.session.parallel:
+            assert "members=graph" in par.runtime_label
+            continue
+        assert "members=parallel" in par.runtime_label and "in parallel" in par.session.layout
+        pa, pg = par.predict(x), graph.predict(x)
+        assert pa.shape == pg.shape == (2, 1, 32, 32)
+        assert np.abs(pa - pg).max() <= (1e-5 if p != "bf16" else 0.05), k
+        assert ((pa >= 0.5) == (pg >= 0.5)).mean() >= 0.999, k
+        f = np.full((48, 64, 3), 90, np.uint8)
+        assert par.update(f).reason == graph.update(f).reason
+        ran.append(k)
+    assert "openvino/fp32" in ran, ran
+    one = LumenDetector(out, threads=1, backend="openvino", precision="fp32")
+    assert not one.session.parallel and "members=graph" in one.runtime_label
+
+
+@needs_ov
+def test_members_parallel_needs_an_ensemble_graph(tmp_path):
+    import onnx
+    from onnx import TensorProto, helper
+
+    g = helper.make_graph([helper.make_node("Sigmoid", ["x"], ["y"])], "not_ensemble",
+                          [helper.make_tensor_value_info("x", TensorProto.FLOAT, [1, 3, 3, 8, 8])],
+                          [helper.make_tensor_value_info("y", TensorProto.FLOAT, [1, 3, 3, 8, 8])])
+    path = tmp_path / "m.onnx"
+    onnx.save(helper.make_model(g, opset_imports=[helper.make_opsetid("", 18)]), str(path))
+    assert not backends.OpenVinoSession(path, threads=2, members="auto").parallel
+    with pytest.raises(BackendError, match="members=parallel needs an ensemble graph"):
+        backends.OpenVinoSession(path, threads=2, members="parallel")
