@@ -118,6 +118,9 @@ def _detector(folder: Path, info: dict, backend: str, precision: str, sub: str |
     return LumenDetector(folder, threads=threads, backend=backend, precision=precision, **options)
 
 
+_FOLDERS: dict[tuple[str, int], tuple[Path, dict]] = {}
+
+
 def _clock(fn) -> tuple[float, float]:
     c0, t0 = time.thread_time(), time.perf_counter()
     fn()
@@ -125,17 +128,22 @@ def _clock(fn) -> tuple[float, float]:
 
 
 def bench_one(kind: str, size: int, frames: list[np.ndarray], tmp: Path, threads: int,
-              iters: int, eager_every: int = 2) -> list[dict]:
+              iters: int, eager_every: int = 2, only: list[str] | None = None,
+              eager_on: bool = True) -> list[dict]:
     """All runtimes + torch eager FP32/bf16 for one model and input size, interleaved."""
     from deploy.preprocess import preprocess_window
 
     torch.manual_seed(0)
     model = build_model(kind).eval()
     calib = np.concatenate([preprocess_window(frames[i:i + 3], size) for i in range(0, 24, 3)])
-    folder, info = make_runtime_folder(model, kind, size, tmp / f"{kind}{size}t{threads}", calib)
+    if (kind, size) not in _FOLDERS:  # exported (and NNCF-quantised) once per model and size
+        _FOLDERS[kind, size] = make_runtime_folder(model, kind, size, tmp / f"{kind}{size}", calib)
+    folder, info = _FOLDERS[kind, size]
     here = backends.machine_runtimes()
     dets = {}
     for label, b, p, sub, opts in RUNTIMES:
+        if only and label != "onnxruntime/fp32" and not any(o in label for o in only):
+            continue
         if here[backends.key(b, p)] or (sub and sub not in info["int8"]):
             print(f"  {label}: not available here ({here[backends.key(b, p)] or 'no file'})")
             continue
@@ -153,7 +161,8 @@ def bench_one(kind: str, size: int, frames: list[np.ndarray], tmp: Path, threads
         with autocast(torch.device("cpu"), True):
             return bf16_model(x_t)
 
-    eager = {"torch-eager/fp32": lambda: wrapped(x_t), "torch-eager/bf16": run_bf16}
+    eager = {"torch-eager/fp32": lambda: wrapped(x_t), "torch-eager/bf16": run_bf16} if eager_on \
+        else {}
     t_upd = {k: [] for k in dets}
     t_inf = {k: [] for k in dets}
     t_eag = {k: [] for k in eager}
@@ -174,11 +183,11 @@ def bench_one(kind: str, size: int, frames: list[np.ndarray], tmp: Path, threads
         wins = np.concatenate([preprocess_window(frames[j:j + 3], size)
                                for j in range(0, len(frames) - 3, 3)])
         ref = dets["onnxruntime/fp32"].predict(wins)
-        pt = wrapped(torch.from_numpy(wins)).numpy()
-        with autocast(torch.device("cpu"), True):
-            pt_bf = bf16_model(torch.from_numpy(wins)).float().numpy()
-    outs = {k: d.predict(wins) for k, d in dets.items()}
-    outs["torch-eager/fp32"], outs["torch-eager/bf16"] = pt, pt_bf
+        outs = {k: d.predict(wins) for k, d in dets.items()}
+        if eager:
+            outs["torch-eager/fp32"] = wrapped(torch.from_numpy(wins)).numpy()
+            with autocast(torch.device("cpu"), True):
+                outs["torch-eager/bf16"] = bf16_model(torch.from_numpy(wins)).float().numpy()
     base = _stats(t_inf["onnxruntime/fp32"])["p50_ms"]
     base_u = _stats(t_upd["onnxruntime/fp32"])["p50_ms"]
     before = next((k for k in dets if k.startswith(FASTEST + " before")), None)
@@ -234,6 +243,10 @@ def main(argv: list[str] | None = None) -> int:
     p.add_argument("--iters", type=int, default=40)
     p.add_argument("--sizes", type=int, nargs="+", default=[128, 256])
     p.add_argument("--kinds", nargs="+", default=["ensemble"])
+    p.add_argument("--runtimes", nargs="+", default=None,
+                   help="only the runtimes whose label contains one of these (onnxruntime/fp32, "
+                        "the baseline, always runs), e.g. 'NNCF' 'before'")
+    p.add_argument("--no-eager", action="store_true", help="skip PyTorch eager")
     p.add_argument("--camera", default="640x480", help="camera frame WxH px")
     p.add_argument("--note", default="", help="free text stored in the JSON (e.g. machine load)")
     p.add_argument("--out", type=Path, default=RESULTS)
@@ -252,7 +265,8 @@ def main(argv: list[str] | None = None) -> int:
             torch.set_num_threads(threads)
             for size in a.sizes:
                 for kind in a.kinds:
-                    for r in bench_one(kind, size, frames, Path(tmp), threads, a.iters):
+                    for r in bench_one(kind, size, frames, Path(tmp), threads, a.iters,
+                                       only=a.runtimes, eager_on=not a.no_eager):
                         rows.append({"threads": threads, **r})
                         u = r.get("update")
                         print(f"t{threads} {kind:8s} {size:3d} {r['runtime']:28s} "
