@@ -60,6 +60,21 @@ class Detection:
     def __setattr__(self, name: str, value) -> None:
         raise AttributeError(f"Detection is read-only (cannot set {name!r})")
 
+    def __reduce__(self):  # pickle / copy: the mask computed, the fields as given
+        return (Detection, (self.found, self.center, self.raw_center, self.mask, self.area,
+                            self.latency_s, self.reason))
+
+    def __eq__(self, other) -> bool:
+        if not isinstance(other, Detection):
+            return NotImplemented
+        same_mask = (self.mask is other.mask) or (
+            self.mask is not None and other.mask is not None
+            and np.array_equal(self.mask, other.mask))
+        return same_mask and all(getattr(self, k) == getattr(other, k) for k in (
+            "found", "center", "raw_center", "area", "latency_s", "reason"))
+
+    __hash__ = None  # mutable-looking contents (a mask array): not hashable, like the dataclass
+
     def __repr__(self) -> str:
         m = "lazy" if callable(self._mask) else getattr(self._mask, "shape", None)
         return (f"Detection(found={self.found}, center={self.center}, raw_center="

@@ -67,6 +67,13 @@ def test_detection_mask_is_lazy_and_read_only():
         d.found = False
     plain = Detection(False, None, None, None, 0.0, 0.0, "empty")  # positional, as servo/collect
     assert plain.mask is None and plain.reason == "empty"
+    import copy
+    import pickle
+
+    lazy = Detection(True, (1.0, 2.0), (1.0, 2.0), lambda: np.eye(3, dtype=np.uint8), 0.3, 0.01)
+    back = pickle.loads(pickle.dumps(lazy))
+    assert back == lazy and back.mask_computed and np.array_equal(back.mask, np.eye(3))
+    assert copy.copy(plain) == plain and plain != lazy
 
 
 def test_decide_stats_is_decide():
