@@ -15,7 +15,9 @@ A *runtime* is ``backend/precision``, e.g. ``openvino/bf16``:
 Which runtimes a model folder may use is recorded by ``lumenseg-export`` in the manifest's
 ``checks`` (one entry per runtime: its parity check against PyTorch and the export-time latency);
 ``select_runtime`` refuses a runtime whose check failed or was not run, and ``auto`` picks the
-fastest passed runtime this machine can run. Torch-free; OpenVINO is imported only when used.
+fastest passed runtime this machine can run. With 2+ threads, OpenVINO runs an ensemble's two
+members as two concurrent requests, one core each (``members``, see OpenVinoSession).
+Torch-free; OpenVINO is imported only when used.
 """
 
 from __future__ import annotations
