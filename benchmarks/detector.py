@@ -3,7 +3,12 @@ side by side: onnxruntime FP32 / INT8, OpenVINO FP32 / bf16 / INT8 (onnxruntime'
 file and NNCF's), and PyTorch eager FP32 and bf16 autocast, timed in one interleaved loop.
 
     OMP_NUM_THREADS=1 .venv/bin/python benchmarks/detector.py [--threads 1 2] [--iters 40]
-        [--sizes 128 256] [--kinds ensemble]
+        [--sizes 128 256] [--kinds ensemble] [--runtimes NNCF before] [--no-eager]
+
+Every runtime runs with LumenDetector's defaults (postprocess="camera"; members="auto", i.e. an
+ensemble's two members in parallel on OpenVINO with 2+ threads); the fastest (OpenVINO INT8,
+NNCF) also with postprocess="network", with members="graph", and as the code before the speed
+work (postprocess="legacy", one graph), so old-vs-new update() is a same-run ratio.
 
 Randomly initialised models (speed does not depend on the weights), default filters
 (16, 32, 48, 64), camera frames 640x480 (the paper's camera) of the toy lumen scene. Every
