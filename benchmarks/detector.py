@@ -3,7 +3,12 @@ side by side: onnxruntime FP32 / INT8, OpenVINO FP32 / bf16 / INT8 (onnxruntime'
 file and NNCF's), and PyTorch eager FP32 and bf16 autocast, timed in one interleaved loop.
 
     OMP_NUM_THREADS=1 .venv/bin/python benchmarks/detector.py [--threads 1 2] [--iters 40]
-        [--sizes 128 256] [--kinds ensemble]
+        [--sizes 128 256] [--kinds ensemble] [--runtimes NNCF before] [--no-eager]
+
+Every runtime runs with LumenDetector's defaults (postprocess="camera"; members="auto", i.e. an
+ensemble's two members in parallel on OpenVINO with 2+ threads); the fastest (OpenVINO INT8,
+NNCF) also with postprocess="network", with members="graph", and as the code before the speed
+work (postprocess="legacy", one graph), so old-vs-new update() is a same-run ratio.
 
 Randomly initialised models (speed does not depend on the weights), default filters
 (16, 32, 48, 64), camera frames 640x480 (the paper's camera) of the toy lumen scene. Every
@@ -40,14 +45,24 @@ from lumenseg.models import build_model
 from lumenseg.training.precision import Precision, autocast, prepare_model
 
 RESULTS = Path(__file__).resolve().parent / "results" / "detector.json"
-# (label, backend, precision, int8 file folder)
+# (label, backend, precision, int8 file folder, LumenDetector options); every runtime with the
+# defaults (postprocess="camera", members="auto": an ensemble's members in parallel with 2+
+# threads on OpenVINO), and the fastest also with the code before the speed work
+# (postprocess="legacy", members="graph") and the other variants, for same-run ratios.
+FASTEST = "openvino/int8 (NNCF)"
 RUNTIMES = [
-    ("onnxruntime/fp32", "onnxruntime", "fp32", None),
-    ("onnxruntime/int8 (ort QDQ)", "onnxruntime", "int8", "int8"),
-    ("openvino/fp32", "openvino", "fp32", None),
-    ("openvino/bf16", "openvino", "bf16", None),
-    ("openvino/int8 (ort QDQ)", "openvino", "int8", "int8"),
-    ("openvino/int8 (NNCF)", "openvino", "int8", "int8_nncf"),
+    ("onnxruntime/fp32", "onnxruntime", "fp32", None, {}),
+    ("onnxruntime/int8 (ort QDQ)", "onnxruntime", "int8", "int8", {}),
+    ("openvino/fp32", "openvino", "fp32", None, {}),
+    ("openvino/bf16", "openvino", "bf16", None, {}),
+    ("openvino/int8 (ort QDQ)", "openvino", "int8", "int8", {}),
+    (FASTEST, "openvino", "int8", "int8_nncf", {}),
+    (FASTEST + " post=network", "openvino", "int8", "int8_nncf", {"postprocess": "network"}),
+    (FASTEST + " members=graph", "openvino", "int8", "int8_nncf", {"members": "graph"}),
+    (FASTEST + " before (legacy post, one graph)", "openvino", "int8", "int8_nncf",
+     {"postprocess": "legacy", "members": "graph"}),
+    ("onnxruntime/fp32 before (legacy post)", "onnxruntime", "fp32", None,
+     {"postprocess": "legacy"}),
 ]
 
 
@@ -97,7 +112,7 @@ def make_runtime_folder(model: torch.nn.Module, kind: str, size: int, folder: Pa
 
 
 def _detector(folder: Path, info: dict, backend: str, precision: str, sub: str | None,
-              threads: int) -> LumenDetector:
+              threads: int, options: dict) -> LumenDetector:
     m = dict(info["manifest"])
     path = f"{sub}/model.onnx" if sub else "model.onnx"
     m["checks"] = {backends.key(backend, precision): {
@@ -105,7 +120,10 @@ def _detector(folder: Path, info: dict, backend: str, precision: str, sub: str |
         "sha256": info["int8"].get(sub) if sub else m["sha256"],
         "note": "benchmark: not a parity check"}}
     (folder / "manifest.json").write_text(json.dumps(m))
-    return LumenDetector(folder, threads=threads, backend=backend, precision=precision)
+    return LumenDetector(folder, threads=threads, backend=backend, precision=precision, **options)
+
+
+_FOLDERS: dict[tuple[str, int], tuple[Path, dict]] = {}
 
 
 def _clock(fn) -> tuple[float, float]:
@@ -115,21 +133,28 @@ def _clock(fn) -> tuple[float, float]:
 
 
 def bench_one(kind: str, size: int, frames: list[np.ndarray], tmp: Path, threads: int,
-              iters: int, eager_every: int = 2) -> list[dict]:
+              iters: int, eager_every: int = 2, only: list[str] | None = None,
+              eager_on: bool = True) -> list[dict]:
     """All runtimes + torch eager FP32/bf16 for one model and input size, interleaved."""
     from deploy.preprocess import preprocess_window
 
     torch.manual_seed(0)
     model = build_model(kind).eval()
     calib = np.concatenate([preprocess_window(frames[i:i + 3], size) for i in range(0, 24, 3)])
-    folder, info = make_runtime_folder(model, kind, size, tmp / f"{kind}{size}t{threads}", calib)
+    if (kind, size) not in _FOLDERS:  # exported (and NNCF-quantised) once per model and size
+        _FOLDERS[kind, size] = make_runtime_folder(model, kind, size, tmp / f"{kind}{size}", calib)
+    folder, info = _FOLDERS[kind, size]
     here = backends.machine_runtimes()
     dets = {}
-    for label, b, p, sub in RUNTIMES:
+    for label, b, p, sub, opts in RUNTIMES:
+        if only and label != "onnxruntime/fp32" and not any(o in label for o in only):
+            continue
         if here[backends.key(b, p)] or (sub and sub not in info["int8"]):
             print(f"  {label}: not available here ({here[backends.key(b, p)] or 'no file'})")
             continue
-        dets[label] = _detector(folder, info, b, p, sub, threads)
+        if threads < 2 and "members" in opts and "postprocess" not in opts:
+            continue  # one thread: the graph is never split, members=graph is the default
+        dets[label] = _detector(folder, info, b, p, sub, threads, opts)
     wrapped = ProbabilityModel(model).eval()
     bf16_model = prepare_model(ProbabilityModel(build_model(kind)).eval(),
                                Precision("cpu", True, True, "benchmark"))
@@ -141,7 +166,8 @@ def bench_one(kind: str, size: int, frames: list[np.ndarray], tmp: Path, threads
         with autocast(torch.device("cpu"), True):
             return bf16_model(x_t)
 
-    eager = {"torch-eager/fp32": lambda: wrapped(x_t), "torch-eager/bf16": run_bf16}
+    eager = {"torch-eager/fp32": lambda: wrapped(x_t), "torch-eager/bf16": run_bf16} if eager_on \
+        else {}
     t_upd = {k: [] for k in dets}
     t_inf = {k: [] for k in dets}
     t_eag = {k: [] for k in eager}
@@ -162,19 +188,24 @@ def bench_one(kind: str, size: int, frames: list[np.ndarray], tmp: Path, threads
         wins = np.concatenate([preprocess_window(frames[j:j + 3], size)
                                for j in range(0, len(frames) - 3, 3)])
         ref = dets["onnxruntime/fp32"].predict(wins)
-        pt = wrapped(torch.from_numpy(wins)).numpy()
-        with autocast(torch.device("cpu"), True):
-            pt_bf = bf16_model(torch.from_numpy(wins)).float().numpy()
-    outs = {k: d.predict(wins) for k, d in dets.items()}
-    outs["torch-eager/fp32"], outs["torch-eager/bf16"] = pt, pt_bf
+        outs = {k: d.predict(wins) for k, d in dets.items()}
+        if eager:
+            outs["torch-eager/fp32"] = wrapped(torch.from_numpy(wins)).numpy()
+            with autocast(torch.device("cpu"), True):
+                outs["torch-eager/bf16"] = bf16_model(torch.from_numpy(wins)).float().numpy()
     base = _stats(t_inf["onnxruntime/fp32"])["p50_ms"]
     base_u = _stats(t_upd["onnxruntime/fp32"])["p50_ms"]
+    before = next((k for k in dets if k.startswith(FASTEST + " before")), None)
+    base_b = _stats(t_upd[before])["p50_ms"] if before else None
     rows = []
     for k in list(dets) + list(eager):
         r = {"kind": kind, "size": size, "runtime": k}
         if k in dets:
+            r["label"] = dets[k].runtime_label
             r["update"], r["inference"] = _stats(t_upd[k]), _stats(t_inf[k])
             r["update_speedup_vs_ort_fp32"] = base_u / r["update"]["p50_ms"]
+            if base_b and k.startswith(FASTEST):
+                r["update_speedup_vs_fastest_before"] = base_b / r["update"]["p50_ms"]
         else:
             r["inference"] = _stats(t_eag[k])
         r["inference_speedup_vs_ort_fp32"] = base / r["inference"]["p50_ms"]
@@ -190,15 +221,24 @@ def markdown_table(result: dict) -> str:
     lines = ["| threads | model | input | runtime | update p50 / p99 (ms) | inference p50 (ms) | "
              "x vs ORT FP32 (update) | masks agree with ORT FP32 | max abs dp |",
              "|---|---|---|---|---|---|---|---|---|"]
+    sp_before = []
     for r in result["rows"]:
         u = r.get("update")
         sp = r.get("update_speedup_vs_ort_fp32", r["inference_speedup_vs_ort_fp32"])
+        if "update_speedup_vs_fastest_before" in r:
+            sp_before.append(f"| {r['threads']} | {r['size']} | {r['runtime']} | "
+                             f"{u['p50_ms']:.1f} | x{r['update_speedup_vs_fastest_before']:.2f} |")
         lines.append(
             f"| {r['threads']} | {r['kind']} | {r['size']} | {r['runtime']} | "
             + (f"{u['p50_ms']:.1f} / {u['p99_ms']:.1f}" if u else "-") + " | "
             f"{r['inference']['p50_ms']:.1f} | x{sp:.2f}" + ("" if u else " (inference)")
             + f" | {100 * r['mask_agreement_vs_ort_fp32']:.3f} % | "
             f"{r['max_abs_diff_vs_ort_fp32']:.1e} |")
+    if sp_before:
+        lines += ["", f"{FASTEST}: update() p50 of each variant against the code before the speed "
+                  "work (legacy post-processing, one graph), same run:", "",
+                  "| threads | input | variant | update p50 (ms) | x vs before |",
+                  "|---|---|---|---|---|", *sp_before]
     return "\n".join(lines)
 
 
@@ -208,6 +248,10 @@ def main(argv: list[str] | None = None) -> int:
     p.add_argument("--iters", type=int, default=40)
     p.add_argument("--sizes", type=int, nargs="+", default=[128, 256])
     p.add_argument("--kinds", nargs="+", default=["ensemble"])
+    p.add_argument("--runtimes", nargs="+", default=None,
+                   help="only the runtimes whose label contains one of these (onnxruntime/fp32, "
+                        "the baseline, always runs), e.g. 'NNCF' 'before'")
+    p.add_argument("--no-eager", action="store_true", help="skip PyTorch eager")
     p.add_argument("--camera", default="640x480", help="camera frame WxH px")
     p.add_argument("--note", default="", help="free text stored in the JSON (e.g. machine load)")
     p.add_argument("--out", type=Path, default=RESULTS)
@@ -226,7 +270,8 @@ def main(argv: list[str] | None = None) -> int:
             torch.set_num_threads(threads)
             for size in a.sizes:
                 for kind in a.kinds:
-                    for r in bench_one(kind, size, frames, Path(tmp), threads, a.iters):
+                    for r in bench_one(kind, size, frames, Path(tmp), threads, a.iters,
+                                       only=a.runtimes, eager_on=not a.no_eager):
                         rows.append({"threads": threads, **r})
                         u = r.get("update")
                         print(f"t{threads} {kind:8s} {size:3d} {r['runtime']:28s} "
