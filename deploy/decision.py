@@ -4,6 +4,11 @@ servo loop (torch-free, numpy only).
 A segmentation is accepted as a lumen only if all of these hold, checked in this order; the first
 that fails is the ``reason``:
 
+0. ``uniform`` (camera frames only, checked by deploy.LumenDetector before the network runs): the
+   frame has contrast, i.e. the largest per-channel standard deviation of its pixels inside the
+   field of view is at least ``min_contrast`` grey levels (0-255). A uniform frame (a lens cap, a
+   dark or saturated camera, a wall filling the view evenly) shows no dark opening, whatever the
+   network makes of it;
 1. ``non_finite``: every probability is finite (a NaN/inf output is a broken model or input);
 2. ``empty``: the mask (probability >= threshold, small components removed) has a pixel;
 3. ``too_large``: the mask covers at most ``max_area`` of the frame (a wall seen close up that the
@@ -24,7 +29,7 @@ from dataclasses import asdict, dataclass, fields
 
 import numpy as np
 
-REASONS = ("ok", "non_finite", "empty", "too_large", "low_confidence")
+REASONS = ("ok", "uniform", "non_finite", "empty", "too_large", "low_confidence")
 
 
 @dataclass(frozen=True)
@@ -34,6 +39,7 @@ class DecisionRule:
     max_area: float = 0.5         # a larger mask is a miss (fraction of the frame)
     min_confidence: float = 0.65  # mean probability inside the mask
     min_margin: float = 0.3       # mean probability inside minus outside the mask
+    min_contrast: float = 4.0     # grey levels: a frame with a smaller std (per channel) is uniform
 
     def __post_init__(self) -> None:
         if not 0.0 < self.max_area <= 1.0:
@@ -42,6 +48,9 @@ class DecisionRule:
             raise ValueError(f"decision.min_confidence = {self.min_confidence}, expected [0, 1]")
         if not -1.0 <= self.min_margin <= 1.0:
             raise ValueError(f"decision.min_margin = {self.min_margin}, expected [-1, 1]")
+        if not 0.0 <= self.min_contrast <= 255.0:
+            raise ValueError(f"decision.min_contrast = {self.min_contrast}, expected grey levels "
+                             "in [0, 255]")
 
     @classmethod
     def from_dict(cls, d: dict | None) -> DecisionRule:
@@ -107,6 +116,13 @@ def decide_stats(n: int, size: int, inside: float | None, outside: float,
     margin = inside - float(outside)
     ok = inside >= rule.min_confidence and margin >= rule.min_margin
     return Decision(ok, "ok" if ok else "low_confidence", area, inside, margin)
+
+
+def is_uniform(channel_std: np.ndarray | list[float], rule: DecisionRule | None = None) -> bool:
+    """Rule 0: True when every channel's standard deviation (grey levels) is under
+    ``min_contrast``."""
+    rule = rule or DecisionRule()
+    return float(np.max(np.asarray(channel_std, dtype=float))) < rule.min_contrast
 
 
 def accepted(det, max_area: float) -> bool:

@@ -11,7 +11,7 @@ import numpy as np
 
 from deploy import backends
 from deploy.centre import CentreFilter, mask_centre, remove_small_components
-from deploy.decision import Decision, DecisionRule, decide, decide_stats
+from deploy.decision import Decision, DecisionRule, decide, decide_stats, is_uniform
 from deploy.fov import make_fov_tracker
 from deploy.manifest import ManifestError, check_io, check_metadata, load_model_manifest
 from deploy.preprocess import check_frame, preprocess_frame, preprocess_frame_into
@@ -225,8 +225,13 @@ class LumenDetector:
         h, w = frame_bgr.shape[:2]
         x = self._window.push_with(
             lambda out: preprocess_frame_into(frame_bgr, self.size, out, self._scratch))
-        prob = self.predict(x)[0, 0]
         fov = self._fov.current(frame_bgr)  # camera size, None = the whole frame
+        if self._uniform(frame_bgr, fov):  # rule 0: nothing to see, the network is not asked
+            self._filter.update(None)
+            return Detection(found=False, center=None, raw_center=None,
+                             mask=lambda: np.zeros((h, w), np.uint8), area=0.0,
+                             latency_s=time.perf_counter() - t0, reason="uniform")
+        prob = self.predict(x)[0, 0]
         if self.postprocess == "camera":
             mask, dec = self._post_camera(prob, fov, (h, w))
             raw = mask_centre(mask) if dec.found else None
@@ -244,6 +249,13 @@ class LumenDetector:
         return Detection(found=raw is not None, center=centre, raw_center=raw, mask=mask,
                          area=dec.area, latency_s=time.perf_counter() - t0,
                          reason=dec.reason if raw is not None or not dec.found else "empty")
+
+    def _uniform(self, frame_bgr: np.ndarray, fov: np.ndarray | None) -> bool:
+        """deploy.decision rule 0 on the camera frame (inside the field of view)."""
+        if fov is not None and not fov.any():
+            return True
+        _, std = cv2.meanStdDev(frame_bgr, mask=None if fov is None else fov.astype(np.uint8))
+        return is_uniform(std.ravel(), self.rule)
 
     def _post_camera(self, prob: np.ndarray, fov: np.ndarray | None,
                      hw: tuple[int, int]) -> tuple[np.ndarray, Decision]:

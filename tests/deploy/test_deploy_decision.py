@@ -6,7 +6,7 @@ import numpy as np
 import pytest
 
 from deploy import LumenDetector
-from deploy.decision import DecisionRule, accepted, decide
+from deploy.decision import DecisionRule, accepted, decide, is_uniform
 from deploy.manifest import ManifestError
 
 
@@ -65,14 +65,22 @@ def test_detector_no_lumen_frames(red_folder, disk_frame):
     det = LumenDetector(red_folder)
     d = det.update(disk_frame(320, 240, 160, 120, 40))
     assert d.found and d.reason == "ok"
-    dark = np.full((240, 320, 3), 40, np.uint8)
+    rng = np.random.default_rng(0)
+    noise = rng.integers(-12, 13, (240, 320, 3))  # texture: not a uniform frame (rule 0)
+    dark = np.clip(40 + noise, 0, 255).astype(np.uint8)
     d = det.update(dark)
     assert (d.found, d.reason, d.center, d.raw_center) == (False, "empty", None, None)
-    red = np.zeros((240, 320, 3), np.uint8)
-    red[..., 2] = 255
+    red = np.clip(noise + (0, 0, 240), 0, 255).astype(np.uint8)
     d = det.update(red)  # the whole frame "lumen": a wall close up, never a zero-error detection
     assert (d.found, d.reason) == (False, "too_large") and d.raw_center is None
     assert d.area > 0.99 and d.mask.sum() > 0  # the rejected mask is kept for drawing
+    flat = np.zeros((240, 320, 3), np.uint8)
+    flat[..., 2] = 255
+    d = det.update(flat)  # uniform: rule 0, before the network
+    assert (d.found, d.reason, d.area) == (False, "uniform", 0.0) and d.mask.shape == (240, 320)
+    faint = np.clip(128 + rng.normal(0, 1.5, (240, 320, 3)), 0, 255).astype(np.uint8)
+    assert det.update(faint).reason == "uniform"  # sensor noise alone is no contrast
+    assert det.update(disk_frame(320, 240, 160, 120, 40)).found  # and it recovers at once
 
 
 def test_uniform_wall_frames_never_report_a_lumen(red_folder):
@@ -84,6 +92,17 @@ def test_uniform_wall_frames_never_report_a_lumen(red_folder):
                 for _ in range(3):  # fill the MF window with the same frame
                     d = det.update(np.full((120, 160, 3), (b, g, r), np.uint8))
                 assert not d.found, ((b, g, r), d.reason, d.area)
+                assert d.reason == "uniform"
+
+
+def test_min_contrast_is_checked_and_can_be_lowered(red_folder):
+    with pytest.raises(ValueError, match="min_contrast"):
+        DecisionRule(min_contrast=-1)
+    assert is_uniform([3.9, 1.0, 0.0]) and not is_uniform([4.0, 0.0, 0.0])
+    det = LumenDetector(red_folder, decision={"min_contrast": 0.0})  # rule 0 off
+    red = np.zeros((120, 160, 3), np.uint8)
+    red[..., 2] = 255
+    assert det.update(red).reason == "too_large"  # the network's own answer, rejected by area
 
 
 def test_synthetic_wall_texture_frames_are_no_lumen(red_folder):
@@ -144,12 +163,14 @@ def test_cli_reports_reasons(red_folder, disk_frame, tmp_path, capsys):
     w = cv2.VideoWriter(str(video), cv2.VideoWriter_fourcc(*"mp4v"), 10, (160, 120))
     red = np.zeros((120, 160, 3), np.uint8)
     red[..., 2] = 255
-    for k in range(6):
-        w.write(disk_frame(160, 120, 80, 60, 20) if k < 3 else red)
+    red[::2, ::2, 2] = 180  # a red texture: the network's "all lumen" (too large)
+    flat = np.zeros((120, 160, 3), np.uint8)
+    for k in range(8):
+        w.write(disk_frame(160, 120, 80, 60, 20) if k < 4 else red if k < 6 else flat)
     w.release()
     assert main([str(red_folder), str(video), "--out", str(tmp_path / "a.mp4")]) == 0
     out = capsys.readouterr().out
-    assert "lumen found in 50%" in out and "too_large 3" in out
+    assert "lumen found in 50%" in out and "too_large 2" in out and "uniform 2" in out
 
 
 def test_servo_model_reference_missing_is_a_clear_error(monkeypatch, tmp_path):

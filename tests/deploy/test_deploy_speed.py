@@ -97,7 +97,9 @@ def test_each_path_finds_the_red_disk_in_camera_pixels(red_folder, disk_frame, p
     d = LumenDetector(red_folder, postprocess=post, fov=None).update(f)
     assert d.found and np.hypot(d.raw_center[0] - 410, d.raw_center[1] - 170) < 1.0, d
     assert d.mask.shape == (480, 640) and abs(d.mask.sum() - np.pi * 60 ** 2) < 0.05 * 3.2e4
-    empty = LumenDetector(red_folder, postprocess=post).update(np.full((48, 64, 3), 40, np.uint8))
+    dark = np.full((48, 64, 3), 40, np.uint8)
+    dark[::2, ::2] = 60  # texture, so the network is asked (a uniform frame stops at rule 0)
+    empty = LumenDetector(red_folder, postprocess=post).update(dark)
     assert not empty.found and empty.reason == "empty" and empty.mask.sum() == 0
 
 
