@@ -40,14 +40,15 @@ from dataclasses import asdict, dataclass
 import numpy as np
 
 from servo.configcheck import checked_keys
+from servo.sim.robot import pcc_shape
 
-#: Backbone samples (fractions of the segment length from its base) that meet the wall: the
-#: distal half and the tip. The rigid body and the proximal half run on the straight stage axis,
-#: which path D's S-curve leaves by up to 7.5 mm near the goal; there the real phantom (soft,
-#: "easy to bend") gives way, which this model does not represent: they are not checked.
-SEGMENT_FRACTIONS = (0.5, 0.75, 1.0)
-#: Fraction of the blocked bend theta_c - theta by which the held tip still turns (beam theory).
-TIP_PIVOT = 0.25
+#: Stiffness (N/mm) of the rigid 3-D printed mould behind the silicone: a penalty so stiff that
+#: a few newtons press at most a few hundredths of a millimetre beyond ``max_indent_mm``.
+MOULD_N_MM = 1000.0
+#: Backbone samples on the segment, at least (evenly spaced per piece, the tip last).
+MIN_SAMPLES = 8
+#: Spacing (mm) of the samples along the rigid body behind the segment.
+BODY_SPACING_MM = 8.0
 
 
 @dataclass
@@ -80,147 +81,208 @@ class ContactParams:
 
 @dataclass
 class ContactState:
-    """Result of one contact solve: effective bend (rad), indentation (mm), force (N)."""
+    """Result of one contact solve: piece bends (rad), indentation (mm), force (N)."""
 
-    bend: np.ndarray                  # (2,) effective bend theta (rad), sag included
-    indent_mm: float = 0.0            # max penetration over the backbone samples, >= 0
+    bend: np.ndarray                  # (n, 2) bend of each piece (rad), sag included
+    indent_mm: float = 0.0            # max penetration over the robot's samples, <= max_indent
     tip_indent_mm: float = 0.0        # penetration of the tip sample, >= 0
-    force_n: float = 0.0              # normal contact force
-    residual_mm: float = 0.0          # penetration beyond max_indent the solve could not remove
+    force_n: float = 0.0              # total normal contact force (all samples)
+    residual_mm: float = 0.0          # penetration beyond max_indent (the mould's give), >= 0
 
     @property
     def in_contact(self) -> bool:
         return self.indent_mm > 0.0
 
 
-def cc_points(theta_x: float, theta_y: float, length: float, fractions) -> np.ndarray:
-    """Backbone points (n, 3) of a constant-curvature segment at arc fractions, base frame."""
-    u = np.asarray(fractions, dtype=float)
-    th = math.hypot(theta_x, theta_y) * u
-    cp, sp = (theta_x / math.hypot(theta_x, theta_y), theta_y / math.hypot(theta_x, theta_y)) \
-        if math.hypot(theta_x, theta_y) > 0 else (1.0, 0.0)
-    small = th < 1e-4
-    ths = np.where(small, 1.0, th)
-    a = np.where(small, th / 2.0 - th ** 3 / 24.0, (1.0 - np.cos(ths)) / ths)
-    b = np.where(small, 1.0 - th ** 2 / 6.0, np.sin(ths) / ths)
-    s = length * u
-    return np.stack([s * cp * a, s * sp * a, s * b], 1)
+def _sample_fractions(pieces: int) -> np.ndarray:
+    m = max(2, math.ceil(MIN_SAMPLES / pieces))
+    return np.arange(1, m + 1) / m
 
 
 class ContactModel:
-    """Solves the robot's contact with ``phantom`` (see the module docstring)."""
+    """Solves the robot's contact with ``phantom`` (see the module docstring): a segment of
+    ``pieces`` constant-curvature pieces on a rigid body of ``body_length_mm``."""
 
     def __init__(self, phantom, params: ContactParams, robot_radius_mm: float,
-                 bending_stiffness_nmm2: float, segment_length_mm: float) -> None:
+                 bending_stiffness_nmm2: float, segment_length_mm: float, pieces: int = 1,
+                 body_length_mm: float = 0.0) -> None:
         if not params.max_indent_mm < robot_radius_mm:
             raise ValueError(f"phantom.wall.max_indent_mm ({params.max_indent_mm}) must be below "
                              f"robot_radius_mm ({robot_radius_mm}), or the camera could leave the lumen")
+        if int(pieces) < 1:
+            raise ValueError(f"ContactModel: pieces must be >= 1, got {pieces}")
         self.phantom = phantom
         self.params = params
         self.r = float(robot_radius_mm)
         self.length = float(segment_length_mm)
-        self.kb = float(bending_stiffness_nmm2) / self.length     # K_b, N mm / rad
+        self.pieces = int(pieces)
+        self.fractions = _sample_fractions(self.pieces)
+        #: rotational stiffness of one piece, K = EI / (L / n) (N mm / rad)
+        self.kp = float(bending_stiffness_nmm2) * self.pieces / self.length
+        nb = max(2, math.ceil(float(body_length_mm) / BODY_SPACING_MM) + 1) if body_length_mm > 0 else 0
+        self._body = np.linspace(0.0, float(body_length_mm), nb)[1:] if nb else np.zeros(0)
 
+    # -- geometry -----------------------------------------------------------------------------
     def points(self, bend: np.ndarray, base: np.ndarray) -> np.ndarray:
-        """Backbone samples (n, 3) mm of the constant-curvature segment of ``bend``."""
-        return base + cc_points(float(bend[0]), float(bend[1]), self.length, SEGMENT_FRACTIONS)
+        """Backbone samples (..., m, 3) mm of the segment with piece bends ``bend`` (..., n, 2)."""
+        pts, _, _ = pcc_shape(np.asarray(bend, dtype=float), self.length, self.fractions)
+        return np.asarray(base, dtype=float) + pts
+
+    def body_points(self, base: np.ndarray) -> np.ndarray:
+        """Samples (k, 3) of the rigid body behind the segment base (on the stage axis, -z)."""
+        base = np.asarray(base, dtype=float)
+        return base - self._body[:, None] * np.array([0.0, 0.0, 1.0])
 
     def penetration(self, bend: np.ndarray, base: np.ndarray) -> np.ndarray:
-        """Penetration (mm, > 0 in contact) of each backbone sample at effective ``bend``."""
-        return self.r - self.phantom.clearance(self.points(bend, base))
+        """Penetration (mm, > 0 in contact) of each backbone sample at piece bends ``bend``
+        (..., n, 2): shape (..., m)."""
+        pts = self.points(bend, base)
+        c = self.phantom.clearance(pts.reshape(-1, 3)).reshape(pts.shape[:-1])
+        return self.r - c
 
-    def _grad(self, th: np.ndarray, base: np.ndarray, i: int, p0: float | None = None,
-              h: float = 1e-4) -> np.ndarray:
-        """Gradient (mm/rad) of sample i's penetration with respect to the bend."""
-        if p0 is None:
-            p0 = float(self.penetration(th, base)[i])
-        return np.array([(self.penetration(th + [h, 0.0], base)[i] - p0) / h,
-                         (self.penetration(th + [0.0, h], base)[i] - p0) / h])
+    def _body_penetration(self, base: np.ndarray) -> np.ndarray:
+        if not len(self._body):
+            return np.zeros(0)
+        return self.r - self.phantom.clearance(self.body_points(base))
+
+    # -- wall law -----------------------------------------------------------------------------
+    def _wall(self, d: np.ndarray) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
+        """Energy, force and stiffness of the wall at penetrations ``d`` (silicone up to
+        max_indent, then the mould)."""
+        k, dm = self.params.stiffness_n_mm, self.params.max_indent_mm
+        dp = np.maximum(d, 0.0)
+        ds = np.minimum(dp, dm)
+        dx = dp - ds
+        energy = 0.5 * k * ds ** 2 + k * dm * dx + 0.5 * MOULD_N_MM * dx ** 2
+        force = k * ds + MOULD_N_MM * dx
+        stiff = np.where(d <= 0.0, 0.0, np.where(d <= dm, k, MOULD_N_MM))
+        return energy, force, stiff
+
+    def _energy(self, th: np.ndarray, th0: np.ndarray, base: np.ndarray) -> float:
+        e, _, _ = self._wall(self.penetration(th, base))
+        return float(0.5 * self.kp * np.sum((th - th0) ** 2) + e.sum())
+
+    def _state(self, th: np.ndarray, pen: np.ndarray, pen_body: np.ndarray) -> ContactState:
+        allp = np.concatenate([pen, pen_body])
+        _, f, _ = self._wall(allp)
+        d = float(max(allp.max(), 0.0))
+        dm = self.params.max_indent_mm
+        return ContactState(bend=th, indent_mm=min(d, dm), tip_indent_mm=float(max(pen[-1], 0.0)),
+                            force_n=float(f.sum()), residual_mm=max(0.0, d - dm))
+
+    # -- equilibrium --------------------------------------------------------------------------
+    def _model_step(self, dth: np.ndarray, lin: tuple, tube: tuple, iters: int = 30) -> np.ndarray:
+        """Minimiser x of the local model of the energy, m(x) = 1/2 K |dth + x|^2 +
+        sum_i W(d_i(x)), the wall law W exact (convex, piecewise quadratic, C1). Samples in
+        the tube: d_i = r - R + |v_i + A_i x| (v_i the offset from the local axis, A_i its
+        Jacobian: the wall's curvature kept, so sliding round the tube costs what it does);
+        samples at the mould face: d_i linearised (``lin`` = (d0, jac, mask)). Newton steps, each
+        followed by an exact line search (bisection on the directional derivative, monotone as
+        the model is convex)."""
+        d0, jac, is_lin = lin
+        v0, amat = tube
+        nx = jac.shape[1]
+        a = dth.ravel()
+        off = self.r - self.phantom.radius_mm
+
+        def grad(x, hess=False):
+            v = v0 + amat @ x                                    # (m, 3)
+            nv = np.maximum(np.linalg.norm(v, axis=1), 1e-9)
+            d = np.where(is_lin, d0 + jac @ x, off + nv)
+            _, f, kk = self._wall(d)
+            nrm = v / nv[:, None]
+            dd = np.where(is_lin[:, None], jac, np.einsum("mk,mkx->mx", nrm, amat))   # (m, nx)
+            g = self.kp * (a + x) + dd.T @ f
+            if not hess:
+                return g
+            h = self.kp * np.eye(nx) + dd.T @ (kk[:, None] * dd)
+            geo = np.where(is_lin, 0.0, f / nv)                   # geometric stiffness f / |v|
+            if np.any(geo > 0):
+                at = amat[geo > 0]
+                pa = at - nrm[geo > 0][:, :, None] * dd[geo > 0][:, None, :]   # (I - n n^T) A
+                h += np.einsum("m,mkx,mky->xy", geo[geo > 0], pa, pa)
+            return g, h, kk
+
+        x = np.zeros(nx)
+        for _ in range(iters):
+            g, h, kk = grad(x, hess=True)
+            dx = -np.linalg.solve(h, g)
+            if float(np.max(np.abs(dx))) < 1e-9:
+                break
+            t = 1.0
+            if float(grad(x + dx) @ dx) > 0.0:         # the minimum along dx lies before t = 1
+                lo, hi = 0.0, 1.0
+                for _ in range(40):
+                    t = 0.5 * (lo + hi)
+                    if float(grad(x + t * dx) @ dx) > 0.0:
+                        hi = t
+                    else:
+                        lo = t
+                t = lo
+            x = x + t * dx
+            if t == 1.0 and float(np.max(np.abs(dx))) < 1e-7:
+                break
+        return x
 
     def solve(self, bend_cmd: np.ndarray, base: np.ndarray, prev: np.ndarray | None = None,
-              iters: int = 8, max_step_rad: float = 0.05) -> ContactState:
-        """Equilibrium bend for the commanded bend ``bend_cmd`` (2,) with the base at ``base``,
-        continued from the previous equilibrium ``prev`` (the segment cannot jump through the
-        wall: the commanded bend is free only if the straight path to it from ``prev`` is)."""
-        prm = self.params
-        tc = np.asarray(bend_cmd, dtype=float)
-        th = tc.copy() if prev is None else np.asarray(prev, dtype=float).copy()
-        pen_c = self.penetration(tc, base)
-        if pen_c.max() <= 0.0:
+              iters: int = 8, max_step_rad: float = 0.1, h: float = 1e-4) -> ContactState:
+        """Equilibrium piece bends for the tendon (and sag) bend ``bend_cmd`` (2,) rad of the
+        whole segment with its base at ``base``, continued from the previous equilibrium
+        ``prev`` (n, 2) (the segment cannot jump through the wall: the commanded shape is
+        taken only if the straight path to it from ``prev`` is free)."""
+        n = self.pieces
+        ph = self.phantom
+        base = np.asarray(base, dtype=float)
+        th0 = np.tile(np.asarray(bend_cmd, dtype=float) / n, (n, 1))
+        pen_body = self._body_penetration(base)
+        th = th0.copy() if prev is None else np.asarray(prev, dtype=float).reshape(n, 2).copy()
+        pen0 = self.penetration(th0, base)
+        if pen0.max() <= 0.0:
             # free if the straight path from the previous equilibrium is (short paths from a
-            # free previous bend are: the tip moves < 0.5 mm per physics step)
-            short = prev is not None and float(
-                np.max(np.abs(tc - th))) < 0.01
+            # free previous shape are: the tip moves < 0.5 mm per physics step)
+            short = prev is not None and float(np.max(np.abs(th0 - th))) < 0.01 / n
             path_free = prev is None or short or all(
-                self.penetration(th + f * (tc - th), base).max() <= 0.0 for f in (0.25, 0.5, 0.75))
+                self.penetration(th + f * (th0 - th), base).max() <= 0.0 for f in (0.25, 0.5, 0.75))
             if path_free:
-                return ContactState(bend=tc.copy())
-        k, kb, dmax = prm.stiffness_n_mm, self.kb, prm.max_indent_mm
-        pen = self.penetration(th, base)
+                return self._state(th0, pen0, pen_body)
+        # Newton on E(th) = 1/2 K |th - th0|^2 + sum_i W(d_i(th)) (W: the wall law) through the
+        # local model above (finite-difference Jacobians), Armijo backtracking on the true E
+        eye = np.eye(2 * n)
+        energy = self._energy(th, th0, base)
         for _ in range(iters):
-            i = int(np.argmax(pen))
-            g = self._grad(th, base, i, pen[i])
-            gn = float(np.linalg.norm(g))
-            if gn < 1e-9:
-                break
-            n = g / gn
-            t = np.array([-n[1], n[0]])
-            # tangential move along the level set d = const, using its osculating circle (the
-            # feasible set of bends is about a disc: the equilibrium lies towards theta_c)
-            eps = 0.01
-            a_t = float((tc - th) @ t)
-            kappa = 0.0
-            if abs(a_t) > 1e-4:       # only a real tangential move needs the level set's curvature
-                ge = self._grad(th + eps * t, base, i)
-                kappa = float((ge / max(np.linalg.norm(ge), 1e-12) - n) @ t) / eps
-            if abs(a_t) <= 1e-4:
-                th_t = th
-            elif kappa > 1e-3:
-                c = th - n / kappa
-                u = tc - c
-                th_t = c + u / (np.linalg.norm(u) * kappa) if np.linalg.norm(u) > 1e-12 else th
+            pert = np.concatenate([th[None], th[None] + h * eye.reshape(2 * n, n, 2)])
+            pts = self.points(pert, base)                                   # (2n+1, m, 3)
+            m = pts.shape[1]
+            pens = self.r - ph.clearance(pts.reshape(-1, 3)).reshape(2 * n + 1, m)
+            pen, jac = pens[0], (pens[1:] - pens[0]).T / h                  # (m,), (m, 2n)
+            p = pts[0]
+            jp = np.transpose(pts[1:] - p, (1, 2, 0)) / h                   # (m, 3, 2n)
+            ax, _ = ph.entry_coords(p)
+            is_lin = ax < 0.0
+            idx = ph.nearest_index(p)
+            t = ph.tangents[idx]
+            v0 = ph.axis_offset(p, idx)
+            amat = jp - t[:, :, None] * np.einsum("mk,mkx->mx", t, jp)[:, None, :]
+            step = self._model_step(th - th0, (pen, jac, is_lin), (v0, amat))
+            _, f, _ = self._wall(pen)
+            grad = self.kp * (th - th0).ravel() + jac.T @ f
+            big = float(np.max(np.abs(step)))
+            if big > max_step_rad:
+                step *= max_step_rad / big
+            slope = min(float(grad @ step), 0.0)
+            alpha = 1.0
+            for _ in range(8):
+                cand = th + alpha * step.reshape(n, 2)
+                e_c = self._energy(cand, th0, base)
+                if e_c <= energy + 1e-4 * alpha * slope:
+                    break
+                alpha *= 0.5
             else:
-                th_t = th + np.clip(float((tc - th) @ t), -max_step_rad, max_step_rad) * t
-            dt = th_t - th
-            if np.linalg.norm(dt) > 2 * max_step_rad:
-                th_t = th + dt * (2 * max_step_rad / np.linalg.norm(dt))
-            pen_t = self.penetration(th_t, base)
-            g = self._grad(th_t, base, i, pen_t[i])
-            gn = float(np.linalg.norm(g))
-            if gn < 1e-9:
+                break                                    # no descent: at the equilibrium
+            th, energy = cand, e_c
+            if alpha * big < 1e-5:
                 break
-            n = g / gn
-            # normal equilibrium: K_b (x - a_n) + k |g| (pen + |g| x) = 0, pen + |g| x <= d_max
-            a_n = float((tc - th_t) @ n)
-            if pen_t[i] + gn * a_n <= 0.0:
-                x = a_n                           # free along the normal
-            else:
-                x = (kb * a_n - k * gn * pen_t[i]) / (kb + k * gn * gn)
-            if pen_t[i] + gn * x > dmax:
-                x = (dmax - pen_t[i]) / gn
-            new = th_t + x * n
-            step = float(np.max(np.abs(new - th)))
-            th = new
-            pen = self.penetration(th, base)
-            if pen.max() < 0.0 and self.penetration(tc, base).max() <= 0.0:
-                th = tc.copy()                   # contact lost: the segment springs back
-                pen = self.penetration(th, base)
-                break
-            if step < 1e-4:
-                break
-        d = float(max(pen.max(), 0.0))
-        # force: the spring below d_max, else what the mould must carry (K_b |theta_c - theta|
-        # over the lever |g|, at least the spring's k d_max)
-        if d <= 0.0:
-            force = 0.0
-        elif d < dmax - 1e-6:
-            force = k * d
-        else:
-            gl = float(np.linalg.norm(self._grad(th, base, int(np.argmax(pen)), float(pen.max()))))
-            force = max(k * dmax, kb * float(np.linalg.norm(tc - th)) / max(gl, 1e-9))
-        return ContactState(bend=th, indent_mm=min(d, dmax),
-                            tip_indent_mm=float(max(pen[-1], 0.0)), force_n=float(force),
-                            residual_mm=max(0.0, d - dmax))
+        return self._state(th, self.penetration(th, base), pen_body)
 
 
 def feasible_position(phantom, p: np.ndarray, robot_radius_mm: float,

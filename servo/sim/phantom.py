@@ -109,20 +109,36 @@ class Phantom:
             return float(lat)
         return self.closest(p)[1]
 
-    def clearance(self, pts: np.ndarray) -> np.ndarray:
-        """Signed distance (mm) from points (N, 3) to the phantom's solid (tube wall beyond the
-        opening, mould face z = 0 around it): > 0 free, < 0 inside the wall or the mould.
-        Inside the tube: R - e (e the distance to the nearest centreline sample); in front of the
-        face: the distance to the face (outside the mouth) or to the mouth's rim."""
+    def nearest_index(self, pts: np.ndarray) -> np.ndarray:
+        """Index (N,) of the centreline sample nearest to each of the points (N, 3) mm."""
         pts = np.asarray(pts, dtype=float).reshape(-1, 3)
-        a, lat = self.entry_coords(pts)
-        cl = self.points
+        cl, lo = self.points, 0
         if self._z_monotonic:  # only the centreline samples near the points can be the closest
             lo = int(np.searchsorted(self._z, pts[:, 2].min() - 2.0 * self.radius_mm - 5.0))
             hi = int(np.searchsorted(self._z, pts[:, 2].max() + 2.0 * self.radius_mm + 5.0))
-            cl = cl[max(lo - 1, 0): max(hi + 1, 2)]
+            lo = max(lo - 1, 0)
+            cl = cl[lo: max(hi + 1, lo + 2)]
         d2 = np.sum((pts[:, None, :] - cl[None, :, :]) ** 2, axis=2)
-        e = np.sqrt(np.min(d2, axis=1))
+        return lo + np.argmin(d2, axis=1)
+
+    def axis_offset(self, pts: np.ndarray, idx: np.ndarray | None = None) -> np.ndarray:
+        """Offset vectors (N, 3) mm of points (N, 3) from the centreline: from the nearest
+        sample's tangent line (the local axis), so |offset| is the distance to the centreline
+        to second order in the sample spacing (smooth, unlike the distance to the samples)."""
+        pts = np.asarray(pts, dtype=float).reshape(-1, 3)
+        idx = self.nearest_index(pts) if idx is None else idx
+        w = pts - self.points[idx]
+        t = self.tangents[idx]
+        return w - np.sum(w * t, axis=1, keepdims=True) * t
+
+    def clearance(self, pts: np.ndarray) -> np.ndarray:
+        """Signed distance (mm) from points (N, 3) to the phantom's solid (tube wall beyond the
+        opening, mould face z = 0 around it): > 0 free, < 0 inside the wall or the mould.
+        Inside the tube: R - e (e the distance to the centreline, ``axis_offset``); in front of
+        the face: the distance to the face (outside the mouth) or to the mouth's rim."""
+        pts = np.asarray(pts, dtype=float).reshape(-1, 3)
+        a, lat = self.entry_coords(pts)
+        e = np.linalg.norm(self.axis_offset(pts), axis=1)
         r = self.radius_mm
         inside = r - e
         front = np.where(lat >= r, -a, np.hypot(a, r - lat))

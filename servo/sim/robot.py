@@ -1,20 +1,25 @@
 """The tendon-driven soft robot: constant-curvature kinematics and actuator dynamics.
 
 Kinematics (Webster and Jones 2010): a steerable segment of length L (70 mm) bends with constant
-curvature. Two antagonistic tendon pairs at 0 deg (x) and 90 deg (y) give bending angles
+curvature when free. Two antagonistic tendon pairs at 0 deg (x) and 90 deg (y) give bending angles
 theta_x, theta_y; the total bending is theta = |(theta_x, theta_y)| in the plane at angle
 phi = atan2(theta_y, theta_x). In the segment base frame the tip is at
     p = L * [cos(phi) (1 - cos theta) / theta, sin(phi) (1 - cos theta) / theta, sin(theta) / theta]
 with orientation Rz(phi) Ry(theta) Rz(-phi). The straight limit uses series expansions.
 The 58 mm rigid body sits behind the segment on the linear stage (q3, mm, along +z).
 
+Under wall contact the segment is not one arc: the wall's forces act along it, so its curvature
+varies (a Cosserat rod; Rucker and Webster 2011). The segment is then ``segment_pieces`` (4)
+constant-curvature pieces of equal length (piecewise constant curvature): the tendons' uniform
+moment gives every piece theta / n, and the contact (servo.sim.contact, solved by the world)
+deflects each piece by its own ``contact_bend`` row (rad, (n, 2)). Free, the pieces make the single
+arc exactly. The camera looks along the tip frame of the last piece.
+
 World frame: the phantom opening is at z = 0; at q = 0 the straight robot's tip is at the opening
 looking along +z, and the segment base is at z = q3 - L. The stage runs from ``stage_min_mm``
-(< 0: the tip retracted in front of the opening, the segment in free space) to the stroke. Positive q1 bends the tip towards +x (image right), positive q2 towards +y (down).
-Gravity sags the tip by an extra bending ``sag_rad`` towards +y. Wall contact (servo.sim.contact,
-solved by the world) bends the segment back by ``contact_bend`` (rad, (2,)): the backbone and tip
-position follow theta = theta_tendon + sag + contact_bend, the camera looks along
-theta - TIP_PIVOT contact_bend (a tip held by the wall still turns a little; servo.sim.contact).
+(< 0: the tip retracted in front of the opening, the segment in free space) to the stroke.
+Positive q1 bends the tip towards +x (image right), positive q2 towards +y (down). Gravity sags
+the tip by an extra bending ``sag_rad`` towards +y (shared out over the pieces like the tendons').
 
 Actuators: q1, q2 are motor revolutions; cable travel = 2 pi r_pulley q_cable and
 theta = travel / tendon_offset, where q_cable follows the motor through a backlash (play).
@@ -59,6 +64,7 @@ class RobotParams:
     bending_stiffness_nmm2: float = 3000.0    # segment EI (N mm^2): deflection under contact
     stall_force_n: float = 2.0        # axial friction above which the insertion stalls
     stage_min_mm: float = -30.0       # stage lower limit: tip up to 30 mm before the opening
+    segment_pieces: float = 4.0       # constant-curvature pieces the segment conforms with (int >= 1)
 
     @classmethod
     def from_dict(cls, d: dict | None) -> RobotParams:
@@ -70,10 +76,18 @@ class RobotParams:
                   "bending_stiffness_nmm2", "stall_force_n", "robot_radius_mm"):
             if not getattr(p, k) > 0:
                 raise ValueError(f"robot params: {k} must be > 0, got {getattr(p, k)}")
+        if not (p.segment_pieces >= 1 and float(p.segment_pieces).is_integer()):
+            raise ValueError(f"robot params: segment_pieces must be an integer >= 1, got "
+                             f"{p.segment_pieces}")
         return p
 
     def to_dict(self) -> dict:
         return asdict(self)
+
+    @property
+    def pieces(self) -> int:
+        """Number of constant-curvature pieces of the segment (``segment_pieces``)."""
+        return int(self.segment_pieces)
 
     @property
     def rad_per_rev(self) -> float:
@@ -107,6 +121,58 @@ def cc_tip(theta_x: float, theta_y: float, length: float) -> tuple[np.ndarray, n
     return p, rz @ ry @ rz.T
 
 
+def cc_batch(theta_x: np.ndarray, theta_y: np.ndarray, length: np.ndarray
+             ) -> tuple[np.ndarray, np.ndarray]:
+    """``cc_tip`` vectorised: tip positions (..., 3) and rotations (..., 3, 3) of constant-
+    curvature arcs with bends theta_x, theta_y (rad) and lengths ``length`` (broadcast)."""
+    tx, ty, ln = np.broadcast_arrays(np.asarray(theta_x, float), np.asarray(theta_y, float),
+                                     np.asarray(length, float))
+    th = np.hypot(tx, ty)
+    small = th < 1e-4
+    ths = np.where(small, 1.0, th)
+    a = np.where(small, th / 2.0 - th ** 3 / 24.0, (1.0 - np.cos(ths)) / ths)
+    b = np.where(small, 1.0 - th ** 2 / 6.0 + th ** 4 / 120.0, np.sin(ths) / ths)
+    cp = np.where(small, 1.0, tx / ths)
+    sp = np.where(small, 0.0, ty / ths)
+    p = np.stack([ln * cp * a, ln * sp * a, ln * b], -1)
+    c, s = np.cos(th), np.sin(th)
+    r = np.empty(th.shape + (3, 3))
+    r[..., 0, 0] = cp * cp * c + sp * sp
+    r[..., 0, 1] = r[..., 1, 0] = cp * sp * (c - 1.0)
+    r[..., 0, 2] = cp * s
+    r[..., 1, 1] = sp * sp * c + cp * cp
+    r[..., 1, 2] = sp * s
+    r[..., 2, 0] = -s * cp
+    r[..., 2, 1] = -s * sp
+    r[..., 2, 2] = c
+    return p, r
+
+
+def pcc_shape(bends: np.ndarray, length: float, fractions=(1.0,)
+              ) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
+    """A segment of ``length`` mm made of n constant-curvature pieces of equal length with bends
+    ``bends`` (..., n, 2) rad (piece by piece from the base; each piece's bend plane is in its
+    own base frame, so n pieces of the same bend theta / n make the single arc of bend theta).
+    Returns the backbone points (..., n * len(fractions), 3) at the given fractions of each
+    piece, the tip position (..., 3) and the tip rotation (..., 3, 3), all in the base frame."""
+    bends = np.asarray(bends, dtype=float)
+    n = bends.shape[-2]
+    lp = float(length) / n
+    f = np.asarray(fractions, dtype=float)
+    lead = bends.shape[:-2]
+    pos = np.zeros(lead + (3,))
+    rot = np.broadcast_to(np.eye(3), lead + (3, 3)).copy()
+    pts = []
+    for j in range(n):
+        tx, ty = bends[..., j, 0, None], bends[..., j, 1, None]      # (..., 1)
+        ps, _ = cc_batch(tx * f, ty * f, lp * f)                        # (..., m, 3)
+        pts.append(pos[..., None, :] + np.einsum("...ij,...mj->...mi", rot, ps))
+        pe, re = cc_batch(bends[..., j, 0], bends[..., j, 1], lp)
+        pos = pos + np.einsum("...ij,...j->...i", rot, pe)
+        rot = rot @ re
+    return np.concatenate(pts, axis=-2), pos, rot
+
+
 class Robot:
     """Simulated robot with actuator dynamics. q = [q1 rev, q2 rev, q3 mm] (motor positions)."""
 
@@ -128,7 +194,7 @@ class Robot:
         self._integral = np.zeros(2)
         self._prev_err = np.zeros(2)
         self.limit_flags = np.zeros(3, dtype=bool)
-        self.contact_bend = np.zeros(2)
+        self.contact_bend = np.zeros((self.params.pieces, 2))
         self.t = 0.0
         self._rng = np.random.default_rng([self.seed, 3])
 
@@ -202,9 +268,15 @@ class Robot:
         return np.array([tx, ty + self.params.sag_rad])
 
 
+    def piece_bends(self) -> np.ndarray:
+        """Bend (n, 2) rad of each of the segment's n pieces: the commanded bend shared out
+        evenly (the tendons' uniform moment) plus the contact deflection of each piece."""
+        n = self.params.pieces
+        return np.tile(self.commanded_bend() / n, (n, 1)) + self.contact_bend
+
     def effective_bend(self) -> np.ndarray:
-        """Bend (rad) of the segment's backbone: commanded bend plus the contact deflection."""
-        return self.commanded_bend() + self.contact_bend
+        """Total bend (2,) rad of the segment's backbone: commanded plus contact deflection."""
+        return self.piece_bends().sum(axis=0)
 
     def base_position(self) -> np.ndarray:
         """Segment base (3,) mm in the world frame (on the stage axis)."""
@@ -214,11 +286,9 @@ class Robot:
     def tip_pose(self) -> tuple[np.ndarray, np.ndarray]:
         """Tip (camera) position (3,) mm and rotation (3,3) in the world frame; columns of R are
         camera x (image right), camera y (image down) and the viewing direction."""
-        from servo.sim.contact import TIP_PIVOT
-
         b = self.effective_bend()
-        p_loc, r = cc_tip(float(b[0]), float(b[1]), self.params.segment_length_mm)
-        if np.any(self.contact_bend != 0):
-            bv = b - TIP_PIVOT * self.contact_bend
-            r = cc_tip(float(bv[0]), float(bv[1]), self.params.segment_length_mm)[1]
+        if not np.any(self.contact_bend != 0):       # one arc: the closed form
+            p_loc, r = cc_tip(float(b[0]), float(b[1]), self.params.segment_length_mm)
+        else:
+            _, p_loc, r = pcc_shape(self.piece_bends(), self.params.segment_length_mm)
         return self.base_position() + p_loc, r

@@ -41,7 +41,8 @@ class SimWorld:
         cp = contact if isinstance(contact, ContactParams) else ContactParams.from_dict(contact)
         rp = robot.params
         self.contact_model = ContactModel(phantom, cp, rp.robot_radius_mm,
-                                          rp.bending_stiffness_nmm2, rp.segment_length_mm)
+                                          rp.bending_stiffness_nmm2, rp.segment_length_mm,
+                                          pieces=rp.pieces, body_length_mm=rp.body_length_mm)
         self.seed = seed
         self.reset()
 
@@ -71,10 +72,10 @@ class SimWorld:
 
     def _solve(self, continued: bool = True) -> ContactState:
         r = self.robot
-        prev = r.effective_bend() if continued else None
+        prev = r.piece_bends() if continued else None
         st = self.contact_model.solve(r.commanded_bend(), r.base_position(), prev,
                                       iters=8 if continued else 60)
-        r.contact_bend = st.bend - r.commanded_bend()
+        r.contact_bend = st.bend - r.commanded_bend() / r.params.pieces
         self.contact_state = st
         return st
 

@@ -34,7 +34,7 @@ def test_pose_forced_into_the_wall_is_resolved_or_refused():
     w.reset(np.array([0.05, 0.0, 40.0]))
     assert w.in_contact and w.indent_mm > 0 and w.contact_force_n > 0
     _bound_holds(w)
-    assert w.robot.contact_bend[0] < 0           # the wall bent the segment back
+    assert w.robot.contact_bend.sum(axis=0)[0] < 0   # the wall bent the segment back
     obs = w.observe()
     assert obs.center_px is not None              # the lumen is still in view
     with pytest.raises(ValueError, match="wall.max_indent_mm"):
