@@ -19,6 +19,7 @@ stage_kp: 20.0               # stage P loop gain (1/s)
 sag_rad: 0.02                # gravity sag: extra bending of the tip towards +y (down)
 velocity_noise: 0.005        # motor speed noise, fraction of max speed (seeded)
 substep_s: 0.002             # internal integration step
-bending_stiffness_nmm2: 3000.0   # segment EI (N mm^2): cantilever deflection under wall contact (3 EI / L^3 = 0.026 N/mm)
+bending_stiffness_nmm2: 3000.0   # segment EI (N mm^2): each piece a rotational spring EI / (L / pieces) under wall contact
 stall_force_n: 2.0           # axial wall friction (N) above which the insertion stalls (tip sticks)
 stage_min_mm: -30.0          # stage lower limit (mm): the tip up to 30 mm in front of the opening (q3 = 0: at it)
+segment_pieces: 4            # constant-curvature pieces the segment conforms with under wall contact (ours; 1: one arc)

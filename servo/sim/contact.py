@@ -1,35 +1,35 @@
 """Wall contact of the robot with the phantom: quasi-static, solved once per physics step.
 
 The phantom is soft silicone held in a rigid mould; the robot is a steerable segment of radius
-``robot_radius_mm`` on a rigid body. Nothing passes through the wall:
+``robot_radius_mm`` on a rigid body that runs on the straight stage axis. Nothing passes through
+the wall:
 
-* Geometry: the segment's backbone is sampled at arc fractions ``SEGMENT_FRACTIONS`` (the tip
-  last). A sample at signed clearance c from the phantom's solid (``Phantom.clearance``: tube wall
-  or mould face) penetrates by pen = r_robot - c; the indentation is d = max(0, max_i pen_i).
-* Wall: linear elastic up to ``max_indent_mm`` (the silicone's compressible thickness, then the
-  rigid mould): normal force F = k_w d for d < d_max (Hertz-free linear spring, the usual
-  penalty model of soft-tissue contact; e.g. Duriez 2013); at d = d_max the mould carries any
-  further load (a unilateral constraint).
-* Segment: the tendons command the constant-curvature bend theta_c (2,) rad, i.e. a uniform
-  moment M = EI theta_c / L (bending stiffness EI, ``bending_stiffness_nmm2``). The contact force
-  bends the segment back to the effective bend theta whose constant-curvature shape gives the
-  backbone (a lumped rotational spring K_b = EI / L, the pseudo-rigid-body view of Howell 2001).
-  Quasi-static equilibrium minimises E(theta) = 1/2 K_b |theta - theta_c|^2 + 1/2 k_w d(theta)^2
-  subject to d(theta) <= d_max, continued from the previous step's theta. Each iteration moves
-  along the level set of d (its osculating circle: the feasible set of bends is about a disc) and
-  then solves the normal equation with d linearised, d ~ d0 + |g| x (g = dd/dtheta):
-      K_b (x - a_n) + k_w |g| (d0 + |g| x) = 0,   x limited so that d <= d_max,
-  where a_n is the normal component of theta_c - theta. The contact force is k_w d below d_max and
-  K_b |theta_c - theta| / |g| (what the mould carries) at it.
-* Tip pivot: a segment under the uniform tendon moment and a tip force F (Euler-Bernoulli,
-  Timoshenko & Gere) has tip displacement theta_c L/2 - F L^3/(3 EI) and tip angle
-  theta_c - F L^2/(2 EI); holding the displacement at that of theta gives the tip angle
-  theta + TIP_PIVOT (theta_c - theta) with TIP_PIVOT = 1/4. The camera looks along that angle:
-  a tip held by the wall still turns a little when the tendons pull.
+* Geometry: the segment is n constant-curvature pieces (piecewise constant curvature; free, they
+  make the single arc of servo.sim.robot). Its backbone is sampled at ``MIN_SAMPLES`` (8) points
+  (evenly per piece, the tip last) and the rigid body every ``BODY_SPACING_MM``. A sample at
+  signed clearance c from the phantom's solid (``Phantom.clearance``: tube wall or mould face)
+  penetrates by pen = r_robot - c; the indentation reported is d = max(0, max_i pen_i).
+* Wall: linear elastic up to ``max_indent_mm`` (the silicone's compressible thickness), normal
+  force k_w pen per sample (the usual penalty model of soft-tissue contact; e.g. Duriez 2013);
+  beyond it the rigid mould, a penalty of ``MOULD_N_MM`` (a few newtons press a few hundredths of
+  a millimetre further). W(pen) is that law's energy (convex, C1).
+* Segment: the tendons command the bend theta_c (2,) rad, a uniform moment M = EI theta_c / L
+  (bending stiffness EI, ``bending_stiffness_nmm2``): every piece is a rotational spring
+  K = EI / (L / n) about theta_c / n (the pseudo-rigid-body view of Howell 2001, piece by piece).
+  Under contact the curvature varies along the segment (a Cosserat rod; Rucker and Webster 2011):
+  the equilibrium piece bends minimise
+      E(theta) = 1/2 K sum_j |theta_j - theta_c / n|^2 + sum_i W(pen_i(theta)),
+  continued from the previous step's shape (the segment cannot jump through the wall). Newton
+  iterations on a local model that keeps the wall's curvature (pen_i = r - R + |v_i + A_i x|,
+  v_i the sample's offset from the local axis, A_i its Jacobian; samples at the mould face
+  linearised), an exact line search on the model, then backtracking on the true E. The contact
+  force is the sum of the samples' forces (the rigid body's included; it cannot deflect). A tip
+  held by the wall still turns when the tendons pull: the distal piece bends, the proximal ones
+  are held.
 * Friction (Coulomb, coefficient mu_f): inserting against the wall costs the axial force
-  mu_f F; beyond the insertion's thrust ``stall_force_n`` the stage stalls (the tip sticks),
-  below it the tip slides along the wall (it follows the constraint above). Friction against the
-  bending motion is not modelled.
+  mu_f F (F the total normal force); beyond the insertion's thrust ``stall_force_n`` the stage
+  stalls (the tip sticks), below it the tip slides along the wall (it follows the constraint
+  above). Friction against the bending motion is not modelled.
 """
 
 from __future__ import annotations
