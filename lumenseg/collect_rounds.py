@@ -33,6 +33,12 @@ from lumenseg.data.format import DATASET_JSON, DatasetError, read_json, write_da
 from lumenseg.data.format import write_json_atomic as _write_json
 
 
+def _cpu_seconds() -> float:
+    """CPU seconds of this process and its finished children (each round trains in a child)."""
+    t = os.times()
+    return t.user + t.system + t.children_user + t.children_system
+
+
 def _link_or_copy(src: str, dst: str) -> None:
     try:
         os.link(src, dst)
@@ -113,11 +119,11 @@ class _Clock:
 
     @staticmethod
     def start() -> tuple[float, float]:
-        return time.perf_counter(), time.process_time()
+        return time.perf_counter(), _cpu_seconds()
 
     def stop(self, stage: str, started: tuple[float, float]) -> None:
         self.secs[stage] = time.perf_counter() - started[0]
-        self.cpu[stage] = time.process_time() - started[1]
+        self.cpu[stage] = _cpu_seconds() - started[1]
 
 
 def _check_rounds(r: dict) -> tuple[int, Path]:
@@ -140,12 +146,12 @@ def _check_rounds(r: dict) -> tuple[int, Path]:
 
 def _oracle_views(plain: dict, r: dict, rd: Path) -> dict:
     """The expert's own visited views, before round 0 (``loop_oracle/``); their timings."""
-    tic, ctic = time.perf_counter(), time.process_time()
+    tic, ctic = time.perf_counter(), _cpu_seconds()
     collect(dict(plain, detector="oracle", model_path=None, out=str(rd / "loop_oracle"),
                  collect={**dict(plain.get("collect") or {}), "prefix": "oracle",
                           "trials": int(r["oracle_trials"]), "force": False}))
     return {"oracle_collect_seconds": round(time.perf_counter() - tic, 1),
-            "oracle_collect_cpu_seconds": round(time.process_time() - ctic, 1)}
+            "oracle_collect_cpu_seconds": round(_cpu_seconds() - ctic, 1)}
 
 
 def _export_round(run: Path, data_k: Path, plain: dict) -> Path:

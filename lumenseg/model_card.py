@@ -24,8 +24,12 @@ DEFAULT_OUT = REPO_ROOT / "models" / "reference"
 
 REFERENCE_RECIPE = [  # configs/experiment/reference.yaml, docs/training.md "The reference model"
     "lumenseg-synth out=data/reference cases=22 frames=40 test_cases=2 seed=7",
-    "lumenseg-collect task=rounds experiment=reference",
-    "python -m lumenseg.model_card runs/reference/rounds --out models/reference",
+    "lumenseg-collect task=rounds experiment=reference rounds.n=2",
+    "lumenseg-export run=runs/reference/rounds/round_0/ensemble/final "
+    "out=runs/reference/rounds/round_0/export/ensemble_rt data.root=runs/reference/rounds/data_0 "
+    "runtimes=auto",
+    "python -m lumenseg.model_card runs/reference/rounds --round 0 "
+    "--export runs/reference/rounds/round_0/export/ensemble_rt --out models/reference",
 ]
 
 FAILURE_MODES = [
