@@ -47,6 +47,8 @@ def wall_bound_summary(rows: list[dict]) -> dict:
 
 def centering_metrics(tel: dict) -> dict:
     keep = np.array([s not in ("CALIBRATE",) for s in tel["state"]]) & np.isfinite(tel["rho"])
+    if not keep.any():  # the lumen never detected after calibration (e.g. lost at the start)
+        raise ValueError("centring metrics: no row with a detected centre after calibration")
     t = np.asarray(tel["t"], dtype=float)[keep]
     m = step_response(t - t[0], np.asarray(tel["rx"])[keep], np.asarray(tel["ry"])[keep],
                       np.asarray(tel["rho"])[keep])

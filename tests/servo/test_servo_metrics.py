@@ -89,3 +89,14 @@ def test_number_of_peaks():
     assert number_of_peaks(_bell(), 10.0) == pytest.approx(0.1)
     with pytest.raises(ValueError, match="path_length"):
         number_of_peaks(v, 0.0)
+
+
+def test_centring_trial_that_never_saw_the_lumen_is_a_metrics_error_not_a_crash():
+    import numpy as np
+
+    from servo.trial_metrics import centering_metrics
+
+    tel = {"state": ["CALIBRATE", "LOST", "LOST"], "t": [0.0, 0.1, 0.2],
+           "rho": [np.nan, np.nan, np.nan], "rx": [np.nan] * 3, "ry": [np.nan] * 3}
+    with pytest.raises(ValueError, match="no row with a detected centre"):
+        centering_metrics(tel)  # run_trial records it as metrics_error and keeps the row
