@@ -35,6 +35,7 @@ import onnxruntime as ort
 import torch
 
 from deploy import LumenDetector, backends
+from deploy.fileio import write_json_atomic
 from deploy.manifest import sha256_file
 from lumenseg.data.toy import toy_frames
 from lumenseg.export.export import ProbabilityModel, export_onnx
@@ -288,10 +289,7 @@ def main(argv: list[str] | None = None) -> int:
               "cpu_count": os.cpu_count(), "loadavg_start": load0,
               "loadavg_end": os.getloadavg(), "note": a.note,
               "omp_wait_policy": os.environ.get("OMP_WAIT_POLICY"), "rows": rows}
-    a.out.parent.mkdir(parents=True, exist_ok=True)
-    tmp_out = a.out.with_suffix(".json.tmp")
-    tmp_out.write_text(json.dumps(result, indent=2) + "\n")
-    os.replace(tmp_out, a.out)
+    write_json_atomic(a.out, result, sort_keys=False)
     print(markdown_table(result))
     print(f"wrote {a.out}")
     return 0

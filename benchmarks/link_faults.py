@@ -19,7 +19,6 @@ Writes benchmarks/results/link_faults.json (or --out).
 from __future__ import annotations
 
 import argparse
-import json
 import os
 import platform
 import signal
@@ -31,6 +30,7 @@ from pathlib import Path
 
 import numpy as np
 
+from deploy.fileio import write_json_atomic
 from servo import signals
 from servo.control import ControlConfig
 from servo.detection import Detection
@@ -166,8 +166,7 @@ def main() -> None:
         f = out["faults"][mode]
         print(f"{mode:18s} host zero {f['host_zero_s']}  motors zero {f['motors_zero_s']}  "
               f"abort {f['abort_s']['median']} s  {f['reasons'][0][:60]}", flush=True)
-    args.out.parent.mkdir(parents=True, exist_ok=True)
-    args.out.write_text(json.dumps(out, indent=2) + "\n")
+    write_json_atomic(args.out, out, sort_keys=False)
     print(f"wrote {args.out}")
 
 

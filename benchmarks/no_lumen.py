@@ -74,7 +74,7 @@ def main(argv: list[str] | None = None) -> int:
     p.add_argument("--out", type=Path, default=ROOT / "benchmarks" / "results" / "no_lumen.json")
     a = p.parse_args(argv)
     res = run(a.model, a.frames, tuple(a.size), a.seed)
-    write_json_atomic(a.out, res)
+    write_json_atomic(a.out, res, sort_keys=False)
     print(json.dumps({k: res[k] for k in ("frames", "found_fraction", "reasons",
                                           "uniform_found_bgr")}))
     return 0

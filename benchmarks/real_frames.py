@@ -30,7 +30,6 @@ ground truth is empty, has none and is counted. Writes JSON (default
 from __future__ import annotations
 
 import argparse
-import json
 import os
 import platform
 import sys
@@ -45,6 +44,7 @@ if str(ROOT) not in sys.path:
     sys.path.insert(0, str(ROOT))
 
 from deploy.darkest import DarkestRegionDetector  # noqa: E402
+from deploy.fileio import write_json_atomic  # noqa: E402
 from deploy.fov import FovTracker  # noqa: E402
 from lumenseg.data.format import DatasetError, load_dataset, read_image, read_mask  # noqa: E402
 from lumenseg.evaluation import scoring  # noqa: E402
@@ -284,8 +284,7 @@ def main(argv: list[str] | None = None) -> int:
         return 2
     names = "_".join(n for n in out["models"]) or "darkest"
     path = Path(a.out) if a.out else RESULTS / f"real_frames_{names}.json"
-    path.parent.mkdir(parents=True, exist_ok=True)
-    path.write_text(json.dumps(out, indent=1))
+    write_json_atomic(path, out, sort_keys=False)
     for set_name, res in out["sets"].items():
         print(f"{set_name} ({len(res['cases'])} cases):")
         for n, s in res["summary"].items():

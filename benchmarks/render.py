@@ -19,7 +19,6 @@ for _v in ("OMP_NUM_THREADS", "OPENBLAS_NUM_THREADS", "MKL_NUM_THREADS", "NUMEXP
     os.environ[_v] = "1"
 
 import argparse  # noqa: E402
-import json  # noqa: E402
 import platform  # noqa: E402
 import sys  # noqa: E402
 import time  # noqa: E402
@@ -29,6 +28,7 @@ import cv2  # noqa: E402
 import numpy as np  # noqa: E402
 
 sys.path.insert(0, str(Path(__file__).resolve().parents[1]))
+from deploy.fileio import write_json_atomic  # noqa: E402
 from servo.sim.phantom import paper_phantom  # noqa: E402
 from servo.sim.render import Renderer  # noqa: E402
 from servo.sim.robot import Robot  # noqa: E402
@@ -86,10 +86,7 @@ def main() -> None:
            world_ms, "threads": 1, "machine": platform.processor() or platform.machine(),
            "python": platform.python_version(), "numpy": np.__version__, "cpu_count": os.cpu_count(),
            "load_average": list(os.getloadavg())}
-    args.out.parent.mkdir(parents=True, exist_ok=True)
-    tmp = args.out.with_suffix(".json.tmp")
-    tmp.write_text(json.dumps(out, indent=2) + "\n")
-    os.replace(tmp, args.out)
+    write_json_atomic(args.out, out, sort_keys=False)
     for r in rows:
         print(f"render {r['width']}x{r['height']}: {r['fps']:.1f} frames/s "
               f"(p50 {r['p50_ms']:.2f} ms, p95 {r['p95_ms']:.2f} ms; "

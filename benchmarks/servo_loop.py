@@ -62,6 +62,8 @@ def main(argv: list[str] | None = None) -> int:
 
     from deploy import LumenDetector
     from deploy.commands import CONFIG_DIR
+    from deploy.config import plain_config
+    from deploy.fileio import write_json_atomic
     from servo.detection import OracleDetector
     from servo.run import build_rig, run_loop
 
@@ -75,9 +77,7 @@ def main(argv: list[str] | None = None) -> int:
     a = p.parse_args(argv)
     with initialize_config_dir(config_dir=str(CONFIG_DIR), version_base="1.3"):
         cfg = compose("servo", overrides=["detector=oracle", f"phantom_id={a.path}", *a.overrides])
-    from omegaconf import OmegaConf
-
-    plain = OmegaConf.to_container(cfg, resolve=True)
+    plain = plain_config(cfg)
     acc: dict = {}
     with tempfile.TemporaryDirectory(prefix="lumenseg-servo-bench-") as tmp:
         model_dir = a.model or untrained_ensemble(Path(tmp) / "ensemble", a.size)
@@ -111,11 +111,10 @@ def main(argv: list[str] | None = None) -> int:
            "steps": res.steps, "per_step_ms": split, "threads": a.threads,
            "machine": {"cpu_count": os.cpu_count(), "platform": platform.platform(),
                        "loadavg": os.getloadavg()}}
-    a.out.parent.mkdir(parents=True, exist_ok=True)
     runs = json.loads(a.out.read_text()).get("runs", []) if a.out.is_file() else []
     key = (out["model"], out["path"], tuple(out["camera"]), a.threads)
     runs = [r for r in runs if (r["model"], r["path"], tuple(r["camera"]), r["threads"]) != key]
-    a.out.write_text(json.dumps({"runs": runs + [out]}, indent=2) + "\n")
+    write_json_atomic(a.out, {"runs": runs + [out]}, sort_keys=False)
     print(json.dumps(out, indent=2))
     return 0 if res.state.value == "DONE" else 1
 

@@ -25,9 +25,11 @@ This rule is ours (the paper thresholds the ensemble's output at 0.5 and takes t
 from __future__ import annotations
 
 import math
-from dataclasses import asdict, dataclass, fields
+from dataclasses import asdict, dataclass
 
 import numpy as np
+
+from deploy.config import checked_keys
 
 REASONS = ("ok", "uniform", "non_finite", "empty", "too_large", "low_confidence")
 
@@ -55,11 +57,7 @@ class DecisionRule:
     @classmethod
     def from_dict(cls, d: dict | None) -> DecisionRule:
         """Build from a config mapping; an unknown key is a clear error."""
-        d = dict(d or {})
-        known = {f.name for f in fields(cls)}
-        bad = sorted(set(d) - known)
-        if bad:
-            raise ValueError(f"decision: unknown key(s) {bad}, expected some of {sorted(known)}")
+        d = checked_keys(cls, d, "decision")
         return cls(**{k: float(v) for k, v in d.items()})
 
     def to_dict(self) -> dict:

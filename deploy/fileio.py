@@ -1,8 +1,10 @@
-"""Atomic file writes: a temporary file in the target's folder, then ``os.replace``.
+"""File and JSON output, atomic: a temporary file in the target's folder, then ``os.replace``.
 
-The one implementation for the whole project (lumenseg and servo import it from here, since
-deploy is the torch-free bottom layer): an interrupted write never leaves a half file and never
-corrupts what was there before. Files are made readable by others (0644), unlike mkstemp's 0600.
+The one implementation for the whole project (lumenseg, servo and the benchmarks import it from
+here; deploy is the torch-free bottom layer, docs/contracts.md "Layering"): an interrupted write
+never leaves a half file and never corrupts what was there before. Files are made readable by
+others (0644), unlike mkstemp's 0600. JSON keys are sorted unless the caller asks for its own
+order (``sort_keys=False``: servo's results, registration and run summaries).
 """
 
 from __future__ import annotations
@@ -56,7 +58,8 @@ def _json_default(o: object) -> object:
     raise TypeError(f"not JSON serialisable: {type(o).__name__}")
 
 
-def write_json_atomic(path: str | os.PathLike, obj: object, sort_keys: bool = False) -> Path:
-    """Write ``obj`` as indented JSON atomically (numpy scalars/arrays and paths converted)."""
+def write_json_atomic(path: str | os.PathLike, obj: object, sort_keys: bool = True) -> Path:
+    """Write ``obj`` as indented JSON atomically (numpy scalars/arrays and paths converted);
+    keys sorted (the same object, the same bytes) unless ``sort_keys=False`` (insertion order)."""
     text = json.dumps(obj, indent=2, sort_keys=sort_keys, default=_json_default) + "\n"
     return write_text_atomic(path, text)

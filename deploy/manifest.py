@@ -13,8 +13,6 @@ import json
 import os
 from pathlib import Path
 
-from deploy.fileio import write_json_atomic as _write_json_atomic
-
 MANIFEST_NAME = "manifest.json"
 MODEL_NAME = "model.onnx"
 MANIFEST_FORMAT = "lumenseg-onnx/1"
@@ -58,11 +56,6 @@ def sha256_file(path: str | os.PathLike) -> str:
         for block in iter(lambda: f.read(1 << 20), b""):
             h.update(block)
     return h.hexdigest()
-
-
-def write_json_atomic(path: str | os.PathLike, obj: object) -> Path:
-    """Write JSON (sorted keys) via a temporary file in the same folder and os.replace."""
-    return _write_json_atomic(path, obj, sort_keys=True)
 
 
 def resolve_model(path: str | os.PathLike) -> tuple[Path, Path]:

@@ -22,14 +22,15 @@ import time
 from pathlib import Path
 
 import numpy as np
-from omegaconf import DictConfig, OmegaConf
+from omegaconf import DictConfig
 
+from deploy.config import check_keys, plain_config
+from deploy.fileio import write_json_atomic
 from lumenseg.data.format import (
     DATASET_JSON,
     read_json,
     write_case,
     write_dataset_json,
-    write_json_atomic,
 )
 from servo.detection import Detection, make_detector
 from servo.sim.appearance import TRAIN_HUES
@@ -104,17 +105,10 @@ class PerturbedDetector:
                          det.latency_s, getattr(det, "reason", "ok"))
 
 
-def _plain(cfg) -> dict:
-    return OmegaConf.to_container(cfg, resolve=True) if OmegaConf.is_config(cfg) else dict(cfg)
-
-
 def check_collect(plain: dict) -> dict:
     """The ``collect`` section, validated (a clear error names the key)."""
     c = dict(plain["collect"])
-    p = dict(c["perturb"])
-    bad = sorted(set(p) - set(PERTURB_KEYS))
-    if bad:
-        raise ValueError(f"collect.perturb: unknown keys {bad}; expected some of {PERTURB_KEYS}")
+    p = check_keys(c["perturb"], PERTURB_KEYS, "collect.perturb")
     for k in ("dropout", "excursion_prob"):
         if not 0.0 <= float(p.get(k, 0.0)) <= 1.0:
             raise ValueError(f"collect.perturb.{k} = {p[k]}, expected a probability in [0, 1]")
@@ -266,7 +260,7 @@ def clips(cases: list[tuple], clip: int | None, every: int | None):
 def collect(cfg) -> dict:
     """``task=collect``: run perturbed trials and write them as cases of the dataset ``out``
     (dataset.json lists old and new cases; the new ones are never test cases)."""
-    plain = _plain(cfg)
+    plain = plain_config(cfg)
     check_collect(plain)
     out = Path(plain["out"])
     summary_path = out / "collect.json"
@@ -304,7 +298,7 @@ def collect(cfg) -> dict:
 
 def closed_loop(cfg, out: Path | None = None) -> dict:
     """``task=evaluate``: unperturbed navigation trials with the detector (no frames kept)."""
-    plain = _plain(cfg)
+    plain = plain_config(cfg)
     c = dict(plain["collect"])
     out = Path(out or plain["out_dir"])
     rows, _ = run_trials(plain, out, record=False, perturb=False,

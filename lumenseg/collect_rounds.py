@@ -28,9 +28,9 @@ from pathlib import Path
 
 from omegaconf import OmegaConf
 
+from deploy.fileio import write_json_atomic as _write_json
 from lumenseg.collect import _plain, closed_loop, collect, log
 from lumenseg.data.format import DATASET_JSON, DatasetError, read_json, write_dataset_json
-from lumenseg.data.format import write_json_atomic as _write_json
 
 
 def _cpu_seconds() -> float:

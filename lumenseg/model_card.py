@@ -17,7 +17,8 @@ import sys
 from pathlib import Path
 
 from deploy.commands import ArgumentParser, argparse_command
-from lumenseg.data.format import read_json, write_json_atomic
+from deploy.fileio import write_json_atomic
+from lumenseg.data.format import read_json
 from lumenseg.paths import REPO_ROOT, repo_commit
 
 DEFAULT_OUT = REPO_ROOT / "models" / "reference"

@@ -17,8 +17,9 @@ from collections.abc import Iterator, Mapping
 from pathlib import Path
 
 import numpy as np
-from omegaconf import DictConfig, OmegaConf
+from omegaconf import DictConfig
 
+from deploy.config import check_keys, plain_config
 from lumenseg.data.format import write_case, write_dataset_json
 from servo.sim.appearance import HELD_OUT_HUE, TRAIN_HUES
 from servo.sim.contact import ContactParams
@@ -31,12 +32,6 @@ from servo.sim.world import SimWorld
 
 CAMERA_KEYS = ("width", "height", "fov_deg", "mask_depth_mm", "far_mm", "march_mm",
                "vignetting", "gamma", "artefacts", "border", "border_radius")
-
-
-def _plain(cfg: object) -> dict:
-    if isinstance(cfg, DictConfig):
-        return OmegaConf.to_container(cfg, resolve=True)  # type: ignore[return-value]
-    return dict(cfg or {})  # type: ignore[arg-type]
 
 
 def case_plan(cases: int, test_cases: int, seed: int, phantom_cfg: Mapping) -> list[dict]:
@@ -75,9 +70,7 @@ def make_phantom(entry: Mapping, phantom_cfg: Mapping) -> Phantom:
 
 
 def make_renderer(phantom: Phantom, camera_cfg: Mapping) -> Renderer:
-    unknown = set(camera_cfg) - set(CAMERA_KEYS)
-    if unknown:
-        raise ValueError(f"camera: unknown keys {sorted(unknown)}; expected some of {CAMERA_KEYS}")
+    check_keys(camera_cfg, CAMERA_KEYS, "camera")
     return Renderer(phantom, **dict(camera_cfg))
 
 
@@ -121,7 +114,7 @@ def case_look(entry: Mapping, border_cfg: Mapping | None, realism_cfg: Mapping |
 
 def synthesize(cfg: DictConfig | Mapping) -> dict:
     """Write the dataset described by ``cfg`` (see configs/synth.yaml); returns a summary."""
-    c = _plain(cfg)
+    c = plain_config(cfg)
     t0 = time.perf_counter()
     out = Path(c["out"])
     cases, frames, n_test = int(c["cases"]), int(c["frames"]), int(c["test_cases"])

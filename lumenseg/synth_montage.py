@@ -16,7 +16,8 @@ import cv2
 import numpy as np
 from omegaconf import DictConfig
 
-from lumenseg.synth import _plain, case_plan, render_case
+from deploy.config import plain_config
+from lumenseg.synth import case_plan, render_case
 from servo.sim.trajectory import TrajectoryParams
 
 N_COLUMNS = 6
@@ -36,7 +37,7 @@ def _overlay(img_bgr: np.ndarray, mask: np.ndarray, centre) -> np.ndarray:
 
 def montage_image(cfg: DictConfig | Mapping, columns: int = N_COLUMNS) -> np.ndarray:
     """BGR montage: one column per case (frames spread through the case)."""
-    c = _plain(cfg)
+    c = plain_config(cfg)
     cam, phc = dict(c.get("camera") or {}), dict(c.get("phantom") or {})
     tcfg = dict(c.get("trajectory") or {})
     tcfg.pop("mode", None)
@@ -66,7 +67,7 @@ def montage_image(cfg: DictConfig | Mapping, columns: int = N_COLUMNS) -> np.nda
 
 def write_montage(cfg: DictConfig | Mapping, path: str | Path | None = None) -> Path:
     """Render the montage and write it (atomically) to ``path`` or cfg.montage_path."""
-    c = _plain(cfg)
+    c = plain_config(cfg)
     path = Path(path or c["montage_path"])
     path.parent.mkdir(parents=True, exist_ok=True)
     tmp = path.with_name(f".{path.stem}.tmp.png")

@@ -27,7 +27,7 @@ from dataclasses import dataclass, field
 
 import numpy as np
 
-from servo.configcheck import checked_keys
+from deploy.config import checked_keys
 
 #: The paper's thresholds are for a 640 px wide camera; other widths scale linearly.
 REFERENCE_WIDTH_PX = 640.0

@@ -26,8 +26,9 @@ from pathlib import Path
 
 import numpy as np
 
+from deploy.config import plain_config
+from deploy.fileio import write_json_atomic, write_text_atomic
 from servo.control import scaled_px
-from servo.fileio import write_json_atomic, write_text_atomic
 from servo.loop import State
 from servo.rigs.sim import read_track
 from servo.run import build_rig, log, run_loop
@@ -67,12 +68,6 @@ def variant_overlay(variant: str) -> dict:
     d = OmegaConf.to_container(OmegaConf.load(VARIANT_DIR / f"{variant}.yaml"), resolve=True)
     d.pop("defaults", None)
     return d
-
-
-def _plain(cfg) -> dict:
-    from omegaconf import OmegaConf
-
-    return OmegaConf.to_container(cfg, resolve=True) if OmegaConf.is_config(cfg) else copy.deepcopy(cfg)
 
 
 def with_variant(plain: dict, variant: str) -> dict:
@@ -277,7 +272,7 @@ def run_task(cfg) -> dict:
     """Run the centring or navigation experiment described by the config; write its outputs."""
     from servo.report import write_figures, write_table
 
-    plain = _plain(cfg)
+    plain = plain_config(cfg)
     task = plain["task"]
     if plain["rig"]["kind"] != "sim":
         raise ValueError("task=centering|navigation run on the simulated rig (rig=sim)")
@@ -311,7 +306,7 @@ def run_task(cfg) -> dict:
                "calibration": {p: c[1] for p, c in calib.items()},
                "image_size": list(build_rig(plain, "A", seed).image_size),
                "wall_time_s": time.perf_counter() - t_start}
-    write_json_atomic(out / "results.json", results)
+    write_json_atomic(out / "results.json", results, sort_keys=False)
     write_table(results, out / "table.md")
     write_figures(results, out, plain)
     log(f"{task}: {len(rows)} trials -> {out}; worst wall-bound row {worst:+.3f} mm "
@@ -345,7 +340,7 @@ def merge_results(inputs: list[Path], out: Path) -> dict:
            "wall_time_s": float(sum(r.get("wall_time_s", 0.0) for r in parts)),
            "merged_from": [str(p) for p in inputs]}
     out.mkdir(parents=True, exist_ok=True)
-    write_json_atomic(out / "results.json", res)
+    write_json_atomic(out / "results.json", res, sort_keys=False)
     write_table(res, out / "table.md")
     return res
 

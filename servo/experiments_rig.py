@@ -27,8 +27,9 @@ from pathlib import Path
 
 import numpy as np
 
+from deploy.config import plain_config
+from deploy.fileio import write_json_atomic, write_text_atomic
 from servo.control import scaled_px
-from servo.fileio import write_json_atomic, write_text_atomic
 from servo.loop import State
 from servo.rig_metrics import read_tracker_csv, rig_trial_metrics, write_tracker_csv
 from servo.rig_moves import centering_start, go_to_start
@@ -332,7 +333,7 @@ def _write_rig_results(session: _RigSession, variants: list[str], paths: list[st
     results["wall_time_s"] = time.perf_counter() - t_start
     if stopped is not None:
         results["stopped"] = f"{type(stopped).__name__}: {stopped}"
-    write_json_atomic(out / "results.json", results)
+    write_json_atomic(out / "results.json", results, sort_keys=False)
     write_table(results, out / "table.md")
     if s.task == "centering":
         write_figures(results, out, s.plain)
@@ -344,17 +345,16 @@ def _write_rig_results(session: _RigSession, variants: list[str], paths: list[st
 
 def run_rig_task(cfg) -> dict:
     """task=centering|navigation on rig=hardware|hil; writes the outputs the sim experiments do."""
-    from servo.experiments import _plain
     from servo.operator import OperatorAbort
     from servo.rigs.base import RigFault
 
-    plain = _plain(cfg)
+    plain = plain_config(cfg)
     counts, variants, regs = _check_rig_task(plain)
     out = Path(plain["out_dir"])
     (out / "telemetry").mkdir(parents=True, exist_ok=True)
     write_text_atomic(out / "config.yaml", __import__("yaml").safe_dump(plain, sort_keys=False))
     if regs:
-        write_json_atomic(out / "registration.json", {"paths": regs})
+        write_json_atomic(out / "registration.json", {"paths": regs}, sort_keys=False)
     session = _RigSession(plain, regs, out)
     t_start = time.perf_counter()
     stopped: Exception | None = None

@@ -13,7 +13,7 @@ from dataclasses import asdict, dataclass, field
 
 import numpy as np
 
-from servo.configcheck import checked_keys
+from deploy.config import checked_keys
 
 
 @dataclass

@@ -17,8 +17,8 @@ from pathlib import Path
 
 import numpy as np
 
+from deploy.config import checked_keys
 from deploy.decision import accepted
-from servo.configcheck import checked_keys
 from servo.control import ControlConfig, Controller
 from servo.jacobian import CalibrationConfig, JacobianCalibrator, OnlineJacobian
 from servo.rigs.base import RigFault

@@ -32,7 +32,7 @@ from pathlib import Path
 import numpy as np
 import yaml
 
-from servo.fileio import write_json_atomic
+from deploy.fileio import write_json_atomic
 
 CONFIG_DIR = Path(__file__).resolve().parents[1] / "configs"
 
@@ -288,10 +288,10 @@ def run_register(plain: dict, log=print) -> dict:
            if "hil_check" in entry else ""))
     if not ok:
         write_json_atomic(out.with_name("registration.refused.json"), {"paths": {path_id: entry},
-                                                                        "refused": why})
+                                                                        "refused": why}, sort_keys=False)
         raise RegistrationRefused(f"registration of path {path_id} refused: {why}")
     doc = read_registration(out)
     doc["paths"][path_id] = entry
-    write_json_atomic(out, doc)
+    write_json_atomic(out, doc, sort_keys=False)
     log(f"registration of path {path_id} -> {out}")
     return entry

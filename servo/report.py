@@ -6,7 +6,7 @@ from pathlib import Path
 
 import numpy as np
 
-from servo.fileio import write_text_atomic
+from deploy.fileio import write_text_atomic
 from servo.metrics import normalised_response
 from servo.telemetry import read_telemetry
 

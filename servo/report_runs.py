@@ -27,7 +27,7 @@ from pathlib import Path
 import numpy as np
 import yaml
 
-from servo.fileio import write_json_atomic
+from deploy.fileio import write_json_atomic
 from servo.telemetry import read_telemetry
 
 TRIAL_NAME = re.compile(r"^(?P<det>.+)_(?P<var>[^_]+)_(?P<path>[A-D])_(?P<k>\d+)$")
@@ -178,7 +178,7 @@ def run_report(plain: dict, log=print) -> dict:
     link = out / "telemetry"
     if out.resolve() != base.resolve() and not link.exists():
         link.symlink_to(tel_dir.resolve(), target_is_directory=True)
-    write_json_atomic(out / "results.json", results)
+    write_json_atomic(out / "results.json", results, sort_keys=False)
     write_table(results, out / "table.md")
     _report_figure(results, out, kind, task, rig_cfg, plain, log)
     log(f"report: {len(rows)} trials of {task} from {tel_dir} -> {out}")

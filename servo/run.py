@@ -13,10 +13,11 @@ from pathlib import Path
 
 import numpy as np
 
+from deploy.config import plain_config
+from deploy.fileio import write_json_atomic, write_text_atomic
 from deploy.runlock import run_lock
 from servo.control import ControlConfig
 from servo.detection import make_detector
-from servo.fileio import write_json_atomic, write_text_atomic
 from servo.jacobian import CalibrationConfig
 from servo.loop import LoopConfig, LoopResult, ServoLoop, State
 
@@ -96,11 +97,9 @@ def run_once(cfg: Mapping) -> dict:
     first tick), and an exception after the folder was created (outcome ERROR, re-raised).
     The folder is locked for the run (deploy.runlock).
     """
-    from omegaconf import OmegaConf
-
     from servo.validate import check_servo_config
 
-    plain = OmegaConf.to_container(cfg, resolve=True) if OmegaConf.is_config(cfg) else dict(cfg)
+    plain = plain_config(cfg)
     check_servo_config(plain)
     out = Path(plain["out_dir"])
     with run_lock(out, "servo run"):
@@ -144,7 +143,7 @@ def _run_once(plain: dict, out: Path) -> dict:
         summary["reason"] = f"{type(e).__name__}: {e}"
         raise
     finally:
-        write_json_atomic(out / "summary.json", summary)
+        write_json_atomic(out / "summary.json", summary, sort_keys=False)
     return summary
 
 

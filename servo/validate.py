@@ -13,6 +13,8 @@ import math
 from collections.abc import Mapping, Sequence
 from dataclasses import fields, is_dataclass
 
+from deploy.config import plain_config
+
 INF = math.inf
 
 #: (lo, hi, lo excluded, integer)
@@ -147,14 +149,11 @@ def check_dataclasses(control=None, loop=None, calibration=None) -> None:
 
 def check_servo_config(cfg: Mapping) -> None:
     """Check a whole ``lumenseg-servo`` config before any device is opened (ValueError)."""
-    from omegaconf import OmegaConf
-
     from servo.jacobian import CalibrationConfig
     from servo.loop import LoopConfig
     from servo.run import split_controller
 
-    if OmegaConf.is_config(cfg):
-        cfg = OmegaConf.to_container(cfg, resolve=True)
+    cfg = plain_config(cfg)
     check_section("controller", cfg["controller"], CONTROLLER)   # before any conversion
     check_section("loop", cfg.get("loop"), LOOP)
     ctrl, ju = split_controller(cfg["controller"])   # unknown keys / conversions name the key

@@ -11,6 +11,8 @@ from collections.abc import Mapping
 import albumentations as A
 import numpy as np
 
+from deploy.config import check_keys
+
 DEFAULTS: dict = {
     "enabled": True,
     "rot90": True,
@@ -81,10 +83,7 @@ def make_augmenter(cfg: Mapping | None, n_frames: int = 3) -> WindowAugmenter | 
     """Build the augmenter from ``data.augment`` (None or enabled=false: no augmentation)."""
     if cfg is None:
         return None
-    params = {**DEFAULTS, **dict(cfg)}
-    unknown = set(params) - set(DEFAULTS)
-    if unknown:
-        raise ValueError(f"data.augment: unknown keys {sorted(unknown)}; expected {sorted(DEFAULTS)}")
+    params = {**DEFAULTS, **check_keys(cfg, DEFAULTS, "data.augment")}
     if not params["enabled"]:
         return None
     return WindowAugmenter(params, n_frames)

@@ -13,6 +13,7 @@ import cv2
 import numpy as np
 from PIL import Image
 
+from deploy.fileio import write_json_atomic
 from lumenseg.data.case_fov import case_fov_mask
 from lumenseg.data.format import (
     CASE_JSON,
@@ -24,7 +25,6 @@ from lumenseg.data.format import (
     check_meta,
     frame_indices,
     read_json,
-    write_json_atomic,
 )
 
 

@@ -69,7 +69,7 @@ def _check(path: str, frames: int, json_out: str | None = None) -> int:
     rep = check_dataset(path, n_frames=frames)
     print(format_report(rep))
     if json_out:
-        from lumenseg.data.format import write_json_atomic
+        from deploy.fileio import write_json_atomic
 
         write_json_atomic(json_out, {"ok": rep.ok, "summary": rep.summary,
                                      "problems": [p.__dict__ for p in rep.problems]})

@@ -21,7 +21,7 @@ from pathlib import Path
 import cv2
 import numpy as np
 
-from deploy.fileio import write_json_atomic as _write_json_atomic
+from deploy.fileio import write_json_atomic
 
 FORMAT_VERSION = 1
 DATASET_JSON = "dataset.json"
@@ -66,11 +66,6 @@ class DatasetInfo:
     @property
     def n_frames(self) -> int:
         return sum(len(c.frames) for c in self.cases)
-
-
-def write_json_atomic(path: Path, obj: object) -> Path:
-    """Write JSON (sorted keys) to ``path`` via a temporary file in the same folder and a rename."""
-    return _write_json_atomic(path, obj, sort_keys=True)
 
 
 def read_json(path: Path, what: str) -> dict:

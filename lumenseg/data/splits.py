@@ -15,13 +15,9 @@ from pathlib import Path
 import numpy as np
 from sklearn.model_selection import GroupKFold
 
-from lumenseg.data.format import (
-    DatasetError,
-    DatasetInfo,
-    load_dataset,
-    read_json,
-    write_json_atomic,
-)
+from deploy.config import check_keys
+from lumenseg.data.format import DatasetError, DatasetInfo, load_dataset, read_json
+from deploy.fileio import write_json_atomic
 
 SPLIT_DEFAULTS: dict = {
     "test_cases": None,
@@ -191,10 +187,7 @@ def ensure_splits(cfg_data: Mapping, runs_dir: str | Path, name: str) -> Path:
                 "dataset (the splits, runs and evaluation of a name belong to one dataset)")
         validate_splits(splits, ds, where=str(path))
         return path
-    opts = {**SPLIT_DEFAULTS, **dict(cfg_data.get("split") or {})}
-    unknown = set(opts) - set(SPLIT_DEFAULTS)
-    if unknown:
-        raise ValueError(f"data.split: unknown keys {sorted(unknown)}; expected {sorted(SPLIT_DEFAULTS)}")
+    opts = {**SPLIT_DEFAULTS, **check_keys(cfg_data.get("split"), SPLIT_DEFAULTS, "data.split")}
     tc = opts["test_cases"]
     splits = make_splits(ds, test_cases=list(tc) if tc is not None else None,
                          test_fraction=float(opts["test_fraction"]), n_folds=int(opts["n_folds"]),

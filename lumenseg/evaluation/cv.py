@@ -26,8 +26,8 @@ import numpy as np
 from hydra.experimental.callback import Callback
 from omegaconf import DictConfig, OmegaConf, open_dict
 
-from deploy.fileio import write_text_atomic
-from lumenseg.data.format import read_json, write_json_atomic
+from deploy.fileio import write_json_atomic, write_text_atomic
+from lumenseg.data.format import read_json
 from lumenseg.data.splits import ensure_splits, load_splits
 from lumenseg.evaluation.report import cv_table
 

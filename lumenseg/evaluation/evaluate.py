@@ -15,11 +15,11 @@ import torch
 from omegaconf import DictConfig, OmegaConf
 from torch.utils.data import DataLoader
 
-from deploy.fileio import atomic_path
+from deploy.fileio import atomic_path, write_json_atomic
 from deploy.preprocess import resize_mask
 from deploy.runlock import run_lock
 from lumenseg.data.dataset import SequenceDataset
-from lumenseg.data.format import DatasetError, read_image, read_json, read_mask, write_json_atomic
+from lumenseg.data.format import DatasetError, read_image, read_json, read_mask
 from lumenseg.data.format import load_dataset as _load_dataset
 from lumenseg.data.splits import ensure_splits, load_splits, split_items
 from lumenseg.evaluation import plots, report, scoring, stats

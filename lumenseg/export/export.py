@@ -26,8 +26,8 @@ import onnx
 import torch
 from torch import nn
 
+from deploy.fileio import write_json_atomic
 from deploy.manifest import MANIFEST_NAME, MODEL_NAME, PRECISIONS
-from lumenseg.data.format import write_json_atomic
 from lumenseg.export.folder import (
     INPUT_NAME,
     OUTPUT_NAME,

@@ -8,7 +8,7 @@ from pathlib import Path
 
 import onnx
 
-from deploy.fileio import atomic_path
+from deploy.fileio import atomic_path, write_json_atomic
 from deploy.manifest import (
     MANIFEST_FORMAT,
     MANIFEST_NAME,
@@ -16,7 +16,6 @@ from deploy.manifest import (
     metadata_props,
     sha256_file,
     validate_manifest,
-    write_json_atomic,
 )
 from deploy.preprocess import NORMALIZATION
 

@@ -31,6 +31,7 @@ from collections.abc import Mapping
 
 import numpy as np
 
+from deploy.config import check_keys
 from servo.rigs.emulator import ControllerEmulator, PtyServer
 from servo.rigs.hardware import HardwareRig
 from servo.rigs.tracker import EMTracker
@@ -282,10 +283,7 @@ def open_hil(rig_cfg: Mapping, phantom_id: str = "A", hue: float | None = None,
     from servo.sim.robot import Robot, RobotParams
     from servo.sim.world import SimWorld
 
-    cfg = dict(rig_cfg)
-    unknown = sorted(set(cfg) - HIL_KEYS)
-    if unknown:
-        raise ValueError(f"rig (hil): unknown keys {unknown}; expected some of {sorted(HIL_KEYS)}")
+    cfg = check_keys(rig_cfg, HIL_KEYS, "rig (hil)")
     phantom = paper_phantom(str(phantom_id), hue=hue, seed=seed)
     robot = Robot(RobotParams.from_dict(dict(cfg["robot"])), seed=seed)
     renderer = Renderer(phantom, **dict(cfg["camera"]))

@@ -18,6 +18,7 @@ from collections.abc import Mapping
 
 import numpy as np
 
+from deploy.config import check_keys
 from servo.rigs.toy import SimClock
 
 #: Columns of the tracker record (tip position mm, wall state) at ``tracker_hz``.
@@ -110,7 +111,7 @@ class SimRig:
     def write_track(self, path) -> None:
         """Write the tracker record as CSV (TRACK_COLUMNS), atomically, every float at full
         precision (repr: ``read_track`` returns the very values the metrics saw)."""
-        from servo.fileio import write_text_atomic
+        from deploy.fileio import write_text_atomic
 
         lines = [",".join(TRACK_COLUMNS)]
         lines += [",".join(repr(float(v)) if isinstance(v, float) else str(int(v)) for v in row)
@@ -212,9 +213,7 @@ def build_sim_rig(rig_cfg: Mapping, phantom_id: str = "A", hue: float | None = N
         world.reset(np.asarray(q_init, dtype=float))
     known = {"kind", "robot", "camera", "q0", "dt_phys_s", "latency_s", "pixel_noise_std",
              "drop_prob", "goal_mm", "oracle_noise_px", "phantom", "tracker_hz"}
-    unknown = sorted(set(cfg) - known)
-    if unknown:
-        raise ValueError(f"rig (sim): unknown keys {unknown}; expected some of {sorted(known)}")
+    check_keys(cfg, known, "rig (sim)")
     return SimRig(world, float(cfg["dt_phys_s"]), float(cfg["latency_s"]),
                   float(cfg["pixel_noise_std"]), float(cfg["drop_prob"]),
                   cfg["goal_mm"], seed, float(cfg["tracker_hz"]))

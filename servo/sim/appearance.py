@@ -13,7 +13,7 @@ from dataclasses import dataclass, field
 import cv2
 import numpy as np
 
-from servo.configcheck import checked_keys
+from deploy.config import checked_keys
 
 # Ten phantom colours (hue, degrees) used for training, and one held out for testing
 # (the paper tests on a phantom whose hue the training set never shows).
@@ -125,9 +125,7 @@ def make_appearance(seed: int = 0, hue: float | None = None, saturation: float |
     val = float(rng.uniform(0.75, 0.95)) if value is None else float(value)
     base = hue_rgb(float(hue), sat, val)
     tex = make_texture(rng, base, int(TEX_LEN_MM / TEX_DS_MM))
-    unknown = set(overrides) - set(Appearance.__dataclass_fields__)
-    if unknown:
-        raise ValueError(f"make_appearance: unknown keys {sorted(unknown)}")
+    checked_keys(Appearance, overrides, "make_appearance")
     app = Appearance(hue=float(hue), saturation=sat, value=val, texture=tex,
                      fold_phase_mm=float(rng.uniform(0, 14.0)),
                      fold_depth=float(rng.uniform(0.03, 0.12)),

@@ -39,7 +39,7 @@ from dataclasses import asdict, dataclass
 
 import numpy as np
 
-from servo.configcheck import checked_keys
+from deploy.config import checked_keys
 from servo.sim.robot import pcc_shape
 
 #: Stiffness (N/mm) of the rigid 3-D printed mould behind the silicone: a penalty so stiff that

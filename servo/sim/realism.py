@@ -31,7 +31,7 @@ from dataclasses import asdict, dataclass
 import cv2
 import numpy as np
 
-from servo.configcheck import checked_keys
+from deploy.config import checked_keys
 
 
 @dataclass

@@ -35,7 +35,7 @@ from dataclasses import asdict, dataclass
 
 import numpy as np
 
-from servo.configcheck import checked_keys
+from deploy.config import checked_keys
 
 
 @dataclass

@@ -12,7 +12,7 @@ from dataclasses import dataclass
 
 import numpy as np
 
-from servo.configcheck import checked_keys
+from deploy.config import checked_keys
 from servo.sim.phantom import Phantom
 from servo.sim.robot import cc_tip
 

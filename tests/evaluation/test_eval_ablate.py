@@ -9,7 +9,7 @@ from pathlib import Path
 
 import pytest
 
-from lumenseg.data.format import write_json_atomic
+from deploy.fileio import write_json_atomic
 from lumenseg.data.toy import make_toy_dataset
 from lumenseg.evaluation.ablate import run_ablation
 from lumenseg.evaluation.cv import CVError

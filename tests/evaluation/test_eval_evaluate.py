@@ -8,7 +8,8 @@ import numpy as np
 import pytest
 import torch
 
-from lumenseg.data.format import read_mask, write_json_atomic
+from deploy.fileio import write_json_atomic
+from lumenseg.data.format import read_mask
 from lumenseg.data.toy import make_toy_dataset
 from lumenseg.evaluation import scoring, stats
 from lumenseg.evaluation.evaluate import EvaluationError, run_evaluation
