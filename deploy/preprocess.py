@@ -14,7 +14,7 @@ records that so the manifest of an exported model can say exactly what to do.
 
 from __future__ import annotations
 
-from collections.abc import Sequence
+from collections.abc import Callable, Iterable, Sequence
 
 import cv2
 import numpy as np
@@ -30,11 +30,20 @@ NORMALIZATION: dict = {
 }
 
 
-def _as_hw(size: int | Sequence[int]) -> tuple[int, int]:
-    if isinstance(size, int | np.integer):
-        return int(size), int(size)
-    h, w = (int(v) for v in size)
-    return h, w
+def image_hw(size: object, what: str = "image size",
+             convert: Callable[[object], int] = int) -> tuple[int, int]:
+    """An image size, one number (square) or [H, W], as (H, W) px: the one reading of
+    ``data.image_size`` and of a checkpoint's ``image_size`` (height first, as numpy's shape).
+
+    Each value goes through ``convert`` (``int``; the training checks pass a stricter one).
+    Anything but one value or two: ValueError("<what>=<size>: expected an int or [H, W]").
+    """
+    if isinstance(size, str | bytes) or not isinstance(size, Iterable):
+        return convert(size), convert(size)
+    vals = list(size)
+    if len(vals) != 2:
+        raise ValueError(f"{what}={size!r}: expected an int or [H, W]")
+    return convert(vals[0]), convert(vals[1])
 
 
 def _interp(src_hw: tuple[int, int], dst_hw: tuple[int, int]) -> int:
@@ -57,7 +66,7 @@ def check_frame(frame: np.ndarray, what: str = "frame") -> None:
 def bgr_to_rgb_resized(frame_bgr: np.ndarray, size: int | Sequence[int]) -> np.ndarray:
     """Resize a BGR uint8 frame to ``size`` = (H, W) px and return it as RGB uint8."""
     check_frame(frame_bgr)
-    h, w = _as_hw(size)
+    h, w = image_hw(size)
     src = frame_bgr.shape[:2]
     if src != (h, w):
         frame_bgr = cv2.resize(frame_bgr, (w, h), interpolation=_interp(src, (h, w)))
@@ -100,7 +109,7 @@ def preprocess_window(frames_bgr: Sequence[np.ndarray], size: int | Sequence[int
 
 def resize_mask(mask: np.ndarray, size: int | Sequence[int]) -> np.ndarray:
     """Resize a binary mask (any non-zero = lumen) to (H, W) px with nearest neighbour -> {0,1} uint8."""
-    h, w = _as_hw(size)
+    h, w = image_hw(size)
     m = (np.asarray(mask) > 0).astype(np.uint8)
     if m.shape[:2] != (h, w):
         m = cv2.resize(m, (w, h), interpolation=cv2.INTER_NEAREST)

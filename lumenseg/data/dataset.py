@@ -8,7 +8,7 @@ import numpy as np
 import torch
 from torch.utils.data import Dataset
 
-from deploy.preprocess import bgr_to_rgb_resized, resize_mask, to_chw_float
+from deploy.preprocess import bgr_to_rgb_resized, image_hw, resize_mask, to_chw_float
 from lumenseg.data.case_fov import case_fov_mask
 from lumenseg.data.format import CaseInfo, DatasetError, read_image, read_mask
 
@@ -46,9 +46,7 @@ class SequenceDataset(Dataset):
             raise ValueError(f"n_frames must be 1 or 3, got {n_frames}")
         self.cases = {c.case_id: c for c in cases}
         self.n_frames = n_frames
-        self.size = (int(image_size), int(image_size)) if isinstance(image_size, int) else tuple(
-            int(v) for v in image_size
-        )
+        self.size = image_hw(image_size)
         self.transform = transform
         self.cache = cache
         self._frames: dict[tuple[str, int], np.ndarray] = {}

@@ -16,7 +16,7 @@ from omegaconf import DictConfig, OmegaConf
 from torch.utils.data import DataLoader
 
 from deploy.fileio import atomic_path, write_json_atomic
-from deploy.preprocess import resize_mask
+from deploy.preprocess import image_hw, resize_mask
 from deploy.runlock import run_lock
 from lumenseg.data.dataset import SequenceDataset
 from lumenseg.data.format import DatasetError, read_image, read_json, read_mask
@@ -46,12 +46,6 @@ class EvaluationError(ValueError):
     """Bad input for the evaluation, found before any work starts."""
 
 
-def _hw(size) -> list[int]:
-    if isinstance(size, int | float | str):
-        return [int(size), int(size)]
-    return [int(v) for v in size]
-
-
 def preflight(cfg: DictConfig) -> dict:
     """Validate splits, test set and checkpoints; return what the evaluation needs."""
     from lumenseg.training.validate import check_data
@@ -71,7 +65,7 @@ def preflight(cfg: DictConfig) -> dict:
     if not items:
         raise EvaluationError(
             f"{splits_path}: the test cases {splits['test']} have no frames in {cfg.data.root}")
-    want = _hw(cfg.data.image_size) if cfg.data.get("image_size") is not None else None
+    want = list(image_hw(cfg.data.image_size)) if cfg.data.get("image_size") is not None else None
     models = {}
     for key, run in dict(ev.models).items():
         if run is None:
@@ -90,7 +84,7 @@ def preflight(cfg: DictConfig) -> dict:
             raise EvaluationError(
                 f"evaluate.models.{key}: {path} holds a {meta['kind']!r} model, expected "
                 f"{EXPECTED_KIND[key]!r}")
-        size = _hw(meta["image_size"])
+        size = list(image_hw(meta["image_size"]))
         if want is not None and size != want:
             raise EvaluationError(
                 f"evaluate.models.{key}: {path} was trained at input size {size}, but "
@@ -145,7 +139,7 @@ def predict_model(entry: Mapping, ds, items, batch_size: int, device: torch.devi
     model = prepare_model(entry["model"].to(device), prec)
     cases = sorted({c for c, _ in items})
     data = SequenceDataset([ds.case(c) for c in cases], n_frames=int(meta.get("n_frames", 3)),
-                           image_size=tuple(_hw(meta["image_size"])), items=items)
+                           image_size=image_hw(meta["image_size"]), items=items)
     thr = float(meta.get("threshold", 0.5))
     loader = DataLoader(data, batch_size=batch_size, shuffle=False, num_workers=0)
     for batch in loader:
@@ -166,7 +160,7 @@ def _hyperparameters(cfg: DictConfig, models: Mapping) -> dict:
     runs = {}
     for key, e in models.items():
         conf = Path(e["path"]).parent / "config.yaml"
-        info = {"checkpoint": str(e["path"]), "image_size": _hw(e["meta"]["image_size"]),
+        info = {"checkpoint": str(e["path"]), "image_size": list(image_hw(e["meta"]["image_size"])),
                 "filters": list(e["meta"].get("filters", [])), "split": e["meta"].get("split")}
         if conf.is_file():
             c = OmegaConf.load(conf)

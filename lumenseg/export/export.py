@@ -28,6 +28,7 @@ from torch import nn
 
 from deploy.fileio import write_json_atomic
 from deploy.manifest import MANIFEST_NAME, MODEL_NAME, PRECISIONS
+from deploy.preprocess import image_hw
 from lumenseg.export.folder import (
     INPUT_NAME,
     OUTPUT_NAME,
@@ -287,7 +288,7 @@ def export_model(run_or_checkpoints: str | Path | Sequence, out: str | Path,
                       str(_select(cfg, "checkpoint", "final")))
     meta = src.meta
     T = int(meta.get("n_frames", 3))
-    size = tuple(int(v) for v in np.broadcast_to(np.atleast_1d(meta["image_size"]), (2,)))
+    size = image_hw(meta["image_size"], "checkpoint meta image_size")
     threshold = float(meta.get("threshold", 0.5))
     precisions = _wanted_precisions(cfg)
     ds = find_dataset(_select(cfg, "data.root"), meta)  # before the slow part: fail early

@@ -15,6 +15,7 @@ import numpy as np
 import torch
 from torch.utils.data import DataLoader, Dataset, DistributedSampler, Sampler
 
+from deploy.preprocess import image_hw
 from lumenseg.data.augment import make_augmenter
 from lumenseg.data.dataset import SequenceDataset
 from lumenseg.data.format import DatasetInfo
@@ -100,8 +101,7 @@ def make_loaders(
     pin_memory: bool = False,
 ) -> tuple[DataLoader | None, DataLoader, EpochSampler | None]:
     """(train loader or None when no train items, val loader, the train sampler for set_epoch)."""
-    size = cfg_data["image_size"]
-    size = int(size) if isinstance(size, int) else [int(v) for v in size]
+    size = image_hw(cfg_data["image_size"], "data.image_size")
     n_frames = int(cfg_data["n_frames"])
     workers = int(cfg_data["workers"])
     cache = bool(cfg_data["cache"])

@@ -17,6 +17,7 @@ from omegaconf import DictConfig, OmegaConf
 from torch import nn
 from torch.nn.parallel import DistributedDataParallel
 
+from deploy.preprocess import image_hw
 from deploy.runlock import run_lock
 from lumenseg.data.format import load_dataset
 from lumenseg.data.splits import ensure_splits, load_splits, split_items
@@ -36,7 +37,7 @@ from .distributed import DistInfo, barrier, cleanup, init_distributed, resolve_d
 from .engine import NonFiniteLossError, evaluate, train_one_epoch
 from .finetune import apply_init_from, frozen_this_epoch, set_encoder_frozen
 from .precision import fp32_state_dict, prepare_model, resolve_precision
-from .runfiles import build_meta, image_size_hw, write_config, write_curves, write_metrics
+from .runfiles import build_meta, write_config, write_curves, write_metrics
 from .validate import check_data, check_train_config
 
 COMPARED_META = ("kind", "image_size", "n_frames", "filters", "mf_stem", "split")
@@ -126,9 +127,7 @@ def _build(cfg: DictConfig) -> tuple[nn.Module, dict]:
         if _joint_from_members(cfg):
             paths = {k: Path(str(v)) for k, v in m.members.items()}
             model, desc = ensemble_from_members(paths)  # a missing member: clear error
-            want = list(image_size_hw(OmegaConf.to_object(cfg.data.image_size)
-                                      if OmegaConf.is_config(cfg.data.image_size)
-                                      else cfg.data.image_size))
+            want = list(image_hw(cfg.data.image_size, "data.image_size"))
             if [int(v) for v in desc["image_size"]] != want:
                 raise ValueError(f"model=ensemble mode=joint: the members were trained at "
                                  f"{desc['image_size']} px but data.image_size is {want}; pass "
@@ -337,8 +336,7 @@ def _train(cfg: DictConfig, info: DistInfo) -> dict:
         return skipped
     device = resolve_device(str(cfg.device), info.local_rank)
     ds, train_items, val_items = load_split(cfg, info)
-    size = image_size_hw(OmegaConf.to_object(cfg.data.image_size)
-                         if OmegaConf.is_config(cfg.data.image_size) else cfg.data.image_size)
+    size = list(image_hw(cfg.data.image_size, "data.image_size"))
     fit, prec = _prepare(cfg, info, run_dir, device, lr0, ds, size)
     state = fit.state
     loss_fn = build_loss(cfg.loss.name, float(cfg.loss.smooth), float(cfg.loss.bce_weight))

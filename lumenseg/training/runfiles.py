@@ -62,16 +62,6 @@ def write_curves(run_dir: Path, history: Sequence[Mapping], title: str = "") -> 
         plt.close(fig)
 
 
-def image_size_hw(size: object) -> list[int]:
-    """data.image_size (int or [H, W]) -> [H, W] px."""
-    if isinstance(size, int):
-        return [size, size]
-    vals = [int(v) for v in size]  # type: ignore[union-attr]
-    if len(vals) != 2:
-        raise ValueError(f"data.image_size must be an int or [H, W], got {size}")
-    return vals
-
-
 def build_meta(
     cfg: DictConfig,
     kind: str,

@@ -11,6 +11,7 @@ from pathlib import Path
 
 from omegaconf import DictConfig, OmegaConf
 
+from deploy.preprocess import image_hw
 from lumenseg.data.check import require_valid
 
 
@@ -35,10 +36,8 @@ def image_size_of(cfg: DictConfig) -> list[int]:
     """data.image_size as [H, W] after checking it (positive integers, multiples of the stride)."""
     raw = cfg.data.image_size
     raw = OmegaConf.to_object(raw) if OmegaConf.is_config(raw) else raw
-    vals = raw if isinstance(raw, list | tuple) else [raw, raw]
-    if len(vals) != 2:
-        raise ValueError(f"data.image_size={raw!r}: expected an int or [H, W]")
-    hw = [int(_number("data.image_size", v, integer=True, minimum=1)) for v in vals]
+    hw = list(image_hw(raw, "data.image_size",
+                       lambda v: int(_number("data.image_size", v, integer=True, minimum=1))))
     assembled = cfg.model.kind == "ensemble" and not cfg.model.get("train_end_to_end", False)
     filters = [] if assembled else list(cfg.model.get("filters") or [])  # members decide
     stride = 2 ** len(filters) if filters else 1
