@@ -22,7 +22,7 @@ import time
 import cv2
 import numpy as np
 
-from deploy.centre import CentreFilter, mask_centre
+from deploy.center import CenterFilter, mask_center
 from deploy.detector import Detection
 from deploy.fov import make_fov_tracker
 
@@ -66,7 +66,7 @@ class DarkestRegionDetector:
 
     def __init__(self, window: int = 4, method: str = "mean", fov: str | dict | None = "auto",
                  **params: float) -> None:
-        self._filter = CentreFilter(window, method)
+        self._filter = CenterFilter(window, method)
         self._fov = make_fov_tracker(fov)
         self.params = params
         darkest_region(np.full((16, 16, 3), 128, np.uint8), **params)  # unknown keys fail here
@@ -83,8 +83,8 @@ class DarkestRegionDetector:
                              f"{frame_bgr.dtype} {frame_bgr.shape}")
         fov = self._fov.update(frame_bgr)
         mask, reason = darkest_region(frame_bgr, fov, **self.params)
-        raw = mask_centre(mask) if not reason else None
-        centre = self._filter.update(raw)
-        return Detection(found=raw is not None, reason=reason or "ok", center=centre,
+        raw = mask_center(mask) if not reason else None
+        center = self._filter.update(raw)
+        return Detection(found=raw is not None, reason=reason or "ok", center=center,
                          raw_center=raw, mask=mask, area=float(mask.mean()) if raw else 0.0,
                          latency_s=time.perf_counter() - t0)

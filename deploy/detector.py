@@ -10,7 +10,7 @@ import cv2
 import numpy as np
 
 from deploy import backends
-from deploy.centre import CentreFilter, mask_centre, remove_small_components
+from deploy.center import CenterFilter, mask_center, remove_small_components
 from deploy.decision import Decision, DecisionRule, decide, decide_stats, is_uniform
 from deploy.fov import make_fov_tracker
 from deploy.manifest import ManifestError, check_io, check_metadata, load_model_manifest
@@ -146,7 +146,7 @@ class LumenDetector:
             raise ValueError(f"LumenDetector: min_area {min_area}, expected a fraction in [0, 1)")
         self.min_area = float(min_area)
         self._window = FrameWindow(self.T, (3, *self.size))
-        self._filter = CentreFilter(window, method)
+        self._filter = CenterFilter(window, method)
         self._fov = make_fov_tracker(fov)
         self._scratch = np.empty((*self.size, 3), np.uint8)  # the resized camera frame
         self._fov_src: np.ndarray | None = None  # camera-size FOV whose network-size copy is
@@ -234,10 +234,10 @@ class LumenDetector:
         prob = self.predict(x)[0, 0]
         if self.postprocess == "camera":
             mask, dec = self._post_camera(prob, fov, (h, w))
-            raw = mask_centre(mask) if dec.found else None
+            raw = mask_center(mask) if dec.found else None
         else:
             mask_net, dec = self._post_network(prob, fov)
-            raw = mask_centre(mask_net) if dec.found else None
+            raw = mask_center(mask_net) if dec.found else None
             if raw is not None:  # network px -> camera px (the resize's pixel-centre convention)
                 hn, wn = prob.shape
                 raw = ((raw[0] + 0.5) * w / wn - 0.5, (raw[1] + 0.5) * h / hn - 0.5)
@@ -245,8 +245,8 @@ class LumenDetector:
 
             def mask() -> np.ndarray:  # computed when Detection.mask is read
                 return _camera_mask(prob, fov, (h, w), thr, min_area)
-        centre = self._filter.update(raw)
-        return Detection(found=raw is not None, center=centre, raw_center=raw, mask=mask,
+        center = self._filter.update(raw)
+        return Detection(found=raw is not None, center=center, raw_center=raw, mask=mask,
                          area=dec.area, latency_s=time.perf_counter() - t0,
                          reason=dec.reason if raw is not None or not dec.found else "empty")
 
@@ -323,9 +323,9 @@ class LumenDetector:
                 mask = remove_small_components(mask, int(round(self.min_area * h * w)))
         mask = self._fov.apply(frame_bgr, mask)  # the black border around the FOV is never lumen
         dec = decide(mask, prob, self.rule)  # the "no lumen" rule (deploy/decision.py)
-        raw = mask_centre(mask) if dec.found else None
-        centre = self._filter.update(raw)
-        return Detection(found=raw is not None, center=centre, raw_center=raw, mask=mask,
+        raw = mask_center(mask) if dec.found else None
+        center = self._filter.update(raw)
+        return Detection(found=raw is not None, center=center, raw_center=raw, mask=mask,
                          area=dec.area, latency_s=time.perf_counter() - t0,
                          reason=dec.reason if raw is not None or not dec.found else "empty")
 

@@ -24,13 +24,13 @@ N_COLUMNS = 6
 TILE_W = 240
 
 
-def _overlay(img_bgr: np.ndarray, mask: np.ndarray, centre) -> np.ndarray:
+def _overlay(img_bgr: np.ndarray, mask: np.ndarray, center) -> np.ndarray:
     out = img_bgr.copy()
     contours, _ = cv2.findContours(mask.astype(np.uint8), cv2.RETR_EXTERNAL,
                                    cv2.CHAIN_APPROX_NONE)
     cv2.drawContours(out, contours, -1, (0, 255, 0), 2)
-    if centre is not None:
-        cv2.drawMarker(out, (int(round(centre[0])), int(round(centre[1]))), (0, 255, 255),
+    if center is not None:
+        cv2.drawMarker(out, (int(round(center[0])), int(round(center[1]))), (0, 255, 255),
                        cv2.MARKER_CROSS, 14, 2)
     return out
 

@@ -1,68 +1,23 @@
 """Detections for the loop: the deploy.LumenDetector interface, and an oracle from ground truth.
 
-A detection has ``found``, ``center`` (x, y) px filtered | None, ``raw_center``, ``mask`` (uint8
-HxW), ``area`` (fraction of the image), ``latency_s`` and ``reason``, like deploy.Detection. Both
-detectors decide "no lumen" with the one rule of deploy/decision.py.
+A detection is a ``deploy.Detection`` (``found``, ``center`` (x, y) px filtered | None,
+``raw_center``, ``mask`` (uint8 HxW), ``area`` (fraction of the image), ``latency_s``,
+``reason``). Every detector decides "no lumen" with the one rule of deploy/decision.py and takes
+the centre with deploy/center.py (moments, then the paper's 4-point moving average).
 """
 
 from __future__ import annotations
 
 import time
-from collections import deque
 from collections.abc import Callable
-from dataclasses import dataclass
 
 import numpy as np
 
+from deploy.center import CenterFilter, mask_center
+from deploy.decision import DecisionRule, decide
+from deploy.detector import Detection
 
-@dataclass
-class Detection:
-    """Same fields as deploy.Detection (camera pixels, x right, y down)."""
-
-    found: bool
-    center: tuple[float, float] | None
-    raw_center: tuple[float, float] | None
-    mask: np.ndarray | None
-    area: float
-    latency_s: float
-    reason: str = "ok"
-
-
-def moments_centre(mask: np.ndarray) -> tuple[float, float] | None:
-    """(m10/m00, m01/m00) of a binary mask in px; None for an empty mask."""
-    try:  # the deploy part's implementation, when present, so both agree exactly
-        from deploy.centre import mask_centre
-    except ImportError:
-        mask_centre = None
-    if mask_centre is not None:
-        c = mask_centre(mask)
-        return None if c is None else (float(c[0]), float(c[1]))
-    m = np.asarray(mask) > 0
-    m00 = float(m.sum())
-    if m00 == 0:
-        return None
-    ys, xs = np.nonzero(m)
-    return float(xs.mean()), float(ys.mean())
-
-
-class MovingAverage:
-    """Mean of the last ``n`` found centres (the paper's 4-point filter), like deploy's
-    CentreFilter: a miss (None) returns None and leaves the history untouched."""
-
-    def __init__(self, n: int = 4):
-        if n < 1:
-            raise ValueError(f"MovingAverage: n must be >= 1, got {n}")
-        self.buf: deque[tuple[float, float]] = deque(maxlen=n)
-
-    def reset(self) -> None:
-        self.buf.clear()
-
-    def update(self, c: tuple[float, float] | None) -> tuple[float, float] | None:
-        if c is None:
-            return None
-        self.buf.append(c)
-        a = np.mean(np.asarray(self.buf), axis=0)
-        return float(a[0]), float(a[1])
+__all__ = ["Detection", "OracleDetector", "make_detector"]
 
 
 class OracleDetector:
@@ -74,16 +29,9 @@ class OracleDetector:
 
     def __init__(self, mask_source: Callable[[], np.ndarray | None], window: int = 4,
                  noise_px: float = 0.0, seed: int = 0, max_area: float | None = None):
-        from deploy.decision import DecisionRule
-
         self.mask_source = mask_source
         self.rule = DecisionRule() if max_area is None else DecisionRule(max_area=float(max_area))
-        try:  # the deploy part's filter, when present, so oracle and network filter alike
-            from deploy.centre import CentreFilter
-
-            self.filter = CentreFilter(window, "mean")
-        except ImportError:
-            self.filter = MovingAverage(window)
+        self.filter = CenterFilter(window, "mean")  # as the network's detector filters
         self.noise_px = float(noise_px)
         self.rng = np.random.default_rng(seed)
 
@@ -95,11 +43,9 @@ class OracleDetector:
         mask = self.mask_source()
         if mask is None:
             return Detection(False, None, None, None, 0.0, time.perf_counter() - t0, "empty")
-        from deploy.decision import decide
-
         mask = (np.asarray(mask) > 0).astype(np.uint8)
         dec = decide(mask, None, self.rule)  # area rules only: a ground-truth mask is certain
-        raw = moments_centre(mask) if dec.found else None
+        raw = mask_center(mask) if dec.found else None
         if raw is not None and self.noise_px > 0:
             n = self.rng.normal(0.0, self.noise_px, 2)
             raw = (raw[0] + float(n[0]), raw[1] + float(n[1]))

@@ -155,15 +155,15 @@ def centering_start(plain: dict, seed: int, exp: dict, detector=None) -> tuple[l
         if rig.world.in_contact:
             continue
         _, frame = rig.read_frame()
-        centre = rig.gt_center
+        center = rig.gt_center
         if detector is not None:
             if hasattr(detector, "reset"):
                 detector.reset()
             d = detector.update(frame)
-            centre = d.raw_center if d.found else None
-        if centre is None:
+            center = d.raw_center if d.found else None
+        if center is None:
             continue
-        rho = float(np.linalg.norm(np.asarray(centre) - c))
+        rho = float(np.linalg.norm(np.asarray(center) - c))
         if rho >= thr:
             return q, rho
     raise ValueError(f"centring: no start pose with the detected centre >= {thr:.0f} px from the "

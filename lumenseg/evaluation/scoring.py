@@ -15,19 +15,11 @@ from __future__ import annotations
 
 from collections.abc import Iterable, Mapping
 
-import cv2
 import numpy as np
 
+from deploy.center import mask_center
 from lumenseg.evaluation.stats import describe
 from lumenseg.metrics import segmentation_scores
-
-
-def mask_centroid(mask: np.ndarray) -> tuple[float, float] | None:
-    """Centroid (x, y) px of a binary mask from its image moments, or None if the mask is empty."""
-    m = cv2.moments((np.asarray(mask) > 0).astype(np.uint8), binaryImage=True)
-    if m["m00"] <= 0:
-        return None
-    return m["m10"] / m["m00"], m["m01"] / m["m00"]
 
 
 def frame_scores(pred: np.ndarray, gt: np.ndarray) -> dict:
@@ -41,7 +33,7 @@ def frame_scores(pred: np.ndarray, gt: np.ndarray) -> dict:
     if p.shape != g.shape:
         raise ValueError(f"prediction {p.shape} and ground truth {g.shape} differ in size")
     s = segmentation_scores(p, g)
-    cp, cg = mask_centroid(p), mask_centroid(g)
+    cp, cg = mask_center(p), mask_center(g)  # deploy's, the detector's own
     err = None if cp is None or cg is None else float(np.hypot(cp[0] - cg[0], cp[1] - cg[1]))
     return {"dsc": float(s["dsc"]), "iou": float(s["iou"]), "precision": float(s["precision"]),
             "recall": float(s["recall"]), "center_error_px": err, "pred_empty": cp is None,

@@ -31,6 +31,7 @@ from dataclasses import asdict, dataclass
 import cv2
 import numpy as np
 
+from deploy.center import mask_center
 from deploy.config import checked_keys
 
 
@@ -63,12 +64,13 @@ def _on(rng: np.random.Generator, prob: float, scale: float) -> bool:
     return prob * scale > 0 and rng.uniform() < prob * scale
 
 
-def _centre_radius(mask: np.ndarray) -> tuple[float, float, float]:
+def _center_radius(mask: np.ndarray) -> tuple[float, float, float]:
+    """Lumen centre (x, y) px and the radius of a disc of its area; the image centre if empty."""
     h, w = mask.shape
-    m = cv2.moments(mask, binaryImage=True)
-    if m["m00"] <= 0:
+    c = mask_center(mask)
+    if c is None:
         return (w - 1) / 2, (h - 1) / 2, 0.05 * w
-    return m["m10"] / m["m00"], m["m01"] / m["m00"], math.sqrt(m["m00"] / math.pi)
+    return c[0], c[1], math.sqrt(np.count_nonzero(mask) / math.pi)
 
 
 def _specular(img, mask, rng, w):
@@ -108,7 +110,7 @@ def _bubbles(img, rng, w):
 
 
 def _folds(img, mask, rng, w):
-    cx, cy, rl = _centre_radius(mask)
+    cx, cy, rl = _center_radius(mask)
     h = img.shape[0]
     gain = np.ones((h, w), np.float32)
     rim = np.zeros((h, w), np.float32)

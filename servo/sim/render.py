@@ -35,6 +35,7 @@ from dataclasses import dataclass
 import cv2
 import numpy as np
 
+from deploy.center import mask_center
 from servo.sim.appearance import TEX_DS_MM, TEX_LEN_MM, TEX_MAX, TEX_NA
 from servo.sim.phantom import MOULD_HALF_MM, Phantom
 
@@ -308,9 +309,3 @@ class Renderer:
         return img
 
 
-def mask_center(mask: np.ndarray) -> tuple[float, float] | None:
-    """Centroid (x, y) px of a {0,1} mask from its moments; None if empty."""
-    m = cv2.moments(mask, binaryImage=True)
-    if m["m00"] <= 0:
-        return None
-    return float(m["m10"] / m["m00"]), float(m["m01"] / m["m00"])

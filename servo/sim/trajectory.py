@@ -82,8 +82,8 @@ def camera_trajectory(phantom: Phantom, n: int, rng: np.random.Generator,
     tx, ty = tilt * _smooth(rng, u), tilt * _smooth(rng, u)
     roll = math.radians(prm.roll_deg) * _smooth(rng, u, 2)
     if rng.uniform() < prm.wall_approach_prob:
-        centre, width = rng.uniform(0.2, 0.8), rng.uniform(0.08, 0.2)
-        bump = np.exp(-0.5 * ((u - centre) / width) ** 2)
+        center, width = rng.uniform(0.2, 0.8), rng.uniform(0.08, 0.2)
+        bump = np.exp(-0.5 * ((u - center) / width) ** 2)
         ang = rng.uniform(0, 2 * np.pi)
         ca, sa = math.cos(ang), math.sin(ang)
         off_x = off_x * (1 - bump) + prm.wall_offset_mm * ca * bump

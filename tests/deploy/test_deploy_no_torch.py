@@ -30,7 +30,7 @@ def test_deploy_runs_without_torch_lumenseg_or_onnx(red_folder, disk_frame, tmp_
     w.release()
     out = tmp_path / "annotated.mp4"
     code = BLOCKER + textwrap.dedent(f"""
-        import deploy, deploy.centre, deploy.manifest, deploy.window, deploy.preprocess
+        import deploy, deploy.center, deploy.manifest, deploy.window, deploy.preprocess
         from deploy.__main__ import main
         det = deploy.LumenDetector({str(red_folder)!r})
         assert main([{str(red_folder)!r}, {str(video)!r}, "--out", {str(out)!r}]) == 0

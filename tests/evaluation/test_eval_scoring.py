@@ -38,7 +38,7 @@ def test_empty_rules(pred_on, gt_on, dsc, precision, recall):
     assert (s["pred_empty"], s["gt_empty"]) == (not pred_on, not gt_on)
 
 
-def test_centre_error_counts_and_summary():
+def test_center_error_counts_and_summary():
     g = _rect(8, 8, 2, 6, 2, 6)
     z = np.zeros((8, 8), np.uint8)
     rows = []

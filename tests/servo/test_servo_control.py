@@ -80,7 +80,7 @@ def test_insertion_gate():
     assert q[:2] == pytest.approx([0.0, 0.0]) and q[2] == pytest.approx(ControlConfig().qdot_step)
 
 
-def test_bending_moves_feature_towards_centre():
+def test_bending_moves_feature_towards_center():
     c = Controller(ControlConfig(), J, (640, 480), 0.1)
     r = np.array([100.0, -50.0])
     qdot, v = c.bending_rates(r)
@@ -103,10 +103,10 @@ def test_smoothing_and_continuity_start_from_zero():
                 min_size=1, max_size=30),
        st.sampled_from([{}, {"smoothing_tau_s": 0.3}, {"continuity_tau_s": 0.3},
                         {"gain_xy": (2.0, 0.5)}, {"blend": True}]))
-def test_any_detection_sequence_gives_finite_limited_commands(centres, opts):
+def test_any_detection_sequence_gives_finite_limited_commands(centers, opts):
     cfg = ControlConfig(**opts)
     c = Controller(cfg, J, (640, 480), 0.1)
-    for p in centres:
+    for p in centers:
         if p is None:
             c.restart()
             continue

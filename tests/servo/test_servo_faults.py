@@ -65,7 +65,7 @@ def run_hardware(inject, tmp_path, max_time_s=3.0, stall_s=1.5, clear_after_s=No
     rig = HardwareRig(CameraThread(0, capture_factory=FakeCapture), ml, link_timeout_s=0.5)
     when = {}
 
-    class Centre:
+    class Center:
         def update(self, frame):
             t = time.monotonic() - t0
             if t > T_FAULT and "fault" not in when:
@@ -78,7 +78,7 @@ def run_hardware(inject, tmp_path, max_time_s=3.0, stall_s=1.5, clear_after_s=No
             return Detection(True, (50.0, 24.0), (50.0, 24.0), None, 0.1, 0.0)
 
     t0 = time.monotonic()
-    loop = ServoLoop(rig, Centre(), ControlConfig(),
+    loop = ServoLoop(rig, Center(), ControlConfig(),
                      LoopConfig(rate_hz=10, max_time_s=max_time_s, stall_s=stall_s),
                      telemetry_path=tmp_path / "hw.csv", J=np.eye(2) * -100.0)
     try:

@@ -181,14 +181,14 @@ def test_loop_on_hardware_rig_link_closes(link, tmp_path):
     emu, srv, ml = link
     rig = HardwareRig(CameraThread(0, capture_factory=FakeCapture), ml)
 
-    class Centre:  # lumen to the right of the image centre: the loop bends motor 1
+    class Center:  # lumen to the right of the image centre: the loop bends motor 1
         def update(self, frame):
             if rig.clock.now() - t0 > 0.5:
                 srv.close()      # the serial link goes away mid-run
             return Detection(True, (50.0, 24.0), (50.0, 24.0), None, 0.1, 0.0)
 
     t0 = rig.clock.now()
-    loop = ServoLoop(rig, Centre(), ControlConfig(), LoopConfig(rate_hz=20, max_time_s=5),
+    loop = ServoLoop(rig, Center(), ControlConfig(), LoopConfig(rate_hz=20, max_time_s=5),
                      telemetry_path=tmp_path / "hw.csv", J=np.eye(2) * -100.0)
     res = loop.run()
     rig.camera.close()

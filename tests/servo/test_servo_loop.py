@@ -45,7 +45,7 @@ def test_calibration_rejects_motion_below_noise(tmp_path):
 
 
 @pytest.mark.parametrize("s0", [(2, 2), (158, 5), (20, 110), (150, 100), (80, 100)])
-def test_loop_centres_from_any_start(tmp_path, s0):
+def test_loop_centers_from_any_start(tmp_path, s0):
     rig = LinearRig(J_TRUE, s0=s0)
     res, tel, _ = run(tmp_path, rig, J=J_TRUE, insertion=False, max_time_s=30, on_timeout="done")
     assert res.state == State.DONE
@@ -158,11 +158,11 @@ def test_loop_with_online_update_still_reaches_goal(tmp_path):
 class Scripted:
     """A detector replaying a script of centres (None = nothing found)."""
 
-    def __init__(self, centres):
-        self.centres, self.i = list(centres), 0
+    def __init__(self, centers):
+        self.centers, self.i = list(centers), 0
 
     def update(self, frame):
-        c = self.centres[min(self.i, len(self.centres) - 1)]
+        c = self.centers[min(self.i, len(self.centers) - 1)]
         self.i += 1
         if c is None:
             return Detection(False, None, None, None, 0.0, 0.0)
@@ -173,13 +173,13 @@ class Scripted:
 @given(st.lists(st.one_of(st.none(), st.tuples(st.floats(-1e6, 1e6), st.floats(-1e6, 1e6)),
                           st.sampled_from([(0.0, 0.0), (159.0, 119.0), (79.5, 59.5)])),
                 min_size=1, max_size=40))
-def test_loop_commands_finite_and_limited_for_any_detections(tmp_path_factory, centres):
+def test_loop_commands_finite_and_limited_for_any_detections(tmp_path_factory, centers):
     tmp = tmp_path_factory.mktemp("prop")
     rig = LinearRig(J_TRUE)
     sent = []
     orig = rig.command
     rig.command = lambda q: (sent.append(np.asarray(q, dtype=float)), orig(q))
-    res, tel, _ = run(tmp, rig, Scripted(centres), J=J_TRUE, max_time_s=len(centres) * 0.1,
+    res, tel, _ = run(tmp, rig, Scripted(centers), J=J_TRUE, max_time_s=len(centers) * 0.1,
                       lost_timeout_s=1.0)
     assert res.state in (State.DONE, State.ABORT) and res.reason
     for q in sent:

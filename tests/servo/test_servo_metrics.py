@@ -65,7 +65,7 @@ def test_not_settled_and_zero_start():
     assert m["sse"] == pytest.approx(50.0)
 
 
-def test_straight_path_on_centreline_has_zero_error():
+def test_straight_path_on_centerline_has_zero_error():
     line = np.stack([np.zeros(50), np.zeros(50), np.linspace(0, 130, 50)], axis=1)
     tip = np.stack([np.zeros(200), np.zeros(200), np.linspace(0, 130, 200)], axis=1)
     e = tracking_errors(tip, line)

@@ -21,7 +21,7 @@ def _yaw(rad):
     return np.array([[c, 0.0, s], [0.0, 1.0, 0.0], [-s, 0.0, c]])
 
 
-def test_centreline_camera_sees_centre_and_round_mask(straight):
+def test_centerline_camera_sees_center_and_round_mask(straight):
     ph, rd = straight
     out = rd.render(np.array([0.0, 0.0, 40.0]), np.eye(3))
     assert out.image_rgb.shape == (120, 160, 3) and out.image_rgb.dtype == np.uint8

@@ -11,14 +11,14 @@ import numpy as np
 FILTER_METHODS = ("mean", "median")
 
 
-def mask_centre(mask: np.ndarray) -> tuple[float, float] | None:
+def mask_center(mask: np.ndarray) -> tuple[float, float] | None:
     """Centre (x, y) px of a binary mask from its moments (m10/m00, m01/m00); None if empty.
 
     Camera frame: x to the right (column), y down (row); pixel (r, c) is at (x=c, y=r).
     """
     m = np.asarray(mask)
     if m.ndim != 2:
-        raise ValueError(f"mask_centre: expected a 2-D mask, got shape {m.shape}")
+        raise ValueError(f"mask_center: expected a 2-D mask, got shape {m.shape}")
     if m.dtype == np.bool_:
         m = m.view(np.uint8)
     elif m.dtype != np.uint8:
@@ -45,7 +45,7 @@ def remove_small_components(mask: np.ndarray, min_area_px: int) -> np.ndarray:
     return keep[labels]
 
 
-class CentreFilter:
+class CenterFilter:
     """Moving average (or median) of the last ``window`` found centres (the paper: mean of 4).
 
     ``update(None)`` (no lumen) leaves the history untouched and returns None, so a missed frame
@@ -54,9 +54,9 @@ class CentreFilter:
 
     def __init__(self, window: int = 4, method: str = "mean") -> None:
         if window < 1:
-            raise ValueError(f"CentreFilter: window {window}, expected >= 1")
+            raise ValueError(f"CenterFilter: window {window}, expected >= 1")
         if method not in FILTER_METHODS:
-            raise ValueError(f"CentreFilter: method {method!r}, expected one of {FILTER_METHODS}")
+            raise ValueError(f"CenterFilter: method {method!r}, expected one of {FILTER_METHODS}")
         self.window = window
         self.method = method
         self._points: deque[tuple[float, float]] = deque(maxlen=window)

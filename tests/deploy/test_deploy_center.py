@@ -3,25 +3,25 @@ import math
 import numpy as np
 import pytest
 
-from deploy.centre import CentreFilter, mask_centre, remove_small_components
+from deploy.center import CenterFilter, mask_center, remove_small_components
 from deploy.window import FrameWindow
 
 
-def test_mask_centre_known_rectangle():
+def test_mask_center_known_rectangle():
     m = np.zeros((240, 320), np.uint8)
     m[100:121, 200:241] = 1  # rows 100..120 -> y 110, cols 200..240 -> x 220
-    assert mask_centre(m) == pytest.approx((220.0, 110.0))
-    assert mask_centre(m * 255) == pytest.approx((220.0, 110.0))
+    assert mask_center(m) == pytest.approx((220.0, 110.0))
+    assert mask_center(m * 255) == pytest.approx((220.0, 110.0))
 
 
-def test_mask_centre_empty_and_bad_shape():
-    assert mask_centre(np.zeros((10, 12), np.uint8)) is None
+def test_mask_center_empty_and_bad_shape():
+    assert mask_center(np.zeros((10, 12), np.uint8)) is None
     with pytest.raises(ValueError, match="2-D"):
-        mask_centre(np.zeros((4, 4, 3), np.uint8))
+        mask_center(np.zeros((4, 4, 3), np.uint8))
 
 
 def test_moving_average_of_last_four():
-    f = CentreFilter(4)
+    f = CenterFilter(4)
     pts = [(0, 0), (4, 8), (8, 16), (12, 24), (16, 32)]
     outs = [f.update(p) for p in pts]
     assert outs[0] == (0.0, 0.0)
@@ -31,7 +31,7 @@ def test_moving_average_of_last_four():
 
 
 def test_missing_detection_does_not_poison_average():
-    f = CentreFilter(4)
+    f = CenterFilter(4)
     f.update((10, 10))
     assert f.update(None) is None
     assert f.update((float("nan"), 3.0)) is None
@@ -42,14 +42,14 @@ def test_missing_detection_does_not_poison_average():
 
 
 def test_median_option_rejects_outlier():
-    f = CentreFilter(4, "median")
+    f = CenterFilter(4, "median")
     for p in [(10, 10), (11, 10), (12, 10)]:
         f.update(p)
     out = f.update((300, 10))
     assert out == pytest.approx((11.5, 10.0))
     assert all(math.isfinite(v) for v in out)
     with pytest.raises(ValueError, match="method"):
-        CentreFilter(4, "mode")
+        CenterFilter(4, "mode")
 
 
 def test_remove_small_components():
