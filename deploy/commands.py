@@ -71,7 +71,7 @@ def run_command(prog: str, fn: Callable[..., object], *args: object) -> int:
     SystemExit pass through."""
     try:
         result = fn(*args)
-    except Exception as e:  # noqa: BLE001 - every failure becomes one line and an exit code
+    except Exception as e:  # every failure becomes one line and an exit code
         code, msg = classify(e)
         if os.environ.get("LUMENSEG_TRACEBACK"):
             traceback.print_exc()
@@ -185,7 +185,7 @@ def hydra_command(prog: str, config_name: str, task: Callable[..., object] | str
     os.environ["HYDRA_FULL_ERROR"] = "1"  # Hydra raises its errors instead of printing them
     try:
         _main()
-    except Exception as e:  # noqa: BLE001 - composition errors: one line, exit 2
+    except Exception as e:  # composition errors: one line, exit 2
         from hydra.errors import HydraException
         from omegaconf.errors import OmegaConfBaseException
 

@@ -23,7 +23,7 @@ velocities qdot in [rev/s, rev/s, mm/s] (bending motor 1, bending motor 2, inser
 from __future__ import annotations
 
 from collections.abc import Sequence
-from dataclasses import dataclass, field
+from dataclasses import dataclass
 
 import numpy as np
 
@@ -129,7 +129,6 @@ class ControlConfig:
     min_area: float = 0.0005               # fraction of image: detections smaller are not confident
     max_area: float = 0.5                  # fraction of image: a larger mask is no lumen but a
                                            # wall seen close up (a network failure): a miss
-    extra: dict = field(default_factory=dict)
 
     @classmethod
     def from_dict(cls, d: dict | None) -> ControlConfig:

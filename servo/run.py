@@ -136,7 +136,7 @@ def _run_once(plain: dict, out: Path) -> dict:
                 summary["metrics"] = sim_metrics(rig, out / "telemetry.csv")
                 _plot_sim(rig, out, f"path {plain.get('phantom_id')} - {res.state.value}")
                 summary["figure"] = "path.png"
-            except Exception as e:  # noqa: BLE001 - e.g. a run that aborted on its first tick
+            except Exception as e:  # e.g. a run that aborted on its first tick
                 summary["metrics_error"] = f"{type(e).__name__}: {e}"
         log(f"{res.state.value}: {res.reason}; {res.t_end:.1f} s simulated in {wall:.1f} s -> {out}")
     except BaseException as e:

@@ -21,7 +21,7 @@ _received: list[str] = []
 _installed = False
 
 
-def _handler(signum, frame) -> None:  # noqa: ARG001 - the signal module's signature
+def _handler(signum, frame) -> None:  # the signal module's signature
     _received.append(signal.Signals(signum).name)
 
 

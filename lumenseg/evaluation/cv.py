@@ -187,7 +187,7 @@ def _or_exit(fn, cfg: DictConfig):
 
     try:
         return fn(cfg)
-    except Exception as e:  # noqa: BLE001 - one line and the exit code of deploy.commands
+    except Exception as e:  # one line and the exit code of deploy.commands
         code, msg = classify(e)
         error("lumenseg-cv", msg)
         raise SystemExit(code) from None

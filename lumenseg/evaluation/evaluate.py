@@ -31,6 +31,7 @@ from lumenseg.evaluation.baseline import (
 )
 from lumenseg.paths import repo_commit
 from lumenseg.training.checkpoint import CheckpointError, checkpoint_path, load_model
+from lumenseg.training.distributed import resolve_device
 from lumenseg.training.precision import (
     autocast,
     input_channels_last,
@@ -113,12 +114,6 @@ def checkpoint_fingerprints(cfg: DictConfig) -> dict:
         out[key] = None if st is None else {"path": str(p), "size": st.st_size,
                                             "mtime_ns": st.st_mtime_ns}
     return out
-
-
-def _device(name: str) -> torch.device:
-    if name == "auto":
-        return torch.device("cuda" if torch.cuda.is_available() else "cpu")
-    return torch.device(name)
 
 
 def _write_png(path: Path, mask: np.ndarray) -> None:
@@ -225,7 +220,7 @@ def _run_evaluation(cfg: DictConfig, pre: dict) -> dict:
     ev = cfg.evaluate
     out = Path(ev.out_dir)
     ds, items = pre["ds"], pre["items"]
-    dev = _device(str(ev.device))
+    dev = resolve_device(str(ev.device))  # training's rule
     n_ov = int(ev.n_overlays)
     pick = set(items[i] for i in np.linspace(0, len(items) - 1, min(n_ov, len(items))).astype(int))
     gts = {}

@@ -9,10 +9,10 @@ import cv2
 import matplotlib
 
 matplotlib.use("Agg")
-import matplotlib.pyplot as plt  # noqa: E402
-import numpy as np  # noqa: E402
+import matplotlib.pyplot as plt
+import numpy as np
 
-from deploy.fileio import atomic_path  # noqa: E402
+from deploy.fileio import atomic_path
 
 LABELS = {"sf": "SF", "mf": "MF", "ensemble": "Ensemble (SF+MF, joint)",
           "average": "Average (SF+MF, untrained)"}

@@ -95,7 +95,7 @@ def make_int8_files(out: Path, fp32_path: Path, manifest: dict, calib_x: np.ndar
         except ImportError as e:
             skipped[method] = f"{method} quantiser not installed ({e})"
             continue
-        except Exception as e:  # noqa: BLE001 - a quantiser failure only drops this variant
+        except Exception as e:  # a quantiser failure only drops this variant
             skipped[method] = f"{method} quantisation failed: {type(e).__name__}: {e}"
             continue
         save_onnx(proto, path, dict(manifest, precision="int8"))
@@ -160,7 +160,7 @@ def _check_file(entry: dict, path: Path, backend: str, precision: str, w: Window
     try:
         s = backends.open_session(path, backend, precision, 1)
         probs = _probs(s, w.x)
-    except Exception as e:  # noqa: BLE001 - a runtime that cannot run this graph fails
+    except Exception as e:  # a runtime that cannot run this graph fails
         entry.update(passed=False, ran=False, reason=f"{type(e).__name__}: {e}")
         return None
     threshold = rules.threshold

@@ -7,7 +7,7 @@ from .checkpoint import CheckpointError, load_model
 __all__ = ["CheckpointError", "load_model", "train"]
 
 
-def train(cfg):  # noqa: ANN001, ANN201 - thin lazy wrapper, see lumenseg.training.loop.train
+def train(cfg):  # thin lazy wrapper, see lumenseg.training.loop.train
     """Train (or assemble) the model described by ``cfg``; see :func:`lumenseg.training.loop.train`."""
     from .loop import train as _train
 

@@ -56,7 +56,7 @@ def read_checkpoint(path: str | Path, map_location: str | torch.device = "cpu") 
         )
     try:
         ckpt = torch.load(path, map_location=map_location, weights_only=True)
-    except Exception as e:  # noqa: BLE001 - any unpickling failure is a foreign/broken file
+    except Exception as e:  # any unpickling failure is a foreign/broken file
         raise CheckpointError(f"{path}: not a readable lumenseg checkpoint ({e})") from e
     meta = ckpt.get("meta") if isinstance(ckpt, dict) else None
     if not isinstance(meta, dict) or "model" not in ckpt:

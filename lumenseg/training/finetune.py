@@ -71,7 +71,7 @@ def read_weights(path: str | Path) -> dict:
             info = json.loads(wj.read_text())
             sd = torch.load(path, map_location="cpu", weights_only=True)
             meta = {**dict(info.get("meta") or {}), **dict(info["build"])}
-        except Exception as e:  # noqa: BLE001 - unreadable or foreign files
+        except Exception as e:  # unreadable or foreign files
             raise CheckpointError(f"{path}: not readable with {wj.name} ({e})") from None
         if isinstance(sd, dict) and "model" in sd and "meta" in sd:  # a full checkpoint
             return {**sd, "meta": {**meta, **sd["meta"]}}

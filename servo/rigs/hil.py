@@ -123,7 +123,7 @@ class SimCapture:
         self._lock = threading.Lock()
         self._masks: deque = deque(maxlen=8)
 
-    def isOpened(self) -> bool:  # noqa: N802 (cv2's name)
+    def isOpened(self) -> bool:  # cv2's name
         return not self.closed
 
     def set(self, prop, val) -> bool:
@@ -229,7 +229,7 @@ class SimTrackerDevice:
 class HilTracker(EMTracker):
     """The real EMTracker wrapper around the simulated device (no NDI library needed)."""
 
-    def __init__(self, device: SimTrackerDevice, tool: int = 0,  # noqa: D107 - no super(): no NDI
+    def __init__(self, device: SimTrackerDevice, tool: int = 0,  # no super(): no NDI
                  max_range_mm: float = 2000.0):
         self.dev = device
         self.dev.start_tracking()
