@@ -106,7 +106,7 @@ def main(argv: list[str] | None = None) -> int:
     out = {"path": a.path, "outcome": res.state.value, "reason": res.reason,
            "steering": "model" if a.model else "oracle (untrained ensemble as shadow detector)",
            "model": str(a.model) if a.model else f"ensemble {a.size}x{a.size} random init",
-           "camera": list(rig.image_size), "rate_hz": plain["loop"]["rate_hz"],
+           "camera": list(rig.frame_wh), "rate_hz": plain["loop"]["rate_hz"],
            "sim_time_s": res.t_end, "wall_time_s": wall, "realtime_factor": res.t_end / wall,
            "steps": res.steps, "per_step_ms": split, "threads": a.threads,
            "machine": {"cpu_count": os.cpu_count(), "platform": platform.platform(),

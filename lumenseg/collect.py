@@ -56,7 +56,7 @@ class PerturbedDetector:
                  dropout: float = 0.0, excursion_prob: float = 0.0, excursion_s: float = 2.0,
                  excursion_px: float = 0.0, record: bool = True, **_: object) -> None:
         self.inner, self.rig, self.rng, self.dt = inner, rig, rng, float(dt)
-        scale = float(rig.image_size[0]) / 640.0
+        scale = float(rig.frame_wh[0]) / 640.0
         self.noise_px, self.excursion_px = float(noise_px) * scale, float(excursion_px) * scale
         self.dropout, self.excursion_prob = float(dropout), float(excursion_prob)
         self.excursion_s = float(excursion_s)

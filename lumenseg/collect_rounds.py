@@ -28,8 +28,9 @@ from pathlib import Path
 
 from omegaconf import OmegaConf
 
+from deploy.config import plain_config
 from deploy.fileio import write_json_atomic as _write_json
-from lumenseg.collect import _plain, closed_loop, collect, log
+from lumenseg.collect import closed_loop, collect, log
 from lumenseg.data.format import DATASET_JSON, DatasetError, read_json, write_dataset_json
 
 
@@ -222,7 +223,7 @@ def run_rounds(cfg, compose=None) -> dict:
         def compose(name, overrides):
             return _hc(config_name=name, overrides=list(overrides))
 
-    plain = _plain(cfg)
+    plain = plain_config(cfg)
     r = dict(plain["rounds"])
     n, base = _check_rounds(r)
     rd = Path(str(r["dir"]))

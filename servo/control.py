@@ -147,9 +147,9 @@ class ControlConfig:
 class Controller:
     """Resolved-rates bending controller with the insertion gate (one call per control step)."""
 
-    def __init__(self, cfg: ControlConfig, J_hat: np.ndarray, image_size: tuple[int, int], dt: float):
+    def __init__(self, cfg: ControlConfig, J_hat: np.ndarray, frame_wh: tuple[int, int], dt: float):
         self.cfg = cfg
-        w, h = int(image_size[0]), int(image_size[1])
+        w, h = int(frame_wh[0]), int(frame_wh[1])
         self.center = np.array([(w - 1) / 2.0, (h - 1) / 2.0])
         self.delta = scaled_px(cfg.delta_px, w)
         self.delta_c = cfg.delta_c_ratio * self.delta

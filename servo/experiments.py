@@ -137,7 +137,7 @@ def centering_start(plain: dict, seed: int, exp: dict, detector=None) -> tuple[l
 
     rng = np.random.default_rng([seed, 17])
     rig = build_rig(plain, "A", seed)
-    w, h = rig.image_size
+    w, h = rig.frame_wh
     c = np.array([(w - 1) / 2.0, (h - 1) / 2.0])
     thr = scaled_px(float(exp["start_offset_px"]), w)
     lo, hi = exp["start_bend_rad"]
@@ -304,7 +304,7 @@ def run_task(cfg) -> dict:
     worst, worst_trial = wb["worst_mm"], wb["trial"]
     results = {"task": task, "seed": seed, "trials": rows, "groups": groups, "wall_bound": wb,
                "calibration": {p: c[1] for p, c in calib.items()},
-               "image_size": list(build_rig(plain, "A", seed).image_size),
+               "frame_wh": list(build_rig(plain, "A", seed).frame_wh),
                "wall_time_s": time.perf_counter() - t_start}
     write_json_atomic(out / "results.json", results, sort_keys=False)
     write_table(results, out / "table.md")
@@ -317,7 +317,7 @@ def run_task(cfg) -> dict:
 def merge_results(inputs: list[Path], out: Path) -> dict:
     """Merge the results.json of runs of one task (e.g. split with experiments.first_trial, or one
     run per controller variant) into ``out``/results.json and table.md, re-summarised."""
-    from servo.report import write_table
+    from servo.report import frame_wh_of, write_table
 
     parts = [__import__("json").loads(Path(p).read_text()) for p in inputs]
     tasks = {r["task"] for r in parts}
@@ -336,7 +336,7 @@ def merge_results(inputs: list[Path], out: Path) -> dict:
                            keys)} for d, v, p in order]
     res = {"task": task, "seed": parts[0].get("seed"), "trials": rows, "groups": groups,
            "wall_bound": wall_bound_summary(rows),
-           "calibration": parts[0].get("calibration"), "image_size": parts[0].get("image_size"),
+           "calibration": parts[0].get("calibration"), "frame_wh": frame_wh_of(parts[0]),
            "wall_time_s": float(sum(r.get("wall_time_s", 0.0) for r in parts)),
            "merged_from": [str(p) for p in inputs]}
     out.mkdir(parents=True, exist_ok=True)

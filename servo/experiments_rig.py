@@ -104,7 +104,7 @@ class RegisteredRig:
 
     def __init__(self, rig, entry: dict):
         self.rig, self.entry = rig, entry
-        self.clock, self.image_size = rig.clock, rig.image_size
+        self.clock, self.frame_wh = rig.clock, rig.frame_wh
         self.R, self.t = np.asarray(entry["R"], float), np.asarray(entry["t"], float)
         self.goal_mm = float(entry["goal_mm"])
 
@@ -170,9 +170,9 @@ def _view(plain: dict, rig, path: Path):
         return None
     ctrl, _ = split_controller(plain["controller"])
     cc = ctrl if isinstance(ctrl, ControlConfig) else ControlConfig.from_dict(ctrl)
-    w = rig.image_size[0]
+    w = rig.frame_wh[0]
     d = scaled_px(cc.delta_px, w)
-    return OperatorView(path if vc["video"] else None, float(vc["fps"]), rig.image_size,
+    return OperatorView(path if vc["video"] else None, float(vc["fps"]), rig.frame_wh,
                         d, cc.delta_c_ratio * d, bool(vc["window"]))
 
 
@@ -216,7 +216,7 @@ class _RigSession:
         self.move_kw = {"timeout_s": float(self.exp.get("move_timeout_s", 60.0))}
         self.rows: list[dict] = []
         self.calib: dict = {}
-        self.image_size = None
+        self.frame_wh = None
         self.rig = None
 
     def _open_rig(self, path: str) -> None:
@@ -230,7 +230,7 @@ class _RigSession:
         if self.task == "navigation" and getattr(self.rig, "tracker", None) is None:
             raise ValueError("task=navigation on the rig needs the EM tracker "
                              "(rig.tracker.enabled=true) for e_z and the goal plane")
-        self.image_size = list(self.rig.image_size)
+        self.frame_wh = list(self.rig.frame_wh)
 
     def run_path(self, path: str, n: int, variants: list[str]) -> None:
         """Mount the mould, calibrate J_hat at the opening, run the path's trials."""
@@ -328,7 +328,7 @@ def _write_rig_results(session: _RigSession, variants: list[str], paths: list[st
     from servo.report import write_figures, write_table
 
     s, out = session, session.out
-    results = build_results(s.task, s.seed, s.rows, s.kind, s.image_size, variants, paths,
+    results = build_results(s.task, s.seed, s.rows, s.kind, s.frame_wh, variants, paths,
                             {p: c[1] for p, c in s.calib.items()}, s.regs)
     results["wall_time_s"] = time.perf_counter() - t_start
     if stopped is not None:
@@ -377,7 +377,7 @@ def run_rig_task(cfg) -> dict:
     return results
 
 
-def build_results(task: str, seed: int, rows: list, kind: str, image_size, variants, paths,
+def build_results(task: str, seed: int, rows: list, kind: str, frame_wh, variants, paths,
                   calibration: dict, regs: dict) -> dict:
     """results.json of a rig experiment: trials, per (detector, variant, path) groups."""
     from servo.trial_metrics import CENTERING_KEYS, NAVIGATION_KEYS, summarise
@@ -394,7 +394,7 @@ def build_results(task: str, seed: int, rows: list, kind: str, image_size, varia
                                    **summarise(sel, keys)})
     return {"task": task, "seed": seed, "rig": kind, "rig_label": RIG_LABELS.get(kind, kind),
             "trials": rows, "groups": groups, "calibration": calibration,
-            "image_size": image_size or [], "registration": {p: {k: e[k] for k in
+            "frame_wh": frame_wh or [], "registration": {p: {k: e[k] for k in
                                                                   ("corner_rms_mm", "time", "mould",
                                                                    "goal_mm", "model_path")}
                                                               for p, e in regs.items()}}

@@ -211,7 +211,7 @@ class ServoLoop:
         if not np.all(np.isfinite(J)):
             self._abort(f"J_hat is not finite: {np.asarray(J).tolist()}")
             return
-        self.controller = Controller(self.ccfg, J, self.rig.image_size, self.dt)
+        self.controller = Controller(self.ccfg, J, self.rig.frame_wh, self.dt)
         ju = dict(self.cfg.jacobian_update or {})
         if ju.pop("enabled", False):
             self.online = OnlineJacobian(J, **ju)
@@ -253,7 +253,7 @@ class ServoLoop:
         capture time; anything else is a rig fault."""
         if frame is None:
             return
-        w, h = self.rig.image_size
+        w, h = self.rig.frame_wh
         if not isinstance(frame, np.ndarray) or frame.dtype != np.uint8 or frame.shape != (h, w, 3):
             shape = getattr(frame, "shape", None)
             raise RigFault(f"camera frame {getattr(frame, 'dtype', type(frame).__name__)} "

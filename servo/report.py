@@ -40,6 +40,12 @@ def _ms(d, total: int | None = None) -> str:
     return out
 
 
+def frame_wh_of(results: dict) -> list:
+    """The camera frame (width, height) px a results.json records: ``frame_wh``, or the key
+    ``image_size`` of results written before 2026-12-13 (the same (W, H)); [] if neither."""
+    return list(results.get("frame_wh", results.get("image_size")) or [])
+
+
 def _paper(v) -> str:
     return "" if v is None else f"{v[0]:g} ± {v[1]:g}"
 
@@ -47,7 +53,7 @@ def _paper(v) -> str:
 def write_table(results: dict, path: Path) -> Path:
     """Markdown tables in the layout of the paper's Tables II (centring) and III (navigation)."""
     groups = results["groups"]
-    size = "x".join(str(x) for x in results.get("image_size", []))
+    size = "x".join(str(x) for x in frame_wh_of(results))
     rig = results.get("rig_label", "simulated rig")
     lines = []
     if results["task"] == "centering":

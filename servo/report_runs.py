@@ -5,7 +5,7 @@ telemetry files alone (sim, HIL or hardware; docs/contracts.md lists the columns
 are named ``<detector>_<variant>_<path>_<k>.csv`` (other names: detector and variant "?", the
 path from ``report_path``); ``calibration_*.csv``, ``*_track.csv`` (sim tracker record) and
 ``*.tracker.csv`` (rig tracker samples) are not trials. What the
-folder says about itself is used when present - results.json (task, group order, image size),
+folder says about itself is used when present - results.json (task, group order, frame size),
 config.yaml (task, rig), registration.json (hardware/HIL: the mould-from-tracker fits) - and
 otherwise inferred: the task is navigation when the stage moved more than 1 mm.
 
@@ -130,7 +130,7 @@ def _report_figure(results: dict, out: Path, kind: str, task: str, rig_cfg: dict
 def run_report(plain: dict, log=print) -> dict:
     """Recompute results.json, table.md and the figure of the folder ``plain['runs']``."""
     from servo.experiments_rig import RIG_LABELS
-    from servo.report import write_table
+    from servo.report import frame_wh_of, write_table
     from servo.trial_metrics import CENTERING_KEYS, NAVIGATION_KEYS, wall_bound_summary
 
     src, tel_dir, base, files = _report_source(plain)
@@ -163,11 +163,11 @@ def run_report(plain: dict, log=print) -> dict:
         rows.append(row)
     groups = _ordered_groups(rows, old, CENTERING_KEYS if task == "centering" else NAVIGATION_KEYS)
     kind = old.get("rig") or rig_cfg.get("kind") or ("hardware" if kinds == {"rig"} else "sim")
-    size = old.get("image_size") or ([rig_cfg["camera"]["width"], rig_cfg["camera"]["height"]]
+    size = frame_wh_of(old) or ([rig_cfg["camera"]["width"], rig_cfg["camera"]["height"]]
                                      if isinstance(rig_cfg.get("camera"), dict)
                                      and "width" in rig_cfg["camera"] else [])
     results = {"task": task, "source": str(src), "trials": rows, "groups": groups,
-               "image_size": size, "recomputed_from": "telemetry"}
+               "frame_wh": size, "recomputed_from": "telemetry"}
     if kind != "sim":
         results.update(rig=kind, rig_label=RIG_LABELS.get(kind, kind),
                        registration=old.get("registration", {}))

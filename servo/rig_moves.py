@@ -54,7 +54,7 @@ def detected_offset(rig, detector, settle_s: float = 0.5, n: int = 4) -> float |
     clock.sleep_until(clock.now() + settle_s)
     if hasattr(detector, "reset"):
         detector.reset()
-    w, h = rig.image_size
+    w, h = rig.frame_wh
     c = np.array([(w - 1) / 2.0, (h - 1) / 2.0])
     rhos, last, t0 = [], None, clock.now()
     while len(rhos) < n and clock.now() - t0 < 5.0:
@@ -71,7 +71,7 @@ def detected_offset(rig, detector, settle_s: float = 0.5, n: int = 4) -> float |
 def centering_start(rig, detector, seed: int, exp: dict, move_kw: dict) -> tuple[list, float]:
     """A random bend whose detected lumen centre is >= the start offset from the image centre."""
     rng = np.random.default_rng([seed, 17])
-    thr = scaled_px(float(exp["start_offset_px"]), rig.image_size[0])
+    thr = scaled_px(float(exp["start_offset_px"]), rig.frame_wh[0])
     lo, hi = exp["rig_start_bend_rev"]
     slo, shi = exp["rig_start_stage_mm"]
     best: tuple[list, float] = ([0.0, 0.0, 0.0], -1.0)

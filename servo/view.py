@@ -22,12 +22,12 @@ STATE_COLOURS = {"CALIBRATE": (200, 200, 200), "CENTER": (0, 200, 255), "ADVANCE
 class OperatorView:
     """Draws frames with overlays; writes ``path`` (MP4, mp4v) at ``fps`` and/or shows a window."""
 
-    def __init__(self, path: str | Path | None, fps: float, image_size: tuple[int, int],
+    def __init__(self, path: str | Path | None, fps: float, frame_wh: tuple[int, int],
                  delta_px: float, delta_c_px: float, window: bool = False, min_width: int = 320):
         import cv2
 
         self.cv2 = cv2
-        w, h = int(image_size[0]), int(image_size[1])
+        w, h = int(frame_wh[0]), int(frame_wh[1])
         self.scale = max(1, int(np.ceil(min_width / w)))
         self.size = (w * self.scale, h * self.scale + 36)
         self.center = ((w - 1) / 2.0, (h - 1) / 2.0)

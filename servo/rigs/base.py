@@ -41,7 +41,8 @@ class Rig(Protocol):
     """What the servo loop needs from a rig.
 
     - ``clock``: a Clock; the loop runs at a fixed rate on it.
-    - ``image_size``: (width, height) px of the frames.
+    - ``frame_wh``: (width, height) px of the frames (width first, as OpenCV sizes; lumenseg's
+      ``image_size`` is (H, W), numpy's order, and never means this).
     - ``read_frame() -> (t, frame_bgr)``: the newest frame and its capture time on ``clock`` (s);
       returning the same t again means no new frame arrived.
     - ``command(qdot)``: joint velocities [rev/s, rev/s, mm/s]; raises RigFault when the rig fails.
@@ -52,7 +53,7 @@ class Rig(Protocol):
     """
 
     clock: Clock
-    image_size: tuple[int, int]
+    frame_wh: tuple[int, int]
 
     def read_frame(self) -> tuple[float, np.ndarray]: ...
 

@@ -72,7 +72,7 @@ class CameraThread:
             return self._latest
 
     @property
-    def image_size(self) -> tuple[int, int]:
+    def frame_wh(self) -> tuple[int, int]:
         f = self.latest()[1]
         return int(f.shape[1]), int(f.shape[0])
 

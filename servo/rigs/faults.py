@@ -16,7 +16,7 @@ class FaultyRig:
                  stall_motor: int | None = None, fail_after_s: float | None = None, seed: int = 0):
         self.rig = rig
         self.clock = rig.clock
-        self.image_size = rig.image_size
+        self.frame_wh = rig.frame_wh
         self.drop_prob = float(drop_prob)
         self.drop_after_s = drop_after_s
         self.stall_motor = stall_motor

@@ -28,7 +28,7 @@ class HardwareRig:
                  link_timeout_s: float = LINK_TIMEOUT_S):
         self.camera, self.motors, self.tracker = camera, motors, tracker
         self.clock = WallClock()
-        self.image_size = camera.image_size
+        self.frame_wh = camera.frame_wh
         self.goal_mm = goal_mm
         self.link_timeout_s = float(link_timeout_s)
         self.motors.max_errors = 0          # faults are handled here, by time
@@ -123,7 +123,7 @@ def dry_run(cfg: dict, log=print) -> dict:
         n0, t0 = camera.frames, time.monotonic()
         time.sleep(1.0)
         fps = (camera.frames - n0) / (time.monotonic() - t0)
-        report["camera"] = {"source": cam["source"], "size": list(camera.image_size), "fps": fps}
+        report["camera"] = {"source": cam["source"], "size": list(camera.frame_wh), "fps": fps}
         camera.close()
     except RigFault as e:
         report["camera"], report["ok"] = {"error": str(e)}, False

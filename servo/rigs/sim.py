@@ -52,7 +52,7 @@ class SimRig:
             raise ValueError(f"rig.tracker_hz must be > 0 Hz, got {tracker_hz}")
         self.world = world
         r = world.renderer
-        self.image_size = (int(r.width), int(r.height))
+        self.frame_wh = (int(r.width), int(r.height))
         self.dt_phys = float(dt_phys_s)
         self.latency_s = float(latency_s)
         self.pixel_noise_std = float(pixel_noise_std)

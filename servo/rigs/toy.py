@@ -37,13 +37,13 @@ class LinearRig:
     """
 
     def __init__(self, J: Sequence[Sequence[float]] = ((120.0, 10.0), (-15.0, 100.0)),
-                 image_size: tuple[int, int] = (160, 120), s0: Sequence[float] | None = None,
+                 frame_wh: tuple[int, int] = (160, 120), s0: Sequence[float] | None = None,
                  radius_px: float = 10.0, drift_px_per_mm: Sequence[float] = (0.0, 0.0),
                  play_rev: float = 0.0, dt_phys: float = 0.01, goal_mm: float = 50.0,
                  qdot_max: Sequence[float] = (0.5, 0.5, 5.0)):
         self.J = np.asarray(J, dtype=float)
-        self.image_size = (int(image_size[0]), int(image_size[1]))
-        w, h = self.image_size
+        self.frame_wh = (int(frame_wh[0]), int(frame_wh[1]))
+        w, h = self.frame_wh
         self.c = np.array([(w - 1) / 2.0, (h - 1) / 2.0])
         self.s0 = self.c.copy() if s0 is None else np.asarray(s0, dtype=float)
         self.radius_px = float(radius_px)

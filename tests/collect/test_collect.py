@@ -71,7 +71,7 @@ def test_wall_clips_add_views_without_a_lumen(tmp_path):
 
 def test_perturbations_change_what_the_controller_sees_not_the_labels():
     class Rig:
-        image_size = (640, 480)
+        frame_wh = (640, 480)
 
         def ground_truth_mask(self):
             return np.ones((4, 4), np.uint8)

@@ -161,7 +161,7 @@ class ToyRig:
         from servo.rigs.toy import SimClock
 
         self.clock = SimClock(lambda t: None)
-        self.image_size = size
+        self.frame_wh = size
         self.q, self.frame = np.asarray(q, float), frame
         self.commands, self.stopped = [], 0
 

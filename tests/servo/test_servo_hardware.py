@@ -121,7 +121,7 @@ def test_camera_thread_keeps_latest():
     t1, f1 = cam.latest()
     time.sleep(0.05)
     t2, f2 = cam.latest()
-    assert t2 > t1 and cam.frames > 3 and cam.image_size == (64, 48)
+    assert t2 > t1 and cam.frames > 3 and cam.frame_wh == (64, 48)
     cam.close()
     with pytest.raises(RigFault, match="cannot open"):
         CameraThread(1, capture_factory=lambda s: FakeCapture(s, fail=True))
