@@ -61,7 +61,7 @@ def make_unseen_dataset(out: Path, cases: int, frames: int, width: int, height: 
     """The unseen-appearance dataset (see the module docstring); reused when it exists."""
     if (out / "dataset.json").is_file():
         return {"out": str(out), "reused": True}
-    from lumenseg.synth import synthesize
+    from lumenseg.data.synth import synthesize
 
     ov = [f"out={out}", f"cases={cases}", f"frames={frames}", f"test_cases={cases}",
           f"seed={seed}", "border.share=1.0", "border.kinds=[octagon]", "realism.share=1.0",

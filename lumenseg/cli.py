@@ -6,7 +6,7 @@ from deploy.commands import hydra_command
 
 def synth_main() -> None:
     """``lumenseg-synth``: render a synthetic dataset (configs/synth.yaml)."""
-    hydra_command("lumenseg-synth", "synth", "lumenseg.synth:run_synth")
+    hydra_command("lumenseg-synth", "synth", "lumenseg.data.synth_task:run_synth")
 
 
 def collect_main() -> None:

@@ -54,7 +54,7 @@ TABLE = {
     "ContactParams (rig)": (ContactParams, "servo", "rig.phantom.wall", {}, {}),
     "ContactParams (synth)": (ContactParams, "synth", "phantom.wall", {}, {}),
     "TrajectoryParams": (TrajectoryParams, "synth", "trajectory", {},
-                         {"mode": "chooses camera_trajectory or robot_views (lumenseg.synth)"}),
+                         {"mode": "chooses camera_trajectory or robot_views (lumenseg.data.synth)"}),
     "Artefacts": (Artefacts, "synth", "phantom.artefacts",
                   {"bubbles": "0 on the simulated rig's phantom (which takes no artefacts "
                               "config); the synthetic dataset's 2 come from the YAML"},

@@ -57,7 +57,7 @@ def parse_fov_option(value: str | dict | None) -> str | dict | None:
                 spec = OmegaConf.to_container(OmegaConf.load(p), resolve=True)
             else:
                 spec = json.loads(p.read_text())
-        except Exception as e:  # noqa: BLE001 - any parse failure is a bad file
+        except Exception as e:  # any parse failure is a bad file
             raise DatasetError(f"{p}: unreadable camera config ({e})") from None
         if isinstance(spec, dict) and isinstance(spec.get("fov"), dict):
             spec = spec["fov"]

@@ -57,7 +57,7 @@ def _read_png(path: Path, flags: int) -> np.ndarray | None:
     try:
         with Image.open(path) as im:
             im.load()
-    except Exception:  # noqa: BLE001 - any decoding failure is reported the same way
+    except Exception:  # any decoding failure is reported the same way
         return None
     return cv2.imread(str(path), flags)
 

@@ -16,8 +16,8 @@ import numpy as np
 from sklearn.model_selection import GroupKFold
 
 from deploy.config import check_keys
-from lumenseg.data.format import DatasetError, DatasetInfo, load_dataset, read_json
 from deploy.fileio import write_json_atomic
+from lumenseg.data.format import DatasetError, DatasetInfo, load_dataset, read_json
 
 SPLIT_DEFAULTS: dict = {
     "test_cases": None,

@@ -14,7 +14,7 @@ from lumenseg.collect import PerturbedDetector, check_collect, collect
 from lumenseg.collect_rounds import merge_datasets, run_rounds
 from lumenseg.data.check import check_dataset
 from lumenseg.data.format import load_dataset, read_mask
-from lumenseg.synth import synthesize
+from lumenseg.data.synth import synthesize
 from servo.detection import Detection
 from tests.conftest import compose, toy_onnx
 

@@ -5,7 +5,7 @@ import pytest
 
 from lumenseg.data.augment import make_augmenter
 from lumenseg.data.format import load_dataset, read_image, read_mask
-from lumenseg.synth import synthesize
+from lumenseg.data.synth import synthesize
 from servo.sim.phantom import paper_phantom
 from servo.sim.realism import Realism, apply_realism
 from servo.sim.render import Renderer

@@ -8,7 +8,7 @@ import pytest
 
 from lumenseg.data.check import check_dataset
 from lumenseg.data.format import load_dataset, read_image, read_mask
-from lumenseg.synth import case_plan, synthesize
+from lumenseg.data.synth import case_plan, synthesize
 from servo.sim.appearance import HELD_OUT_HUE, TRAIN_HUES
 from tests.conftest import compose
 
@@ -56,7 +56,7 @@ def test_held_out_hue_never_in_training_plan():
 
 @pytest.mark.slow
 def test_cli_writes_dataset_and_rejects_bad_values(tmp_path):
-    exe = [sys.executable, "-m", "lumenseg.synth", f"runs_dir={tmp_path / 'runs'}"]
+    exe = [sys.executable, "-m", "lumenseg.data.synth_task", f"runs_dir={tmp_path / 'runs'}"]
     ok = subprocess.run(exe + [f"out={tmp_path / 'd'}", "cases=2", "frames=3", "test_cases=1",
                                "camera.width=32", "camera.height=24"],
                         capture_output=True, text=True, timeout=120)

@@ -3,7 +3,7 @@ with the ground-truth centre (bottom), for several phantoms and hues; the last c
 held-out test hue.
 
     lumenseg-synth montage_only=true                 # writes docs/img/samples.png
-    python -m lumenseg.synth_montage [PATH]
+    python -m lumenseg.data.synth_montage [PATH]
 """
 
 from __future__ import annotations
@@ -17,7 +17,8 @@ import numpy as np
 from omegaconf import DictConfig
 
 from deploy.config import plain_config
-from lumenseg.synth import case_plan, render_case
+from deploy.fileio import atomic_path
+from lumenseg.data.synth import case_plan, render_case
 from servo.sim.trajectory import TrajectoryParams
 
 N_COLUMNS = 6
@@ -69,11 +70,9 @@ def write_montage(cfg: DictConfig | Mapping, path: str | Path | None = None) -> 
     """Render the montage and write it (atomically) to ``path`` or cfg.montage_path."""
     c = plain_config(cfg)
     path = Path(path or c["montage_path"])
-    path.parent.mkdir(parents=True, exist_ok=True)
-    tmp = path.with_name(f".{path.stem}.tmp.png")
-    if not cv2.imwrite(str(tmp), montage_image(c)):
-        raise OSError(f"{path}: could not write PNG")
-    tmp.replace(path)
+    with atomic_path(path, suffix=".png") as tmp:
+        if not cv2.imwrite(str(tmp), montage_image(c)):
+            raise OSError(f"{path}: could not write PNG")
     return path
 
 

@@ -1,4 +1,5 @@
-"""lumenseg-synth: render a synthetic dataset from the simulated world (servo.sim).
+"""The synthetic dataset (``lumenseg-synth``, lumenseg/data/synth_task.py): rendered from the
+simulated world (servo.sim).
 
     lumenseg-synth out=data/synth cases=12 frames=60 seed=0
 
@@ -153,26 +154,3 @@ def synthesize(cfg: DictConfig | Mapping) -> dict:
     return {"out": str(out), "cases": ids, "test_cases": test_ids, "frames": int(a.size),
             "lumen_area_mean": float(a.mean()), "empty_masks": int((a == 0).sum()),
             "seconds": time.perf_counter() - t0}
-
-
-def run_synth(cfg: DictConfig) -> None:
-    """``lumenseg-synth``: the dataset (and the README montage with montage=true), or only the
-    montage (montage_only=true)."""
-    if cfg.montage_only or cfg.montage:
-        from lumenseg.synth_montage import write_montage
-
-        if cfg.montage_only:
-            print(f"lumenseg-synth: wrote {write_montage(cfg)}")
-            return
-    s = synthesize(cfg)
-    if cfg.montage:
-        print(f"lumenseg-synth: wrote {write_montage(cfg)}")
-    print(f"lumenseg-synth: {len(s['cases'])} cases, {s['frames']} frames -> {s['out']} "
-          f"(test cases {s['test_cases']}, mean lumen area {s['lumen_area_mean']:.3f}, "
-          f"{s['seconds']:.1f} s)")
-
-
-if __name__ == "__main__":  # python -m lumenseg.synth is lumenseg-synth (lumenseg/cli.py)
-    from lumenseg.cli import synth_main
-
-    synth_main()
