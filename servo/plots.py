@@ -6,6 +6,8 @@ from pathlib import Path
 
 import numpy as np
 
+from deploy.fileio import atomic_path
+
 
 def plot_tip_path(tip_xyz, centerline_xyz, e_mm, path: str | Path, title: str = "") -> Path:
     """Top (x-z) and side (y-z) views of the tip path over the centreline, and e_z over z."""
@@ -29,9 +31,7 @@ def plot_tip_path(tip_xyz, centerline_xyz, e_mm, path: str | Path, title: str = 
         ax[0].set_title(title)
     fig.tight_layout()
     path = Path(path)
-    path.parent.mkdir(parents=True, exist_ok=True)
-    tmp = path.with_name(f".{path.stem}.tmp{path.suffix}")
-    fig.savefig(tmp, dpi=110)
+    with atomic_path(path, suffix=path.suffix) as tmp:
+        fig.savefig(tmp, dpi=110)
     plt.close(fig)
-    tmp.replace(path)
     return path

@@ -6,7 +6,7 @@ from pathlib import Path
 
 import numpy as np
 
-from deploy.fileio import write_text_atomic
+from deploy.fileio import atomic_path, write_text_atomic
 from servo.metrics import normalised_response
 from servo.telemetry import read_telemetry
 
@@ -120,9 +120,8 @@ def _plt():
 
 
 def _save(fig, path: Path) -> None:
-    tmp = path.with_name(f".{path.stem}.tmp{path.suffix}")
-    fig.savefig(tmp, dpi=110)
-    tmp.replace(path)
+    with atomic_path(path, suffix=path.suffix) as tmp:
+        fig.savefig(tmp, dpi=110)
 
 
 def write_figures(results: dict, out: Path, plain: dict) -> list[Path]:

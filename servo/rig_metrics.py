@@ -9,6 +9,7 @@ from pathlib import Path
 
 import numpy as np
 
+from deploy.fileio import atomic_path
 from servo.loop import State
 from servo.telemetry import read_telemetry
 
@@ -27,13 +28,10 @@ def write_tracker_csv(path: Path, samples: list, t0: float, entry: dict | None) 
         p = np.array([x, y, z])
         m = p if entry is None else np.asarray(entry["R"]) @ p + np.asarray(entry["t"])
         rows.append([f"{t - t0:.6g}", *(f"{v:.6g}" for v in p), *(f"{v:.6g}" for v in m)])
-    path.parent.mkdir(parents=True, exist_ok=True)
-    tmp = path.with_name(f".{path.name}.tmp")
-    with open(tmp, "w", newline="") as f:
+    with atomic_path(path) as tmp, open(tmp, "w", newline="") as f:
         w = csv.writer(f)
         w.writerow(TRACKER_COLUMNS)
         w.writerows(rows)
-    tmp.replace(path)
 
 
 def count_contacts(contact, dt: float) -> dict:
