@@ -155,7 +155,7 @@ def main(argv: list[str] | None = None) -> int:
            "inputs": {k: str(v) for k, v in vars(a).items() if isinstance(v, Path)},
            "when": time.strftime("%Y-%m-%d %H:%M:%S UTC", time.gmtime()), "criteria": items,
            "all_pass": all(it["result"] == "pass" for it in items)}
-    write_json_atomic(a.out, res)
+    write_json_atomic(a.out, res, sort_keys=False)
     md = to_markdown(items)
     write_text_atomic(a.out.with_suffix(".md"), md)
     print(md)
