@@ -9,9 +9,10 @@ an error while a stop signal was being handled).
 
 from __future__ import annotations
 
-from omegaconf import DictConfig, OmegaConf
+from omegaconf import DictConfig
 
 from deploy.commands import ABORTED, run_command
+from deploy.config import plain_config
 
 
 class StoppedBySignal(RuntimeError):
@@ -46,7 +47,7 @@ def _check_sim(cfg: DictConfig) -> None:
     from servo.sim.robot import RobotParams
 
     ContactParams.from_dict(dict((cfg.rig.get("phantom") or {}).get("wall") or {}))
-    RobotParams.from_dict(OmegaConf.to_container(cfg.rig.robot, resolve=True))
+    RobotParams.from_dict(plain_config(cfg.rig.robot))
 
 
 def _dry_run(cfg: DictConfig) -> int:
@@ -55,7 +56,7 @@ def _dry_run(cfg: DictConfig) -> int:
     from servo.rigs.hardware import dry_run
     from servo.run import log
 
-    report = dry_run(OmegaConf.to_container(cfg.rig, resolve=True), log=log)
+    report = dry_run(plain_config(cfg.rig), log=log)
     return 0 if report["ok"] else 1  # a device failed its check
 
 
@@ -85,7 +86,7 @@ def _register(cfg: DictConfig) -> int:
     from servo.registration import run_register
     from servo.run import log
 
-    run_register(OmegaConf.to_container(cfg, resolve=True), log=log)
+    run_register(plain_config(cfg), log=log)
     return 0
 
 
@@ -93,7 +94,7 @@ def _report(cfg: DictConfig) -> int:
     from servo.report_runs import run_report
     from servo.run import log
 
-    run_report(OmegaConf.to_container(cfg, resolve=True), log=log)
+    run_report(plain_config(cfg), log=log)
     return 0
 
 
