@@ -27,10 +27,10 @@ import numpy as np
 import torch
 
 sys.path.insert(0, str(Path(__file__).resolve().parents[1]))
-from benchmarks.detector import make_folder  # noqa: E402
-from deploy import LumenDetector  # noqa: E402
-from lumenseg.data.toy import toy_frames  # noqa: E402
-from lumenseg.models import build_model  # noqa: E402
+from benchmarks.detector import make_folder
+from deploy import LumenDetector
+from lumenseg.data.toy import toy_frames
+from lumenseg.models import build_model
 
 RESULTS = Path(__file__).resolve().parent / "results" / "detector_postprocess.json"
 PATHS = ("legacy", "camera", "network")

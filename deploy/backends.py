@@ -82,7 +82,7 @@ def openvino_capabilities() -> tuple[str, ...]:
 
     try:
         return tuple(str(c) for c in ov.Core().get_property("CPU", "OPTIMIZATION_CAPABILITIES"))
-    except Exception:  # noqa: BLE001 - a CPU plugin that cannot report is treated as FP32-only
+    except Exception:  # a CPU plugin that cannot report is treated as FP32-only
         return ("FP32",)
 
 
@@ -215,7 +215,7 @@ class OpenVinoSession(Session):
         core = ov.Core()
         try:
             model = core.read_model(str(path))
-        except Exception as e:  # noqa: BLE001 - OpenVINO raises RuntimeError subclasses
+        except Exception as e:  # OpenVINO raises RuntimeError subclasses
             raise ManifestError(f"{path}: OpenVINO cannot read the model: {e}") from e
         self._meta = _ov_metadata(model)
         self._inputs = [_ov_arg(p, "tensor(float)") for p in model.inputs]
@@ -236,7 +236,7 @@ class OpenVinoSession(Session):
                    "NUM_STREAMS": 1, "PERFORMANCE_HINT": "LATENCY", "ENABLE_CPU_PINNING": False}
             try:
                 return core.compile_model(m, "CPU", cfg)
-            except Exception as e:  # noqa: BLE001
+            except Exception as e:
                 raise BackendError(f"{path}: OpenVINO cannot compile it for "
                                    f"{key('openvino', precision)}: {e}") from e
 
@@ -314,7 +314,7 @@ def ensemble_split(model) -> tuple[list, float] | None:
         if scale is None or add is None:
             return None
         return [add.input_value(0), add.input_value(1)], scale
-    except Exception:  # noqa: BLE001 - an unexpected graph is simply not split
+    except Exception:  # an unexpected graph is simply not split
         return None
 
 
@@ -331,7 +331,7 @@ def _ov_metadata(model) -> dict[str, str]:
         for k in model.get_rt_info()["framework"]:
             if str(k).startswith("lumenseg."):
                 out[str(k)] = model.get_rt_info(["framework", str(k)]).astype(str)
-    except Exception:  # noqa: BLE001 - metadata is a second check after the sha256
+    except Exception:  # metadata is a second check after the sha256
         return {}
     return out
 

@@ -90,7 +90,7 @@ def preprocess_frame_into(frame_bgr: np.ndarray, size: int | Sequence[int], out:
     """``preprocess_frame`` written into ``out`` (float32 [3, H, W]), bit for bit the same
     values, without the intermediate RGB and float copies; ``scratch`` (uint8 [H, W, 3]) takes
     the resized frame. The caller checks the frame (``check_frame``)."""
-    h, w = _as_hw(size)
+    h, w = image_hw(size)
     src = frame_bgr.shape[:2]
     if src != (h, w):
         if scratch is None or scratch.shape != (h, w, 3):
