@@ -23,11 +23,11 @@ velocities qdot in [rev/s, rev/s, mm/s] (bending motor 1, bending motor 2, inser
 from __future__ import annotations
 
 from collections.abc import Sequence
-from dataclasses import dataclass, field
+from dataclasses import dataclass
 
 import numpy as np
 
-from servo.configcheck import checked_keys
+from deploy.config import checked_keys
 
 #: The paper's thresholds are for a 640 px wide camera; other widths scale linearly.
 REFERENCE_WIDTH_PX = 640.0
@@ -129,7 +129,6 @@ class ControlConfig:
     min_area: float = 0.0005               # fraction of image: detections smaller are not confident
     max_area: float = 0.5                  # fraction of image: a larger mask is no lumen but a
                                            # wall seen close up (a network failure): a miss
-    extra: dict = field(default_factory=dict)
 
     @classmethod
     def from_dict(cls, d: dict | None) -> ControlConfig:
@@ -148,9 +147,9 @@ class ControlConfig:
 class Controller:
     """Resolved-rates bending controller with the insertion gate (one call per control step)."""
 
-    def __init__(self, cfg: ControlConfig, J_hat: np.ndarray, image_size: tuple[int, int], dt: float):
+    def __init__(self, cfg: ControlConfig, J_hat: np.ndarray, frame_wh: tuple[int, int], dt: float):
         self.cfg = cfg
-        w, h = int(image_size[0]), int(image_size[1])
+        w, h = int(frame_wh[0]), int(frame_wh[1])
         self.center = np.array([(w - 1) / 2.0, (h - 1) / 2.0])
         self.delta = scaled_px(cfg.delta_px, w)
         self.delta_c = cfg.delta_c_ratio * self.delta

@@ -26,8 +26,9 @@ from pathlib import Path
 
 import numpy as np
 
+from deploy.config import plain_config
+from deploy.fileio import write_json_atomic, write_text_atomic
 from servo.control import scaled_px
-from servo.fileio import write_json_atomic, write_text_atomic
 from servo.loop import State
 from servo.rigs.sim import read_track
 from servo.run import build_rig, log, run_loop
@@ -67,12 +68,6 @@ def variant_overlay(variant: str) -> dict:
     d = OmegaConf.to_container(OmegaConf.load(VARIANT_DIR / f"{variant}.yaml"), resolve=True)
     d.pop("defaults", None)
     return d
-
-
-def _plain(cfg) -> dict:
-    from omegaconf import OmegaConf
-
-    return OmegaConf.to_container(cfg, resolve=True) if OmegaConf.is_config(cfg) else copy.deepcopy(cfg)
 
 
 def with_variant(plain: dict, variant: str) -> dict:
@@ -142,7 +137,7 @@ def centering_start(plain: dict, seed: int, exp: dict, detector=None) -> tuple[l
 
     rng = np.random.default_rng([seed, 17])
     rig = build_rig(plain, "A", seed)
-    w, h = rig.image_size
+    w, h = rig.frame_wh
     c = np.array([(w - 1) / 2.0, (h - 1) / 2.0])
     thr = scaled_px(float(exp["start_offset_px"]), w)
     lo, hi = exp["start_bend_rad"]
@@ -160,15 +155,15 @@ def centering_start(plain: dict, seed: int, exp: dict, detector=None) -> tuple[l
         if rig.world.in_contact:
             continue
         _, frame = rig.read_frame()
-        centre = rig.gt_center
+        center = rig.gt_center
         if detector is not None:
             if hasattr(detector, "reset"):
                 detector.reset()
             d = detector.update(frame)
-            centre = d.raw_center if d.found else None
-        if centre is None:
+            center = d.raw_center if d.found else None
+        if center is None:
             continue
-        rho = float(np.linalg.norm(np.asarray(centre) - c))
+        rho = float(np.linalg.norm(np.asarray(center) - c))
         if rho >= thr:
             return q, rho
     raise ValueError(f"centring: no start pose with the detected centre >= {thr:.0f} px from the "
@@ -277,7 +272,7 @@ def run_task(cfg) -> dict:
     """Run the centring or navigation experiment described by the config; write its outputs."""
     from servo.report import write_figures, write_table
 
-    plain = _plain(cfg)
+    plain = plain_config(cfg)
     task = plain["task"]
     if plain["rig"]["kind"] != "sim":
         raise ValueError("task=centering|navigation run on the simulated rig (rig=sim)")
@@ -309,9 +304,9 @@ def run_task(cfg) -> dict:
     worst, worst_trial = wb["worst_mm"], wb["trial"]
     results = {"task": task, "seed": seed, "trials": rows, "groups": groups, "wall_bound": wb,
                "calibration": {p: c[1] for p, c in calib.items()},
-               "image_size": list(build_rig(plain, "A", seed).image_size),
+               "frame_wh": list(build_rig(plain, "A", seed).frame_wh),
                "wall_time_s": time.perf_counter() - t_start}
-    write_json_atomic(out / "results.json", results)
+    write_json_atomic(out / "results.json", results, sort_keys=False)
     write_table(results, out / "table.md")
     write_figures(results, out, plain)
     log(f"{task}: {len(rows)} trials -> {out}; worst wall-bound row {worst:+.3f} mm "
@@ -322,7 +317,7 @@ def run_task(cfg) -> dict:
 def merge_results(inputs: list[Path], out: Path) -> dict:
     """Merge the results.json of runs of one task (e.g. split with experiments.first_trial, or one
     run per controller variant) into ``out``/results.json and table.md, re-summarised."""
-    from servo.report import write_table
+    from servo.report import frame_wh_of, write_table
 
     parts = [__import__("json").loads(Path(p).read_text()) for p in inputs]
     tasks = {r["task"] for r in parts}
@@ -341,11 +336,11 @@ def merge_results(inputs: list[Path], out: Path) -> dict:
                            keys)} for d, v, p in order]
     res = {"task": task, "seed": parts[0].get("seed"), "trials": rows, "groups": groups,
            "wall_bound": wall_bound_summary(rows),
-           "calibration": parts[0].get("calibration"), "image_size": parts[0].get("image_size"),
+           "calibration": parts[0].get("calibration"), "frame_wh": frame_wh_of(parts[0]),
            "wall_time_s": float(sum(r.get("wall_time_s", 0.0) for r in parts)),
            "merged_from": [str(p) for p in inputs]}
     out.mkdir(parents=True, exist_ok=True)
-    write_json_atomic(out / "results.json", res)
+    write_json_atomic(out / "results.json", res, sort_keys=False)
     write_table(res, out / "table.md")
     return res
 

@@ -13,6 +13,7 @@ import cv2
 import numpy as np
 from PIL import Image
 
+from deploy.fileio import write_json_atomic
 from lumenseg.data.case_fov import case_fov_mask
 from lumenseg.data.format import (
     CASE_JSON,
@@ -24,7 +25,6 @@ from lumenseg.data.format import (
     check_meta,
     frame_indices,
     read_json,
-    write_json_atomic,
 )
 
 
@@ -57,7 +57,7 @@ def _read_png(path: Path, flags: int) -> np.ndarray | None:
     try:
         with Image.open(path) as im:
             im.load()
-    except Exception:  # noqa: BLE001 - any decoding failure is reported the same way
+    except Exception:  # any decoding failure is reported the same way
         return None
     return cv2.imread(str(path), flags)
 

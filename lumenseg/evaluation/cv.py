@@ -26,8 +26,8 @@ import numpy as np
 from hydra.experimental.callback import Callback
 from omegaconf import DictConfig, OmegaConf, open_dict
 
-from deploy.fileio import write_text_atomic
-from lumenseg.data.format import read_json, write_json_atomic
+from deploy.fileio import write_json_atomic, write_text_atomic
+from lumenseg.data.format import read_json
 from lumenseg.data.splits import ensure_splits, load_splits
 from lumenseg.evaluation.report import cv_table
 
@@ -187,7 +187,7 @@ def _or_exit(fn, cfg: DictConfig):
 
     try:
         return fn(cfg)
-    except Exception as e:  # noqa: BLE001 - one line and the exit code of deploy.commands
+    except Exception as e:  # one line and the exit code of deploy.commands
         code, msg = classify(e)
         error("lumenseg-cv", msg)
         raise SystemExit(code) from None

@@ -15,11 +15,11 @@ import torch
 from omegaconf import DictConfig, OmegaConf
 from torch.utils.data import DataLoader
 
-from deploy.fileio import atomic_path
-from deploy.preprocess import resize_mask
+from deploy.fileio import atomic_path, write_json_atomic
+from deploy.preprocess import image_hw, resize_mask
 from deploy.runlock import run_lock
 from lumenseg.data.dataset import SequenceDataset
-from lumenseg.data.format import DatasetError, read_image, read_json, read_mask, write_json_atomic
+from lumenseg.data.format import DatasetError, read_image, read_json, read_mask
 from lumenseg.data.format import load_dataset as _load_dataset
 from lumenseg.data.splits import ensure_splits, load_splits, split_items
 from lumenseg.evaluation import plots, report, scoring, stats
@@ -31,6 +31,7 @@ from lumenseg.evaluation.baseline import (
 )
 from lumenseg.paths import repo_commit
 from lumenseg.training.checkpoint import CheckpointError, checkpoint_path, load_model
+from lumenseg.training.distributed import resolve_device
 from lumenseg.training.precision import (
     autocast,
     input_channels_last,
@@ -44,12 +45,6 @@ EXPECTED_KIND = {"sf": "sf", "mf": "mf", "ensemble": "ensemble", "average": "ens
 
 class EvaluationError(ValueError):
     """Bad input for the evaluation, found before any work starts."""
-
-
-def _hw(size) -> list[int]:
-    if isinstance(size, int | float | str):
-        return [int(size), int(size)]
-    return [int(v) for v in size]
 
 
 def preflight(cfg: DictConfig) -> dict:
@@ -71,7 +66,7 @@ def preflight(cfg: DictConfig) -> dict:
     if not items:
         raise EvaluationError(
             f"{splits_path}: the test cases {splits['test']} have no frames in {cfg.data.root}")
-    want = _hw(cfg.data.image_size) if cfg.data.get("image_size") is not None else None
+    want = list(image_hw(cfg.data.image_size)) if cfg.data.get("image_size") is not None else None
     models = {}
     for key, run in dict(ev.models).items():
         if run is None:
@@ -90,7 +85,7 @@ def preflight(cfg: DictConfig) -> dict:
             raise EvaluationError(
                 f"evaluate.models.{key}: {path} holds a {meta['kind']!r} model, expected "
                 f"{EXPECTED_KIND[key]!r}")
-        size = _hw(meta["image_size"])
+        size = list(image_hw(meta["image_size"]))
         if want is not None and size != want:
             raise EvaluationError(
                 f"evaluate.models.{key}: {path} was trained at input size {size}, but "
@@ -121,12 +116,6 @@ def checkpoint_fingerprints(cfg: DictConfig) -> dict:
     return out
 
 
-def _device(name: str) -> torch.device:
-    if name == "auto":
-        return torch.device("cuda" if torch.cuda.is_available() else "cpu")
-    return torch.device(name)
-
-
 def _write_png(path: Path, mask: np.ndarray) -> None:
     with atomic_path(path, suffix=".png") as tmp:
         if not cv2.imwrite(str(tmp), (mask > 0).astype(np.uint8) * 255):
@@ -145,7 +134,7 @@ def predict_model(entry: Mapping, ds, items, batch_size: int, device: torch.devi
     model = prepare_model(entry["model"].to(device), prec)
     cases = sorted({c for c, _ in items})
     data = SequenceDataset([ds.case(c) for c in cases], n_frames=int(meta.get("n_frames", 3)),
-                           image_size=tuple(_hw(meta["image_size"])), items=items)
+                           image_size=image_hw(meta["image_size"]), items=items)
     thr = float(meta.get("threshold", 0.5))
     loader = DataLoader(data, batch_size=batch_size, shuffle=False, num_workers=0)
     for batch in loader:
@@ -166,7 +155,7 @@ def _hyperparameters(cfg: DictConfig, models: Mapping) -> dict:
     runs = {}
     for key, e in models.items():
         conf = Path(e["path"]).parent / "config.yaml"
-        info = {"checkpoint": str(e["path"]), "image_size": _hw(e["meta"]["image_size"]),
+        info = {"checkpoint": str(e["path"]), "image_size": list(image_hw(e["meta"]["image_size"])),
                 "filters": list(e["meta"].get("filters", [])), "split": e["meta"].get("split")}
         if conf.is_file():
             c = OmegaConf.load(conf)
@@ -231,7 +220,7 @@ def _run_evaluation(cfg: DictConfig, pre: dict) -> dict:
     ev = cfg.evaluate
     out = Path(ev.out_dir)
     ds, items = pre["ds"], pre["items"]
-    dev = _device(str(ev.device))
+    dev = resolve_device(str(ev.device))  # training's rule
     n_ov = int(ev.n_overlays)
     pick = set(items[i] for i in np.linspace(0, len(items) - 1, min(n_ov, len(items))).astype(int))
     gts = {}

@@ -3,7 +3,7 @@ with the ground-truth centre (bottom), for several phantoms and hues; the last c
 held-out test hue.
 
     lumenseg-synth montage_only=true                 # writes docs/img/samples.png
-    python -m lumenseg.synth_montage [PATH]
+    python -m lumenseg.data.synth_montage [PATH]
 """
 
 from __future__ import annotations
@@ -16,27 +16,29 @@ import cv2
 import numpy as np
 from omegaconf import DictConfig
 
-from lumenseg.synth import _plain, case_plan, render_case
+from deploy.config import plain_config
+from deploy.fileio import atomic_path
+from lumenseg.data.synth import case_plan, render_case
 from servo.sim.trajectory import TrajectoryParams
 
 N_COLUMNS = 6
 TILE_W = 240
 
 
-def _overlay(img_bgr: np.ndarray, mask: np.ndarray, centre) -> np.ndarray:
+def _overlay(img_bgr: np.ndarray, mask: np.ndarray, center) -> np.ndarray:
     out = img_bgr.copy()
     contours, _ = cv2.findContours(mask.astype(np.uint8), cv2.RETR_EXTERNAL,
                                    cv2.CHAIN_APPROX_NONE)
     cv2.drawContours(out, contours, -1, (0, 255, 0), 2)
-    if centre is not None:
-        cv2.drawMarker(out, (int(round(centre[0])), int(round(centre[1]))), (0, 255, 255),
+    if center is not None:
+        cv2.drawMarker(out, (int(round(center[0])), int(round(center[1]))), (0, 255, 255),
                        cv2.MARKER_CROSS, 14, 2)
     return out
 
 
 def montage_image(cfg: DictConfig | Mapping, columns: int = N_COLUMNS) -> np.ndarray:
     """BGR montage: one column per case (frames spread through the case)."""
-    c = _plain(cfg)
+    c = plain_config(cfg)
     cam, phc = dict(c.get("camera") or {}), dict(c.get("phantom") or {})
     tcfg = dict(c.get("trajectory") or {})
     tcfg.pop("mode", None)
@@ -66,13 +68,11 @@ def montage_image(cfg: DictConfig | Mapping, columns: int = N_COLUMNS) -> np.nda
 
 def write_montage(cfg: DictConfig | Mapping, path: str | Path | None = None) -> Path:
     """Render the montage and write it (atomically) to ``path`` or cfg.montage_path."""
-    c = _plain(cfg)
+    c = plain_config(cfg)
     path = Path(path or c["montage_path"])
-    path.parent.mkdir(parents=True, exist_ok=True)
-    tmp = path.with_name(f".{path.stem}.tmp.png")
-    if not cv2.imwrite(str(tmp), montage_image(c)):
-        raise OSError(f"{path}: could not write PNG")
-    tmp.replace(path)
+    with atomic_path(path, suffix=".png") as tmp:
+        if not cv2.imwrite(str(tmp), montage_image(c)):
+            raise OSError(f"{path}: could not write PNG")
     return path
 
 

@@ -1,4 +1,5 @@
-"""lumenseg-synth: render a synthetic dataset from the simulated world (servo.sim).
+"""The synthetic dataset (``lumenseg-synth``, lumenseg/data/synth_task.py): rendered from the
+simulated world (servo.sim).
 
     lumenseg-synth out=data/synth cases=12 frames=60 seed=0
 
@@ -17,8 +18,9 @@ from collections.abc import Iterator, Mapping
 from pathlib import Path
 
 import numpy as np
-from omegaconf import DictConfig, OmegaConf
+from omegaconf import DictConfig
 
+from deploy.config import check_keys, plain_config
 from lumenseg.data.format import write_case, write_dataset_json
 from servo.sim.appearance import HELD_OUT_HUE, TRAIN_HUES
 from servo.sim.contact import ContactParams
@@ -31,12 +33,6 @@ from servo.sim.world import SimWorld
 
 CAMERA_KEYS = ("width", "height", "fov_deg", "mask_depth_mm", "far_mm", "march_mm",
                "vignetting", "gamma", "artefacts", "border", "border_radius")
-
-
-def _plain(cfg: object) -> dict:
-    if isinstance(cfg, DictConfig):
-        return OmegaConf.to_container(cfg, resolve=True)  # type: ignore[return-value]
-    return dict(cfg or {})  # type: ignore[arg-type]
 
 
 def case_plan(cases: int, test_cases: int, seed: int, phantom_cfg: Mapping) -> list[dict]:
@@ -75,9 +71,7 @@ def make_phantom(entry: Mapping, phantom_cfg: Mapping) -> Phantom:
 
 
 def make_renderer(phantom: Phantom, camera_cfg: Mapping) -> Renderer:
-    unknown = set(camera_cfg) - set(CAMERA_KEYS)
-    if unknown:
-        raise ValueError(f"camera: unknown keys {sorted(unknown)}; expected some of {CAMERA_KEYS}")
+    check_keys(camera_cfg, CAMERA_KEYS, "camera")
     return Renderer(phantom, **dict(camera_cfg))
 
 
@@ -121,7 +115,7 @@ def case_look(entry: Mapping, border_cfg: Mapping | None, realism_cfg: Mapping |
 
 def synthesize(cfg: DictConfig | Mapping) -> dict:
     """Write the dataset described by ``cfg`` (see configs/synth.yaml); returns a summary."""
-    c = _plain(cfg)
+    c = plain_config(cfg)
     t0 = time.perf_counter()
     out = Path(c["out"])
     cases, frames, n_test = int(c["cases"]), int(c["frames"]), int(c["test_cases"])
@@ -160,26 +154,3 @@ def synthesize(cfg: DictConfig | Mapping) -> dict:
     return {"out": str(out), "cases": ids, "test_cases": test_ids, "frames": int(a.size),
             "lumen_area_mean": float(a.mean()), "empty_masks": int((a == 0).sum()),
             "seconds": time.perf_counter() - t0}
-
-
-def run_synth(cfg: DictConfig) -> None:
-    """``lumenseg-synth``: the dataset (and the README montage with montage=true), or only the
-    montage (montage_only=true)."""
-    if cfg.montage_only or cfg.montage:
-        from lumenseg.synth_montage import write_montage
-
-        if cfg.montage_only:
-            print(f"lumenseg-synth: wrote {write_montage(cfg)}")
-            return
-    s = synthesize(cfg)
-    if cfg.montage:
-        print(f"lumenseg-synth: wrote {write_montage(cfg)}")
-    print(f"lumenseg-synth: {len(s['cases'])} cases, {s['frames']} frames -> {s['out']} "
-          f"(test cases {s['test_cases']}, mean lumen area {s['lumen_area_mean']:.3f}, "
-          f"{s['seconds']:.1f} s)")
-
-
-if __name__ == "__main__":  # python -m lumenseg.synth is lumenseg-synth (lumenseg/cli.py)
-    from lumenseg.cli import synth_main
-
-    synth_main()
