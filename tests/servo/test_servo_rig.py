@@ -14,9 +14,12 @@ from servo.rigs.hil import random_rigid
 from servo.tasks import servo_main
 from tests.conftest import compose
 
-# the bench at 4x real time; on a shared 2-core machine a thread can stall for half a second, so
+# the bench in real time (time_scale=1): since the segment conforms to the wall (4 pieces, a Newton
+# solve per physics step, 2026-12-13) the emulated firmware cannot step the world 4x faster than
+# real time on 2 cores and its serial replies came late (calibration: "motor link not back");
+# on a shared 2-core machine a thread can stall for half a second, so
 # the bench-time watchdogs get more slack here (camera 5 s, firmware 1 s) and the camera runs at 15 fps
-HIL = ["rig=hil", "rig.time_scale=4", "rig.camera.width=64", "rig.camera.height=48",
+HIL = ["rig=hil", "rig.time_scale=1", "rig.camera.width=64", "rig.camera.height=48",
        "detector=oracle", "loop.stale_frame_s=5", "rig.motors.watchdog_ms=1000", "rig.camera_fps=15", "calibration.settle_s=0.2", "calibration.n_avg=3",
        "register.samples_per_corner=10", "rig.operator.trace_points=40"]
 
