@@ -122,8 +122,9 @@ def _load(path: Path | None) -> dict | None:
         return None
     try:
         return json.loads(Path(path).read_text())
-    except (OSError, ValueError) as e:
-        raise SystemExit(f"error: {path}: {e}") from None
+    except (OSError, ValueError) as e:  # bad input: one line, exit 2 (DESIGN.md)
+        print(f"error: {path}: {e}", file=sys.stderr)
+        raise SystemExit(2) from None
 
 
 def to_markdown(items: list[dict]) -> str:
