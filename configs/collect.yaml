@@ -24,6 +24,9 @@ collect:
   prefix: loop               # case names <prefix>_<trial> (_<clip> with clip_frames)
   clip_frames: null          # null: a trial is one case; N: keep clips of N consecutive frames...
   clip_every: null           # ... starting every M frames (M >= N; fewer near-duplicate frames)
+  centering_trials: 0        # + N centring trials (the paper's centring start: in front of the mould
+                             #   face, the lumen near the image edge; path A, no insertion; seeds apart)
+  centering_time_s: 6.0      # their length (s, simulated)
   wall_clips: 0              # + N scripted clips turning from the lumen into the wall (lumenseg/wall_views.py)
   wall_frames: 8             # frames per wall clip (the last ones usually show no lumen)
   force: false               # true: collect again although out/collect.json exists

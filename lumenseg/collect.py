@@ -126,7 +126,12 @@ def check_collect(plain: dict) -> dict:
     if plain.get("detector") == "onnx" and not plain.get("model_path"):
         raise ValueError("detector=onnx needs model_path=PATH (an exported model folder) or "
                          "model_path=reference")
+    if int(c["centering_trials"]) < 0 or not float(c["centering_time_s"]) > 0:
+        raise ValueError(f"collect.centering_trials = {c['centering_trials']} (>= 0) and "
+                         f"collect.centering_time_s = {c['centering_time_s']} (> 0) expected")
     return {"trials": int(c["trials"]), "paths": paths, "perturb": p,
+            "centering_trials": int(c["centering_trials"]),
+            "centering_time_s": float(c["centering_time_s"]),
             "max_time_s": float(c["max_time_s"]), "prefix": str(c["prefix"]),
             "hues": list(c["hues"] or TRAIN_HUES), "force": bool(c["force"])}
 
@@ -139,21 +144,40 @@ def _calibrations(plain: dict, paths, seed: int, out: Path) -> dict:
     return {p: calibrate(oracle, p, seed, out)[0] for p in paths}
 
 
+def _start(mode: str, tcfg: dict, s: int, rng: np.random.Generator, pert: dict) -> list[float]:
+    """q0 of one trial: navigation, the tip at the opening with a random bend up to
+    ``start_bend_rev``; centering, the paper's centring start (servo.experiments.centering_start:
+    in front of the mould face, the lumen >= start_offset_px from the image centre)."""
+    if mode == "centering":
+        from servo.experiments import centering_start
+
+        return list(centering_start(tcfg, s, dict(tcfg["experiments"]))[0])
+    a = rng.uniform(0.0, float(pert.get("start_bend_rev", 0.0)))
+    phi = rng.uniform(0.0, 2 * math.pi)
+    return [float(a * math.cos(phi)), float(a * math.sin(phi)), 0.0]
+
+
 def run_trials(plain: dict, out: Path, record: bool, perturb: bool, seed: int | None = None,
-               trials: int | None = None, tag: str = "") -> tuple[list[dict], list[tuple]]:
+               trials: int | None = None, tag: str = "", mode: str = "navigation"
+               ) -> tuple[list[dict], list[tuple]]:
     """Run ``collect.trials`` trials (paths cycled, training hues cycled) with the configured
-    detector; returns (rows, [(case_id, meta, frames, masks), ...]) (frames only if ``record``)."""
+    detector; returns (rows, [(case_id, meta, frames, masks), ...]) (frames only if ``record``).
+    ``mode="centering"``: ``collect.centering_trials`` centring trials instead (path A, no
+    insertion, ``collect.centering_time_s`` each; seeds apart from the experiments' and the
+    navigation trials')."""
     from servo.metrics import navigation_metrics
     from servo.run import build_rig, run_loop
     from servo.telemetry import read_telemetry
 
     c = check_collect(plain)
     seed = int(plain["seed"]) if seed is None else int(seed)
-    n = c["trials"] if trials is None else int(trials)
+    centering = mode == "centering"
+    n = (c["centering_trials"] if centering else c["trials"]) if trials is None else int(trials)
+    paths = ["A"] if centering else c["paths"]
     tel_dir = out / "telemetry"
     tel_dir.mkdir(parents=True, exist_ok=True)
-    J = _calibrations(plain, sorted(set(c["paths"][k % len(c["paths"])] for k in range(n))), seed,
-                      out) if plain.get("J") is None else None
+    J = _calibrations(plain, sorted(set(paths[k % len(paths)] for k in range(n))), seed,
+                      out) if plain.get("J") is None and n > 0 else None
     pert = dict(c["perturb"]) if perturb else {}
     shared = None
     if plain["detector"] == "onnx":
@@ -161,23 +185,22 @@ def run_trials(plain: dict, out: Path, record: bool, perturb: bool, seed: int | 
     rows, cases = [], []
     rate = float(plain["loop"]["rate_hz"])
     for k in range(n):
-        path = c["paths"][k % len(c["paths"])]
+        path = paths[k % len(paths)]
         hue = float(c["hues"][(k + seed) % len(c["hues"])])
-        s = seed * 10000 + k
+        s = seed * 10000 + (5000 if centering else 0) + k
         rng = np.random.default_rng([s, 41])
-        a = rng.uniform(0.0, float(pert.get("start_bend_rev", 0.0)))
-        phi = rng.uniform(0.0, 2 * math.pi)
-        q0 = [float(a * math.cos(phi)), float(a * math.sin(phi)), 0.0]
         tcfg = dict(plain, hue=hue, J=(J[path].tolist() if J is not None else plain["J"]))
+        q0 = _start(mode, tcfg, s, rng, pert)
         rig = build_rig(tcfg, path, s, q0=q0)
         inner = shared if shared is not None else make_detector("oracle", rig=rig)
         det = PerturbedDetector(inner, rig, rng, 1.0 / rate, record=record, **pert)
         det.reset()
         tel = tel_dir / f"{tag}{k:03d}.csv"
         t0 = time.perf_counter()
-        res = run_loop(tcfg, rig, tel, s, detector=det,
-                       overrides={"insertion": True, "max_time_s": c["max_time_s"]})
-        row = {"trial": k, "path": path, "hue": hue, "seed": s, "q0": q0,
+        ov = ({"insertion": False, "on_timeout": "done", "max_time_s": c["centering_time_s"]}
+              if centering else {"insertion": True, "max_time_s": c["max_time_s"]})
+        res = run_loop(tcfg, rig, tel, s, detector=det, overrides=ov)
+        row = {"trial": k, "mode": mode, "path": path, "hue": hue, "seed": s, "q0": q0,
                "outcome": res.state.value, "reason": res.reason, "sim_time_s": res.t_end,
                "wall_time_s": time.perf_counter() - t0, "frames": len(det.frames),
                "excursions": det.excursions, "dropouts": det.dropouts,
@@ -194,13 +217,13 @@ def run_trials(plain: dict, out: Path, record: bool, perturb: bool, seed: int | 
         if record:
             row["empty_fraction"] = (float(np.mean([not m.any() for m in det.masks]))
                                      if det.masks else None)
-            cid = f"{c['prefix']}_{k:03d}"
-            meta = {"source": "closed_loop", "subject": path, "path": path, "hue": hue,
+            cid = f"{c['prefix']}_{'cen_' if centering else ''}{k:03d}"
+            meta = {"source": "closed_loop", "mode": mode, "subject": path, "path": path, "hue": hue,
                     "fps": rate, "seed": s, "detector": plain["detector"],
                     "model": plain.get("model_path"), "perturb": pert, "outcome": row["outcome"],
                     "reason": row["reason"], "held_out_hue": False}
             cases.append((cid, meta, det.frames, det.masks))
-        log(f"trial {k} path {path} hue {hue:g}: {row['outcome']} ({row['reason']}), "
+        log(f"{mode} trial {k} path {path} hue {hue:g}: {row['outcome']} ({row['reason']}), "
             f"{row['progress_mm']:.0f} mm, {row.get('contacts')} contacts, {row['frames']} frames, "
             f"{row['wall_time_s']:.1f} s")
         rows.append(row)
@@ -269,7 +292,9 @@ def collect(cfg) -> dict:
         return read_json(summary_path, "collect summary")
     out.mkdir(parents=True, exist_ok=True)
     rows, cases = run_trials(plain, out / ".collect", record=True, perturb=True)
-    cases += wall_cases(plain)
+    cen_rows, cen_cases = run_trials(plain, out / ".collect", record=True, perturb=True,
+                                     tag="cen_", mode="centering")
+    cases += cen_cases + wall_cases(plain)
     ids = []
     clip, every = plain["collect"].get("clip_frames"), plain["collect"].get("clip_every")
     n_frames = n_empty = 0
@@ -287,7 +312,8 @@ def collect(cfg) -> dict:
                        test_cases=list(old.get("test_cases", [])))
     s = {"out": str(out), "cases": ids, "detector": plain["detector"],
          "model": plain.get("model_path"), "perturb": plain["collect"].get("perturb"),
-         "summary": summarise(rows), "trials": rows, "frames_written": n_frames,
+         "summary": summarise(rows), "trials": rows, "centering_trials": cen_rows,
+         "frames_written": n_frames,
          "empty_fraction_written": n_empty / n_frames if n_frames else None}
     write_json_atomic(summary_path, s)
     log(f"{len(ids)} cases, {n_frames} frames -> {out} "

@@ -13,17 +13,19 @@ threads: 1                   # one torch thread: two were no faster on the 2-cor
 data:
   image_size: 128
   workers: 0
+  augment:
+    hue: 0.15                # +/- 54 deg of hue (default 0.08): the appearance range between the training hues
   split:
     val_fraction: 0.2
 train:
-  max_epochs: 12
+  max_epochs: 24             # v1 (2026-12-13): 12; SF was still improving at its last epoch
   batch_size: 8
   lr: 1.0e-3
-  early_stopping_patience: 4
+  early_stopping_patience: 6
   progress: false
 optim:
   plateau:
-    patience: 2
+    patience: 4                # v1: 2 (the lr dropped at epoch 7 on a noisy val DSC)
 model:
   joint:
     max_epochs: 3            # joint fine-tuning of the pre-trained members
@@ -46,4 +48,5 @@ collect:
   max_time_s: 40.0
   clip_frames: 8             # keep 8 consecutive frames every 50 (fewer near-duplicates)
   clip_every: 50
+  centering_trials: 24       # + 24 centring trials (in front of the mould face, the lumen at the image edge)
   wall_clips: 40             # + 40 clips of 8 frames turning into the wall (about a quarter of them show no lumen)

@@ -69,6 +69,23 @@ def test_wall_clips_add_views_without_a_lumen(tmp_path):
     assert all(first)  # each clip starts looking along the tube, at the lumen
 
 
+@pytest.mark.slow
+def test_centering_trials_add_views_of_the_lumen_near_the_image_edge(tmp_path):
+    s = collect(_collect_cfg(tmp_path, "collect.trials=1", "collect.max_time_s=0.5",
+                             "collect.centering_trials=2", "collect.centering_time_s=2"))
+    ds = load_dataset(tmp_path / "loop")
+    cen = [c for c in ds.cases if c.meta.get("mode") == "centering"]
+    assert [c.case_id for c in cen] == ["loop_cen_000", "loop_cen_001"]
+    assert [r["seed"] for r in s["centering_trials"]] == [5000, 5001]  # apart from the experiments'
+    for c in cen:
+        assert c.meta["path"] == "A" and len(c.frames) >= 15  # 2 s at 10 Hz
+        m = read_mask(c.mask_path(0)).astype(bool)
+        assert m.any()  # the lumen is in view at the start, far from the image centre
+        ys, xs = np.nonzero(m)
+        d = np.hypot(xs.mean() - (m.shape[1] - 1) / 2, ys.mean() - (m.shape[0] - 1) / 2)
+        assert d >= 0.5 * 320 * m.shape[1] / 640
+
+
 def test_perturbations_change_what_the_controller_sees_not_the_labels():
     class Rig:
         frame_wh = (640, 480)
