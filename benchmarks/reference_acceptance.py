@@ -122,7 +122,7 @@ def _load(path: Path | None) -> dict | None:
         return None
     try:
         return json.loads(Path(path).read_text())
-    except (OSError, ValueError) as e:  # bad input: one line, exit 2 (DESIGN.md)
+    except (OSError, ValueError) as e:  # bad input: one line, exit 2 (docs/contracts.md)
         print(f"error: {path}: {e}", file=sys.stderr)
         raise SystemExit(2) from None
 
