@@ -9,6 +9,6 @@ checkpoint: final             # final | best | latest (of each run folder)
 batch_size: 8
 device: auto                  # auto | cpu | cuda | cuda:N
 amp: auto                     # auto: bf16 autocast + channels_last on CUDA and on CPUs with AVX512-BF16/AMX (the train.amp rule) | true | false
-n_overlays: 6                 # test frames shown in overlays.png (evenly spaced)
+n_overlays: 6                 # test frames shown in overlays.png (evenly spaced; 0: no overlays.png)
 save_predictions: true        # predictions/<model>/<case>/<index>.png (0/255 masks, frame size)
 out_dir: ${runs_dir}/${name}/evaluation

@@ -271,7 +271,8 @@ def _run_evaluation(cfg: DictConfig, pre: dict) -> dict:
     for it, s in samples.items():
         s["image"] = read_image(ds.case(it[0]).image_path(it[1]))
         s["gt"] = gts[it]
-    plots.overlay_montage(list(samples.values()), out / "overlays.png")
+    if samples:  # evaluate.n_overlays=0: no montage
+        plots.overlay_montage(list(samples.values()), out / "overlays.png")
     report.write_report(summary, out / "report.md")
     if base:
         append_section(out / "report.md", baseline_section(

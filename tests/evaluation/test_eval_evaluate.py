@@ -155,3 +155,11 @@ def test_cli_exits_nonzero_with_message(tmp_path, world):
                         "data.image_size=32"], capture_output=True, text=True, timeout=120)
     assert p.returncode == 2
     assert "model 'sf' was never trained" in p.stderr
+
+
+def test_no_overlays_when_zero_asked(world, tmp_path):
+    out = tmp_path / "ev0"
+    run_evaluation(_cfg(world, "evaluate.n_overlays=0", f"evaluate.out_dir={out}",
+                        "evaluate.save_predictions=false", "evaluate.models.mf=null",
+                        "evaluate.models.ensemble=null"))
+    assert (out / "summary.json").is_file() and not (out / "overlays.png").exists()
