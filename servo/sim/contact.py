@@ -158,9 +158,12 @@ class ContactModel:
         stiff = np.where(d <= 0.0, 0.0, np.where(d <= dm, k, MOULD_N_MM))
         return energy, force, stiff
 
-    def _energy(self, th: np.ndarray, th0: np.ndarray, base: np.ndarray) -> float:
-        e, _, _ = self._wall(self.penetration(th, base))
-        return float(0.5 * self.kp * np.sum((th - th0) ** 2) + e.sum())
+    def _energy_pen(self, th: np.ndarray, th0: np.ndarray, base: np.ndarray
+                    ) -> tuple[float, np.ndarray]:
+        """E(th) and the samples' penetrations at th (kept: the solve's last shape needs them)."""
+        pen = self.penetration(th, base)
+        e, _, _ = self._wall(pen)
+        return float(0.5 * self.kp * np.sum((th - th0) ** 2) + e.sum()), pen
 
     def _state(self, th: np.ndarray, pen: np.ndarray, pen_body: np.ndarray) -> ContactState:
         allp = np.concatenate([pen, pen_body])
@@ -185,7 +188,7 @@ class ContactModel:
         a = dth.ravel()
         off = self.r - self.phantom.radius_mm
 
-        def grad(x, hess=False):
+        def grad_hess(x):
             v = v0 + amat @ x                                    # (m, 3)
             nv = np.maximum(np.linalg.norm(v, axis=1), 1e-9)
             d = np.where(is_lin, d0 + jac @ x, off + nv)
@@ -193,8 +196,6 @@ class ContactModel:
             nrm = v / nv[:, None]
             dd = np.where(is_lin[:, None], jac, np.einsum("mk,mkx->mx", nrm, amat))   # (m, nx)
             g = self.kp * (a + x) + dd.T @ f
-            if not hess:
-                return g
             h = self.kp * np.eye(nx) + dd.T @ (kk[:, None] * dd)
             geo = np.where(is_lin, 0.0, f / nv)                   # geometric stiffness f / |v|
             if np.any(geo > 0):
@@ -203,18 +204,46 @@ class ContactModel:
                 h += np.einsum("m,mkx,mky->xy", geo[geo > 0], pa, pa)
             return g, h, kk
 
+        in_tube = ~is_lin
+
+        def slope_fn(x, dx):
+            """t -> m'(x + t dx) . dx, the model's slope along dx (the gradient of m at
+            x + t dx, dotted with dx, gives, up to rounding) from what is computed once per direction: in the tube
+            v(t) = v_x + t w, so |v|^2 = A + t (2 B + t C) and v . w = B + t C."""
+            vx, w = (v0 + amat @ x)[in_tube], (amat @ dx)[in_tube]
+            qa, qb, qc = (np.einsum("mk,mk->m", vx, vx), np.einsum("mk,mk->m", vx, w),
+                          np.einsum("mk,mk->m", w, w))
+            dl, jl = (d0 + jac @ x)[is_lin], (jac @ dx)[is_lin]
+            g0, gk = float(self.kp * (a + x) @ dx), float(self.kp * (dx @ dx))
+            k, dm = self.params.stiffness_n_mm, self.params.max_indent_mm
+
+            def force(d):                                # the wall law's force (_wall)
+                dp = np.maximum(d, 0.0)
+                ds = np.minimum(dp, dm)
+                return k * ds + MOULD_N_MM * (dp - ds)
+
+            def slope(t):
+                vw = qb + t * qc
+                nv = np.maximum(np.sqrt(np.maximum(qa + t * (qb + vw), 0.0)), 1e-9)
+                out = g0 + t * gk + float(force(off + nv) @ (vw / nv))
+                if len(jl):
+                    out += float(force(dl + t * jl) @ jl)
+                return out
+            return slope
+
         x = np.zeros(nx)
         for _ in range(iters):
-            g, h, kk = grad(x, hess=True)
+            g, h, kk = grad_hess(x)
             dx = -np.linalg.solve(h, g)
             if float(np.max(np.abs(dx))) < 1e-9:
                 break
             t = 1.0
-            if float(grad(x + dx) @ dx) > 0.0:         # the minimum along dx lies before t = 1
+            slope = slope_fn(x, dx)
+            if slope(1.0) > 0.0:                       # the minimum along dx lies before t = 1
                 lo, hi = 0.0, 1.0
                 for _ in range(40):
                     t = 0.5 * (lo + hi)
-                    if float(grad(x + t * dx) @ dx) > 0.0:
+                    if slope(t) > 0.0:
                         hi = t
                     else:
                         lo = t
@@ -248,7 +277,7 @@ class ContactModel:
         # Newton on E(th) = 1/2 K |th - th0|^2 + sum_i W(d_i(th)) (W: the wall law) through the
         # local model above (finite-difference Jacobians), Armijo backtracking on the true E
         eye = np.eye(2 * n)
-        energy = self._energy(th, th0, base)
+        energy, pen_th = self._energy_pen(th, th0, base)
         for _ in range(iters):
             pert = np.concatenate([th[None], th[None] + h * eye.reshape(2 * n, n, 2)])
             pts = self.points(pert, base)                                   # (2n+1, m, 3)
@@ -273,16 +302,16 @@ class ContactModel:
             alpha = 1.0
             for _ in range(8):
                 cand = th + alpha * step.reshape(n, 2)
-                e_c = self._energy(cand, th0, base)
+                e_c, pen_c = self._energy_pen(cand, th0, base)
                 if e_c <= energy + 1e-4 * alpha * slope:
                     break
                 alpha *= 0.5
             else:
                 break                                    # no descent: at the equilibrium
-            th, energy = cand, e_c
+            th, energy, pen_th = cand, e_c, pen_c
             if alpha * big < 1e-5:
                 break
-        return self._state(th, self.penetration(th, base), pen_body)
+        return self._state(th, pen_th, pen_body)
 
 
 def feasible_position(phantom, p: np.ndarray, robot_radius_mm: float,

@@ -117,9 +117,32 @@ class Phantom:
             lo = int(np.searchsorted(self._z, pts[:, 2].min() - 2.0 * self.radius_mm - 5.0))
             hi = int(np.searchsorted(self._z, pts[:, 2].max() + 2.0 * self.radius_mm + 5.0))
             lo = max(lo - 1, 0)
-            cl = cl[lo: max(hi + 1, lo + 2)]
+            hi = max(hi + 1, lo + 2)
+            win = self._point_windows(pts)
+            if win is not None and win[1] < hi - lo:
+                return self._nearest_in_windows(pts, *win)
+            cl = cl[lo: hi]
         d2 = np.sum((pts[:, None, :] - cl[None, :, :]) ** 2, axis=2)
         return lo + np.argmin(d2, axis=1)
+
+    def _point_windows(self, pts: np.ndarray) -> tuple[np.ndarray, int] | None:
+        """Per point, the centreline samples that can be its nearest (z monotonic): the sample
+        at the point's z is at some distance r0, and a nearer sample c has |z_c - z_p| <=
+        |c - p| <= r0. Returns (first index (N,), window length) or None (a point far from the
+        centreline: one common window is cheaper)."""
+        z, n = self._z, len(self._z)
+        pz = pts[:, 2]
+        i0 = np.minimum(np.searchsorted(z, pz), n - 1)
+        r0 = np.sqrt(np.sum((pts - self.points[i0]) ** 2, axis=1)) * (1.0 + 1e-9) + 1e-9
+        first = np.maximum(np.searchsorted(z, pz - r0, side="left") - 1, 0)
+        last = np.minimum(np.searchsorted(z, pz + r0, side="right") + 1, n)
+        width = int(np.max(last - first))
+        return (first, width) if width <= 4 * self.radius_mm / self.ds else None
+
+    def _nearest_in_windows(self, pts: np.ndarray, first: np.ndarray, width: int) -> np.ndarray:
+        idx = np.minimum(first[:, None] + np.arange(width), len(self._z) - 1)     # (N, W)
+        d2 = np.sum((pts[:, None, :] - self.points[idx]) ** 2, axis=2)
+        return idx[np.arange(len(pts)), np.argmin(d2, axis=1)]
 
     def axis_offset(self, pts: np.ndarray, idx: np.ndarray | None = None) -> np.ndarray:
         """Offset vectors (N, 3) mm of points (N, 3) from the centreline: from the nearest

@@ -127,15 +127,28 @@ def cc_batch(theta_x: np.ndarray, theta_y: np.ndarray, length: np.ndarray
     curvature arcs with bends theta_x, theta_y (rad) and lengths ``length`` (broadcast)."""
     tx, ty, ln = np.broadcast_arrays(np.asarray(theta_x, float), np.asarray(theta_y, float),
                                      np.asarray(length, float))
+    return _cc_arcs(tx, ty, ln)
+
+
+def _cc_arcs(tx: np.ndarray, ty: np.ndarray, ln) -> tuple[np.ndarray, np.ndarray]:
+    """``cc_batch`` on bends tx, ty of one shape and lengths ``ln`` broadcastable to it (no
+    broadcasting of its own; the same operations, so the same numbers, as the closed form)."""
     th = np.hypot(tx, ty)
     small = th < 1e-4
-    ths = np.where(small, 1.0, th)
-    a = np.where(small, th / 2.0 - th ** 3 / 24.0, (1.0 - np.cos(ths)) / ths)
-    b = np.where(small, 1.0 - th ** 2 / 6.0 + th ** 4 / 120.0, np.sin(ths) / ths)
-    cp = np.where(small, 1.0, tx / ths)
-    sp = np.where(small, 0.0, ty / ths)
-    p = np.stack([ln * cp * a, ln * sp * a, ln * b], -1)
     c, s = np.cos(th), np.sin(th)
+    if small.any():
+        ths = np.where(small, 1.0, th)
+        a = np.where(small, th / 2.0 - th ** 3 / 24.0, (1.0 - c) / ths)
+        b = np.where(small, 1.0 - th ** 2 / 6.0 + th ** 4 / 120.0, s / ths)
+        cp = np.where(small, 1.0, tx / ths)
+        sp = np.where(small, 0.0, ty / ths)
+    else:                     # every arc bent: the general branch alone (np.where's result)
+        a, b = (1.0 - c) / th, s / th
+        cp, sp = tx / th, ty / th
+    p = np.empty(th.shape + (3,))
+    p[..., 0] = ln * cp * a
+    p[..., 1] = ln * sp * a
+    p[..., 2] = ln * b
     r = np.empty(th.shape + (3, 3))
     r[..., 0, 0] = cp * cp * c + sp * sp
     r[..., 0, 1] = r[..., 1, 0] = cp * sp * (c - 1.0)
@@ -154,23 +167,28 @@ def pcc_shape(bends: np.ndarray, length: float, fractions=(1.0,)
     ``bends`` (..., n, 2) rad (piece by piece from the base; each piece's bend plane is in its
     own base frame, so n pieces of the same bend theta / n make the single arc of bend theta).
     Returns the backbone points (..., n * len(fractions), 3) at the given fractions of each
-    piece, the tip position (..., 3) and the tip rotation (..., 3, 3), all in the base frame."""
+    piece, the tip position (..., 3) and the tip rotation (..., 3, 3), all in the base frame.
+
+    Every arc (each sample of each piece, and each piece's end: fraction 1, the last sample's
+    when the fractions end with 1) is evaluated in one call; then the pieces are chained."""
     bends = np.asarray(bends, dtype=float)
     n = bends.shape[-2]
     lp = float(length) / n
-    f = np.asarray(fractions, dtype=float)
+    f = np.asarray(fractions, dtype=float).reshape(-1)
+    m = len(f)
+    fe = f if m and f[-1] == 1.0 else np.append(f, 1.0)      # the piece end is the last column
     lead = bends.shape[:-2]
+    ps, rs = _cc_arcs(bends[..., 0, None] * fe, bends[..., 1, None] * fe, lp * fe)  # (..., n, M)
+    pe, re = ps[..., -1, :], rs[..., -1, :, :]                                   # (..., n, 3(,3))
     pos = np.zeros(lead + (3,))
     rot = np.broadcast_to(np.eye(3), lead + (3, 3)).copy()
-    pts = []
+    pts = np.empty(lead + (n, m, 3))
     for j in range(n):
-        tx, ty = bends[..., j, 0, None], bends[..., j, 1, None]      # (..., 1)
-        ps, _ = cc_batch(tx * f, ty * f, lp * f)                        # (..., m, 3)
-        pts.append(pos[..., None, :] + np.einsum("...ij,...mj->...mi", rot, ps))
-        pe, re = cc_batch(bends[..., j, 0], bends[..., j, 1], lp)
-        pos = pos + np.einsum("...ij,...j->...i", rot, pe)
-        rot = rot @ re
-    return np.concatenate(pts, axis=-2), pos, rot
+        pts[..., j, :, :] = pos[..., None, :] + np.einsum("...ij,...mj->...mi", rot,
+                                                          ps[..., j, :m, :])
+        pos = pos + np.einsum("...ij,...j->...i", rot, pe[..., j, :])
+        rot = rot @ re[..., j, :, :]
+    return pts.reshape(lead + (n * m, 3)), pos, rot
 
 
 class Robot:

@@ -125,3 +125,49 @@ def test_synthetic_views_include_the_face_and_only_possible_positions():
         a, _ = ph.entry_coords(p)
         if a >= 0:
             assert ph.closest(p)[1] <= 7.5 - 5.0 + 1.5 + 1e-6   # never through the wall
+
+
+def test_contact_solve_reproduces_the_reference_trajectory():
+    """The vectorised kinematics and the cheaper line search (2026-12-13) changed no result:
+    path D bent and inserted into the wall (80 of 100 steps in contact) gives the poses of the
+    solve before the speed-up (tests/world/data/path_d_contact_reference.json, written by the
+    previous code) to 1e-7. A deliberate change of the physics regenerates that file."""
+    import json
+    from pathlib import Path
+
+    ref = json.loads((Path(__file__).parent / "data" / "path_d_contact_reference.json").read_text())
+    w = _world("D")
+    got = {k: [] for k in ("tip_p", "bends", "q", "indent", "force")}
+    for k in range(ref["steps"][-1] + 1):
+        w.step(np.array([0.05, 0.02, 2.0]), 0.02)
+        if k in ref["steps"]:
+            got["tip_p"].append(w.tip_pose()[0])
+            got["bends"].append(w.robot.piece_bends())
+            got["q"].append(w.robot.q.copy())
+            got["indent"].append(w.indent_mm)
+            got["force"].append(w.contact_force_n)
+    assert w.contact_steps == ref["contact_steps"]
+    for key, v in got.items():
+        np.testing.assert_allclose(np.asarray(v), np.asarray(ref[key]), rtol=0, atol=1e-7,
+                                   err_msg=key)
+
+
+def test_piecewise_shape_is_the_chain_of_its_pieces_arcs():
+    """pcc_shape (all arcs in one call) == chaining cc_batch piece by piece, bit for bit."""
+    from servo.sim.robot import cc_batch, pcc_shape
+
+    rng = np.random.default_rng(5)
+    for lead, n, fr in [((), 4, (0.5, 1.0)), ((9,), 4, (0.5, 1.0)), ((2, 3), 2, (0.3, 0.6)),
+                        ((), 1, (1.0,))]:
+        b = rng.normal(0.0, 0.3, lead + (n, 2))
+        b[..., 0, :] = 0.0                                   # a straight piece (series branch)
+        f = np.asarray(fr)
+        pos, rot, pts = np.zeros(lead + (3,)), np.broadcast_to(np.eye(3), lead + (3, 3)), []
+        for j in range(n):
+            ps, _ = cc_batch(b[..., j, 0, None] * f, b[..., j, 1, None] * f, 17.5 * f)
+            pts.append(pos[..., None, :] + np.einsum("...ij,...mj->...mi", rot, ps))
+            pe, re = cc_batch(b[..., j, 0], b[..., j, 1], 17.5)
+            pos, rot = pos + np.einsum("...ij,...j->...i", rot, pe), rot @ re
+        got = pcc_shape(b, 17.5 * n, fr)
+        assert np.array_equal(got[0], np.concatenate(pts, axis=-2))
+        assert np.array_equal(got[1], pos) and np.array_equal(got[2], rot)

@@ -51,3 +51,20 @@ def test_random_phantom_is_seeded_and_smooth():
 def test_unknown_path_is_a_clear_error():
     with pytest.raises(ValueError, match="A', 'B'"):
         paper_phantom("E")
+
+
+def test_nearest_index_is_the_nearest_centreline_sample():
+    """The per-point search windows find a sample as near as a brute-force search does (the
+    first of equally near ones), for points in the tube, at the wall, in front of the face, far."""
+
+    rng = np.random.default_rng(2)
+    for ph in (paper_phantom("D"), paper_phantom("B"), random_phantom(3)):
+        for spread in (0.5, 4.0, 9.0, 40.0):
+            c = ph.points[rng.integers(0, 600, 60)]
+            pts = c + rng.normal(0.0, spread, c.shape)
+            pts[:10, 2] -= rng.uniform(0.0, 120.0, 10)            # some in front of the face
+            d2 = np.sum((pts[:, None, :] - ph.points[None]) ** 2, axis=2)
+            brute = np.argmin(d2, axis=1)
+            got = ph.nearest_index(pts)
+            # the same sample, or (the old common window only) one exactly as near
+            assert np.all(d2[np.arange(len(pts)), got] == d2[np.arange(len(pts)), brute])
