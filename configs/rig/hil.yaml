@@ -7,7 +7,8 @@ defaults:
   - _self_
 kind: hil
 time_scale: 1.0          # bench seconds per wall second (1 = real time; tests run faster)
-dt_phys_s: 0.02          # world step (s) of the emulated firmware
+dt_phys_s: 0.02          # world step (s, bench) of the emulated firmware's physics thread
+dt_phys_max_s: 0.1       # a physics thread behind the bench clock catches up in steps up to this long
 camera_fps: 30.0         # emulated camera frame rate (bench clock)
 latency_s: 0.05          # a frame shows the pose this long before it is delivered (s)
 pixel_noise_std: 2.0     # Gaussian intensity noise on the frame (0-255)

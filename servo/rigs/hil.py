@@ -6,9 +6,14 @@ What is real (the code that runs on the lab's rig): ``HardwareRig``, the serial 
 What is emulated, all on one bench clock (``ScaledClock``; ``time_scale`` bench seconds per wall
 second, 1 = real time):
 
-- the motor controller: ``SimFirmware`` (the protocol emulator) steps the simulated robot
-  (servo.sim.world.SimWorld: actuator dynamics, backlash, dead zone) with the commanded velocities
-  and replies with its encoders;
+- the motor controller: ``SimFirmware`` (the protocol emulator) answers every request at once
+  with the latest encoders, as a real firmware does; its motors are the simulated robot
+  (servo.sim.world.SimWorld: actuator dynamics, backlash, dead zone, wall contact), stepped by a
+  physics thread every ``dt_phys_s`` of bench time with the velocities the firmware had
+  commanded over that step (a command, a stop or the watchdog's trip takes effect at its bench
+  time, splitting the step). A physics step that falls behind the bench clock never delays a
+  reply: the encoders are then older, and the lag (bench s) is in the telemetry (``phys_lag_s``)
+  and, worst case, in the line the bench logs when it closes;
 - the camera: ``SimCapture`` (a cv2.VideoCapture stand-in) renders the tip view at ``camera_fps``,
   each frame showing the pose ``latency_s`` before it is delivered;
 - the EM tracker: ``SimTrackerDevice`` (an NDITracker stand-in) reports, at ``tracker.rate_hz``
@@ -24,6 +29,7 @@ the registration and the experiments never use it.
 from __future__ import annotations
 
 import math
+import sys
 import threading
 import time
 from collections import deque
@@ -32,13 +38,14 @@ from collections.abc import Mapping
 import numpy as np
 
 from deploy.config import check_keys
+from servo.rigs import protocol as P
 from servo.rigs.emulator import ControllerEmulator, PtyServer
 from servo.rigs.hardware import HardwareRig
 from servo.rigs.tracker import EMTracker
 
-HIL_KEYS = {"kind", "robot", "camera", "q0", "dt_phys_s", "latency_s", "pixel_noise_std",
-            "camera_fps", "time_scale", "motors", "tracker", "goal_mm", "oracle_noise_px",
-            "operator"}
+HIL_KEYS = {"kind", "robot", "camera", "q0", "dt_phys_s", "dt_phys_max_s", "latency_s",
+            "pixel_noise_std", "camera_fps", "time_scale", "motors", "tracker", "goal_mm",
+            "oracle_noise_px", "operator"}
 
 
 class ScaledClock:
@@ -67,6 +74,8 @@ class HilWorld:
 
     def __init__(self, world, clock: ScaledClock, dt_phys_s: float = 0.02):
         self.world, self.clock, self.dt = world, clock, float(dt_phys_s)
+        if not self.dt > 0:
+            raise ValueError(f"rig.dt_phys_s must be > 0 s, got {dt_phys_s}")
         self.lock = threading.RLock()
         self.t = clock()
         self.poses: deque = deque(maxlen=4096)
@@ -76,14 +85,15 @@ class HilWorld:
         p, R = self.world.tip_pose()
         self.poses.append((self.t, p.copy(), R.copy()))
 
-    def step_to(self, t_end: float, qdot: np.ndarray) -> None:
-        """Step the robot with ``qdot`` [rev/s, rev/s, mm/s] from the world's time to ``t_end``."""
+    def step_pieces(self, t_end: float, pieces) -> None:
+        """Step the robot from the world's time to ``t_end`` through ``pieces`` [(dt s, qdot
+        [rev/s, rev/s, mm/s])], one world step each (pieces under 1 ns are skipped)."""
         with self.lock:
-            while self.t < t_end - 1e-9:
-                dt = min(self.dt, t_end - self.t)
-                self.world.step(qdot, dt)
-                self.t += dt
-                self._record()
+            for dt, qdot in pieces:
+                if dt > 1e-9:
+                    self.world.step(qdot, dt)
+            self.t = t_end
+            self._record()
 
     def pose_at(self, t: float) -> tuple[np.ndarray, np.ndarray]:
         """Tip pose (world frame) at bench time t (the latest recorded at or before t)."""
@@ -95,18 +105,166 @@ class HilWorld:
 
 
 class SimFirmware(ControllerEmulator):
-    """The protocol emulator whose motors are the simulated robot's (encoders = robot.q)."""
+    """The protocol emulator whose motors are the simulated robot's (encoders = robot.q).
+
+    The serial side (``handle``, on the pty server's thread) only checks the watchdog, executes
+    the request and replies with the latest published encoders and flags: it never waits for
+    the physics. The physics thread (``start``/``stop``) steps the world every ``hw.dt`` of bench
+    time with the velocities commanded over that step (``_vel``: the firmware's velocity over
+    bench time, a new entry at each V/S, watchdog trip or stall fault), then publishes the
+    encoders and the stage-limit flags. ``lag_s``: how old (bench s) the encoders were when
+    published (the step's compute time, or more when the physics fell behind the bench clock);
+    ``worst_lag_s`` its maximum. Behind by whole steps, the next step spans them, up to
+    ``max_step_s`` (``rig.dt_phys_max_s``; the robot still sub-steps, commands still split it,
+    the contact is solved once per piece), so an overloaded machine gets a coarser contact
+    solve rather than an ever older robot; ``long_steps`` counts them. A failed physics step raises the MOTOR_FAULT flag (the host
+    aborts) and stops the thread; ``error`` says why."""
 
     def __init__(self, hw: HilWorld, watchdog_ms: int = 300, qdot_max=(0.5, 0.5, 5.0),
-                 stage_range_mm=(0.0, 200.0)):
+                 stage_range_mm=(0.0, 200.0), max_step_s: float | None = None):
         super().__init__(watchdog_ms, qdot_max, stage_range_mm, clock=hw.clock)
+        self.lock = threading.RLock()      # set_fault and handle take it around the base's
         self.hw = hw
-        self.q = hw.world.robot.q.copy()
+        self.max_step_s = hw.dt if max_step_s is None else float(max_step_s)
+        if not self.max_step_s >= hw.dt:
+            raise ValueError(f"rig.dt_phys_max_s must be >= rig.dt_phys_s ({hw.dt} s), got "
+                             f"{max_step_s}")
+        self.long_steps = 0                # steps longer than dt: catching up after a lag
+        self._vel: deque = deque([(hw.t, np.zeros(3))])
+        self._publish(hw.world.robot.q.copy())
+        self.lag_s = 0.0
+        self.worst_lag_s = 0.0
+        self.steps = 0
+        self.step_wall_s = 0.0             # wall time spent stepping (s), all steps
+        self.error: str | None = None
+        self._stop = threading.Event()
+        self._thread: threading.Thread | None = None
 
-    def _advance(self, v: np.ndarray, dt: float) -> None:
-        """The simulated robot (motor model, wall contact) moves; the encoders read its joints."""
-        self.hw.step_to(self.t_sim + dt, v)
-        self.q = self.hw.world.robot.q.copy()
+    # -- serial side (the pty server's thread) --------------------------------------------------
+    def advance(self) -> None:
+        """The watchdog (bench clock): once no command came for watchdog_ms, zero velocities from
+        the trip time on and the WATCHDOG flag. The motors move on the physics thread."""
+        with self.lock:
+            if self.qdot.any() and self.clock() - self.t_last_cmd > self.watchdog_s:
+                self.qdot[:] = 0.0
+                self.flags |= P.FLAG_WATCHDOG
+                self._note_velocity(self.t_last_cmd + self.watchdog_s)
+
+    def handle(self, line: bytes) -> bytes | None:
+        with self.lock:
+            reply = super().handle(line)
+            self._note_velocity(self.clock())
+        return reply
+
+    def set_fault(self, mode: str | None, late_s: float = 0.3, motor: int = 0) -> None:
+        with self.lock:
+            self.advance()
+            super().set_fault(mode, late_s, motor)
+            self._note_velocity(self.t_fault)
+
+    def _note_velocity(self, t: float) -> None:
+        """The velocity the motors get from bench time ``t`` on (the stalled motor's zero), if
+        it changed (under the lock)."""
+        v = self.qdot.copy()
+        if self.stall_motor is not None:
+            v[self.stall_motor] = 0.0
+        t_last, v_last = self._vel[-1]
+        if not np.array_equal(v, v_last):
+            self._vel.append((max(float(t), t_last), v))
+
+    def _publish(self, q: np.ndarray) -> None:
+        """New encoders (under the lock) and the stage's limit switches (as the base's)."""
+        self.q = q
+        lo, hi = self.stage_range
+        self.flags &= ~(P.FLAG_STAGE_MIN | P.FLAG_STAGE_MAX)
+        if self.q[2] <= lo + 1e-9:
+            self.q[2], self.flags = lo, self.flags | P.FLAG_STAGE_MIN
+        elif self.q[2] >= hi - 1e-9:
+            self.q[2], self.flags = hi, self.flags | P.FLAG_STAGE_MAX
+
+    # -- physics side (its own thread) ----------------------------------------------------------
+    def _pieces(self, t0: float, t1: float) -> list[tuple[float, np.ndarray]]:
+        """[(dt, velocity)] covering [t0, t1] from the velocity timeline (under the lock); the
+        entries before t0 but the one in force at t0 are dropped."""
+        vel = self._vel
+        while len(vel) > 1 and vel[1][0] <= t0:
+            vel.popleft()
+        out, ta, v = [], t0, vel[0][1]
+        for tc, vc in list(vel)[1:]:
+            if tc >= t1:
+                break
+            out.append((tc - ta, v))
+            ta, v = tc, vc
+        out.append((t1 - ta, v))
+        return out
+
+    def step_physics(self) -> None:
+        """One physics step: the world from its time to + dt_phys_s, with the velocities
+        commanded over it; then the encoders are published. (The thread's body; callable
+        directly for a test.)"""
+        hw = self.hw
+        behind = int((self.clock() - hw.t) / hw.dt + 1e-9)      # whole steps due
+        k = max(1, min(behind, int(self.max_step_s / hw.dt + 1e-9)))
+        t_end = hw.t + k * hw.dt           # several steps' span in one when behind
+        self.long_steps += k > 1
+        with self.lock:
+            self.advance()                 # the watchdog's trip, with or without traffic
+            pieces = self._pieces(hw.t, t_end)
+        w0 = time.perf_counter()
+        hw.step_pieces(t_end, pieces)
+        self.step_wall_s += time.perf_counter() - w0
+        q = hw.world.robot.q.copy()
+        with self.lock:
+            self._publish(q)
+        self.steps += 1
+        self.lag_s = self.clock() - t_end
+        self.worst_lag_s = max(self.worst_lag_s, self.lag_s)
+
+    def _run(self) -> None:
+        clock = self.clock
+        while not self._stop.is_set():
+            wait = (self.hw.t + self.hw.dt - clock()) / clock.speed
+            if wait > 0:                   # the next step is not due yet (bench clock)
+                self._stop.wait(wait)
+                continue
+            try:
+                self.step_physics()
+            except Exception as e:         # a motor driver fault, as the host sees one
+                self.error = f"{type(e).__name__}: {e}"
+                with self.lock:
+                    self.flags |= P.FLAG_MOTOR_FAULT
+                print(f"[servo] hil bench: the emulated physics failed ({self.error}); "
+                      f"MOTOR_FAULT raised", file=sys.stderr, flush=True)
+                return
+
+    def start(self) -> None:
+        """Start the physics thread (daemon)."""
+        if self._thread is None:
+            self._thread = threading.Thread(target=self._run, name="hil-physics", daemon=True)
+            self._thread.start()
+
+    def stop(self) -> None:
+        """Stop the physics thread (waits for the step in progress)."""
+        self._stop.set()
+        if self._thread is not None and self._thread is not threading.current_thread():
+            self._thread.join(timeout=5.0)
+
+    def stats(self) -> dict:
+        """Physics steps so far, mean wall time per step (ms), worst encoder lag (bench s)."""
+        n = max(self.steps, 1)
+        return {"steps": self.steps, "long_steps": self.long_steps,
+                "step_wall_ms": 1e3 * self.step_wall_s / n, "worst_lag_s": self.worst_lag_s,
+                "error": self.error}
+
+
+class FirmwareServer(PtyServer):
+    """The pty server of the bench's firmware; closing it also stops the physics thread."""
+
+    def close(self) -> None:
+        try:
+            super().close()
+        finally:
+            self.emu.stop()
 
 
 class SimCapture:
@@ -259,6 +417,7 @@ class HilRig(HardwareRig):
         out = super().telemetry()
         with self.bench["hw"].lock:
             out.update(e_mm=self.world.tip_error_mm(), contact=bool(self.world.in_contact))
+        out["phys_lag_s"] = float(self.bench["firmware"].lag_s)
         return out
 
     def centerline(self, n: int = 400) -> np.ndarray:
@@ -270,7 +429,14 @@ class HilRig(HardwareRig):
         try:
             super().close()
         finally:
-            self.bench["server"].close()
+            self.bench["server"].close()       # and the physics thread
+            st = self.bench["firmware"].stats()
+            print(f"[servo] hil bench: {st['steps']} physics steps of "
+                  f"{self.bench['hw'].dt * 1e3:.0f} ms (bench; {st['long_steps']} longer, "
+                  f"catching up), {st['step_wall_ms']:.1f} ms wall each; worst encoder lag "
+                  f"{st['worst_lag_s']:.3f} s (bench)"
+                  + (f"; physics failed: {st['error']}" if st["error"] else ""),
+                  file=sys.stderr, flush=True)
 
 
 def open_hil(rig_cfg: Mapping, phantom_id: str = "A", hue: float | None = None,
@@ -295,13 +461,15 @@ def open_hil(rig_cfg: Mapping, phantom_id: str = "A", hue: float | None = None,
     m = dict(cfg["motors"])
     fw = SimFirmware(hw, int(m["watchdog_ms"]),
                      stage_range_mm=(min(0.0, float(robot.params.stage_min_mm)),
-                                     float(robot.params.stage_stroke_mm)))
-    server = PtyServer(fw)
+                                     float(robot.params.stage_stroke_mm)),
+                     max_step_s=float(cfg["dt_phys_max_s"]))
     tc = dict(cfg["tracker"])
     R, t = random_rigid(int(tc["seed"]), float(tc["max_translation_mm"]))
     device = SimTrackerDevice(hw, R, t, float(tc["noise_mm"]), float(tc["rate_hz"]), seed)
     capture = SimCapture(hw, float(cfg["camera_fps"]), float(cfg["latency_s"]),
                          float(cfg["pixel_noise_std"]), seed)
+    server = FirmwareServer(fw)
+    fw.start()                                  # the physics thread; server.close() stops it
     bench = {"clock": clock, "hw": hw, "firmware": fw, "server": server, "capture": capture,
              "tracker_device": device, "R_tracker_world": R, "t_tracker_world": t,
              "pointer_tool": int(tc["pointer_tool"])}

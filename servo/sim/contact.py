@@ -49,6 +49,7 @@ MOULD_N_MM = 1000.0
 MIN_SAMPLES = 8
 #: Spacing (mm) of the samples along the rigid body behind the segment.
 BODY_SPACING_MM = 8.0
+EPS = float(np.finfo(float).eps)
 
 
 @dataclass
@@ -181,21 +182,25 @@ class ContactModel:
         Jacobian: the wall's curvature kept, so sliding round the tube costs what it does);
         samples at the mould face: d_i linearised (``lin`` = (d0, jac, mask)). Newton steps, each
         followed by an exact line search (bisection on the directional derivative, monotone as
-        the model is convex)."""
+        the model is convex; its sign from a quick evaluation, six halvings per call, and from
+        the gradient itself wherever rounding could flip it, so t is the plain bisection's)."""
         d0, jac, is_lin = lin
         v0, amat = tube
         nx = jac.shape[1]
         a = dth.ravel()
         off = self.r - self.phantom.radius_mm
 
-        def grad_hess(x):
+        def grad(x):
             v = v0 + amat @ x                                    # (m, 3)
             nv = np.maximum(np.linalg.norm(v, axis=1), 1e-9)
             d = np.where(is_lin, d0 + jac @ x, off + nv)
             _, f, kk = self._wall(d)
             nrm = v / nv[:, None]
             dd = np.where(is_lin[:, None], jac, np.einsum("mk,mkx->mx", nrm, amat))   # (m, nx)
-            g = self.kp * (a + x) + dd.T @ f
+            return self.kp * (a + x) + dd.T @ f, (v, nv, f, kk, nrm, dd)
+
+        def grad_hess(x):
+            g, (v, nv, f, kk, nrm, dd) = grad(x)
             h = self.kp * np.eye(nx) + dd.T @ (kk[:, None] * dd)
             geo = np.where(is_lin, 0.0, f / nv)                   # geometric stiffness f / |v|
             if np.any(geo > 0):
@@ -205,31 +210,51 @@ class ContactModel:
             return g, h, kk
 
         in_tube = ~is_lin
+        k, dm = self.params.stiffness_n_mm, self.params.max_indent_mm
 
-        def slope_fn(x, dx):
-            """t -> m'(x + t dx) . dx, the model's slope along dx (the gradient of m at
-            x + t dx, dotted with dx, gives, up to rounding) from what is computed once per direction: in the tube
-            v(t) = v_x + t w, so |v|^2 = A + t (2 B + t C) and v . w = B + t C."""
+        def force(d):                                    # the wall law's force and stiffness
+            dp = np.maximum(d, 0.0)
+            ds = np.minimum(dp, dm)
+            return k * ds + MOULD_N_MM * (dp - ds), np.where(d <= 0.0, 0.0,
+                                                              np.where(d <= dm, k, MOULD_N_MM))
+
+        def slope_values(x, dx):
+            """ts -> m'(x + t dx) . dx for each t of ts (the gradient at x + t dx dotted with
+            dx) and the size of its rounding, quick, for all ts at once, from what is computed
+            once per direction (in the tube v(t) = v_x + t w: |v|^2 = A + t (2 B + t C),
+            v . w = B + t C); where |value| <= 64 eps size, grad decides (``positive``)."""
             vx, w = (v0 + amat @ x)[in_tube], (amat @ dx)[in_tube]
             qa, qb, qc = (np.einsum("mk,mk->m", vx, vx), np.einsum("mk,mk->m", vx, w),
                           np.einsum("mk,mk->m", w, w))
             dl, jl = (d0 + jac @ x)[is_lin], (jac @ dx)[is_lin]
             g0, gk = float(self.kp * (a + x) @ dx), float(self.kp * (dx @ dx))
-            k, dm = self.params.stiffness_n_mm, self.params.max_indent_mm
 
-            def force(d):                                # the wall law's force (_wall)
-                dp = np.maximum(d, 0.0)
-                ds = np.minimum(dp, dm)
-                return k * ds + MOULD_N_MM * (dp - ds)
-
-            def slope(t):
-                vw = qb + t * qc
-                nv = np.maximum(np.sqrt(np.maximum(qa + t * (qb + vw), 0.0)), 1e-9)
-                out = g0 + t * gk + float(force(off + nv) @ (vw / nv))
+            def values(ts):
+                tc = ts[:, None]
+                vw = qb + tc * qc
+                nv = np.maximum(np.sqrt(np.maximum(qa + tc * (qb + vw), 0.0)), 1e-9)
+                f, kk = force(off + nv)
+                proj = vw / nv
+                ft = f * proj
+                # the size of the rounding (of this sum and of grad's): every term's, plus each
+                # sample's stiffness times the rounding of its penetration
+                out = g0 + ts * gk + ft.sum(axis=1)
+                size = (abs(g0) + np.abs(ts * gk) + np.abs(ft).sum(axis=1)
+                        + (kk * (nv + abs(off)) * np.abs(proj)).sum(axis=1))
                 if len(jl):
-                    out += float(force(dl + t * jl) @ jl)
-                return out
-            return slope
+                    f, kk = force(dl + tc * jl)
+                    out = out + (f * jl).sum(axis=1)
+                    size = size + (np.abs(f * jl) + kk * (np.abs(dl) + np.abs(tc * jl) + 1.0)
+                                   * np.abs(jl)).sum(axis=1)
+                return out, size
+            return values
+
+        def positive(t, out, size):
+            """The sign of the slope at x + t dx from its quick value (out, size); grad decides
+            where the quick value is too near zero to trust."""
+            if abs(out) > 64 * EPS * size:
+                return bool(out > 0.0)
+            return float(grad(x + t * dx)[0] @ dx) > 0.0
 
         x = np.zeros(nx)
         for _ in range(iters):
@@ -238,15 +263,25 @@ class ContactModel:
             if float(np.max(np.abs(dx))) < 1e-9:
                 break
             t = 1.0
-            slope = slope_fn(x, dx)
-            if slope(1.0) > 0.0:                       # the minimum along dx lies before t = 1
-                lo, hi = 0.0, 1.0
-                for _ in range(40):
-                    t = 0.5 * (lo + hi)
-                    if slope(t) > 0.0:
-                        hi = t
-                    else:
-                        lo = t
+            values = slope_values(x, dx)
+            o1, s1 = values(np.ones(1))
+            if positive(1.0, o1[0], s1[0]):    # the minimum along dx lies before t = 1
+                # bisection on the slope's sign, 40 halvings of [0, 1]; the midpoints of the
+                # next (up to) 6 halvings are the dyadic grid of the interval: one call each
+                lo, hi, done = 0.0, 1.0, 0
+                while done < 40:
+                    levels = min(6, 40 - done)
+                    n_grid = 1 << levels
+                    out, size = values(lo + (hi - lo) * np.arange(1, n_grid) / n_grid)
+                    base_lo, width = lo, hi - lo
+                    for _ in range(levels):
+                        t = 0.5 * (lo + hi)
+                        j = round((t - base_lo) / width * n_grid) - 1
+                        if positive(t, out[j], size[j]):
+                            hi = t
+                        else:
+                            lo = t
+                    done += levels
                 t = lo
             x = x + t * dx
             if t == 1.0 and float(np.max(np.abs(dx))) < 1e-7:
@@ -288,7 +323,9 @@ class ContactModel:
             jp = np.transpose(pts[1:] - p, (1, 2, 0)) / h                   # (m, 3, 2n)
             ax, _ = ph.entry_coords(p)
             is_lin = ax < 0.0
-            idx = ph.nearest_index(p)
+            idx = np.zeros(m, dtype=np.intp)          # the face's samples: no axis (unused)
+            if not is_lin.all():
+                idx[~is_lin] = ph.nearest_index(p[~is_lin])
             t = ph.tangents[idx]
             v0 = ph.axis_offset(p, idx)
             amat = jp - t[:, :, None] * np.einsum("mk,mkx->mx", t, jp)[:, None, :]

@@ -161,11 +161,13 @@ class Phantom:
         the face: the distance to the face (outside the mouth) or to the mouth's rim."""
         pts = np.asarray(pts, dtype=float).reshape(-1, 3)
         a, lat = self.entry_coords(pts)
-        e = np.linalg.norm(self.axis_offset(pts), axis=1)
         r = self.radius_mm
-        inside = r - e
+        tube = a >= 0
+        inside = np.zeros(len(pts))        # only the points beyond the opening need the axis
+        if tube.any():
+            inside[tube] = r - np.linalg.norm(self.axis_offset(pts[tube]), axis=1)
         front = np.where(lat >= r, -a, np.hypot(a, r - lat))
-        out = np.where(a >= 0, inside, front)
+        out = np.where(tube, inside, front)
         beside = (a < 0) & (lat > MOULD_HALF_MM)      # beside the mould: free space
         return np.where(beside, 1e3, out)
 

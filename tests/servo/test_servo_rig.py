@@ -111,10 +111,6 @@ def test_hil_navigation_end_to_end_and_report(tmp_path):
 
 
 @pytest.mark.slow
-@pytest.mark.xfail(strict=False, reason="timing: on 2 cores the HIL firmware's serial reply to "
-                   "calibration can still come after 0.5 s with the conforming segment's contact "
-                   "solve (failed 1 of 2 full runs on 2026-12-13; passes alone); to fix by a "
-                   "cheaper contact solve")
 def test_hil_centering_end_to_end_and_report(tmp_path):
     assert servo_main(cfg_with(tmp_path, *HIL, "task=centering", "experiments.trials=1",
                                "experiments.max_time_s=10")) == 0
