@@ -131,6 +131,9 @@ def _run_once(plain: dict, out: Path) -> dict:
             "steps": res.steps, "J_hat_px_per_rev": res.J, "calibration": res.calibration,
             "time_in_state_s": res.time_in_state, "jacobian_updates": res.jacobian_updates,
             "error": res.error})
+        bench = getattr(rig, "bench", None)
+        if isinstance(bench, dict) and "firmware" in bench:     # the HIL bench's physics thread
+            summary["hil_physics"] = bench["firmware"].stats()
         if plain["rig"]["kind"] == "sim":
             try:
                 summary["metrics"] = sim_metrics(rig, out / "telemetry.csv")

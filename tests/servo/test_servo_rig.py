@@ -14,13 +14,20 @@ from servo.rigs.hil import random_rigid
 from servo.tasks import servo_main
 from tests.conftest import compose
 
-# the bench in real time (time_scale=1): since the segment conforms to the wall (4 pieces, a Newton
-# solve per physics step, 2026-12-13) the emulated firmware cannot step the world 4x faster than
-# real time on 2 cores and its serial replies came late (calibration: "motor link not back");
-# on a shared 2-core machine a thread can stall for half a second, so
-# the bench-time watchdogs get more slack here (camera 5 s, firmware 1 s) and the camera runs at 15 fps
+# The bench in real time (time_scale=1). The emulated firmware replies at once with its latest
+# encoders; the simulated robot (4-piece segment, a Newton contact solve per 20 ms physics step)
+# runs on its own physics thread (servo/rigs/hil.py, SimFirmware), so a slow physics step makes
+# the encoders older (phys_lag_s, the "hil bench: ... worst encoder lag" line at close), never a
+# reply late (it was: calibration "motor link not back within 0.5 s", 2026-12-13). A physics
+# thread behind the bench clock catches up in steps of up to rig.dt_phys_max_s (0.1 s). Faster
+# than real time the physics could not keep up while the robot pressed the mould face (the
+# calibration at the opening) on the loaded 2-core machine: time_scale=2 failed 1 of 1 runs
+# there (encoders 0.6 s old, the calibration move never settled), time_scale=1 passed 3 of 3
+# (2026-12-14). On a shared 2-core machine a thread can stall for half a second, so the
+# bench-time watchdogs get more slack here (camera 5 s, firmware 1 s) and the camera runs at 15 fps
 HIL = ["rig=hil", "rig.time_scale=1", "rig.camera.width=64", "rig.camera.height=48",
-       "detector=oracle", "loop.stale_frame_s=5", "rig.motors.watchdog_ms=1000", "rig.camera_fps=15", "calibration.settle_s=0.2", "calibration.n_avg=3",
+       "detector=oracle", "loop.stale_frame_s=5", "rig.motors.watchdog_ms=1000",
+       "rig.camera_fps=15", "calibration.settle_s=0.2", "calibration.n_avg=3",
        "register.samples_per_corner=10", "rig.operator.trace_points=40"]
 
 
@@ -155,7 +162,8 @@ def test_hil_task_run_goes_through_the_serial_emulator(tmp_path):
     s = json.loads((out / "summary.json").read_text())
     tel = read_telemetry(out / "telemetry.csv")
     assert s["rig"] == "hil" and s["outcome"] == "DONE" and len(tel["t"]) >= 20
-    assert {"flags", "e_mm", "contact", "tip_x"} <= set(tel)       # firmware flags, ground truth
+    assert {"flags", "e_mm", "contact", "tip_x", "phys_lag_s"} <= set(tel)   # flags, ground truth
+    assert s["hil_physics"]["steps"] > 0 and s["hil_physics"]["error"] is None
     rx = np.asarray(tel["rx"], float)
     rx = rx[np.isfinite(rx)]
     assert abs(rx[-1]) < 0.5 * abs(rx[0])                         # it centred through the pty
