@@ -100,7 +100,8 @@ def run_here(steps: int, dt: float, path: str, save: str | None, scenario: str =
 def run_tree(tree: str, steps: int, dt: float, path: str, save: str, scenario: str) -> dict:
     env = dict(os.environ, PYTHONPATH=tree, OMP_NUM_THREADS=os.environ.get("OMP_NUM_THREADS", "1"))
     code = (f"import sys, json; sys.path.insert(0, {str(ROOT / 'benchmarks')!r}); import sim_step; "
-            f"print(json.dumps(sim_step.run_here({steps}, {dt}, {path!r}, {save!r}, {scenario!r})))")
+            f"print(json.dumps(sim_step.run_here({steps}, {dt}, {path!r}, {save!r}, "
+            f"{scenario!r})))")
     out = subprocess.run([sys.executable, "-c", code], env=env, cwd=tree, check=True,
                          capture_output=True, text=True).stdout
     return json.loads(out.strip().splitlines()[-1])

@@ -117,8 +117,8 @@ class SimFirmware(ControllerEmulator):
     ``worst_lag_s`` its maximum. Behind by whole steps, the next step spans them, up to
     ``max_step_s`` (``rig.dt_phys_max_s``; the robot still sub-steps, commands still split it,
     the contact is solved once per piece), so an overloaded machine gets a coarser contact
-    solve rather than an ever older robot; ``long_steps`` counts them. A failed physics step raises the MOTOR_FAULT flag (the host
-    aborts) and stops the thread; ``error`` says why."""
+    solve rather than an ever older robot; ``long_steps`` counts them. A failed physics step
+    raises the MOTOR_FAULT flag (the host aborts) and stops the thread; ``error`` says why."""
 
     def __init__(self, hw: HilWorld, watchdog_ms: int = 300, qdot_max=(0.5, 0.5, 5.0),
                  stage_range_mm=(0.0, 200.0), max_step_s: float | None = None):
