@@ -36,7 +36,7 @@ from servo.control import ControlConfig
 from servo.detection import Detection
 from servo.loop import LoopConfig, ServoLoop
 from servo.rigs import protocol as P
-from servo.rigs.camera import CameraThread
+from servo.rigs.camera import CameraThread, PatternCapture
 from servo.rigs.emulator import ControllerEmulator, PtyServer
 from servo.rigs.hardware import LINK_TIMEOUT_S, HardwareRig
 from servo.rigs.motors import MotorLink
@@ -46,23 +46,8 @@ RATE_HZ = 10.0
 T_FAULT = 0.5
 
 
-class FakeCapture:
-    def __init__(self, source, size=(64, 48)):
-        self.size, self.n = size, 0
-
-    def isOpened(self):
-        return True
-
-    def set(self, *a):
-        return True
-
-    def read(self):
-        time.sleep(0.01)
-        self.n += 1
-        return True, np.full((self.size[1], self.size[0], 3), self.n % 255, np.uint8)
-
-    def release(self):
-        pass
+def _capture(source):
+    return PatternCapture(source, period_s=0.01)  # a 100 fps camera
 
 
 class Right:
@@ -89,7 +74,7 @@ def trial(mode: str, timeout_s: float, rng: np.random.Generator) -> dict:
     emu = ControllerEmulator(watchdog_ms=300)
     srv = PtyServer(emu)
     ml = MotorLink(srv.port, timeout_s=timeout_s)
-    rig = HardwareRig(CameraThread(0, capture_factory=FakeCapture), ml, link_timeout_s=LINK_TIMEOUT_S)
+    rig = HardwareRig(CameraThread(0, capture_factory=_capture), ml, link_timeout_s=LINK_TIMEOUT_S)
     t_fault = {}
     delay = T_FAULT + float(rng.uniform(0, 1.0 / RATE_HZ))
 

@@ -53,7 +53,7 @@ calibration:             # model-less Jacobian (servo.jacobian.CalibrationConfig
   move_timeout_s: 5.0    # a move that takes longer: motor stalled
   max_missing: 20        # consecutive frames without a lumen: calibration fails
 
-loop:                    # servo.loop.LoopConfig
+loop:                    # servo.loop_types.LoopConfig
   rate_hz: 10.0          # the paper's actuation period 0.1 s
   max_time_s: 400.0
   on_timeout: abort      # abort | done

@@ -29,7 +29,7 @@ import numpy as np
 from deploy.config import plain_config
 from deploy.fileio import write_json_atomic, write_text_atomic
 from servo.control import scaled_px
-from servo.loop import State
+from servo.loop_types import State
 from servo.rigs.sim import read_track
 from servo.run import build_rig, log, run_loop
 from servo.telemetry import read_telemetry

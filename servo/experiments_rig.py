@@ -16,12 +16,12 @@ e_z, MAE, MaxAE, LDLJ, SPARC and NP come from the tracker samples at the tracker
 (telemetry/<trial>.tracker.csv, 40 Hz), registered to the mould frame, against the path model.
 Outputs as in sim: results.json, table.md, response.png | paths.png, telemetry/<trial>.csv,
 plus telemetry/<trial>.tracker.csv, <trial>.mp4 (the operator's view) and registration.json (a
-copy of the entries used).
+copy of the entries used). The tracker wrappers are servo.rig_tracker's, the results and the
+paths figure servo.rig_results'.
 """
 
 from __future__ import annotations
 
-import threading
 import time
 from pathlib import Path
 
@@ -30,13 +30,13 @@ import numpy as np
 from deploy.config import plain_config
 from deploy.fileio import write_json_atomic, write_text_atomic
 from servo.control import scaled_px
-from servo.loop import State
+from servo.loop_types import State
 from servo.rig_metrics import read_tracker_csv, rig_trial_metrics, write_tracker_csv
 from servo.rig_moves import centering_start, go_to_start
+from servo.rig_results import build_results, write_rig_paths_figure
+from servo.rig_tracker import PolledTracker, RegisteredRig
 from servo.run import build_rig, log, split_controller
 from servo.telemetry import read_telemetry
-
-RIG_LABELS = {"hil": "HIL bench (hardware code path, emulated devices)", "hardware": "real rig"}
 
 
 class RigSessionFailed(RuntimeError):
@@ -45,109 +45,9 @@ class RigSessionFailed(RuntimeError):
     exit_code = 1  # deploy/commands.py
 
 
-class PolledTracker:
-    """Owns a tracker wrapper (``pose()``) in a thread polling at ``poll_hz``; ``pose()`` returns the
-    newest sample; between ``start_log()`` and ``stop_log()`` every new sample (t on ``clock``,
-    position mm) is kept, i.e. the tracker's own rate (40 Hz), not the control rate."""
-
-    def __init__(self, inner, clock, poll_hz: float = 100.0):
-        self.inner, self.clock, self.period = inner, clock, 1.0 / float(poll_hz)
-        self.tool = getattr(inner, "tool", 0)
-        self._lock = threading.Lock()
-        self._latest = None
-        self._log: list | None = None
-        self._stop = threading.Event()
-        self._poll()
-        self.thread = threading.Thread(target=self._run, daemon=True, name="tracker")
-        self.thread.start()
-
-    def _poll(self) -> None:
-        pose = self.inner.pose()
-        t = self.clock.now()
-        with self._lock:
-            new = pose is not None and (self._latest is None
-                                        or not np.array_equal(pose[0], self._latest[0]))
-            self._latest = pose
-            if new and self._log is not None:
-                self._log.append((t, *np.asarray(pose[0], float).tolist()))
-
-    def _run(self) -> None:
-        while not self._stop.wait(self.period / max(getattr(self.clock, "speed", 1.0), 1.0)):
-            try:
-                self._poll()
-            except Exception:
-                with self._lock:
-                    self._latest = None
-
-    def pose(self):
-        with self._lock:
-            return self._latest
-
-    def start_log(self) -> None:
-        with self._lock:
-            self._log = []
-
-    def stop_log(self) -> list:
-        with self._lock:
-            out, self._log = self._log or [], None
-        return out
-
-    def close(self) -> None:
-        self._stop.set()
-        self.thread.join(timeout=1.0)
-        self.inner.close()
-
-
-class RegisteredRig:
-    """A rig whose tip pose is the tracker's, registered to the mould frame; the goal is the
-    registered goal plane z >= goal_mm. Raw tracker positions go to telemetry as trk_x/y/z."""
-
-    def __init__(self, rig, entry: dict):
-        self.rig, self.entry = rig, entry
-        self.clock, self.frame_wh = rig.clock, rig.frame_wh
-        self.R, self.t = np.asarray(entry["R"], float), np.asarray(entry["t"], float)
-        self.goal_mm = float(entry["goal_mm"])
-
-    def __getattr__(self, name):
-        return getattr(self.rig, name)
-
-    def read_frame(self):
-        return self.rig.read_frame()
-
-    def command(self, qdot) -> None:
-        self.rig.command(qdot)
-
-    def joints(self):
-        return self.rig.joints()
-
-    def stop(self) -> None:
-        self.rig.stop()
-
-    def _raw(self):
-        tr = getattr(self.rig, "tracker", None)
-        return None if tr is None else tr.pose()
-
-    def tip_pose(self):
-        pose = self._raw()
-        if pose is None:
-            return None
-        return self.R @ np.asarray(pose[0], float) + self.t, self.R @ np.asarray(pose[1], float)
-
-    def goal_reached(self) -> bool:
-        p = self.tip_pose()
-        return p is not None and float(p[0][2]) >= self.goal_mm
-
-    def telemetry(self) -> dict:
-        out = dict(self.rig.telemetry()) if hasattr(self.rig, "telemetry") else {}
-        pose = self._raw()
-        p = [None] * 3 if pose is None else [float(x) for x in pose[0]]
-        out.update(trk_x=p[0], trk_y=p[1], trk_z=p[2])
-        return out
-
-
 def _loop(plain: dict, rig, tel_path: Path, seed: int, detector, overrides: dict, view=None):
     from servo.jacobian import CalibrationConfig
-    from servo.loop import LoopConfig
+    from servo.loop_types import LoopConfig
     from servo.view import ViewedLoop
 
     ctrl, ju = split_controller(plain["controller"])
@@ -377,58 +277,3 @@ def run_rig_task(cfg) -> dict:
     return results
 
 
-def build_results(task: str, seed: int, rows: list, kind: str, frame_wh, variants, paths,
-                  calibration: dict, regs: dict) -> dict:
-    """results.json of a rig experiment: trials, per (detector, variant, path) groups."""
-    from servo.trial_metrics import CENTERING_KEYS, NAVIGATION_KEYS, summarise
-
-    keys = CENTERING_KEYS if task == "centering" else NAVIGATION_KEYS
-    groups = []
-    dets = list(dict.fromkeys(r["detector"] for r in rows))
-    for det in dets:
-        for variant in variants:
-            for path in paths:
-                sel = [r for r in rows if (r["detector"], r["variant"], r["path"]) == (det, variant, path)]
-                if sel:
-                    groups.append({"detector": det, "variant": variant, "path": path,
-                                   **summarise(sel, keys)})
-    return {"task": task, "seed": seed, "rig": kind, "rig_label": RIG_LABELS.get(kind, kind),
-            "trials": rows, "groups": groups, "calibration": calibration,
-            "frame_wh": frame_wh or [], "registration": {p: {k: e[k] for k in
-                                                                  ("corner_rms_mm", "time", "mould",
-                                                                   "goal_mm", "model_path")}
-                                                              for p, e in regs.items()}}
-
-
-def write_rig_paths_figure(results: dict, out: Path) -> Path | None:
-    """paths.png: the registered tracker path of each path's first trial over the path model."""
-    from servo.registration import path_model
-    from servo.report import _plt, _save
-
-    rows = results["trials"]
-    first = {}
-    for r in rows:
-        first.setdefault(r["path"], r)
-    if not first:
-        return None
-    plt = _plt()
-    fig, axes = plt.subplots(2, len(first), figsize=(3.2 * len(first), 5), squeeze=False)
-    for j, (p, r) in enumerate(first.items()):
-        f = out / "telemetry" / r["telemetry"].replace(".csv", ".tracker.csv")
-        reg = (results.get("registration") or {}).get(p, {})
-        c = path_model(reg.get("model_path", p), float(reg.get("goal_mm", 130.0)), 0.5)
-        for i in (0, 1):
-            a = axes[i, j]
-            a.plot(c[:, 2], c[:, i], "k--", lw=1, label="path model")
-            if f.is_file():
-                trk = read_tracker_csv(f)
-                a.plot(trk["z"], trk["x" if i == 0 else "y"], "C0", lw=1, label="tip (EM, registered)")
-            a.set_ylabel("xy"[i] + " (mm, mould frame)")
-            a.set_xlabel("z (mm)")
-        axes[0, j].set_title(f"path {p} ({r['outcome']})")
-    axes[0, 0].legend(fontsize=7)
-    fig.tight_layout()
-    path = out / "paths.png"
-    _save(fig, path)
-    plt.close(fig)
-    return path

@@ -127,17 +127,24 @@ def transform_error_rms(R, t, R_true, t_true, points_model) -> float:
     return float(np.sqrt(np.mean(np.sum(err**2, axis=1))))
 
 
-def _sample(tool, clock, n: int, rate_hz: float, what: str) -> np.ndarray:
-    """``n`` tracker positions, one per tracker period, after one period of settling (a sample
-    refreshed before the tool came to rest is never used)."""
+def _positions(tool, clock, n: int, rate_hz: float) -> list:
+    """The tool's positions at ``n`` tracker periods from now, one per period (a period in which
+    the tracker does not see the tool gives none)."""
     pts = []
-    clock.sleep_until(clock.now() + 1.0 / rate_hz)
     t0 = clock.now()
     for k in range(n):
         pose = tool.pose()
         if pose is not None:
             pts.append(pose[0])
         clock.sleep_until(t0 + (k + 1) / rate_hz)
+    return pts
+
+
+def _sample(tool, clock, n: int, rate_hz: float, what: str) -> np.ndarray:
+    """``n`` tracker positions, one per tracker period, after one period of settling (a sample
+    refreshed before the tool came to rest is never used)."""
+    clock.sleep_until(clock.now() + 1.0 / rate_hz)
+    pts = _positions(tool, clock, n, rate_hz)
     if len(pts) < max(1, n // 2):
         from servo.rigs.base import RigFault
 
@@ -187,13 +194,7 @@ def register(plain: dict, rig, operator, log=print) -> dict:
         trace_s = float(reg["trace_s"])
         operator.confirm(f"Trace the lumen: after Enter, move the pointer slowly along the lumen "
                          f"centre from the opening to the goal end ({trace_s:.0f} s of recording)")
-        n = int(trace_s * rate)
-        t0 = clock.now()
-        for k in range(n):
-            pose = tool.pose()
-            if pose is not None:
-                trace.append(pose[0])
-            clock.sleep_until(t0 + (k + 1) / rate)
+        trace = _positions(tool, clock, int(trace_s * rate), rate)
     operator.release()
     f = fit(mould["corners"], measured, np.asarray(trace), model, reg["corner_weight"],
             int(reg["icp_max_iter"]), float(reg["icp_reject_mm"]))

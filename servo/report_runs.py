@@ -13,7 +13,7 @@ Metrics, per trial, exactly as the experiment computed them: sim - servo.trial_m
 (the one recipe of run_trial) of the telemetry and ``<trial>_track.csv`` beside it (the 40 Hz
 tracker record; a trial without one: its loop rows) with the phantom geometry of the rig config
 (servo.trial_metrics.sim_geometry), and the wall-bound summary; hardware/HIL (telemetry with
-trk_x) - servo.experiments_rig.rig_trial_metrics (navigation from ``<trial>.tracker.csv``,
+trk_x) - servo.rig_metrics.rig_trial_metrics (navigation from ``<trial>.tracker.csv``,
 registered). Outputs in ``out_dir``
 (runs/<name>/servo/report/): results.json, table.md, response.png | paths.png.
 """
@@ -118,7 +118,7 @@ def _report_figure(results: dict, out: Path, kind: str, task: str, rig_cfg: dict
         if kind == "sim" and task == "navigation":
             write_figures(results, out, {"rig": rig_cfg if rig_cfg.get("kind") == "sim" else plain["rig"]})
         elif task == "navigation":
-            from servo.experiments_rig import write_rig_paths_figure
+            from servo.rig_results import write_rig_paths_figure
 
             write_rig_paths_figure(results, out)
         else:
@@ -129,8 +129,8 @@ def _report_figure(results: dict, out: Path, kind: str, task: str, rig_cfg: dict
 
 def run_report(plain: dict, log=print) -> dict:
     """Recompute results.json, table.md and the figure of the folder ``plain['runs']``."""
-    from servo.experiments_rig import RIG_LABELS
     from servo.report import frame_wh_of, write_table
+    from servo.rig_results import RIG_LABELS
     from servo.trial_metrics import CENTERING_KEYS, NAVIGATION_KEYS, wall_bound_summary
 
     src, tel_dir, base, files = _report_source(plain)

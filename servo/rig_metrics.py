@@ -10,7 +10,7 @@ from pathlib import Path
 import numpy as np
 
 from deploy.fileio import atomic_path
-from servo.loop import State
+from servo.loop_types import State
 from servo.telemetry import read_telemetry
 
 #: Columns of the rig's tracker record: t (s), tracker frame (mm), registered mould frame (mm).

@@ -7,7 +7,7 @@ from __future__ import annotations
 
 import numpy as np
 
-from servo.loop import State
+from servo.loop_types import State
 from servo.metrics import navigation_metrics, step_response
 
 #: Tolerance (mm) of the wall bound e <= radius - robot_radius + indentation.

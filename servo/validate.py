@@ -150,7 +150,7 @@ def check_dataclasses(control=None, loop=None, calibration=None) -> None:
 def check_servo_config(cfg: Mapping) -> None:
     """Check a whole ``lumenseg-servo`` config before any device is opened (ValueError)."""
     from servo.jacobian import CalibrationConfig
-    from servo.loop import LoopConfig
+    from servo.loop_types import LoopConfig
     from servo.run import split_controller
 
     cfg = plain_config(cfg)

@@ -1,4 +1,5 @@
-"""OpenCV camera in a thread that keeps only the newest frame, timestamped on time.monotonic."""
+"""OpenCV camera in a thread that keeps only the newest frame, timestamped on time.monotonic; and
+PatternCapture, a cv2.VideoCapture stand-in for tests and benchmarks of the hardware code path."""
 
 from __future__ import annotations
 
@@ -81,3 +82,27 @@ class CameraThread:
         if self.thread.is_alive() and threading.current_thread() is not self.thread:
             self.thread.join(timeout=1.0)
         self.cap.release()
+
+
+class PatternCapture:
+    """cv2.VideoCapture stand-in (``CameraThread(..., capture_factory=PatternCapture)``): uniform
+    ``size`` (w, h) BGR frames whose grey level counts up, one every ``period_s``; ``fail``: a
+    camera that does not open."""
+
+    def __init__(self, source=0, size: tuple[int, int] = (64, 48), period_s: float = 0.005,
+                 fail: bool = False):
+        self.size, self.period_s, self.fail, self.n = size, float(period_s), fail, 0
+
+    def isOpened(self) -> bool:  # cv2's name
+        return not self.fail
+
+    def set(self, *a) -> bool:
+        return True
+
+    def read(self):
+        time.sleep(self.period_s)
+        self.n += 1
+        return True, np.full((self.size[1], self.size[0], 3), self.n % 255, np.uint8)
+
+    def release(self) -> None:
+        pass

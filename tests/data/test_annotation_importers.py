@@ -12,6 +12,7 @@ from deploy.fov import circle_fov
 from lumenseg.data.annotations import Frame, rasterise
 from lumenseg.data.cli import main as data_main
 from lumenseg.data.format import load_dataset, read_mask
+from tests.data.source_files import write_via_rects
 
 H, W = 24, 32
 
@@ -175,12 +176,8 @@ def test_cvat_segmentation_mask_zip(tmp_path):
 
 def test_fov_border_is_never_lumen_in_labels(tmp_path):
     _images(tmp_path, ["b_1.png", "b_2.png", "b_3.png"], border=True)
-    rows = ['filename,file_size,file_attributes,region_count,region_id,region_shape_attributes,'
-            'region_attributes']
-    for i in (1, 2, 3):  # a polygon that spills over the whole frame, border included
-        rows.append(f'b_{i}.png,1,"{{}}",1,0,"{{""name"":""rect"",""x"":0,""y"":0,""width"":{W},'
-                    f'""height"":{H}}}","{{}}"')
-    (tmp_path / "b.csv").write_text("\n".join(rows) + "\n")
+    # a rectangle that spills over the whole frame, border included
+    write_via_rects(tmp_path / "b.csv", [(f"b_{i}.png", 0, 0, W, H) for i in (1, 2, 3)])
     out = tmp_path / "out"
     assert data_main(["import", "via", "--src", str(tmp_path / "b.csv"), "--out", str(out),
                       "--empty", "skip"]) == 0

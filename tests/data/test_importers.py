@@ -6,6 +6,7 @@ import numpy as np
 from lumenseg.data.check import check_dataset
 from lumenseg.data.cli import main as data_main
 from lumenseg.data.format import load_dataset, read_mask
+from tests.data.source_files import write_cvc, write_flat, write_masks, write_video
 
 
 def _frames(n, h=24, w=32):
@@ -22,16 +23,9 @@ def _frames(n, h=24, w=32):
 
 def test_video_roundtrip(tmp_path):
     data = _frames(5)
-    vid = tmp_path / "clip.avi"
-    wr = cv2.VideoWriter(str(vid), cv2.VideoWriter_fourcc(*"MJPG"), 10, (32, 24))
-    assert wr.isOpened()
-    for img, _ in data:
-        wr.write(img)
-    wr.release()
-    (tmp_path / "m").mkdir()
-    for i, (_, m) in enumerate(data):
-        if i != 2:  # frame 2 not annotated -> two consecutive runs
-            cv2.imwrite(str(tmp_path / "m" / f"frame_{i:04d}.png"), m)
+    vid = write_video(tmp_path / "clip.avi", [img for img, _ in data])
+    # frame 2 not annotated -> two consecutive runs
+    write_masks(tmp_path / "m", {f"frame_{i:04d}.png": m for i, (_, m) in enumerate(data) if i != 2})
     out = tmp_path / "out"
     assert data_main(["import", "video", "--video", str(vid), "--masks", str(tmp_path / "m"),
                       "--out", str(out), "--case", "p1"]) in (0, 2)
@@ -44,13 +38,9 @@ def test_video_roundtrip(tmp_path):
 
 def test_flat_roundtrip_groups_by_base(tmp_path):
     src = tmp_path / "flat"
-    (src / "image").mkdir(parents=True)
-    (src / "label").mkdir()
     data = _frames(4)
     for base in ("patA", "patB"):
-        for i, (img, m) in enumerate(data):
-            cv2.imwrite(str(src / "image" / f"{base}_{i + 1:04d}.png"), img)
-            cv2.imwrite(str(src / "label" / f"{base}_{i + 1:04d}.png"), m)
+        write_flat(src, data, base=base, first=1)
     out = tmp_path / "out"
     assert data_main(["import", "flat", "--src", str(src), "--out", str(out)]) == 0
     ds = load_dataset(out)
@@ -62,12 +52,7 @@ def test_flat_roundtrip_groups_by_base(tmp_path):
 
 
 def test_cvc_and_bad_source(tmp_path, capsys):
-    src = tmp_path / "cvc"
-    (src / "bbdd").mkdir(parents=True)
-    (src / "gtlumen").mkdir()
-    for i, (img, m) in enumerate(_frames(3)):
-        cv2.imwrite(str(src / "bbdd" / f"{i + 1}.bmp"), img)
-        cv2.imwrite(str(src / "gtlumen" / f"{i + 1}.bmp"), m)
+    src = write_cvc(tmp_path / "cvc", _frames(3))
     out = tmp_path / "out"
     assert data_main(["import", "cvc", "--src", str(src), "--out", str(out)]) == 0
     assert load_dataset(out).cases[0].meta["consecutive_video_frames"] is False

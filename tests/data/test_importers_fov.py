@@ -16,6 +16,7 @@ from lumenseg.data.check import check_dataset
 from lumenseg.data.cli import main as data_main
 from lumenseg.data.dataset import SequenceDataset
 from lumenseg.data.format import DatasetError, load_dataset, read_mask, write_case
+from tests.data.source_files import write_cvc, write_flat, write_masks, write_via_rects, write_video
 
 H, W = 72, 96
 
@@ -55,15 +56,9 @@ def _assert_cleared(case, fov, n):
 
 def test_video_importer_detects_the_fov_per_video(tmp_path):
     data, fov = _frames(4, "circle")
-    vid = tmp_path / "clip.avi"
-    wr = cv2.VideoWriter(str(vid), cv2.VideoWriter_fourcc(*"MJPG"), 10, (W, H))
-    for img, _ in data:
-        wr.write(img)
-    wr.release()
-    (tmp_path / "m").mkdir()
-    for i, (_, m) in enumerate(data):
-        if i != 1:  # two cases from one video: one FOV for both
-            cv2.imwrite(str(tmp_path / "m" / f"{i}.png"), m)
+    vid = write_video(tmp_path / "clip.avi", [img for img, _ in data])
+    # frame 1 not annotated: two cases from one video, one FOV for both
+    write_masks(tmp_path / "m", {f"{i}.png": m for i, (_, m) in enumerate(data) if i != 1})
     out = tmp_path / "out"
     assert data_main(["import", "video", "--video", str(vid), "--masks", str(tmp_path / "m"),
                       "--out", str(out), "--case", "v"]) in (0, 2)
@@ -76,12 +71,7 @@ def test_video_importer_detects_the_fov_per_video(tmp_path):
 
 def test_flat_importer_octagon_and_fov_none(tmp_path):
     data, fov = _frames(3, "octagon")
-    src = tmp_path / "flat"
-    (src / "image").mkdir(parents=True)
-    (src / "label").mkdir()
-    for i, (img, m) in enumerate(data):
-        cv2.imwrite(str(src / "image" / f"pat_{i:04d}.png"), img)
-        cv2.imwrite(str(src / "label" / f"pat_{i:04d}.png"), m)
+    src = write_flat(tmp_path / "flat", data)
     assert data_main(["import", "flat", "--src", str(src), "--out", str(tmp_path / "a")]) == 0
     c = load_dataset(tmp_path / "a").cases[0]
     _assert_cleared(c, fov, 3)
@@ -95,12 +85,7 @@ def test_flat_importer_octagon_and_fov_none(tmp_path):
 
 def test_cvc_importer_one_fov_per_image_size(tmp_path):
     data, fov = _frames(3, "circle")
-    src = tmp_path / "cvc"
-    (src / "bbdd").mkdir(parents=True)
-    (src / "gtlumen").mkdir()
-    for i, (img, m) in enumerate(data):
-        cv2.imwrite(str(src / "bbdd" / f"{i + 1}.bmp"), img)
-        cv2.imwrite(str(src / "gtlumen" / f"{i + 1}.bmp"), m)
+    src = write_cvc(tmp_path / "cvc", data)
     big = cv2.resize(data[0][0], (2 * W, 2 * H), interpolation=cv2.INTER_NEAREST)
     cv2.imwrite(str(src / "bbdd" / "4.bmp"), big)  # another scope's size: its own case and FOV
     cv2.imwrite(str(src / "gtlumen" / "4.bmp"), np.full((2 * H, 2 * W), 255, np.uint8))
@@ -115,12 +100,7 @@ def test_cvc_importer_one_fov_per_image_size(tmp_path):
 
 def test_a_given_fov_spec_and_a_camera_config_file(tmp_path):
     data, _ = _frames(3, "circle")
-    src = tmp_path / "flat"
-    (src / "image").mkdir(parents=True)
-    (src / "label").mkdir()
-    for i, (img, m) in enumerate(data):
-        cv2.imwrite(str(src / "image" / f"p_{i:04d}.png"), img)
-        cv2.imwrite(str(src / "label" / f"p_{i:04d}.png"), m)
+    src = write_flat(tmp_path / "flat", data, base="p")
     cam = tmp_path / "scope.yaml"
     cam.write_text("name: scope1\nfov: {kind: circle, cx: 47.5, cy: 35.5, r: 30}\n")
     assert data_main(["import", "flat", "--src", str(src), "--out", str(tmp_path / "o"),
@@ -139,12 +119,8 @@ def test_annotation_importer_records_the_fov(tmp_path):
     data, fov = _frames(3, "octagon")
     for i, (img, _) in enumerate(data):
         cv2.imwrite(str(tmp_path / f"clip_{i:04d}.png"), img)
-    rows = ["filename,file_size,file_attributes,region_count,region_id,region_shape_attributes,"
-            "region_attributes"]
-    for i in range(3):  # a rectangle drawn across the border
-        rows.append(f'clip_{i:04d}.png,1,"{{}}",1,0,"{{""name"":""rect"",""x"":0,""y"":20,'
-                    f'""width"":40,""height"":30}}","{{}}"')
-    (tmp_path / "via.csv").write_text("\n".join(rows) + "\n")
+    # a rectangle drawn across the border
+    write_via_rects(tmp_path / "via.csv", [(f"clip_{i:04d}.png", 0, 20, 40, 30) for i in range(3)])
     out = tmp_path / "out"
     assert data_main(["import", "via", "--src", str(tmp_path / "via.csv"), "--out", str(out),
                       "--empty", "skip"]) == 0

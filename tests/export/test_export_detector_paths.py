@@ -1,8 +1,10 @@
-"""update()'s post-processing paths on a trained toy ensemble and the toy dataset's real frames:
-``postprocess="camera"`` (the default) gives the original ("legacy") path's mask, decision and
-centre; ``"network"`` decides at network resolution, its centre is within 0.3 network pixels
-of the legacy one and its lazily computed mask is the legacy mask. onnxruntime only (OpenVINO's members-in-
-parallel mode is checked in runtimes_cases.py, in its own process)."""
+"""update()'s post-processing paths on the toy dataset's real frames: ``postprocess="camera"``
+(the default) gives the original ("legacy") path's mask, decision and centre; ``"network"``
+decides at network resolution, its centre is within 0.3 network pixels of the legacy one and its
+lazily computed mask is the legacy mask. Two unsure models: a trained toy ensemble (slow: it
+trains and exports) and a hand-built one as unsure on these frames (tests.conftest.toy_onnx, in
+the quick suite). onnxruntime only (OpenVINO's members-in-parallel mode is checked in
+runtimes_cases.py, in its own process)."""
 
 from __future__ import annotations
 
@@ -12,14 +14,28 @@ import pytest
 
 from deploy import LumenDetector
 from lumenseg.data.format import load_dataset, read_image
+from lumenseg.data.toy import make_toy_dataset
 from lumenseg.export.export import export_model
+from tests.conftest import toy_onnx
 
 
 @pytest.fixture(scope="module")
-def ensemble_folder(toy_runs, tmp_path_factory):
+def trained(toy_runs, tmp_path_factory):
+    """(model folder, dataset): the toy ensemble (12 training steps per member), exported."""
     out = tmp_path_factory.mktemp("paths") / "ens"
     export_model(toy_runs["ensemble"], out, {})
-    return out
+    return out, toy_runs["root"]
+
+
+@pytest.fixture(scope="module")
+def handmade(tmp_path_factory):
+    """(model folder, dataset): prob = sigmoid(2.5 (0.3 - grey level)) on toy_runs' dataset (the
+    same call): the dark lumen is the mask, and as unsure as the trained model (every frame
+    "low_confidence" with the default rule, every mask accepted by the permissive one)."""
+    base = tmp_path_factory.mktemp("paths")
+    root = make_toy_dataset(base / "data", n_cases=4, n_frames=6, size=(48, 64), seed=1)
+    toy_onnx(3, 32, 32, channel="grey", dark=True, threshold=0.3, k=2.5, folder=base / "hand")
+    return base / "hand", root
 
 
 def _videos(root, scale: float = 1.0):
@@ -44,16 +60,18 @@ def _run_all(folder, videos, **kw):
     return out
 
 
-# the toy model (12 training steps) is unsure: with the default rule every frame is
-# "low_confidence"; the permissive rule accepts every non-empty mask, so the centres are compared
+# both models are unsure: with the default rule every frame is "low_confidence"; the
+# permissive rule accepts every non-empty mask, so the centres are compared
 PERMISSIVE = {"min_confidence": 0.0, "min_margin": -1.0}
 
 
 @pytest.mark.parametrize("scale", [1.0, 5.0])  # 64x48 and 320x240 camera, 32 px network
 @pytest.mark.parametrize("fov", [None, "auto"])
 @pytest.mark.parametrize("rule", ["default", "permissive"])
-def test_fast_paths_match_the_legacy_path(toy_runs, ensemble_folder, scale, fov, rule):
-    out = _run_all(ensemble_folder, _videos(toy_runs["root"], scale), fov=fov,
+@pytest.mark.parametrize("model", ["handmade", pytest.param("trained", marks=pytest.mark.slow)])
+def test_fast_paths_match_the_legacy_path(request, model, scale, fov, rule):
+    folder, root = request.getfixturevalue(model)
+    out = _run_all(folder, _videos(root, scale), fov=fov,
                    decision=PERMISSIVE if rule == "permissive" else None)
     leg, cam, net = out["legacy"], out["camera"], out["network"]
     if rule == "permissive":

@@ -18,7 +18,7 @@ from servo.control import ControlConfig
 from servo.detection import Detection
 from servo.loop import LoopConfig, ServoLoop, State
 from servo.rigs import protocol as P
-from servo.rigs.camera import CameraThread
+from servo.rigs.camera import CameraThread, PatternCapture
 from servo.rigs.emulator import ControllerEmulator, PtyServer
 from servo.rigs.hardware import HardwareRig
 from servo.rigs.motors import MotorLink
@@ -36,25 +36,6 @@ def _fresh_signals():
     signals.reset()
 
 
-class FakeCapture:
-    def __init__(self, source, size=(64, 48)):
-        self.size, self.n = size, 0
-
-    def isOpened(self):
-        return True
-
-    def set(self, *a):
-        return True
-
-    def read(self):
-        time.sleep(0.005)
-        self.n += 1
-        return True, np.full((self.size[1], self.size[0], 3), self.n % 255, np.uint8)
-
-    def release(self):
-        pass
-
-
 def run_hardware(inject, tmp_path, max_time_s=3.0, stall_s=1.5, clear_after_s=None):
     """The loop on HardwareRig (fake camera, emulated controller over a pty) with a detector
     that always sees the lumen right of centre (the loop keeps bending motor 1); ``inject(emu)``
@@ -62,7 +43,7 @@ def run_hardware(inject, tmp_path, max_time_s=3.0, stall_s=1.5, clear_after_s=No
     emu = ControllerEmulator(watchdog_ms=300)
     srv = PtyServer(emu)
     ml = MotorLink(srv.port, timeout_s=0.2)
-    rig = HardwareRig(CameraThread(0, capture_factory=FakeCapture), ml, link_timeout_s=0.5)
+    rig = HardwareRig(CameraThread(0, capture_factory=PatternCapture), ml, link_timeout_s=0.5)
     when = {}
 
     class Center:
@@ -313,7 +294,7 @@ def test_dry_run_reports_nan_encoders(monkeypatch) -> None:
     emu.set_fault("nan_encoders")
     srv = PtyServer(emu)
     monkeypatch.setattr("servo.rigs.hardware.CameraThread",
-                        lambda *a, **k: CameraThread(0, capture_factory=FakeCapture))
+                        lambda *a, **k: CameraThread(0, capture_factory=PatternCapture))
     try:
         rep = dry_run({"camera": {"source": 0}, "motors": {"port": srv.port}}, log=lambda m: None)
     finally:

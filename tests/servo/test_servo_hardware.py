@@ -12,7 +12,7 @@ from servo.detection import Detection
 from servo.loop import LoopConfig, ServoLoop, State
 from servo.rigs import protocol as P
 from servo.rigs.base import RigFault
-from servo.rigs.camera import CameraThread
+from servo.rigs.camera import CameraThread, PatternCapture
 from servo.rigs.emulator import ControllerEmulator, PtyServer
 from servo.rigs.hardware import HardwareRig, dry_run
 from servo.rigs.motors import MotorLink
@@ -96,35 +96,15 @@ def test_motor_link_open_error():
         MotorLink("/dev/does-not-exist-42")
 
 
-class FakeCapture:
-    def __init__(self, source, size=(64, 48), fail=False):
-        self.size, self.n, self.fail = size, 0, fail
-
-    def isOpened(self):
-        return not self.fail
-
-    def set(self, *a):
-        return True
-
-    def read(self):
-        time.sleep(0.005)
-        self.n += 1
-        f = np.full((self.size[1], self.size[0], 3), self.n % 255, np.uint8)
-        return True, f
-
-    def release(self):
-        pass
-
-
 def test_camera_thread_keeps_latest():
-    cam = CameraThread(0, capture_factory=FakeCapture)
+    cam = CameraThread(0, capture_factory=PatternCapture)
     t1, f1 = cam.latest()
     time.sleep(0.05)
     t2, f2 = cam.latest()
     assert t2 > t1 and cam.frames > 3 and cam.frame_wh == (64, 48)
     cam.close()
     with pytest.raises(RigFault, match="cannot open"):
-        CameraThread(1, capture_factory=lambda s: FakeCapture(s, fail=True))
+        CameraThread(1, capture_factory=lambda s: PatternCapture(s, fail=True))
 
 
 def _fake_ndi(monkeypatch, seen=True):
@@ -166,7 +146,7 @@ def test_tracker_wrapper(monkeypatch):
 def test_dry_run_moves_nothing(link, monkeypatch):
     emu, srv, _ = link
     monkeypatch.setattr("servo.rigs.hardware.CameraThread",
-                        lambda *a, **k: CameraThread(0, capture_factory=FakeCapture))
+                        lambda *a, **k: CameraThread(0, capture_factory=PatternCapture))
     _fake_ndi(monkeypatch)
     cfg = {"camera": {"source": 0}, "motors": {"port": srv.port},
            "tracker": {"enabled": True, "settings": {"tracker type": "aurora"}}}
@@ -179,7 +159,7 @@ def test_dry_run_moves_nothing(link, monkeypatch):
 
 def test_loop_on_hardware_rig_link_closes(link, tmp_path):
     emu, srv, ml = link
-    rig = HardwareRig(CameraThread(0, capture_factory=FakeCapture), ml)
+    rig = HardwareRig(CameraThread(0, capture_factory=PatternCapture), ml)
 
     class Center:  # lumen to the right of the image centre: the loop bends motor 1
         def update(self, frame):
