@@ -13,6 +13,7 @@ from servo.rigs.motors import MotorLink
 #: A link fault (no reply, late reply, garbage, bad checksum, error reply, bad encoders) that
 #: lasts longer than this ends the run (RigFault -> ABORT); docs/real-rig.md.
 LINK_TIMEOUT_S = 0.5
+FPS_WINDOW_S = 1.0   # dry run: how long the camera's frame rate is measured (s)
 
 
 class HardwareRig:
@@ -121,7 +122,7 @@ def dry_run(cfg: dict, log=print) -> dict:
     try:
         camera = CameraThread(cam["source"], cam.get("width"), cam.get("height"), cam.get("fps"))
         n0, t0 = camera.frames, time.monotonic()
-        time.sleep(1.0)
+        time.sleep(FPS_WINDOW_S)
         fps = (camera.frames - n0) / (time.monotonic() - t0)
         report["camera"] = {"source": cam["source"], "size": list(camera.frame_wh), "fps": fps}
         camera.close()

@@ -44,15 +44,20 @@ def test_configs_compose_and_validate(overrides):
         assert ju["enabled"] and ctrl.gain_xy is not None and ctrl.continuity_tau_s > 0
 
 
-def test_cli_errors_exit_nonzero(tmp_path):
-    r = subprocess.run([sys.executable, "-m", "servo.cli", f"runs_dir={tmp_path}", "detector=onnx"],
-                       capture_output=True, text=True, timeout=120)
-    assert r.returncode == 2 and "needs model_path=PATH" in r.stderr
+def test_cli_errors_exit_nonzero(tmp_path, monkeypatch, capsys):
+    from servo.cli import main  # the console script, in this process (python -m servo.cli: above)
+
+    monkeypatch.chdir(tmp_path)
+    monkeypatch.setattr(sys, "argv", ["lumenseg-servo", f"runs_dir={tmp_path}", "detector=onnx"])
+    with pytest.raises(SystemExit) as e:
+        main()
+    assert e.value.code == 2 and "needs model_path=PATH" in capsys.readouterr().err
     assert servo_main(cfg_with("dry_run=true")) == 2
     assert servo_main(cfg_with(f"runs_dir={tmp_path}", "detector=magic")) == 2
 
 
-def test_hardware_dry_run_moves_nothing(tmp_path, capsys):
+def test_hardware_dry_run_moves_nothing(tmp_path, capsys, monkeypatch):
+    monkeypatch.setattr("servo.rigs.hardware.FPS_WINDOW_S", 0.2)  # 1 s on the rig
     video = tmp_path / "cam.avi"
     w = cv2.VideoWriter(str(video), cv2.VideoWriter_fourcc(*"MJPG"), 30, (64, 48))
     for i in range(120):

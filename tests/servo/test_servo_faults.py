@@ -295,6 +295,7 @@ def test_dry_run_reports_nan_encoders(monkeypatch) -> None:
     srv = PtyServer(emu)
     monkeypatch.setattr("servo.rigs.hardware.CameraThread",
                         lambda *a, **k: CameraThread(0, capture_factory=PatternCapture))
+    monkeypatch.setattr("servo.rigs.hardware.FPS_WINDOW_S", 0.2)  # 1 s on the rig
     try:
         rep = dry_run({"camera": {"source": 0}, "motors": {"port": srv.port}}, log=lambda m: None)
     finally:

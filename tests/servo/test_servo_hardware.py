@@ -147,13 +147,14 @@ def test_dry_run_moves_nothing(link, monkeypatch):
     emu, srv, _ = link
     monkeypatch.setattr("servo.rigs.hardware.CameraThread",
                         lambda *a, **k: CameraThread(0, capture_factory=PatternCapture))
+    monkeypatch.setattr("servo.rigs.hardware.FPS_WINDOW_S", 0.2)  # 1 s on the rig
     _fake_ndi(monkeypatch)
     cfg = {"camera": {"source": 0}, "motors": {"port": srv.port},
            "tracker": {"enabled": True, "settings": {"tracker type": "aurora"}}}
     lines = []
     rep = dry_run(cfg, log=lines.append)
     assert rep["ok"] and rep["motors"]["name"] == "lumenseg-emu" and rep["tracker"]["seen"]
-    assert rep["camera"]["size"] == [64, 48] and len(lines) == 3
+    assert rep["camera"]["size"] == [64, 48] and rep["camera"]["fps"] > 10 and len(lines) == 3
     assert np.all(emu.q == 0) and np.all(emu.qdot == 0)
 
 

@@ -50,9 +50,9 @@ def test_closed_loop_oracle_path_A_reaches_goal(tmp_path):
 
 def test_latency_and_frame_drops():
     rig = small_rig(latency_s=0.1, drop_prob=0.5)
-    rig.command([0.1, 0.0, 1.0])
+    rig.command([0.01, 0.0, 0.2])  # moving slowly, clear of the wall (no contact to solve)
     stamps = []
-    for k in range(1, 30):
+    for k in range(1, 20):
         rig.clock.sleep_until(0.1 * k)
         t, frame = rig.read_frame()
         assert frame.shape == (120, 160, 3) and frame.dtype == np.uint8
@@ -71,8 +71,8 @@ def _loop(rig, det, tmp_path, **loop):
 
 def test_sim_frames_stop_watchdog(tmp_path):
     inner = small_rig(q0=[0.05, 0.0, 0.0])
-    rig = FaultyRig(inner, drop_after_s=1.0)
-    res = _loop(rig, OracleDetector(rig.ground_truth_mask), tmp_path)
+    rig = FaultyRig(inner, drop_after_s=0.5)
+    res = _loop(rig, OracleDetector(rig.ground_truth_mask), tmp_path, stale_frame_s=0.5)
     assert res.state == State.ABORT and "stale camera frame" in res.reason
     assert np.all(inner.qdot == 0)
     tel = read_telemetry(tmp_path / "f.csv")
