@@ -40,12 +40,17 @@ def write_video(path: Path, images, fps: float = 10) -> Path:
     return path
 
 
-def write_masks(folder: Path, masks: dict) -> Path:
-    """``{file name: mask}`` into ``folder`` (the video importer's ``--masks``)."""
-    folder.mkdir(parents=True, exist_ok=True)
-    for name, m in masks.items():
-        cv2.imwrite(str(folder / name), m)
-    return folder
+def write_annotated_video(folder: Path, pairs, mask_name: str, skip: int) -> tuple[Path, Path]:
+    """(video, masks folder) for the video importer: ``pairs`` [(BGR image, mask)] as
+    ``folder/clip.avi`` and ``folder/m/<mask_name.format(i)>``, frame ``skip`` not annotated (the
+    importer then makes two cases of the video)."""
+    video = write_video(folder / "clip.avi", [img for img, _ in pairs])
+    masks = folder / "m"
+    masks.mkdir(parents=True, exist_ok=True)
+    for i, (_, m) in enumerate(pairs):
+        if i != skip:
+            cv2.imwrite(str(masks / mask_name.format(i)), m)
+    return video, masks
 
 
 VIA_HEADER = ("filename,file_size,file_attributes,region_count,region_id,region_shape_attributes,"

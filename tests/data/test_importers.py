@@ -6,7 +6,7 @@ import numpy as np
 from lumenseg.data.check import check_dataset
 from lumenseg.data.cli import main as data_main
 from lumenseg.data.format import load_dataset, read_mask
-from tests.data.source_files import write_cvc, write_flat, write_masks, write_video
+from tests.data.source_files import write_annotated_video, write_cvc, write_flat
 
 
 def _frames(n, h=24, w=32):
@@ -23,11 +23,10 @@ def _frames(n, h=24, w=32):
 
 def test_video_roundtrip(tmp_path):
     data = _frames(5)
-    vid = write_video(tmp_path / "clip.avi", [img for img, _ in data])
     # frame 2 not annotated -> two consecutive runs
-    write_masks(tmp_path / "m", {f"frame_{i:04d}.png": m for i, (_, m) in enumerate(data) if i != 2})
+    vid, masks = write_annotated_video(tmp_path, data, "frame_{:04d}.png", skip=2)
     out = tmp_path / "out"
-    assert data_main(["import", "video", "--video", str(vid), "--masks", str(tmp_path / "m"),
+    assert data_main(["import", "video", "--video", str(vid), "--masks", str(masks),
                       "--out", str(out), "--case", "p1"]) in (0, 2)
     ds = load_dataset(out)
     assert [c.case_id for c in ds.cases] == ["p1_part0", "p1_part1"]

@@ -16,7 +16,12 @@ from lumenseg.data.check import check_dataset
 from lumenseg.data.cli import main as data_main
 from lumenseg.data.dataset import SequenceDataset
 from lumenseg.data.format import DatasetError, load_dataset, read_mask, write_case
-from tests.data.source_files import write_cvc, write_flat, write_masks, write_via_rects, write_video
+from tests.data.source_files import (
+    write_annotated_video,
+    write_cvc,
+    write_flat,
+    write_via_rects,
+)
 
 H, W = 72, 96
 
@@ -56,11 +61,10 @@ def _assert_cleared(case, fov, n):
 
 def test_video_importer_detects_the_fov_per_video(tmp_path):
     data, fov = _frames(4, "circle")
-    vid = write_video(tmp_path / "clip.avi", [img for img, _ in data])
     # frame 1 not annotated: two cases from one video, one FOV for both
-    write_masks(tmp_path / "m", {f"{i}.png": m for i, (_, m) in enumerate(data) if i != 1})
+    vid, masks = write_annotated_video(tmp_path, data, "{}.png", skip=1)
     out = tmp_path / "out"
-    assert data_main(["import", "video", "--video", str(vid), "--masks", str(tmp_path / "m"),
+    assert data_main(["import", "video", "--video", str(vid), "--masks", str(masks),
                       "--out", str(out), "--case", "v"]) in (0, 2)
     ds = load_dataset(out)
     assert [c.case_id for c in ds.cases] == ["v_part0", "v_part1"]
