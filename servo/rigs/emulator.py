@@ -171,6 +171,7 @@ class PtyServer:
 
         tty.setraw(slave)
         self._stop = threading.Event()
+        self._timers: list[threading.Timer] = []   # the "late" fault's pending replies
         self.thread = threading.Thread(target=self._serve, daemon=True)
         self.thread.start()
 
@@ -196,12 +197,16 @@ class PtyServer:
                     if reply is None:
                         continue
                     if self.emu.fault == "late":
-                        threading.Timer(self.emu.late_s, self._write, (reply,)).start()
+                        timer = threading.Timer(self.emu.late_s, self._write, (reply,))
+                        self._timers = [t for t in self._timers if t.is_alive()] + [timer]
+                        timer.start()
                         continue
                     if not self._write(reply):
                         return
 
     def _write(self, data: bytes) -> bool:
+        if self._stop.is_set():  # a late reply due after close: never written (the fd may be reused)
+            return False
         try:
             os.write(self.master, data)
             return True
@@ -211,6 +216,8 @@ class PtyServer:
     def close(self) -> None:
         """Stop serving and close both ends (the host then sees the link closing)."""
         self._stop.set()
+        for t in self._timers:
+            t.cancel()
         self.thread.join(timeout=1.0)
         for fd in (self.master, self._slave):
             try:

@@ -1,4 +1,4 @@
-"""The HIL bench's emulated firmware (servo.rigs.hil.SimFirmware): the serial side replies at
+"""The HIL bench's emulated firmware (servo.rigs.hil_firmware.SimFirmware): the serial side replies at
 once with the latest encoders; the physics thread steps the world with the velocities commanded
 over each step (commands, the watchdog's trip and a stall fault at their bench times)."""
 
@@ -8,7 +8,7 @@ import numpy as np
 import pytest
 
 from servo.rigs import protocol as P
-from servo.rigs.hil import HilWorld, SimFirmware
+from servo.rigs.hil_firmware import HilWorld, SimFirmware
 from servo.sim.phantom import paper_phantom
 from servo.sim.render import Renderer
 from servo.sim.robot import Robot, RobotParams

@@ -301,3 +301,21 @@ def test_dry_run_reports_nan_encoders(monkeypatch) -> None:
     finally:
         srv.close()
     assert not rep["ok"] and "not finite" in rep["motors"]["error"]
+
+
+def test_a_late_reply_due_after_close_is_never_written():
+    """The "late" fault's pending reply is cancelled by close (it could land in the next test's
+    pseudo-terminal, whose fd number may be the same)."""
+    server = PtyServer(ControllerEmulator())
+    server.emu.set_fault("late", late_s=0.2)
+    written = []
+    write = server._write
+    server._write = lambda data: written.append(data) or write(data)
+    os.write(server._slave, P.encode("Q", 1))
+    deadline = time.monotonic() + 1.0
+    while not server._timers and time.monotonic() < deadline:
+        time.sleep(0.01)
+    assert server._timers  # the reply is pending
+    server.close()
+    time.sleep(0.3)
+    assert written == [] and not any(t.is_alive() for t in server._timers)

@@ -16,7 +16,7 @@ from tests.conftest import compose
 
 # The bench in real time (time_scale=1). The emulated firmware replies at once with its latest
 # encoders; the simulated robot (4-piece segment, a Newton contact solve per 20 ms physics step)
-# runs on its own physics thread (servo/rigs/hil.py, SimFirmware), so a slow physics step makes
+# runs on its own physics thread (servo/rigs/hil_firmware.py, SimFirmware), so a slow physics step makes
 # the encoders older (phys_lag_s, the "hil bench: ... worst encoder lag" line at close), never a
 # reply late (it was: calibration "motor link not back within 0.5 s", 2026-12-13). A physics
 # thread behind the bench clock catches up in steps of up to rig.dt_phys_max_s (0.1 s). Faster
