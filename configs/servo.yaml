@@ -81,6 +81,8 @@ experiments:             # task=centering|navigation (servo.experiments)
   start_offset_px: 320   # centring: initial detected offset at 640 px width (scaled), the paper's
   start_bend_rad: [0.25, 0.6]   # centring: random initial bend (rad, any direction), segment in free space
   start_gap_mm: [2.0, 20.0]     # centring: the tip this far in front of the opening (mould face)
+  start_min_area: 0.01   # centring (sim): the lumen covers >= 1 % of the frame at the start (ours: not a
+                         #   sliver of pixels in a corner that only the ground truth sees)
   start_tries: 200       # centring: random poses tried per trial before giving up (exit 2)
   rig_start_bend_rev: [0.08, 0.19]  # rig=hardware|hil centring: random bend per motor (rev; model-less, motor units)
   rig_start_stage_mm: [-20.0, -2.0] # rig=hardware|hil centring: stage position (mm; 0 = tip at the opening)

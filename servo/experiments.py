@@ -3,7 +3,7 @@
 Centring (the paper's protocol): path A, the tip at the opening (in front of the mould face, a
 random gap of ``start_gap_mm``) with the steerable segment in free space, random initial bends
 whose detected centre starts at least ``start_offset_px`` (320 px at 640 px width, scaled) from
-the image centre; every start pose is checked against the contact model (free of the wall);
+the image centre, the lumen covering at least ``start_min_area`` of the frame (ours); every start pose is checked against the contact model (free of the wall);
 no insertion; SSE, RT, ST, OS_x, OS_y per trial. Navigation: paths A-D, the tip at the opening
 (z = 0) with a random orientation (bend up to ``nav_bend_rev``), inserted perpendicular to the
 opening up to the goal plane; CT, MAE, MaxAE, LDLJ, SPARC, NP (count and per mm), wall contacts,
@@ -131,8 +131,10 @@ def centering_start(plain: dict, seed: int, exp: dict, detector=None) -> tuple[l
     """The paper's centring start: the tip at the opening (a random gap in front of the mould
     face), the segment in free space, bent at random so that the detected centre (``detector``,
     or the ground-truth mask centre) is at least start_offset_px (at 640 px width, scaled) from
-    the image centre. Every candidate is checked against the contact model (no wall contact).
-    Raises ValueError when no such pose is found."""
+    the image centre, with the lumen covering at least ``start_min_area`` of the frame (ours: a
+    sliver of a few pixels in a corner is a centre only the ground truth can see; the paper's
+    start was its network's detection). Every candidate is checked against the contact model
+    (no wall contact). Raises ValueError when no such pose is found."""
     from servo.sim.world import ImpossiblePose
 
     rng = np.random.default_rng([seed, 17])
@@ -143,6 +145,7 @@ def centering_start(plain: dict, seed: int, exp: dict, detector=None) -> tuple[l
     lo, hi = exp["start_bend_rad"]
     glo, ghi = exp["start_gap_mm"]
     tries = int(exp["start_tries"])
+    min_area = float(exp["start_min_area"])
     for _ in range(tries):
         theta, phi = rng.uniform(lo, hi), rng.uniform(0.0, 2 * np.pi)
         gap = rng.uniform(glo, ghi)
@@ -155,6 +158,9 @@ def centering_start(plain: dict, seed: int, exp: dict, detector=None) -> tuple[l
         if rig.world.in_contact:
             continue
         _, frame = rig.read_frame()
+        gt = rig.ground_truth_mask()
+        if gt is None or float(np.mean(gt > 0)) < min_area:
+            continue
         center = rig.gt_center
         if detector is not None:
             if hasattr(detector, "reset"):
@@ -167,8 +173,9 @@ def centering_start(plain: dict, seed: int, exp: dict, detector=None) -> tuple[l
         if rho >= thr:
             return q, rho
     raise ValueError(f"centring: no start pose with the detected centre >= {thr:.0f} px from the "
-                     f"image centre in {tries} tries (experiments.start_bend_rad={[lo, hi]}, "
-                     f"start_gap_mm={[glo, ghi]})")
+                     f"image centre and the lumen on >= {min_area:g} of the frame in {tries} tries "
+                     f"(experiments.start_bend_rad={[lo, hi]}, start_gap_mm={[glo, ghi]}, "
+                     f"start_min_area={min_area:g})")
 
 
 def navigation_start(plain: dict, seed: int, exp: dict) -> list[float]:

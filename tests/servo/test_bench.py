@@ -43,6 +43,8 @@ def test_centering_starts_as_in_the_paper(tmp_path):
         q0, rho = centering_start(p, seed, exp)
         assert rho >= 320 * 80 / 640
         rig = build_sim_rig(p["rig"], "A", seed=seed, q0=q0)
+        rig.read_frame()
+        assert np.mean(rig.ground_truth_mask() > 0) >= exp["start_min_area"] == 0.01  # in view
         z = rig.world.progress_mm
         assert -20.5 <= z < 0.0 and not rig.world.in_contact
         assert rig.world.robot.base_position()[2] < 0          # the segment is outside
