@@ -25,7 +25,7 @@ DEFAULT_OUT = REPO_ROOT / "models" / "reference"
 
 REFERENCE_RECIPE = [  # configs/experiment/reference.yaml, docs/training.md "The reference model"
     "lumenseg-synth out=data/reference cases=22 frames=40 test_cases=2 seed=7",
-    "lumenseg-collect task=rounds experiment=reference rounds.n=2",
+    "lumenseg-collect task=rounds experiment=reference",
     "lumenseg-export run=runs/reference/rounds/round_0/ensemble/final "
     "out=runs/reference/rounds/round_0/export/ensemble_rt data.root=runs/reference/rounds/data_0 "
     "runtimes=auto",
@@ -119,6 +119,14 @@ def render_model_card(info: dict) -> str:
     return "\n".join(lines)
 
 
+def _rel(p) -> str:
+    """``p`` relative to the repository when it lies inside it (a card names no machine's paths)."""
+    try:
+        return str(Path(p).resolve().relative_to(REPO_ROOT.resolve()))
+    except ValueError:
+        return str(p)
+
+
 def publish(rounds_dir: str | Path, out: str | Path = DEFAULT_OUT, round_k: int | None = None,
             recipe: list[str] | None = None, export: str | Path | None = None) -> Path:
     """Copy round ``round_k`` (default: the last) of ``rounds_dir`` into ``out`` with its card."""
@@ -161,9 +169,9 @@ def publish(rounds_dir: str | Path, out: str | Path = DEFAULT_OUT, round_k: int 
         "model": {"input": f"{manifest['T']} frames x {manifest['height']}x{manifest['width']} px "
                            f"{manifest.get('color_order', '')}",
                   "threshold": manifest.get("threshold")},
-        "data": {"root": row["data"], **(row.get("dataset") or {}),
-                 "sources": sorted({str(s) for s in [ds.get("source"), *ds.get("merged_from", [])]
-                                    if s}),
+        "data": {"root": _rel(row["data"]), **(row.get("dataset") or {}),
+                 "sources": sorted({_rel(s) if s != "synthetic" else s
+                                    for s in [ds.get("source"), *ds.get("merged_from", [])] if s}),
                  "test_cases": ds.get("test_cases")},
         "heldout": row.get("heldout_median_dsc"), "closed_loop": row.get("closed_loop"),
         "seconds": row.get("seconds"), "cpu_seconds": row.get("cpu_seconds"),

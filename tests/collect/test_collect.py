@@ -202,3 +202,11 @@ def test_model_card_renders_missing_numbers_as_na():
 
     card = render_model_card({"name": "x", "heldout": {"ensemble": 0.91}})
     assert "| ensemble | 0.910 |" in card and "n/a" in card and "Known failure modes" in card
+
+
+def test_model_card_names_repository_paths_relative():
+    from lumenseg.model_card import _rel
+    from lumenseg.paths import REPO_ROOT
+
+    assert _rel(REPO_ROOT / "runs" / "reference" / "rounds" / "data_0") == "runs/reference/rounds/data_0"
+    assert _rel("/elsewhere/data") == "/elsewhere/data"
