@@ -1,9 +1,9 @@
 # @package _global_
-# The reference detector's recipe (ours, not the paper's): designed to run in about 1.4 h on
-# 2 CPU cores with fp32 training (estimate from a measured short run, docs/training.md
-# "The reference model"; bf16 training makes it faster). 128 px input, the paper's network (SF +
-# MF, then the two-branch network fine-tuned jointly with L_DSC), trained on scripted camera
-# paths plus the views the robot meets in closed loop (perturbed oracle trials):
+# The reference detector's recipe (ours, not the paper's), v2 (2026-12-14): about 64 min on 2 CPU
+# cores with bf16 training (measured, docs/training.md "The reference model"). 128 px input, the
+# paper's network (SF + MF, then the two-branch network fine-tuned jointly with L_DSC), trained
+# on scripted camera paths plus the views the robot meets in closed loop (perturbed oracle
+# navigation and centring trials, wall clips):
 #   lumenseg-synth out=data/reference cases=22 frames=40 test_cases=2 seed=7
 #   lumenseg-collect task=rounds experiment=reference
 #   python -m lumenseg.model_card runs/reference/rounds --out models/reference
