@@ -112,9 +112,9 @@ class OpenVinoSession(Session):
     runs with ``threads`` >= 2. ``"parallel"``: the two members are compiled as two models of
     ``threads // 2`` threads each and run as two concurrent infer requests (one core each), the
     mean and the sigmoid in numpy; ``"graph"``: the whole graph with ``threads`` intra-op
-    threads; ``"auto"``: parallel when ``threads`` >= 2 and the graph is an ensemble. (OpenVINO's
-    CPU plugin runs the nodes of one request one after the other; at 16-64 filters its INT8/bf16
-    kernels are too short for a second intra-op thread to help, see docs/export-deploy.md.)
+    threads; ``"auto"``: the graph (measured faster on the quiet 2-core machine, 2026-12-14: 256 px
+    NNCF INT8, 2 threads, update p50 20.0 ms as one graph vs 22.3 ms as two requests; see
+    docs/results/2026-12-13-speed.md).
     """
 
     backend = "openvino"
@@ -146,8 +146,7 @@ class OpenVinoSession(Session):
         if members == "parallel" and split is None:
             raise BackendError(f"{path}: members=parallel needs an ensemble graph "
                                "(sigmoid(c * (a + b))); this one is not")
-        parallel = split is not None and (members == "parallel"
-                                          or (members == "auto" and int(threads) >= 2))
+        parallel = split is not None and members == "parallel"
         hint = "bf16" if precision == "bf16" else "f32"
 
         def compile_(m, n_threads):
