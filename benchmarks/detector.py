@@ -5,9 +5,9 @@ file and NNCF's), and PyTorch eager FP32 and bf16 autocast, timed in one interle
     OMP_NUM_THREADS=1 .venv/bin/python benchmarks/detector.py [--threads 1 2] [--iters 40]
         [--sizes 128 256] [--kinds ensemble] [--runtimes NNCF before] [--no-eager]
 
-Every runtime runs with LumenDetector's defaults (postprocess="camera"; members="auto", i.e. an
-ensemble's two members in parallel on OpenVINO with 2+ threads); the fastest (OpenVINO INT8,
-NNCF) also with postprocess="network", with members="graph", and as the code before the speed
+Every runtime runs with LumenDetector's defaults (postprocess="camera"; members="auto", the one
+graph); the fastest (OpenVINO INT8, NNCF) also with postprocess="network", with
+members="parallel" (the two members as two requests, 2+ threads), and as the code before the speed
 work (postprocess="legacy", one graph), so old-vs-new update() is a same-run ratio.
 
 Randomly initialised models (speed does not depend on the weights), default filters
@@ -47,8 +47,7 @@ from lumenseg.training.precision import Precision, autocast, prepare_model
 
 RESULTS = Path(__file__).resolve().parent / "results" / "detector.json"
 # (label, backend, precision, int8 file folder, LumenDetector options); every runtime with the
-# defaults (postprocess="camera", members="auto": an ensemble's members in parallel with 2+
-# threads on OpenVINO), and the fastest also with the code before the speed work
+# defaults (postprocess="camera", members="auto": the one graph), and the fastest also with the code before the speed work
 # (postprocess="legacy", members="graph") and the other variants, for same-run ratios.
 FASTEST = "openvino/int8 (NNCF)"
 RUNTIMES = [
@@ -59,7 +58,7 @@ RUNTIMES = [
     ("openvino/int8 (ort QDQ)", "openvino", "int8", "int8", {}),
     (FASTEST, "openvino", "int8", "int8_nncf", {}),
     (FASTEST + " post=network", "openvino", "int8", "int8_nncf", {"postprocess": "network"}),
-    (FASTEST + " members=graph", "openvino", "int8", "int8_nncf", {"members": "graph"}),
+    (FASTEST + " members=parallel", "openvino", "int8", "int8_nncf", {"members": "parallel"}),
     (FASTEST + " before (legacy post, one graph)", "openvino", "int8", "int8_nncf",
      {"postprocess": "legacy", "members": "graph"}),
     ("onnxruntime/fp32 before (legacy post)", "onnxruntime", "fp32", None,
@@ -154,7 +153,7 @@ def bench_one(kind: str, size: int, frames: list[np.ndarray], tmp: Path, threads
             print(f"  {label}: not available here ({here[backends.key(b, p)] or 'no file'})")
             continue
         if threads < 2 and "members" in opts and "postprocess" not in opts:
-            continue  # one thread: the graph is never split, members=graph is the default
+            continue  # one thread: two requests of 0 threads each make no sense
         dets[label] = _detector(folder, info, b, p, sub, threads, opts)
     wrapped = ProbabilityModel(model).eval()
     bf16_model = prepare_model(ProbabilityModel(build_model(kind)).eval(),
