@@ -79,10 +79,18 @@ class ControllerEmulator:
     def _integrate(self, dt: float) -> None:
         if dt <= 0:
             return
+        self._advance(self._motor_velocity(), dt)
+        self._limit_stage()
+
+    def _motor_velocity(self) -> np.ndarray:
+        """The commanded velocity as the motors run it (a stalled motor does not move)."""
         v = self.qdot.copy()
         if self.stall_motor is not None:
             v[self.stall_motor] = 0.0
-        self._advance(v, dt)
+        return v
+
+    def _limit_stage(self) -> None:
+        """Clamp the stage to its range and set the limit-switch flags."""
         lo, hi = self.stage_range
         self.flags &= ~(P.FLAG_STAGE_MIN | P.FLAG_STAGE_MAX)
         if self.q[2] <= lo + 1e-9:

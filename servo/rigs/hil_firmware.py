@@ -137,9 +137,7 @@ class SimFirmware(ControllerEmulator):
     def _note_velocity(self, t: float) -> None:
         """The velocity the motors get from bench time ``t`` on (the stalled motor's zero), if
         it changed (under the lock)."""
-        v = self.qdot.copy()
-        if self.stall_motor is not None:
-            v[self.stall_motor] = 0.0
+        v = self._motor_velocity()
         t_last, v_last = self._vel[-1]
         if not np.array_equal(v, v_last):
             self._vel.append((max(float(t), t_last), v))
@@ -147,12 +145,7 @@ class SimFirmware(ControllerEmulator):
     def _publish(self, q: np.ndarray) -> None:
         """New encoders (under the lock) and the stage's limit switches (as the base's)."""
         self.q = q
-        lo, hi = self.stage_range
-        self.flags &= ~(P.FLAG_STAGE_MIN | P.FLAG_STAGE_MAX)
-        if self.q[2] <= lo + 1e-9:
-            self.q[2], self.flags = lo, self.flags | P.FLAG_STAGE_MIN
-        elif self.q[2] >= hi - 1e-9:
-            self.q[2], self.flags = hi, self.flags | P.FLAG_STAGE_MAX
+        self._limit_stage()
 
     # -- physics side (its own thread) ----------------------------------------------------------
     def _pieces(self, t0: float, t1: float) -> list[tuple[float, np.ndarray]]:
