@@ -20,6 +20,7 @@ from deploy.fileio import write_json_atomic
 from lumenseg.data.format import load_dataset, read_json
 from lumenseg.data.splits import ensure_splits, load_splits, split_items
 from lumenseg.evaluation.cv import CV_KINDS, aggregate, check_cv_config, chosen, run_job
+from lumenseg.evaluation.parallel import parallel_workers, run_jobs
 
 Composer = Callable[[Sequence[str]], DictConfig]
 # overrides that the ablation sets itself for each stage (a user's value would be ambiguous)
@@ -40,6 +41,7 @@ def preflight(cfg: DictConfig) -> None:
     from lumenseg.training.validate import check_data, check_train_config
 
     check_train_config(cfg)
+    parallel_workers(cfg)  # a bad ablate.parallel, before any training
     check_data(cfg, ["sf", "mf"])
     path = ensure_splits(cfg.data, cfg.runs_dir, cfg.name)
     splits = load_splits(path)
@@ -87,9 +89,12 @@ def _cross_validate(cfg: DictConfig, compose: Composer, skipped: dict) -> tuple[
     n = len(cv.models) * len(cv.lr) * len(cv.batch_size) * len(cv.folds)
     _log(f"cross-validation: {n} jobs ({list(cv.models)} x lr {list(cv.lr)} x batch "
          f"{list(cv.batch_size)} x folds {list(cv.folds)})")
-    for kind, lr, bs, fold in itertools.product(cv.models, cv.lr, cv.batch_size, cv.folds):
-        rec = run_job(compose([f"model={kind}", f"train.lr={lr}", f"train.batch_size={bs}",
-                               f"fold={fold}"]))
+    jobs = [compose([f"model={kind}", f"train.lr={lr}", f"train.batch_size={bs}", f"fold={fold}"])
+            for kind, lr, bs, fold in itertools.product(cv.models, cv.lr, cv.batch_size, cv.folds)]
+    workers = parallel_workers(cfg)
+    if workers > 1:
+        _log(f"cross-validation: {min(workers, n)} jobs at once (ablate.parallel)")
+    for rec in run_jobs(run_job, jobs, workers):
         skipped["cv_jobs"] = skipped.get("cv_jobs", 0) + bool(rec["skipped"])
     summary = aggregate(cfg)
     return {k: chosen(summary, k) for k in CV_KINDS}, n
@@ -106,7 +111,7 @@ def _retrain_finals(cfg: DictConfig, compose: Composer, hp: dict, force: bool,
     """SF and MF retrained on the final split with the chosen hyperparameters; their run dirs."""
     from lumenseg.training import train
 
-    finals = {}
+    jobs = []
     for kind in CV_KINDS:
         lr, bs = float(hp[kind]["lr"]), int(hp[kind]["batch_size"])
         ov = [f"model={kind}", f"train.lr={lr}", f"train.batch_size={bs}", "split=final",
@@ -114,7 +119,12 @@ def _retrain_finals(cfg: DictConfig, compose: Composer, hp: dict, force: bool,
         fcfg = compose(ov + ([f"force={force}"] if force else []))
         _check_final(Path(fcfg.run_dir), lr, bs, force)
         _log(f"final {kind}: lr {lr:g}, batch size {bs} -> {fcfg.run_dir}")
-        res = train(fcfg)
+        jobs.append(fcfg)
+    workers = parallel_workers(cfg)
+    if workers > 1:
+        _log(f"final SF and MF: {min(workers, len(jobs))} at once (ablate.parallel)")
+    finals = {}
+    for kind, res in zip(CV_KINDS, run_jobs(train, jobs, workers)):
         finals[kind] = Path(res["run_dir"])
         skipped[f"final_{kind}"] = bool(res.get("skipped"))
     return finals

@@ -59,6 +59,13 @@ def check_train_config(cfg: DictConfig) -> None:
     _number("train.grad_clip", tc.grad_clip, minimum=0)
     _number("data.n_frames", cfg.data.n_frames, integer=True, minimum=1)
     _number("data.workers", cfg.data.workers, integer=True, minimum=0)
+    schedule = cfg.optim.get("schedule", "plateau")
+    if schedule not in ("plateau", "cosine"):
+        raise ValueError(f"optim.schedule={schedule!r}: expected plateau or cosine")
+    if schedule == "cosine":
+        _number("optim.cosine.min_lr", cfg.optim.cosine.min_lr, minimum=0)
+        _number("optim.cosine.warmup_epochs", cfg.optim.cosine.warmup_epochs, integer=True,
+                minimum=0)
     image_size_of(cfg)
 
 

@@ -165,3 +165,38 @@ def test_cv_cli_bad_input_stops_before_launching(tmp_path):
     assert p.returncode == 2
     assert "cv.folds: [7] do not exist" in p.stderr and "Launching" not in p.stdout + p.stderr
     assert not (tmp_path / "runs" / "t" / "cv").exists()
+
+
+@pytest.mark.slow
+def test_parallel_jobs_match_one_after_another(tmp_path):
+    """ablate.parallel=2 (spawned processes, one torch thread each) gives the same CV results and
+    final checkpoints as ablate.parallel=1: the setting changes the wall time, not the numbers."""
+    make_toy_dataset(tmp_path / "data", n_cases=5, n_frames=5, size=(40, 48),
+                     test_cases=["case03", "case04"])
+    out = {}
+    for n in (1, 2):
+        _ablate(tmp_path, "threads=1", f"ablate.parallel={n}", "ablate.average=false", name=f"p{n}")
+        run = tmp_path / "runs" / f"p{n}"
+        cv = json.loads((run / "cv" / "summary.json").read_text())
+        import torch
+
+        sd = torch.load(run / "mf" / "final" / "checkpoint_final.pt", weights_only=True)["model"]
+        out[n] = (json.dumps(cv["points"], sort_keys=True) if "points" in cv else json.dumps(cv),
+                  {k: v.clone() for k, v in sd.items()})
+    assert out[1][0].replace("p1", "p2") == out[2][0]
+    assert out[1][1].keys() == out[2][1].keys()
+    for k, v in out[1][1].items():
+        assert torch.equal(v, out[2][1][k]), k
+
+
+def test_parallel_setting_is_checked(tmp_path):
+    from lumenseg.evaluation.parallel import parallel_workers
+
+    cfg = compose("ablate", f"runs_dir={tmp_path}", "threads=1", "device=cpu")
+    assert parallel_workers(cfg) >= 1
+    for bad in ("0", "two", "true"):
+        c = compose("ablate", f"runs_dir={tmp_path}", f"ablate.parallel={bad}")
+        with pytest.raises(ValueError, match="ablate.parallel"):
+            parallel_workers(c)
+    assert parallel_workers(compose("ablate", f"runs_dir={tmp_path}", "ablate.parallel=3")) == 3
+    assert parallel_workers(compose("ablate", f"runs_dir={tmp_path}", "device=cpu")) == 1  # no threads
