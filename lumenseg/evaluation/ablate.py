@@ -124,7 +124,7 @@ def _retrain_finals(cfg: DictConfig, compose: Composer, hp: dict, force: bool,
     if workers > 1:
         _log(f"final SF and MF: {min(workers, len(jobs))} at once (ablate.parallel)")
     finals = {}
-    for kind, res in zip(CV_KINDS, run_jobs(train, jobs, workers)):
+    for kind, res in zip(CV_KINDS, run_jobs(train, jobs, workers), strict=True):
         finals[kind] = Path(res["run_dir"])
         skipped[f"final_{kind}"] = bool(res.get("skipped"))
     return finals

@@ -174,3 +174,32 @@ def test_result_does_not_depend_on_worker_count(make_cfg, tmp_path) -> None:
     b = train(make_cfg("train.max_epochs=1", "data.workers=2", runs=tmp_path / "w2"))
     _assert_same_weights(Path(a["run_dir"]) / "checkpoint_latest.pt",
                          Path(b["run_dir"]) / "checkpoint_latest.pt")
+
+
+def test_cosine_schedule_and_its_resume(make_cfg, tmp_path, monkeypatch) -> None:
+    """optim.schedule=cosine: metrics.csv's lr follows lr0 * cosine_factor per epoch, ends at
+    min_lr, and a run killed in epoch 2 resumes on the same schedule and weights."""
+    ov = ("train.max_epochs=3", "optim.schedule=cosine", "optim.cosine.min_lr=1e-5", "train.lr=1e-3")
+    straight = train(make_cfg(*ov, runs=tmp_path / "a"))
+    rows = list(csv.DictReader(open(Path(straight["run_dir"]) / "metrics.csv")))
+    f = loop.cosine_factor(3, 1e-3, 1e-5)
+    assert [float(r["lr"]) for r in rows] == pytest.approx([1e-3 * f(e) for e in range(3)])
+    assert float(rows[1]["lr"]) == pytest.approx(0.5 * (1e-3 + 1e-5))
+    assert float(rows[-1]["lr"]) == pytest.approx(1e-5)
+    _patch_loss(monkeypatch, fail_at_call=7 + 3, exc=_Interrupt)
+    with pytest.raises(_Interrupt):
+        train(make_cfg(*ov, runs=tmp_path / "b"))
+    monkeypatch.undo()
+    resumed = train(make_cfg(*ov, runs=tmp_path / "b"))
+    rows_b = list(csv.DictReader(open(Path(resumed["run_dir"]) / "metrics.csv")))
+    assert [r["lr"] for r in rows_b] == [r["lr"] for r in rows]
+    _assert_same_weights(Path(straight["run_dir"]) / "checkpoint_final.pt",
+                         Path(resumed["run_dir"]) / "checkpoint_final.pt")
+
+
+def test_bad_schedule_is_refused_before_writing(make_cfg, tmp_path) -> None:
+    for bad, key in (("optim.schedule=step", "optim.schedule"),
+                     ("optim.cosine.min_lr=-1", "optim.cosine.min_lr")):
+        with pytest.raises(ValueError, match=key):
+            train(make_cfg("optim.schedule=cosine", bad, runs=tmp_path / "x"))
+    assert not (tmp_path / "x").exists()
