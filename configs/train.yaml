@@ -26,6 +26,7 @@ train:
   early_stopping_patience: 15  # epochs without a better val DSC before stopping
   amp: auto                    # auto: bf16 autocast on CUDA and on CPUs with AVX512-BF16/AMX, fp32 elsewhere | true | false
   channels_last: auto          # auto: channels_last where amp=auto picks bf16 | true | false
+  compile: false               # true: torch.compile the model (about 1-2 min of compilation per run and batch shape; on CPU a C++ compiler): docs/training.md "Throughput"
   grad_clip: 0.0               # max gradient norm (0: off)
   limit_train_batches: null    # debug/benchmark: at most N batches per epoch
   progress: true               # tqdm bar per epoch (rank 0 only)

@@ -381,12 +381,15 @@ def _train(cfg: DictConfig, info: DistInfo) -> dict:
         int(tc.batch_size), int(cfg.seed), info, pin_memory=device.type == "cuda")
     net = DistributedDataParallel(fit.model, device_ids=[device.index] if device.type == "cuda"
                                   else None) if info.enabled else fit.model
+    if tc.get("compile", False):  # the module's weights are shared: checkpoints stay plain
+        net = torch.compile(net)
     tb = _tensorboard(run_dir, info) if tc.tensorboard else None
     if joint and start == 0:
         _joint_baseline(fit, net, val_loader, loss_fn, prec, lr0)
     log(info, f"{run_dir}: {cfg.model.kind} ({fit.meta['parameters']:,} parameters), "
               f"{len(train_items)} train / {len(val_items)} val frames, {size[0]}x{size[1]} px, "
-              f"device {device}, world size {info.world_size}, {prec.describe()}")
+              f"device {device}, world size {info.world_size}, {prec.describe()}"
+              + (", torch.compile" if tc.get("compile", False) else ""))
     for epoch in range(start, max_epochs):
         if state["stopped_early"]:
             break

@@ -49,6 +49,18 @@ def image_size_of(cfg: DictConfig) -> list[int]:
     return hw
 
 
+def _check_compile(value: object, device: str) -> None:
+    """train.compile: a bool; on a CPU, torch.compile's inductor needs a C++ compiler."""
+    if not isinstance(value, bool):
+        raise ValueError(f"train.compile={value!r}: expected true or false")
+    if value and not device.startswith("cuda"):
+        import shutil
+
+        if not any(shutil.which(c) for c in ("g++", "c++", "clang++")):
+            raise ValueError("train.compile=true: torch.compile on the CPU needs a C++ compiler "
+                             "(g++, c++ or clang++ on PATH), none found; use train.compile=false")
+
+
 def check_train_config(cfg: DictConfig) -> None:
     """Raise ValueError naming the first bad key of a training config."""
     tc = cfg.train
@@ -59,6 +71,7 @@ def check_train_config(cfg: DictConfig) -> None:
     _number("train.grad_clip", tc.grad_clip, minimum=0)
     _number("data.n_frames", cfg.data.n_frames, integer=True, minimum=1)
     _number("data.workers", cfg.data.workers, integer=True, minimum=0)
+    _check_compile(tc.get("compile", False), str(cfg.get("device", "auto")))
     schedule = cfg.optim.get("schedule", "plateau")
     if schedule not in ("plateau", "cosine"):
         raise ValueError(f"optim.schedule={schedule!r}: expected plateau or cosine")

@@ -203,3 +203,28 @@ def test_bad_schedule_is_refused_before_writing(make_cfg, tmp_path) -> None:
         with pytest.raises(ValueError, match=key):
             train(make_cfg("optim.schedule=cosine", bad, runs=tmp_path / "x"))
     assert not (tmp_path / "x").exists()
+
+
+@pytest.mark.slow
+@pytest.mark.skipif(not any(__import__("shutil").which(c) for c in ("g++", "c++", "clang++")),
+                    reason="torch.compile on the CPU needs a C++ compiler")
+def test_compiled_training_matches_eager(make_cfg, tmp_path) -> None:
+    """train.compile=true: the same run's val DSC within 0.02 of eager, plain checkpoints (no
+    torch.compile prefix) that load into an uncompiled model."""
+    eager = train(make_cfg("train.max_epochs=1", runs=tmp_path / "e"))
+    comp = train(make_cfg("train.max_epochs=1", "train.compile=true", runs=tmp_path / "c"))
+    assert comp["best_val_dsc"] == pytest.approx(eager["best_val_dsc"], abs=0.02)
+    sd = _weights(Path(comp["run_dir"]) / "checkpoint_final.pt")
+    assert sd.keys() == _weights(Path(eager["run_dir"]) / "checkpoint_final.pt").keys()
+    assert not any("_orig_mod" in k for k in sd)
+    model, _ = load_model(Path(comp["run_dir"]) / "checkpoint_final.pt")
+    assert model(torch.rand(1, 3, 3, 32, 32)).shape == (1, 1, 32, 32)
+
+
+def test_bad_compile_value_is_refused(make_cfg, tmp_path, monkeypatch) -> None:
+    with pytest.raises(ValueError, match="train.compile"):
+        train(make_cfg("train.compile=maybe", runs=tmp_path / "x"))
+    monkeypatch.setattr("shutil.which", lambda name: None)  # a machine without a C++ compiler
+    with pytest.raises(ValueError, match="C\\+\\+ compiler"):
+        train(make_cfg("train.compile=true", "device=cpu", runs=tmp_path / "y"))
+    assert not (tmp_path / "x").exists() and not (tmp_path / "y").exists()
