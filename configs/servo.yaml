@@ -73,6 +73,8 @@ loop:                    # servo.loop_types.LoopConfig
 experiments:             # task=centering|navigation (servo.experiments)
   trials: null           # per path; null = the paper's (centering 10; navigation A 5, B/C/D 15)
   first_trial: 0         # index of the first trial (seeds follow it): split a protocol over runs
+  workers: auto          # (detector, variant, path) groups run at once in spawned processes: auto = one per
+                         #   core (rig=sim), N, or 1 = one after another; the results do not depend on it
   paths: [A, B, C, D]    # navigation paths
   detectors: null        # e.g. [oracle, sf, mf, ensemble] (names from models, or onnx = model_path)
   models: {}             # name -> export folder, e.g. {sf: runs/x/sf/export, mf: ..., ensemble: ...}

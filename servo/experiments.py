@@ -21,6 +21,7 @@ the same rows.
 from __future__ import annotations
 
 import copy
+import os
 import time
 from pathlib import Path
 
@@ -261,6 +262,49 @@ def _run_path_trials(vcfg: dict, task: str, path: str, n: int, seed: int, exp: d
     return rows
 
 
+def experiment_workers(exp: dict, threads: int | None = None) -> int:
+    """``experiments.workers``: ``auto`` = the cores this process may use // the detector's
+    ``threads`` (1 when unset), else an integer >= 1."""
+    raw = exp.get("workers", 1)
+    if raw == "auto":
+        try:
+            cores = len(os.sched_getaffinity(0))
+        except AttributeError:  # not Linux
+            cores = os.cpu_count() or 1
+        return max(1, cores // max(1, int(threads or 1)))
+    if isinstance(raw, bool) or not isinstance(raw, int) or raw < 1:
+        raise ValueError(f"experiments.workers={raw!r}: expected auto or an integer >= 1")
+    return int(raw)
+
+
+def _run_group(plain: dict, task: str, det_kind: str, variant: str, path: str, n: int, J: list,
+               seed: int, exp: dict, out: str, models: dict) -> list[dict]:
+    """One (detector, variant, path) group in a worker process, with its own detector."""
+    base, shared = _detector_config(plain, det_kind, models)
+    vcfg = dict(with_variant(base, variant), J=J)
+    return _run_path_trials(vcfg, task, path, n, seed, exp, Path(out), shared, det_kind, variant)
+
+
+def _run_groups_parallel(plain: dict, task: str, groups: list[tuple], J: dict, seed: int,
+                         exp: dict, out: Path, models: dict, workers: int) -> list[dict]:
+    """The groups' trials, ``workers`` groups at once in spawned processes, in the groups' order.
+    Every trial resets its detector and runs on simulated time, so the rows are the same as one
+    after another (tested); each group writes only its own telemetry files."""
+    import multiprocessing
+    from concurrent.futures import ProcessPoolExecutor
+
+    ctx = multiprocessing.get_context("spawn")
+    with ProcessPoolExecutor(max_workers=workers, mp_context=ctx) as pool:
+        futures = [pool.submit(_run_group, plain, task, d, v, p, n, J[p], seed, exp, str(out),
+                               models) for d, v, p, n in groups]
+        try:
+            return [row for f in futures for row in f.result()]
+        except BaseException:
+            for f in futures:
+                f.cancel()
+            raise
+
+
 def _summarise_groups(rows: list[dict], detectors: list[str], variants: list[str], paths,
                       keys) -> list[dict]:
     """One summary per (detector, variant, path), in the order they ran."""
@@ -284,6 +328,7 @@ def run_task(cfg) -> dict:
     if plain["rig"]["kind"] != "sim":
         raise ValueError("task=centering|navigation run on the simulated rig (rig=sim)")
     exp = plain.get("experiments") or {}
+    n_workers = experiment_workers(exp, plain.get("threads"))  # bad input before any writing
     out = Path(plain["out_dir"])
     (out / "telemetry").mkdir(parents=True, exist_ok=True)
     write_text_atomic(out / "config.yaml", __import__("yaml").safe_dump(plain, sort_keys=False))
@@ -298,13 +343,21 @@ def run_task(cfg) -> dict:
     t_start = time.perf_counter()
     models = dict(exp.get("models") or {})
     _check_detectors(detectors, models)
-    for det_kind in detectors:
-        base, shared = _detector_config(plain, det_kind, models)
-        for variant in variants:
-            vcfg = with_variant(base, variant)
-            for path, n in counts.items():
-                rows += _run_path_trials(dict(vcfg, J=calib[path][0].tolist()), task, path, n,
-                                         seed, exp, out, shared, det_kind, variant)
+    groups_todo = [(d, v, p, n) for d in detectors for v in variants for p, n in counts.items()]
+    workers = min(n_workers, len(groups_todo))
+    if workers > 1:
+        log(f"{task}: {len(groups_todo)} (detector, variant, path) groups, {workers} at once "
+            "(experiments.workers)")
+        J = {p: calib[p][0].tolist() for p in counts}
+        rows = _run_groups_parallel(plain, task, groups_todo, J, seed, exp, out, models, workers)
+    else:
+        for det_kind in detectors:
+            base, shared = _detector_config(plain, det_kind, models)
+            for variant in variants:
+                vcfg = with_variant(base, variant)
+                for path, n in counts.items():
+                    rows += _run_path_trials(dict(vcfg, J=calib[path][0].tolist()), task, path,
+                                             n, seed, exp, out, shared, det_kind, variant)
     keys = CENTERING_KEYS if task == "centering" else NAVIGATION_KEYS
     groups = _summarise_groups(rows, detectors, variants, counts, keys)
     wb = wall_bound_summary(rows)

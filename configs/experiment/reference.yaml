@@ -1,6 +1,9 @@
 # @package _global_
-# The reference detector's recipe (ours, not the paper's), v3 (2026-12-14): SF and MF trained side by
-# side (ablate.parallel), bf16 on this CPU; time measured in docs/training.md "The reference model". 128 px input, the
+# The reference detector's recipe (ours, not the paper's), v2 (2026-12-14): about 64 min on 2 CPU
+# cores with bf16 training, SF and MF one after another (measured, docs/training.md "The reference
+# model"); SF and MF now train side by side (ablate.parallel=auto), same weights. v3 (30 epochs,
+# optim.schedule=cosine) scored lower on the held-out set and was not shipped
+# (docs/results/2026-12-14-reference-v3.md). 128 px input, the
 # paper's network (SF + MF, then the two-branch network fine-tuned jointly with L_DSC), trained
 # on scripted camera paths plus the views the robot meets in closed loop (perturbed oracle
 # navigation and centring trials, wall clips):
@@ -18,15 +21,14 @@ data:
   split:
     val_fraction: 0.2
 train:
-  max_epochs: 30             # v1 (2026-12-13): 12, v2 (2026-12-14): 24 with the plateau rule
+  max_epochs: 24             # v1 (2026-12-13): 12; SF was still improving at its last epoch
   batch_size: 8
   lr: 1.0e-3
-  early_stopping_patience: 30  # off: the cosine decides the lr; the best epoch's weights are kept
+  early_stopping_patience: 6
   progress: false
 optim:
-  schedule: cosine           # v3; v2's plateau rule (patience 4) dropped the lr once, at epoch 20, on a
-  cosine:                    # val DSC that jumped 0.72-0.86 between epochs at lr 1e-3
-    min_lr: 1.0e-5
+  plateau:
+    patience: 4                # v1: 2 (the lr dropped at epoch 7 on a noisy val DSC)
 model:
   joint:
     max_epochs: 3            # joint fine-tuning of the pre-trained members

@@ -84,3 +84,27 @@ def test_variant_is_the_config_option(variant):
 
     assert with_variant(controller(), variant)["controller"] == \
         controller(f"controller={variant}")["controller"]
+
+
+@pytest.mark.slow
+def test_parallel_groups_give_the_same_rows(tmp_path):
+    """experiments.workers=2 runs the (detector, path) groups in two spawned processes; the rows
+    and telemetry are those of workers=1, in the same order."""
+    ov = ["task=centering", "experiments.trials=1", "experiments.max_time_s=4",
+          "experiments.detectors=[oracle,darkest]"]
+    rows = {}
+    for w in (1, 2):
+        res = run_task(cfg_with(tmp_path, f"w{w}", *ov, f"experiments.workers={w}"))
+        rows[w] = [{k: v for k, v in r.items() if "wall" not in k and "latency" not in k}
+                   for r in res["trials"]]  # measured wall-clock times differ run to run
+    assert [r["trial"] for r in rows[1]] == ["oracle_paper_A_00", "darkest_paper_A_00"]
+    assert json.dumps(rows[2], default=float) == json.dumps(rows[1], default=float)  # NaN == NaN
+    for w in (1, 2):
+        assert (tmp_path / f"w{w}" / "servo/centering/telemetry/darkest_paper_A_00.csv").is_file()
+
+
+def test_bad_workers_value_is_refused(tmp_path):
+    for bad in ("0", "many", "true"):
+        with pytest.raises(ValueError, match="experiments.workers"):
+            run_task(cfg_with(tmp_path, "bad", "task=centering", f"experiments.workers={bad}"))
+    assert not (tmp_path / "bad").exists()
