@@ -12,10 +12,10 @@ TOY = [
     "synth.cases=5", "synth.frames=6",
     "synth.overrides=['test_cases=1','camera.width=64','camera.height=48']",
     "ablate_overrides=['experiment=demo','data.image_size=32','model.filters=[4,8]',"
-    "'train.max_epochs=1','data.augment.enabled=false']",
+    "'train.max_epochs=1','data.augment.enabled=false','ablate.parallel=1']",
     "servo.paths=[A]", "servo.detectors=[oracle]",  # a 1-epoch toy net finds no lumen
     "servo.reference=false",
-    "servo.overrides=['rig.camera.width=64','rig.camera.height=48','experiments.max_time_s=20','detector=oracle']",
+    "servo.overrides=['rig.camera.width=64','rig.camera.height=48','experiments.max_time_s=20','detector=oracle','experiments.workers=1']",
 ]
 
 

@@ -156,7 +156,8 @@ def test_rounds_train_export_collect_merge_and_skip(tmp_path, monkeypatch):
           *CAM]
     cfg = _compose("collect", ["task=rounds", *ov])
     OmegaConf.update(cfg, "rounds.train_overrides",
-                     [*TINY_TRAIN, "ablate.average=false", "evaluate.save_predictions=false"])
+                     [*TINY_TRAIN, "ablate.average=false", "evaluate.save_predictions=false",
+                      "ablate.parallel=1"])  # toy jobs: spawning would cost more than it saves
     res = run_rounds(cfg, compose=_compose)
     rd = tmp_path / "runs" / "dag" / "rounds"
     rounds = json.loads((rd / "rounds.json").read_text())["rounds"]

@@ -175,7 +175,8 @@ def test_parallel_jobs_match_one_after_another(tmp_path):
                      test_cases=["case03", "case04"])
     out = {}
     for n in (1, 2):
-        _ablate(tmp_path, "threads=1", f"ablate.parallel={n}", "ablate.average=false", name=f"p{n}")
+        _ablate(tmp_path, "threads=1", f"ablate.parallel={n}", "ablate.average=false", "cv.folds=[0]",
+                name=f"p{n}")
         run = tmp_path / "runs" / f"p{n}"
         cv = json.loads((run / "cv" / "summary.json").read_text())
         import torch

@@ -22,7 +22,7 @@ from servo.tasks import servo_main
 from servo.telemetry import read_telemetry
 from tests.conftest import compose
 
-SMALL = ["rig.camera.width=80", "rig.camera.height=60", "detector=oracle"]
+SMALL = ["rig.camera.width=80", "rig.camera.height=60", "detector=oracle", "experiments.workers=1"]
 
 
 def cfg_with(tmp_path, *overrides):

@@ -7,7 +7,8 @@ import pytest
 from servo.experiments import run_task, trials_per_path, variants, with_variant
 from tests.conftest import compose
 
-SMALL = ["rig.camera.width=160", "rig.camera.height=120", "detector=oracle"]
+SMALL = ["rig.camera.width=160", "rig.camera.height=120", "detector=oracle",
+         "experiments.workers=1"]  # short trials: spawning workers would cost more than it saves
 
 
 def cfg_with(tmp_path, name, *overrides):
