@@ -21,7 +21,6 @@ the same rows.
 from __future__ import annotations
 
 import copy
-import os
 import time
 from pathlib import Path
 
@@ -30,6 +29,7 @@ import numpy as np
 from deploy.config import plain_config
 from deploy.fileio import write_json_atomic, write_text_atomic
 from servo.control import scaled_px
+from servo.experiment_workers import experiment_workers, run_groups_parallel
 from servo.loop_types import State
 from servo.rigs.sim import read_track
 from servo.run import build_rig, log, run_loop
@@ -262,47 +262,12 @@ def _run_path_trials(vcfg: dict, task: str, path: str, n: int, seed: int, exp: d
     return rows
 
 
-def experiment_workers(exp: dict, threads: int | None = None) -> int:
-    """``experiments.workers``: ``auto`` = the cores this process may use // the detector's
-    ``threads`` (1 when unset), else an integer >= 1."""
-    raw = exp.get("workers", 1)
-    if raw == "auto":
-        try:
-            cores = len(os.sched_getaffinity(0))
-        except AttributeError:  # not Linux
-            cores = os.cpu_count() or 1
-        return max(1, cores // max(1, int(threads or 1)))
-    if isinstance(raw, bool) or not isinstance(raw, int) or raw < 1:
-        raise ValueError(f"experiments.workers={raw!r}: expected auto or an integer >= 1")
-    return int(raw)
-
-
 def _run_group(plain: dict, task: str, det_kind: str, variant: str, path: str, n: int, J: list,
                seed: int, exp: dict, out: str, models: dict) -> list[dict]:
     """One (detector, variant, path) group in a worker process, with its own detector."""
     base, shared = _detector_config(plain, det_kind, models)
     vcfg = dict(with_variant(base, variant), J=J)
     return _run_path_trials(vcfg, task, path, n, seed, exp, Path(out), shared, det_kind, variant)
-
-
-def _run_groups_parallel(plain: dict, task: str, groups: list[tuple], J: dict, seed: int,
-                         exp: dict, out: Path, models: dict, workers: int) -> list[dict]:
-    """The groups' trials, ``workers`` groups at once in spawned processes, in the groups' order.
-    Every trial resets its detector and runs on simulated time, so the rows are the same as one
-    after another (tested); each group writes only its own telemetry files."""
-    import multiprocessing
-    from concurrent.futures import ProcessPoolExecutor
-
-    ctx = multiprocessing.get_context("spawn")
-    with ProcessPoolExecutor(max_workers=workers, mp_context=ctx) as pool:
-        futures = [pool.submit(_run_group, plain, task, d, v, p, n, J[p], seed, exp, str(out),
-                               models) for d, v, p, n in groups]
-        try:
-            return [row for f in futures for row in f.result()]
-        except BaseException:
-            for f in futures:
-                f.cancel()
-            raise
 
 
 def _summarise_groups(rows: list[dict], detectors: list[str], variants: list[str], paths,
@@ -349,7 +314,8 @@ def run_task(cfg) -> dict:
         log(f"{task}: {len(groups_todo)} (detector, variant, path) groups, {workers} at once "
             "(experiments.workers)")
         J = {p: calib[p][0].tolist() for p in counts}
-        rows = _run_groups_parallel(plain, task, groups_todo, J, seed, exp, out, models, workers)
+        rows = run_groups_parallel(_run_group, plain, task, groups_todo, J, seed, exp, out,
+                                   models, workers)
     else:
         for det_kind in detectors:
             base, shared = _detector_config(plain, det_kind, models)

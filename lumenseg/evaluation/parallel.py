@@ -10,20 +10,12 @@ when run alone, in a fresh (spawned) process, so results do not depend on the se
 
 from __future__ import annotations
 
-import multiprocessing
 import os
 from collections.abc import Callable, Sequence
-from concurrent.futures import ProcessPoolExecutor
 
 from omegaconf import DictConfig, OmegaConf
 
-
-def available_cores() -> int:
-    """CPU cores this process may run on (its affinity mask)."""
-    try:
-        return len(os.sched_getaffinity(0))
-    except AttributeError:  # not Linux
-        return os.cpu_count() or 1
+from deploy.workers import available_cores, run_spawned
 
 
 def _cuda_wanted(device: str) -> bool:
@@ -54,19 +46,8 @@ def _call(fn: Callable[[DictConfig], dict], container: dict) -> dict:
 
 
 def run_jobs(fn: Callable[[DictConfig], dict], cfgs: Sequence[DictConfig], workers: int) -> list[dict]:
-    """``[fn(c) for c in cfgs]``, up to ``workers`` at once in spawned processes; results in order.
-    ``fn`` must be importable (a module-level function). The first failure is raised after the
-    jobs already running have ended (each writes only its own run folder)."""
-    workers = min(int(workers), len(cfgs))
-    if workers <= 1:
+    """``[fn(c) for c in cfgs]``, up to ``workers`` at once in spawned processes (the configs
+    resolved to plain containers); results in order. ``fn`` must be importable."""
+    if min(int(workers), len(cfgs)) <= 1:
         return [fn(c) for c in cfgs]
-    containers = [OmegaConf.to_container(c, resolve=True) for c in cfgs]
-    ctx = multiprocessing.get_context("spawn")
-    with ProcessPoolExecutor(max_workers=workers, mp_context=ctx) as pool:
-        futures = [pool.submit(_call, fn, c) for c in containers]
-        try:
-            return [f.result() for f in futures]
-        except BaseException:
-            for f in futures:
-                f.cancel()
-            raise
+    return run_spawned(_call, [(fn, OmegaConf.to_container(c, resolve=True)) for c in cfgs], workers)

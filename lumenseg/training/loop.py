@@ -38,6 +38,7 @@ from .engine import NonFiniteLossError, evaluate, train_one_epoch
 from .finetune import apply_init_from, frozen_this_epoch, set_encoder_frozen
 from .precision import fp32_state_dict, prepare_model, resolve_precision
 from .runfiles import build_meta, write_config, write_curves, write_metrics
+from .schedule import build_optimiser, cosine_factor, step_scheduler  # noqa: F401 (re-export)
 from .validate import check_data, check_train_config
 
 COMPARED_META = ("kind", "image_size", "n_frames", "filters", "mf_stem", "split")
@@ -194,53 +195,6 @@ def _skip_finished(cfg: DictConfig, info: DistInfo, run_dir: Path, max_epochs: i
             "best_val_dsc": done.get("best_val_dsc"), "final_val_dsc": done.get("final_val_dsc")}
 
 
-def _optimiser(cfg: DictConfig, model: nn.Module, lr0: float):
-    """(optimizer, scheduler, scaler) of ``cfg.optim``."""
-    o = cfg.optim
-    if o.name != "adam":
-        raise ValueError(f"optim.name: only 'adam' is supported, got {o.name!r}")
-    optimizer = torch.optim.Adam(model.parameters(), lr=lr0, betas=tuple(o.betas),
-                                 eps=float(o.eps), weight_decay=float(o.weight_decay))
-    schedule = str(o.get("schedule", "plateau"))
-    if schedule == "plateau":
-        scheduler = torch.optim.lr_scheduler.ReduceLROnPlateau(
-            optimizer, mode="max", factor=float(o.plateau.factor), patience=int(o.plateau.patience),
-            min_lr=float(o.plateau.min_lr))
-    elif schedule == "cosine":
-        factor = cosine_factor(_epoch_budget(cfg)[0], lr0, float(o.cosine.min_lr),
-                               int(o.cosine.warmup_epochs))
-        scheduler = torch.optim.lr_scheduler.LambdaLR(optimizer, factor)
-    else:
-        raise ValueError(f"optim.schedule: expected plateau or cosine, got {schedule!r}")
-    scaler = torch.amp.GradScaler("cuda", enabled=False)  # bf16 autocast needs no loss scaling
-    return optimizer, scheduler, scaler
-
-
-def cosine_factor(max_epochs: int, lr0: float, min_lr: float, warmup_epochs: int = 0):
-    """f(epoch) with lr = lr0 * f: linear warm-up from lr0 / 10 over ``warmup_epochs``, then a
-    cosine from lr0 at that epoch to ``min_lr`` at the last epoch (``max_epochs - 1``)."""
-    import math
-
-    floor = min(1.0, min_lr / lr0) if lr0 > 0 else 0.0
-    span = max(1, max_epochs - 1 - warmup_epochs)
-
-    def factor(epoch: int) -> float:
-        if epoch < warmup_epochs:
-            return 0.1 + 0.9 * epoch / warmup_epochs
-        t = min(1.0, (epoch - warmup_epochs) / span)
-        return floor + (1.0 - floor) * 0.5 * (1.0 + math.cos(math.pi * t))
-
-    return factor
-
-
-def _step_scheduler(fit: _Fit, val_dsc: float) -> None:
-    """Plateau steps on the val DSC, the cosine on the epoch count."""
-    if isinstance(fit.scheduler, torch.optim.lr_scheduler.ReduceLROnPlateau):
-        fit.scheduler.step(val_dsc)
-    else:
-        fit.scheduler.step()
-
-
 def _resume(fit: _Fit) -> int:
     """Load ``checkpoint_latest.pt`` when ``resume=auto`` finds one; the epoch to start from."""
     cfg, latest = fit.cfg, fit.latest
@@ -280,7 +234,7 @@ def _prepare(cfg: DictConfig, info: DistInfo, run_dir: Path, device: torch.devic
     model.to(device)
     prec = resolve_precision(device, cfg.train.amp, cfg.train.channels_last)
     prepare_model(model, prec)
-    optimizer, scheduler, scaler = _optimiser(cfg, model, lr0)
+    optimizer, scheduler, scaler = build_optimiser(cfg, model, lr0, _epoch_budget(cfg)[0])
     return _Fit(cfg, info, run_dir, device, model, meta, optimizer, scheduler, scaler), prec
 
 
@@ -400,7 +354,7 @@ def _train(cfg: DictConfig, info: DistInfo) -> dict:
         va = evaluate(net, val_loader, loss_fn, device, info, float(cfg.threshold), prec.amp,
                       prec.channels_last)
         lr = fit.optimizer.param_groups[0]["lr"]
-        _step_scheduler(fit, va["dsc"])
+        step_scheduler(fit.scheduler, va["dsc"])
         row, improved = _record_epoch(fit, epoch, tr, va, lr)
         _save_epoch(fit, epoch, row, improved, tb)
         log(info, f"epoch {epoch + 1}/{max_epochs} train_loss {tr['loss']:.4f} val_loss "
