@@ -1,12 +1,12 @@
 # @package _global_
-# The reference detector's recipe (ours, not the paper's), v2 (2026-12-14): about 64 min on 2 CPU
-# cores with bf16 training, SF and MF one after another (measured, docs/training.md "The reference
-# model"); SF and MF now train side by side (ablate.parallel=auto), same weights. v3 (30 epochs,
-# optim.schedule=cosine) scored lower on the held-out set and was not shipped
-# (docs/results/2026-12-14-reference-v3.md). 128 px input, the
-# paper's network (SF + MF, then the two-branch network fine-tuned jointly with L_DSC), trained
-# on scripted camera paths plus the views the robot meets in closed loop (perturbed oracle
-# navigation and centring trials, wall clips):
+# The reference detector's recipe (ours, not the paper's), v4 (2026-12-14): v2's recipe with
+# loss.name=bce_dice (v2: the paper's L_DSC); SF and MF train side by side (ablate.parallel=auto).
+# v2 took about 64 min on 2 CPU cores with SF and MF one after another; v4's training 27.5 min
+# side by side (docs/training.md "The reference model"). v3 (30 epochs, optim.schedule=cosine)
+# scored lower on the held-out set and was not shipped (docs/results/2026-12-14-reference-v3.md).
+# 128 px input, the paper's network (SF + MF, then the two-branch network fine-tuned jointly),
+# trained on scripted camera paths plus the views the robot meets in closed loop (perturbed
+# oracle navigation and centring trials, wall clips):
 #   lumenseg-synth out=data/reference cases=22 frames=40 test_cases=2 seed=7
 #   lumenseg-collect task=rounds experiment=reference
 #   python -m lumenseg.model_card runs/reference/rounds --out models/reference
@@ -26,6 +26,8 @@ train:
   lr: 1.0e-3
   early_stopping_patience: 6
   progress: false
+loss:
+  name: bce_dice             # v4: BCE + Dice (ours); the paper trains with L_DSC (loss.name=dice, v2)
 optim:
   plateau:
     patience: 4                # v1: 2 (the lr dropped at epoch 7 on a noisy val DSC)
