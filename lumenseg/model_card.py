@@ -16,6 +16,8 @@ import shutil
 import sys
 from pathlib import Path
 
+from omegaconf import OmegaConf
+
 from deploy.commands import ArgumentParser, argparse_command
 from deploy.fileio import write_json_atomic
 from lumenseg.data.format import read_json
@@ -44,13 +46,19 @@ FAILURE_MODES = [
 ]
 
 
+LOSS_TEXT = {  # cfg.loss.name -> the card's words (lumenseg/losses.py)
+    "dice": "L_DSC (the paper's loss)",
+    "bce_dice": "BCE + Dice (ours; the paper trains with L_DSC)",
+}
+
+
 def _f(v, nd: int = 3) -> str:
     return "n/a" if v is None else (f"{v:.{nd}f}" if isinstance(v, float) else str(v))
 
 
 def render_model_card(info: dict) -> str:
-    """MODEL_CARD.md text from ``info`` (keys: name, commit, recipe, data, heldout, closed_loop,
-    rounds, seconds, model, failure_modes); every missing value renders as n/a."""
+    """MODEL_CARD.md text from ``info`` (keys: name, commit, recipe, loss, data, heldout,
+    closed_loop, rounds, seconds, model, failure_modes); every missing value renders as n/a."""
     heldout = info.get("heldout") or {}
     cl = info.get("closed_loop") or {}
     data = info.get("data") or {}
@@ -58,10 +66,13 @@ def render_model_card(info: dict) -> str:
         f"# Model card: {info.get('name', 'reference')} lumen detector",
         "",
         "The SF + MF two-branch residual U-Net of Lazo et al. 2022 (the paper's network: the "
-        "branches' logits averaged, then a sigmoid), trained with L_DSC, members pre-trained and "
+        "branches' logits averaged, then a sigmoid), trained with "
+        f"{LOSS_TEXT.get(info.get('loss'), _f(info.get('loss')))}, members pre-trained and "
         "then fine-tuned jointly (`model=ensemble`), exported to ONNX for `deploy.LumenDetector`.",
         "Our additions: the training data (scripted camera paths plus closed-loop views from "
-        "`lumenseg-collect`), the recipe below and the 'no lumen' rule of the detector.",
+        "`lumenseg-collect`), the recipe below"
+        + (", the BCE + Dice loss" if info.get("loss") == "bce_dice" else "")
+        + " and the 'no lumen' rule of the detector.",
         "",
         "## Use",
         "",
@@ -163,8 +174,11 @@ def publish(rounds_dir: str | Path, out: str | Path = DEFAULT_OUT, round_k: int 
                  if k in meta}})
     manifest = read_json(out / "manifest.json", "manifest.json")
     ds = read_json(Path(row["data"]) / "dataset.json", "dataset.json")
+    run_cfg = src_run / "config.yaml"
+    loss = (OmegaConf.select(OmegaConf.load(run_cfg), "loss.name") if run_cfg.is_file()
+            else None)
     info = {
-        "name": out.name, "commit": repo_commit(),
+        "name": out.name, "commit": repo_commit(), "loss": loss,
         "recipe": REFERENCE_RECIPE if recipe is None else recipe,
         "model": {"input": f"{manifest['T']} frames x {manifest['height']}x{manifest['width']} px "
                            f"{manifest.get('color_order', '')}",

@@ -1,6 +1,7 @@
 # @package _global_
-# The reference detector's recipe (ours, not the paper's), v4 (2026-12-14): v2's recipe with
-# loss.name=bce_dice (v2: the paper's L_DSC); SF and MF train side by side (ablate.parallel=auto).
+# The reference detector's recipe (ours, not the paper's), v5 (2026-12-14): v2's recipe with
+# loss.name=bce_dice (v2: the paper's L_DSC) and early stopping after 8 epochs (v4: 6); SF and MF
+# train side by side (ablate.parallel=auto).
 # v2 took about 64 min on 2 CPU cores with SF and MF one after another; v4's training 27.5 min
 # side by side (docs/training.md "The reference model"). v3 (30 epochs, optim.schedule=cosine)
 # scored lower on the held-out set and was not shipped (docs/results/2026-12-14-reference-v3.md).
@@ -24,7 +25,8 @@ train:
   max_epochs: 24             # v1 (2026-12-13): 12; SF was still improving at its last epoch
   batch_size: 8
   lr: 1.0e-3
-  early_stopping_patience: 6
+  early_stopping_patience: 8 # v4: 6, which stopped v4's MF one epoch after its lr drop (epoch 18 of
+                             # 24, val DSC best at 12): 8 = the plateau's 4 + 4 epochs at the lower lr
   progress: false
 loss:
   name: bce_dice             # v4: BCE + Dice (ours); the paper trains with L_DSC (loss.name=dice, v2)

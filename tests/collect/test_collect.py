@@ -195,6 +195,7 @@ def test_rounds_train_export_collect_merge_and_skip(tmp_path, monkeypatch):
         assert torch.allclose(v.float(), ref[k].float(), rtol=1e-3, atol=1e-4), k
     card = (out / "MODEL_CARD.md").read_text()
     assert "lumenseg-collect task=rounds" in card and "| ensemble |" in card
+    assert "trained with L_DSC (the paper's loss)" in card  # the rounds' loss, from config.yaml
     assert f"| {rounds[1]['closed_loop']['trials']} |" in card
 
 
@@ -203,6 +204,9 @@ def test_model_card_renders_missing_numbers_as_na():
 
     card = render_model_card({"name": "x", "heldout": {"ensemble": 0.91}})
     assert "| ensemble | 0.910 |" in card and "n/a" in card and "Known failure modes" in card
+    assert "trained with n/a" in card  # no loss given: not claimed to be the paper's
+    card = render_model_card({"name": "x", "loss": "bce_dice"})
+    assert "BCE + Dice (ours; the paper trains with L_DSC)" in card and "the BCE + Dice loss" in card
 
 
 def test_model_card_names_repository_paths_relative():
