@@ -70,3 +70,28 @@ def test_bad_kind_and_stem() -> None:
         build_model("xx")
     with pytest.raises(ValueError, match="model.mf_stem"):
         build_model("mf", mf_stem="lstm")
+
+
+def test_temporal_stem_is_the_papers_conv3d() -> None:
+    """The MF stem, computed in 2-D over the stacked frames, equals Conv3d(3x3x3) + BatchNorm3d
+    on the same weights, and a state dict of the Conv3d form loads unchanged."""
+    from torch import nn
+
+    torch.manual_seed(0)
+    mf = build_model("mf", filters=(4, 8)).eval()
+    conv3 = nn.Conv3d(3, 16, (3, 3, 3), padding=(0, 1, 1), bias=False)
+    bn3 = nn.BatchNorm3d(16).eval()
+    with torch.no_grad():
+        bn3.running_mean.uniform_(-0.5, 0.5)
+        bn3.running_var.uniform_(0.5, 2.0)
+        bn3.weight.uniform_(0.5, 1.5)
+    old = {"0.weight": conv3.weight, **{f"1.{k}": v for k, v in bn3.state_dict().items()}}
+    mf.stem.load_state_dict(old)  # keys and shapes of the Conv3d + BatchNorm3d stem
+    x = torch.rand(2, 3, 3, 16, 16)  # [N, T, 3, H, W]
+    with torch.no_grad():
+        ref = torch.relu(bn3(conv3(x.transpose(1, 2)))).squeeze(2)
+        got = mf.stem(x.transpose(1, 2))
+    assert got.shape == ref.shape == (2, 16, 16, 16)
+    assert torch.allclose(got, ref, atol=1e-5)
+    with pytest.raises(ValueError, match="T = 3 frames"):
+        mf.stem[0](torch.rand(1, 3, 2, 8, 8))

@@ -55,9 +55,11 @@ def test_bad_value_names_the_key() -> None:
 def test_prepare_keeps_parameters_and_runs_conv3d_in_fp32() -> None:
     torch.manual_seed(0)
     m = build_model("mf", filters=[4, 8])
+    m.extra = torch.nn.Conv3d(3, 4, 3)  # a plain Conv3d is kept in FP32 under CPU bf16
     before = {k: v.clone() for k, v in m.state_dict().items()}
     prepare_model(m, Precision("cpu", amp=True, channels_last=True, reason="test"))
-    assert isinstance(m.stem[0], FP32Conv3d)
+    assert isinstance(m.extra, FP32Conv3d)
+    assert not isinstance(m.stem[0], FP32Conv3d)  # the MF stem runs as a 2-D conv, in bf16
     after = m.state_dict()
     assert after.keys() == before.keys()
     assert all(torch.equal(after[k], before[k]) for k in before)
@@ -68,8 +70,11 @@ def test_prepare_keeps_parameters_and_runs_conv3d_in_fp32() -> None:
     m.stem[0].register_forward_hook(lambda mod, i, o: seen.update(dtype=o.dtype))
     with autocast(torch.device("cpu"), True):
         y = m(torch.rand(2, 3, 3, 16, 16))
-    assert seen["dtype"] == torch.float32 and y.shape == (2, 1, 16, 16)
-    y.float().sum().backward()  # backward through the guarded stem works
+    assert seen["dtype"] == torch.bfloat16 and y.shape == (2, 1, 16, 16)
+    y.float().sum().backward()  # backward through the bf16 stem works (a bf16 Conv3d crashed)
+    with autocast(torch.device("cpu"), True):
+        z = m.extra(torch.rand(1, 3, 4, 8, 8))
+    assert z.dtype == torch.float32
     assert all(p.dtype == torch.float32 for p in m.parameters())
 
 
