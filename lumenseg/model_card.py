@@ -24,6 +24,9 @@ from lumenseg.data.format import read_json
 from lumenseg.paths import REPO_ROOT, repo_commit
 
 DEFAULT_OUT = REPO_ROOT / "models" / "reference"
+# OpenVINO INT8 (NNCF), the fastest runtime that passes the export checks (1.3 MB); onnxruntime's
+# QDQ INT8 (int8/, another 1.3 MB, x1.5 over FP32) is left out to keep the folder small
+SHIPPED_RUNTIME_FOLDERS = ("int8_nncf",)
 
 REFERENCE_RECIPE = [  # configs/experiment/reference.yaml, docs/training.md "The reference model"
     "lumenseg-synth out=data/reference cases=22 frames=40 test_cases=2 seed=7",
@@ -84,8 +87,16 @@ def render_model_card(info: dict) -> str:
         "",
         f"- Input: {_f(info.get('model', {}).get('input'))}; output: lumen probability, threshold "
         f"{_f(info.get('model', {}).get('threshold'))}.",
-        "- Files: `model.onnx`, `manifest.json` (sha256, preprocessing), `weights.pt` (plain state "
-        "dict, `torch.load(..., weights_only=True)`), `weights.json` (how to build the model).",
+        "- Files: `model.onnx`, `manifest.json` (sha256, preprocessing, the runtime checks), "
+        "`weights.pt` (plain state dict, `torch.load(..., weights_only=True)`), `weights.json` "
+        "(how to build the model)"
+        + (", and " + ", ".join(f"`{d}/`" for d in info.get("runtime_folders") or [])
+           if info.get("runtime_folders") else "") + ".",
+        f"- Runtimes checked against PyTorch at export and shipped: "
+        f"{_f(', '.join((info.get('runtimes') or {}).get('shipped') or []) or None)}; "
+        f"checked but not shipped: "
+        f"{', '.join((info.get('runtimes') or {}).get('not_shipped') or []) or 'none'} "
+        "(re-export with `runtimes=auto` for those).",
         "",
         "## Data",
         "",
@@ -138,9 +149,40 @@ def _rel(p) -> str:
         return str(p)
 
 
+def _copy_runtimes(exp: Path, out: Path, extra: tuple[str, ...]) -> tuple[list[str], list[str]]:
+    """Write ``out/manifest.json`` with the checks whose model file ships: ``model.onnx`` and the
+    sub-folders named in ``extra`` (e.g. ``int8_nncf``, copied whole); the other checks are
+    dropped, so the detector never looks for a file that is not there. Returns (shipped runtimes
+    that passed, dropped runtimes)."""
+    manifest = read_json(exp / "manifest.json", "manifest.json")
+    kept, shipped, dropped = {}, [], []
+    for k, c in (manifest.get("checks") or {}).items():
+        rel = Path(str(c.get("model") or "model.onnx"))
+        sub = rel.parent.as_posix()
+        if sub != "." and (sub not in extra or not (exp / rel).is_file()):
+            dropped.append(k)
+            continue
+        if sub != ".":
+            if (out / sub).exists():
+                shutil.rmtree(out / sub)
+            shutil.copytree(exp / sub, out / sub)
+        kept[k] = c
+        if c.get("passed"):
+            shipped.append(k)
+    for sub in ("int8", "int8_nncf"):  # a previous version's folder that this one does not ship
+        if sub not in extra and (out / sub).is_dir():
+            shutil.rmtree(out / sub)
+    if manifest.get("checks"):
+        manifest["checks"] = kept
+    write_json_atomic(out / "manifest.json", manifest)
+    return shipped, dropped
+
+
 def publish(rounds_dir: str | Path, out: str | Path = DEFAULT_OUT, round_k: int | None = None,
-            recipe: list[str] | None = None, export: str | Path | None = None) -> Path:
-    """Copy round ``round_k`` (default: the last) of ``rounds_dir`` into ``out`` with its card."""
+            recipe: list[str] | None = None, export: str | Path | None = None,
+            extra: tuple[str, ...] = SHIPPED_RUNTIME_FOLDERS) -> Path:
+    """Copy round ``round_k`` (default: the last) of ``rounds_dir`` into ``out`` with its card;
+    ``extra``: the export's reduced-precision sub-folders shipped beside model.onnx."""
     import torch
 
     rd = Path(rounds_dir)
@@ -157,8 +199,8 @@ def publish(rounds_dir: str | Path, out: str | Path = DEFAULT_OUT, round_k: int 
                              f"round's checkpoint {src_run}")
     out = Path(out)
     out.mkdir(parents=True, exist_ok=True)
-    for f in ("model.onnx", "manifest.json"):
-        shutil.copy2(exp / f, out / f)
+    shutil.copy2(exp / "model.onnx", out / "model.onnx")
+    shipped, dropped = _copy_runtimes(exp, out, extra)
     ck = torch.load(src_run / "checkpoint_final.pt",
                     map_location="cpu", weights_only=True)
     meta = ck["meta"]
@@ -189,6 +231,8 @@ def publish(rounds_dir: str | Path, out: str | Path = DEFAULT_OUT, round_k: int 
                  "test_cases": ds.get("test_cases")},
         "heldout": row.get("heldout_median_dsc"), "closed_loop": row.get("closed_loop"),
         "seconds": row.get("seconds"), "cpu_seconds": row.get("cpu_seconds"),
+        "runtimes": {"shipped": shipped, "not_shipped": dropped},
+        "runtime_folders": sorted(d for d in extra if (out / d).is_dir()),
     }
     (out / "MODEL_CARD.md").write_text(render_model_card(info))
     return out

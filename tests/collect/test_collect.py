@@ -215,3 +215,27 @@ def test_model_card_names_repository_paths_relative():
 
     assert _rel(REPO_ROOT / "runs" / "reference" / "rounds" / "data_0") == "runs/reference/rounds/data_0"
     assert _rel("/elsewhere/data") == "/elsewhere/data"
+
+
+def test_model_card_ships_model_onnx_and_the_nncf_int8_only(tmp_path):
+    """The published manifest names only files that ship: checks of left-out folders are
+    dropped (the detector would otherwise look for a file that is not there)."""
+    from lumenseg.model_card import _copy_runtimes
+
+    exp, out = tmp_path / "exp", tmp_path / "out"
+    for sub in ("int8", "int8_nncf"):
+        (exp / sub).mkdir(parents=True)
+        (exp / sub / "model.onnx").write_bytes(sub.encode())
+        (exp / sub / "manifest.json").write_text("{}")
+    (out / "int8").mkdir(parents=True)  # a previous version's folder
+    checks = {"onnxruntime/fp32": {"model": "model.onnx", "passed": True},
+              "openvino/bf16": {"model": "model.onnx", "passed": False},
+              "onnxruntime/int8": {"model": "int8/model.onnx", "passed": True},
+              "openvino/int8": {"model": "int8_nncf/model.onnx", "passed": True}}
+    (exp / "manifest.json").write_text(json.dumps({"sha256": "x", "checks": checks}))
+    shipped, dropped = _copy_runtimes(exp, out, ("int8_nncf",))
+    assert shipped == ["onnxruntime/fp32", "openvino/int8"] and dropped == ["onnxruntime/int8"]
+    m = json.loads((out / "manifest.json").read_text())
+    assert set(m["checks"]) == {"onnxruntime/fp32", "openvino/bf16", "openvino/int8"}
+    assert (out / "int8_nncf" / "model.onnx").read_bytes() == b"int8_nncf"
+    assert not (out / "int8").exists()

@@ -1,0 +1,34 @@
+"""benchmarks/heldout_by_appearance.py on a hand-made summary."""
+
+from __future__ import annotations
+
+import json
+import sys
+from pathlib import Path
+
+ROOT = Path(__file__).resolve().parents[1]
+sys.path.insert(0, str(ROOT / "benchmarks"))
+
+import heldout_by_appearance as hba  # noqa: E402
+
+
+def test_medians_per_appearance_subset(tmp_path: Path) -> None:
+    data = tmp_path / "data"
+    for case, meta in (("a", {"realism": None, "border": None}),
+                       ("b", {"realism": {"haze": 0.6}, "border": None}),
+                       ("c", {"realism": None, "border": {"kind": "circle"}})):
+        (data / case).mkdir(parents=True)
+        (data / case / "case.json").write_text(json.dumps(meta))
+    rows = [{"case": "a", "dsc": 0.9}, {"case": "a", "dsc": 0.8}, {"case": "b", "dsc": 0.2},
+            {"case": "c", "dsc": 0.6}]
+    run = tmp_path / "run" / "evaluation"
+    run.mkdir(parents=True)
+    (run / "summary.json").write_text(json.dumps({"dataset": str(data), "rows": {"ens": rows}}))
+    out = tmp_path / "out.json"
+    assert hba.main([f"x={tmp_path / 'run'}", "--out", str(out)]) == 0
+    got = json.loads(out.read_text())["results"]["x"]["ens"]
+    assert got["all"] == {"median_dsc": 0.7, "frames": 4, "cases": 3}
+    assert abs(got["plain"]["median_dsc"] - 0.85) < 1e-9 and got["plain"]["frames"] == 2
+    assert got["realism"]["median_dsc"] == 0.2 and got["border"]["median_dsc"] == 0.6
+    assert "| x | ens | 0.700 (4) |" in out.with_suffix(".md").read_text()
+    assert hba.main([f"y={tmp_path / 'nothing'}", "--out", str(out)]) == 2
