@@ -1,7 +1,8 @@
 # @package _global_
-# The reference detector's recipe (ours, not the paper's), v5 (2026-12-14): v2's recipe with
-# loss.name=bce_dice (v2: the paper's L_DSC) and early stopping after 8 epochs (v4: 6); SF and MF
-# train side by side (ablate.parallel=auto).
+# The reference detector's recipe (ours, not the paper's), v6 (2026-12-14): v2's recipe with
+# loss.name=bce_dice (v2: the paper's L_DSC), early stopping after 8 epochs (v4: 6) and the
+# real-frame effects on 30 % of the training windows (v5: none); SF and MF train side by side
+# (ablate.parallel=auto). docs/results/2026-12-14-reference-v6.md has v4, v5 and v6.
 # v2 took about 64 min on 2 CPU cores with SF and MF one after another; v4's training 27.5 min
 # side by side (docs/training.md "The reference model"). v3 (30 epochs, optim.schedule=cosine)
 # scored lower on the held-out set and was not shipped (docs/results/2026-12-14-reference-v3.md).
@@ -19,6 +20,7 @@ data:
   workers: 0
   augment:
     hue: 0.15                # +/- 54 deg of hue (default 0.08): the appearance range between the training hues
+    realism: 0.3             # v6: haze, specular, fluid, ... (servo/sim/realism.py) on 30 % of the windows
   split:
     val_fraction: 0.2
 train:
