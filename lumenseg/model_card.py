@@ -185,6 +185,7 @@ def publish(rounds_dir: str | Path, out: str | Path = DEFAULT_OUT, round_k: int 
     ``extra``: the export's reduced-precision sub-folders shipped beside model.onnx."""
     import torch
 
+    commit = repo_commit()  # before this writes into a tracked models/ folder
     rd = Path(rounds_dir)
     rows = read_json(rd / "rounds.json", "rounds.json")["rounds"]
     row = rows[-1] if round_k is None else next(r for r in rows if r["round"] == round_k)
@@ -220,7 +221,7 @@ def publish(rounds_dir: str | Path, out: str | Path = DEFAULT_OUT, round_k: int 
     loss = (OmegaConf.select(OmegaConf.load(run_cfg), "loss.name") if run_cfg.is_file()
             else None)
     info = {
-        "name": out.name, "commit": repo_commit(), "loss": loss,
+        "name": out.name, "commit": commit, "loss": loss,
         "recipe": REFERENCE_RECIPE if recipe is None else recipe,
         "model": {"input": f"{manifest['T']} frames x {manifest['height']}x{manifest['width']} px "
                            f"{manifest.get('color_order', '')}",
