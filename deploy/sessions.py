@@ -6,6 +6,8 @@ Torch-free; OpenVINO is imported only when used.
 
 from __future__ import annotations
 
+import threading
+import weakref
 from dataclasses import dataclass
 from pathlib import Path
 
@@ -110,11 +112,12 @@ class OpenVinoSession(Session):
 
     members: how an ensemble graph (``sigmoid(c * (a + b))``, ensemble_split below)
     runs with ``threads`` >= 2. ``"parallel"``: the two members are compiled as two models of
-    ``threads // 2`` threads each and run as two concurrent infer requests (one core each), the
-    mean and the sigmoid in numpy; ``"graph"``: the whole graph with ``threads`` intra-op
-    threads; ``"auto"``: the graph (measured faster on the quiet 2-core machine, 2026-12-14: 256 px
-    NNCF INT8, 2 threads, update p50 20.0 ms as one graph vs 22.3 ms as two requests; see
-    docs/results/2026-12-13-speed.md).
+    ``threads // 2`` threads each; the calling thread runs SF while a helper thread runs MF
+    (OpenVINO releases the GIL; two ``start_async`` requests ran one after the other, measured),
+    the mean and the sigmoid in numpy; ``"graph"``: the whole graph with ``threads`` intra-op
+    threads; ``"auto"``: the graph (2026-12-14, quiet 2-core machine, 2 threads, 128 px NNCF INT8:
+    update p50 6.4 ms as one graph, 5.3 ms with the helper thread, 4.9 ms as one graph with
+    ``postprocess="network"``; the machine varies by +-30 % between runs, so the default stays).
     """
 
     backend = "openvino"
@@ -165,6 +168,8 @@ class OpenVinoSession(Session):
             per = max(1, int(threads) // 2)
             self._members = [compile_(ov.Model([port], [param], f"member{i}"), per)
                              .create_infer_request() for i, port in enumerate(ports)]
+            self._helper = _InferThread(self._members[1])
+            weakref.finalize(self, self._helper.close)
             self.layout = f"2 members in parallel, {per} thread(s) each"
         else:
             self.compiled = compile_(model, threads)
@@ -189,10 +194,11 @@ class OpenVinoSession(Session):
         if self._members is None:
             self._request.infer({0: x1}, share_inputs=True)
             return np.array(self._request.get_output_tensor(0).data, copy=True)
-        for r in self._members:  # both start before either is waited for: one core each
-            r.start_async({0: x1}, share_inputs=True)
-        for r in self._members:
-            r.wait()
+        self._helper.start(x1)  # MF on the helper thread, SF here: one core each
+        try:
+            self._members[0].infer({0: x1}, share_inputs=True)
+        finally:
+            self._helper.wait()
         a, b = (r.get_output_tensor(0).data for r in self._members)
         z = np.add(a, b, dtype=np.float32)
         z *= np.float32(-self._scale)  # prob = sigmoid(scale * (a + b)), as the graph's tail
@@ -207,6 +213,50 @@ class OpenVinoSession(Session):
             return self._run_one(x)
         outs = [self._run_one(x[i:i + 1]) for i in range(len(x))]
         return np.concatenate(outs) if outs else np.zeros((0, 1, *x.shape[-2:]), np.float32)
+
+
+class _InferThread:
+    """One OpenVINO infer request run on a persistent daemon thread: ``start(x)`` hands it an
+    input, ``wait()`` returns when it is done and re-raises its error. Holds no reference to
+    the session, so the session can be collected (its finalizer calls ``close``)."""
+
+    def __init__(self, request) -> None:
+        self._request = request
+        self._go, self._done = threading.Event(), threading.Event()
+        self._x = None
+        self._error: BaseException | None = None
+        self._closed = False
+        self.thread = threading.Thread(target=self._loop, name="openvino-member", daemon=True)
+        self.thread.start()
+
+    def _loop(self) -> None:
+        while True:
+            self._go.wait()
+            self._go.clear()
+            if self._closed:
+                return
+            try:
+                self._request.infer({0: self._x}, share_inputs=True)
+                self._error = None
+            except BaseException as e:  # handed to the caller's wait()
+                self._error = e
+            finally:
+                self._done.set()
+
+    def start(self, x: np.ndarray) -> None:
+        self._x = x
+        self._done.clear()
+        self._go.set()
+
+    def wait(self) -> None:
+        self._done.wait()
+        if self._error is not None:
+            err, self._error = self._error, None
+            raise err
+
+    def close(self) -> None:
+        self._closed = True
+        self._go.set()
 
 
 def ensemble_split(model) -> tuple[list, float] | None:

@@ -124,3 +124,40 @@ def test_runtime_label_in_telemetry(red_folder, tmp_path):
               telemetry_path=tmp_path / "t.csv").run()
     tel = read_telemetry(tmp_path / "t.csv")
     assert len(tel["runtime"]) >= 2 and set(tel["runtime"]) == {det.runtime_label}
+
+
+def test_member_thread_runs_hands_back_errors_and_stops():
+    """deploy.sessions._InferThread (members="parallel"): runs the request off the calling
+    thread, re-raises its error in wait(), and its thread ends on close()."""
+    import threading
+
+    import numpy as np
+    import pytest
+
+    from deploy.sessions import _InferThread
+
+    class Req:
+        def __init__(self):
+            self.seen, self.fail = [], False
+
+        def infer(self, inputs, share_inputs=False):
+            self.seen.append((threading.current_thread().name, float(inputs[0][0])))
+            if self.fail:
+                raise RuntimeError("boom")
+
+    r = Req()
+    t = _InferThread(r)
+    t.start(np.array([1.0]))
+    t.wait()
+    assert r.seen == [("openvino-member", 1.0)]
+    r.fail = True
+    t.start(np.array([2.0]))
+    with pytest.raises(RuntimeError, match="boom"):
+        t.wait()
+    r.fail = False
+    t.start(np.array([3.0]))
+    t.wait()  # the error was handed over once, not kept
+    assert [v for _, v in r.seen] == [1.0, 2.0, 3.0]
+    t.close()
+    t.thread.join(timeout=5.0)
+    assert not t.thread.is_alive()
