@@ -93,10 +93,10 @@ def render_model_card(info: dict) -> str:
         + (", and " + ", ".join(f"`{d}/`" for d in info.get("runtime_folders") or [])
            if info.get("runtime_folders") else "") + ".",
         f"- Runtimes checked against PyTorch at export and shipped: "
-        f"{_f(', '.join((info.get('runtimes') or {}).get('shipped') or []) or None)}; "
-        f"checked but not shipped: "
-        f"{', '.join((info.get('runtimes') or {}).get('not_shipped') or []) or 'none'} "
-        "(re-export with `runtimes=auto` for those).",
+        f"{_f(', '.join((info.get('runtimes') or {}).get('shipped') or []) or None)}"
+        + (f"; checked but not shipped: {', '.join(info['runtimes']['not_shipped'])} "
+           "(re-export with `runtimes=auto` for those)"
+           if (info.get("runtimes") or {}).get("not_shipped") else "") + ".",
         "",
         "## Data",
         "",
