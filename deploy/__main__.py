@@ -53,7 +53,7 @@ def open_source(source: str) -> cv2.VideoCapture:
     cap = cv2.VideoCapture(int(source)) if source.isdigit() else cv2.VideoCapture(source)
     if not cap.isOpened():
         what = "camera index" if source.isdigit() else "video file"
-        raise SystemExit(f"error: cannot open {what} {source!r}")
+        raise ValueError(f"cannot open {what} {source!r}")  # bad input: exit 2
     return cap
 
 
@@ -92,7 +92,7 @@ def run(model: str, source: str, out: Path, threads: int | None = None,
             writer.release()
     if n == 0:
         tmp.unlink(missing_ok=True)
-        raise SystemExit(f"error: no frames could be read from {source!r}")
+        raise ValueError(f"no frames could be read from {source!r}")
     os.replace(tmp, out)
     return {"frames": n, "found_fraction": found / n, "latency_p50_ms": 1000 * float(np.median(lat)),
             "reasons": reasons, "out": str(out), "runtime": det.runtime}
@@ -123,7 +123,8 @@ def _run(a: argparse.Namespace) -> None:
 
 
 def main(argv: list[str] | None = None) -> int:
-    """Exit codes (deploy/commands.py): 2 a bad model folder, manifest or option."""
+    """Exit codes (deploy/commands.py): 2 a bad model folder, manifest, option or video source
+    (one that cannot be opened or has no frames)."""
     return argparse_command(_parser(), _run, argv)
 
 

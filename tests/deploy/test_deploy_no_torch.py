@@ -49,16 +49,16 @@ def test_deploy_runs_without_torch_lumenseg_or_onnx(red_folder, disk_frame, tmp_
     assert n == 10
 
 
-def test_video_cli_errors(red_folder, tmp_path):
+def test_video_cli_errors(red_folder, tmp_path, capsys):
     from deploy.__main__ import main
 
     assert main([str(tmp_path / "nomodel"), "x.mp4"]) == 2
-    try:
-        main([str(red_folder), str(tmp_path / "missing.mp4")])
-    except SystemExit as e:
-        assert "cannot open video file" in str(e)
-    else:
-        raise AssertionError("a missing video must exit non-zero")
+    capsys.readouterr()
+    code = main([str(red_folder), str(tmp_path / "missing.mp4")])
+    assert code != 0, "a missing video must exit non-zero"
+    assert code == 2  # bad input, as every command (docs/contracts.md exit codes)
+    err = capsys.readouterr().err
+    assert "cannot open video file" in err and len(err.strip().splitlines()) == 1
 
 
 def test_detector_annotate_draws(red_folder, disk_frame):
