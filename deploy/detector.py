@@ -14,7 +14,7 @@ from deploy.center import CenterFilter, mask_center, remove_small_components
 from deploy.decision import Decision, DecisionRule, decide, decide_stats, is_uniform
 from deploy.fov import make_fov_tracker
 from deploy.manifest import ManifestError, check_io, check_metadata, load_model_manifest
-from deploy.preprocess import check_frame, preprocess_frame, preprocess_frame_into
+from deploy.preprocess import check_frame, preprocess_frame, preprocess_frame_into, probability_mask
 from deploy.reference import resolve_model_path
 from deploy.window import FrameWindow
 
@@ -338,9 +338,7 @@ def _camera_mask(prob: np.ndarray, fov: np.ndarray | None, hw: tuple[int, int], 
     h, w = hw
     if not np.isfinite(prob).all():
         return np.zeros((h, w), dtype=np.uint8)
-    if prob.shape != (h, w):
-        prob = cv2.resize(prob.astype(np.float32), (w, h), interpolation=cv2.INTER_LINEAR)
-    mask = (prob >= threshold).astype(np.uint8)
+    mask = probability_mask(prob, (h, w), threshold)
     if min_area > 0.0:
         mask = remove_small_components(mask, int(round(min_area * h * w)))
     return mask if fov is None else (mask & fov).astype(np.uint8)

@@ -107,6 +107,17 @@ def preprocess_window(frames_bgr: Sequence[np.ndarray], size: int | Sequence[int
     return np.stack([preprocess_frame(f, size) for f in frames_bgr])[None]
 
 
+def probability_mask(prob: np.ndarray, size: int | Sequence[int], threshold: float = 0.5) -> np.ndarray:
+    """The {0,1} uint8 mask at (H, W) px of a network-size probability map: resized first
+    (INTER_LINEAR), then thresholded, so the boundary falls between network pixels. The
+    detector's camera-size mask and the evaluation's full-size prediction both use this rule."""
+    h, w = image_hw(size)
+    p = np.asarray(prob, dtype=np.float32)
+    if p.shape[:2] != (h, w):
+        p = cv2.resize(p, (w, h), interpolation=cv2.INTER_LINEAR)
+    return (p >= threshold).astype(np.uint8)
+
+
 def resize_mask(mask: np.ndarray, size: int | Sequence[int]) -> np.ndarray:
     """Resize a binary mask (any non-zero = lumen) to (H, W) px with nearest neighbour -> {0,1} uint8."""
     h, w = image_hw(size)

@@ -4,6 +4,8 @@ image_size: 128              # px, int or [H, W]; a multiple of the model stride
 n_frames: 3                  # every model kind gets the window [t-2, t-1, t] (SF uses the last)
 workers: 2                   # DataLoader worker processes (0: load in the main process)
 cache: true                  # keep decoded, resized frames in memory
+mask_resize: nearest         # the training target at image_size: nearest ({0,1}) | area (the lumen's
+                             #   coverage of each pixel, a soft target; ours, docs/training.md)
 augment:                     # lumenseg.data.augment (one draw shared by the window and its mask)
   enabled: true
   rot90: true

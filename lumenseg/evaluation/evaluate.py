@@ -16,7 +16,7 @@ from omegaconf import DictConfig, OmegaConf
 from torch.utils.data import DataLoader
 
 from deploy.fileio import atomic_path, write_json_atomic
-from deploy.preprocess import image_hw, resize_mask
+from deploy.preprocess import image_hw, probability_mask
 from deploy.runlock import run_lock
 from lumenseg.data.dataset import SequenceDataset
 from lumenseg.data.format import DatasetError, read_image, read_json, read_mask
@@ -125,7 +125,8 @@ def _write_png(path: Path, mask: np.ndarray) -> None:
 @torch.no_grad()
 def predict_model(entry: Mapping, ds, items, batch_size: int, device: torch.device,
                   amp: object = "false"):
-    """Yield ((case, frame), predicted {0,1} mask at the network input size) for every item.
+    """Yield ((case, frame), lumen probability float32 at the network input size, threshold)
+    for every item.
 
     ``amp``: auto | true | false, the training rule (lumenseg.training.precision): bf16 autocast
     and channels_last on CUDA and on CPUs with AVX512-BF16/AMX when auto."""
@@ -142,7 +143,7 @@ def predict_model(entry: Mapping, ds, items, batch_size: int, device: torch.devi
             logits = model(input_channels_last(batch["frames"].to(device), prec.channels_last))
         prob = torch.sigmoid(logits.float()).cpu().numpy()[:, 0]
         for c, f, p in zip(batch["case"], batch["frame"].tolist(), prob, strict=True):
-            yield (c, int(f)), (p >= thr).astype(np.uint8)
+            yield (c, int(f)), p, thr
 
 
 def _hyperparameters(cfg: DictConfig, models: Mapping) -> dict:
@@ -232,11 +233,11 @@ def _run_evaluation(cfg: DictConfig, pre: dict) -> dict:
         amp = ev.amp
         print(f"[evaluate] {key}: "
               f"{resolve_precision(dev, amp, amp, key='evaluate').describe()}", flush=True)
-        for (c, f), pred in predict_model(entry, ds, items, int(ev.batch_size), dev, amp):
+        for (c, f), prob, thr in predict_model(entry, ds, items, int(ev.batch_size), dev, amp):
             if (c, f) not in gts:
                 gts[(c, f)] = read_mask(ds.case(c).mask_path(f))
             gt = gts[(c, f)]
-            full = resize_mask(pred, gt.shape[:2])
+            full = probability_mask(prob, gt.shape[:2], thr)  # the detector's rule
             row = {"case": c, "frame": f, **scoring.frame_scores(full, gt)}
             rows[key].append(row)
             if ev.save_predictions:

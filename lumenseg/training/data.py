@@ -105,13 +105,16 @@ def make_loaders(
     n_frames = int(cfg_data["n_frames"])
     workers = int(cfg_data["workers"])
     cache = bool(cfg_data["cache"])
-    val_ds = SequenceDataset(ds_info.cases, n_frames, size, None, list(val_items), cache=cache)
+    soft = str(cfg_data.get("mask_resize", "nearest"))  # older run configs have no key
+    val_ds = SequenceDataset(ds_info.cases, n_frames, size, None, list(val_items), cache=cache,
+                             mask_resize=soft)
     val_sampler = EpochSampler(len(val_ds), seed, info, shuffle=False)
     val = _loader(SeededSamples(val_ds, seed), val_sampler, batch_size, workers, pin_memory, False)
     if not train_items:
         return None, val, None
     aug = make_augmenter(cfg_data.get("augment"), n_frames)
-    train_ds = SequenceDataset(ds_info.cases, n_frames, size, aug, list(train_items), cache=cache)
+    train_ds = SequenceDataset(ds_info.cases, n_frames, size, aug, list(train_items), cache=cache,
+                               mask_resize=soft)
     sampler = EpochSampler(len(train_ds), seed, info, shuffle=True)
     # drop a last batch of 1 (BatchNorm cannot train on a single image)
     drop_last = len(sampler) % batch_size == 1

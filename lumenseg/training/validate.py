@@ -13,6 +13,7 @@ from omegaconf import DictConfig, OmegaConf
 
 from deploy.preprocess import image_hw
 from lumenseg.data.check import require_valid
+from lumenseg.data.dataset import MASK_RESIZE
 
 
 def _number(key: str, value: object, integer: bool = False, minimum: float | None = None,
@@ -71,6 +72,9 @@ def check_train_config(cfg: DictConfig) -> None:
     _number("train.grad_clip", tc.grad_clip, minimum=0)
     _number("data.n_frames", cfg.data.n_frames, integer=True, minimum=1)
     _number("data.workers", cfg.data.workers, integer=True, minimum=0)
+    mr = cfg.data.get("mask_resize", "nearest")
+    if mr not in MASK_RESIZE:
+        raise ValueError(f"data.mask_resize={mr!r}: expected one of {', '.join(MASK_RESIZE)}")
     _check_compile(tc.get("compile", False), str(cfg.get("device", "auto")))
     schedule = cfg.optim.get("schedule", "plateau")
     if schedule not in ("plateau", "cosine"):
