@@ -11,19 +11,22 @@ import numpy as np
 FILTER_METHODS = ("mean", "median")
 
 
-def mask_center(mask: np.ndarray) -> tuple[float, float] | None:
+def mask_center(mask: np.ndarray, values01: bool = False) -> tuple[float, float] | None:
     """Centre (x, y) px of a binary mask from its moments (m10/m00, m01/m00); None if empty.
 
     Camera frame: x to the right (column), y down (row); pixel (r, c) is at (x=c, y=r).
+    Every non-zero pixel counts as 1. ``values01``: the caller guarantees a uint8 mask of 0s and
+    1s only (a thresholded map), so the moments are summed as they are, the same numbers
+    without OpenCV's binarising pass (about 7x faster at 640x480); a bool mask is such a mask.
     """
     m = np.asarray(mask)
     if m.ndim != 2:
         raise ValueError(f"mask_center: expected a 2-D mask, got shape {m.shape}")
     if m.dtype == np.bool_:
-        m = m.view(np.uint8)
+        m, values01 = m.view(np.uint8), True
     elif m.dtype != np.uint8:
-        m = (m > 0).astype(np.uint8)
-    mom = cv2.moments(np.ascontiguousarray(m), binaryImage=True)  # binaryImage: every non-zero pixel counts as 1
+        m, values01 = (m > 0).astype(np.uint8), True
+    mom = cv2.moments(np.ascontiguousarray(m), binaryImage=not values01)
     m00 = mom["m00"]
     if not m00 > 0:
         return None

@@ -235,10 +235,10 @@ class LumenDetector:
         prob = self.predict(x)[0, 0]
         if self.postprocess == "camera":
             mask, dec = self._post_camera(prob, fov, (h, w))
-            raw = mask_center(mask) if dec.found else None
+            raw = mask_center(mask, values01=True) if dec.found else None
         else:
             mask_net, dec = self._post_network(prob, fov)
-            raw = mask_center(mask_net) if dec.found else None
+            raw = mask_center(mask_net, values01=True) if dec.found else None
             if raw is not None:  # network px -> camera px (the resize's pixel-centre convention)
                 hn, wn = prob.shape
                 raw = ((raw[0] + 0.5) * w / wn - 0.5, (raw[1] + 0.5) * h / hn - 0.5)

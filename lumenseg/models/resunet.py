@@ -48,6 +48,31 @@ class ResidualBlock(nn.Module):
         return self.body(x) + self.skip(x)
 
 
+class _NearestUp2x(torch.autograd.Function):
+    """x2 nearest upsampling whose backward sums each 2x2 block of the gradient with
+    ``avg_pool2d(g, 2) * 4`` (the same sums: *4 is exact in any float format). PyTorch's own
+    ``upsample_nearest2d_backward`` is the slow part of a bf16 channels_last step on this CPU
+    (about 10 % of an SF step at 128 px, 2026-12-20)."""
+
+    @staticmethod
+    def forward(ctx, x: torch.Tensor) -> torch.Tensor:
+        return nn.functional.interpolate(x, scale_factor=2, mode="nearest")
+
+    @staticmethod
+    def backward(ctx, g: torch.Tensor) -> torch.Tensor:
+        return nn.functional.avg_pool2d(g, 2) * 4
+
+
+class Upsample2x(nn.Module):
+    """Fixed x2 nearest upsampling (no parameters): ``nn.Upsample(scale_factor=2)`` in eval and
+    export (the same ONNX Resize), :class:`_NearestUp2x` while training with autograd."""
+
+    def forward(self, x: torch.Tensor) -> torch.Tensor:
+        if self.training and torch.is_grad_enabled():
+            return _NearestUp2x.apply(x)
+        return nn.functional.interpolate(x, scale_factor=2, mode="nearest")
+
+
 class ResUNet(nn.Module):
     """Residual U-Net: [N, in_channels, H, W] -> logits [N, 1, H, W]."""
 
@@ -69,7 +94,7 @@ class ResUNet(nn.Module):
         self.pool = nn.MaxPool2d(2)
         bridge = int(bridge) if bridge else filters[-1]
         self.bridge = ResidualBlock(c, bridge)
-        self.up = nn.Upsample(scale_factor=2, mode="nearest")
+        self.up = Upsample2x()
         dec, c = [], bridge
         for f in reversed(filters):
             dec.append(ResidualBlock(c + f, f))

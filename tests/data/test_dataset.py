@@ -101,3 +101,49 @@ def test_dataset_marked_test_cases_are_used(tmp_path):
     root = make_toy_dataset(tmp_path / "m", n_cases=5, n_frames=3, test_cases=["case01"])
     sp = make_splits(load_dataset(root))
     assert sp["test"] == ["case01"]
+
+
+def test_area_targets_keep_the_sub_pixel_boundary(tmp_path):
+    """data.mask_resize=area: the target is the lumen's coverage of each network pixel, so a
+    boundary between input pixels survives the resize; nearest keeps {0,1} samples."""
+    from lumenseg.data.dataset import resize_mask_area
+
+    m = np.zeros((8, 20), np.uint8)
+    m[:, :7] = 1  # 7 of 20 columns: 1.4 of the 4 output columns at width 4
+    a = resize_mask_area(m, (4, 4))
+    assert a.dtype == np.uint8
+    np.testing.assert_array_equal(a[0], [255, round(0.4 * 255), 0, 0])
+    ds = load_dataset(make_toy_dataset(tmp_path / "ds", n_cases=2, n_frames=3, size=(40, 40)))
+    hard = SequenceDataset(ds.cases, 3, 16)[0]["mask"]
+    soft = SequenceDataset(ds.cases, 3, 16, mask_resize="area")[0]["mask"]
+    assert set(torch.unique(hard).tolist()) <= {0.0, 1.0}
+    assert 0.0 <= soft.min() and soft.max() <= 1.0 and len(torch.unique(soft)) > 2
+    # the coverage sums to the lumen's area at the new scale (up to the 1/255 rounding)
+    full = (read_mask_of(ds, 0) > 0).mean()
+    assert abs(float(soft.mean()) - full) < 0.01
+    with pytest.raises(ValueError, match="data.mask_resize"):
+        SequenceDataset(ds.cases, 3, 16, mask_resize="bilinear")
+
+
+def read_mask_of(ds, i):
+    from lumenseg.data.format import read_mask
+
+    c = ds.cases[0]
+    return read_mask(c.mask_path(c.frames[i]))
+
+
+def test_augmentation_keeps_soft_masks_soft_and_aligned():
+    aug = make_augmenter({"gamma": None, "hue": 0, "brightness": 0, "contrast": 0,
+                          "saturation": 0, "zoom": 0.1, "p": 1.0, "realism": 1.0})
+    base = np.full((32, 32, 3), 120, np.uint8)
+    cover = np.zeros((32, 32), np.uint8)
+    cover[8:20, 10:22] = 255
+    cover[8:20, 22] = 100  # a partly covered column
+    base[cover >= 128] = 20
+    for seed in range(6):
+        frames, m = aug([base.copy()] * 3, cover.copy(), seed, soft=True)
+        assert m.dtype == np.uint8 and m.shape == (32, 32)
+        assert len(np.unique(m)) > 2  # still a coverage map, not {0, 255}
+        frames_b, mb = aug([base.copy()] * 3, (cover >= 128).astype(np.uint8), seed)
+        # the same geometry: the soft mask's core is the binary mask's lumen
+        assert np.mean((m >= 128) == (mb > 0)) > 0.97

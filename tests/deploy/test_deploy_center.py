@@ -77,3 +77,21 @@ def test_ring_buffer_order_and_fill():
     assert [x[0, t, 0, 0, 0] for t in range(3)] == [4, 4, 4]
     with pytest.raises(ValueError, match="shape"):
         w.push(np.zeros((3, 4, 4), np.float32))
+
+
+def test_mask_center_values01_gives_the_same_centre():
+    rng = np.random.default_rng(0)
+    m = (rng.random((48, 64)) > 0.7).astype(np.uint8)
+    assert mask_center(m, values01=True) == mask_center(m)
+    assert mask_center(m.astype(bool)) == mask_center(m)
+    assert mask_center(m * 7) == mask_center(m)  # any non-zero counts as 1 by default
+
+
+def test_probability_mask_resizes_then_thresholds():
+    from deploy.preprocess import probability_mask
+
+    p = np.zeros((2, 2), np.float32)
+    p[:, 1] = 1.0  # the boundary between the two network columns
+    m = probability_mask(p, (4, 8), 0.5)
+    assert m.shape == (4, 8) and m.dtype == np.uint8
+    np.testing.assert_array_equal(m[0], [0, 0, 0, 0, 1, 1, 1, 1])

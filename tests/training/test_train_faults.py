@@ -101,6 +101,8 @@ FAULTS = [
     ("data.image_size=0", None, ["data.image_size=0"], 2, "data.image_size=0: expected >= 1"),
     ("data.image_size=30", None, ["data.image_size=30"], 2, "multiples of 4 px"),
     ("train.max_epochs=0", None, ["train.max_epochs=0"], 2, "train.max_epochs=0: expected >= 1"),
+    ("data.mask_resize=cubic", None, ["data.mask_resize=cubic"], 2,
+     "data.mask_resize='cubic': expected one of nearest, area"),
 ]
 
 

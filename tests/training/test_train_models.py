@@ -95,3 +95,25 @@ def test_temporal_stem_is_the_papers_conv3d() -> None:
     assert torch.allclose(got, ref, atol=1e-5)
     with pytest.raises(ValueError, match="T = 3 frames"):
         mf.stem[0](torch.rand(1, 3, 2, 8, 8))
+
+
+def test_upsample_backward_sums_each_block_like_torchs() -> None:
+    """resunet.Upsample2x: the forward is nn.Upsample's, the pooled backward gives the same
+    gradient (bit for bit, float and bf16, channels_last kept); eval is the plain op."""
+    from lumenseg.models.resunet import Upsample2x
+
+    up = Upsample2x().train()
+    ref = torch.nn.Upsample(scale_factor=2, mode="nearest")
+    for dtype in (torch.float32, torch.bfloat16):
+        torch.manual_seed(0)
+        x = torch.randn(2, 5, 6, 7, dtype=dtype).to(memory_format=torch.channels_last)
+        g = torch.randn(2, 5, 12, 14, dtype=dtype)
+        xa = x.clone().requires_grad_(True)
+        xb = x.clone().requires_grad_(True)
+        ya, yb = up(xa), ref(xb)
+        assert torch.equal(ya, yb)
+        ya.backward(g)
+        yb.backward(g)
+        assert torch.equal(xa.grad, xb.grad), dtype
+        assert xa.grad.is_contiguous(memory_format=torch.channels_last)
+    assert torch.equal(up.eval()(x), ref(x))
