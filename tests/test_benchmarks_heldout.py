@@ -32,3 +32,21 @@ def test_medians_per_appearance_subset(tmp_path: Path) -> None:
     assert got["realism"]["median_dsc"] == 0.2 and got["border"]["median_dsc"] == 0.6
     assert "| x | ens | 0.700 (4) |" in out.with_suffix(".md").read_text()
     assert hba.main([f"y={tmp_path / 'nothing'}", "--out", str(out)]) == 2
+
+
+def test_target_resize_round_trip(tmp_path: Path) -> None:
+    """benchmarks/target_resize.py: the coverage target loses less than nearest sampling, and
+    an input at the frames' own size loses nothing."""
+    import target_resize
+
+    from lumenseg.data.toy import make_toy_dataset
+
+    root = make_toy_dataset(tmp_path / "ds", n_cases=2, n_frames=3, size=(60, 60))
+    small = target_resize.round_trip_dsc(root, 16)
+    same = target_resize.round_trip_dsc(root, 60)
+    assert small["frames"] == same["frames"] > 0
+    assert small["area"] > small["nearest"] and small["nearest"] < 1.0
+    assert same["area"] == same["nearest"] == 1.0
+    out = tmp_path / "t.json"
+    assert target_resize.main(["--data", str(root), "--sizes", "16", "--out", str(out)]) == 0
+    assert json.loads(out.read_text())["rows"][0]["size_px"] == [16, 16]
