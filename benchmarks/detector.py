@@ -5,10 +5,11 @@ file and NNCF's), and PyTorch eager FP32 and bf16 autocast, timed in one interle
     OMP_NUM_THREADS=1 .venv/bin/python benchmarks/detector.py [--threads 1 2] [--iters 40]
         [--sizes 128 256] [--kinds ensemble] [--runtimes NNCF before] [--no-eager]
 
-Every runtime runs with LumenDetector's defaults (postprocess="camera"; members="auto", the one
-graph); the fastest (OpenVINO INT8, NNCF) also with postprocess="network", with
-members="parallel" (the two members as two requests, 2+ threads), and as the code before the speed
-work (postprocess="legacy", one graph), so old-vs-new update() is a same-run ratio.
+Every runtime runs with LumenDetector's defaults (postprocess="camera"; members="auto": with
+OpenVINO and 2+ threads the two members in parallel, else the one graph); the fastest (OpenVINO
+INT8, NNCF) also with postprocess="network", with members="graph", with both parallel members
+and post=network, and as the code before the speed work (postprocess="legacy", one graph), so
+old-vs-new update() is a same-run ratio.
 
 Randomly initialised models (speed does not depend on the weights), default filters
 (16, 32, 48, 64), camera frames 640x480 (the paper's camera) of the toy lumen scene. Every
@@ -47,7 +48,7 @@ from lumenseg.training.precision import Precision, autocast, prepare_model
 
 RESULTS = Path(__file__).resolve().parent / "results" / "detector.json"
 # (label, backend, precision, int8 file folder, LumenDetector options); every runtime with the
-# defaults (postprocess="camera", members="auto": the one graph), and the fastest also with the code before the speed work
+# defaults (postprocess="camera", members="auto"), and the fastest also with the code before the speed work
 # (postprocess="legacy", members="graph") and the other variants, for same-run ratios.
 FASTEST = "openvino/int8 (NNCF)"
 RUNTIMES = [
@@ -58,7 +59,9 @@ RUNTIMES = [
     ("openvino/int8 (ort QDQ)", "openvino", "int8", "int8", {}),
     (FASTEST, "openvino", "int8", "int8_nncf", {}),
     (FASTEST + " post=network", "openvino", "int8", "int8_nncf", {"postprocess": "network"}),
-    (FASTEST + " members=parallel", "openvino", "int8", "int8_nncf", {"members": "parallel"}),
+    (FASTEST + " members=graph", "openvino", "int8", "int8_nncf", {"members": "graph"}),
+    (FASTEST + " members=parallel post=network", "openvino", "int8", "int8_nncf",
+     {"members": "parallel", "postprocess": "network"}),
     (FASTEST + " before (legacy post, one graph)", "openvino", "int8", "int8_nncf",
      {"postprocess": "legacy", "members": "graph"}),
     ("onnxruntime/fp32 before (legacy post)", "onnxruntime", "fp32", None,
@@ -152,8 +155,9 @@ def bench_one(kind: str, size: int, frames: list[np.ndarray], tmp: Path, threads
         if here[backends.key(b, p)] or (sub and sub not in info["int8"]):
             print(f"  {label}: not available here ({here[backends.key(b, p)] or 'no file'})")
             continue
-        if threads < 2 and "members" in opts and "postprocess" not in opts:
-            continue  # one thread: two requests of 0 threads each make no sense
+        if threads < 2 and opts.get("members") in ("graph", "parallel") \
+                and opts.get("postprocess") != "legacy":
+            continue  # one thread: the graph is the default, two members of 0 threads make no sense
         dets[label] = _detector(folder, info, b, p, sub, threads, opts)
     wrapped = ProbabilityModel(model).eval()
     bf16_model = prepare_model(ProbabilityModel(build_model(kind)).eval(),

@@ -103,8 +103,8 @@ class LumenDetector:
     (logged on the ``deploy`` logger) when one fails to load. ``runtime`` says which was picked,
     ``runtime_label`` also how it runs (threads, ensemble members, post-processing).
     members: auto | parallel | graph: with OpenVINO and ``threads`` >= 2, run an ensemble's two
-    members as two concurrent requests, one core each (parallel), or the one graph with
-    ``threads`` intra-op threads (graph; auto, measured faster); see
+    members concurrently, one core each (parallel; auto, measured faster), or the one graph with
+    ``threads`` intra-op threads (graph; auto with one thread); see
     deploy.backends.OpenVinoSession.
     postprocess: where the probability map becomes a mask, a decision and a centre.
     "camera" (default): resized to the camera size once (INTER_LINEAR, into a reused buffer),

@@ -115,9 +115,9 @@ class OpenVinoSession(Session):
     ``threads // 2`` threads each; the calling thread runs SF while a helper thread runs MF
     (OpenVINO releases the GIL; two ``start_async`` requests ran one after the other, measured),
     the mean and the sigmoid in numpy; ``"graph"``: the whole graph with ``threads`` intra-op
-    threads; ``"auto"``: the graph (2026-12-14, quiet 2-core machine, 2 threads, 128 px NNCF INT8:
-    update p50 6.4 ms as one graph, 5.3 ms with the helper thread, 4.9 ms as one graph with
-    ``postprocess="network"``; the machine varies by +-30 % between runs, so the default stays).
+    threads; ``"auto"``: parallel for an ensemble graph with ``threads`` >= 2, else the graph
+    (2026-12-14, quiet 2-core machine, 2 threads, 128 px NNCF INT8: update p50 6.4 ms as one
+    graph, 5.3 ms with the helper thread; 2026-12-20: see docs/results/2026-12-13-speed.md).
     """
 
     backend = "openvino"
@@ -149,7 +149,8 @@ class OpenVinoSession(Session):
         if members == "parallel" and split is None:
             raise BackendError(f"{path}: members=parallel needs an ensemble graph "
                                "(sigmoid(c * (a + b))); this one is not")
-        parallel = split is not None and members == "parallel"
+        parallel = split is not None and (members == "parallel"
+                                          or (members == "auto" and int(threads) >= 2))
         hint = "bf16" if precision == "bf16" else "f32"
 
         def compile_(m, n_threads):

@@ -151,9 +151,9 @@ def test_older_manifest_without_checks_allows_onnxruntime_fp32_only(exported, tm
 
 @needs_ov
 def test_openvino_ensemble_members_in_parallel_match_the_graph(exported):
-    """threads=2, members=parallel: the ensemble's two members run as two concurrent requests,
-    with the same probabilities as the one graph (auto, the default, and one thread keep the
-    graph). A graph whose tail is not
+    """threads=2, members=parallel (and auto, the default): the ensemble's two members run
+    concurrently, with the same probabilities as the one graph (members=graph, and one thread,
+    keep the graph). A graph whose tail is not
     sigmoid(c * (a + b)) (onnxruntime's QDQ file quantises the sigmoid's input and output) runs
     as one graph."""
     import openvino as ov
@@ -166,15 +166,17 @@ def test_openvino_ensemble_members_in_parallel_match_the_graph(exported):
         b, p = k.split("/")
         if b != "openvino" or not c.get("passed"):
             continue
-        graph = LumenDetector(out, threads=2, backend=b, precision=p)  # members=auto
+        graph = LumenDetector(out, threads=2, backend=b, precision=p, members="graph")
+        auto = LumenDetector(out, threads=2, backend=b, precision=p)  # members=auto
         split = backends.ensemble_split(ov.Core().read_model(str(out / c["model"])))
         if split is None:
             with pytest.raises(BackendError, match="members=parallel needs an ensemble graph"):
                 LumenDetector(out, threads=2, backend=b, precision=p, members="parallel")
-            assert "members=graph" in graph.runtime_label
+            assert "members=graph" in graph.runtime_label and not auto.session.parallel
             continue
         par = LumenDetector(out, threads=2, backend=b, precision=p, members="parallel")
         assert par.session.parallel and not graph.session.parallel, k
+        assert auto.session.parallel, k  # auto: the members in parallel with 2+ threads
         assert "members=parallel" in par.runtime_label and "in parallel" in par.session.layout
         pa, pg = par.predict(x), graph.predict(x)
         assert pa.shape == pg.shape == (2, 1, 32, 32)
