@@ -50,3 +50,35 @@ def test_target_resize_round_trip(tmp_path: Path) -> None:
     out = tmp_path / "t.json"
     assert target_resize.main(["--data", str(root), "--sizes", "16", "--out", str(out)]) == 0
     assert json.loads(out.read_text())["rows"][0]["size_px"] == [16, 16]
+
+
+def test_val_fullsize_scores_a_checkpoint_on_the_val_frames(tmp_path: Path) -> None:
+    """benchmarks/val_fullsize.py: a model's median val DSC at the frames' size, from a
+    checkpoint and the run's splits (an untrained model scores something in [0, 1] on every
+    val frame; a bad NAME=MODEL argument is refused)."""
+    import pytest
+    import val_fullsize
+
+    from lumenseg.data.format import load_dataset
+    from lumenseg.data.splits import make_splits, save_splits, split_items
+    from lumenseg.data.toy import make_toy_dataset
+    from lumenseg.models import build_model
+    from lumenseg.training.checkpoint import save_checkpoint
+
+    root = make_toy_dataset(tmp_path / "ds", n_cases=6, n_frames=4, size=(48, 48))
+    ds = load_dataset(root)
+    splits = save_splits(tmp_path / "splits.json", make_splits(ds, n_folds=3))
+    _, val = split_items(json.loads(splits.read_text()), ds, "final")
+    model = build_model("sf", filters=[4, 8])
+    meta = {"kind": "sf", "filters": [4, 8], "image_size": [32, 32], "n_frames": 3,
+            "threshold": 0.5}
+    ck = save_checkpoint(tmp_path / "m.pt", {"model": model.state_dict(), "meta": meta})
+    r = val_fullsize.val_dsc(str(ck), root, splits)
+    assert r["frames"] == len(val) > 0 and r["image_size"] == [32, 32]
+    assert 0.0 <= r["median_dsc"] <= 1.0
+    out = tmp_path / "v.json"
+    assert val_fullsize.main([f"a={ck}", "--data", str(root), "--splits", str(splits),
+                              "--out", str(out)]) == 0
+    assert json.loads(out.read_text())["results"]["a"]["frames"] == len(val)
+    with pytest.raises(SystemExit):
+        val_fullsize.main([str(ck), "--data", str(root), "--splits", str(splits)])

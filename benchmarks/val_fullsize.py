@@ -1,0 +1,88 @@
+"""Median val DSC of trained models at the frames' own size: the model-selection rule between
+reference candidates whose input sizes or training targets differ (their own val DSC is taken at
+their input size against their own targets, so it does not compare across them).
+
+Each model predicts the val frames of a run's ``final`` split (no augmentation); its probability
+map is resized to the frame size and thresholded (``deploy.preprocess.probability_mask``, the
+detector's and the evaluation's rule) and scored against the full-size ground truth.
+
+    python benchmarks/val_fullsize.py --data runs/reference7/rounds/data_0 \
+        --splits runs/reference7/rounds/round_0/splits.json \
+        v6=models/reference v7=runs/reference7/rounds/round_0/ensemble/final [--out FILE]
+
+Writes JSON (default benchmarks/results/val_fullsize.json). A measurement, not a test.
+"""
+
+from __future__ import annotations
+
+import argparse
+import statistics
+import sys
+from pathlib import Path
+
+ROOT = Path(__file__).resolve().parents[1]
+sys.path.insert(0, str(ROOT))
+
+import torch  # noqa: E402
+from torch.utils.data import DataLoader  # noqa: E402
+
+from deploy.fileio import write_json_atomic  # noqa: E402
+from deploy.preprocess import image_hw, probability_mask  # noqa: E402
+from lumenseg.data.dataset import SequenceDataset  # noqa: E402
+from lumenseg.data.format import load_dataset, read_mask  # noqa: E402
+from lumenseg.data.splits import load_splits, split_items  # noqa: E402
+from lumenseg.metrics import segmentation_scores  # noqa: E402
+from lumenseg.training.finetune import load_weights_model  # noqa: E402
+
+OUT = ROOT / "benchmarks" / "results" / "val_fullsize.json"
+
+
+def val_dsc(spec: str, data: str | Path, splits: str | Path, split: str = "final",
+            batch: int = 16) -> dict:
+    """{median, mean, frames, image_size} of model ``spec`` on the val frames of ``split``."""
+    model, meta = load_weights_model(spec)
+    ds = load_dataset(data)
+    _, val = split_items(load_splits(splits), ds, split)
+    size = image_hw(meta["image_size"])
+    sds = SequenceDataset(ds.cases, int(meta.get("n_frames", 3)), size, None, list(val))
+    thr = float(meta.get("threshold", 0.5))
+    scores = []
+    with torch.no_grad():
+        for b in DataLoader(sds, batch_size=batch, shuffle=False):
+            prob = torch.sigmoid(model(b["frames"]).float()).numpy()[:, 0]
+            for c, f, p in zip(b["case"], b["frame"].tolist(), prob, strict=True):
+                gt = (read_mask(ds.case(c).mask_path(f)) > 0).astype("uint8")
+                fov = sds.fov(c, gt.shape)
+                if fov is not None:
+                    gt = gt & fov
+                pred = probability_mask(p, gt.shape[:2], thr)
+                scores.append(float(segmentation_scores(pred, gt)["dsc"]))
+    return {"median_dsc": statistics.median(scores), "mean_dsc": statistics.fmean(scores),
+            "frames": len(scores), "image_size": list(size), "model": str(meta.get("path", spec))}
+
+
+def main(argv: list[str] | None = None) -> int:
+    ap = argparse.ArgumentParser(description=__doc__.splitlines()[0])
+    ap.add_argument("models", nargs="+", help="NAME=MODEL (a run folder, checkpoint or published folder)")
+    ap.add_argument("--data", required=True)
+    ap.add_argument("--splits", required=True)
+    ap.add_argument("--split", default="final")
+    ap.add_argument("--out", type=Path, default=OUT)
+    a = ap.parse_args(argv)
+    torch.set_num_threads(1)
+    res = {}
+    for spec in a.models:
+        name, _, path = spec.partition("=")
+        if not path:
+            ap.error(f"{spec!r}: expected NAME=MODEL")
+        res[name] = val_dsc(path, a.data, a.splits, a.split)
+        print(f"{name}: median val DSC {res[name]['median_dsc']:.4f} "
+              f"(mean {res[name]['mean_dsc']:.4f}, {res[name]['frames']} frames, "
+              f"{res[name]['image_size']} px)")
+    write_json_atomic(a.out, {"benchmark": "val_fullsize", "data": str(a.data),
+                              "splits": str(a.splits), "split": a.split, "results": res})
+    return 0
+
+
+if __name__ == "__main__":
+    raise SystemExit(main())
