@@ -8,7 +8,8 @@ detector's and the evaluation's rule) and scored against the full-size ground tr
 
     python benchmarks/val_fullsize.py --data runs/reference7/rounds/data_0 \
         --splits runs/reference7/rounds/round_0/splits.json \
-        v6=models/reference v7=runs/reference7/rounds/round_0/ensemble/final [--out FILE]
+        v6=models/reference v7=runs/reference7/rounds/round_0/ensemble/final \
+        [--thresholds 0.4 0.45 0.5 0.55 0.6] [--out FILE]
 
 Writes JSON (default benchmarks/results/val_fullsize.json). A measurement, not a test.
 """
@@ -38,15 +39,18 @@ OUT = ROOT / "benchmarks" / "results" / "val_fullsize.json"
 
 
 def val_dsc(spec: str, data: str | Path, splits: str | Path, split: str = "final",
-            batch: int = 16) -> dict:
-    """{median, mean, frames, image_size} of model ``spec`` on the val frames of ``split``."""
+            batch: int = 16, thresholds: list[float] | None = None) -> dict:
+    """{median, mean, frames, image_size} of model ``spec`` on the val frames of ``split`` at
+    its own threshold; with ``thresholds``, also ``by_threshold`` {t: median} and ``best``
+    (the threshold of the highest median, the lowest on a tie)."""
     model, meta = load_weights_model(spec)
     ds = load_dataset(data)
     _, val = split_items(load_splits(splits), ds, split)
     size = image_hw(meta["image_size"])
     sds = SequenceDataset(ds.cases, int(meta.get("n_frames", 3)), size, None, list(val))
     thr = float(meta.get("threshold", 0.5))
-    scores = []
+    grid = sorted({thr, *(thresholds or [])})
+    by: dict[float, list[float]] = {t: [] for t in grid}
     with torch.no_grad():
         for b in DataLoader(sds, batch_size=batch, shuffle=False):
             prob = torch.sigmoid(model(b["frames"]).float()).numpy()[:, 0]
@@ -55,10 +59,19 @@ def val_dsc(spec: str, data: str | Path, splits: str | Path, split: str = "final
                 fov = sds.fov(c, gt.shape)
                 if fov is not None:
                     gt = gt & fov
-                pred = probability_mask(p, gt.shape[:2], thr)
-                scores.append(float(segmentation_scores(pred, gt)["dsc"]))
-    return {"median_dsc": statistics.median(scores), "mean_dsc": statistics.fmean(scores),
-            "frames": len(scores), "image_size": list(size), "model": str(meta.get("path", spec))}
+                for t in grid:
+                    pred = probability_mask(p, gt.shape[:2], t)
+                    by[t].append(float(segmentation_scores(pred, gt)["dsc"]))
+    scores = by[thr]
+    out = {"median_dsc": statistics.median(scores), "mean_dsc": statistics.fmean(scores),
+           "frames": len(scores), "image_size": list(size), "threshold": thr,
+           "model": str(meta.get("path", spec))}
+    if thresholds:
+        med = {t: statistics.median(v) for t, v in by.items()}
+        out["by_threshold"] = {f"{t:g}": m for t, m in med.items()}
+        out["best"] = {"threshold": max(grid, key=lambda t: (med[t], -t)),
+                       "median_dsc": max(med.values())}
+    return out
 
 
 def main(argv: list[str] | None = None) -> int:
@@ -67,6 +80,8 @@ def main(argv: list[str] | None = None) -> int:
     ap.add_argument("--data", required=True)
     ap.add_argument("--splits", required=True)
     ap.add_argument("--split", default="final")
+    ap.add_argument("--thresholds", type=float, nargs="*", default=None,
+                    help="also score at these thresholds and name the best")
     ap.add_argument("--out", type=Path, default=OUT)
     a = ap.parse_args(argv)
     torch.set_num_threads(1)
@@ -75,10 +90,11 @@ def main(argv: list[str] | None = None) -> int:
         name, _, path = spec.partition("=")
         if not path:
             ap.error(f"{spec!r}: expected NAME=MODEL")
-        res[name] = val_dsc(path, a.data, a.splits, a.split)
-        print(f"{name}: median val DSC {res[name]['median_dsc']:.4f} "
-              f"(mean {res[name]['mean_dsc']:.4f}, {res[name]['frames']} frames, "
-              f"{res[name]['image_size']} px)")
+        r = res[name] = val_dsc(path, a.data, a.splits, a.split, thresholds=a.thresholds)
+        print(f"{name}: median val DSC {r['median_dsc']:.4f} at {r['threshold']:g} "
+              f"(mean {r['mean_dsc']:.4f}, {r['frames']} frames, {r['image_size']} px)"
+              + (f"; best {r['best']['median_dsc']:.4f} at {r['best']['threshold']:g}"
+                 if "best" in r else ""))
     write_json_atomic(a.out, {"benchmark": "val_fullsize", "data": str(a.data),
                               "splits": str(a.splits), "split": a.split, "results": res})
     return 0
