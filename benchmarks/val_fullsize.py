@@ -11,7 +11,9 @@ detector's and the evaluation's rule) and scored against the full-size ground tr
         v6=models/reference v7=runs/reference7/rounds/round_0/ensemble/final \
         [--thresholds 0.4 0.45 0.5 0.55 0.6] [--out FILE]
 
-Writes JSON (default benchmarks/results/val_fullsize.json). A measurement, not a test.
+With two or more models, each is compared with the first frame by frame: the paired median
+difference and its 95 % bootstrap interval (2,000 resamples of the frames). Writes JSON (default
+benchmarks/results/val_fullsize.json, with every frame's DSC). A measurement, not a test.
 """
 
 from __future__ import annotations
@@ -24,6 +26,7 @@ from pathlib import Path
 ROOT = Path(__file__).resolve().parents[1]
 sys.path.insert(0, str(ROOT))
 
+import numpy as np  # noqa: E402
 import torch  # noqa: E402
 from torch.utils.data import DataLoader  # noqa: E402
 
@@ -65,7 +68,7 @@ def val_dsc(spec: str, data: str | Path, splits: str | Path, split: str = "final
     scores = by[thr]
     out = {"median_dsc": statistics.median(scores), "mean_dsc": statistics.fmean(scores),
            "frames": len(scores), "image_size": list(size), "threshold": thr,
-           "model": str(meta.get("path", spec))}
+           "model": str(meta.get("path", spec)), "per_frame": scores}
     if thresholds:
         med = {t: statistics.median(v) for t, v in by.items()}
         out["by_threshold"] = {f"{t:g}": m for t, m in med.items()}
@@ -95,6 +98,18 @@ def main(argv: list[str] | None = None) -> int:
               f"(mean {r['mean_dsc']:.4f}, {r['frames']} frames, {r['image_size']} px)"
               + (f"; best {r['best']['median_dsc']:.4f} at {r['best']['threshold']:g}"
                  if "best" in r else ""))
+    names = list(res)
+    if len(names) >= 2:  # paired bootstrap of the median difference, every model vs the first
+        rng = np.random.default_rng(0)
+        base = np.asarray(res[names[0]]["per_frame"])
+        for name in names[1:]:
+            d = np.asarray(res[name]["per_frame"]) - base
+            boot = np.median(d[rng.integers(0, len(d), (2000, len(d)))], axis=1)
+            lo, hi = np.percentile(boot, [2.5, 97.5])
+            res[name]["vs_" + names[0]] = {"median_paired_diff": float(np.median(d)),
+                                           "ci95": [float(lo), float(hi)]}
+            print(f"{name} - {names[0]}: paired median difference {np.median(d):+.4f} "
+                  f"(95 % bootstrap CI {lo:+.4f} .. {hi:+.4f})")
     write_json_atomic(a.out, {"benchmark": "val_fullsize", "data": str(a.data),
                               "splits": str(a.splits), "split": a.split, "results": res})
     return 0

@@ -77,8 +77,10 @@ def test_val_fullsize_scores_a_checkpoint_on_the_val_frames(tmp_path: Path) -> N
     assert r["frames"] == len(val) > 0 and r["image_size"] == [32, 32]
     assert 0.0 <= r["median_dsc"] <= 1.0
     out = tmp_path / "v.json"
-    assert val_fullsize.main([f"a={ck}", "--data", str(root), "--splits", str(splits),
-                              "--out", str(out)]) == 0
-    assert json.loads(out.read_text())["results"]["a"]["frames"] == len(val)
+    assert val_fullsize.main([f"a={ck}", f"b={ck}", "--data", str(root), "--splits",
+                              str(splits), "--out", str(out)]) == 0
+    res = json.loads(out.read_text())["results"]
+    assert res["a"]["frames"] == len(res["a"]["per_frame"]) == len(val)
+    assert res["b"]["vs_a"] == {"median_paired_diff": 0.0, "ci95": [0.0, 0.0]}  # the same model
     with pytest.raises(SystemExit):
         val_fullsize.main([str(ck), "--data", str(root), "--splits", str(splits)])
