@@ -28,13 +28,12 @@ sys.path.insert(0, str(ROOT))
 
 import numpy as np  # noqa: E402
 import torch  # noqa: E402
-from torch.utils.data import DataLoader  # noqa: E402
 
 from deploy.fileio import write_json_atomic  # noqa: E402
 from deploy.preprocess import image_hw, probability_mask  # noqa: E402
-from lumenseg.data.dataset import SequenceDataset  # noqa: E402
 from lumenseg.data.format import load_dataset, read_mask  # noqa: E402
 from lumenseg.data.splits import load_splits, split_items  # noqa: E402
+from lumenseg.evaluation.evaluate import predict_model  # noqa: E402
 from lumenseg.metrics import segmentation_scores  # noqa: E402
 from lumenseg.training.finetune import load_weights_model  # noqa: E402
 
@@ -50,21 +49,15 @@ def val_dsc(spec: str, data: str | Path, splits: str | Path, split: str = "final
     ds = load_dataset(data)
     _, val = split_items(load_splits(splits), ds, split)
     size = image_hw(meta["image_size"])
-    sds = SequenceDataset(ds.cases, int(meta.get("n_frames", 3)), size, None, list(val))
     thr = float(meta.get("threshold", 0.5))
     grid = sorted({thr, *(thresholds or [])})
     by: dict[float, list[float]] = {t: [] for t in grid}
-    with torch.no_grad():
-        for b in DataLoader(sds, batch_size=batch, shuffle=False):
-            prob = torch.sigmoid(model(b["frames"]).float()).numpy()[:, 0]
-            for c, f, p in zip(b["case"], b["frame"].tolist(), prob, strict=True):
-                gt = (read_mask(ds.case(c).mask_path(f)) > 0).astype("uint8")
-                fov = sds.fov(c, gt.shape)
-                if fov is not None:
-                    gt = gt & fov
-                for t in grid:
-                    pred = probability_mask(p, gt.shape[:2], t)
-                    by[t].append(float(segmentation_scores(pred, gt)["dsc"]))
+    entry = {"model": model, "meta": meta}  # the evaluation's own prediction loop
+    for (c, f), p, _ in predict_model(entry, ds, list(val), batch, torch.device("cpu")):
+        gt = (read_mask(ds.case(c).mask_path(f)) > 0).astype("uint8")
+        for t in grid:
+            pred = probability_mask(p, gt.shape[:2], t)
+            by[t].append(float(segmentation_scores(pred, gt)["dsc"]))
     scores = by[thr]
     out = {"median_dsc": statistics.median(scores), "mean_dsc": statistics.fmean(scores),
            "frames": len(scores), "image_size": list(size), "threshold": thr,
