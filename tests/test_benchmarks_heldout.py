@@ -84,3 +84,41 @@ def test_val_fullsize_scores_a_checkpoint_on_the_val_frames(tmp_path: Path) -> N
     assert res["b"]["vs_a"] == {"median_paired_diff": 0.0, "ci95": [0.0, 0.0]}  # the same model
     with pytest.raises(SystemExit):
         val_fullsize.main([str(ck), "--data", str(root), "--splits", str(splits)])
+
+
+def test_label_depth_scores_labellings_and_models(tmp_path: Path) -> None:
+    """benchmarks/label_depth.py: the reference labels score 1 against themselves and less
+    against shrunken masks; a model is scored against every labelling and names its best."""
+    import shutil
+
+    import cv2
+    import label_depth
+    import numpy as np
+
+    from lumenseg.data.format import load_dataset
+    from lumenseg.data.splits import make_splits, save_splits
+    from lumenseg.data.toy import make_toy_dataset
+    from lumenseg.models import build_model
+    from lumenseg.training.checkpoint import save_checkpoint
+
+    root = make_toy_dataset(tmp_path / "ds", n_cases=6, n_frames=4, size=(48, 48))
+    ds = load_dataset(root)
+    splits = save_splits(tmp_path / "splits.json", make_splits(ds, test_cases=["case00", "case01"]))
+    shrunk = Path(shutil.copytree(root, tmp_path / "shrunk"))
+    for p in shrunk.rglob("masks/*.png"):
+        m = cv2.imread(str(p), cv2.IMREAD_GRAYSCALE)
+        cv2.imwrite(str(p), cv2.erode(m, np.ones((5, 5), np.uint8)))
+    model = build_model("sf", filters=[4, 8])
+    meta = {"kind": "sf", "filters": [4, 8], "image_size": [32, 32], "n_frames": 3,
+            "threshold": 0.5}
+    ck = save_checkpoint(tmp_path / "m.pt", {"model": model.state_dict(), "meta": meta})
+    r = label_depth.label_depth({"25": root, "24": shrunk}, splits, "test", {"m": str(ck)})
+    assert r["frames"] == 8 and r["labels"]["25"] == 1.0 and r["labels"]["24"] < 1.0
+    assert set(r["models"]["m"]["by_label"]) == {"25", "24"}
+    assert r["models"]["m"]["best"] in ("25", "24")
+    out = tmp_path / "l.json"
+    assert label_depth.main(["--data", f"25={root}", "--data", f"24={shrunk}", "--splits",
+                             str(splits), "--out", str(out)]) == 0
+    assert json.loads(out.read_text())["labels"]["25"] == 1.0
+    assert label_depth.main(["--data", f"25={tmp_path / 'none'}", "--splits", str(splits),
+                             "--out", str(out)]) == 2

@@ -1,13 +1,12 @@
 # @package _global_
-# The reference detector's recipe (ours, not the paper's), v9 (2026-12-21): v6's recipe at 160 px
-# input with coverage targets (data.mask_resize=area) and at most 36 epochs. v6 (2026-12-14): v2's recipe with
+# The reference detector's recipe (ours, not the paper's), v6 (2026-12-14): v2's recipe with
 # loss.name=bce_dice (v2: the paper's L_DSC), early stopping after 8 epochs (v4: 6) and the
 # real-frame effects on 30 % of the training windows (v5: none); SF and MF train side by side
 # (ablate.parallel=auto). docs/results/2026-12-14-reference-v6.md has v4, v5 and v6.
 # v2 took about 64 min on 2 CPU cores with SF and MF one after another; v4's training 27.5 min
 # side by side (docs/training.md "The reference model"). v3 (30 epochs, optim.schedule=cosine)
 # scored lower on the held-out set and was not shipped (docs/results/2026-12-14-reference-v3.md).
-# The paper's network (SF + MF, then the two-branch network fine-tuned jointly),
+# 128 px input, the paper's network (SF + MF, then the two-branch network fine-tuned jointly),
 # trained on scripted camera paths plus the views the robot meets in closed loop (perturbed
 # oracle navigation and centring trials, wall clips):
 #   lumenseg-synth out=data/reference cases=22 frames=40 test_cases=2 seed=7
@@ -17,8 +16,7 @@
 name: reference
 threads: 1                   # one torch thread: two were no faster on the 2-core VM (docs/training.md)
 data:
-  image_size: 160            # v9: 160 px (v6: 128); at 128 px the members plateau lower (docs/results/2026-12-21-reference-v9.md)
-  mask_resize: area          # v9: soft targets, the lumen's coverage of each input pixel (v6: nearest)
+  image_size: 128
   workers: 0
   augment:
     hue: 0.15                # +/- 54 deg of hue (default 0.08): the appearance range between the training hues
@@ -26,11 +24,13 @@ data:
   split:
     val_fraction: 0.2
 train:
-  max_epochs: 36             # v9: 36 (v1: 12, v2-v6: 24); at 160 px the members still improved at epoch 24
+  max_epochs: 24             # v1 (2026-12-13): 12; SF was still improving at its last epoch
   batch_size: 8
   lr: 1.0e-3
   early_stopping_patience: 8 # v4: 6, which stopped v4's MF one epoch after its lr drop (epoch 18 of
-                             # 24, val DSC best at 12): 8 = the plateau's 4 + 4 epochs at the lower lr
+                             # 24, val DSC best at 12). 8 leaves 3 epochs at the lower lr, not 4:
+                             # ReduceLROnPlateau drops the lr after patience + 1 = 5 epochs without a
+                             # better val DSC (2026-12-21, docs/results/2026-12-21-reference-v9.md)
   progress: false
 loss:
   name: bce_dice             # v4: BCE + Dice (ours); the paper trains with L_DSC (loss.name=dice, v2)
