@@ -122,3 +122,42 @@ def test_label_depth_scores_labellings_and_models(tmp_path: Path) -> None:
     assert json.loads(out.read_text())["labels"]["25"] == 1.0
     assert label_depth.main(["--data", f"25={tmp_path / 'none'}", "--splits", str(splits),
                              "--out", str(out)]) == 2
+
+
+def test_flip_tta_is_flip_equivariant_and_scores_every_frame(tmp_path: Path) -> None:
+    """benchmarks/flip_tta.py: averaging over the four flips makes any model's output flip
+    with its input (which a wrong flip-back breaks), the plain kind is the model itself, and
+    every test frame is scored."""
+    import flip_tta
+    import torch
+
+    from lumenseg.data.format import load_dataset
+    from lumenseg.data.splits import make_splits, save_splits
+    from lumenseg.data.toy import make_toy_dataset
+    from lumenseg.models import build_model
+    from lumenseg.training.checkpoint import save_checkpoint
+
+    torch.manual_seed(0)
+    model = build_model("sf", filters=[4, 8]).eval()
+    x = torch.rand(2, 3, 3, 32, 32)  # N, T, C, H, W
+    with torch.no_grad():
+        tta = flip_tta.FlipTTA(model, flip_tta.FLIPS["hvflip"])
+        assert torch.allclose(tta(x.flip(-1)), tta(x).flip(-1), atol=1e-4)
+        assert torch.allclose(tta(x.flip(-2)), tta(x).flip(-2), atol=1e-4)
+        plain = flip_tta.FlipTTA(model, flip_tta.FLIPS["plain"])
+        assert torch.allclose(torch.sigmoid(plain(x)), torch.sigmoid(model(x)), atol=1e-5)
+        assert not torch.allclose(model(x.flip(-1)), model(x).flip(-1), atol=1e-4)
+    root = make_toy_dataset(tmp_path / "ds", n_cases=6, n_frames=4, size=(48, 48))
+    splits = save_splits(tmp_path / "splits.json",
+                         make_splits(load_dataset(root), test_cases=["case00", "case01"]))
+    meta = {"kind": "sf", "filters": [4, 8], "image_size": [32, 32], "n_frames": 3,
+            "threshold": 0.5}
+    ck = save_checkpoint(tmp_path / "m.pt", {"model": model.state_dict(), "meta": meta})
+    out = tmp_path / "f.json"
+    assert flip_tta.main(["--model", str(ck), "--data", str(root), "--splits", str(splits),
+                          "--out", str(out)]) == 0
+    res = json.loads(out.read_text())["results"]
+    assert res["plain"]["frames"] == res["hvflip"]["frames"] == 8
+    assert "vs_plain" in res["hflip"] and "vs_plain" not in res["plain"]
+    assert flip_tta.main(["--model", str(tmp_path / "none.pt"), "--data", str(root),
+                          "--splits", str(splits), "--out", str(out)]) == 2
