@@ -58,9 +58,10 @@ def open_source(source: str) -> cv2.VideoCapture:
 
 
 def run(model: str, source: str, out: Path, threads: int | None = None,
-        max_frames: int | None = None, backend: str = "auto", precision: str = "auto") -> dict:
+        max_frames: int | None = None, backend: str = "auto", precision: str = "auto",
+        tta: str = "none") -> dict:
     """Annotate every frame of ``source`` into ``out`` (mp4, written atomically); return stats."""
-    det = LumenDetector(model, threads=threads, backend=backend, precision=precision)
+    det = LumenDetector(model, threads=threads, backend=backend, precision=precision, tta=tta)
     cap = open_source(source)
     fps = cap.get(cv2.CAP_PROP_FPS)
     fps = fps if fps and np.isfinite(fps) and fps > 0 else 10.0
@@ -108,13 +109,16 @@ def _parser() -> argparse.ArgumentParser:
     p.add_argument("--max-frames", type=int, default=None, help="stop after N frames")
     p.add_argument("--backend", default="auto", help="auto | onnxruntime | openvino")
     p.add_argument("--precision", default="auto", help="auto | fp32 | bf16 | int8")
+    p.add_argument("--tta", default="none",
+                   help="none | hflip | hvflip: flip test-time augmentation (2x / 4x the inference)")
     return p
 
 
 def _run(a: argparse.Namespace) -> None:
     out = a.out or (Path(f"camera{a.source}_annotated.mp4") if a.source.isdigit()
                     else Path(a.source).with_name(Path(a.source).stem + "_annotated.mp4"))
-    stats = run(a.model, a.source, out, a.threads, a.max_frames, a.backend, a.precision)
+    stats = run(a.model, a.source, out, a.threads, a.max_frames, a.backend, a.precision,
+                a.tta)
     print(f"{stats['frames']} frames, lumen found in {100 * stats['found_fraction']:.0f}%, "
           f"p50 {stats['latency_p50_ms']:.1f} ms/frame ({stats['runtime']}) -> {stats['out']}")
     misses = {k: v for k, v in stats["reasons"].items() if k != "ok"}

@@ -83,6 +83,10 @@ class Detection:
 
 
 POSTPROCESS = ("camera", "network", "legacy")  # LumenDetector(postprocess=...)
+# LumenDetector(tta=...): the extra views (flipped axes of the [N, T, 3, H, W] window) whose
+# flipped-back probabilities are averaged with the plain one (benchmarks/flip_tta.py)
+TTA_FLIPS: dict[str, tuple[tuple[int, ...], ...]] = {
+    "none": (), "hflip": ((-1,),), "hvflip": ((-1,), (-2,), (-1, -2))}
 
 
 class LumenDetector:
@@ -115,6 +119,11 @@ class LumenDetector:
     ``Detection.mask`` is read; cheaper still, but the rule's mean probabilities are then taken
     over network pixels, which accepts more pixel-noise maps than the camera path (see
     docs/export-deploy.md). "legacy": the original code, kept for benchmarks and parity tests.
+    tta: none | hflip | hvflip: flip test-time augmentation (ours, not the paper's): the network
+    also sees the window flipped left-right (hflip) or in all four flips (hvflip), and the
+    flipped-back probabilities are averaged before the threshold, at 2x / 4x the inference.
+    The shipped reference model gains 0.006-0.009 median DSC with hvflip on unseen synthetic
+    cases (docs/results/2026-12-21-reference-v9.md); closed-loop effect not measured yet.
     """
 
     def __init__(self, model_path: str | os.PathLike, threads: int | None = None,
@@ -123,7 +132,10 @@ class LumenDetector:
                  decision: DecisionRule | dict | None = None,
                  fov: str | dict | None = "auto",
                  backend: str = "auto", precision: str = "auto", members: str = "auto",
-                 postprocess: str = "camera") -> None:
+                 postprocess: str = "camera", tta: str = "none") -> None:
+        if tta not in TTA_FLIPS:
+            raise ValueError(f"LumenDetector: tta={tta!r}, expected one of {', '.join(TTA_FLIPS)}")
+        self.tta, self._tta_flips = tta, TTA_FLIPS[tta]
         if postprocess not in POSTPROCESS:
             raise ValueError(f"LumenDetector: postprocess={postprocess!r}, expected one of "
                              f"{', '.join(POSTPROCESS)}")
@@ -196,7 +208,8 @@ class LumenDetector:
         """One token-like line for logs and telemetry, e.g. 'openvino/int8 threads=2
         members=parallel post=network'."""
         par = "parallel" if getattr(self.session, "parallel", False) else "graph"
-        return f"{self.runtime} threads={self.threads} members={par} post={self.postprocess}"
+        return (f"{self.runtime} threads={self.threads} members={par} post={self.postprocess}"
+                + (f" tta={self.tta}" if self._tta_flips else ""))
 
     def _warm_up(self) -> None:
         x = np.zeros((1, self.T, 3, *self.size), dtype=np.float32)
@@ -210,8 +223,16 @@ class LumenDetector:
         self._fov.reset()
 
     def predict(self, window: np.ndarray) -> np.ndarray:
-        """Run the network on a float32 [N, T, 3, H, W] window -> probabilities [N, 1, H, W]."""
-        return self.session.run(window)
+        """Run the network on a float32 [N, T, 3, H, W] window -> probabilities [N, 1, H, W]
+        (averaged over the ``tta`` flips)."""
+        p = self.session.run(window)
+        if not self._tta_flips:
+            return p
+        acc = np.array(p, dtype=np.float32, copy=True)  # the session may reuse its output
+        for axes in self._tta_flips:
+            acc += np.flip(self.session.run(np.ascontiguousarray(np.flip(window, axes))), axes)
+        acc *= np.float32(1.0 / (1 + len(self._tta_flips)))
+        return acc
 
     def update(self, frame_bgr: np.ndarray) -> Detection:
         """Push one camera frame (BGR uint8 HxWx3, any size) and detect the lumen in it."""

@@ -56,18 +56,19 @@ class OracleDetector:
 
 def make_detector(kind: str, model_path: str | None = None, rig=None, threads: int | None = None,
                   window: int = 4, noise_px: float = 0.0, seed: int = 0,
-                  max_area: float | None = None):
+                  max_area: float | None = None, tta: str = "none"):
     """Build ``onnx`` (deploy.LumenDetector, imported lazily), ``oracle`` (needs the rig's mask)
     or ``darkest`` (deploy.darkest, the dark-region baseline).
     ``max_area``: the "no lumen" area rule (fraction of the frame; None = deploy.decision's
-    default); ``model_path`` may be ``reference`` (models/reference/)."""
+    default); ``model_path`` may be ``reference`` (models/reference/); ``tta``: the onnx
+    detector's flip test-time augmentation (none | hflip | hvflip)."""
     if kind == "onnx":
         if not model_path:
             raise ValueError("detector=onnx needs model_path=PATH (an exported model.onnx or its folder)")
         from deploy import LumenDetector  # lazy: deploy pulls onnxruntime
 
         rule = None if max_area is None else {"max_area": float(max_area)}
-        return LumenDetector(str(model_path), threads=threads, decision=rule)
+        return LumenDetector(str(model_path), threads=threads, decision=rule, tta=str(tta))
     if kind == "darkest":  # the classical dark-region baseline (deploy.darkest), no model
         from deploy.darkest import DarkestRegionDetector
 

@@ -231,7 +231,8 @@ def _detector_config(plain: dict, det_kind: str, models: dict):
         return base, None
     path = models.get(det_kind, base.get("model_path"))
     base["model_path"] = path
-    return base, make_detector("onnx", path, None, base.get("threads"))
+    return base, make_detector("onnx", path, None, base.get("threads"),
+                               tta=str(base.get("tta") or "none"))
 
 
 def _trial_start(task: str, vcfg: dict, s: int, exp: dict):

@@ -148,7 +148,7 @@ class _RigSession:
         centerline = path_model(entry["model_path"], entry["goal_mm"]) if entry else None
         detector = make_detector(self.det_kind, plain.get("model_path"), rig, plain.get("threads"),
                                  noise_px=float(plain["rig"]["oracle_noise_px"] or 0.0),
-                                 seed=self.seed)
+                                 seed=self.seed, tta=str(plain.get("tta") or "none"))
         operator.confirm(f"Path {path}: mount mould {path}" + (
             f" (registered {entry['time']}, corner RMS {entry['corner_rms_mm']:.2f} mm)"
             if entry else "") + "; the robot will straighten and retract to the opening")

@@ -65,7 +65,8 @@ def run_loop(cfg: Mapping, rig, telemetry_path: Path, seed: int = 0, detector=No
     if detector is None:
         detector = make_detector(cfg["detector"], cfg.get("model_path"), rig, cfg.get("threads"),
                                  noise_px=float(cfg["rig"]["oracle_noise_px"] or 0.0),
-                                 seed=seed, max_area=ctrl.max_area)
+                                 seed=seed, max_area=ctrl.max_area,
+                                 tta=str(cfg.get("tta") or "none"))
     if getattr(detector, "runtime", None):  # deploy.LumenDetector: which backend/precision
         log(f"detector runtime {getattr(detector, 'runtime_label', detector.runtime)} "
             f"({detector.choice.reason})")

@@ -175,6 +175,12 @@ def check_servo_config(cfg: Mapping) -> None:
                 if isinstance(x, bool | str) or not isinstance(x, int | float):
                     raise ValueError(f"J={J!r}: expected numbers, got {x!r}")
         # a non-finite J is a run-time abort (the loop's first tick), not bad input
+    tta = cfg.get("tta") or "none"
+    if tta != "none":
+        from deploy.detector import TTA_FLIPS  # lazy: deploy.detector pulls the runtimes' code
+
+        if tta not in TTA_FLIPS:
+            raise ValueError(f"tta={tta!r}: expected one of {', '.join(TTA_FLIPS)}")
     if cfg.get("detector") == "onnx" and not cfg.get("model_path") and cfg.get("task") == "run":
         raise ValueError("detector=onnx needs model_path=PATH (an exported model.onnx or its folder)")
     rig = cfg.get("rig") or {}

@@ -140,3 +140,35 @@ def test_empty_frame_is_a_value_error(red_folder):
     """A 0x0 frame is the documented ValueError, not a cv2.error (issue 14.8)."""
     with pytest.raises(ValueError, match="empty 0x0"):
         LumenDetector(red_folder).update(np.zeros((0, 0, 3), np.uint8))
+
+
+def test_flip_tta_averages_flipped_back_views(red_folder, disk_frame):
+    """tta=hflip/hvflip: each view's probabilities are flipped back before the average, so a
+    per-pixel model (flip-equivariant) gives exactly the plain answer on an off-centre disk,
+    and a session whose output ignores its input is averaged into the flips' mean."""
+    frame = disk_frame(64, 64, 20, 40, 9)
+    plain = LumenDetector(red_folder, fov=None)
+    for tta in ("hflip", "hvflip"):
+        det = LumenDetector(red_folder, fov=None, tta=tta)
+        assert det.runtime_label.endswith(f"tta={tta}")
+        for _ in range(3):
+            a, b = plain.update(frame), det.update(frame)
+        assert b.found and np.allclose(b.raw_center, a.raw_center, atol=1e-3)
+        assert np.array_equal(b.mask, a.mask)
+
+    class Fixed:  # a left-to-right ramp, whatever the input
+        def run(self, x):
+            return np.broadcast_to(np.linspace(0, 1, 8, dtype=np.float32), (1, 1, 4, 8)).copy()
+
+    det = LumenDetector(red_folder, fov=None, tta="hflip")
+    det.session = Fixed()
+    got = det.predict(np.zeros((1, 3, 3, 4, 8), np.float32))
+    assert np.allclose(got, 0.5)  # ramp + its mirror image
+    det = LumenDetector(red_folder, fov=None, tta="none")
+    det.session = Fixed()
+    assert not np.allclose(det.predict(np.zeros((1, 3, 3, 4, 8), np.float32)), 0.5)
+    with pytest.raises(ValueError, match="tta='d8'"):
+        LumenDetector(red_folder, tta="d8")
+    from servo.detection import make_detector  # lumenseg-servo's tta= reaches the detector
+
+    assert make_detector("onnx", str(red_folder), tta="hvflip").tta == "hvflip"

@@ -231,6 +231,7 @@ CONFIG_FAULTS = [
     ("calibration.n_avg=0", "calibration.n_avg=0"),
     ("rig.drop_prob=2", "rig.drop_prob=2"),
     ("J=[[1,2]]", "J=[[1, 2]]"),
+    ("tta=d8", "tta='d8': expected one of none, hflip, hvflip"),
 ]
 
 
