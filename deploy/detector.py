@@ -123,7 +123,8 @@ class LumenDetector:
     also sees the window flipped left-right (hflip) or in all four flips (hvflip), and the
     flipped-back probabilities are averaged before the threshold, at 2x / 4x the inference.
     The shipped reference model gains 0.006-0.009 median DSC with hvflip on unseen synthetic
-    cases (docs/results/2026-12-21-reference-v9.md); closed-loop effect not measured yet.
+    cases, but loses a lumen in the image corner that the plain model finds (one of 10
+    centring trials; docs/results/2026-12-21-reference-v9.md).
     """
 
     def __init__(self, model_path: str | os.PathLike, threads: int | None = None,
