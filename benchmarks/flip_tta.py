@@ -4,8 +4,8 @@ The network sees each window as it is and flipped (``hflip``: left-right; ``hvfl
 flips of the square input), each probability map is flipped back and the maps are averaged
 before the threshold. The models were trained with flips and 90-degree rotations (the paper's
 augmentations), so each view is a fair guess and the average has less boundary noise. Ours, not
-the paper's; the detector does not do it (a measurement of what it would gain, at 2x / 4x the
-inference).
+the paper's. The detector's opt-in ``LumenDetector(tta=...)`` does the same average in numpy
+(at 2x / 4x the inference); this script measures it on a dataset with the PyTorch model.
 
     python benchmarks/flip_tta.py --data data/heldout_fresh \
         --splits runs/heldout/heldout_fresh_splits.json --split test --model models/reference \
