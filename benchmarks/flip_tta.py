@@ -28,18 +28,18 @@ sys.path.insert(0, str(ROOT))
 
 import numpy as np  # noqa: E402
 import torch  # noqa: E402
+from val_fullsize import paired_median_diff, score_frames  # noqa: E402
 
+from deploy.detector import TTA_FLIPS  # noqa: E402
 from deploy.fileio import write_json_atomic  # noqa: E402
-from deploy.preprocess import probability_mask  # noqa: E402
-from lumenseg.data.format import load_dataset, read_mask  # noqa: E402
+from lumenseg.data.format import load_dataset  # noqa: E402
 from lumenseg.data.splits import load_splits, split_items  # noqa: E402
-from lumenseg.evaluation.evaluate import predict_model  # noqa: E402
-from lumenseg.metrics import segmentation_scores  # noqa: E402
 from lumenseg.training.finetune import load_weights_model  # noqa: E402
 
 OUT = ROOT / "benchmarks" / "results" / "flip_tta.json"
+# the detector's flip sets (deploy.detector.TTA_FLIPS) with the plain view first; "none" is "plain"
 FLIPS: dict[str, list[tuple[int, ...]]] = {
-    "plain": [()], "hflip": [(), (-1,)], "hvflip": [(), (-1,), (-2,), (-1, -2)]}
+    ("plain" if k == "none" else k): [(), *v] for k, v in TTA_FLIPS.items()}
 
 
 class FlipTTA(torch.nn.Module):
@@ -65,28 +65,18 @@ def flip_tta(spec: str, data: str | Path, splits: str | Path, split: str = "test
     model.eval()
     ds = load_dataset(data)
     _, items = split_items(load_splits(splits), ds, split)
+    thr = float(meta.get("threshold", 0.5))
     out: dict = {}
     for kind in kinds:
-        scores = []
         with torch.no_grad():
-            for (c, f), p, thr in predict_model({"model": FlipTTA(model, FLIPS[kind]), "meta": meta},
-                                                ds, list(items), 16, torch.device("cpu")):
-                gt = (read_mask(ds.case(c).mask_path(f)) > 0).astype("uint8")
-                scores.append(float(segmentation_scores(probability_mask(p, gt.shape[:2], thr),
-                                                        gt)["dsc"]))
+            scores = score_frames(FlipTTA(model, FLIPS[kind]), meta, ds, items, [thr])[thr]
         out[kind] = {"median_dsc": statistics.median(scores), "mean_dsc": statistics.fmean(scores),
                      "frames": len(scores), "per_frame": scores}
-    if "plain" in out:
-        rng = np.random.default_rng(0)
-        base = np.asarray(out["plain"]["per_frame"])
-        for kind in out:
-            if kind == "plain":
-                continue
-            d = np.asarray(out[kind]["per_frame"]) - base
-            boot = np.median(d[rng.integers(0, len(d), (2000, len(d)))], axis=1)
-            lo, hi = np.percentile(boot, [2.5, 97.5])
-            out[kind]["vs_plain"] = {"median_paired_diff": float(np.median(d)),
-                                     "ci95": [float(lo), float(hi)]}
+    rng = np.random.default_rng(0)
+    for kind in out:
+        if kind != "plain" and "plain" in out:
+            out[kind]["vs_plain"] = paired_median_diff(out[kind]["per_frame"],
+                                                       out["plain"]["per_frame"], rng)
     return out
 
 

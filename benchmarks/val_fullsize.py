@@ -40,6 +40,28 @@ from lumenseg.training.finetune import load_weights_model  # noqa: E402
 OUT = ROOT / "benchmarks" / "results" / "val_fullsize.json"
 
 
+def score_frames(model, meta: dict, ds, items: list, thresholds: list[float],
+                 batch: int = 16) -> dict[float, list]:
+    """{threshold: [DSC per item]}: ``model`` (meta: its input size, T) on ``items`` of ``ds``,
+    each probability map resized to the frame and thresholded (the detector's rule)."""
+    by: dict[float, list[float]] = {t: [] for t in thresholds}
+    entry = {"model": model, "meta": meta}  # the evaluation's own prediction loop
+    for (c, f), p, _ in predict_model(entry, ds, list(items), batch, torch.device("cpu")):
+        gt = (read_mask(ds.case(c).mask_path(f)) > 0).astype("uint8")
+        for t in thresholds:
+            by[t].append(float(segmentation_scores(probability_mask(p, gt.shape[:2], t), gt)["dsc"]))
+    return by
+
+
+def paired_median_diff(scores: list[float], base: list[float], rng: np.random.Generator) -> dict:
+    """The median of ``scores - base`` frame by frame and its 95 % bootstrap interval (2,000
+    resamples of the frames drawn from ``rng``; one rng, seed 0, per run of comparisons)."""
+    d = np.asarray(scores) - np.asarray(base)
+    boot = np.median(d[rng.integers(0, len(d), (2000, len(d)))], axis=1)
+    lo, hi = np.percentile(boot, [2.5, 97.5])
+    return {"median_paired_diff": float(np.median(d)), "ci95": [float(lo), float(hi)]}
+
+
 def val_dsc(spec: str, data: str | Path, splits: str | Path, split: str = "final",
             batch: int = 16, thresholds: list[float] | None = None) -> dict:
     """{median, mean, frames, image_size} of model ``spec`` on the val frames of ``split`` at
@@ -51,13 +73,7 @@ def val_dsc(spec: str, data: str | Path, splits: str | Path, split: str = "final
     size = image_hw(meta["image_size"])
     thr = float(meta.get("threshold", 0.5))
     grid = sorted({thr, *(thresholds or [])})
-    by: dict[float, list[float]] = {t: [] for t in grid}
-    entry = {"model": model, "meta": meta}  # the evaluation's own prediction loop
-    for (c, f), p, _ in predict_model(entry, ds, list(val), batch, torch.device("cpu")):
-        gt = (read_mask(ds.case(c).mask_path(f)) > 0).astype("uint8")
-        for t in grid:
-            pred = probability_mask(p, gt.shape[:2], t)
-            by[t].append(float(segmentation_scores(pred, gt)["dsc"]))
+    by = score_frames(model, meta, ds, val, grid, batch)
     scores = by[thr]
     out = {"median_dsc": statistics.median(scores), "mean_dsc": statistics.fmean(scores),
            "frames": len(scores), "image_size": list(size), "threshold": thr,
@@ -92,17 +108,13 @@ def main(argv: list[str] | None = None) -> int:
               + (f"; best {r['best']['median_dsc']:.4f} at {r['best']['threshold']:g}"
                  if "best" in r else ""))
     names = list(res)
-    if len(names) >= 2:  # paired bootstrap of the median difference, every model vs the first
-        rng = np.random.default_rng(0)
-        base = np.asarray(res[names[0]]["per_frame"])
-        for name in names[1:]:
-            d = np.asarray(res[name]["per_frame"]) - base
-            boot = np.median(d[rng.integers(0, len(d), (2000, len(d)))], axis=1)
-            lo, hi = np.percentile(boot, [2.5, 97.5])
-            res[name]["vs_" + names[0]] = {"median_paired_diff": float(np.median(d)),
-                                           "ci95": [float(lo), float(hi)]}
-            print(f"{name} - {names[0]}: paired median difference {np.median(d):+.4f} "
-                  f"(95 % bootstrap CI {lo:+.4f} .. {hi:+.4f})")
+    rng = np.random.default_rng(0)
+    for name in names[1:]:  # paired bootstrap of the median difference, every model vs the first
+        vs = res[name]["vs_" + names[0]] = paired_median_diff(res[name]["per_frame"],
+                                                              res[names[0]]["per_frame"], rng)
+        lo, hi = vs["ci95"]
+        print(f"{name} - {names[0]}: paired median difference {vs['median_paired_diff']:+.4f} "
+              f"(95 % bootstrap CI {lo:+.4f} .. {hi:+.4f})")
     write_json_atomic(a.out, {"benchmark": "val_fullsize", "data": str(a.data),
                               "splits": str(a.splits), "split": a.split, "results": res})
     return 0
