@@ -87,7 +87,7 @@ def label_depth(sets: dict[str, Path], splits: Path, split: str = "test",
 def _pair(s: str, what: str) -> tuple[str, str]:
     name, _, path = s.partition("=")
     if not name or not path:
-        raise SystemExit(f"error: {what} {s!r}: expected NAME=PATH")
+        raise ValueError(f"{what} {s!r}: expected NAME=PATH")
     return name, path
 
 
@@ -101,9 +101,9 @@ def main(argv: list[str] | None = None) -> int:
     ap.add_argument("--out", type=Path, default=OUT)
     a = ap.parse_args(argv)
     torch.set_num_threads(1)
-    sets = dict(_pair(s, "--data") for s in a.data)
-    models = dict(_pair(s, "model") for s in a.models)
     try:
+        sets = dict(_pair(s, "--data") for s in a.data)
+        models = dict(_pair(s, "model") for s in a.models)
         res = label_depth({k: Path(v) for k, v in sets.items()}, a.splits, a.split, models)
     except (OSError, ValueError, KeyError) as e:  # bad input: one line, exit 2
         print(f"error: {e}", file=sys.stderr)

@@ -122,6 +122,7 @@ def test_label_depth_scores_labellings_and_models(tmp_path: Path) -> None:
     assert json.loads(out.read_text())["labels"]["25"] == 1.0
     assert label_depth.main(["--data", f"25={tmp_path / 'none'}", "--splits", str(splits),
                              "--out", str(out)]) == 2
+    assert label_depth.main(["--data", str(root), "--splits", str(splits), "--out", str(out)]) == 2
 
 
 def test_flip_tta_is_flip_equivariant_and_scores_every_frame(tmp_path: Path) -> None:
