@@ -52,6 +52,8 @@ def test_experiment_reference_and_input_sizes(compose_train) -> None:
     assert compose_train().data.image_size == 128  # the default input
     assert compose_train("experiment=paper").data.image_size == 256  # the paper's
     cfg = compose_train("experiment=reference", "model=ensemble")
-    assert cfg.name == "reference" and cfg.data.image_size == 128 and cfg.threads == 1
+    assert cfg.name == "reference" and cfg.data.image_size == 160 and cfg.threads == 1
+    assert cfg.data.mask_resize == "area" and cfg.train.max_epochs == 36
+    assert cfg.train.early_stopping_patience == 12
     assert cfg.model.mode == "joint" and cfg.model.joint.max_epochs == 3
     assert cfg.run_dir == "runs/reference/ensemble/final"
