@@ -96,7 +96,9 @@ def render_model_card(info: dict) -> str:
         f"{_f(', '.join((info.get('runtimes') or {}).get('shipped') or []) or None)}"
         + (f"; checked but not shipped: {', '.join(info['runtimes']['not_shipped'])} "
            "(re-export with `runtimes=auto` for those)"
-           if (info.get("runtimes") or {}).get("not_shipped") else "") + ".",
+           if (info.get("runtimes") or {}).get("not_shipped") else "")
+        + (f"; failed the export's parity rule: {', '.join(info['runtimes']['refused'])}"
+           if (info.get("runtimes") or {}).get("refused") else "") + ".",
         "",
         "## Data",
         "",
@@ -155,22 +157,24 @@ def _copy_runtimes(exp: Path, out: Path, extra: tuple[str, ...]) -> tuple[list[s
     dropped, so the detector never looks for a file that is not there. Returns (shipped runtimes
     that passed, dropped runtimes)."""
     manifest = read_json(exp / "manifest.json", "manifest.json")
-    kept, shipped, dropped = {}, [], []
+    kept, shipped, dropped, copied = {}, [], [], set()
     for k, c in (manifest.get("checks") or {}).items():
         rel = Path(str(c.get("model") or "model.onnx"))
         sub = rel.parent.as_posix()
         if sub != "." and (sub not in extra or not (exp / rel).is_file()):
             dropped.append(k)
             continue
-        if sub != ".":
+        if sub != "." and sub not in copied:
             if (out / sub).exists():
                 shutil.rmtree(out / sub)
             shutil.copytree(exp / sub, out / sub)
+            copied.add(sub)
         kept[k] = c
         if c.get("passed"):
             shipped.append(k)
-    for sub in ("int8", "int8_nncf"):  # a previous version's folder that this one does not ship
-        if sub not in extra and (out / sub).is_dir():
+    # a previous version's folder that this one does not ship (left out, or its checks refused)
+    for sub in ("int8", "int8_nncf"):
+        if sub not in copied and (out / sub).is_dir():
             shutil.rmtree(out / sub)
     if manifest.get("checks"):
         manifest["checks"] = kept
@@ -202,6 +206,8 @@ def publish(rounds_dir: str | Path, out: str | Path = DEFAULT_OUT, round_k: int 
     out.mkdir(parents=True, exist_ok=True)
     shutil.copy2(exp / "model.onnx", out / "model.onnx")
     shipped, dropped = _copy_runtimes(exp, out, extra)
+    refused = sorted(k for k, c in (read_json(exp / "manifest.json", "manifest.json")
+                                    .get("checks") or {}).items() if not c.get("passed"))
     ck = torch.load(src_run / "checkpoint_final.pt",
                     map_location="cpu", weights_only=True)
     meta = ck["meta"]
@@ -232,7 +238,9 @@ def publish(rounds_dir: str | Path, out: str | Path = DEFAULT_OUT, round_k: int 
                  "test_cases": ds.get("test_cases")},
         "heldout": row.get("heldout_median_dsc"), "closed_loop": row.get("closed_loop"),
         "seconds": row.get("seconds"), "cpu_seconds": row.get("cpu_seconds"),
-        "runtimes": {"shipped": shipped, "not_shipped": dropped},
+        "runtimes": {"shipped": shipped,
+                     "not_shipped": [k for k in dropped if k not in refused],
+                     "refused": refused},
         "runtime_folders": sorted(d for d in extra if (out / d).is_dir()),
     }
     (out / "MODEL_CARD.md").write_text(render_model_card(info))

@@ -205,6 +205,10 @@ def test_model_card_renders_missing_numbers_as_na():
     card = render_model_card({"name": "x", "heldout": {"ensemble": 0.91}})
     assert "| ensemble | 0.910 |" in card and "n/a" in card and "Known failure modes" in card
     assert "trained with n/a" in card  # no loss given: not claimed to be the paper's
+    card = render_model_card({"name": "x", "runtimes": {"shipped": ["onnxruntime/fp32"],
+                                                        "refused": ["openvino/int8"]}})
+    assert "failed the export's parity rule: openvino/int8" in card
+    assert "checked but not shipped" not in card
     card = render_model_card({"name": "x", "loss": "bce_dice"})
     assert "BCE + Dice (ours; the paper trains with L_DSC)" in card and "the BCE + Dice loss" in card
 
@@ -239,3 +243,20 @@ def test_model_card_ships_model_onnx_and_the_nncf_int8_only(tmp_path):
     assert set(m["checks"]) == {"onnxruntime/fp32", "openvino/bf16", "openvino/int8"}
     assert (out / "int8_nncf" / "model.onnx").read_bytes() == b"int8_nncf"
     assert not (out / "int8").exists()
+
+
+def test_model_card_removes_a_previous_int8_folder_whose_checks_were_refused(tmp_path):
+    """An export whose INT8 checks failed (not in its manifest) leaves no stale int8_nncf/ of
+    the previous version in the published folder."""
+    from lumenseg.model_card import _copy_runtimes
+
+    exp, out = tmp_path / "exp", tmp_path / "out"
+    (exp / "int8_nncf").mkdir(parents=True)  # written by the export, but refused
+    (exp / "int8_nncf" / "model.onnx").write_bytes(b"new")
+    (out / "int8_nncf").mkdir(parents=True)  # the previous version's INT8 file
+    (out / "int8_nncf" / "model.onnx").write_bytes(b"old")
+    checks = {"onnxruntime/fp32": {"model": "model.onnx", "passed": True}}
+    (exp / "manifest.json").write_text(json.dumps({"sha256": "x", "checks": checks}))
+    shipped, dropped = _copy_runtimes(exp, out, ("int8_nncf",))
+    assert shipped == ["onnxruntime/fp32"] and dropped == []
+    assert not (out / "int8_nncf").exists()
