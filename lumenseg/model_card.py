@@ -161,8 +161,8 @@ def _copy_runtimes(exp: Path, out: Path, extra: tuple[str, ...]) -> tuple[list[s
     for k, c in (manifest.get("checks") or {}).items():
         rel = Path(str(c.get("model") or "model.onnx"))
         sub = rel.parent.as_posix()
-        if sub != "." and (sub not in extra or not (exp / rel).is_file()):
-            dropped.append(k)
+        if sub != "." and (sub not in extra or not c.get("passed") or not (exp / rel).is_file()):
+            dropped.append(k)  # left out, refused at export (its file would be dead weight), or absent
             continue
         if sub != "." and sub not in copied:
             if (out / sub).exists():

@@ -260,3 +260,10 @@ def test_model_card_removes_a_previous_int8_folder_whose_checks_were_refused(tmp
     shipped, dropped = _copy_runtimes(exp, out, ("int8_nncf",))
     assert shipped == ["onnxruntime/fp32"] and dropped == []
     assert not (out / "int8_nncf").exists()
+    # a refused check naming the shipped folder: neither the check nor its file ships
+    checks["openvino/int8"] = {"model": "int8_nncf/model.onnx", "passed": False}
+    (exp / "manifest.json").write_text(json.dumps({"sha256": "x", "checks": checks}))
+    shipped, dropped = _copy_runtimes(exp, out, ("int8_nncf",))
+    assert shipped == ["onnxruntime/fp32"] and dropped == ["openvino/int8"]
+    assert not (out / "int8_nncf").exists()
+    assert set(json.loads((out / "manifest.json").read_text())["checks"]) == {"onnxruntime/fp32"}
