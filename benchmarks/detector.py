@@ -36,8 +36,8 @@ import onnxruntime as ort
 import torch
 
 from deploy import LumenDetector, backends
-from deploy.fileio import write_json_atomic
 from deploy.manifest import sha256_file
+from deploy.plumbing.fileio import write_json_atomic
 from lumenseg.data.toy import toy_frames
 from lumenseg.export.export import ProbabilityModel, export_onnx
 from lumenseg.export.folder import build_manifest, onnx_opset, save_onnx, write_manifest

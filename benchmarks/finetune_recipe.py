@@ -9,7 +9,7 @@ never saw: from scratch vs ``train.init_from`` vs ``train.init_from`` + ``freeze
 branch (default sf). What it does, all under ``--work`` (default ``runs/finetune_recipe``):
 
 1. the "user's scope": ``lumenseg-synth`` cases of an appearance no training case has (every
-   case the held-out hue 150 deg, the real-frame effects of ``servo/sim/realism.py`` in every
+   case the held-out hue 150 deg, the real-frame effects of ``servo/world/realism.py`` in every
    case and an octagonal field-of-view border; ``--cases`` x ``--frames`` frames at
    ``--width`` x ``--height`` px). The first half of the cases (200 frames by default) are the
    user's annotated frames (70/30 train/val, random frames as the recipe does), the second half
@@ -43,8 +43,8 @@ for p in (ROOT, ROOT / "benchmarks"):
 
 from real_frames import _Darkest, _fmt, _TorchDetector, score_cases, summary  # noqa: E402
 
+from deploy.plumbing.config import CONFIG_DIR  # noqa: E402
 from lumenseg.data.format import DatasetError, load_dataset, write_json_atomic  # noqa: E402
-from lumenseg.paths import CONFIG_DIR  # noqa: E402
 
 VARIANTS = ("scratch", "init_from", "init_from_freeze")
 

@@ -31,7 +31,7 @@ import torch  # noqa: E402
 from val_fullsize import paired_median_diff, score_frames  # noqa: E402
 
 from deploy.detector import TTA_FLIPS  # noqa: E402
-from deploy.fileio import write_json_atomic  # noqa: E402
+from deploy.plumbing.fileio import write_json_atomic  # noqa: E402
 from lumenseg.data.format import load_dataset  # noqa: E402
 from lumenseg.data.splits import load_splits, split_items  # noqa: E402
 from lumenseg.training.finetune import load_weights_model  # noqa: E402

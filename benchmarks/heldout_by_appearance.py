@@ -1,5 +1,5 @@
 """Held-out DSC split by appearance: every test frame, the plain renders, and the cases rendered
-with the real-frame effects (servo/sim/realism.py) or a field-of-view border.
+with the real-frame effects (servo/world/realism.py) or a field-of-view border.
 
     python benchmarks/heldout_by_appearance.py v4=runs/heldout12_v4 v5=runs/heldout12_v5r0 \
         [--out benchmarks/results/heldout_by_appearance.json]
@@ -26,7 +26,7 @@ from pathlib import Path
 ROOT = Path(__file__).resolve().parents[1]
 sys.path.insert(0, str(ROOT))
 
-from deploy.fileio import write_json_atomic, write_text_atomic  # noqa: E402
+from deploy.plumbing.fileio import write_json_atomic, write_text_atomic  # noqa: E402
 
 SUBSETS = ("all", "plain", "realism", "border")
 

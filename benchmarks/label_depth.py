@@ -1,7 +1,7 @@
 """How sharply the synthetic lumen label is defined, and where a model's boundary lies.
 
 The simulated bench labels as lumen every ray that travels farther than ``mask_depth_mm``
-(25 mm) before it meets the wall (servo/sim/render.py): an iso-depth line, not an edge of the
+(25 mm) before it meets the wall (servo/world/render.py): an iso-depth line, not an edge of the
 image. Rendering the same dataset with another ``camera.mask_depth_mm`` changes the masks and
 nothing else (same seed: the images are byte for byte the same), so
 
@@ -35,7 +35,7 @@ sys.path.insert(0, str(ROOT))
 
 import torch  # noqa: E402
 
-from deploy.fileio import write_json_atomic  # noqa: E402
+from deploy.plumbing.fileio import write_json_atomic  # noqa: E402
 from deploy.preprocess import probability_mask  # noqa: E402
 from lumenseg.data.format import load_dataset, read_mask  # noqa: E402
 from lumenseg.data.splits import load_splits, split_items  # noqa: E402

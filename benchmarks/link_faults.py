@@ -30,11 +30,11 @@ from pathlib import Path
 
 import numpy as np
 
-from deploy.fileio import write_json_atomic
-from servo import signals
-from servo.control import ControlConfig
-from servo.detection import Detection
-from servo.loop import LoopConfig, ServoLoop
+from deploy.plumbing.fileio import write_json_atomic
+from servo.control.law import ControlConfig
+from servo.loop import signals
+from servo.loop.detection import Detection
+from servo.loop.servo_loop import LoopConfig, ServoLoop
 from servo.rigs import protocol as P
 from servo.rigs.camera import CameraThread, PatternCapture
 from servo.rigs.emulator import ControllerEmulator, PtyServer

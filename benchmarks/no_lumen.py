@@ -3,7 +3,7 @@
     python benchmarks/no_lumen.py MODEL_FOLDER [--frames 200] [--size 320 240] \
         [--out benchmarks/results/no_lumen.json]
 
-Renders views of the simulated phantoms (lumenseg.wall_views: the camera inside the tube, offset
+Renders views of the simulated phantoms (lumenseg.collection.wall_views: the camera inside the tube, offset
 towards the wall and turned 60-90 degrees from the axis), keeps those whose ground-truth mask is
 empty (no lumen in view; all eleven hues), and runs deploy.LumenDetector on each (the same frame pushed
 T times, a static view); plus uniform frames of 27 colours. Writes the found fraction and the
@@ -26,9 +26,9 @@ ROOT = Path(__file__).resolve().parents[1]
 sys.path.insert(0, str(ROOT))
 
 from deploy import LumenDetector  # noqa: E402
-from deploy.fileio import write_json_atomic  # noqa: E402
-from lumenseg.wall_views import empty_wall_views  # noqa: E402  (servo.sim only, no torch)
-from servo.sim.appearance import HELD_OUT_HUE, TRAIN_HUES  # noqa: E402
+from deploy.plumbing.fileio import write_json_atomic  # noqa: E402
+from lumenseg.collection.wall_views import empty_wall_views  # noqa: E402  (servo.world only, no torch)
+from servo.world.appearance import HELD_OUT_HUE, TRAIN_HUES  # noqa: E402
 
 
 def run(model: str, frames: int, size: tuple[int, int], seed: int = 0) -> dict:

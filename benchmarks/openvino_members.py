@@ -24,7 +24,7 @@ import numpy as np
 ROOT = Path(__file__).resolve().parents[1]
 sys.path.insert(0, str(ROOT))
 
-from deploy.fileio import write_json_atomic  # noqa: E402
+from deploy.plumbing.fileio import write_json_atomic  # noqa: E402
 from deploy.sessions import ensemble_split  # noqa: E402
 
 CFG = {"INFERENCE_NUM_THREADS": 1, "NUM_STREAMS": 1, "PERFORMANCE_HINT": "LATENCY",

@@ -44,8 +44,8 @@ if str(ROOT) not in sys.path:
     sys.path.insert(0, str(ROOT))
 
 from deploy.darkest import DarkestRegionDetector  # noqa: E402
-from deploy.fileio import write_json_atomic  # noqa: E402
 from deploy.fov import FovTracker  # noqa: E402
+from deploy.plumbing.fileio import write_json_atomic  # noqa: E402
 from lumenseg.data.format import DatasetError, load_dataset, read_image, read_mask  # noqa: E402
 from lumenseg.evaluation import scoring  # noqa: E402
 

@@ -32,7 +32,7 @@ from pathlib import Path
 ROOT = Path(__file__).resolve().parents[1]
 sys.path.insert(0, str(ROOT))
 
-from deploy.fileio import write_json_atomic, write_text_atomic  # noqa: E402
+from deploy.plumbing.fileio import write_json_atomic, write_text_atomic  # noqa: E402
 
 CONTACT_TIME_FACTOR = 1.2   # <= oracle's contact time per trial + 20 %
 MAE_MARGIN_MM = 0.3         # <= oracle's MAE + 0.3 mm

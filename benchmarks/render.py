@@ -1,8 +1,8 @@
-"""Frames/s of the simulated endoscope renderer (servo.sim.render) on one core.
+"""Frames/s of the simulated endoscope renderer (servo.world.render) on one core.
 
     .venv/bin/python benchmarks/render.py [--frames 60] [--repeats 3]
 
-Poses: a camera trajectory through paper phantom B (servo.sim.trajectory, seed 0: insertion with
+Poses: a camera trajectory through paper phantom B (servo.world.trajectory, seed 0: insertion with
 wobble, tilt, roll and a wall approach), full render() (ray casting, shading, artefacts, mask,
 centre). ``fps``: each frame's wall time is the minimum over ``repeats`` passes (the machine is
 shared); ``fps_all_passes``: the mean wall time of all passes; ``fps_cpu_time``: from the process
@@ -28,12 +28,12 @@ import cv2  # noqa: E402
 import numpy as np  # noqa: E402
 
 sys.path.insert(0, str(Path(__file__).resolve().parents[1]))
-from deploy.fileio import write_json_atomic  # noqa: E402
-from servo.sim.phantom import paper_phantom  # noqa: E402
-from servo.sim.render import Renderer  # noqa: E402
-from servo.sim.robot import Robot  # noqa: E402
-from servo.sim.trajectory import camera_trajectory  # noqa: E402
-from servo.sim.world import SimWorld  # noqa: E402
+from deploy.plumbing.fileio import write_json_atomic  # noqa: E402
+from servo.world.phantom import paper_phantom  # noqa: E402
+from servo.world.render import Renderer  # noqa: E402
+from servo.world.robot import Robot  # noqa: E402
+from servo.world.trajectory import camera_trajectory  # noqa: E402
+from servo.world.world import SimWorld  # noqa: E402
 
 RESULTS = Path(__file__).resolve().parent / "results" / "render.json"
 SIZES = [(128, 128), (256, 256), (320, 240)]

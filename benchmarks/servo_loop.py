@@ -61,11 +61,10 @@ def main(argv: list[str] | None = None) -> int:
     from hydra import compose, initialize_config_dir
 
     from deploy import LumenDetector
-    from deploy.commands import CONFIG_DIR
-    from deploy.config import plain_config
-    from deploy.fileio import write_json_atomic
-    from servo.detection import OracleDetector
-    from servo.run import build_rig, run_loop
+    from deploy.plumbing.config import CONFIG_DIR, plain_config
+    from deploy.plumbing.fileio import write_json_atomic
+    from servo.loop.detection import OracleDetector
+    from servo.loop.run import build_rig, run_loop
 
     p = argparse.ArgumentParser(description=__doc__.split("\n\n")[0])
     p.add_argument("--model", type=Path, default=None, help="export folder to steer with")

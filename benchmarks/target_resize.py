@@ -20,7 +20,7 @@ from pathlib import Path
 ROOT = Path(__file__).resolve().parents[1]
 sys.path.insert(0, str(ROOT))
 
-from deploy.fileio import write_json_atomic  # noqa: E402
+from deploy.plumbing.fileio import write_json_atomic  # noqa: E402
 from deploy.preprocess import image_hw, probability_mask, resize_mask  # noqa: E402
 from lumenseg.data.dataset import resize_mask_area  # noqa: E402
 from lumenseg.data.format import load_dataset, read_mask  # noqa: E402

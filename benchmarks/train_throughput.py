@@ -22,7 +22,7 @@ from pathlib import Path
 
 import torch
 
-from deploy.fileio import write_json_atomic
+from deploy.plumbing.fileio import write_json_atomic
 from lumenseg.losses import DiceLoss
 from lumenseg.models import build_model, count_parameters
 from lumenseg.training.precision import Precision, autocast, cpu_has_bf16, prepare_model

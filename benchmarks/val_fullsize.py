@@ -29,7 +29,7 @@ sys.path.insert(0, str(ROOT))
 import numpy as np  # noqa: E402
 import torch  # noqa: E402
 
-from deploy.fileio import write_json_atomic  # noqa: E402
+from deploy.plumbing.fileio import write_json_atomic  # noqa: E402
 from deploy.preprocess import image_hw, probability_mask  # noqa: E402
 from lumenseg.data.format import load_dataset, read_mask  # noqa: E402
 from lumenseg.data.splits import load_splits, split_items  # noqa: E402

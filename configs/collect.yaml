@@ -1,4 +1,4 @@
-# lumenseg-collect: closed-loop data aggregation on the simulated bench (lumenseg/collect.py).
+# lumenseg-collect: closed-loop data aggregation on the simulated bench (lumenseg/collection/collect.py).
 #   lumenseg-collect detector=oracle out=data/loop collect.trials=8
 #   lumenseg-collect model_path=runs/x/export/ensemble out=data/loop_x        # an exported network
 #   lumenseg-collect task=evaluate model_path=reference                        # closed-loop numbers only
@@ -27,7 +27,7 @@ collect:
   centering_trials: 0        # + N centring trials (the paper's centring start: in front of the mould
                              #   face, the lumen near the image edge; path A, no insertion; seeds apart)
   centering_time_s: 6.0      # their length (s, simulated)
-  wall_clips: 0              # + N scripted clips turning from the lumen into the wall (lumenseg/wall_views.py)
+  wall_clips: 0              # + N scripted clips turning from the lumen into the wall (lumenseg/collection/wall_views.py)
   wall_frames: 8             # frames per wall clip (the last ones usually show no lumen)
   force: false               # true: collect again although out/collect.json exists
   perturb:                   # what the controller sees, never the labels (pixels at 640 px width)
@@ -38,7 +38,7 @@ collect:
     excursion_s: 2.0         # its duration (s)
     excursion_px: 120.0      # the offset of the centre the controller servos to
 
-rounds:                      # task=rounds (lumenseg/collect_rounds.py)
+rounds:                      # task=rounds (lumenseg/collection/rounds.py)
   n: 2                       # rounds; round k trains on base + the views collected in rounds < k
   base_data: data/synth      # the scripted-camera dataset (its test_cases stay the held-out set)
   dir: ${runs_dir}/${name}/rounds        # round_<k>/ (runs), data_<k>/ (merged), loop_<k>/ (collected)

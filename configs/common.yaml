@@ -4,7 +4,7 @@ runs_dir: runs         # where every output goes (relative to the current direct
 seed: 0
 hydra:
   job:
-    chdir: false             # the command sets job.name to its own name (deploy/commands.py)
+    chdir: false             # the command sets job.name to its own name (deploy/plumbing/commands.py)
   help:                      # `<command> --help`: the keys of this command and their defaults
     app_name: ${hydra.job.name}
     header: >-

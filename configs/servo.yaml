@@ -24,12 +24,12 @@ rig_metrics:             # navigation metrics from EM tracker samples (rig=hardw
                          # before e_z and the speed metrics; null = raw samples (noise dominates speed)
 runs: null               # task=report: an experiment folder (or its telemetry/ folder) to re-analyse
 operator_auto: false     # rig=hardware: answer every operator prompt automatically (unattended)
-view:                    # rig=hardware|hil: the operator's view (servo.view)
+view:                    # rig=hardware|hil: the operator's view (servo.experiments.view)
   video: true            # write <trial>.mp4 (mask, centre, delta and delta_c circles, state, command)
   window: false          # also show it live in an OpenCV window
   fps: 10.0
 
-register:                # task=register (servo.registration): EM tracker to mould
+register:                # task=register (servo.experiments.registration): EM tracker to mould
   mould: null            # mould geometry YAML; null = configs/mould/<phantom>.yaml
   tool: null             # tracker tool touching the corners; null = rig.tracker.pointer_tool or tool
   samples_per_corner: 20 # tracker samples averaged per corner (0.5 s at 40 Hz)
@@ -40,7 +40,7 @@ register:                # task=register (servo.registration): EM tracker to mou
   max_corner_rms_mm: 1.0 # a fit with a larger corner residual RMS is refused
   max_trace_rms_mm: 2.0  # a fit with a larger lumen-trace residual RMS is refused
 
-calibration:             # model-less Jacobian (servo.jacobian.CalibrationConfig)
+calibration:             # model-less Jacobian (servo.control.jacobian.CalibrationConfig)
   step_rev: 0.03         # half span of the central difference (rev), > backlash_rev
   backlash_rev: 0.01     # take-up move before measuring (rev)
   speed_rev_s: 0.25
@@ -54,7 +54,7 @@ calibration:             # model-less Jacobian (servo.jacobian.CalibrationConfig
   move_timeout_s: 5.0    # a move that takes longer: motor stalled
   max_missing: 20        # consecutive frames without a lumen: calibration fails
 
-loop:                    # servo.loop_types.LoopConfig
+loop:                    # servo.loop.types.LoopConfig
   rate_hz: 10.0          # the paper's actuation period 0.1 s
   max_time_s: 400.0
   on_timeout: abort      # abort | done
@@ -71,7 +71,7 @@ loop:                    # servo.loop_types.LoopConfig
   stall_ratio: 0.1       # stalled: moved less than this fraction of the commanded motion
   goal_mm: null          # stage goal (mm); the sim rig ends at its goal plane (rig.goal_mm)
 
-experiments:             # task=centering|navigation (servo.experiments)
+experiments:             # task=centering|navigation (servo.experiments.bench)
   trials: null           # per path; null = the paper's (centering 10; navigation A 5, B/C/D 15)
   first_trial: 0         # index of the first trial (seeds follow it): split a protocol over runs
   workers: auto          # (detector, variant, path) groups run at once in spawned processes: auto = one per

@@ -21,10 +21,10 @@ border:                      # a real scope's black field-of-view border (camera
   share: 0.25                # fraction of the cases rendered with a border (never lumen in the masks)
   kinds: [circle, octagon]
   radius: [0.72, 0.95]       # uniform, fraction of half the image diagonal
-realism:                     # servo/sim/realism.py effects for real frames (docs/world.md), drawn once per case
+realism:                     # servo/world/realism.py effects for real frames (docs/world.md), drawn once per case
   share: 0.25                # fraction of the cases with them (0: plain renders)
-  params: {}                 # per-effect probabilities (servo.sim.realism.Realism), e.g. {tool: 0.3}
-trajectory:                  # camera motion along the phantom (servo/sim/trajectory.py)
+  params: {}                 # per-effect probabilities (servo.world.realism.Realism), e.g. {tool: 0.3}
+trajectory:                  # camera motion along the phantom (servo/world/trajectory.py)
   mode: free                 # free: the camera trajectory below | robot: the simulated robot's views
                              #   (insertion steered by a noisy ground-truth centring loop)
   start_mm: [-30.0, 20.0]    # arc length from the opening where the case starts (uniform; < 0: in front

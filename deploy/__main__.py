@@ -18,8 +18,8 @@ from pathlib import Path
 import cv2
 import numpy as np
 
-from deploy.commands import ArgumentParser, argparse_command
 from deploy.detector import Detection, LumenDetector
+from deploy.plumbing.commands import ArgumentParser, argparse_command
 
 
 def annotate(frame_bgr: np.ndarray, det: Detection) -> np.ndarray:
@@ -127,7 +127,7 @@ def _run(a: argparse.Namespace) -> None:
 
 
 def main(argv: list[str] | None = None) -> int:
-    """Exit codes (deploy/commands.py): 2 a bad model folder, manifest, option or video source
+    """Exit codes (deploy/plumbing/commands.py): 2 a bad model folder, manifest, option or video source
     (one that cannot be opened or has no frames)."""
     return argparse_command(_parser(), _run, argv)
 

@@ -29,7 +29,7 @@ from dataclasses import asdict, dataclass
 
 import numpy as np
 
-from deploy.config import checked_keys
+from deploy.plumbing.config import checked_keys
 
 REASONS = ("ok", "uniform", "non_finite", "empty", "too_large", "low_confidence")
 

@@ -6,9 +6,10 @@ import os
 from pathlib import Path
 
 from deploy.manifest import ManifestError
+from deploy.plumbing.config import REPO_ROOT
 
 REFERENCE_NAME = "reference"
-REFERENCE_DIR = Path(__file__).resolve().parents[1] / "models" / "reference"
+REFERENCE_DIR = REPO_ROOT / "models" / "reference"
 
 
 def resolve_model_path(model_path: str | os.PathLike) -> Path:

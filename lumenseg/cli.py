@@ -1,7 +1,7 @@
 """``lumenseg-synth``, ``lumenseg-collect`` and ``lumenseg-demo``: one call each of the shared
-command shape (deploy/commands.py) around the logic of its module."""
+command shape (deploy/plumbing/commands.py) around the logic of its module."""
 
-from deploy.commands import hydra_command
+from deploy.plumbing.commands import hydra_command
 
 
 def synth_main() -> None:
@@ -13,7 +13,7 @@ def collect_main() -> None:
     """``lumenseg-collect``: closed-loop data aggregation on the simulated bench (configs/collect.yaml)."""
     from servo.cli import RENAMED
 
-    hydra_command("lumenseg-collect", "collect", "lumenseg.collect:run_collect", renamed=RENAMED)
+    hydra_command("lumenseg-collect", "collect", "lumenseg.collection.task:run_collect", renamed=RENAMED)
 
 
 def demo_main() -> None:

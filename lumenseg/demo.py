@@ -16,7 +16,7 @@ from pathlib import Path
 
 from omegaconf import DictConfig
 
-from deploy.fileio import write_text_atomic
+from deploy.plumbing.fileio import write_text_atomic
 from deploy.reference import REFERENCE_DIR
 from lumenseg.paths import repo_commit
 
@@ -24,7 +24,7 @@ from lumenseg.paths import repo_commit
 class StepFailed(RuntimeError):
     """A step's command failed (its own one-line error is above)."""
 
-    exit_code = 1  # deploy/commands.py
+    exit_code = 1  # deploy/plumbing/commands.py
 
 
 def _script(name: str) -> str:

@@ -3,10 +3,8 @@
 from __future__ import annotations
 
 import subprocess
-from pathlib import Path
 
-REPO_ROOT: Path = Path(__file__).resolve().parents[1]
-CONFIG_DIR: Path = REPO_ROOT / "configs"
+from deploy.plumbing.config import REPO_ROOT
 
 
 def repo_commit() -> str:

@@ -7,12 +7,12 @@
     lumenseg-servo task=register rig=hil|hardware phantom_id=B  # EM tracker to mould registration
     lumenseg-servo task=report runs=runs/x/servo/navigation     # tables and figures from telemetry
 
-The logic is :mod:`servo.tasks`; exit codes and one-line errors: deploy/commands.py. The old
+The logic is :mod:`servo.tasks`; exit codes and one-line errors: deploy/plumbing/commands.py. The old
 shorthands ``model=`` and ``phantom=`` (configs/model and configs/phantom are config groups of
 other commands) were removed: they are refused with the key's name, ``model_path=`` / ``phantom_id=``.
 """
 
-from deploy.commands import hydra_command
+from deploy.plumbing.commands import hydra_command
 
 RENAMED = {"model": "model_path", "phantom": "phantom_id"}  # refused, with the new name
 

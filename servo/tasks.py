@@ -1,7 +1,7 @@
 """What ``lumenseg-servo`` does with its config (configs/servo.yaml): one function per
 ``task=`` (run, centering, navigation, register, report) and the hardware dry run.
 
-Exit codes (deploy/commands.py): 0 DONE; 1 a device failed the dry run, a registration was
+Exit codes (deploy/plumbing/commands.py): 0 DONE; 1 a device failed the dry run, a registration was
 refused, the operator or the rig ended a session; 2 bad input (a setting, a locked run folder, a
 device that cannot be opened); 3 ABORT (the loop stopped the robot; a calibration that failed;
 an error while a stop signal was being handled).
@@ -11,8 +11,8 @@ from __future__ import annotations
 
 from omegaconf import DictConfig
 
-from deploy.commands import ABORTED, run_command
-from deploy.config import plain_config
+from deploy.plumbing.commands import ABORTED, run_command
+from deploy.plumbing.config import plain_config
 
 
 class StoppedBySignal(RuntimeError):
@@ -29,8 +29,8 @@ def servo_main(cfg: DictConfig) -> int:
 def servo_task(cfg: DictConfig) -> int:
     """Dispatch on cfg.task and cfg.dry_run with the stop signals routed to the loop (it stops
     the motors, then ABORT); returns the exit code of a finished task."""
+    from servo.loop.signals import stop_requested, stop_signals
     from servo.rigs.base import RigFault
-    from servo.signals import stop_requested, stop_signals
 
     with stop_signals():
         try:
@@ -43,8 +43,8 @@ def servo_task(cfg: DictConfig) -> int:
 
 def _check_sim(cfg: DictConfig) -> None:
     """Contact and robot parameters of the sim rig: a config error before any run."""
-    from servo.sim.contact import ContactParams
-    from servo.sim.robot import RobotParams
+    from servo.world.contact import ContactParams
+    from servo.world.robot import RobotParams
 
     ContactParams.from_dict(dict((cfg.rig.get("phantom") or {}).get("wall") or {}))
     RobotParams.from_dict(plain_config(cfg.rig.robot))
@@ -53,46 +53,46 @@ def _check_sim(cfg: DictConfig) -> None:
 def _dry_run(cfg: DictConfig) -> int:
     if cfg.rig.kind != "hardware":
         raise ValueError("dry_run=true checks real devices: use it with rig=hardware")
+    from servo.loop.run import log
     from servo.rigs.hardware import dry_run
-    from servo.run import log
 
     report = dry_run(plain_config(cfg.rig), log=log)
     return 0 if report["ok"] else 1  # a device failed its check
 
 
 def _experiment(cfg: DictConfig) -> int:
-    from deploy.runlock import run_lock
-    from servo.signals import stop_requested
+    from deploy.plumbing.runlock import run_lock
+    from servo.loop.signals import stop_requested
 
     with run_lock(cfg.out_dir, f"servo {cfg.task} experiment"):
         if cfg.rig.kind in ("hardware", "hil"):
-            from servo.experiments_rig import run_rig_task
+            from servo.experiments.rig import run_rig_task
 
             run_rig_task(cfg)
         else:
-            from servo.experiments import run_task
+            from servo.experiments.bench import run_task
 
             run_task(cfg)
     return ABORTED if stop_requested() else 0
 
 
 def _run(cfg: DictConfig) -> int:
-    from servo.run import exit_code, run_once
+    from servo.loop.run import exit_code, run_once
 
     return exit_code(run_once(cfg))
 
 
 def _register(cfg: DictConfig) -> int:
-    from servo.registration import run_register
-    from servo.run import log
+    from servo.experiments.registration import run_register
+    from servo.loop.run import log
 
     run_register(plain_config(cfg), log=log)
     return 0
 
 
 def _report(cfg: DictConfig) -> int:
-    from servo.report_runs import run_report
-    from servo.run import log
+    from servo.analysis.report import run_report
+    from servo.loop.run import log
 
     run_report(plain_config(cfg), log=log)
     return 0
@@ -103,7 +103,7 @@ TASKS = {"run": _run, "centering": _experiment, "navigation": _experiment,
 
 
 def _dispatch(cfg: DictConfig) -> int:
-    from servo.validate import check_servo_config
+    from servo.loop.validate import check_servo_config
 
     if cfg.task in ("run", "centering", "navigation") and not cfg.dry_run:
         check_servo_config(cfg)  # every numeric setting, before any device is opened

@@ -18,7 +18,7 @@ def compose(config: str, *overrides: str, return_hydra_config: bool = False):
     from hydra import compose as hydra_compose
     from hydra import initialize_config_dir
 
-    from lumenseg.paths import CONFIG_DIR
+    from deploy.plumbing.config import CONFIG_DIR
 
     with initialize_config_dir(config_dir=str(CONFIG_DIR), version_base="1.3"):
         return hydra_compose(config, overrides=list(overrides),

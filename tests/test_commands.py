@@ -1,4 +1,4 @@
-"""One command shape (deploy/commands.py): every console script of pyproject.toml, run as its
+"""One command shape (deploy/plumbing/commands.py): every console script of pyproject.toml, run as its
 entry point from another directory, answers a bad key with exit code 2 and one line naming the
 key, and answers --help with exit code 0 and its keys; nothing is written to the current folder."""
 
@@ -78,9 +78,9 @@ def test_hydra_commands_name_their_logs(tmp_path, monkeypatch, capsys):
 
 
 def test_exit_codes_of_exceptions():
-    from deploy.commands import classify
-    from servo.experiments import CalibrationFailed
-    from servo.registration import RegistrationRefused
+    from deploy.plumbing.commands import classify
+    from servo.experiments.bench import CalibrationFailed
+    from servo.experiments.registration import RegistrationRefused
     from servo.rigs.base import RigFault
     from servo.tasks import StoppedBySignal
 

@@ -12,14 +12,14 @@ from collections.abc import Mapping
 import pytest
 from omegaconf import OmegaConf
 
-from servo.control import ControlConfig
-from servo.jacobian import CalibrationConfig
-from servo.loop import LoopConfig
-from servo.sim.appearance import Artefacts
-from servo.sim.contact import ContactParams
-from servo.sim.render import Renderer
-from servo.sim.robot import RobotParams
-from servo.sim.trajectory import TrajectoryParams
+from servo.control.jacobian import CalibrationConfig
+from servo.control.law import ControlConfig
+from servo.loop.servo_loop import LoopConfig
+from servo.world.appearance import Artefacts
+from servo.world.contact import ContactParams
+from servo.world.render import Renderer
+from servo.world.robot import RobotParams
+from servo.world.trajectory import TrajectoryParams
 from tests.conftest import compose
 
 
@@ -43,11 +43,11 @@ def _dataclass_defaults(cls: type) -> dict:
 TABLE = {
     "LoopConfig": (LoopConfig, "servo", "loop",
                    {"calibrate_only": "set by the code of a calibration-only run",
-                    "jacobian_update": "controller.jacobian_update (servo.run.split_controller)"},
+                    "jacobian_update": "controller.jacobian_update (servo.control.law.split_controller)"},
                    {}),
     "ControlConfig": (ControlConfig, "servo", "controller",
                       {"extra": "not a setting"},
-                      {"jacobian_update": "goes to LoopConfig (servo.run.split_controller)"}),
+                      {"jacobian_update": "goes to LoopConfig (servo.control.law.split_controller)"}),
     "CalibrationConfig": (CalibrationConfig, "servo", "calibration", {}, {}),
     "RobotParams (rig)": (RobotParams, "servo", "rig.robot", {}, {}),
     "RobotParams (synth)": (RobotParams, "synth", "robot", {}, {}),

@@ -1,13 +1,13 @@
 """The layering of the packages (docs/contracts.md, "Layering"), read from the source.
 
     deploy          the torch-free bottom layer: imports nothing of ours but deploy
-    servo.sim       the simulated world: deploy and itself, nothing else of servo
+    servo.world       the simulated world: deploy and itself, nothing else of servo
     servo           deploy, the world and itself
     lumenseg        anything (it is the top: training, evaluation, export, synthetic data)
 
 deploy and servo never import torch, torchvision or lumenseg, and no new import cycle appears
 among our modules, counting imports inside functions too (``lumenseg/data/synth*`` used to be
-one; ``KNOWN_CYCLES`` lists the two that are left).
+one); ``KNOWN_CYCLES`` is empty and stays so).
 The rules are read from every ``import`` statement (AST), so a violation fails here even when
 the import sits inside a function that no test runs; a second check imports deploy and servo
 with torch and lumenseg made unimportable, which also catches what a third-party module pulls in.
@@ -69,7 +69,7 @@ def _within(mod: str, pkg: str) -> bool:
 
 def layer_violations(graph: dict[str, set[str]]) -> list[str]:
     """One line per import that breaks the layering (empty: all is well). A module's own
-    packages (``servo`` for ``servo.sim.world``) are imported with it anyway and never count."""
+    packages (``servo`` for ``servo.world.world``) are imported with it anyway and never count."""
     bad = []
     for mod, deps in sorted(graph.items()):
         for dep in sorted(deps):
@@ -77,8 +77,8 @@ def layer_violations(graph: dict[str, set[str]]) -> list[str]:
                 ok = True
             elif _within(mod, "deploy"):
                 ok = not any(_within(dep, p) for p in ("servo", "lumenseg", *HEAVY))
-            elif _within(mod, "servo.sim"):
-                ok = not (_within(dep, "servo") and not _within(dep, "servo.sim")) and not any(
+            elif _within(mod, "servo.world"):
+                ok = not (_within(dep, "servo") and not _within(dep, "servo.world")) and not any(
                     _within(dep, p) for p in ("lumenseg", *HEAVY))
             elif _within(mod, "servo"):
                 ok = not any(_within(dep, p) for p in ("lumenseg", *HEAVY))
@@ -129,12 +129,10 @@ def import_cycles(graph: dict[str, set[str]]) -> list[list[str]]:
 
 GRAPH = import_graph(ROOT)
 
-# Cycles that were there before this test (through imports inside functions); to break, not to
-# add to: collect's main dispatches task=rounds to collect_rounds, which reuses collect's trial
-# functions; servo.validate.check_servo_config builds the loop's and the run's configs while
-# servo.loop checks its dataclasses with servo.validate.
-KNOWN_CYCLES = [["lumenseg.collect", "lumenseg.collect_rounds"],
-                ["servo.loop", "servo.run", "servo.validate"]]
+# No import cycle is allowed, counting imports inside functions (issue 30 broke the last two:
+# lumenseg-collect's task dispatch has its own module, and split_controller lives beside
+# ControlConfig).
+KNOWN_CYCLES: list[list[str]] = []
 
 
 def test_packages_keep_their_layers():
@@ -150,19 +148,19 @@ def test_no_new_import_cycles():
 
 
 @pytest.mark.parametrize(("mod", "dep"), [
-    ("deploy.detector", "torch"), ("deploy.fileio", "servo.run"),
-    ("deploy.center", "lumenseg.data.format"), ("servo.sim.robot", "servo.configcheck"),
-    ("servo.sim.world", "lumenseg.synth"), ("servo.run", "lumenseg.training"),
-    ("servo.rigs.sim", "torchvision.ops"),
+    ("deploy.detector", "torch"), ("deploy.plumbing.fileio", "servo.loop.run"),
+    ("deploy.center", "lumenseg.data.format"), ("servo.world.robot", "servo.configcheck"),
+    ("servo.world.world", "lumenseg.synth"), ("servo.loop.run", "lumenseg.training"),
+    ("servo.rigs.simulated", "torchvision.ops"),
 ])
 def test_the_rule_refuses_each_kind_of_violation(mod, dep):
     assert layer_violations({mod: {dep, "numpy"}}) == [f"{mod} imports {dep}"]
 
 
 @pytest.mark.parametrize(("mod", "dep"), [
-    ("servo.sim.render", "deploy.center"), ("servo.run", "servo.sim.world"),
-    ("servo.loop", "deploy.config"), ("lumenseg.data.synth", "servo.sim.world"),
-    ("lumenseg.collect", "servo.run"), ("lumenseg.training.loop", "torch"),
+    ("servo.world.render", "deploy.center"), ("servo.loop.run", "servo.world.world"),
+    ("servo.loop.servo_loop", "deploy.plumbing.config"), ("lumenseg.data.synth", "servo.world.world"),
+    ("lumenseg.collection.collect", "servo.loop.run"), ("lumenseg.training.loop", "torch"),
 ])
 def test_the_rule_allows_the_layers(mod, dep):
     assert layer_violations({mod: {dep}}) == []
@@ -176,18 +174,18 @@ def test_cycles_are_found():
 def test_a_violating_module_on_disk_fails(tmp_path):
     """A temporary tree with the real layout: an import inside a function is caught too, and a
     relative import is resolved to the module it names."""
-    for pkg in ("deploy", "servo", "servo/sim", "lumenseg"):
+    for pkg in ("deploy", "servo", "servo/world", "servo/loop", "lumenseg"):
         (tmp_path / pkg).mkdir(parents=True, exist_ok=True)
         (tmp_path / pkg / "__init__.py").write_text("")
-    (tmp_path / "servo" / "loop.py").write_text("X = 1\n")
+    (tmp_path / "servo" / "loop" / "servo_loop.py").write_text("X = 1\n")
     (tmp_path / "deploy" / "good.py").write_text("import numpy\nfrom . import bad\n")
     (tmp_path / "deploy" / "bad.py").write_text("def f():\n    import torch\n")
-    (tmp_path / "servo" / "sim" / "world.py").write_text("from .. import loop\n")
+    (tmp_path / "servo" / "world" / "world.py").write_text("from ..loop import servo_loop\n")
     (tmp_path / "lumenseg" / "a.py").write_text("from lumenseg import b\n")
     (tmp_path / "lumenseg" / "b.py").write_text("def g():\n    from .a import X\n")
     g = import_graph(tmp_path)
     assert g["deploy.good"] >= {"numpy", "deploy.bad"}
-    assert layer_violations(g) == ["deploy.bad imports torch", "servo.sim.world imports servo.loop"]
+    assert layer_violations(g) == ["deploy.bad imports torch", "servo.world.world imports servo.loop.servo_loop"]
     assert import_cycles(g) == [["lumenseg.a", "lumenseg.b"]]
 
 

@@ -1,4 +1,4 @@
-"""deploy.runlock: one writer per run folder; a stale lock of a dead process is taken over."""
+"""deploy.plumbing.runlock: one writer per run folder; a stale lock of a dead process is taken over."""
 
 from __future__ import annotations
 
@@ -10,10 +10,10 @@ from pathlib import Path
 
 import pytest
 
-from deploy.runlock import LOCK_NAME, LockHeld, run_lock
+from deploy.plumbing.runlock import LOCK_NAME, LockHeld, run_lock
 
 ROOT = Path(__file__).resolve().parents[1]
-HOLD = ("import sys, time; from deploy.runlock import run_lock\n"
+HOLD = ("import sys, time; from deploy.plumbing.runlock import run_lock\n"
         "with run_lock(sys.argv[1]):\n    print('locked', flush=True); time.sleep(60)\n")
 
 

@@ -5,22 +5,22 @@ from __future__ import annotations
 import pytest
 import yaml
 
-from lumenseg.paths import CONFIG_DIR
+from deploy.plumbing.config import CONFIG_DIR
 from tests.conftest import compose
 
 
 def _control(d):
-    from servo.control import ControlConfig
+    from servo.control.law import ControlConfig
     return ControlConfig.from_dict(d)
 
 
 def _loop(d):
-    from servo.loop import LoopConfig
+    from servo.loop.servo_loop import LoopConfig
     return LoopConfig.from_dict(d)
 
 
 def _calibration(d):
-    from servo.jacobian import CalibrationConfig
+    from servo.control.jacobian import CalibrationConfig
     return CalibrationConfig.from_dict(d)
 
 
@@ -30,27 +30,27 @@ def _decision(d):
 
 
 def _robot(d):
-    from servo.sim.robot import RobotParams
+    from servo.world.robot import RobotParams
     return RobotParams.from_dict(d)
 
 
 def _wall(d):
-    from servo.sim.contact import ContactParams
+    from servo.world.contact import ContactParams
     return ContactParams.from_dict(d)
 
 
 def _trajectory(d):
-    from servo.sim.trajectory import TrajectoryParams
+    from servo.world.trajectory import TrajectoryParams
     return TrajectoryParams.from_dict(d)
 
 
 def _artefacts(d):
-    from servo.sim.appearance import Artefacts
+    from servo.world.appearance import Artefacts
     return Artefacts.from_dict(d)
 
 
 def _sim_rig(d):
-    from servo.rigs.sim import build_sim_rig
+    from servo.rigs.simulated import build_sim_rig
     robot = yaml.safe_load((CONFIG_DIR / "robot" / "default.yaml").read_text())
     cam = yaml.safe_load((CONFIG_DIR / "camera" / "default.yaml").read_text())
     cam.update(width=160, height=120)
@@ -62,7 +62,7 @@ def _sim_rig(d):
 def _perturb(d):
     from omegaconf import OmegaConf
 
-    from lumenseg.collect import check_collect
+    from lumenseg.collection.collect import check_collect
     cfg = compose("collect", "detector=oracle", *[f"+collect.perturb.{k}={v}" for k, v in d.items()])
     return check_collect(OmegaConf.to_container(cfg, resolve=True))
 

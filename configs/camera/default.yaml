@@ -1,4 +1,4 @@
-# Tip camera of the renderer (servo.sim.render.Renderer): the rig's 640x480 at half size.
+# Tip camera of the renderer (servo.world.render.Renderer): the rig's 640x480 at half size.
 width: 320                   # px
 height: 240                  # px
 fov_deg: 100.0               # horizontal field of view

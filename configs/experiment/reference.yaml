@@ -14,7 +14,7 @@
 # oracle navigation and centring trials, wall clips):
 #   lumenseg-synth out=data/reference cases=22 frames=40 test_cases=2 seed=7
 #   lumenseg-collect task=rounds experiment=reference
-#   python -m lumenseg.model_card runs/reference/rounds --out models/reference
+#   python -m lumenseg.export.model_card runs/reference/rounds --out models/reference
 # lumenseg-train / lumenseg-ablate experiment=reference use the training part alone.
 name: reference
 threads: 1                   # one torch thread: two were no faster on the 2-core VM (docs/training.md)
@@ -24,7 +24,7 @@ data:
   workers: 0
   augment:
     hue: 0.15                # +/- 54 deg of hue (default 0.08): the appearance range between the training hues
-    realism: 0.3             # v6: haze, specular, fluid, ... (servo/sim/realism.py) on 30 % of the windows
+    realism: 0.3             # v6: haze, specular, fluid, ... (servo/world/realism.py) on 30 % of the windows
   split:
     val_fraction: 0.2
 train:

@@ -1,7 +1,7 @@
 # Mould of path D (S curve): the 3-D printed box that holds the phantom, in the path model's
 # frame (mm): origin at the centre of the phantom opening, z along the stage (insertion) axis,
 # x to the right and y down as seen from the robot. Edit these numbers for your own mould.
-path: D                 # centreline model (servo.sim.phantom.paper_phantom) for the ICP and e_z
+path: D                 # centreline model (servo.world.phantom.paper_phantom) for the ICP and e_z
 goal_mm: 130.0          # goal plane z (mm) in this frame (the paper's virtual goal line)
 corners_mm:             # the eight corners, in the order the operator is asked to touch them
   - [-28.0, -15.0, 0.0]     # opening face, left top

@@ -1,4 +1,4 @@
-# The simulated rig (servo.rigs.sim.SimRig): robot and camera from configs/robot, configs/camera
+# The simulated rig (servo.rigs.simulated.SimRig): robot and camera from configs/robot, configs/camera
 # (shared with lumenseg-synth), plus the camera non-idealities of the rig.
 defaults:
   - /robot@robot: default

@@ -1,4 +1,4 @@
-# Robot and actuator parameters (servo.sim.robot.RobotParams.from_dict). Units in the key names.
+# Robot and actuator parameters (servo.world.robot.RobotParams.from_dict). Units in the key names.
 # Used by lumenseg-synth's sim world and by the servo part's simulated rig.
 segment_length_mm: 70.0      # steerable constant-curvature segment
 body_length_mm: 58.0         # rigid body between stage and segment

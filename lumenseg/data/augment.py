@@ -12,7 +12,7 @@ import albumentations as A
 import cv2
 import numpy as np
 
-from deploy.config import check_keys
+from deploy.plumbing.config import check_keys
 
 DEFAULTS: dict = {
     "enabled": True,
@@ -25,7 +25,7 @@ DEFAULTS: dict = {
     "contrast": 0.2,
     "saturation": 0.2,
     "p": 0.5,
-    "realism": 0.0,  # probability that a window gets servo.sim.realism effects (docs/world.md)
+    "realism": 0.0,  # probability that a window gets servo.world.realism effects (docs/world.md)
 }
 
 
@@ -84,7 +84,7 @@ class WindowAugmenter:
         cover = out["mask"] if soft else None
         mask = ((cover >= 128) if soft else (out["mask"] > 0)).astype(np.uint8)
         if self.realism > 0 and np.random.default_rng([int(seed), 7]).uniform() < self.realism:
-            from servo.sim.realism import apply_realism  # same draw for every frame of the window
+            from servo.world.realism import apply_realism  # same draw for every frame of the window
 
             pairs = [apply_realism(f, mask, np.random.default_rng([int(seed), 8])) for f in new]
             new, after = [f for f, _ in pairs], pairs[-1][1]

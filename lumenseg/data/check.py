@@ -13,7 +13,7 @@ import cv2
 import numpy as np
 from PIL import Image
 
-from deploy.fileio import write_json_atomic
+from deploy.plumbing.fileio import write_json_atomic
 from lumenseg.data.case_fov import case_fov_mask
 from lumenseg.data.format import (
     CASE_JSON,

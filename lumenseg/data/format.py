@@ -21,7 +21,7 @@ from pathlib import Path
 import cv2
 import numpy as np
 
-from deploy.fileio import write_json_atomic
+from deploy.plumbing.fileio import write_json_atomic
 
 FORMAT_VERSION = 1
 DATASET_JSON = "dataset.json"

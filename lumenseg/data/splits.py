@@ -15,8 +15,8 @@ from pathlib import Path
 import numpy as np
 from sklearn.model_selection import GroupKFold
 
-from deploy.config import check_keys
-from deploy.fileio import write_json_atomic
+from deploy.plumbing.config import check_keys
+from deploy.plumbing.fileio import write_json_atomic
 from lumenseg.data.format import DatasetError, DatasetInfo, load_dataset, read_json
 
 SPLIT_DEFAULTS: dict = {

@@ -1,11 +1,11 @@
 """The synthetic dataset (``lumenseg-synth``, lumenseg/data/synth_task.py): rendered from the
-simulated world (servo.sim).
+simulated world (servo.world).
 
     lumenseg-synth out=data/synth cases=12 frames=60 seed=0
 
-Each case is one camera trajectory through one phantom (servo.sim.trajectory), starting in front
+Each case is one camera trajectory through one phantom (servo.world.trajectory), starting in front
 of the opening or inside, kept where the robot can be by the bench's contact model (the same
-servo.sim.contact as the simulated rig; robot mode runs the simulated robot itself): training cases
+servo.world.contact as the simulated rig; robot mode runs the simulated robot itself): training cases
 cycle over the ten training hues on the paper's paths A-D or on random smooth paths; the last
 ``test_cases`` cases show the held-out hue and are listed under ``"test_cases"`` in dataset.json,
 so the splits hold them out. Frames are stored at the camera size. Same seed, same bytes.
@@ -20,16 +20,16 @@ from pathlib import Path
 import numpy as np
 from omegaconf import DictConfig
 
-from deploy.config import check_keys, plain_config
+from deploy.plumbing.config import check_keys, plain_config
 from lumenseg.data.format import write_case, write_dataset_json
-from servo.sim.appearance import HELD_OUT_HUE, TRAIN_HUES
-from servo.sim.contact import ContactParams
-from servo.sim.phantom import Phantom, paper_phantom, random_phantom
-from servo.sim.realism import Realism, apply_realism
-from servo.sim.render import Renderer, RenderResult
-from servo.sim.robot import Robot, RobotParams
-from servo.sim.trajectory import TrajectoryParams, camera_trajectory, robot_views
-from servo.sim.world import SimWorld
+from servo.world.appearance import HELD_OUT_HUE, TRAIN_HUES
+from servo.world.contact import ContactParams
+from servo.world.phantom import Phantom, paper_phantom, random_phantom
+from servo.world.realism import Realism, apply_realism
+from servo.world.render import Renderer, RenderResult
+from servo.world.robot import Robot, RobotParams
+from servo.world.trajectory import TrajectoryParams, camera_trajectory, robot_views
+from servo.world.world import SimWorld
 
 CAMERA_KEYS = ("width", "height", "fov_deg", "mask_depth_mm", "far_mm", "march_mm",
                "vignetting", "gamma", "artefacts", "border", "border_radius")

@@ -16,7 +16,7 @@ from pathlib import Path
 
 from omegaconf import DictConfig, OmegaConf
 
-from deploy.fileio import write_json_atomic
+from deploy.plumbing.fileio import write_json_atomic
 from lumenseg.data.format import load_dataset, read_json
 from lumenseg.data.splits import ensure_splits, load_splits, split_items
 from lumenseg.evaluation.cv import CV_KINDS, aggregate, check_cv_config, chosen, run_job

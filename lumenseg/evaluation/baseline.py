@@ -57,6 +57,6 @@ def baseline_section(baselines: Mapping[str, Mapping], networks: Mapping[str, Ma
 
 
 def append_section(report_path: Path, text: str) -> None:
-    from deploy.fileio import write_text_atomic
+    from deploy.plumbing.fileio import write_text_atomic
 
     write_text_atomic(report_path, Path(report_path).read_text() + text)

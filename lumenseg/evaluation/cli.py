@@ -1,7 +1,7 @@
 """``lumenseg-evaluate``, ``lumenseg-cv`` and ``lumenseg-ablate``: one call each of the shared
-command shape (deploy/commands.py) around the logic of its module."""
+command shape (deploy/plumbing/commands.py) around the logic of its module."""
 
-from deploy.commands import hydra_command
+from deploy.plumbing.commands import hydra_command
 
 
 def main() -> None:

@@ -26,7 +26,7 @@ import numpy as np
 from hydra.experimental.callback import Callback
 from omegaconf import DictConfig, OmegaConf, open_dict
 
-from deploy.fileio import write_json_atomic, write_text_atomic
+from deploy.plumbing.fileio import write_json_atomic, write_text_atomic
 from lumenseg.data.format import read_json
 from lumenseg.data.splits import ensure_splits, load_splits
 from lumenseg.evaluation.report import cv_table
@@ -183,11 +183,11 @@ class AggregateCallback(Callback):
 
 
 def _or_exit(fn, cfg: DictConfig):
-    from deploy.commands import classify, error
+    from deploy.plumbing.commands import classify, error
 
     try:
         return fn(cfg)
-    except Exception as e:  # one line and the exit code of deploy.commands
+    except Exception as e:  # one line and the exit code of deploy.plumbing.commands
         code, msg = classify(e)
         error("lumenseg-cv", msg)
         raise SystemExit(code) from None

@@ -15,9 +15,9 @@ import torch
 from omegaconf import DictConfig, OmegaConf
 from torch.utils.data import DataLoader
 
-from deploy.fileio import atomic_path, write_json_atomic
+from deploy.plumbing.fileio import atomic_path, write_json_atomic
+from deploy.plumbing.runlock import run_lock
 from deploy.preprocess import image_hw, probability_mask
-from deploy.runlock import run_lock
 from lumenseg.data.dataset import SequenceDataset
 from lumenseg.data.format import DatasetError, read_image, read_json, read_mask
 from lumenseg.data.format import load_dataset as _load_dataset
@@ -210,7 +210,7 @@ def build_summary(rows: Mapping[str, list[dict]], meta: Mapping) -> dict:
 def run_evaluation(cfg: DictConfig) -> dict:
     """Evaluate every model of ``cfg.evaluate.models`` on the test frames; write all outputs.
 
-    The output folder is locked for the evaluation (deploy.runlock): a second evaluation into
+    The output folder is locked for the evaluation (deploy.plumbing.runlock): a second evaluation into
     it exits 2 naming the holder."""
     pre = preflight(cfg)
     with run_lock(cfg.evaluate.out_dir, "evaluation"):

@@ -15,7 +15,7 @@ from collections.abc import Callable, Sequence
 
 from omegaconf import DictConfig, OmegaConf
 
-from deploy.workers import available_cores, run_spawned
+from deploy.plumbing.workers import available_cores, run_spawned
 
 
 def _cuda_wanted(device: str) -> bool:

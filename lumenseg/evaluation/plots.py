@@ -12,7 +12,7 @@ matplotlib.use("Agg")
 import matplotlib.pyplot as plt
 import numpy as np
 
-from deploy.fileio import atomic_path
+from deploy.plumbing.fileio import atomic_path
 
 LABELS = {"sf": "SF", "mf": "MF", "ensemble": "Ensemble (SF+MF, joint)",
           "average": "Average (SF+MF, untrained)"}

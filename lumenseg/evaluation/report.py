@@ -5,7 +5,7 @@ from __future__ import annotations
 from collections.abc import Mapping
 from pathlib import Path
 
-from deploy.fileio import write_text_atomic
+from deploy.plumbing.fileio import write_text_atomic
 from lumenseg.evaluation.plots import LABELS
 
 

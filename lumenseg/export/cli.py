@@ -1,7 +1,7 @@
 """``lumenseg-export``: a trained model -> verified ONNX model folder (configs/export.yaml;
-exit codes and errors: deploy/commands.py)."""
+exit codes and errors: deploy/plumbing/commands.py)."""
 
-from deploy.commands import hydra_command
+from deploy.plumbing.commands import hydra_command
 
 
 def main() -> None:

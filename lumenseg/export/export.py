@@ -26,8 +26,8 @@ import onnx
 import torch
 from torch import nn
 
-from deploy.fileio import write_json_atomic
 from deploy.manifest import MANIFEST_NAME, MODEL_NAME, PRECISIONS
+from deploy.plumbing.fileio import write_json_atomic
 from deploy.preprocess import image_hw
 from lumenseg.export.folder import (
     INPUT_NAME,

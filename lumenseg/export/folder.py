@@ -8,7 +8,6 @@ from pathlib import Path
 
 import onnx
 
-from deploy.fileio import atomic_path, write_json_atomic
 from deploy.manifest import (
     MANIFEST_FORMAT,
     MANIFEST_NAME,
@@ -17,6 +16,7 @@ from deploy.manifest import (
     sha256_file,
     validate_manifest,
 )
+from deploy.plumbing.fileio import atomic_path, write_json_atomic
 from deploy.preprocess import NORMALIZATION
 
 INPUT_NAME = "frames"

@@ -7,7 +7,7 @@ from pathlib import Path
 
 from omegaconf import DictConfig, OmegaConf
 
-from deploy.runlock import run_lock
+from deploy.plumbing.runlock import run_lock
 
 
 def resolve_out(cfg: DictConfig) -> Path:

@@ -18,7 +18,7 @@ import numpy as np
 import torch
 from torch import nn
 
-from deploy.fileio import atomic_path
+from deploy.plumbing.fileio import atomic_path
 from lumenseg.models import build_model
 
 CHECKPOINT_NAMES = ("latest", "best", "final")

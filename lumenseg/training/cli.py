@@ -1,7 +1,7 @@
 """``lumenseg-train``: train an SF / MF model, or assemble (or train) the SF+MF ensemble
-(configs/train.yaml; exit codes and errors: deploy/commands.py)."""
+(configs/train.yaml; exit codes and errors: deploy/plumbing/commands.py)."""
 
-from deploy.commands import hydra_command
+from deploy.plumbing.commands import hydra_command
 
 
 def main() -> None:

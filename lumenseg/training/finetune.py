@@ -2,7 +2,7 @@
 
 ``train.init_from`` takes a checkpoint file, a run folder (its ``checkpoint_final.pt``), a run
 root ``runs/<name>`` (its ``<kind>/final/``), a published model folder (``weights.pt``, a plain
-state dict, + ``weights.json``, as ``python -m lumenseg.model_card`` writes), or ``reference`` /
+state dict, + ``weights.json``, as ``python -m lumenseg.export.model_card`` writes), or ``reference`` /
 ``models/reference`` (the shipped reference detector's weights). Loading is strict: every parameter and buffer of the model must be
 in the source with the same shape, and nothing else; an SF or MF model may start from the matching
 branch of an ensemble checkpoint (so an ablation can start every model from one reference).
@@ -16,7 +16,7 @@ from pathlib import Path
 
 from torch import nn
 
-from lumenseg.paths import REPO_ROOT
+from deploy.plumbing.config import REPO_ROOT
 
 from .checkpoint import (
     CheckpointError,

@@ -17,8 +17,8 @@ from omegaconf import DictConfig, OmegaConf
 from torch import nn
 from torch.nn.parallel import DistributedDataParallel
 
+from deploy.plumbing.runlock import run_lock
 from deploy.preprocess import image_hw
-from deploy.runlock import run_lock
 from lumenseg.data.format import load_dataset
 from lumenseg.data.splits import ensure_splits, load_splits, split_items
 from lumenseg.losses import build_loss

@@ -9,7 +9,7 @@ from pathlib import Path
 
 from omegaconf import DictConfig, OmegaConf
 
-from deploy.fileio import atomic_path, write_text_atomic
+from deploy.plumbing.fileio import atomic_path, write_text_atomic
 from deploy.preprocess import NORMALIZATION
 from lumenseg.paths import repo_commit
 

@@ -12,7 +12,7 @@ class RigFault(RuntimeError):
     """A rig can no longer be driven safely (link closed, device error); the loop aborts.
     One that reaches the command (a device that cannot be opened) is bad input."""
 
-    exit_code = 2  # deploy/commands.py
+    exit_code = 2  # deploy/plumbing/commands.py
 
 
 @runtime_checkable

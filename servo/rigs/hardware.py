@@ -94,7 +94,7 @@ class HardwareRig:
 def _open_tracker(cfg: dict):
     if not cfg or not cfg.get("enabled", False):
         return None
-    from servo.rigs.tracker import EMTracker
+    from servo.rigs.ndi import EMTracker
 
     return EMTracker(dict(cfg.get("settings", {})), int(cfg.get("tool", 0)))
 

@@ -8,7 +8,7 @@ second, 1 = real time):
 
 - the motor controller: ``SimFirmware`` (the protocol emulator) answers every request at once
   with the latest encoders, as a real firmware does; its motors are the simulated robot
-  (servo.sim.world.SimWorld: actuator dynamics, backlash, dead zone, wall contact), stepped by a
+  (servo.world.world.SimWorld: actuator dynamics, backlash, dead zone, wall contact), stepped by a
   physics thread every ``dt_phys_s`` of bench time with the velocities the firmware had
   commanded over that step (a command, a stop or the watchdog's trip takes effect at its bench
   time, splitting the step). A physics step that falls behind the bench clock never delays a
@@ -36,10 +36,10 @@ from collections.abc import Mapping
 
 import numpy as np
 
-from deploy.config import check_keys
+from deploy.plumbing.config import check_keys
 from servo.rigs.hardware import HardwareRig
 from servo.rigs.hil_firmware import FirmwareServer, HilWorld, ScaledClock, SimFirmware
-from servo.rigs.tracker import EMTracker
+from servo.rigs.ndi import EMTracker
 
 HIL_KEYS = {"kind", "robot", "camera", "q0", "dt_phys_s", "dt_phys_max_s", "latency_s",
             "pixel_noise_std", "camera_fps", "time_scale", "motors", "tracker", "goal_mm",
@@ -224,10 +224,10 @@ def open_hil(rig_cfg: Mapping, phantom_id: str = "A", hue: float | None = None,
     """Build the bench (world, firmware on a pty, camera, tracker) and open HardwareRig on it."""
     from servo.rigs.camera import CameraThread
     from servo.rigs.motors import MotorLink
-    from servo.sim.phantom import paper_phantom
-    from servo.sim.render import Renderer
-    from servo.sim.robot import Robot, RobotParams
-    from servo.sim.world import SimWorld
+    from servo.world.phantom import paper_phantom
+    from servo.world.render import Renderer
+    from servo.world.robot import Robot, RobotParams
+    from servo.world.world import SimWorld
 
     cfg = check_keys(rig_cfg, HIL_KEYS, "rig (hil)")
     phantom = paper_phantom(str(phantom_id), hue=hue, seed=seed)

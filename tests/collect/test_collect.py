@@ -10,12 +10,12 @@ import numpy as np
 import pytest
 from omegaconf import OmegaConf
 
-from lumenseg.collect import PerturbedDetector, check_collect, collect
-from lumenseg.collect_rounds import merge_datasets, run_rounds
+from lumenseg.collection.collect import PerturbedDetector, check_collect, collect
+from lumenseg.collection.rounds import merge_datasets, run_rounds
 from lumenseg.data.check import check_dataset
 from lumenseg.data.format import load_dataset, read_mask
 from lumenseg.data.synth import synthesize
-from servo.detection import Detection
+from servo.loop.detection import Detection
 from tests.conftest import compose, toy_onnx
 
 CAM = ["rig.camera.width=64", "rig.camera.height=48"]
@@ -118,7 +118,7 @@ def test_bad_collect_config_is_a_clear_error(tmp_path):
     # collect.perturb's unknown keys: tests/test_unknown_keys.py
     with pytest.raises(ValueError, match="detector=onnx needs model"):
         check_collect(plain("detector=onnx"))
-    r = subprocess.run([sys.executable, "-m", "lumenseg.collect", "collect.paths=[E]",
+    r = subprocess.run([sys.executable, "-m", "lumenseg.collection.task", "collect.paths=[E]",
                         f"runs_dir={tmp_path}"], capture_output=True, text=True, timeout=120)
     assert r.returncode == 2 and "unknown path 'E'" in r.stderr
 
@@ -177,7 +177,7 @@ def test_rounds_train_export_collect_merge_and_skip(tmp_path, monkeypatch):
     # the last round published as a model folder with its card (as models/reference/ is made)
     import torch
 
-    from lumenseg.model_card import publish
+    from lumenseg.export.model_card import publish
     from lumenseg.models import build_model
 
     out = publish(rd, tmp_path / "models" / "reference", recipe=["lumenseg-collect task=rounds"])
@@ -200,7 +200,7 @@ def test_rounds_train_export_collect_merge_and_skip(tmp_path, monkeypatch):
 
 
 def test_model_card_renders_missing_numbers_as_na():
-    from lumenseg.model_card import render_model_card
+    from lumenseg.export.model_card import render_model_card
 
     card = render_model_card({"name": "x", "heldout": {"ensemble": 0.91}})
     assert "| ensemble | 0.910 |" in card and "n/a" in card and "Known failure modes" in card
@@ -214,8 +214,8 @@ def test_model_card_renders_missing_numbers_as_na():
 
 
 def test_model_card_names_repository_paths_relative():
-    from lumenseg.model_card import _rel
-    from lumenseg.paths import REPO_ROOT
+    from deploy.plumbing.config import REPO_ROOT
+    from lumenseg.export.model_card import _rel
 
     assert _rel(REPO_ROOT / "runs" / "reference" / "rounds" / "data_0") == "runs/reference/rounds/data_0"
     assert _rel("/elsewhere/data") == "/elsewhere/data"
@@ -224,7 +224,7 @@ def test_model_card_names_repository_paths_relative():
 def test_model_card_ships_model_onnx_and_the_nncf_int8_only(tmp_path):
     """The published manifest names only files that ship: checks of left-out folders are
     dropped (the detector would otherwise look for a file that is not there)."""
-    from lumenseg.model_card import _copy_runtimes
+    from lumenseg.export.model_card import _copy_runtimes
 
     exp, out = tmp_path / "exp", tmp_path / "out"
     for sub in ("int8", "int8_nncf"):
@@ -248,7 +248,7 @@ def test_model_card_ships_model_onnx_and_the_nncf_int8_only(tmp_path):
 def test_model_card_removes_a_previous_int8_folder_whose_checks_were_refused(tmp_path):
     """An export whose INT8 checks failed (not in its manifest) leaves no stale int8_nncf/ of
     the previous version in the published folder."""
-    from lumenseg.model_card import _copy_runtimes
+    from lumenseg.export.model_card import _copy_runtimes
 
     exp, out = tmp_path / "exp", tmp_path / "out"
     (exp / "int8_nncf").mkdir(parents=True)  # written by the export, but refused

@@ -125,7 +125,7 @@ def test_detector_low_confidence(tmp_path, make_red, disk_frame):
 
 
 def test_oracle_uses_the_same_rule():
-    from servo.detection import OracleDetector
+    from servo.loop.detection import OracleDetector
 
     mask = {"m": np.ones((48, 64), np.uint8)}
     o = OracleDetector(lambda: mask["m"], max_area=0.5)
@@ -175,7 +175,7 @@ def test_cli_reports_reasons(red_folder, disk_frame, tmp_path, capsys):
 
 def test_servo_model_reference_missing_is_a_clear_error(monkeypatch, tmp_path):
     import deploy.reference as ref
-    from servo.detection import make_detector
+    from servo.loop.detection import make_detector
 
     monkeypatch.setattr(ref, "REFERENCE_DIR", tmp_path / "models" / "reference")
     monkeypatch.chdir(tmp_path)

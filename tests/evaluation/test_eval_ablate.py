@@ -9,11 +9,11 @@ from pathlib import Path
 
 import pytest
 
-from deploy.fileio import write_json_atomic
+from deploy.plumbing.config import CONFIG_DIR
+from deploy.plumbing.fileio import write_json_atomic
 from lumenseg.data.toy import make_toy_dataset
 from lumenseg.evaluation.ablate import run_ablation
 from lumenseg.evaluation.cv import CVError
-from lumenseg.paths import CONFIG_DIR
 from tests.conftest import compose
 
 BIN = Path(sys.executable).parent

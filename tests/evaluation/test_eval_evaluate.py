@@ -8,7 +8,7 @@ import numpy as np
 import pytest
 import torch
 
-from deploy.fileio import write_json_atomic
+from deploy.plumbing.fileio import write_json_atomic
 from lumenseg.data.format import read_mask
 from lumenseg.data.toy import make_toy_dataset
 from lumenseg.evaluation import scoring, stats

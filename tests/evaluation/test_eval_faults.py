@@ -13,7 +13,7 @@ import cv2
 import numpy as np
 import pytest
 
-from deploy.commands import classify, one_line
+from deploy.plumbing.commands import classify, one_line
 from lumenseg.data.toy import make_toy_dataset
 from lumenseg.evaluation.cli import main as evaluate_main
 from lumenseg.models import build_model
@@ -60,7 +60,7 @@ def _bad_mask(w: Path) -> list[str]:
     return []
 
 
-HOLD = ("import sys, time; from deploy.runlock import run_lock\n"
+HOLD = ("import sys, time; from deploy.plumbing.runlock import run_lock\n"
         "with run_lock(sys.argv[1]):\n    print('locked', flush=True); time.sleep(60)\n")
 
 

@@ -2,7 +2,7 @@ from pathlib import Path
 
 import pytest
 
-from deploy.commands import run_command
+from deploy.plumbing.commands import run_command
 from lumenseg.export.task import run_export
 from tests.conftest import compose
 

@@ -7,7 +7,8 @@ import numpy as np
 import pytest
 from omegaconf import OmegaConf
 
-from servo.control import (
+from servo.analysis.metrics import peak_count, sparc, sparc_cutoff, step_response
+from servo.control.law import (
     ControlConfig,
     Controller,
     huber_potential,
@@ -15,11 +16,10 @@ from servo.control import (
     paper_potential_gradient,
     potential_well_velocity,
 )
-from servo.experiments import centering_start, navigation_start, run_task
-from servo.metrics import peak_count, sparc, sparc_cutoff, step_response
-from servo.rigs.sim import build_sim_rig
+from servo.experiments.bench import centering_start, navigation_start, run_task
+from servo.loop.telemetry import read_telemetry
+from servo.rigs.simulated import build_sim_rig
 from servo.tasks import servo_main
-from servo.telemetry import read_telemetry
 from tests.conftest import compose
 
 SMALL = ["rig.camera.width=80", "rig.camera.height=60", "detector=oracle", "experiments.workers=1"]
@@ -157,7 +157,7 @@ def test_paper_potential_hand_values_and_integration():
 def test_merge_results_resummarises_split_runs(tmp_path):
     import json as _json
 
-    from servo.experiments import merge_results
+    from servo.experiments.bench import merge_results
 
     def part(k, sse):
         return {"task": "centering", "seed": 0, "groups": [], "image_size": [80, 60],

@@ -9,10 +9,10 @@ import pytest
 
 from servo.rigs import protocol as P
 from servo.rigs.hil_firmware import HilWorld, SimFirmware
-from servo.sim.phantom import paper_phantom
-from servo.sim.render import Renderer
-from servo.sim.robot import Robot, RobotParams
-from servo.sim.world import SimWorld
+from servo.world.phantom import paper_phantom
+from servo.world.render import Renderer
+from servo.world.robot import Robot, RobotParams
+from servo.world.world import SimWorld
 
 
 class BenchClock:
@@ -134,7 +134,7 @@ def test_a_failed_physics_step_is_a_motor_fault_and_stops_the_thread():
 def test_open_hil_runs_the_physics_thread_and_close_stops_it(tmp_path):
     from omegaconf import OmegaConf
 
-    from servo.run import build_rig
+    from servo.loop.run import build_rig
     from tests.conftest import compose
 
     plain = OmegaConf.to_container(

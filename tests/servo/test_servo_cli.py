@@ -7,10 +7,10 @@ import cv2
 import numpy as np
 import pytest
 
-from servo.jacobian import CalibrationConfig
-from servo.loop import LoopConfig
+from servo.control.jacobian import CalibrationConfig
+from servo.control.law import split_controller
+from servo.loop.servo_loop import LoopConfig
 from servo.rigs.emulator import ControllerEmulator, PtyServer
-from servo.run import split_controller
 from servo.tasks import servo_main
 from tests.conftest import compose
 

@@ -5,7 +5,7 @@ import pytest
 from hypothesis import given, settings
 from hypothesis import strategies as st
 
-from servo.control import (
+from servo.control.law import (
     ControlConfig,
     Controller,
     damped_pinv,

@@ -4,7 +4,7 @@ import json
 
 import pytest
 
-from servo.experiments import run_task, trials_per_path, variants, with_variant
+from servo.experiments.bench import run_task, trials_per_path, variants, with_variant
 from tests.conftest import compose
 
 SMALL = ["rig.camera.width=160", "rig.camera.height=120", "detector=oracle",

@@ -13,17 +13,17 @@ import time
 import numpy as np
 import pytest
 
-from servo import signals
-from servo.control import ControlConfig
-from servo.detection import Detection
-from servo.loop import LoopConfig, ServoLoop, State
+from servo.control.law import ControlConfig
+from servo.loop import signals
+from servo.loop.detection import Detection
+from servo.loop.servo_loop import LoopConfig, ServoLoop, State
+from servo.loop.telemetry import read_telemetry
 from servo.rigs import protocol as P
 from servo.rigs.camera import CameraThread, PatternCapture
 from servo.rigs.emulator import ControllerEmulator, PtyServer
 from servo.rigs.hardware import HardwareRig
 from servo.rigs.motors import MotorLink
 from servo.tasks import servo_main
-from servo.telemetry import read_telemetry
 from tests.conftest import compose
 
 T_FAULT = 0.3      # s after the start of the loop
@@ -187,7 +187,7 @@ def test_tracker_out_of_range_is_a_rig_fault(monkeypatch) -> None:
     import types
 
     from servo.rigs.base import RigFault
-    from servo.rigs.tracker import EMTracker
+    from servo.rigs.ndi import EMTracker
 
     class NDITracker:
         def __init__(self, settings):
@@ -241,7 +241,7 @@ def test_bad_servo_config_exits_2_before_the_rig_opens(override, fragment, tmp_p
     def no_rig(*a, **k):
         raise AssertionError("the rig was opened")
 
-    monkeypatch.setattr("servo.run.build_rig", no_rig)
+    monkeypatch.setattr("servo.loop.run.build_rig", no_rig)
     code = servo_main(cfg_with(f"runs_dir={tmp_path}", "detector=oracle", override))
     err = capsys.readouterr().err
     assert code == 2 and fragment in err, err
@@ -259,7 +259,7 @@ def test_nan_jacobian_aborts_on_the_first_tick_with_a_summary(tmp_path) -> None:
 
 @pytest.mark.parametrize("sig", ["SIGTERM", "SIGHUP", "SIGINT"])
 def test_signal_on_the_sim_rig_exits_3_with_summary(sig, tmp_path, monkeypatch) -> None:
-    import servo.run as run
+    import servo.loop.run as run
 
     real = run.make_detector
 

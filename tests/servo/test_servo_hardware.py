@@ -7,16 +7,16 @@ import types
 import numpy as np
 import pytest
 
-from servo.control import ControlConfig
-from servo.detection import Detection
-from servo.loop import LoopConfig, ServoLoop, State
+from servo.control.law import ControlConfig
+from servo.loop.detection import Detection
+from servo.loop.servo_loop import LoopConfig, ServoLoop, State
+from servo.loop.telemetry import read_telemetry
 from servo.rigs import protocol as P
 from servo.rigs.base import RigFault
 from servo.rigs.camera import CameraThread, PatternCapture
 from servo.rigs.emulator import ControllerEmulator, PtyServer
 from servo.rigs.hardware import HardwareRig, dry_run
 from servo.rigs.motors import MotorLink
-from servo.telemetry import read_telemetry
 
 
 class FakeClock:
@@ -134,7 +134,7 @@ def _fake_ndi(monkeypatch, seen=True):
 
 
 def test_tracker_wrapper(monkeypatch):
-    from servo.rigs.tracker import EMTracker
+    from servo.rigs.ndi import EMTracker
 
     _fake_ndi(monkeypatch)
     p, R = EMTracker({"tracker type": "aurora"}).pose()

@@ -5,13 +5,13 @@ import pytest
 from hypothesis import given, settings
 from hypothesis import strategies as st
 
-from servo.control import ControlConfig
-from servo.detection import Detection, OracleDetector
-from servo.jacobian import CalibrationConfig, OnlineJacobian
-from servo.loop import LoopConfig, ServoLoop, State
+from servo.control.jacobian import CalibrationConfig, OnlineJacobian
+from servo.control.law import ControlConfig
+from servo.loop.detection import Detection, OracleDetector
+from servo.loop.servo_loop import LoopConfig, ServoLoop, State
+from servo.loop.telemetry import read_telemetry
 from servo.rigs.faults import FaultyRig
 from servo.rigs.toy import LinearRig
-from servo.telemetry import read_telemetry
 
 J_TRUE = np.array([[120.0, 10.0], [-15.0, 100.0]])
 

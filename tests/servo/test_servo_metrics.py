@@ -3,7 +3,7 @@
 import numpy as np
 import pytest
 
-from servo.metrics import (
+from servo.analysis.metrics import (
     distances_to_polyline,
     ldlj,
     number_of_peaks,
@@ -94,7 +94,7 @@ def test_number_of_peaks():
 def test_centring_trial_that_never_saw_the_lumen_is_a_metrics_error_not_a_crash():
     import numpy as np
 
-    from servo.trial_metrics import centering_metrics
+    from servo.analysis.trial_metrics import centering_metrics
 
     tel = {"state": ["CALIBRATE", "LOST", "LOST"], "t": [0.0, 0.1, 0.2],
            "rho": [np.nan, np.nan, np.nan], "rx": [np.nan] * 3, "ry": [np.nan] * 3}

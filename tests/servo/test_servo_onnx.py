@@ -2,7 +2,7 @@
 
 import pytest
 
-from servo.run import run_once
+from servo.loop.run import run_once
 from tests.conftest import compose
 
 

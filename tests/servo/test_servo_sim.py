@@ -6,14 +6,14 @@ import numpy as np
 import pytest
 import yaml
 
-from deploy.commands import CONFIG_DIR
-from servo.control import ControlConfig
-from servo.detection import Detection, OracleDetector
-from servo.loop import LoopConfig, ServoLoop, State
+from deploy.plumbing.config import CONFIG_DIR
+from servo.control.law import ControlConfig
+from servo.loop.detection import Detection, OracleDetector
+from servo.loop.run import run_once
+from servo.loop.servo_loop import LoopConfig, ServoLoop, State
+from servo.loop.telemetry import read_telemetry
 from servo.rigs.faults import FaultyRig
-from servo.rigs.sim import build_sim_rig
-from servo.run import run_once
-from servo.telemetry import read_telemetry
+from servo.rigs.simulated import build_sim_rig
 from tests.conftest import compose
 
 SMALL = ["rig.camera.width=160", "rig.camera.height=120"]

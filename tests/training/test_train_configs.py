@@ -5,10 +5,10 @@ from __future__ import annotations
 import pytest
 import torch
 
+from deploy.plumbing.config import CONFIG_DIR
 from lumenseg.data.augment import make_augmenter
 from lumenseg.losses import build_loss
 from lumenseg.models import build_model
-from lumenseg.paths import CONFIG_DIR
 
 
 @pytest.mark.parametrize("model", sorted(p.stem for p in (CONFIG_DIR / "model").glob("*.yaml")))

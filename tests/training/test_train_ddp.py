@@ -47,7 +47,7 @@ def test_ddp_two_processes_gloo(toy_root, tmp_path) -> None:
     assert r0["epochs"] == 2 and r0["skipped"] is False
     run = runs / "ddp" / "sf" / "final"
     assert run == Path(r0["run_dir"])
-    assert sorted(p.name for p in run.iterdir() if p.name != ".lock") == [  # .lock: deploy.runlock
+    assert sorted(p.name for p in run.iterdir() if p.name != ".lock") == [  # .lock: deploy.plumbing.runlock
         "checkpoint_best.pt", "checkpoint_final.pt", "checkpoint_latest.pt", "config.yaml",
         "curves.png", "metrics.csv"]
     model, meta = load_model(run)

@@ -135,7 +135,7 @@ def test_training_refuses_bad_input(fault, damage, extra, code, fragment, toy_ro
     assert written == []
 
 
-HOLD = ("import sys, time; from deploy.runlock import run_lock\n"
+HOLD = ("import sys, time; from deploy.plumbing.runlock import run_lock\n"
         "with run_lock(sys.argv[1]):\n    print('locked', flush=True); time.sleep(60)\n")
 
 

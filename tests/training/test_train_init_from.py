@@ -83,7 +83,7 @@ def test_finetune_run_freezes_the_encoder_then_trains_it(make_cfg, tmp_path):
 
 
 def test_published_folder_plain_weights_and_weights_json(tmp_path, monkeypatch):
-    """models/reference as lumenseg.model_card writes it: weights.pt is a plain state dict."""
+    """models/reference as lumenseg.export.model_card writes it: weights.pt is a plain state dict."""
     import json
 
     import lumenseg.training.finetune as ft
@@ -94,7 +94,7 @@ def test_published_folder_plain_weights_and_weights_json(tmp_path, monkeypatch):
     ref = tmp_path / "models" / "reference"
     ref.mkdir(parents=True)
     torch.save({k: v.half() if v.is_floating_point() else v for k, v in ens.state_dict().items()},
-               ref / "weights.pt")  # float16, as lumenseg.model_card stores it
+               ref / "weights.pt")  # float16, as lumenseg.export.model_card stores it
     (ref / "weights.json").write_text(json.dumps({
         "build": {"kind": "ensemble", "filters": [4, 8], "mf_stem": "conv3d", "n_frames": 3,
                   "member_filters": None},

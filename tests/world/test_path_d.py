@@ -5,10 +5,10 @@ can, with the insertion still free to slide (docs/results/2026-12-13-bench-d.md)
 import numpy as np
 import pytest
 
-from servo.sim.phantom import paper_phantom
-from servo.sim.render import Renderer
-from servo.sim.robot import Robot, RobotParams, cc_batch
-from servo.sim.world import ImpossiblePose, SimWorld
+from servo.world.phantom import paper_phantom
+from servo.world.render import Renderer
+from servo.world.robot import Robot, RobotParams, cc_batch
+from servo.world.world import ImpossiblePose, SimWorld
 
 R, RR, DMAX, L, BODY = 7.5, 5.0, 1.5, 70.0, 58.0
 

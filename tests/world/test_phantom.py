@@ -3,7 +3,7 @@
 import numpy as np
 import pytest
 
-from servo.sim.phantom import RADIUS_MM, paper_phantom, random_phantom
+from servo.world.phantom import RADIUS_MM, paper_phantom, random_phantom
 
 
 def _x_at_z(ph, z):

@@ -1,4 +1,4 @@
-"""Appearance for real frames (servo.sim.realism), the renderer's FOV border and synth's shares."""
+"""Appearance for real frames (servo.world.realism), the renderer's FOV border and synth's shares."""
 
 import numpy as np
 import pytest
@@ -6,9 +6,9 @@ import pytest
 from lumenseg.data.augment import make_augmenter
 from lumenseg.data.format import load_dataset, read_image, read_mask
 from lumenseg.data.synth import synthesize
-from servo.sim.phantom import paper_phantom
-from servo.sim.realism import Realism, apply_realism
-from servo.sim.render import Renderer
+from servo.world.phantom import paper_phantom
+from servo.world.realism import Realism, apply_realism
+from servo.world.render import Renderer
 from tests.conftest import compose
 
 EFFECTS = [f for f in Realism.__dataclass_fields__ if f != "p"]

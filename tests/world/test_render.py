@@ -5,9 +5,9 @@ import math
 import numpy as np
 import pytest
 
-from servo.sim.phantom import paper_phantom
-from servo.sim.render import Renderer
-from servo.sim.robot import cc_tip
+from servo.world.phantom import paper_phantom
+from servo.world.render import Renderer
+from servo.world.robot import cc_tip
 
 
 @pytest.fixture(scope="module")
@@ -93,7 +93,7 @@ def test_bad_pose_is_a_clear_error(straight):
 
 
 @pytest.mark.parametrize("maker", [lambda: paper_phantom("D", seed=2),
-                                   lambda: __import__("servo.sim.phantom", fromlist=["x"])
+                                   lambda: __import__("servo.world.phantom", fromlist=["x"])
                                    .random_phantom(5)])
 def test_hits_lie_on_the_wall_of_curved_tubes(maker):
     """Against a brute-force reference: the renderer's hit points are on the wall (distance to the

@@ -6,8 +6,8 @@ import numpy as np
 import pytest
 import yaml
 
-from lumenseg.paths import CONFIG_DIR
-from servo.sim.robot import Robot, RobotParams, cc_tip
+from deploy.plumbing.config import CONFIG_DIR
+from servo.world.robot import Robot, RobotParams, cc_tip
 
 
 def test_cc_tip_matches_closed_form():

@@ -1,0 +1,1 @@
+"""Closed-loop data collection on the simulated bench: lumenseg-collect, its rounds, wall views."""

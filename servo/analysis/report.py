@@ -1,0 +1,185 @@
+"""``task=report runs=<folder>``: the tables and figures of an experiment, recomputed from its
+telemetry files alone (sim, HIL or hardware; docs/contracts.md lists the columns).
+
+``runs`` is an experiment folder (with ``telemetry/``) or a folder of telemetry CSVs. Trial files
+are named ``<detector>_<variant>_<path>_<k>.csv`` (other names: detector and variant "?", the
+path from ``report_path``); ``calibration_*.csv``, ``*_track.csv`` (sim tracker record) and
+``*.tracker.csv`` (rig tracker samples) are not trials. What the
+folder says about itself is used when present - results.json (task, group order, frame size),
+config.yaml (task, rig), registration.json (hardware/HIL: the mould-from-tracker fits) - and
+otherwise inferred: the task is navigation when the stage moved more than 1 mm.
+
+Metrics, per trial, exactly as the experiment computed them: sim - servo.analysis.trial_metrics.trial_metrics
+(the one recipe of run_trial) of the telemetry and ``<trial>_track.csv`` beside it (the 40 Hz
+tracker record; a trial without one: its loop rows) with the phantom geometry of the rig config
+(servo.analysis.trial_metrics.sim_geometry), and the wall-bound summary; hardware/HIL (telemetry with
+trk_x) - servo.analysis.rig_metrics.rig_trial_metrics (navigation from ``<trial>.tracker.csv``,
+registered). Outputs in ``out_dir``
+(runs/<name>/servo/report/): results.json, table.md, response.png | paths.png.
+"""
+
+from __future__ import annotations
+
+import json
+import re
+from pathlib import Path
+
+import numpy as np
+import yaml
+
+from deploy.plumbing.fileio import write_json_atomic
+from servo.loop.telemetry import read_telemetry
+
+TRIAL_NAME = re.compile(r"^(?P<det>.+)_(?P<var>[^_]+)_(?P<path>[A-D])_(?P<k>\d+)$")
+
+
+def _load(base: Path, name: str):
+    f = base / name
+    if not f.is_file():
+        return None
+    return json.loads(f.read_text()) if name.endswith(".json") else yaml.safe_load(f.read_text())
+
+
+def trial_files(tel_dir: Path) -> list[Path]:
+    return sorted(p for p in tel_dir.glob("*.csv")
+                  if not p.name.startswith("calibration_") and not p.name.endswith(".tracker.csv")
+                  and not p.name.endswith("_track.csv") and not p.name.startswith("."))
+
+
+def _infer_task(tel: dict) -> str:
+    q3 = np.asarray(tel.get("q3", [0.0]), float)
+    q3 = q3[np.isfinite(q3)]
+    return "navigation" if q3.size and float(q3.max() - q3.min()) > 1.0 else "centering"
+
+
+def _report_source(plain: dict) -> tuple[Path, Path, Path, list[Path]]:
+    """(runs folder, telemetry folder, experiment folder, trial files) of ``plain['runs']``."""
+    if not plain.get("runs"):
+        raise ValueError("task=report needs runs=<experiment folder or telemetry folder>")
+    src = Path(plain["runs"])
+    if not src.is_dir():
+        raise FileNotFoundError(f"runs={src}: no such folder")
+    tel_dir = src / "telemetry" if (src / "telemetry").is_dir() else src
+    base = tel_dir.parent if tel_dir.name == "telemetry" else src
+    files = trial_files(tel_dir)
+    if not files:
+        raise ValueError(f"runs={src}: no trial telemetry (*.csv) in {tel_dir}")
+    return src, tel_dir, base, files
+
+
+def _add_trial_metrics(row: dict, f: Path, tel: dict, task: str, is_rig: bool, regs: dict,
+                       lowpass: float, sim_rig: dict) -> None:
+    """The experiment's own metrics of one trial (rig: registered tracker; sim: track file)."""
+    from servo.analysis.rig_metrics import read_tracker_csv, rig_trial_metrics
+    from servo.analysis.trial_metrics import sim_geometry, trial_metrics
+    from servo.experiments.registration import path_model
+    from servo.rigs.simulated import read_track
+
+    path = row["path"]
+    try:
+        if is_rig:
+            entry = regs.get(path)
+            trk_f = f.with_name(f.stem + ".tracker.csv")
+            trk = read_tracker_csv(trk_f) if trk_f.is_file() else None
+            cl = path_model(entry["model_path"], entry["goal_mm"]) if entry else None
+            row.update(rig_trial_metrics(task, tel, trk, cl, lowpass))
+        else:
+            trk_f = f.with_name(f.stem + "_track.csv")
+            track = read_track(trk_f) if trk_f.is_file() else None
+            if track is not None:
+                row["track"] = trk_f.name
+            row.update(trial_metrics(task, tel, track, **sim_geometry(sim_rig, path)))
+    except ValueError as e:
+        row["metrics_error"] = str(e)
+
+
+def _ordered_groups(rows: list[dict], old: dict, keys) -> list[dict]:
+    """Group summaries in the experiment's order (results.json), then any new groups."""
+    from servo.analysis.trial_metrics import summarise
+
+    order = [(g["detector"], g["variant"], g["path"]) for g in old.get("groups", [])]
+    for r in rows:
+        k = (r["detector"], r["variant"], r["path"])
+        if k not in order:
+            order.append(k)
+    groups = []
+    for k in order:
+        sel = [r for r in rows if (r["detector"], r["variant"], r["path"]) == k]
+        if sel:
+            groups.append({"detector": k[0], "variant": k[1], "path": k[2], **summarise(sel, keys)})
+    return groups
+
+
+def _report_figure(results: dict, out: Path, kind: str, task: str, rig_cfg: dict, plain: dict,
+                   log) -> None:
+    from servo.analysis.tables import write_figures
+
+    try:
+        if kind == "sim" and task == "navigation":
+            write_figures(results, out, {"rig": rig_cfg if rig_cfg.get("kind") == "sim" else plain["rig"]})
+        elif task == "navigation":
+            from servo.analysis.rig_results import write_rig_paths_figure
+
+            write_rig_paths_figure(results, out)
+        else:
+            write_figures(results, out, plain)
+    except (ValueError, KeyError, FileNotFoundError) as e:
+        log(f"report: no figure ({e})")
+
+
+def run_report(plain: dict, log=print) -> dict:
+    """Recompute results.json, table.md and the figure of the folder ``plain['runs']``."""
+    from servo.analysis.rig_results import RIG_LABELS
+    from servo.analysis.tables import frame_wh_of, write_table
+    from servo.analysis.trial_metrics import CENTERING_KEYS, NAVIGATION_KEYS, wall_bound_summary
+
+    src, tel_dir, base, files = _report_source(plain)
+    old = _load(base, "results.json") or {}
+    conf = _load(base, "config.yaml") or {}
+    regs = (_load(base, "registration.json") or {}).get("paths", {})
+    task = old.get("task") or conf.get("task")
+    task = task if task in ("centering", "navigation") else None
+    rig_cfg = conf.get("rig") or {}
+    # the sim trials' phantom geometry: the experiment's rig, else (a bare folder) this config's
+    sim_rig = rig_cfg if rig_cfg.get("kind") == "sim" else (
+        plain.get("rig") if (plain.get("rig") or {}).get("kind") == "sim" else {})
+    lowpass = (conf.get("rig_metrics") or plain.get("rig_metrics") or {}).get("lowpass_hz", 2.0)
+    old_rows = {r.get("telemetry"): r for r in old.get("trials", [])}
+    rows, kinds = [], set()
+    for f in files:
+        tel = read_telemetry(f)
+        if not tel or "state" not in tel:
+            raise ValueError(f"{f}: not a telemetry file (no 'state' column; see docs/contracts.md)")
+        task = task or _infer_task(tel)   # the first trial's answer holds for the folder
+        m = TRIAL_NAME.match(f.stem)
+        det, var, path = (m["det"], m["var"], m["path"]) if m else (
+            "?", "?", str(old_rows.get(f.name, {}).get("path") or plain.get("report_path") or "A"))
+        is_rig = "trk_x" in tel or (f.with_name(f.stem + ".tracker.csv")).is_file()
+        kinds.add("rig" if is_rig else "sim")
+        row = {"trial": f.stem, "detector": det, "variant": var, "path": path,
+               "outcome": str(tel["state"][-1]), "telemetry": f.name,
+               "reason": str(tel["event"][-1]).removeprefix("end: ") if "event" in tel else ""}
+        _add_trial_metrics(row, f, tel, task, is_rig, regs, lowpass, sim_rig)
+        rows.append(row)
+    groups = _ordered_groups(rows, old, CENTERING_KEYS if task == "centering" else NAVIGATION_KEYS)
+    kind = old.get("rig") or rig_cfg.get("kind") or ("hardware" if kinds == {"rig"} else "sim")
+    size = frame_wh_of(old) or ([rig_cfg["camera"]["width"], rig_cfg["camera"]["height"]]
+                                     if isinstance(rig_cfg.get("camera"), dict)
+                                     and "width" in rig_cfg["camera"] else [])
+    results = {"task": task, "source": str(src), "trials": rows, "groups": groups,
+               "frame_wh": size, "recomputed_from": "telemetry"}
+    if kind != "sim":
+        results.update(rig=kind, rig_label=RIG_LABELS.get(kind, kind),
+                       registration=old.get("registration", {}))
+    elif any(np.isfinite(r.get("worst_bound_mm", np.nan)) for r in rows):
+        results["wall_bound"] = wall_bound_summary(rows)
+    out = Path(plain["out_dir"])
+    (out).mkdir(parents=True, exist_ok=True)
+    link = out / "telemetry"
+    if out.resolve() != base.resolve() and not link.exists():
+        link.symlink_to(tel_dir.resolve(), target_is_directory=True)
+    write_json_atomic(out / "results.json", results, sort_keys=False)
+    write_table(results, out / "table.md")
+    _report_figure(results, out, kind, task, rig_cfg, plain, log)
+    log(f"report: {len(rows)} trials of {task} from {tel_dir} -> {out}")
+    return results
