@@ -4,7 +4,7 @@ VENV := .venv
 PY := $(VENV)/bin/python
 STAMP := $(VENV)/.installed
 
-.PHONY: setup demo test test-fast lint clean
+.PHONY: setup demo test test-fast test-slow test-all lint clean
 
 $(PY):
 	$(PYTHON) -m venv $(VENV)
@@ -20,12 +20,22 @@ setup: $(STAMP)
 demo: $(STAMP)
 	$(VENV)/bin/lumenseg-demo
 
-test: $(STAMP)
-	OMP_NUM_THREADS=1 MKL_NUM_THREADS=1 $(PY) -m pytest tests
+# One process per core (pytest-xdist); each test single-threaded.
+PYTEST := OMP_NUM_THREADS=1 MKL_NUM_THREADS=1 $(PY) -m pytest -n 2
 
-# The quick loop while developing: everything but the tests marked slow.
+# Everything but the slow end-to-end runs (those are `make test-slow`; CI runs both).
+test: $(STAMP)
+	$(PYTEST) tests -m "not slow"
+
+# The quick loop while developing: the unit tests (no end-to-end or command-line runs).
 test-fast: $(STAMP)
-	OMP_NUM_THREADS=1 MKL_NUM_THREADS=1 $(PY) -m pytest tests -m "not slow"
+	$(PYTEST) tests -m "not slow and not cli"
+
+# The slow end-to-end runs (training, export, closed-loop experiments).
+test-slow: $(STAMP)
+	$(PYTEST) tests -m slow
+
+test-all: test test-slow
 
 lint: $(STAMP)
 	$(VENV)/bin/ruff check .

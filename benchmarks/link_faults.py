@@ -30,11 +30,12 @@ from pathlib import Path
 
 import numpy as np
 
+from deploy.detector import Detection
 from deploy.plumbing.fileio import write_json_atomic
 from servo.control.law import ControlConfig
 from servo.loop import signals
-from servo.loop.detection import Detection
-from servo.loop.servo_loop import LoopConfig, ServoLoop
+from servo.loop.servo_loop import ServoLoop
+from servo.loop.types import LoopConfig
 from servo.rigs import protocol as P
 from servo.rigs.camera import CameraThread, PatternCapture
 from servo.rigs.emulator import ControllerEmulator, PtyServer

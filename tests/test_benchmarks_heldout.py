@@ -39,7 +39,7 @@ def test_target_resize_round_trip(tmp_path: Path) -> None:
     an input at the frames' own size loses nothing."""
     import target_resize
 
-    from lumenseg.data.toy import make_toy_dataset
+    from tests.helpers.data import make_toy_dataset
 
     root = make_toy_dataset(tmp_path / "ds", n_cases=2, n_frames=3, size=(60, 60))
     small = target_resize.round_trip_dsc(root, 16)
@@ -61,9 +61,9 @@ def test_val_fullsize_scores_a_checkpoint_on_the_val_frames(tmp_path: Path) -> N
 
     from lumenseg.data.format import load_dataset
     from lumenseg.data.splits import make_splits, save_splits, split_items
-    from lumenseg.data.toy import make_toy_dataset
     from lumenseg.models import build_model
     from lumenseg.training.checkpoint import save_checkpoint
+    from tests.helpers.data import make_toy_dataset
 
     root = make_toy_dataset(tmp_path / "ds", n_cases=6, n_frames=4, size=(48, 48))
     ds = load_dataset(root)
@@ -97,9 +97,9 @@ def test_label_depth_scores_labellings_and_models(tmp_path: Path) -> None:
 
     from lumenseg.data.format import load_dataset
     from lumenseg.data.splits import make_splits, save_splits
-    from lumenseg.data.toy import make_toy_dataset
     from lumenseg.models import build_model
     from lumenseg.training.checkpoint import save_checkpoint
+    from tests.helpers.data import make_toy_dataset
 
     root = make_toy_dataset(tmp_path / "ds", n_cases=6, n_frames=4, size=(48, 48))
     ds = load_dataset(root)
@@ -134,9 +134,9 @@ def test_flip_tta_is_flip_equivariant_and_scores_every_frame(tmp_path: Path) -> 
 
     from lumenseg.data.format import load_dataset
     from lumenseg.data.splits import make_splits, save_splits
-    from lumenseg.data.toy import make_toy_dataset
     from lumenseg.models import build_model
     from lumenseg.training.checkpoint import save_checkpoint
+    from tests.helpers.data import make_toy_dataset
 
     torch.manual_seed(0)
     model = build_model("sf", filters=[4, 8]).eval()

@@ -14,13 +14,13 @@ from omegaconf import OmegaConf
 
 from servo.control.jacobian import CalibrationConfig
 from servo.control.law import ControlConfig
-from servo.loop.servo_loop import LoopConfig
+from servo.loop.types import LoopConfig
 from servo.world.appearance import Artefacts
 from servo.world.contact import ContactParams
 from servo.world.render import Renderer
 from servo.world.robot import RobotParams
 from servo.world.trajectory import TrajectoryParams
-from tests.conftest import compose
+from tests.helpers.config import compose
 
 
 def _renderer_defaults() -> dict:

@@ -6,7 +6,7 @@ import pytest
 
 import lumenseg.demo as demo
 from lumenseg.demo import reference_model, run_demo
-from tests.conftest import compose
+from tests.helpers.config import compose
 
 TOY = [
     "synth.cases=5", "synth.frames=6",

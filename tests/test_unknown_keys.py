@@ -6,7 +6,7 @@ import pytest
 import yaml
 
 from deploy.plumbing.config import CONFIG_DIR
-from tests.conftest import compose
+from tests.helpers.config import compose
 
 
 def _control(d):
@@ -15,7 +15,7 @@ def _control(d):
 
 
 def _loop(d):
-    from servo.loop.servo_loop import LoopConfig
+    from servo.loop.types import LoopConfig
     return LoopConfig.from_dict(d)
 
 

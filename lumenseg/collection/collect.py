@@ -23,6 +23,7 @@ from pathlib import Path
 
 import numpy as np
 
+from deploy.detector import Detection
 from deploy.plumbing.config import check_keys, plain_config
 from deploy.plumbing.fileio import write_json_atomic
 from lumenseg.data.format import (
@@ -31,7 +32,7 @@ from lumenseg.data.format import (
     write_case,
     write_dataset_json,
 )
-from servo.loop.detection import Detection, make_detector
+from servo.loop.detection import make_detector
 from servo.world.appearance import TRAIN_HUES
 
 PERTURB_KEYS = ("start_bend_rev", "noise_px", "dropout", "excursion_prob", "excursion_s",

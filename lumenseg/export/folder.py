@@ -66,12 +66,3 @@ def write_manifest(folder: str | os.PathLike, manifest: dict) -> dict:
     validate_manifest(m, str(folder / MANIFEST_NAME))
     write_json_atomic(folder / MANIFEST_NAME, m)
     return m
-
-
-def write_model_folder(model: onnx.ModelProto, folder: str | os.PathLike, manifest: dict) -> dict:
-    """save_onnx + onnx.checker + write_manifest, for a model that needs no parity check."""
-    folder = Path(folder)
-    (folder / MANIFEST_NAME).unlink(missing_ok=True)
-    save_onnx(model, folder / MODEL_NAME, manifest)
-    onnx.checker.check_model(str(folder / MODEL_NAME), full_check=True)
-    return write_manifest(folder, manifest)

@@ -13,8 +13,8 @@ import numpy as np
 import onnxruntime as ort
 import torch
 
-from deploy.backends import make_session
 from deploy.preprocess import preprocess_window, resize_mask
+from deploy.sessions import make_session
 from lumenseg.data.dataset import window_indices
 from lumenseg.data.format import DatasetError, DatasetInfo, load_dataset, read_image, read_mask
 from lumenseg.data.splits import load_splits, split_items

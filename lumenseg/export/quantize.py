@@ -10,7 +10,7 @@ from pathlib import Path
 import numpy as np
 import onnx
 
-from deploy.backends import make_session
+from deploy.sessions import make_session
 
 
 class _Windows:

@@ -38,7 +38,7 @@ from .engine import NonFiniteLossError, evaluate, train_one_epoch
 from .finetune import apply_init_from, frozen_this_epoch, set_encoder_frozen
 from .precision import fp32_state_dict, prepare_model, resolve_precision
 from .runfiles import build_meta, write_config, write_curves, write_metrics
-from .schedule import build_optimiser, cosine_factor, step_scheduler  # noqa: F401 (re-export)
+from .schedule import build_optimiser, step_scheduler
 from .validate import check_data, check_train_config
 
 COMPARED_META = ("kind", "image_size", "n_frames", "filters", "mf_stem", "split")

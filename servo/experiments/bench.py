@@ -43,6 +43,8 @@ from servo.loop.run import build_rig, log, run_loop
 from servo.loop.telemetry import read_telemetry
 from servo.loop.types import State
 from servo.rigs.simulated import read_track
+from servo.view.live import live_view
+from servo.view.recorder import make_view, video_on
 
 PAPER_TRIALS = {"centering": {"A": 10}, "navigation": {"A": 5, "B": 15, "C": 15, "D": 15}}
 
@@ -201,7 +203,13 @@ def run_trial(plain: dict, task: str, path: str, seed: int, q0, tel_path: Path, 
     if detector is not None and hasattr(detector, "reset"):
         detector.reset()
     t0 = time.perf_counter()
-    res = run_loop(plain, rig, tel_path, seed, detector=detector, overrides=ov)
+    view = make_view(plain, rig, tel_path.with_suffix(".mp4") if video_on(plain, False) else None,
+                     live_view(plain, log))  # view.video=auto: no MP4 for the bench's many trials
+    try:
+        res = run_loop(plain, rig, tel_path, seed, detector=detector, overrides=ov, view=view)
+    finally:
+        if view is not None:
+            view.close()
     wall = time.perf_counter() - t0
     track_path = tel_path.with_name(tel_path.stem + "_track.csv")
     rig.write_track(track_path)
@@ -295,6 +303,9 @@ def run_task(cfg) -> dict:
         raise ValueError("task=centering|navigation run on the simulated rig (rig=sim)")
     exp = plain.get("experiments") or {}
     n_workers = experiment_workers(exp, plain.get("threads"))  # bad input before any writing
+    if (plain.get("view") or {}).get("live") and n_workers > 1:
+        log(f"view.live=true: the trials run one after another (experiments.workers={n_workers} -> 1)")
+        n_workers = 1  # one live page per run, fed by this process
     out = Path(plain["out_dir"])
     (out / "telemetry").mkdir(parents=True, exist_ok=True)
     write_text_atomic(out / "config.yaml", __import__("yaml").safe_dump(plain, sort_keys=False))

@@ -254,11 +254,6 @@ def registration_for(plain: dict, path_id: str) -> dict:
     return entry
 
 
-def to_mould(entry: dict, p_tracker) -> np.ndarray:
-    """Tracker-frame points (..., 3) mm -> mould frame."""
-    return np.asarray(p_tracker, float) @ np.asarray(entry["R"]).T + np.asarray(entry["t"])
-
-
 def run_register(plain: dict, log=print) -> dict:
     """``task=register``: open the rig, run the procedure, write or refuse the fit."""
     from servo.experiments.operator import make_operator

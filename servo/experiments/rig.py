@@ -31,12 +31,13 @@ from deploy.plumbing.config import plain_config
 from deploy.plumbing.fileio import write_json_atomic, write_text_atomic
 from servo.analysis.rig_metrics import read_tracker_csv, rig_trial_metrics, write_tracker_csv
 from servo.analysis.rig_results import build_results, write_rig_paths_figure
-from servo.control.law import scaled_px, split_controller
-from servo.loop.run import build_rig, log
+from servo.loop.run import build_rig, log, run_loop
 from servo.loop.telemetry import read_telemetry
 from servo.loop.types import State
 from servo.rigs.moves import centering_start, go_to_start
 from servo.rigs.tracked import PolledTracker, RegisteredRig
+from servo.view.live import live_view
+from servo.view.recorder import make_view, video_on
 
 
 class RigSessionFailed(RuntimeError):
@@ -45,35 +46,9 @@ class RigSessionFailed(RuntimeError):
     exit_code = 1  # deploy/plumbing/commands.py
 
 
-def _loop(plain: dict, rig, tel_path: Path, seed: int, detector, overrides: dict, view=None):
-    from servo.control.jacobian import CalibrationConfig
-    from servo.experiments.view import ViewedLoop
-    from servo.loop.types import LoopConfig
-
-    ctrl, ju = split_controller(plain["controller"])
-    loop_d = dict(plain.get("loop") or {})
-    loop_d.update(overrides)
-    loop_d["jacobian_update"] = ju
-    J = plain.get("J")
-    loop = ViewedLoop(rig, detector, ctrl, LoopConfig.from_dict(loop_d),
-                      CalibrationConfig.from_dict(plain.get("calibration")), tel_path,
-                      J=None if J is None else np.asarray(J, dtype=float), log=log, view=view)
-    return loop.run()
-
-
 def _view(plain: dict, rig, path: Path):
-    from servo.control.law import ControlConfig
-    from servo.experiments.view import OperatorView
-
-    vc = dict(plain["view"])
-    if not (vc["video"] or vc["window"]):
-        return None
-    ctrl, _ = split_controller(plain["controller"])
-    cc = ctrl if isinstance(ctrl, ControlConfig) else ControlConfig.from_dict(ctrl)
-    w = rig.frame_wh[0]
-    d = scaled_px(cc.delta_px, w)
-    return OperatorView(path if vc["video"] else None, float(vc["fps"]), rig.frame_wh,
-                        d, cc.delta_c_ratio * d, bool(vc["window"]))
+    """The trial's view: its MP4 (``view.video``: auto = on for a rig session) and the live page."""
+    return make_view(plain, rig, path if video_on(plain, True) else None, live_view(plain, log))
 
 
 def _check_rig_task(plain: dict) -> tuple[dict, list[str], dict]:
@@ -153,9 +128,10 @@ class _RigSession:
             f" (registered {entry['time']}, corner RMS {entry['corner_rms_mm']:.2f} mm)"
             if entry else "") + "; the robot will straighten and retract to the opening")
         go_to_start(rig, [0.0, 0.0, 0.0], **self.move_kw)
-        res = _loop(dict(plain, J=None), drive, self.out / "telemetry" / f"calibration_{path}.csv",
-                    self.seed, detector, {"calibrate_only": True, "insertion": False,
-                                          "max_time_s": 60.0})
+        res = run_loop(dict(plain, J=None), drive, self.out / "telemetry" / f"calibration_{path}.csv",
+                       self.seed, detector=detector,
+                       overrides={"calibrate_only": True, "insertion": False, "max_time_s": 60.0},
+                       view=make_view(plain, rig, None, live_view(plain, log)))
         if res.state != State.DONE:
             raise CalibrationFailed(f"calibration on path {path} failed: {res.reason}")
         self.calib[path] = (np.asarray(res.J), res.calibration)
@@ -198,7 +174,7 @@ class _RigSession:
         t0_clock = rig.clock.now()
         w0 = time.perf_counter()
         try:
-            res = _loop(vcfg, drive, tel_path, s, detector, ov, view)
+            res = run_loop(vcfg, drive, tel_path, s, detector=detector, overrides=ov, view=view)
         finally:
             video = view.close() if view is not None else None
             samples = tracker.stop_log() if tracker is not None else []

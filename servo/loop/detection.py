@@ -17,8 +17,6 @@ from deploy.center import CenterFilter, mask_center
 from deploy.decision import DecisionRule, decide
 from deploy.detector import Detection
 
-__all__ = ["Detection", "OracleDetector", "make_detector"]
-
 
 class OracleDetector:
     """Detector that reads the rig's ground-truth mask of the latest frame (sim and toy rigs).

@@ -19,7 +19,10 @@ from deploy.plumbing.runlock import run_lock
 from servo.control.jacobian import CalibrationConfig
 from servo.control.law import split_controller
 from servo.loop.detection import make_detector
-from servo.loop.servo_loop import LoopConfig, LoopResult, ServoLoop, State
+from servo.loop.servo_loop import ServoLoop
+from servo.loop.types import LoopConfig, LoopResult, State
+from servo.view.live import live_view
+from servo.view.recorder import ViewedLoop, make_view, video_on
 
 
 def log(msg: str) -> None:
@@ -48,9 +51,10 @@ def build_rig(cfg: Mapping, phantom_id: str | None = None, seed: int | None = No
 
 
 def run_loop(cfg: Mapping, rig, telemetry_path: Path, seed: int = 0, detector=None,
-             overrides: Mapping | None = None) -> LoopResult:
+             overrides: Mapping | None = None, view=None) -> LoopResult:
     """Run the loop on ``rig`` with the config's controller/loop/calibration (+ ``overrides``
-    of the loop keys) and the config's detector (unless one is given)."""
+    of the loop keys) and the config's detector (unless one is given); ``view``: an
+    OperatorView (servo.view.recorder) fed every tick."""
     ctrl, ju = split_controller(cfg["controller"])
     loop_d = dict(cfg.get("loop") or {})
     loop_d.update(dict(overrides or {}))
@@ -64,9 +68,10 @@ def run_loop(cfg: Mapping, rig, telemetry_path: Path, seed: int = 0, detector=No
         log(f"detector runtime {getattr(detector, 'runtime_label', detector.runtime)} "
             f"({detector.choice.reason})")
     J = cfg.get("J")
-    loop = ServoLoop(rig, detector, ctrl, LoopConfig.from_dict(loop_d),
-                     CalibrationConfig.from_dict(cfg.get("calibration")), telemetry_path,
-                     J=None if J is None else np.asarray(J, dtype=float), log=log)
+    args = (rig, detector, ctrl, LoopConfig.from_dict(loop_d),
+            CalibrationConfig.from_dict(cfg.get("calibration")), telemetry_path)
+    kw = {"J": None if J is None else np.asarray(J, dtype=float), "log": log}
+    loop = ServoLoop(*args, **kw) if view is None else ViewedLoop(*args, view=view, **kw)
     return loop.run()
 
 
@@ -111,9 +116,14 @@ def _run_once(plain: dict, out: Path) -> dict:
     t_wall = time.perf_counter()
     try:
         rig = build_rig(plain)
+        view = make_view(plain, rig, out / "run.mp4" if video_on(plain, True) else None,
+                         live_view(plain, log))
         try:
-            res = run_loop(plain, rig, out / "telemetry.csv", int(plain["seed"]))
+            res = run_loop(plain, rig, out / "telemetry.csv", int(plain["seed"]), view=view)
         finally:
+            if view is not None:
+                video = view.close()
+                summary["video"] = None if video is None else video.name
             close = getattr(rig, "close", None)
             if callable(close):
                 close()

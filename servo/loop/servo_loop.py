@@ -5,7 +5,7 @@ telemetry row. Any exit path (goal, timeout, SIGTERM/SIGHUP/SIGINT, exception, r
 commands zero first, then writes the last row and closes telemetry.csv. Frames and encoder
 readbacks are validated on arrival (a non-finite or misshapen value is a rig fault), and every
 numeric setting is checked when the loop is built (servo.loop.validate). Its settings, states and
-result are servo.loop.types' (LoopConfig, State, LoopResult; importable from here too).
+result are servo.loop.types' (LoopConfig, State, LoopResult).
 """
 
 from __future__ import annotations
@@ -25,8 +25,6 @@ from servo.loop.types import LoopConfig, LoopResult, State
 from servo.loop.validate import check_dataclasses
 from servo.loop.watchdog import StallCheck
 from servo.rigs.base import RigFault
-
-__all__ = ["LoopConfig", "LoopResult", "ServoLoop", "State"]
 
 
 class ServoLoop:

@@ -30,6 +30,12 @@ def stop_requested() -> str | None:
     return _received[0] if _received else None
 
 
+def request_stop(name: str) -> None:
+    """Request the same stop as a signal, from code (the live view's STOP button): ``name`` is
+    what the loop's ABORT reason and telemetry show."""
+    _received.append(str(name))
+
+
 def reset() -> None:
     """Forget received signals (tests; a new run in the same process)."""
     _received.clear()

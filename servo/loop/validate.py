@@ -82,6 +82,7 @@ MOTORS = {
     "link_timeout_s": (0.0, 60.0, True, False),
 }
 TOP = {"threads": (1, 1024, False, True), "seed": (-INF, INF, False, True)}
+VIEW = {"fps": (0.0, 1000.0, True, False), "port": (0, 65535, False, True)}
 
 
 def _fmt(x: float) -> str:
@@ -175,6 +176,7 @@ def check_servo_config(cfg: Mapping) -> None:
                 if isinstance(x, bool | str) or not isinstance(x, int | float):
                     raise ValueError(f"J={J!r}: expected numbers, got {x!r}")
         # a non-finite J is a run-time abort (the loop's first tick), not bad input
+    check_view(cfg.get("view") or {})
     tta = cfg.get("tta") or "none"
     if tta != "none":
         from deploy.detector import TTA_FLIPS  # lazy: deploy.detector pulls the runtimes' code
@@ -189,3 +191,20 @@ def check_servo_config(cfg: Mapping) -> None:
         check_section("rig", rig, SIM_RIG)
     elif kind in ("hardware", "hil"):
         check_section("rig.motors", rig.get("motors"), MOTORS)
+
+
+def check_view(view: Mapping) -> None:
+    """``view``: video true|false|auto, live a boolean, host a non-empty string, fps and port."""
+    check_section("view", {k: view[k] for k in VIEW if k in view}, VIEW)
+    if view.get("video", "auto") not in (True, False, "auto"):
+        raise ValueError(f"view.video={view.get('video')!r}: expected true, false or auto")
+    if not isinstance(view.get("live", False), bool):
+        raise ValueError(f"view.live={view.get('live')!r}: expected true or false")
+    if view.get("live", False):
+        try:
+            import aiohttp  # noqa: F401  (the server; checked before the rig opens)
+        except ImportError:
+            raise ValueError("view.live=true needs aiohttp: pip install -e '.[live]'") from None
+    host = view.get("host", "127.0.0.1")
+    if not isinstance(host, str) or not host.strip():
+        raise ValueError(f"view.host={host!r}: expected an address to bind (127.0.0.1 = this computer only)")

@@ -3,6 +3,7 @@
 from __future__ import annotations
 
 import time
+from collections.abc import Callable
 from typing import Protocol, runtime_checkable
 
 import numpy as np
@@ -62,3 +63,19 @@ class Rig(Protocol):
     def joints(self) -> np.ndarray: ...
 
     def stop(self) -> None: ...
+
+
+class SimClock:
+    """Simulated time (s); ``sleep_until`` calls ``advance(t)`` which steps the world to t."""
+
+    def __init__(self, advance: Callable[[float], None]):
+        self.t = 0.0
+        self._advance = advance
+
+    def now(self) -> float:
+        return self.t
+
+    def sleep_until(self, t: float) -> None:
+        if t > self.t:
+            self._advance(t)
+            self.t = t

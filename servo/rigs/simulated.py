@@ -19,7 +19,7 @@ from collections.abc import Mapping
 import numpy as np
 
 from deploy.plumbing.config import check_keys
-from servo.rigs.toy import SimClock
+from servo.rigs.base import SimClock
 
 #: Columns of the tracker record (tip position mm, wall state) at ``tracker_hz``.
 TRACK_COLUMNS = ("t", "tip_x", "tip_y", "tip_z", "e_mm", "indent_mm", "contact_force_n",

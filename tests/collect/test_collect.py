@@ -10,13 +10,14 @@ import numpy as np
 import pytest
 from omegaconf import OmegaConf
 
+from deploy.detector import Detection
 from lumenseg.collection.collect import PerturbedDetector, check_collect, collect
 from lumenseg.collection.rounds import merge_datasets, run_rounds
 from lumenseg.data.check import check_dataset
 from lumenseg.data.format import load_dataset, read_mask
 from lumenseg.data.synth import synthesize
-from servo.loop.detection import Detection
-from tests.conftest import compose, toy_onnx
+from tests.helpers.config import compose
+from tests.helpers.models import toy_onnx
 
 CAM = ["rig.camera.width=64", "rig.camera.height=48"]
 TINY_TRAIN = ["data.image_size=32", "data.workers=0", "model.filters=[4,8]",

@@ -9,7 +9,7 @@ import pytest
 
 from lumenseg.data.check import check_dataset
 from lumenseg.data.cli import main as data_main
-from lumenseg.data.toy import make_toy_dataset
+from tests.helpers.data import make_toy_dataset
 
 
 @pytest.fixture()

@@ -9,7 +9,7 @@ from lumenseg.data.augment import make_augmenter
 from lumenseg.data.dataset import SequenceDataset, window_indices
 from lumenseg.data.format import DatasetError, load_dataset, read_image
 from lumenseg.data.splits import ensure_splits, load_splits, make_splits, split_items
-from lumenseg.data.toy import make_toy_dataset
+from tests.helpers.data import make_toy_dataset
 
 
 @pytest.fixture()

@@ -7,7 +7,7 @@ import numpy as np
 import onnx
 import pytest
 
-from tests.conftest import toy_onnx
+from tests.helpers.models import toy_onnx
 
 
 def red_model(T: int = 3, h: int = 64, w: int = 64, k: float = 40.0) -> onnx.ModelProto:

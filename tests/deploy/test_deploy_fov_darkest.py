@@ -8,7 +8,7 @@ import pytest
 
 from deploy.darkest import DarkestRegionDetector, darkest_region
 from deploy.fov import circle_fov, detect_fov, fov_from_spec, fov_to_spec, octagon_fov
-from tests.conftest import toy_onnx
+from tests.helpers.models import toy_onnx
 
 H, W = 96, 128
 

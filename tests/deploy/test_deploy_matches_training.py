@@ -6,7 +6,7 @@ from deploy import LumenDetector
 from deploy.preprocess import preprocess_window
 from lumenseg.data.dataset import SequenceDataset
 from lumenseg.data.format import load_dataset, read_image
-from lumenseg.data.toy import make_toy_dataset
+from tests.helpers.data import make_toy_dataset
 
 
 def test_detector_window_equals_training_sample(tmp_path, make_red):

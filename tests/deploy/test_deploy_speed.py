@@ -112,9 +112,10 @@ def test_bad_postprocess_or_members_is_a_clear_error(red_folder):
 
 def test_runtime_label_in_telemetry(red_folder, tmp_path):
     from servo.control.law import ControlConfig
-    from servo.loop.servo_loop import LoopConfig, ServoLoop
+    from servo.loop.servo_loop import ServoLoop
     from servo.loop.telemetry import COLUMNS, read_telemetry
-    from servo.rigs.toy import LinearRig
+    from servo.loop.types import LoopConfig
+    from tests.helpers.rigs import LinearRig
 
     det = LumenDetector(red_folder, backend="onnxruntime")
     assert det.runtime_label == "onnxruntime/fp32 threads=1 members=graph post=camera"

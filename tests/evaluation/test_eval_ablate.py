@@ -11,10 +11,10 @@ import pytest
 
 from deploy.plumbing.config import CONFIG_DIR
 from deploy.plumbing.fileio import write_json_atomic
-from lumenseg.data.toy import make_toy_dataset
 from lumenseg.evaluation.ablate import run_ablation
 from lumenseg.evaluation.cv import CVError
-from tests.conftest import compose
+from tests.helpers.config import compose
+from tests.helpers.data import make_toy_dataset
 
 BIN = Path(sys.executable).parent
 

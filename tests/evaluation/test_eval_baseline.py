@@ -5,10 +5,10 @@ import json
 import pytest
 
 from lumenseg.data.format import read_image, read_mask
-from lumenseg.data.toy import make_toy_dataset
 from lumenseg.evaluation import scoring
 from lumenseg.evaluation.evaluate import EvaluationError, run_evaluation
-from tests.conftest import compose
+from tests.helpers.config import compose
+from tests.helpers.data import make_toy_dataset
 
 
 def _cfg(tmp, *extra):

@@ -10,12 +10,12 @@ import torch
 
 from deploy.plumbing.fileio import write_json_atomic
 from lumenseg.data.format import read_mask
-from lumenseg.data.toy import make_toy_dataset
 from lumenseg.evaluation import scoring, stats
 from lumenseg.evaluation.evaluate import EvaluationError, run_evaluation
 from lumenseg.models import build_model
 from lumenseg.training.checkpoint import save_checkpoint
-from tests.conftest import compose
+from tests.helpers.config import compose
+from tests.helpers.data import make_toy_dataset
 
 KINDS = ("sf", "mf", "ensemble")
 

@@ -14,11 +14,11 @@ import numpy as np
 import pytest
 
 from deploy.plumbing.commands import classify, one_line
-from lumenseg.data.toy import make_toy_dataset
 from lumenseg.evaluation.cli import main as evaluate_main
 from lumenseg.models import build_model
 from lumenseg.training.checkpoint import save_checkpoint
-from tests.conftest import compose
+from tests.helpers.config import compose
+from tests.helpers.data import make_toy_dataset
 
 ROOT = Path(__file__).resolve().parents[2]
 KINDS = ("sf", "mf", "ensemble")

@@ -11,10 +11,10 @@ from deploy.preprocess import NORMALIZATION
 from lumenseg.data.dataset import SequenceDataset
 from lumenseg.data.format import load_dataset
 from lumenseg.data.splits import make_splits, save_splits, split_items
-from lumenseg.data.toy import make_toy_dataset
 from lumenseg.losses import DiceLoss
 from lumenseg.models import Ensemble, build_model
 from lumenseg.training.checkpoint import save_checkpoint
+from tests.helpers.data import make_toy_dataset
 
 SIZE = 32
 FILTERS = [4, 8]

@@ -12,8 +12,8 @@ import pytest
 
 import deploy.backends as backends
 from deploy import LumenDetector
-from deploy.backends import BackendError
 from deploy.manifest import ManifestError, load_model_manifest
+from deploy.runtime_support import BackendError
 from lumenseg.export.export import export_model
 
 HAVE_OV = backends.openvino_status()[0]

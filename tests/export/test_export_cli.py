@@ -4,7 +4,7 @@ import pytest
 
 from deploy.plumbing.commands import run_command
 from lumenseg.export.task import run_export
-from tests.conftest import compose
+from tests.helpers.config import compose
 
 
 def _cfg(overrides):

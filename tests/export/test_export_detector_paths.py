@@ -14,9 +14,9 @@ import pytest
 
 from deploy import LumenDetector
 from lumenseg.data.format import load_dataset, read_image
-from lumenseg.data.toy import make_toy_dataset
 from lumenseg.export.export import export_model
-from tests.conftest import toy_onnx
+from tests.helpers.data import make_toy_dataset
+from tests.helpers.models import toy_onnx
 
 
 @pytest.fixture(scope="module")

@@ -2,7 +2,7 @@
 
 import pytest
 
-from tests.conftest import toy_onnx
+from tests.helpers.models import toy_onnx
 
 
 @pytest.fixture

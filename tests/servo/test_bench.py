@@ -20,7 +20,7 @@ from servo.experiments.bench import centering_start, navigation_start, run_task
 from servo.loop.telemetry import read_telemetry
 from servo.rigs.simulated import build_sim_rig
 from servo.tasks import servo_main
-from tests.conftest import compose
+from tests.helpers.config import compose
 
 SMALL = ["rig.camera.width=80", "rig.camera.height=60", "detector=oracle", "experiments.workers=1"]
 

@@ -135,7 +135,7 @@ def test_open_hil_runs_the_physics_thread_and_close_stops_it(tmp_path):
     from omegaconf import OmegaConf
 
     from servo.loop.run import build_rig
-    from tests.conftest import compose
+    from tests.helpers.config import compose
 
     plain = OmegaConf.to_container(
         compose("servo", f"runs_dir={tmp_path}", "rig=hil", "rig.camera.width=32",

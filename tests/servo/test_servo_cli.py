@@ -9,10 +9,10 @@ import pytest
 
 from servo.control.jacobian import CalibrationConfig
 from servo.control.law import split_controller
-from servo.loop.servo_loop import LoopConfig
+from servo.loop.types import LoopConfig
 from servo.rigs.emulator import ControllerEmulator, PtyServer
 from servo.tasks import servo_main
-from tests.conftest import compose
+from tests.helpers.config import compose
 
 
 def cfg_with(*overrides):

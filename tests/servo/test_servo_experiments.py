@@ -5,7 +5,7 @@ import json
 import pytest
 
 from servo.experiments.bench import run_task, trials_per_path, variants, with_variant
-from tests.conftest import compose
+from tests.helpers.config import compose
 
 SMALL = ["rig.camera.width=160", "rig.camera.height=120", "detector=oracle",
          "experiments.workers=1"]  # short trials: spawning workers would cost more than it saves

@@ -13,18 +13,19 @@ import time
 import numpy as np
 import pytest
 
+from deploy.detector import Detection
 from servo.control.law import ControlConfig
 from servo.loop import signals
-from servo.loop.detection import Detection
-from servo.loop.servo_loop import LoopConfig, ServoLoop, State
+from servo.loop.servo_loop import ServoLoop
 from servo.loop.telemetry import read_telemetry
+from servo.loop.types import LoopConfig, State
 from servo.rigs import protocol as P
 from servo.rigs.camera import CameraThread, PatternCapture
 from servo.rigs.emulator import ControllerEmulator, PtyServer
 from servo.rigs.hardware import HardwareRig
 from servo.rigs.motors import MotorLink
 from servo.tasks import servo_main
-from tests.conftest import compose
+from tests.helpers.config import compose
 
 T_FAULT = 0.3      # s after the start of the loop
 
@@ -139,7 +140,7 @@ class ToyRig:
     """A minimal rig whose readings can be corrupted: joints, frame."""
 
     def __init__(self, q=(0.0, 0.0, 0.0), frame=None, size=(32, 24)):
-        from servo.rigs.toy import SimClock
+        from servo.rigs.base import SimClock
 
         self.clock = SimClock(lambda t: None)
         self.frame_wh = size

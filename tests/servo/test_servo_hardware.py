@@ -7,10 +7,11 @@ import types
 import numpy as np
 import pytest
 
+from deploy.detector import Detection
 from servo.control.law import ControlConfig
-from servo.loop.detection import Detection
-from servo.loop.servo_loop import LoopConfig, ServoLoop, State
+from servo.loop.servo_loop import ServoLoop
 from servo.loop.telemetry import read_telemetry
+from servo.loop.types import LoopConfig, State
 from servo.rigs import protocol as P
 from servo.rigs.base import RigFault
 from servo.rigs.camera import CameraThread, PatternCapture

@@ -5,13 +5,14 @@ import pytest
 from hypothesis import given, settings
 from hypothesis import strategies as st
 
+from deploy.detector import Detection
 from servo.control.jacobian import CalibrationConfig, OnlineJacobian
 from servo.control.law import ControlConfig
-from servo.loop.detection import Detection, OracleDetector
-from servo.loop.servo_loop import LoopConfig, ServoLoop, State
+from servo.loop.detection import OracleDetector
+from servo.loop.servo_loop import ServoLoop
 from servo.loop.telemetry import read_telemetry
-from servo.rigs.faults import FaultyRig
-from servo.rigs.toy import LinearRig
+from servo.loop.types import LoopConfig, State
+from tests.helpers.rigs import FaultyRig, LinearRig
 
 J_TRUE = np.array([[120.0, 10.0], [-15.0, 100.0]])
 

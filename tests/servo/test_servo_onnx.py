@@ -3,7 +3,7 @@
 import pytest
 
 from servo.loop.run import run_once
-from tests.conftest import compose
+from tests.helpers.config import compose
 
 
 @pytest.mark.slow

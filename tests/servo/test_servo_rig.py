@@ -18,7 +18,7 @@ from servo.experiments.registration import (
 )
 from servo.rigs.hil import random_rigid
 from servo.tasks import servo_main
-from tests.conftest import compose
+from tests.helpers.config import compose
 
 # The bench in real time (time_scale=1). The emulated firmware replies at once with its latest
 # encoders; the simulated robot (4-piece segment, a Newton contact solve per 20 ms physics step)

@@ -6,15 +6,17 @@ import numpy as np
 import pytest
 import yaml
 
+from deploy.detector import Detection
 from deploy.plumbing.config import CONFIG_DIR
 from servo.control.law import ControlConfig
-from servo.loop.detection import Detection, OracleDetector
+from servo.loop.detection import OracleDetector
 from servo.loop.run import run_once
-from servo.loop.servo_loop import LoopConfig, ServoLoop, State
+from servo.loop.servo_loop import ServoLoop
 from servo.loop.telemetry import read_telemetry
-from servo.rigs.faults import FaultyRig
+from servo.loop.types import LoopConfig, State
 from servo.rigs.simulated import build_sim_rig
-from tests.conftest import compose
+from tests.helpers.config import compose
+from tests.helpers.rigs import FaultyRig
 
 SMALL = ["rig.camera.width=160", "rig.camera.height=120"]
 

@@ -6,8 +6,8 @@ from pathlib import Path
 
 import pytest
 
-from lumenseg.data.toy import make_toy_dataset
-from tests.conftest import compose
+from tests.helpers.config import compose
+from tests.helpers.data import make_toy_dataset
 
 TINY = [
     "data.image_size=32", "model.filters=[4,8]", "data.workers=0", "train.batch_size=4",

@@ -25,7 +25,7 @@ def _worker(rank: int, world: int, port: int, overrides: list[str], out: str) ->
                       MASTER_ADDR="127.0.0.1", MASTER_PORT=str(port))
     torch.set_num_threads(1)
     from lumenseg.training import train
-    from tests.conftest import compose
+    from tests.helpers.config import compose
 
     cfg = compose("train", *overrides)
     res = train(cfg)

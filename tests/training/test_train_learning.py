@@ -7,8 +7,8 @@ from pathlib import Path
 
 import pytest
 
-from lumenseg.data.toy import make_toy_dataset
 from lumenseg.training import train
+from tests.helpers.data import make_toy_dataset
 
 
 @pytest.mark.slow

@@ -10,6 +10,7 @@ import torch
 import yaml
 
 import lumenseg.training.loop as loop
+import lumenseg.training.schedule as schedule
 from deploy.preprocess import NORMALIZATION
 from lumenseg.losses import DiceLoss
 from lumenseg.training import load_model, train
@@ -182,7 +183,7 @@ def test_cosine_schedule_and_its_resume(make_cfg, tmp_path, monkeypatch) -> None
     ov = ("train.max_epochs=3", "optim.schedule=cosine", "optim.cosine.min_lr=1e-5", "train.lr=1e-3")
     straight = train(make_cfg(*ov, runs=tmp_path / "a"))
     rows = list(csv.DictReader(open(Path(straight["run_dir"]) / "metrics.csv")))
-    f = loop.cosine_factor(3, 1e-3, 1e-5)
+    f = schedule.cosine_factor(3, 1e-3, 1e-5)
     assert [float(r["lr"]) for r in rows] == pytest.approx([1e-3 * f(e) for e in range(3)])
     assert float(rows[1]["lr"]) == pytest.approx(0.5 * (1e-3 + 1e-5))
     assert float(rows[-1]["lr"]) == pytest.approx(1e-5)

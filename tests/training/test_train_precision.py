@@ -10,7 +10,6 @@ import pytest
 import torch
 
 import lumenseg.training.precision as precision
-from lumenseg.data.toy import make_toy_dataset
 from lumenseg.models import build_model
 from lumenseg.training import train
 from lumenseg.training.precision import (
@@ -20,6 +19,7 @@ from lumenseg.training.precision import (
     prepare_model,
     resolve_precision,
 )
+from tests.helpers.data import make_toy_dataset
 
 # bf16 rounds every convolution to 8 mantissa bits; on this toy task the two runs' best val DSC
 # differ by ~0.01. 0.05 is the stated tolerance (a broken bf16 path lands far below: ~0.3).

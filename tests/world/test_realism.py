@@ -9,7 +9,7 @@ from lumenseg.data.synth import synthesize
 from servo.world.phantom import paper_phantom
 from servo.world.realism import Realism, apply_realism
 from servo.world.render import Renderer
-from tests.conftest import compose
+from tests.helpers.config import compose
 
 EFFECTS = [f for f in Realism.__dataclass_fields__ if f != "p"]
 

@@ -10,7 +10,7 @@ from lumenseg.data.check import check_dataset
 from lumenseg.data.format import load_dataset, read_image, read_mask
 from lumenseg.data.synth import case_plan, synthesize
 from servo.world.appearance import HELD_OUT_HUE, TRAIN_HUES
-from tests.conftest import compose
+from tests.helpers.config import compose
 
 
 def _cfg(out, **kw):

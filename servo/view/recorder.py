@@ -1,18 +1,21 @@
-"""The operator's view of a hardware or HIL trial: what the robot sees and what the loop decided.
+"""The operator's view of a trial: what the robot sees and what the loop decided.
 
-Every control tick draws the newest camera frame with the detected lumen mask (green tint), the
+Every control tick draws the newest camera frame with the detected lumen contour (green), the
 detected centre (red cross), the image centre, the potential well's border delta (yellow circle)
 and the insertion gate delta_c (cyan circle) around the image centre, the state and the command
-[qdot1 rev/s, qdot2 rev/s, qdot3 mm/s]; written to an MP4 (``view.video``) and/or shown live in
-an OpenCV window (``view.window``). ``ViewedLoop`` is the servo loop with this view attached.
+[qdot1 rev/s, qdot2 rev/s, qdot3 mm/s]; written to an MP4 (``view.video``) and/or published to
+the live browser page (``view.live``, servo.view.live). No window toolkit is needed: every tick
+is one MP4 frame. ``ViewedLoop`` is the servo loop with this view attached.
 """
 
 from __future__ import annotations
 
+import time
 from pathlib import Path
 
 import numpy as np
 
+from servo.control.law import scaled_px, split_controller
 from servo.loop.servo_loop import ServoLoop
 
 STATE_COLOURS = {"CALIBRATE": (200, 200, 200), "CENTER": (0, 200, 255), "ADVANCE": (0, 255, 0),
@@ -20,10 +23,12 @@ STATE_COLOURS = {"CALIBRATE": (200, 200, 200), "CENTER": (0, 200, 255), "ADVANCE
 
 
 class OperatorView:
-    """Draws frames with overlays; writes ``path`` (MP4, mp4v) at ``fps`` and/or shows a window."""
+    """Draws frames with overlays; writes ``path`` (MP4, mp4v) at ``fps`` and/or publishes them
+    to ``live`` (a servo.view.live.LiveView, JPEG at most ``live_hz`` per second of wall time)."""
 
     def __init__(self, path: str | Path | None, fps: float, frame_wh: tuple[int, int],
-                 delta_px: float, delta_c_px: float, window: bool = False, min_width: int = 320):
+                 delta_px: float, delta_c_px: float, live=None, min_width: int = 320,
+                 live_hz: float = 15.0):
         import cv2
 
         self.cv2 = cv2
@@ -32,7 +37,7 @@ class OperatorView:
         self.size = (w * self.scale, h * self.scale + 36)
         self.center = ((w - 1) / 2.0, (h - 1) / 2.0)
         self.delta, self.delta_c = float(delta_px), float(delta_c_px)
-        self.window = bool(window)
+        self.live, self.live_period, self._live_t = live, 1.0 / float(live_hz), -1e9
         self.frames = 0
         self.writer = None
         self.path = None if path is None else Path(path)
@@ -57,10 +62,12 @@ class OperatorView:
             f = cv2.resize(frame_bgr, (w, h), interpolation=cv2.INTER_NEAREST)
             mask = getattr(det, "mask", None) if det is not None else None
             if mask is not None and mask.shape[:2] == frame_bgr.shape[:2]:
-                m = cv2.resize((mask > 0).astype(np.uint8), (w, h), interpolation=cv2.INTER_NEAREST) > 0
-                f = f.copy()
-                f[m] = (0.6 * f[m] + 0.4 * np.array([0, 255, 0])).astype(np.uint8)
-            img[:h] = f
+                m = cv2.resize((mask > 0).astype(np.uint8), (w, h), interpolation=cv2.INTER_NEAREST)
+                contours, _ = cv2.findContours(m, cv2.RETR_EXTERNAL, cv2.CHAIN_APPROX_SIMPLE)
+                img[:h] = f
+                cv2.drawContours(img, contours, -1, (0, 255, 0), 1)  # the contour, never a fill
+            else:
+                img[:h] = f
         c = self._pt(*self.center)
         cv2.circle(img, c, max(1, int(round(self.delta * s))), (0, 255, 255), 1)
         cv2.circle(img, c, max(1, int(round(self.delta_c * s))), (255, 255, 0), 1)
@@ -86,18 +93,18 @@ class OperatorView:
         img = self.draw(frame_bgr, det, row)
         if self.writer is not None:
             self.writer.write(img)
-        if self.window:
-            self.cv2.imshow("lumenseg operator view", img)
-            self.cv2.waitKey(1)
         self.frames += 1
+        if self.live is not None:
+            now = time.monotonic()
+            jpeg = None
+            if now - self._live_t >= self.live_period:
+                self._live_t = now
+                ok, buf = self.cv2.imencode(".jpg", img, [self.cv2.IMWRITE_JPEG_QUALITY, 80])
+                jpeg = buf.tobytes() if ok else None
+            self.live.publish(jpeg, row)
 
     def close(self) -> Path | None:
-        """Finish the MP4 (renamed into place) and close the window; returns the video path."""
-        if self.window:
-            try:
-                self.cv2.destroyWindow("lumenseg operator view")
-            except Exception:
-                pass
+        """Finish the MP4 (renamed into place); returns the video path."""
         if self.writer is None:
             return None
         self.writer.release()
@@ -142,3 +149,20 @@ class ViewedLoop(ServoLoop):
                 self.log(f"operator view disabled: {e}")
                 self.view = None
         return row
+
+
+def video_on(plain: dict, default: bool) -> bool:
+    """``view.video``: true, false, or auto (= ``default``: on for a rig session and task=run)."""
+    v = (plain.get("view") or {}).get("video", "auto")
+    return default if v == "auto" else bool(v)
+
+
+def make_view(plain: dict, rig, path: Path | None, live=None) -> OperatorView | None:
+    """The view of one trial (its MP4 at ``path``, None for no video; ``live``: the run's
+    servo.view.live.LiveView or None); None when neither is wanted."""
+    if path is None and live is None:
+        return None
+    ctrl, _ = split_controller(plain["controller"])
+    d = scaled_px(ctrl.delta_px, rig.frame_wh[0])
+    return OperatorView(path, float(plain["view"]["fps"]), rig.frame_wh, d,
+                        ctrl.delta_c_ratio * d, live=live)

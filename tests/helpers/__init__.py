@@ -1,0 +1,1 @@
+"""Test helpers and test doubles (not part of any package): configs, toy models, toy data, toy rigs."""
