@@ -60,9 +60,23 @@ def _f(v, nd: int = 3) -> str:
     return "n/a" if v is None else (f"{v:.{nd}f}" if isinstance(v, float) else str(v))
 
 
+def _acceptance_lines(acc: dict | None) -> list[str]:
+    """The closed-loop acceptance section from benchmarks/reference_acceptance.py's JSON."""
+    if not acc:
+        return []
+    rows = [f"| {c.get('criterion')} | {c.get('result')} | "
+            + ", ".join(f"{k} {_f(v, 3)}" for k, v in c.items() if k not in ("criterion", "result"))
+            + " |" for c in acc.get("criteria") or []]
+    return ["## Acceptance (benchmarks/reference_acceptance.py)", "",
+            f"Measured {_f(acc.get('when'))}, detector {_f(acc.get('detector'))}; "
+            f"all pass: {_f(acc.get('all_pass'))}.", "",
+            "| criterion | result | numbers |", "|---|---|---|", *rows, ""]
+
+
 def render_model_card(info: dict) -> str:
     """MODEL_CARD.md text from ``info`` (keys: name, commit, recipe, loss, data, heldout,
-    closed_loop, rounds, seconds, model, failure_modes); every missing value renders as n/a."""
+    closed_loop, acceptance, rounds, seconds, model, failure_modes); every missing value renders
+    as n/a."""
     heldout = info.get("heldout") or {}
     cl = info.get("closed_loop") or {}
     data = info.get("data") or {}
@@ -110,6 +124,12 @@ def render_model_card(info: dict) -> str:
         f"- Held-out test set: the cases {_f(data.get('test_cases'))} (a hue never seen in "
         "training), never collected or trained on.",
         "",
+        "## Training-data provenance",
+        "",
+        *([f"- {s}" for s in info["provenance"]] if info.get("provenance") else
+          ["- Real frames used in training, tuning or choosing this model: none (renders of "
+           "`servo/world` only)."]),
+        "",
         "## Recipe",
         "",
         f"- Commit: `{_f(info.get('commit'))}`; preset: `experiment=reference`.",
@@ -128,7 +148,13 @@ def render_model_card(info: dict) -> str:
         "|---|---|",
         *[f"| {k} | {_f(v)} |" for k, v in heldout.items()],
         "",
-        "## Closed loop (simulated bench, unperturbed navigation trials)",
+        *_acceptance_lines(info.get("acceptance")),
+        "## Closed-loop check during training (the rounds' own, not the acceptance)",
+        "",
+        "Unperturbed navigation trials of at most `collect.max_time_s` simulated each"
+        + (f" ({_f(cl.get('max_time_s'), 0)} s)" if cl.get("max_time_s") is not None else "")
+        + ": a check that the round's model steers, usually too short to reach the goal, so "
+        "progress is its measure.",
         "",
         "| trials | goal reached | progress mm | contacts / trial | contact time s / trial | MAE mm |",
         "|---|---|---|---|---|---|",
@@ -185,9 +211,11 @@ def _copy_runtimes(exp: Path, out: Path, extra: tuple[str, ...]) -> tuple[list[s
 
 def publish(rounds_dir: str | Path, out: str | Path = DEFAULT_OUT, round_k: int | None = None,
             recipe: list[str] | None = None, export: str | Path | None = None,
-            extra: tuple[str, ...] = SHIPPED_RUNTIME_FOLDERS) -> Path:
+            extra: tuple[str, ...] = SHIPPED_RUNTIME_FOLDERS,
+            acceptance: str | Path | None = None) -> Path:
     """Copy round ``round_k`` (default: the last) of ``rounds_dir`` into ``out`` with its card;
-    ``extra``: the export's reduced-precision sub-folders shipped beside model.onnx."""
+    ``extra``: the export's reduced-precision sub-folders shipped beside model.onnx;
+    ``acceptance``: benchmarks/reference_acceptance.py's JSON for the card's acceptance table."""
     import torch
 
     commit = repo_commit()  # before this writes into a tracked models/ folder
@@ -238,6 +266,7 @@ def publish(rounds_dir: str | Path, out: str | Path = DEFAULT_OUT, round_k: int 
                                     for s in [ds.get("source"), *ds.get("merged_from", [])] if s}),
                  "test_cases": ds.get("test_cases")},
         "heldout": row.get("heldout_median_dsc"), "closed_loop": row.get("closed_loop"),
+        "acceptance": None if acceptance is None else read_json(Path(acceptance), "acceptance"),
         "seconds": row.get("seconds"), "cpu_seconds": row.get("cpu_seconds"),
         "runtimes": {"shipped": shipped,
                      "not_shipped": [k for k in dropped if k not in refused],
@@ -250,7 +279,7 @@ def publish(rounds_dir: str | Path, out: str | Path = DEFAULT_OUT, round_k: int 
 
 def _run(a: argparse.Namespace) -> None:
     try:
-        out = publish(a.rounds_dir, a.out, a.round, export=a.export)
+        out = publish(a.rounds_dir, a.out, a.round, export=a.export, acceptance=a.acceptance)
     except (KeyError, StopIteration) as e:  # a rounds folder without what it should hold
         raise ValueError(f"{a.rounds_dir}: {e!r}") from e
     print(f"wrote {out} (model.onnx, manifest.json, weights.pt, weights.json, MODEL_CARD.md)")
@@ -266,6 +295,8 @@ def main(argv: list[str] | None = None) -> int:
     p.add_argument("--export", type=Path, default=None,
                    help="model folder to ship instead of the round's own export (a re-export of "
                         "the round's ensemble checkpoint with runtimes=auto)")
+    p.add_argument("--acceptance", type=Path, default=None,
+                   help="benchmarks/reference_acceptance.py's JSON: the card's acceptance table")
     return argparse_command(p, _run, argv)
 
 

@@ -268,3 +268,19 @@ def test_model_card_removes_a_previous_int8_folder_whose_checks_were_refused(tmp
     assert shipped == ["onnxruntime/fp32"] and dropped == ["openvino/int8"]
     assert not (out / "int8_nncf").exists()
     assert set(json.loads((out / "manifest.json").read_text())["checks"]) == {"onnxruntime/fp32"}
+
+
+def test_card_separates_the_acceptance_from_the_rounds_check():
+    """The card's closed-loop numbers say what they are: the acceptance table from its JSON, and
+    the rounds' own short check under its own heading (a goal rate of 0 there is not the release's)."""
+    from lumenseg.export.model_card import render_model_card
+
+    acc = {"when": "2026-12-21 16:36 UTC", "detector": "reference", "all_pass": True,
+           "criteria": [{"criterion": "navigation B: all reach the goal", "result": "pass",
+                         "goal": 15, "trials": 15}]}
+    card = render_model_card({"name": "x", "acceptance": acc,
+                              "closed_loop": {"trials": 4, "success_rate": 0.0, "max_time_s": 40.0}})
+    assert "| navigation B: all reach the goal | pass | goal 15, trials 15 |" in card
+    assert card.index("## Acceptance") < card.index("## Closed-loop check during training")
+    assert "(40 s)" in card and "| 4 | 0.00 |" in card
+    assert "## Acceptance" not in render_model_card({"name": "x"})
