@@ -105,8 +105,8 @@ TASKS = {"run": _run, "centering": _experiment, "navigation": _experiment,
 def _dispatch(cfg: DictConfig) -> int:
     from servo.loop.validate import check_servo_config
 
-    if cfg.task in ("run", "centering", "navigation") and not cfg.dry_run:
-        check_servo_config(cfg)  # every numeric setting, before any device is opened
+    if cfg.task in ("centering", "navigation") and not cfg.dry_run:
+        check_servo_config(cfg)  # every setting, before any device is opened (run_once: its own)
     if cfg.rig.kind == "sim":
         _check_sim(cfg)
     if cfg.dry_run:

@@ -13,31 +13,33 @@ from dataclasses import asdict, dataclass, field
 
 import numpy as np
 
-from deploy.plumbing.config import checked_keys
+from deploy.plumbing.settings import bounded, check_fields, settings_from_dict
 
 
 @dataclass
 class CalibrationConfig:
-    step_rev: float = 0.03           # h, half the central-difference span (rev); > backlash_rev
-    backlash_rev: float = 0.01       # take-up move before the first measuring point (rev)
-    speed_rev_s: float = 0.25        # motor speed during calibration moves (rev/s)
-    settle_s: float = 0.4            # wait after each move (s)
-    n_avg: int = 5                   # detections averaged per point
-    noise_k: float = 4.0             # reject |ds| < noise_k x standard error of the difference
-    min_motion_px: float = 2.0       # and anything below this (px)
-    retries: int = 2                 # doublings of h after a rejected step
-    max_cond: float = 25.0           # cond(J_hat) above this fails calibration
-    move_tol_rev: float = 0.004      # a move is done within this of its target (rev)
-    move_timeout_s: float = 5.0      # a move that takes longer: motor stalled
-    max_missing: int = 20            # consecutive frames without a lumen: calibration fails
+    step_rev: float = bounded(0.03, 0.0, lo_open=True)           # h, half the central-difference span (rev); > backlash_rev
+    backlash_rev: float = bounded(0.01, 0.0)       # take-up move before the first measuring point (rev)
+    speed_rev_s: float = bounded(0.25, 0.0, lo_open=True)        # motor speed during calibration moves (rev/s)
+    settle_s: float = bounded(0.4, 0.0)            # wait after each move (s)
+    n_avg: int = bounded(5, 1, integer=True)                   # detections averaged per point
+    noise_k: float = bounded(4.0, 0.0)             # reject |ds| < noise_k x standard error of the difference
+    min_motion_px: float = bounded(2.0, 0.0)       # and anything below this (px)
+    retries: int = bounded(2, 0, integer=True)                 # doublings of h after a rejected step
+    max_cond: float = bounded(25.0, 1.0)           # cond(J_hat) above this fails calibration
+    move_tol_rev: float = bounded(0.004, 0.0, lo_open=True)      # a move is done within this of its target (rev)
+    move_timeout_s: float = bounded(5.0, 0.0, lo_open=True)      # a move that takes longer: motor stalled
+    max_missing: int = bounded(20, 1, integer=True)            # consecutive frames without a lumen: calibration fails
 
     @classmethod
     def from_dict(cls, d: dict | None) -> CalibrationConfig:
-        cfg = cls(**checked_keys(cls, d, "calibration config"))
-        if cfg.step_rev <= cfg.backlash_rev:
-            raise ValueError(f"calibration.step_rev ({cfg.step_rev} rev) must exceed "
-                             f"calibration.backlash_rev ({cfg.backlash_rev} rev)")
-        return cfg
+        return settings_from_dict(cls, d, "calibration")
+
+    def __post_init__(self) -> None:
+        check_fields(self, "calibration")
+        if self.step_rev <= self.backlash_rev:
+            raise ValueError(f"calibration.step_rev ({self.step_rev} rev) must exceed "
+                             f"calibration.backlash_rev ({self.backlash_rev} rev)")
 
 
 @dataclass

@@ -27,7 +27,7 @@ from dataclasses import dataclass
 
 import numpy as np
 
-from deploy.plumbing.config import checked_keys
+from deploy.plumbing.settings import bounded, check_fields, settings_from_dict
 
 #: The paper's thresholds are for a 640 px wide camera; other widths scale linearly.
 REFERENCE_WIDTH_PX = 640.0
@@ -113,35 +113,37 @@ def scale_to_limits(qdot: np.ndarray, limits: Sequence[float]) -> np.ndarray:
 class ControlConfig:
     """Controller constants. Pixel values are for a 640 px wide image (scaled at run time)."""
 
-    potential: str = "huber"               # huber (ours, v = -gain grad U) | paper (dv/dt = -grad U)
-    paper_damping_per_s: float = 2.0       # potential=paper: viscous damping b (ours; 0 = literal)
-    gain: float = 1.0                      # 1/s (huber: v = -gain r inside); paper: 1/s^2
-    gain_xy: tuple[float, float] | None = None  # anisotropic well (gx, gy) 1/s; None = isotropic
-    delta_px: float = 25.0                 # well border at 640 px width
-    delta_c_ratio: float = 0.6             # insertion allowed while rho < delta_c = ratio * delta
-    qdot_step: float = 2.0                 # mm/s insertion speed
-    qdot_max: tuple[float, float, float] = (0.5, 0.5, 5.0)  # rev/s, rev/s, mm/s (30 RPM motors)
-    smoothing_tau_s: float = 0.0           # first-order smoothing of v (paper's grad U = m dv/dt); 0 off
-    continuity_tau_s: float = 0.0          # continuity term decay when servoing (re)starts; 0 off
-    pinv_sigma_min: float = 5.0            # px/rev: below this the pseudo-inverse is damped
-    pinv_damping: float = 5.0              # px/rev
+    potential: str = bounded("huber", choices=("huber", "paper"))               # huber (ours, v = -gain grad U) | paper (dv/dt = -grad U)
+    paper_damping_per_s: float = bounded(2.0, 0.0)       # potential=paper: viscous damping b (ours; 0 = literal)
+    gain: float = bounded(1.0, 0.0, lo_open=True)                      # 1/s (huber: v = -gain r inside); paper: 1/s^2
+    gain_xy: tuple[float, float] | None = bounded(None, 0.0, lo_open=True)  # anisotropic well (gx, gy) 1/s; None = isotropic
+    delta_px: float = bounded(25.0, 0.0, lo_open=True)                 # well border at 640 px width
+    delta_c_ratio: float = bounded(0.6, 0.0, 1.0, lo_open=True)             # insertion allowed while rho < delta_c = ratio * delta
+    qdot_step: float = bounded(2.0, 0.0)                 # mm/s insertion speed
+    qdot_max: tuple[float, float, float] = bounded((0.5, 0.5, 5.0), 0.0, lo_open=True)  # rev/s, rev/s, mm/s (30 RPM motors)
+    smoothing_tau_s: float = bounded(0.0, 0.0)           # first-order smoothing of v (paper's grad U = m dv/dt); 0 off
+    continuity_tau_s: float = bounded(0.0, 0.0)          # continuity term decay when servoing (re)starts; 0 off
+    pinv_sigma_min: float = bounded(5.0, 0.0)            # px/rev: below this the pseudo-inverse is damped
+    pinv_damping: float = bounded(5.0, 0.0)              # px/rev
     blend: bool = False                    # allow bending during insertion (not the paper's rule)
-    min_area: float = 0.0005               # fraction of image: detections smaller are not confident
-    max_area: float = 0.5                  # fraction of image: a larger mask is no lumen but a
+    min_area: float = bounded(0.0005, 0.0, 1.0)               # fraction of image: detections smaller are not confident
+    max_area: float = bounded(0.5, 0.0, 1.0, lo_open=True)                  # fraction of image: a larger mask is no lumen but a
                                            # wall seen close up (a network failure): a miss
 
     @classmethod
     def from_dict(cls, d: dict | None) -> ControlConfig:
-        d = checked_keys(cls, d, "controller config")
-        for k in ("gain_xy", "qdot_max"):
-            if d.get(k) is not None:
-                d[k] = tuple(float(x) for x in d[k])
-        c = cls(**d)
-        if c.potential not in ("huber", "paper"):
-            raise ValueError(f"controller.potential: expected huber or paper, got {c.potential!r}")
-        if not c.paper_damping_per_s >= 0:
-            raise ValueError(f"controller.paper_damping_per_s must be >= 0, got {c.paper_damping_per_s}")
-        return c
+        return settings_from_dict(cls, d, "controller")
+
+    def __post_init__(self) -> None:
+        check_fields(self, "controller")
+        if self.gain_xy is not None and len(self.gain_xy) != 2:
+            raise ValueError(f"controller.gain_xy={list(self.gain_xy)!r}: expected 2 values (gx, gy) 1/s")
+        if len(self.qdot_max) != 3:
+            raise ValueError(f"controller.qdot_max={list(self.qdot_max)!r}: expected 3 values "
+                             "[rev/s, rev/s, mm/s]")
+        if self.min_area >= self.max_area:
+            raise ValueError(f"controller.min_area={self.min_area} must be below "
+                             f"controller.max_area={self.max_area}")
 
 
 class Controller:

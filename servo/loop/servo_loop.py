@@ -4,7 +4,7 @@ Every tick: read the newest frame (stale-frame watchdog), detect, decide, comman
 telemetry row. Any exit path (goal, timeout, SIGTERM/SIGHUP/SIGINT, exception, rig fault)
 commands zero first, then writes the last row and closes telemetry.csv. Frames and encoder
 readbacks are validated on arrival (a non-finite or misshapen value is a rig fault), and every
-numeric setting is checked when the loop is built (servo.loop.validate). Its settings, states and
+numeric setting is checked when its settings are built (their fields' bounds, deploy.plumbing.settings). Its settings, states and
 result are servo.loop.types' (LoopConfig, State, LoopResult).
 """
 
@@ -22,7 +22,6 @@ from servo.control.law import ControlConfig, Controller
 from servo.loop.signals import stop_requested, stop_signals
 from servo.loop.telemetry import TelemetryWriter, detector_runtime, rig_columns
 from servo.loop.types import LoopConfig, LoopResult, State
-from servo.loop.validate import check_dataclasses
 from servo.loop.watchdog import StallCheck
 from servo.rigs.base import RigFault
 
@@ -37,7 +36,6 @@ class ServoLoop:
         self.runtime = detector_runtime(detector)  # the telemetry's runtime column
         self.ccfg, self.cfg = control, loop
         self.kcfg = calibration or CalibrationConfig()
-        check_dataclasses(control, loop, self.kcfg)   # ValueError naming the key (bad input)
         self.telemetry_path = Path(telemetry_path)
         self.dt = 1.0 / loop.rate_hz
         self.log = log or (lambda msg: None)

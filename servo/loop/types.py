@@ -8,7 +8,16 @@ from __future__ import annotations
 from dataclasses import dataclass, field
 from enum import Enum
 
-from deploy.plumbing.config import checked_keys
+from deploy.plumbing.settings import INF, bounded, check_fields, check_section, settings_from_dict
+
+#: Bounds of ``loop.jacobian_update`` (a mapping handed to servo.control.jacobian.OnlineJacobian).
+JACOBIAN_UPDATE = {
+    "alpha": (0.0, 1.0, True, False),
+    "forgetting": (0.0, 1.0, True, False),
+    "min_dq_rev": (0.0, INF, False, False),
+    "max_cond": (1.0, INF, False, False),
+    "p0": (0.0, INF, True, False),
+}
 
 
 class State(str, Enum):
@@ -24,34 +33,31 @@ class State(str, Enum):
 class LoopConfig:
     """The loop's settings; the defaults are configs/servo.yaml ``loop`` (tests/test_defaults.py)."""
 
-    rate_hz: float = 10.0            # control rate on the rig's clock (Hz)
-    max_time_s: float = 400.0        # then on_timeout
-    on_timeout: str = "abort"        # abort | done (the centring task ends on time)
+    rate_hz: float = bounded(10.0, 0.0, 1000.0, lo_open=True)            # control rate on the rig's clock (Hz)
+    max_time_s: float = bounded(400.0, 0.0, lo_open=True)        # then on_timeout
+    on_timeout: str = bounded("abort", choices=("abort", "done"))        # abort | done (the centring task ends on time)
     insertion: bool = True           # False: centre only (centring task)
-    lost_frames: int = 3             # consecutive misses that make the lumen LOST
-    lost_policy: str = "wait"        # wait | retract (stage backwards, slowly)
-    lost_timeout_s: float = 5.0      # LOST for longer: ABORT
-    retract_speed: float = 1.0       # mm/s
-    retract_max_mm: float = 10.0     # at most this far back per loss
-    stale_frame_s: float = 1.0       # newest frame older than this: ABORT (watchdog)
-    stall_s: float = 1.5             # window of the stalled-motor check (s)
-    stall_min_qdot: float = 0.003    # rev/s (mm/s for the stage) commanded throughout the window
-    stall_min_motion: float = 0.01   # rev (mm): and at least this much motion commanded in it
-    stall_ratio: float = 0.1         # moved less than this fraction of the commanded motion
-    goal_mm: float | None = None     # DONE when the stage reaches it (rigs may define their goal)
+    lost_frames: int = bounded(3, 1, integer=True)             # consecutive misses that make the lumen LOST
+    lost_policy: str = bounded("wait", choices=("wait", "retract"))        # wait | retract (stage backwards, slowly)
+    lost_timeout_s: float = bounded(5.0, 0.0, lo_open=True)      # LOST for longer: ABORT
+    retract_speed: float = bounded(1.0, 0.0)       # mm/s
+    retract_max_mm: float = bounded(10.0, 0.0)     # at most this far back per loss
+    stale_frame_s: float = bounded(1.0, 0.0, lo_open=True)       # newest frame older than this: ABORT (watchdog)
+    stall_s: float = bounded(1.5, 0.0, lo_open=True)             # window of the stalled-motor check (s)
+    stall_min_qdot: float = bounded(0.003, 0.0)    # rev/s (mm/s for the stage) commanded throughout the window
+    stall_min_motion: float = bounded(0.01, 0.0)   # rev (mm): and at least this much motion commanded in it
+    stall_ratio: float = bounded(0.1, 0.0, 1.0)         # moved less than this fraction of the commanded motion
+    goal_mm: float | None = bounded(None)     # DONE when the stage reaches it (rigs may define their goal)
     calibrate_only: bool = False     # DONE right after a successful calibration
     jacobian_update: dict = field(default_factory=dict)  # {enabled, method, alpha, ...}
 
     @classmethod
     def from_dict(cls, d: dict | None) -> LoopConfig:
-        cfg = cls(**checked_keys(cls, d, "loop config"))
-        if cfg.lost_policy not in ("wait", "retract"):
-            raise ValueError(f"loop.lost_policy: expected wait or retract, got {cfg.lost_policy!r}")
-        if cfg.on_timeout not in ("abort", "done"):
-            raise ValueError(f"loop.on_timeout: expected abort or done, got {cfg.on_timeout!r}")
-        if not cfg.rate_hz > 0:
-            raise ValueError(f"loop.rate_hz must be > 0, got {cfg.rate_hz}")
-        return cfg
+        return settings_from_dict(cls, d, "loop")
+
+    def __post_init__(self) -> None:
+        check_fields(self, "loop")
+        check_section("loop.jacobian_update", self.jacobian_update, JACOBIAN_UPDATE)
 
 
 @dataclass

@@ -1,72 +1,24 @@
-"""Every numeric servo setting checked (type, finite, sign, range) before a rig is opened.
+"""Every servo setting checked (type, finite, sign, range) before a rig is opened.
 
-One table per config section: key -> (lower bound, upper bound, lower bound excluded, integer).
-A value that breaks it is bad input: ValueError naming the key, the value and what was expected
-(exit code 2). Keys not in a table (strings, flags, fields other modules add) are not checked
-here. ``check_servo_config`` checks a whole ``lumenseg-servo`` config mapping; the dataclass
-checks are also applied by ``ServoLoop`` itself, so the Python API cannot bypass them.
+The controller, loop and calibration settings are dataclasses whose fields carry their bounds
+(deploy.plumbing.settings): building them checks them, so the Python API cannot bypass it. The
+sections that stay mappings (the rigs', the view's, a few top-level keys) have one table each
+here: key -> (lower bound, upper bound, lower bound excluded, integer). A value that breaks a
+bound is bad input: ValueError naming the key, the value and what was expected (exit code 2).
+``check_servo_config`` checks a whole ``lumenseg-servo`` config mapping.
 """
 
 from __future__ import annotations
 
 import math
-from collections.abc import Mapping, Sequence
-from dataclasses import fields, is_dataclass
+from collections.abc import Mapping
 
 from deploy.plumbing.config import plain_config
+from deploy.plumbing.settings import check_section
 
 INF = math.inf
 
-#: (lo, hi, lo excluded, integer)
-CONTROLLER = {
-    "gain": (0.0, INF, True, False),               # 1/s
-    "gain_xy": (0.0, INF, True, False),            # each of (gx, gy), 1/s
-    "delta_px": (0.0, INF, True, False),
-    "delta_c_ratio": (0.0, 1.0, True, False),
-    "qdot_step": (0.0, INF, False, False),         # mm/s
-    "qdot_max": (0.0, INF, True, False),           # each of (rev/s, rev/s, mm/s)
-    "smoothing_tau_s": (0.0, INF, False, False),
-    "continuity_tau_s": (0.0, INF, False, False),
-    "pinv_sigma_min": (0.0, INF, False, False),
-    "pinv_damping": (0.0, INF, False, False),
-    "min_area": (0.0, 1.0, False, False),
-    "max_area": (0.0, 1.0, True, False),
-}
-LOOP = {
-    "rate_hz": (0.0, 1000.0, True, False),
-    "max_time_s": (0.0, INF, True, False),
-    "lost_frames": (1, INF, False, True),
-    "lost_timeout_s": (0.0, INF, True, False),
-    "retract_speed": (0.0, INF, False, False),
-    "retract_max_mm": (0.0, INF, False, False),
-    "stale_frame_s": (0.0, INF, True, False),
-    "stall_s": (0.0, INF, True, False),
-    "stall_min_qdot": (0.0, INF, False, False),
-    "stall_min_motion": (0.0, INF, False, False),
-    "stall_ratio": (0.0, 1.0, False, False),
-    "goal_mm": (-INF, INF, False, False),          # or null
-}
-CALIBRATION = {
-    "step_rev": (0.0, INF, True, False),
-    "backlash_rev": (0.0, INF, False, False),
-    "speed_rev_s": (0.0, INF, True, False),
-    "settle_s": (0.0, INF, False, False),
-    "n_avg": (1, INF, False, True),
-    "noise_k": (0.0, INF, False, False),
-    "min_motion_px": (0.0, INF, False, False),
-    "retries": (0, INF, False, True),
-    "max_cond": (1.0, INF, False, False),
-    "move_tol_rev": (0.0, INF, True, False),
-    "move_timeout_s": (0.0, INF, True, False),
-    "max_missing": (1, INF, False, True),
-}
-JACOBIAN_UPDATE = {
-    "alpha": (0.0, 1.0, True, False),
-    "forgetting": (0.0, 1.0, True, False),
-    "min_dq_rev": (0.0, INF, False, False),
-    "max_cond": (1.0, INF, False, False),
-    "p0": (0.0, INF, True, False),
-}
+#: (lo, hi, lo excluded, integer) of the config sections that are mappings, not dataclasses
 SIM_RIG = {
     "dt_phys_s": (0.0, 1.0, True, False),
     "latency_s": (0.0, INF, False, False),
@@ -85,83 +37,17 @@ TOP = {"threads": (1, 1024, False, True), "seed": (-INF, INF, False, True)}
 VIEW = {"fps": (0.0, 1000.0, True, False), "port": (0, 65535, False, True)}
 
 
-def _fmt(x: float) -> str:
-    return "inf" if x == INF else f"{x:g}"
-
-
-def check_number(key: str, value: object, spec: tuple) -> float:
-    """``value`` as a float within ``spec`` = (lo, hi, lo excluded, integer); else ValueError."""
-    lo, hi, lo_open, integer = spec
-    want = "an integer" if integer else "a number"
-    if isinstance(value, bool) or isinstance(value, str | bytes) or value is None:
-        raise ValueError(f"{key}={value!r}: expected {want}")
-    try:
-        x = float(value)  # type: ignore[arg-type]
-    except (TypeError, ValueError):
-        raise ValueError(f"{key}={value!r}: expected {want}") from None
-    if not math.isfinite(x):
-        raise ValueError(f"{key}={value!r}: expected a finite {want.split()[-1]}")
-    if integer and x != int(x):
-        raise ValueError(f"{key}={value!r}: expected an integer")
-    if (x <= lo if lo_open else x < lo) or x > hi:
-        rng = f"{'(' if lo_open else '['}{_fmt(lo)}, {_fmt(hi)}]"
-        raise ValueError(f"{key}={value!r}: expected a value in {rng}")
-    return x
-
-
-def check_section(section: str, values: Mapping | object | None, table: Mapping) -> None:
-    """Check the keys of ``table`` present in ``values`` (a mapping or a dataclass)."""
-    if values is None:
-        return
-    if is_dataclass(values):
-        values = {f.name: getattr(values, f.name) for f in fields(values)}
-    if not isinstance(values, Mapping):
-        raise ValueError(f"{section}: expected a mapping of settings, got {values!r}")
-    for key, spec in table.items():
-        if key not in values or values[key] is None:
-            continue
-        v = values[key]
-        name = f"{section}.{key}" if section else key
-        if isinstance(v, Sequence) and not isinstance(v, str | bytes):
-            if len(v) == 0:
-                raise ValueError(f"{name}={list(v)!r}: expected numbers")
-            for i, x in enumerate(v):
-                check_number(f"{name}[{i}]", x, spec)
-        else:
-            check_number(name, v, spec)
-
-
-def check_dataclasses(control=None, loop=None, calibration=None) -> None:
-    """The ControlConfig / LoopConfig / CalibrationConfig checks (used by ServoLoop)."""
-    check_section("controller", control, CONTROLLER)
-    if control is not None:
-        qm = getattr(control, "qdot_max", None)
-        if qm is not None and len(qm) != 3:
-            raise ValueError(f"controller.qdot_max={list(qm)!r}: expected 3 values "
-                             "[rev/s, rev/s, mm/s]")
-        if control.min_area >= control.max_area:
-            raise ValueError(f"controller.min_area={control.min_area} must be below "
-                             f"controller.max_area={control.max_area}")
-    check_section("loop", loop, LOOP)
-    if loop is not None:
-        check_section("loop.jacobian_update", loop.jacobian_update, JACOBIAN_UPDATE)
-    check_section("calibration", calibration, CALIBRATION)
-
-
 def check_servo_config(cfg: Mapping) -> None:
     """Check a whole ``lumenseg-servo`` config before any device is opened (ValueError)."""
     from servo.control.jacobian import CalibrationConfig
     from servo.control.law import split_controller
-    from servo.loop.types import LoopConfig
+    from servo.loop.types import JACOBIAN_UPDATE, LoopConfig
 
     cfg = plain_config(cfg)
-    check_section("controller", cfg["controller"], CONTROLLER)   # before any conversion
-    check_section("loop", cfg.get("loop"), LOOP)
-    ctrl, ju = split_controller(cfg["controller"])   # unknown keys / conversions name the key
+    _, ju = split_controller(cfg["controller"])   # each setting's type and bounds name the key
     check_section("controller.jacobian_update", ju, JACOBIAN_UPDATE)
-    loop = LoopConfig.from_dict({**dict(cfg.get("loop") or {}), "jacobian_update": {}})
-    calib = CalibrationConfig.from_dict(cfg.get("calibration"))
-    check_dataclasses(ctrl, loop, calib)
+    LoopConfig.from_dict({**dict(cfg.get("loop") or {}), "jacobian_update": {}})
+    CalibrationConfig.from_dict(cfg.get("calibration"))
     check_section("", {k: cfg.get(k) for k in TOP}, TOP)
     J = cfg.get("J")
     if J is not None:

@@ -146,8 +146,11 @@ def test_the_page_in_a_headless_browser_stops_the_run(tmp_path):
         n2, src2 = ticks(), driver.find_element("id", "frame").get_attribute("src")
         assert n2 > n1 >= 5                         # the rows keep coming
         assert src1 != src2 and "/frame.jpg" in src2  # the frame updates
-        assert driver.execute_script(
-            "return document.getElementById('frame').naturalWidth") > 0
+        t_end = time.monotonic() + 20
+        while not driver.execute_script("return document.getElementById('frame').naturalWidth") \
+                and time.monotonic() < t_end:
+            time.sleep(0.2)
+        assert driver.execute_script("return document.getElementById('frame').naturalWidth") > 0
         pts = driver.execute_script("return document.querySelectorAll('.uplot').length")
         assert pts == 3                              # rho, e_z, contact force
         if os.environ.get("LUMENSEG_SCREENSHOT"):  # the docs' picture, once the robot steers
