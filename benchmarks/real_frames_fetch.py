@@ -5,7 +5,8 @@ the commit, the folder and, per frame, the git blob id. This script reads each f
 directory of that repository at that commit, checks the blob id, writes the frames under their
 evaluation names (``<source>-<file stem>_0.<ext>``, one frame = one case for the importer) into
 ``OUT/images/<split>/`` and, with ``--import``, imports each split with our labelme labels
-(``lumenseg-data import labelme ... --empty empty``) into ``OUT/<split>/``:
+(``lumenseg-data import labelme ... --empty empty --no-fov``: our labels as drawn, not cut by
+the detected field of view) into ``OUT/<split>/``:
 
     python benchmarks/real_frames_fetch.py --mirror /work/.mirror --out data/real_frames --import
     python benchmarks/real_frames_fetch.py --git etis=/path/to/repo.git ... --out DIR
@@ -133,7 +134,8 @@ def rebuild(out: Path, gitdirs: dict[str, Path], doc: dict, splits=SPLITS, do_im
             if do_import:
                 from lumenseg.data.annotation_import import import_annotations
 
-                import_annotations("labelme", labels / split, tmp / split, "empty", images=d)
+                import_annotations("labelme", labels / split, tmp / split, "empty", images=d,
+                                   fov=None)  # our labels as drawn (see README.md)
         for split in splits:  # replace only the rebuilt splits
             for part in (out / "images" / split, out / split):
                 if part.exists():
@@ -175,7 +177,11 @@ def main(argv: list[str] | None = None) -> int:
         if unknown:
             raise FetchError(f"--git {sorted(unknown)[0]}: no such source in sources.json "
                              f"(expected one of {sorted(doc['sources'])})")
-        splits = tuple(a.split) if a.split else SPLITS
+        present = {s["split"] for s in doc["sources"].values()}
+        if a.split and set(a.split) - present:
+            raise FetchError(f"--split {sorted(set(a.split) - present)[0]}: no source of "
+                             f"{labels / 'sources.json'} is in it")
+        splits = tuple(sp for sp in (a.split or SPLITS) if sp in present)
         gitdirs = {n: find_gitdir(n, s, explicit, a.mirror, a.clone)
                    for n, s in doc["sources"].items() if s["split"] in splits}
         counts = rebuild(Path(a.out), gitdirs, doc, splits, a.do_import, labels)

@@ -1,4 +1,6 @@
-"""benchmarks/real_frames.py and benchmarks/finetune_recipe.py on tiny inputs."""
+"""benchmarks/real_frames.py, real_frames_fetch.py and finetune_recipe.py on tiny inputs; the
+committed real-frame labels (benchmarks/data/real_frames/) parse, lie inside their images and
+split by source."""
 
 from __future__ import annotations
 
@@ -46,8 +48,29 @@ def _dataset(root: Path, n_cases=2, n=3, test=True) -> Path:
     return root
 
 
-def test_real_frames_darkest_and_a_torch_model_one_command(tmp_path, capsys):
-    data = _dataset(tmp_path / "real")
+def _real_root(root: Path) -> Path:
+    """Two imported splits as real_frames_fetch.py --import writes them: one frame per case,
+    cases named <source>-<stem>; source b's second frame is labelled empty (no lumen)."""
+    fov = circle_fov((H, W), (W - 1) / 2, (H - 1) / 2, 34)
+    for split, srcs in (("tuning", ("a",)), ("heldout", ("b",))):
+        ids = []
+        for src in srcs:
+            for k in range(3):
+                rng = np.random.default_rng(k)
+                img = cv2.GaussianBlur(rng.integers(120, 190, (H, W, 3), dtype=np.uint8), (0, 0), 1)
+                m = np.zeros((H, W), np.uint8)
+                if not (src == "b" and k == 1):
+                    cv2.circle(m, (28 + 5 * k, 30), 7, 1, -1)
+                    img[m > 0] = 15
+                img[fov == 0] = 0
+                write_case(root / split, f"{src}-{k}", [img], [m], {"source": "labelme"})
+                ids.append(f"{src}-{k}")
+        write_dataset_json(root / split, split, ids, test_cases=[])
+    return root
+
+
+def test_real_frames_per_split_and_source_for_darkest_and_a_torch_model(tmp_path, capsys):
+    root = _real_root(tmp_path / "real")
     torch.manual_seed(0)
     net = build_model("sf", [4, 8], "conv3d")
     pub = tmp_path / "pub"  # a published folder: plain state dict + weights.json
@@ -57,30 +80,189 @@ def test_real_frames_darkest_and_a_torch_model_one_command(tmp_path, capsys):
         "build": {"kind": "sf", "filters": [4, 8], "mf_stem": "conv3d", "n_frames": 3},
         "meta": {"image_size": [32, 32], "threshold": 0.5}}))
     out = tmp_path / "o.json"
-    rc = real_frames.main(["--real", str(data), "--synth", str(data), "--model", f"pub={pub}",
-                           "--out", str(out)])
+    rc = real_frames.main(["--real-root", str(root), "--model", f"pub={pub}", "--out", str(out)])
     assert rc == 0, capsys.readouterr().err
     res = json.loads(out.read_text())
-    assert set(res["sets"]) == {"real", "synthetic_heldout"}
-    dk = res["sets"]["real"]["summary"]["darkest"]
-    assert dk["n_frames"] == 6 and dk["frames_with_centre_error"] == 6
-    assert dk["center_error_px_median"] < 2.0 and dk["dsc_median"] > 0.7
-    assert dk["border_marked_fraction_max"] == 0.0
-    assert res["sets"]["real"]["summary"]["pub"]["border_marked_fraction_max"] == 0.0
+    assert set(res["sets"]) == {"tuning", "heldout"}
+    assert res["sets"]["tuning"]["cases"] == ["a-0", "a-1", "a-2"]
+    tun, held = (res["sets"][s]["summary"]["darkest"] for s in ("tuning", "heldout"))
+    assert set(tun["sources"]) == {"a"} and set(held["sources"]) == {"b"}
+    t = tun["overall"]
+    assert (t["n_lumen"], t["n_empty"], t["no_lumen_fp_rate"]) == (3, 0, None)
+    assert t["found_rate"] == 1.0 and t["within_10pct"] == 1.0 and t["dsc_lumen_median"] > 0.7
+    assert t["center_error_pct_width_median"] < 2.5 and t["border_marked_fraction_max"] == 0.0
+    h = held["sources"]["b"]
+    assert (h["n_lumen"], h["n_empty"]) == (2, 1)
+    empty_row = [r for r in res["sets"]["heldout"]["rows"]["darkest"] if r["case"] == "b-1"][0]
+    assert empty_row["gt_empty"] and h["no_lumen_fp_rate"] == float(empty_row["found"])
+    assert res["sets"]["tuning"]["summary"]["pub"]["overall"]["border_marked_fraction_max"] == 0.0
     assert res["models"]["pub"]["runtime"].startswith("torch")
+    # one split only
+    assert real_frames.main(["--real-root", str(root), "--detector", "darkest", "--split",
+                             "tuning", "--out", str(out)]) == 0
+    assert set(json.loads(out.read_text())["sets"]) == {"tuning"}
+
+
+def test_real_frames_summary_counts_misses_and_false_positives():
+    def row(found, gt_empty, ce=None, dsc=0.0):
+        return {"found": found, "gt_empty": gt_empty, "dsc": dsc, "iou": dsc, "precision": dsc,
+                "recall": dsc, "center_error_px": ce, "pred_empty": not found,
+                "center_error_pct": None if ce is None else ce, "area": 0.1, "width": 100,
+                "border_marked": 0.0}
+    rows = [row(True, False, 5.0, 0.8), row(True, False, 20.0, 0.4), row(False, False),
+            row(True, True), row(False, True)]
+    s = real_frames.summary(rows)
+    assert (s["n_lumen"], s["n_empty"]) == (3, 2)
+    assert s["found_rate"] == pytest.approx(2 / 3)
+    assert s["within_10pct"] == pytest.approx(1 / 3) and s["within_10pct_frames"] == 1
+    assert s["center_error_pct_width_median"] == pytest.approx(12.5)
+    assert s["dsc_lumen_median"] == pytest.approx(0.4)  # 0.8, 0.4 and the miss's 0
+    assert s["no_lumen_fp_rate"] == 0.5 and s["no_lumen_fp_frames"] == 1
 
 
 def test_real_frames_bad_input_is_exit_2(tmp_path, capsys):
     data = _dataset(tmp_path / "d", test=False)
-    assert real_frames.main(["--model", str(tmp_path / "nope"), "--no-synth", "--real",
-                             str(data)]) == 2
+    assert real_frames.main(["--model", str(tmp_path / "nope"), "--real", str(data)]) == 2
     assert "no such file" in capsys.readouterr().err
-    assert real_frames.main(["--detector", "darkest", "--frames", str(tmp_path / "none"),
-                             "--no-synth", "--out", str(tmp_path / "x.json")]) == 2
-    assert "sarah-antillia" in capsys.readouterr().err  # says where the frames come from
+    out = tmp_path / "x.json"
+    assert real_frames.main(["--detector", "darkest", "--real-root", str(tmp_path / "none"),
+                             "--out", str(out)]) == 2
+    assert "real_frames_fetch.py" in capsys.readouterr().err  # says how to build it
     assert real_frames.main(["--detector", "darkest", "--no-real", "--synth", str(data),
-                             "--out", str(tmp_path / "x.json")]) == 2
+                             "--out", str(out)]) == 2
     assert "test_cases" in capsys.readouterr().err
+    assert not out.exists()
+
+
+# ------------------------------------------------------------------ the committed label set
+LABELS = ROOT / "benchmarks" / "data" / "real_frames"
+
+
+def _sources() -> dict:
+    return json.loads((LABELS / "sources.json").read_text())["sources"]
+
+
+def test_real_frame_labels_parse_and_lie_inside_the_declared_image():
+    from lumenseg.data.annotations import read_labelme
+
+    srcs = _sources()
+    n = 0
+    for split in ("tuning", "heldout"):
+        frames = read_labelme(LABELS / split)
+        for name, fr in frames.items():
+            src = srcs[name.split("-", 1)[0]]
+            assert src["split"] == split, name
+            decl = src["frames"][name]
+            assert fr.size == (decl["height"], decl["width"]), name
+            assert len(fr.polygons) <= 1 and not fr.masks
+            for poly in fr.polygons:
+                assert poly.shape[0] >= 3
+                assert (poly >= 0).all() and (poly[:, 0] <= decl["width"] - 1).all()
+                assert (poly[:, 1] <= decl["height"] - 1).all(), name
+            flags = json.loads((LABELS / split / f"{Path(name).stem}.json").read_text())["flags"]
+            assert flags["no_lumen"] == (len(fr.polygons) == 0), name
+            n += 1
+    assert n == sum(s["n_frames"] for s in srcs.values()) >= 100
+    assert sum(s["n_lumen"] for s in srcs.values()) == sum(
+        1 for sp in ("tuning", "heldout") for p in (LABELS / sp).glob("*.json")
+        if json.loads(p.read_text())["shapes"])
+
+
+def test_real_frame_splits_are_disjoint_by_source_and_held_out_is_large_enough():
+    srcs = _sources()
+    assert len(srcs) >= 3
+    for name, s in srcs.items():
+        assert s["commit"] and len(s["commit"]) == 40 and "licence" in s and s["repository"]
+        files = {p.name.replace(".json", "") for p in (LABELS / s["split"]).glob(f"{name}-*.json")}
+        assert files == {Path(f).stem for f in s["frames"]}, name  # every frame has its label
+        other = "heldout" if s["split"] == "tuning" else "tuning"
+        assert not list((LABELS / other).glob(f"{name}-*.json")), name
+    held = [s for s in srcs.values() if s["split"] == "heldout"]
+    assert held and sum(s["n_frames"] for s in held) >= 0.4 * sum(
+        s["n_frames"] for s in srcs.values())
+    # CVC-ColonDB and CVC-ClinicDB are the halves of CVC-EndoSceneStill: same side
+    assert srcs["endoscene"]["split"] == srcs["colondb"]["split"] == srcs["clinicdb"]["split"]
+
+
+# ------------------------------------------------------------------ the rebuild script
+def _git(repo: Path, *args: str) -> str:
+    import subprocess
+
+    return subprocess.run(["git", "-C", str(repo), *args], check=True, capture_output=True,
+                          text=True).stdout.strip()
+
+
+def _source_repo(tmp: Path) -> tuple[Path, Path]:
+    """A tiny git repository with two frames and a labels folder whose sources.json names it."""
+    repo = tmp / "src"
+    (repo / "imgs").mkdir(parents=True)
+    for k in (1, 2):
+        cv2.imwrite(str(repo / "imgs" / f"{k}.png"), np.full((H, W, 3), 60 * k, np.uint8))
+    _git(repo, "init", "-q")
+    _git(repo, "add", ".")
+    _git(repo, "-c", "user.name=t", "-c", "user.email=t@t", "commit", "-qm", "frames")
+    commit = _git(repo, "rev-parse", "HEAD")
+    labels = tmp / "labels"
+    (labels / "tuning").mkdir(parents=True)
+    (labels / "heldout").mkdir()
+    frames = {}
+    for k in (1, 2):
+        name = f"s-{k}_0.png"
+        frames[name] = {"file": f"{k}.png", "blob": _git(repo, "rev-parse", f"HEAD:imgs/{k}.png"),
+                        "width": W, "height": H}
+        shapes = [] if k == 2 else [{"label": "lumen", "shape_type": "polygon",
+                                     "points": [[20, 20], [40, 20], [40, 40], [20, 40]]}]
+        (labels / "tuning" / f"s-{k}_0.json").write_text(json.dumps({
+            "shapes": shapes, "imagePath": name, "imageHeight": H, "imageWidth": W,
+            "flags": {"no_lumen": not shapes}}))
+    (labels / "sources.json").write_text(json.dumps({"sources": {"s": {
+        "repository": "o/r", "commit": commit, "path": "imgs/", "split": "tuning",
+        "licence": "test", "frames": frames}}}))
+    return repo, labels
+
+
+def test_real_frames_fetch_rebuilds_and_imports(tmp_path, capsys):
+    import real_frames_fetch
+
+    repo, labels = _source_repo(tmp_path)
+    out = tmp_path / "out"
+    rc = real_frames_fetch.main(["--git", f"s={repo / '.git'}", "--labels", str(labels),
+                                 "--out", str(out), "--import"])
+    assert rc == 0, capsys.readouterr().err
+    assert sorted(p.name for p in (out / "images" / "tuning").iterdir()) == ["s-1_0.png",
+                                                                           "s-2_0.png"]
+    ds = json.loads((out / "tuning" / "dataset.json").read_text())
+    assert ds["cases"] == ["s-1", "s-2"]
+    from lumenseg.data.format import load_dataset, read_mask
+
+    c1, c2 = (load_dataset(out / "tuning").case(c) for c in ("s-1", "s-2"))
+    assert read_mask(c1.mask_path(c1.frames[0])).sum() > 300  # the square, as drawn
+    assert read_mask(c2.mask_path(c2.frames[0])).sum() == 0  # labelled empty
+
+
+@pytest.mark.parametrize("breakage", ["commit", "file", "blob", "nogit"])
+def test_real_frames_fetch_refuses_a_wrong_source_exit_2_nothing_written(tmp_path, capsys,
+                                                                        breakage):
+    import real_frames_fetch
+
+    repo, labels = _source_repo(tmp_path)
+    doc = json.loads((labels / "sources.json").read_text())
+    s = doc["sources"]["s"]
+    if breakage == "commit":
+        s["commit"] = "0" * 40
+    elif breakage == "file":
+        s["frames"]["s-2_0.png"]["file"] = "missing.png"
+    elif breakage == "blob":
+        s["frames"]["s-1_0.png"]["blob"] = "f" * 40
+    (labels / "sources.json").write_text(json.dumps(doc))
+    gitarg = [] if breakage == "nogit" else ["--git", f"s={repo / '.git'}"]
+    out = tmp_path / "out"
+    rc = real_frames_fetch.main([*gitarg, "--labels", str(labels), "--out", str(out), "--import"])
+    err = capsys.readouterr().err.strip()
+    assert rc == 2 and len(err.splitlines()) == 1 and err.startswith("real_frames_fetch: error:")
+    assert {"commit": "0000000", "file": "missing.png", "blob": "ffffff",
+            "nogit": "no git directory"}[breakage] in err
+    assert not out.exists() or not any(out.iterdir())
 
 
 @pytest.mark.slow
