@@ -1,7 +1,8 @@
 """Rebuild the real-frame evaluation set (benchmarks/data/real_frames/) from its public sources.
 
 The images are not in this repository; ``sources.json`` names, per source, the GitHub repository,
-the commit, the folder and, per frame, the git blob id. This script reads each frame from a git
+the commit, the folder and, per frame, the git blob id (and, for a frame of an animated GIF, its
+index and crop). This script reads each frame from a git
 directory of that repository at that commit, checks the blob id, writes the frames under their
 evaluation names (``<source>-<file stem>_0.<ext>``, one frame = one case for the importer) into
 ``OUT/images/<split>/`` and, with ``--import``, imports each split with our labelme labels
@@ -112,8 +113,32 @@ def read_frames(name: str, src: dict, gitdir: Path) -> dict[str, bytes]:
         if fr.get("blob") and blob != fr["blob"]:
             raise FetchError(f"{gitdir}: {src['path']}{fr['file']} is blob {blob}, sources.json "
                              f"says {fr['blob']} ({name})")
-        out[out_name] = _git(gitdir, "cat-file", "blob", blob)
+        data = _git(gitdir, "cat-file", "blob", blob)
+        out[out_name] = data if "gif_frame" not in fr else gif_frame(data, fr, f"{name} {spec}")
     return out
+
+
+def gif_frame(data: bytes, fr: dict, where: str) -> bytes:
+    """Frame ``fr["gif_frame"]`` of an animated GIF, cropped to ``fr["crop"]`` (x, y, w, h px),
+    as PNG bytes; its size must be the declared width x height."""
+    import cv2
+
+    with tempfile.NamedTemporaryFile(suffix=".gif") as t:
+        t.write(data)
+        t.flush()
+        cap = cv2.VideoCapture(t.name)
+        img = None
+        for _ in range(int(fr["gif_frame"]) + 1):
+            ok, img = cap.read()
+            if not ok:
+                raise FetchError(f"{where}: has no frame {fr['gif_frame']}")
+        cap.release()
+    x, y, w, h = fr.get("crop") or (0, 0, img.shape[1], img.shape[0])
+    img = img[y:y + h, x:x + w]
+    if (img.shape[1], img.shape[0]) != (fr["width"], fr["height"]):
+        raise FetchError(f"{where} frame {fr['gif_frame']}: {img.shape[1]}x{img.shape[0]} px, "
+                         f"sources.json says {fr['width']}x{fr['height']}")
+    return cv2.imencode(".png", img)[1].tobytes()
 
 
 def rebuild(out: Path, gitdirs: dict[str, Path], doc: dict, splits=SPLITS, do_import=False,

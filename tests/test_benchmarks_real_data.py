@@ -194,10 +194,13 @@ def _git(repo: Path, *args: str) -> str:
 
 def _source_repo(tmp: Path) -> tuple[Path, Path]:
     """A tiny git repository with two frames and a labels folder whose sources.json names it."""
+    Image = pytest.importorskip("PIL.Image")  # writes the animated GIF (pillow: via matplotlib)
     repo = tmp / "src"
     (repo / "imgs").mkdir(parents=True)
     for k in (1, 2):
         cv2.imwrite(str(repo / "imgs" / f"{k}.png"), np.full((H, W, 3), 60 * k, np.uint8))
+    gif = [Image.fromarray(np.full((H, 2 * W, 3), v, np.uint8)) for v in (40, 200)]
+    gif[0].save(repo / "imgs" / "v.gif", save_all=True, append_images=gif[1:], duration=100)
     _git(repo, "init", "-q")
     _git(repo, "add", ".")
     _git(repo, "-c", "user.name=t", "-c", "user.email=t@t", "commit", "-qm", "frames")
@@ -215,6 +218,10 @@ def _source_repo(tmp: Path) -> tuple[Path, Path]:
         (labels / "tuning" / f"s-{k}_0.json").write_text(json.dumps({
             "shapes": shapes, "imagePath": name, "imageHeight": H, "imageWidth": W,
             "flags": {"no_lumen": not shapes}}))
+    frames["s-v_001.png"] = {"file": "v.gif", "blob": _git(repo, "rev-parse", "HEAD:imgs/v.gif"),
+                             "width": W, "height": H, "gif_frame": 1, "crop": [W, 0, W, H]}
+    (labels / "tuning" / "s-v_001.json").write_text(json.dumps({
+        "shapes": [], "imagePath": "s-v_001.png", "imageHeight": H, "imageWidth": W}))
     (labels / "sources.json").write_text(json.dumps({"sources": {"s": {
         "repository": "o/r", "commit": commit, "path": "imgs/", "split": "tuning",
         "licence": "test", "frames": frames}}}))
@@ -229,10 +236,12 @@ def test_real_frames_fetch_rebuilds_and_imports(tmp_path, capsys):
     rc = real_frames_fetch.main(["--git", f"s={repo / '.git'}", "--labels", str(labels),
                                  "--out", str(out), "--import"])
     assert rc == 0, capsys.readouterr().err
-    assert sorted(p.name for p in (out / "images" / "tuning").iterdir()) == ["s-1_0.png",
-                                                                           "s-2_0.png"]
+    assert sorted(p.name for p in (out / "images" / "tuning").iterdir()) == [
+        "s-1_0.png", "s-2_0.png", "s-v_001.png"]
+    g = cv2.imread(str(out / "images" / "tuning" / "s-v_001.png"))
+    assert g.shape == (H, W, 3) and abs(int(g.mean()) - 200) <= 2  # frame 1 of the GIF, cropped
     ds = json.loads((out / "tuning" / "dataset.json").read_text())
-    assert ds["cases"] == ["s-1", "s-2"]
+    assert ds["cases"] == ["s-1", "s-2", "s-v"]
     from lumenseg.data.format import load_dataset, read_mask
 
     c1, c2 = (load_dataset(out / "tuning").case(c) for c in ("s-1", "s-2"))
