@@ -62,8 +62,8 @@ def load_sources(labels: Path = LABELS) -> dict:
 def _git(gitdir: Path, *args: str) -> bytes:
     r = subprocess.run(["git", "--git-dir", str(gitdir), *args], capture_output=True)
     if r.returncode != 0:
-        raise FetchError(f"git {' '.join(args)} in {gitdir}: "
-                         f"{r.stderr.decode(errors='replace').strip().splitlines()[-1:] or ['failed']}")
+        last = (r.stderr.decode(errors="replace").strip().splitlines() or ["failed"])[-1]
+        raise FetchError(f"git {' '.join(args)} in {gitdir}: {last}")
     return r.stdout
 
 
