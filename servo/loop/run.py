@@ -19,6 +19,7 @@ from deploy.plumbing.runlock import run_lock
 from servo.control.jacobian import CalibrationConfig
 from servo.control.law import split_controller
 from servo.loop.detection import make_detector
+from servo.loop.rate import check_detector_rate
 from servo.loop.servo_loop import ServoLoop
 from servo.loop.types import LoopConfig, LoopResult, State
 from servo.view.live import live_view
@@ -67,8 +68,10 @@ def run_loop(cfg: Mapping, rig, telemetry_path: Path, seed: int = 0, detector=No
     if getattr(detector, "runtime", None):  # deploy.LumenDetector: which backend/precision
         log(f"detector runtime {getattr(detector, 'runtime_label', detector.runtime)} "
             f"({detector.choice.reason})")
+    loop_cfg = LoopConfig.from_dict(loop_d)
+    check_detector_rate(rig, detector, loop_cfg.rate_hz)  # real-time rigs, before anything moves
     J = cfg.get("J")
-    args = (rig, detector, ctrl, LoopConfig.from_dict(loop_d),
+    args = (rig, detector, ctrl, loop_cfg,
             CalibrationConfig.from_dict(cfg.get("calibration")), telemetry_path)
     kw = {"J": None if J is None else np.asarray(J, dtype=float), "log": log}
     loop = ServoLoop(*args, **kw) if view is None else ViewedLoop(*args, view=view, **kw)
