@@ -9,12 +9,12 @@ from __future__ import annotations
 import re
 import shutil
 import tempfile
-import zipfile
 from collections import defaultdict
 from pathlib import Path
 
 import numpy as np
 
+from deploy.safepath import resolve_inside
 from lumenseg.data.annotations import (
     Frame,
     rasterise,
@@ -23,25 +23,33 @@ from lumenseg.data.annotations import (
     read_labelme,
     read_via,
 )
+from lumenseg.data.archive import extract_zip
 from lumenseg.data.case_fov import clear_outside, fov_of_frames, spread
-from lumenseg.data.format import DatasetError, read_image, write_case
+from lumenseg.data.format import DatasetError, write_case
 from lumenseg.data.importers import IMAGE_EXTS, _register, consecutive_runs
+from lumenseg.data.limits import read_image
+from lumenseg.data.staging import atomic_import
 
 EMPTY_POLICIES = ("skip", "empty")
 _NAME_INDEX = re.compile(r"^(?P<base>.*?)[_\-. ]?(?P<idx>\d+)$")
 
 
-def _find_image(name: str, folders: list[Path]) -> Path:
+def _find_image(name: str, folders: list[Path], annotation_file: Path | str = "") -> Path:
+    """The image file ``name`` (as written in the export) names: in one of ``folders``, as
+    written, then by its bare name; DatasetError when the name leaves the folder (``..``, an
+    absolute path, a symbolic link out of it) or no folder has it."""
+    where = f"{annotation_file}: image" if annotation_file else "image"
     for d in folders:
-        for p in (d / name, d / Path(name).name):  # as written in the export, then the bare name
-            if p.is_file():
-                return p
+        if not d.is_dir():
+            continue
+        cands = [name, Path(name).name]  # as written in the export, then the bare name
         if not Path(name).suffix:  # CVAT lists stems
-            for ext in sorted(IMAGE_EXTS):
-                for cand in (d / f"{name}{ext}", d / f"{name}{ext.upper()}"):
-                    if cand.is_file():
-                        return cand
-    raise DatasetError(f"image {name!r} not found in {', '.join(map(str, folders))}")
+            cands += [f"{name}{e}" for ext in sorted(IMAGE_EXTS) for e in (ext, ext.upper())]
+        for c in cands:
+            if (d / c).is_file() or (d / c).is_symlink():
+                return resolve_inside(d, c, f"{where} {name!r} in {d}", DatasetError)
+        resolve_inside(d, name, where, DatasetError)  # a name out of the folder: refused
+    raise DatasetError(f"{where} {name!r} not found in {', '.join(map(str, folders))}")
 
 
 def write_frames(frames: dict[str, Frame], out: Path, tool: str, annotation_file: Path,
@@ -67,7 +75,8 @@ def write_frames(frames: dict[str, Frame], out: Path, tool: str, annotation_file
         groups[base][idx] = fr
     written: list[str] = []
     def load(fr: Frame) -> np.ndarray:
-        img = fr.image if fr.image is not None else read_image(_find_image(fr.file, image_dirs))
+        img = fr.image if fr.image is not None else read_image(
+            _find_image(fr.file, image_dirs, annotation_file))
         if fr.size is not None and tuple(fr.size) != img.shape[:2]:
             raise DatasetError(f"{fr.file}: annotation says {fr.size[0]}x{fr.size[1]}, "
                                f"image is {img.shape[0]}x{img.shape[1]}")
@@ -107,6 +116,7 @@ def write_frames(frames: dict[str, Frame], out: Path, tool: str, annotation_file
     return written
 
 
+@atomic_import
 def import_annotations(tool: str, src: str | Path, out: str | Path, empty: str,
                        images: str | Path | None = None, case: str | None = None,
                        label: str | None = None, fps: float | None = None,
@@ -122,12 +132,8 @@ def import_annotations(tool: str, src: str | Path, out: str | Path, empty: str,
     tmp = None
     try:
         if tool == "cvat" and src.suffix.lower() == ".zip":
-            tmp = Path(tempfile.mkdtemp(prefix="cvat_"))
-            try:
-                with zipfile.ZipFile(src) as z:
-                    z.extractall(tmp)
-            except zipfile.BadZipFile as e:
-                raise DatasetError(f"{src}: not a readable zip ({e})") from None
+            out.mkdir(parents=True, exist_ok=True)  # the import's own temporary folder
+            tmp = extract_zip(src, Path(tempfile.mkdtemp(prefix=".cvat_", dir=out)))
             root = tmp
         else:
             root = src
@@ -138,7 +144,8 @@ def import_annotations(tool: str, src: str | Path, out: str | Path, empty: str,
             frames = readers[tool](root, label)
         except DatasetError:
             raise
-        except (KeyError, TypeError, ValueError, IndexError, UnicodeDecodeError) as e:
+        except (KeyError, TypeError, ValueError, IndexError, AttributeError, OverflowError,
+                RecursionError) as e:  # a shape the reader's own checks did not foresee
             raise DatasetError(f"{src}: not a valid {tool} export ({type(e).__name__}: {e})") from None
         base_dir = root if root.is_dir() else root.parent
         dirs = [Path(images)] if images else []

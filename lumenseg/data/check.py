@@ -26,6 +26,7 @@ from lumenseg.data.format import (
     frame_indices,
     read_json,
 )
+from lumenseg.data.limits import checked_header
 
 
 @dataclass
@@ -52,14 +53,28 @@ class CheckReport:
         self.problems.append(Problem(str(path), message, fatal))
 
 
-def _read_png(path: Path, flags: int) -> np.ndarray | None:
-    """Fully decode an image (PIL verifies truncation, OpenCV gives the array) or None."""
+def _read_png(rep: CheckReport, path: Path, flags: int, what: str) -> np.ndarray | None:
+    """Fully decode a frame's PNG (its header first: a PNG within the pixel limit; then PIL
+    verifies truncation, OpenCV gives the array), or None with the problem added to ``rep``."""
+    try:
+        hdr = checked_header(path, str(path))
+    except DatasetError as e:
+        rep.add(path, str(e).split(": ", 1)[-1])
+        return None
+    if hdr.format != "png":
+        rep.add(path, f"a {hdr.format.upper()} file named .png: re-encode it as PNG (the format "
+                      "stores lossless PNG frames)")
+        return None
     try:
         with Image.open(path) as im:
             im.load()
     except Exception:  # any decoding failure is reported the same way
+        rep.add(path, f"unreadable or truncated {what}")
         return None
-    return cv2.imread(str(path), flags)
+    img = cv2.imread(str(path), flags)
+    if img is None:
+        rep.add(path, f"unreadable or truncated {what}")
+    return img
 
 
 def _check_case(rep: CheckReport, cdir: Path, n_frames: int, stats: dict) -> None:
@@ -112,14 +127,11 @@ def _check_case(rep: CheckReport, cdir: Path, n_frames: int, stats: dict) -> Non
                 fatal=n_frames >= 3 or n == 0)
     for i in sorted(imgs & masks):
         ip, mp = img_dir / f"{i:06d}.png", mask_dir / f"{i:06d}.png"
-        img = _read_png(ip, cv2.IMREAD_UNCHANGED)
-        if img is None:
-            rep.add(ip, "unreadable or truncated image")
-        elif img.ndim != 3 or img.shape[2] != 3 or img.dtype != np.uint8:
+        img = _read_png(rep, ip, cv2.IMREAD_UNCHANGED, "image")
+        if img is not None and (img.ndim != 3 or img.shape[2] != 3 or img.dtype != np.uint8):
             rep.add(ip, f"expected an 8-bit 3-channel colour image, got shape {img.shape} {img.dtype}")
-        m = _read_png(mp, cv2.IMREAD_UNCHANGED)
+        m = _read_png(rep, mp, cv2.IMREAD_UNCHANGED, "mask")
         if m is None:
-            rep.add(mp, "unreadable or truncated mask")
             continue
         if m.ndim == 3:
             c = m[..., :3]

@@ -11,11 +11,14 @@ from lumenseg.data.annotation_import import EMPTY_POLICIES, import_annotations
 from lumenseg.data.case_fov import parse_fov_option
 from lumenseg.data.check import check_dataset, format_report
 from lumenseg.data.importers import import_cvc, import_flat, import_video
+from lumenseg.data.limits import DEFAULT_MAX_PIXELS, pixel_limit
 
 FOV_HELP = ("field of view, outside which labels are cleared: auto (detected per video, default), "
             "none (labels as drawn), a JSON spec such as '{\"kind\": \"circle\", \"cx\": 320, "
             "\"cy\": 240, \"r\": 230}' (px; kinds circle, octagon, polygon) or a camera config "
             "file (.json/.yaml, the spec or a 'fov' key); recorded in case.json")
+MAX_PIXELS_HELP = ("largest image or mask accepted, in pixels (h x w), checked from the file's "
+                   f"header before decoding (default {DEFAULT_MAX_PIXELS})")
 
 
 def _parser() -> argparse.ArgumentParser:
@@ -26,6 +29,7 @@ def _parser() -> argparse.ArgumentParser:
     c.add_argument("--frames", type=int, choices=(1, 3), default=3,
                    help="window length the data is for; 1 makes cases of < 3 frames a warning")
     c.add_argument("--json", dest="json_out", help="also write the report as JSON to this file")
+    c.add_argument("--max-pixels", type=int, default=DEFAULT_MAX_PIXELS, help=MAX_PIXELS_HELP)
     imp = sub.add_parser("import", help="import data into the standard format, then check it")
     isub = imp.add_subparsers(dest="kind", required=True)
     v = isub.add_parser("video", help="a video file (mp4/avi) + a folder of per-frame masks")
@@ -44,6 +48,7 @@ def _parser() -> argparse.ArgumentParser:
     k.add_argument("--case", default="cvc")
     for sp in (v, f, k):
         sp.add_argument("--fov", default="auto", help=FOV_HELP)
+        _common_import_options(sp)
     tools = {"via": "VGG Image Annotator 2 export: the CSV or the JSON (polygon/rect/circle/ellipse)",
              "labelme": "a folder of labelme JSON files (and their images)",
              "coco": "a COCO instances JSON (polygons and RLE)",
@@ -62,11 +67,21 @@ def _parser() -> argparse.ArgumentParser:
         t.add_argument("--fov", default="auto", help=FOV_HELP)
         t.add_argument("--no-fov", dest="fov", action="store_const", const="none",
                        help="same as --fov none: keep labels in the black border as drawn")
+        _common_import_options(t)
     return ap
 
 
-def _check(path: str, frames: int, json_out: str | None = None) -> int:
-    rep = check_dataset(path, n_frames=frames)
+def _common_import_options(sp: argparse.ArgumentParser) -> None:
+    sp.add_argument("--overwrite", action="store_true",
+                    help="replace cases of --out that have the name of an imported one (default: "
+                         "refuse, nothing written)")
+    sp.add_argument("--max-pixels", type=int, default=DEFAULT_MAX_PIXELS, help=MAX_PIXELS_HELP)
+
+
+def _check(path: str, frames: int, json_out: str | None = None,
+           max_pixels: int = DEFAULT_MAX_PIXELS) -> int:
+    with pixel_limit(max_pixels):
+        rep = check_dataset(path, n_frames=frames)
     print(format_report(rep))
     if json_out:
         from deploy.plumbing.fileio import write_json_atomic
@@ -78,19 +93,22 @@ def _check(path: str, frames: int, json_out: str | None = None) -> int:
 
 def _run(args: argparse.Namespace) -> int:
     if args.cmd == "check":
-        return _check(args.path, args.frames, args.json_out)
+        return _check(args.path, args.frames, args.json_out, args.max_pixels)
     fov = parse_fov_option(args.fov)
-    if args.kind == "video":
-        cases = import_video(args.video, args.masks, args.out, args.case, args.fps, fov=fov)
-    elif args.kind == "flat":
-        cases = import_flat(args.src, args.out, fps=args.fps, fov=fov)
-    elif args.kind == "cvc":
-        cases = import_cvc(args.src, args.out, args.case, fov=fov)
-    else:
-        cases = import_annotations(args.kind, args.src, args.out, args.empty, args.images,
-                                   args.case, args.label, args.fps, fov)
+    ow = args.overwrite
+    with pixel_limit(args.max_pixels):
+        if args.kind == "video":
+            cases = import_video(args.video, args.masks, args.out, args.case, args.fps, fov=fov,
+                                 overwrite=ow)
+        elif args.kind == "flat":
+            cases = import_flat(args.src, args.out, fps=args.fps, fov=fov, overwrite=ow)
+        elif args.kind == "cvc":
+            cases = import_cvc(args.src, args.out, args.case, fov=fov, overwrite=ow)
+        else:
+            cases = import_annotations(args.kind, args.src, args.out, args.empty, args.images,
+                                       args.case, args.label, args.fps, fov, overwrite=ow)
     print(f"imported {len(cases)} case(s) into {args.out}: {', '.join(cases)}")
-    return _check(args.out, 1 if args.kind == "cvc" else 3)
+    return _check(args.out, 1 if args.kind == "cvc" else 3, max_pixels=args.max_pixels)
 
 
 def main(argv: list[str] | None = None) -> int:

@@ -18,15 +18,17 @@ from pathlib import Path
 import cv2
 import numpy as np
 
+from deploy.safepath import is_inside
 from lumenseg.data.case_fov import clear_outside, fov_of_frames, spread
 from lumenseg.data.format import (
     DATASET_JSON,
     DatasetError,
-    read_image,
     read_json,
     write_case,
     write_dataset_json,
 )
+from lumenseg.data.limits import check_size, checked_header, imread, read_image
+from lumenseg.data.staging import atomic_import
 
 IMAGE_EXTS = {".png", ".jpg", ".jpeg", ".bmp", ".tif", ".tiff"}
 _TRAILING_INT = re.compile(r"(\d+)$")
@@ -48,9 +50,9 @@ def _images_by_index(folder: Path, pattern: re.Pattern = _TRAILING_INT) -> dict[
     if not folder.is_dir():
         raise DatasetError(f"{folder}: folder does not exist")
     out: dict[int, Path] = {}
-    for p in sorted(folder.iterdir()):
+    for p in image_files(folder):
         m = pattern.search(p.stem)
-        if p.suffix.lower() in IMAGE_EXTS and m:
+        if m:
             idx = int(m.group(1))
             if idx in out:
                 raise DatasetError(f"{p}: frame index {idx} also used by {out[idx].name}")
@@ -60,14 +62,26 @@ def _images_by_index(folder: Path, pattern: re.Pattern = _TRAILING_INT) -> dict[
     return out
 
 
+def image_files(folder: Path) -> list[Path]:
+    """The image files (IMAGE_EXTS) of ``folder``, sorted. A symbolic link is followed when it
+    stays inside the folder and refused (DatasetError naming it) when it points out of it."""
+    out = []
+    for p in sorted(folder.iterdir()):
+        if p.suffix.lower() not in IMAGE_EXTS:
+            continue
+        if not is_inside(p, folder):
+            raise DatasetError(f"{p}: symbolic link to {p.resolve()}, outside {folder}: refused "
+                               "(copy the file into the folder)")
+        out.append(p)
+    return out
+
+
 def _read_mask_any(path: Path) -> np.ndarray:
     """A user's mask (any format, possibly lossy): 0/1 kept, 0..255 thresholded at 127.
 
     Unlike ``format.read_mask`` (any non-zero = lumen, for our own strictly binary PNGs).
     """
-    m = cv2.imread(str(path), cv2.IMREAD_GRAYSCALE)
-    if m is None:
-        raise DatasetError(f"{path}: unreadable mask")
+    m = imread(path, cv2.IMREAD_GRAYSCALE, "mask")
     return (m > 127).astype(np.uint8) if m.max() > 1 else m.astype(np.uint8)
 
 
@@ -102,6 +116,7 @@ def _fits(fov: np.ndarray | None, mask: np.ndarray, where: str) -> np.ndarray | 
     return fov
 
 
+@atomic_import
 def import_video(video: str | Path, masks: str | Path, out: str | Path, case: str | None = None,
                  fps: float | None = None, subject: str | None = None,
                  fov: str | dict | None = "auto") -> list[str]:
@@ -112,6 +127,9 @@ def import_video(video: str | Path, masks: str | Path, out: str | Path, case: st
     if not cap.isOpened():
         raise DatasetError(f"{video}: cannot open video")
     fps = fps or cap.get(cv2.CAP_PROP_FPS) or None
+    vh, vw = int(cap.get(cv2.CAP_PROP_FRAME_HEIGHT)), int(cap.get(cv2.CAP_PROP_FRAME_WIDTH))
+    if vh > 0 and vw > 0:  # the container's frame size, before any frame is decoded
+        check_size(vh, vw, str(video))
     mask_paths = _images_by_index(masks)
     frames: dict[int, np.ndarray] = {}
     i = 0
@@ -136,6 +154,7 @@ def import_video(video: str | Path, masks: str | Path, out: str | Path, case: st
     return written
 
 
+@atomic_import
 def import_flat(src: str | Path, out: str | Path, image_dir: str = "image",
                 label_dir: str = "label", fps: float | None = None,
                 fov: str | dict | None = "auto") -> list[str]:
@@ -146,11 +165,9 @@ def import_flat(src: str | Path, out: str | Path, image_dir: str = "image",
     for d in (idir, ldir):
         if not d.is_dir():
             raise DatasetError(f"{d}: folder does not exist (expected {image_dir}/ and {label_dir}/)")
-    labels = {p.stem: p for p in ldir.iterdir() if p.suffix.lower() in IMAGE_EXTS}
+    labels = {p.stem: p for p in image_files(ldir)}
     groups: dict[str, dict[int, Path]] = defaultdict(dict)
-    for p in sorted(idir.iterdir()):
-        if p.suffix.lower() not in IMAGE_EXTS:
-            continue
+    for p in image_files(idir):
         m = _BASE_INDEX.match(p.stem)
         if not m:
             raise DatasetError(f"{p}: name must be <base><4-digit index>, e.g. patient1_0001.png")
@@ -172,6 +189,7 @@ def import_flat(src: str | Path, out: str | Path, image_dir: str = "image",
     return written
 
 
+@atomic_import
 def import_cvc(src: str | Path, out: str | Path, case: str = "cvc",
                fov: str | dict | None = "auto") -> list[str]:
     """Import CVC-EndoSceneStill: ``bbdd/<n>.bmp`` images and ``gtlumen/<n>.bmp`` lumen masks.
@@ -208,5 +226,5 @@ def import_cvc(src: str | Path, out: str | Path, case: str = "cvc",
 
 
 def _image_size(path: Path) -> tuple[int, int]:
-    img = read_image(path)
-    return img.shape[0], img.shape[1]
+    hdr = checked_header(path, str(path))
+    return hdr.height, hdr.width
