@@ -298,7 +298,7 @@ def _labelme_frame(jp: Path, obj: object, label: str | None) -> Frame:
     if "shapes" not in obj or "imagePath" not in obj:
         raise DatasetError(f"{jp}: not a labelme file (keys 'shapes' and 'imagePath' expected)")
     if not isinstance(obj["imagePath"], str) or not obj["imagePath"]:
-        raise DatasetError(f"{jp}: key 'imagePath' = {str(obj['imagePath'])[:40]!r}, expected a "
+        raise DatasetError(f"{jp}: key 'imagePath' = {repr(obj['imagePath'])[:40]}, expected a "
                            "file name")
     if not isinstance(obj["shapes"], list):
         raise DatasetError(f"{jp}: key 'shapes' must be a list")
