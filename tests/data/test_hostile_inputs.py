@@ -311,44 +311,68 @@ def _tmp_entries() -> set[str]:
     return set(os.listdir(tempfile.gettempdir()))
 
 
-def _run_limited(argv: list[str]) -> tuple[int, str, float]:
-    """(exit code, stderr, peak RSS MB) of ``lumenseg-data argv`` in a subprocess whose address
-    space is limited to MEMORY_LIMIT_MB (the peak is VmHWM: ru_maxrss would include the RSS of
-    the pytest process it was forked from)."""
-    code = (
-        "import resource, sys\n"
-        f"lim = {MEMORY_LIMIT_MB} << 20\n"
-        "resource.setrlimit(resource.RLIMIT_AS, (lim, lim))\n"
-        "from lumenseg.data.cli import main\n"
-        "rc = main(sys.argv[1:])\n"
-        "hwm = [ln for ln in open('/proc/self/status') if ln.startswith('VmHWM')]\n"
-        "print('maxrss_mb', int(hwm[0].split()[1]) / 1024)\n"
-        "sys.exit(rc)\n")
+_CHILD = """
+import contextlib, io, json, resource, sys
+lim = int(sys.argv[1]) << 20
+resource.setrlimit(resource.RLIMIT_AS, (lim, lim))
+from lumenseg.data.cli import main
+for argv in json.loads(sys.argv[2]):
+    with open('/proc/self/clear_refs', 'w') as f:
+        f.write('5')  # resets VmHWM, the peak RSS, to the current RSS
+    err = io.StringIO()
+    with contextlib.redirect_stderr(err):
+        rc = main(argv)
+    hwm = [ln for ln in open('/proc/self/status') if ln.startswith('VmHWM')]
+    print(json.dumps([rc, err.getvalue(), int(hwm[0].split()[1]) / 1024]), flush=True)
+"""
+
+
+def _run_limited(argvs: list[list[str]]) -> list[tuple[int, str, float]]:
+    """(exit code, stderr, peak RSS MB) of ``lumenseg-data argv`` for each of ``argvs``, one
+    after the other in one subprocess whose address space is limited to MEMORY_LIMIT_MB (the
+    peak is VmHWM, reset before each command; ru_maxrss would include the pytest process the
+    child was forked from)."""
     env = {**os.environ, "PYTHONPATH": str(ROOT), "OMP_NUM_THREADS": "1"}
-    p = subprocess.run([sys.executable, "-c", code, *argv], capture_output=True, text=True,
-                       env=env, timeout=60)
-    rss = [float(ln.split()[1]) for ln in p.stdout.splitlines() if ln.startswith("maxrss_mb")]
-    return p.returncode, p.stderr, rss[0] if rss else float("nan")
+    p = subprocess.run([sys.executable, "-c", _CHILD, str(MEMORY_LIMIT_MB), json.dumps(argvs)],
+                       capture_output=True, text=True, env=env, timeout=120)
+    res = [tuple(json.loads(ln)) for ln in p.stdout.splitlines() if ln.startswith("[")]
+    assert len(res) == len(argvs), p.stderr[-2000:]
+    return res
+
+
+@pytest.fixture(scope="module")
+def limited(tmp_path_factory):
+    """The memory rows, built and run in one limited subprocess: {row id: (folder, files
+    before, (exit code, stderr, peak RSS MB))}."""
+    rows = {}
+    for row_id, build, *_ in ROWS:
+        if row_id in MEMORY_ROWS:
+            d = tmp_path_factory.mktemp(row_id)
+            rows[row_id] = (d, [*build(d), "--out", str(d / "out")], _tree(d))
+    tmp_before = _tmp_entries()
+    results = _run_limited([argv for _, argv, _ in rows.values()])
+    assert not {e for e in _tmp_entries() - tmp_before if e.startswith(("cvat_", ".cvat_"))}
+    return {k: (d, before, r) for (k, (d, _, before)), r in zip(rows.items(), results,
+                                                                   strict=True)}
 
 
 @pytest.mark.parametrize("row_id,build,code,needles", ROWS, ids=[r[0] for r in ROWS])
-def test_hostile_input(tmp_path, capsys, row_id, build, code, needles):
-    argv = build(tmp_path)
-    out = tmp_path / "out"
-    before, tmp_before = _tree(tmp_path), _tmp_entries()
+def test_hostile_input(tmp_path, capsys, request, row_id, build, code, needles):
     if row_id in MEMORY_ROWS:
-        rc, err, rss = _run_limited([*argv, "--out", str(out)])
-        assert rss < 400, f"peak RSS {rss:.0f} MB"
+        tmp_path, before, (rc, err, rss) = request.getfixturevalue("limited")[row_id]
+        assert rss < 300, f"peak RSS {rss:.0f} MB"
     else:
-        rc = data_main([*argv, "--out", str(out)])
+        argv = build(tmp_path)
+        before, tmp_before = _tree(tmp_path), _tmp_entries()
+        rc = data_main([*argv, "--out", str(tmp_path / "out")])
         err = capsys.readouterr().err
+        assert not {e for e in _tmp_entries() - tmp_before if e.startswith(("cvat_", ".cvat_"))}
     lines = [ln for ln in err.strip().splitlines() if not ln.startswith("warning:")]
     assert rc == code, err
     assert len(lines) == 1 and lines[0].startswith("lumenseg-data: error: "), err
     for n in needles:
         assert n in lines[0], (n, lines[0])
     assert _tree(tmp_path) == before, "files written outside --out (or --out on a refusal)"
-    assert not {e for e in _tmp_entries() - tmp_before if e.startswith(("cvat_", ".cvat_"))}
 
 
 def test_vertex_just_outside_is_cut_with_a_warning(tmp_path, caplog):
