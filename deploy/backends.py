@@ -42,6 +42,7 @@ from deploy.runtime_support import (
     openvino_capabilities,
     openvino_status,
 )
+from deploy.safepath import resolve_inside
 from deploy.sessions import (
     MEMBER_MODES,
     IOArg,
@@ -158,10 +159,16 @@ def candidates(m: dict, folder: Path, backend: str = "auto",
 
 
 def verify_file(path: Path, check: dict, where: str) -> None:
-    """Refuse a variant file whose sha256 differs from the one its check recorded."""
+    """Refuse a model file outside ``where`` (the model folder) or whose sha256 differs from the
+    one its check recorded (a check without one is refused too)."""
     want = check.get("sha256")
+    resolve_inside(where, str(check.get("model", path.name)), f"{where}/manifest.json model",
+                   ManifestError)
     if not path.is_file():
         raise ManifestError(f"{where}: the manifest's check names {path}, which does not exist")
-    if want and sha256_file(path) != want:
+    if not want:
+        raise ManifestError(f"{path}: the manifest's check ({where}) records no sha256: refusing "
+                            "a model file that cannot be hash-checked")
+    if sha256_file(path) != want:
         raise ManifestError(f"{path}: sha256 does not match the manifest's check ({where}): the "
                             "file is corrupted or belongs to another export")

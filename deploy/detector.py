@@ -180,8 +180,7 @@ class LumenDetector:
             b, p = k.split("/")
             where = str(path)
             try:
-                if path.resolve() != self.onnx_path.resolve():
-                    backends.verify_file(path, checks[k], str(self.onnx_path.parent))
+                backends.verify_file(path, checks[k], str(self.onnx_path.parent))
                 s = backends.open_session(path, b, p, self.threads, providers, self.members)
                 check_io(s.inputs(), s.outputs(), m, where)
                 check_metadata(s.metadata(), dict(m, precision=checks[k].get(

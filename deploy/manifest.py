@@ -13,6 +13,8 @@ import json
 import os
 from pathlib import Path
 
+from deploy.safepath import resolve_inside
+
 MANIFEST_NAME = "manifest.json"
 MODEL_NAME = "model.onnx"
 MANIFEST_FORMAT = "lumenseg-onnx/1"
@@ -107,18 +109,36 @@ def validate_manifest(m: dict, where: str = MANIFEST_NAME) -> dict:
     for k, c in (m.get("checks") or {}).items():
         if not isinstance(c, dict) or not isinstance(c.get("passed"), bool) or \
                 (c["passed"] and not isinstance(c.get("model"), str)):
-            raise ManifestError(f"{where}: checks[{k!r}] = {c!r}: expected an object with a "
-                                "bool 'passed' (and a 'model' file when passed)")
+            raise ManifestError(f"{where}: checks[{k!r}] = {str(c)[:120]}: expected an object "
+                                "with a bool 'passed' (and a 'model' file when passed)")
+        if c["passed"] and not _is_sha256(c.get("sha256")):
+            raise ManifestError(f"{where}: checks[{k!r}] names model {c['model']!r} without its "
+                                "'sha256' (64 hex digits): every model file a manifest names is "
+                                "hash-checked before it is loaded")
     return m
+
+
+def _is_sha256(v: object) -> bool:
+    return isinstance(v, str) and len(v) == 64 and all(ch in "0123456789abcdef" for ch in v)
+
+
+def check_model_paths(m: dict, folder: Path, where: str) -> None:
+    """Refuse a manifest whose ``checks[...].model`` leaves the model folder (``..``, an absolute
+    path, a symbolic link out of it): ManifestError naming the manifest, key and path."""
+    for k, c in (m.get("checks") or {}).items():
+        if isinstance(c, dict) and isinstance(c.get("model"), str):
+            resolve_inside(folder, c["model"], f"{where}: checks[{k!r}].model", ManifestError)
 
 
 def read_manifest(path: str | os.PathLike) -> dict:
     """Load and validate a manifest.json."""
     path = Path(path)
     try:
-        m = json.loads(path.read_text())
-    except (OSError, json.JSONDecodeError) as e:
+        m = json.loads(path.read_text(encoding="utf-8"))
+    except (OSError, UnicodeDecodeError, json.JSONDecodeError) as e:
         raise ManifestError(f"{path}: cannot read the manifest: {e}") from e
+    except RecursionError:
+        raise ManifestError(f"{path}: cannot read the manifest: nested too deeply") from None
     return validate_manifest(m, str(path))
 
 
@@ -126,6 +146,7 @@ def load_model_manifest(path: str | os.PathLike, verify_hash: bool = True) -> tu
     """A model folder or .onnx file -> (onnx path, validated manifest); checks the sha256."""
     onnx_path, manifest_path = resolve_model(path)
     m = read_manifest(manifest_path)
+    check_model_paths(m, onnx_path.parent, str(manifest_path))
     if verify_hash:
         digest = sha256_file(onnx_path)
         if digest != m["sha256"]:
