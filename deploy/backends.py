@@ -32,6 +32,7 @@ from dataclasses import dataclass
 from pathlib import Path
 
 from deploy.manifest import MODEL_NAME, ManifestError, sha256_file
+from deploy.plumbing.safepath import resolve_inside
 from deploy.runtime_support import (
     BACKENDS,
     RUN_PRECISIONS,
@@ -42,7 +43,6 @@ from deploy.runtime_support import (
     openvino_capabilities,
     openvino_status,
 )
-from deploy.safepath import resolve_inside
 from deploy.sessions import (
     MEMBER_MODES,
     IOArg,

@@ -13,7 +13,7 @@ import json
 import os
 from pathlib import Path
 
-from deploy.safepath import resolve_inside
+from deploy.plumbing.safepath import resolve_inside
 
 MANIFEST_NAME = "manifest.json"
 MODEL_NAME = "model.onnx"

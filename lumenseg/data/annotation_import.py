@@ -14,7 +14,7 @@ from pathlib import Path
 
 import numpy as np
 
-from deploy.safepath import resolve_inside
+from deploy.plumbing.safepath import resolve_inside
 from lumenseg.data.annotations import (
     Frame,
     rasterise,

@@ -34,7 +34,7 @@ from pathlib import Path
 import cv2
 import numpy as np
 
-from deploy.safepath import resolve_inside
+from deploy.plumbing.safepath import resolve_inside
 from lumenseg.data.format import DatasetError
 from lumenseg.data.importers import IMAGE_EXTS
 from lumenseg.data.limits import check_size, checked_header, imdecode, imread, load_json

@@ -18,7 +18,7 @@ from pathlib import Path
 import cv2
 import numpy as np
 
-from deploy.safepath import is_inside
+from deploy.plumbing.safepath import is_inside
 from lumenseg.data.case_fov import clear_outside, fov_of_frames, spread
 from lumenseg.data.format import (
     DATASET_JSON,

@@ -11,9 +11,9 @@ from pathlib import Path
 import pytest
 
 from deploy import backends
-from deploy.commands import run_command
 from deploy.detector import LumenDetector
 from deploy.manifest import MANIFEST_NAME, MODEL_NAME, sha256_file
+from deploy.plumbing.commands import run_command
 from tests.conftest import toy_onnx
 
 
