@@ -16,28 +16,31 @@ tracker record; a trial without one: its loop rows) with the phantom geometry of
 trk_x) - servo.analysis.rig_metrics.rig_trial_metrics (navigation from ``<trial>.tracker.csv``,
 registered). Outputs in ``out_dir``
 (runs/<name>/servo/report/): results.json, table.md, response.png | paths.png.
+
+Every input is checked first (servo.analysis.report_inputs): a telemetry file with a non-number in
+a numeric column, a short or long row, no ``t``/``state`` column (or, when nothing names the
+task, no ``q3``), a results.json/config.yaml/registration.json that does not parse or is not a
+mapping, is exit 2 naming the file and its line, column or key, before anything is written.
+results.json is strict JSON: a value that is not a finite number is null, and ``null_reasons``
+lists them.
 """
 
 from __future__ import annotations
 
-import json
 import re
 from pathlib import Path
 
 import numpy as np
-import yaml
 
 from deploy.plumbing.fileio import write_json_atomic
-from servo.loop.telemetry import read_telemetry
+from servo.analysis.report_inputs import (
+    mapping_key,
+    read_csv_columns,
+    read_folder_file,
+    strict_json,
+)
 
 TRIAL_NAME = re.compile(r"^(?P<det>.+)_(?P<var>[^_]+)_(?P<path>[A-D])_(?P<k>\d+)$")
-
-
-def _load(base: Path, name: str):
-    f = base / name
-    if not f.is_file():
-        return None
-    return json.loads(f.read_text()) if name.endswith(".json") else yaml.safe_load(f.read_text())
 
 
 def trial_files(tel_dir: Path) -> list[Path]:
@@ -46,10 +49,24 @@ def trial_files(tel_dir: Path) -> list[Path]:
                   and not p.name.endswith("_track.csv") and not p.name.startswith("."))
 
 
-def _infer_task(tel: dict) -> str:
-    q3 = np.asarray(tel.get("q3", [0.0]), float)
+def _infer_task(tel: dict, f: Path) -> str:
+    q3 = np.asarray(tel.get("q3", []), float)
     q3 = q3[np.isfinite(q3)]
-    return "navigation" if q3.size and float(q3.max() - q3.min()) > 1.0 else "centering"
+    if not q3.size:
+        raise ValueError(f"{f}: no 'q3' values, and neither results.json nor config.yaml names "
+                         "the task: cannot tell centring from navigation (add task: to "
+                         "config.yaml, or the q3 column)")
+    return "navigation" if float(q3.max() - q3.min()) > 1.0 else "centering"
+
+
+_TASK_COLUMNS = {"centering": ("rx", "ry", "rho")}
+
+
+def _check_columns(tel: dict, f: Path, task: str) -> None:
+    missing = [c for c in _TASK_COLUMNS.get(task, ()) if c not in tel]
+    if missing:
+        raise ValueError(f"{f}: no {', '.join(repr(c) for c in missing)} column (a {task} "
+                         "trial's metrics need it)")
 
 
 def _report_source(plain: dict) -> tuple[Path, Path, Path, list[Path]]:
@@ -76,16 +93,23 @@ def _add_trial_metrics(row: dict, f: Path, tel: dict, task: str, is_rig: bool, r
     from servo.rigs.simulated import read_track
 
     path = row["path"]
+    # the inputs first, outside the metrics' try: a file that does not parse is exit 2
+    if is_rig:
+        entry = regs.get(path)
+        trk_f = f.with_name(f.stem + ".tracker.csv")
+        trk = read_tracker_csv(trk_f) if trk_f.is_file() else None
+    else:
+        trk_f = f.with_name(f.stem + "_track.csv")
+        try:
+            track = read_track(trk_f) if trk_f.is_file() else None
+        except ValueError as e:
+            msg = " ".join(str(e).split())
+            raise ValueError(msg if str(trk_f) in msg else f"{trk_f}: {msg}") from None
     try:
         if is_rig:
-            entry = regs.get(path)
-            trk_f = f.with_name(f.stem + ".tracker.csv")
-            trk = read_tracker_csv(trk_f) if trk_f.is_file() else None
             cl = path_model(entry["model_path"], entry["goal_mm"]) if entry else None
             row.update(rig_trial_metrics(task, tel, trk, cl, lowpass))
         else:
-            trk_f = f.with_name(f.stem + "_track.csv")
-            track = read_track(trk_f) if trk_f.is_file() else None
             if track is not None:
                 row["track"] = trk_f.name
             row.update(trial_metrics(task, tel, track, **sim_geometry(sim_rig, path)))
@@ -97,7 +121,7 @@ def _ordered_groups(rows: list[dict], old: dict, keys) -> list[dict]:
     """Group summaries in the experiment's order (results.json), then any new groups."""
     from servo.analysis.trial_metrics import summarise
 
-    order = [(g["detector"], g["variant"], g["path"]) for g in old.get("groups", [])]
+    order = [(g["detector"], g["variant"], g["path"]) for g in old.get("groups") or []]
     for r in rows:
         k = (r["detector"], r["variant"], r["path"])
         if k not in order:
@@ -127,6 +151,19 @@ def _report_figure(results: dict, out: Path, kind: str, task: str, rig_cfg: dict
         log(f"report: no figure ({e})")
 
 
+def _check_results(old: dict, where: Path) -> None:
+    """The parts of an earlier results.json the report reuses: ``groups`` (their order) and
+    ``trials`` (paths of unnamed files), lists of mappings."""
+    for key, need in (("groups", ("detector", "variant", "path")), ("trials", ())):
+        v = old.get(key)
+        if v is None:
+            continue
+        if not isinstance(v, list) or not all(isinstance(g, dict) and set(need) <= set(g)
+                                              for g in v):
+            raise ValueError(f"{where}: key {key!r} must be a list of mappings"
+                             + (f" with {', '.join(need)}" if need else ""))
+
+
 def run_report(plain: dict, log=print) -> dict:
     """Recompute results.json, table.md and the figure of the folder ``plain['runs']``."""
     from servo.analysis.rig_results import RIG_LABELS
@@ -134,23 +171,30 @@ def run_report(plain: dict, log=print) -> dict:
     from servo.analysis.trial_metrics import CENTERING_KEYS, NAVIGATION_KEYS, wall_bound_summary
 
     src, tel_dir, base, files = _report_source(plain)
-    old = _load(base, "results.json") or {}
-    conf = _load(base, "config.yaml") or {}
-    regs = (_load(base, "registration.json") or {}).get("paths", {})
+    old = read_folder_file(base, "results.json") or {}
+    conf = read_folder_file(base, "config.yaml") or {}
+    regs = mapping_key(read_folder_file(base, "registration.json") or {}, "paths",
+                       base / "registration.json")
+    _check_results(old, base / "results.json")
+    for p, entry in regs.items():
+        if not isinstance(entry, dict) or not {"model_path", "goal_mm"} <= set(entry):
+            raise ValueError(f"{base / 'registration.json'}: key paths.{p} must be a mapping "
+                             "with 'model_path' and 'goal_mm'")
     task = old.get("task") or conf.get("task")
     task = task if task in ("centering", "navigation") else None
-    rig_cfg = conf.get("rig") or {}
+    rig_cfg = mapping_key(conf, "rig", base / "config.yaml")
     # the sim trials' phantom geometry: the experiment's rig, else (a bare folder) this config's
     sim_rig = rig_cfg if rig_cfg.get("kind") == "sim" else (
         plain.get("rig") if (plain.get("rig") or {}).get("kind") == "sim" else {})
-    lowpass = (conf.get("rig_metrics") or plain.get("rig_metrics") or {}).get("lowpass_hz", 2.0)
-    old_rows = {r.get("telemetry"): r for r in old.get("trials", [])}
+    lowpass = (mapping_key(conf, "rig_metrics", base / "config.yaml")
+               or plain.get("rig_metrics") or {}).get("lowpass_hz", 2.0)
+    old_rows = {r.get("telemetry"): r for r in old.get("trials") or []}
     rows, kinds = [], set()
+    tels = {f: read_csv_columns(f) for f in files}  # every file checked before any metric
     for f in files:
-        tel = read_telemetry(f)
-        if not tel or "state" not in tel:
-            raise ValueError(f"{f}: not a telemetry file (no 'state' column; see docs/contracts.md)")
-        task = task or _infer_task(tel)   # the first trial's answer holds for the folder
+        tel = tels[f]
+        task = task or _infer_task(tel, f)   # the first trial's answer holds for the folder
+        _check_columns(tel, f, task)
         m = TRIAL_NAME.match(f.stem)
         det, var, path = (m["det"], m["var"], m["path"]) if m else (
             "?", "?", str(old_rows.get(f.name, {}).get("path") or plain.get("report_path") or "A"))
@@ -178,7 +222,10 @@ def run_report(plain: dict, log=print) -> dict:
     link = out / "telemetry"
     if out.resolve() != base.resolve() and not link.exists():
         link.symlink_to(tel_dir.resolve(), target_is_directory=True)
-    write_json_atomic(out / "results.json", results, sort_keys=False)
+    strict, nulls = strict_json(results)
+    if nulls:
+        strict["null_reasons"] = nulls
+    write_json_atomic(out / "results.json", strict, sort_keys=False)
     write_table(results, out / "table.md")
     _report_figure(results, out, kind, task, rig_cfg, plain, log)
     log(f"report: {len(rows)} trials of {task} from {tel_dir} -> {out}")

@@ -10,7 +10,7 @@ from pathlib import Path
 import numpy as np
 
 from deploy.plumbing.fileio import atomic_path
-from servo.loop.telemetry import read_telemetry
+from servo.analysis.report_inputs import read_csv_columns
 from servo.loop.types import State
 
 #: Columns of the rig's tracker record: t (s), tracker frame (mm), registered mould frame (mm).
@@ -18,7 +18,8 @@ TRACKER_COLUMNS = ["t", "x_trk", "y_trk", "z_trk", "x", "y", "z"]
 
 
 def read_tracker_csv(path: Path) -> dict[str, np.ndarray]:
-    tel = read_telemetry(path)
+    """A tracker record (TRACKER_COLUMNS, all numbers); ValueError naming the file and line."""
+    tel = read_csv_columns(Path(path), required=tuple(TRACKER_COLUMNS), text=())
     return {k: np.asarray(v, dtype=float) for k, v in tel.items()}
 
 
