@@ -179,6 +179,8 @@ def hydra_command(prog: str, config_name: str, task: Callable[..., object] | str
     def _main(cfg) -> None:
         _restore("HYDRA_FULL_ERROR", previous)  # the task's own subprocesses see the user's value
         code = run_command(prog, lambda c: _resolve(task)(c), cfg)
+        if code == BAD_INPUT:
+            remove_hydra_output(cfg)
         if code:
             sys.exit(code)
 
@@ -200,6 +202,39 @@ def hydra_command(prog: str, config_name: str, task: Callable[..., object] | str
         raise SystemExit(code) from None
     finally:
         _restore("HYDRA_FULL_ERROR", previous)
+
+
+def remove_hydra_output(cfg) -> None:
+    """Remove this job's Hydra log folder (``runs/<name>/.hydra/<command>/<time>``, or
+    ``<out>/.hydra/...``) and the folders above it, up to ``runs_dir`` (or ``out``), that are then
+    empty or hold only an empty (released) ``.lock``: a run refused for bad input leaves nothing
+    behind (its one-line error says why)."""
+    import shutil
+
+    from hydra.core.hydra_config import HydraConfig
+
+    from deploy.plumbing.runlock import LOCK_NAME
+
+    try:
+        out = Path(HydraConfig.get().runtime.output_dir).absolute()
+        roots = [Path(str(cfg.get(k))).absolute() for k in ("runs_dir", "out") if cfg.get(k)]
+    except Exception:  # not a Hydra job (tests calling the task directly)
+        return
+    roots = [r for r in roots if r in out.parents]
+    if not roots:
+        return
+    shutil.rmtree(out, ignore_errors=True)
+    cwd = Path.cwd().absolute()
+    d = out.parent
+    while any(d == r or r in d.parents for r in roots) and d != cwd and d not in cwd.parents:
+        try:
+            left = list(d.iterdir())
+            if [p.name for p in left] == [LOCK_NAME] and left[0].stat().st_size == 0:
+                left[0].unlink()
+            d.rmdir()  # only when empty
+        except OSError:
+            break
+        d = d.parent
 
 
 def _restore(name: str, value: str | None) -> None:

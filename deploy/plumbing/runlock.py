@@ -106,11 +106,50 @@ def release(folder: str | os.PathLike) -> None:
         os.close(fd)
 
 
+def _first_missing(folder: Path) -> Path | None:
+    """The topmost of ``folder`` and its ancestors that does not exist yet (None: it exists)."""
+    folder = Path(os.path.abspath(folder))
+    if folder.exists():
+        return None
+    top = folder
+    while not top.parent.exists():
+        top = top.parent
+    return top
+
+
+def _remove_if_only_lock(folder: Path, top: Path) -> None:
+    """Remove ``folder`` (and its ancestors up to ``top``) when it holds nothing but an empty
+    ``.lock``: what a run left that failed before writing anything."""
+    folder = Path(os.path.abspath(folder))
+    lock = folder / LOCK_NAME
+    try:
+        if [p.name for p in folder.iterdir()] != [LOCK_NAME] or lock.stat().st_size:
+            return
+        lock.unlink()
+        d = folder
+        while True:
+            d.rmdir()  # only when empty (OSError otherwise: stop)
+            if d == top or top not in d.parents:
+                break
+            d = d.parent
+    except OSError:
+        pass
+
+
 @contextmanager
 def run_lock(folder: str | os.PathLike, what: str = "run") -> Iterator[Path]:
-    """``with run_lock(run_dir):`` hold the folder's lock for the block (see module docstring)."""
+    """``with run_lock(run_dir):`` hold the folder's lock for the block (see module docstring).
+
+    When the block raises and the folder did not exist before, a folder holding nothing but the
+    lock file is removed again (a run that fails on bad input leaves nothing). Removing the file
+    of a released lock is safe here: acquiring never waits, so no process holds its inode."""
+    top = _first_missing(Path(folder))
     path = acquire(folder, what)
+    done = False
     try:
         yield path
+        done = True
     finally:
         release(folder)
+        if not done and top is not None and os.path.realpath(path) not in _held:
+            _remove_if_only_lock(Path(folder), top)

@@ -74,16 +74,22 @@ def finished_run(run_dir: Path, max_epochs: int) -> dict | None:
 
 def load_split(cfg: DictConfig, info: DistInfo):
     """(dataset, train_items, val_items) of ``cfg.split``; rank 0 creates splits.json."""
+    if cfg.split == "test":
+        raise ValueError("split=test has no training frames; use final or fold_<k>")
     data = OmegaConf.to_container(cfg.data, resolve=True)
+    fresh = not (Path(cfg.runs_dir) / cfg.name / "splits.json").exists()
     if info.is_main:
         path = ensure_splits(data, cfg.runs_dir, cfg.name)
     barrier(info)
     if not info.is_main:
         path = ensure_splits(data, cfg.runs_dir, cfg.name)
     ds = load_dataset(cfg.data.root)
-    train_items, val_items = split_items(load_splits(path), ds, str(cfg.split))
-    if cfg.split == "test":
-        raise ValueError("split=test has no training frames; use final or fold_<k>")
+    try:
+        train_items, val_items = split_items(load_splits(path), ds, str(cfg.split))
+    except ValueError:  # e.g. split=fold_9 of 5 folds: bad input leaves no splits.json
+        if fresh and info.is_main:
+            path.unlink(missing_ok=True)
+        raise
     return ds, train_items, val_items
 
 
