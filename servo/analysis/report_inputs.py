@@ -23,12 +23,12 @@ REQUIRED_COLUMNS = ("t", "state")
 
 
 def read_csv_columns(path: Path, required: tuple[str, ...] = REQUIRED_COLUMNS,
-                     text: tuple[str, ...] = TEXT_COLUMNS) -> dict[str, list]:
+                     text: tuple[str, ...] = TEXT_COLUMNS, min_rows: int = 1) -> dict[str, list]:
     """The columns of a telemetry-like CSV as lists: floats ('' -> nan) in numeric columns,
     text columns as servo.loop.telemetry.read_telemetry gives them (a number where one parses).
     ValueError naming the file and line (and column) for: a field over csv's limit, a row with
     fewer or more fields than the header, a non-number in a numeric column, a non-finite ``t``,
-    a missing required column, a duplicate column, no rows."""
+    a missing required column, a duplicate column, fewer than ``min_rows`` rows."""
     cols: dict[str, list] = {}
     try:
         with open(path, newline="", encoding="utf-8") as f:
@@ -47,6 +47,8 @@ def read_csv_columns(path: Path, required: tuple[str, ...] = REQUIRED_COLUMNS,
                 cols = {c: [] for c in header}
                 for row in reader:
                     line = reader.line_num
+                    if not row:  # a blank line (csv.DictReader skips them too)
+                        continue
                     if len(row) != len(header):
                         raise ValueError(f"{path} line {line}: {len(row)} field(s), the header "
                                          f"has {len(header)}")
@@ -56,7 +58,7 @@ def read_csv_columns(path: Path, required: tuple[str, ...] = REQUIRED_COLUMNS,
                 raise ValueError(f"{path} line {reader.line_num}: unreadable CSV ({e})") from None
     except UnicodeDecodeError as e:
         raise ValueError(f"{path}: not UTF-8 text ({e})") from None
-    if not cols or not cols[header[0]]:
+    if len(cols[header[0]]) < min_rows:
         raise ValueError(f"{path}: no rows")
     if "t" in cols:
         bad = next((i for i, v in enumerate(cols["t"]) if not math.isfinite(v)), None)

@@ -19,7 +19,7 @@ TRACKER_COLUMNS = ["t", "x_trk", "y_trk", "z_trk", "x", "y", "z"]
 
 def read_tracker_csv(path: Path) -> dict[str, np.ndarray]:
     """A tracker record (TRACKER_COLUMNS, all numbers); ValueError naming the file and line."""
-    tel = read_csv_columns(Path(path), required=tuple(TRACKER_COLUMNS), text=())
+    tel = read_csv_columns(Path(path), required=tuple(TRACKER_COLUMNS), text=(), min_rows=0)
     return {k: np.asarray(v, dtype=float) for k, v in tel.items()}
 
 
