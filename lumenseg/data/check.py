@@ -14,6 +14,7 @@ import numpy as np
 from PIL import Image
 
 from deploy.plumbing.fileio import write_json_atomic
+from deploy.plumbing.safepath import is_inside
 from lumenseg.data.case_fov import case_fov_mask
 from lumenseg.data.format import (
     CASE_JSON,
@@ -96,11 +97,17 @@ def _check_case(rep: CheckReport, cdir: Path, n_frames: int, stats: dict) -> Non
                 fovs[shape] = case_fov_mask(meta, shape)
         return fovs[shape]
     img_dir, mask_dir = cdir / IMAGE_DIR, cdir / MASK_DIR
+    outside: set[Path] = set()  # symlinks out of the case: reported, never read
     for d in (img_dir, mask_dir):
         if not d.is_dir():
             rep.add(d, "missing folder")
         else:
             for p in sorted(d.iterdir()):
+                if not is_inside(p, cdir):
+                    rep.add(p, f"symbolic link to {p.resolve()}, outside the case folder: "
+                               "refused (copy the file in)")
+                    outside.add(p)
+                    continue
                 named = p.stem.isdigit() and len(p.stem) == INDEX_DIGITS
                 if named and p.suffix.lower() == ".png" and p.suffix != ".png":
                     rep.add(p, f"extension {p.suffix!r} must be lower-case: rename it to "
@@ -127,6 +134,8 @@ def _check_case(rep: CheckReport, cdir: Path, n_frames: int, stats: dict) -> Non
                 fatal=n_frames >= 3 or n == 0)
     for i in sorted(imgs & masks):
         ip, mp = img_dir / f"{i:06d}.png", mask_dir / f"{i:06d}.png"
+        if ip in outside or mp in outside:
+            continue
         img = _read_png(rep, ip, cv2.IMREAD_UNCHANGED, "image")
         if img is not None and (img.ndim != 3 or img.shape[2] != 3 or img.dtype != np.uint8):
             rep.add(ip, f"expected an 8-bit 3-channel colour image, got shape {img.shape} {img.dtype}")

@@ -457,6 +457,18 @@ def test_jpeg_named_png_fails_the_check(tmp_path, capsys):
     assert f"ERROR: {p}: a JPEG file named .png" in out
 
 
+def test_check_refuses_a_symlink_out_of_the_dataset(tmp_path, capsys):
+    ds = tmp_path / "ds"
+    _case(ds, "a", 3)
+    write_dataset_json(ds, "d", ["a"])
+    x = outside_image(tmp_path)
+    p = ds / "a" / "images" / "000001.png"
+    p.unlink()
+    p.symlink_to(x)
+    assert data_main(["check", str(ds)]) == 2
+    assert f"ERROR: {p}: symbolic link to {x}, outside the case folder" in capsys.readouterr().out
+
+
 def test_check_refuses_an_oversized_png_from_its_header(tmp_path, capsys):
     ds = tmp_path / "ds"
     _case(ds, "a", 3)
