@@ -14,7 +14,7 @@ from deploy import backends
 from deploy.detector import LumenDetector
 from deploy.manifest import MANIFEST_NAME, MODEL_NAME, sha256_file
 from deploy.plumbing.commands import run_command
-from tests.conftest import toy_onnx
+from tests.helpers.models import toy_onnx
 
 
 def _folder(tmp: Path, model: str = MODEL_NAME, sha: str | None = "auto") -> Path:
