@@ -63,6 +63,7 @@ class ImportStage:
         if self.out.exists() and not self.out.is_dir():
             raise DatasetError(f"--out {self.out}: exists and is not a folder")
         self.overwrite = overwrite
+        self.made = _topmost_missing(self.out.parent.absolute())  # removed again on a failure
         self.out.parent.mkdir(parents=True, exist_ok=True)
         self.dir = Path(tempfile.mkdtemp(prefix=f".{self.out.name}.import-", dir=self.out.parent))
         self.root = self.dir / "dataset"   # where the importer writes its cases (and extracts
@@ -115,8 +116,28 @@ class ImportStage:
             raise
         return new
 
-    def remove(self) -> None:
+    def remove(self, failed: bool = False) -> None:
+        """Remove the temporary folder (and, after a failure, the parents of ``out`` this
+        import created, when empty)."""
         shutil.rmtree(self.dir, ignore_errors=True)
+        if failed and self.made is not None:
+            d = self.out.parent.absolute()
+            while True:
+                try:
+                    d.rmdir()
+                except OSError:
+                    break
+                if d == self.made:
+                    break
+                d = d.parent
+
+
+def _topmost_missing(folder: Path) -> Path | None:
+    if folder.exists():
+        return None
+    while not folder.parent.exists():
+        folder = folder.parent
+    return folder
 
 
 def atomic_import(fn: Callable[..., list[str]]) -> Callable[..., list[str]]:
@@ -130,12 +151,14 @@ def atomic_import(fn: Callable[..., list[str]]) -> Callable[..., list[str]]:
         bound.apply_defaults()
         with signals_as_exit():
             stage = ImportStage(Path(bound.arguments["out"]), overwrite)
+            failed = True
             try:
                 bound.arguments["out"] = stage.root
                 written = fn(*bound.args, **bound.kwargs)
                 stage.commit()
+                failed = False
                 return written
             finally:
-                stage.remove()
+                stage.remove(failed)
 
     return wrapper

@@ -385,6 +385,14 @@ def test_vertex_just_outside_is_cut_with_a_warning(tmp_path, caplog):
     assert (m[:10, :10] > 0).all() and not (m[:, 10:] > 0).any()  # cut at the border
 
 
+def test_a_refused_import_removes_the_parents_it_made(tmp_path, capsys):
+    argv = _row4_symlink(tmp_path)
+    before = _tree(tmp_path)
+    assert data_main([*argv, "--out", str(tmp_path / "new" / "sets" / "out")]) == 2
+    assert "symbolic link" in capsys.readouterr().err
+    assert _tree(tmp_path) == before
+
+
 def test_pixel_limit_is_configurable(tmp_path, capsys):
     argv = labelme(tmp_path / "lm")
     rc = data_main([*argv, "--out", str(tmp_path / "out"), "--max-pixels", "100"])
