@@ -32,13 +32,8 @@ from pathlib import Path
 
 import numpy as np
 
-from deploy.plumbing.fileio import write_json_atomic
-from servo.analysis.report_inputs import (
-    mapping_key,
-    read_csv_columns,
-    read_folder_file,
-    strict_json,
-)
+from servo.analysis.report_inputs import mapping_key, read_csv_columns, read_folder_file
+from servo.analysis.results_json import write_results_json
 
 TRIAL_NAME = re.compile(r"^(?P<det>.+)_(?P<var>[^_]+)_(?P<path>[A-D])_(?P<k>\d+)$")
 
@@ -222,10 +217,7 @@ def run_report(plain: dict, log=print) -> dict:
     link = out / "telemetry"
     if out.resolve() != base.resolve() and not link.exists():
         link.symlink_to(tel_dir.resolve(), target_is_directory=True)
-    strict, nulls = strict_json(results)
-    if nulls:
-        strict["null_reasons"] = nulls
-    write_json_atomic(out / "results.json", strict, sort_keys=False)
+    write_results_json(out / "results.json", results)
     write_table(results, out / "table.md")
     _report_figure(results, out, kind, task, rig_cfg, plain, log)
     log(f"report: {len(rows)} trials of {task} from {tel_dir} -> {out}")

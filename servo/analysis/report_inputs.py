@@ -2,8 +2,7 @@
 telemetry CSVs, the rig tracker records, and the folder's results.json / config.yaml /
 registration.json. A file the report cannot parse is a ValueError (exit 2) naming the file and
 its line, column or key, instead of a plot or a table of wrong values (docs/contracts.md,
-"Hostile inputs"). ``strict_json`` makes results.json strict JSON: a non-finite number becomes
-null, and ``null_reasons`` says which value was what.
+"Hostile inputs").
 """
 
 from __future__ import annotations
@@ -112,27 +111,3 @@ def mapping_key(obj: dict, key: str, where: Path) -> dict:
 
 def one_line(e: BaseException) -> str:
     return " ".join(str(e).split())
-
-
-def strict_json(obj, path: str = "", reasons: dict | None = None):
-    """(``obj`` with every non-finite float replaced by None, {JSON path: what it was}) so that
-    results.json holds no NaN/Infinity literal (strict JSON)."""
-    reasons = {} if reasons is None else reasons
-    if isinstance(obj, float) and not math.isfinite(obj):
-        reasons[path or "$"] = f"{obj} (not computable from this telemetry)"
-        return None, reasons
-    if isinstance(obj, dict):
-        return {k: strict_json(v, f"{path}.{k}" if path else str(k), reasons)[0]
-                for k, v in obj.items()}, reasons
-    if isinstance(obj, (list, tuple)):
-        return [strict_json(v, f"{path}[{i}]", reasons)[0] for i, v in enumerate(obj)], reasons
-    try:
-        import numpy as np
-
-        if isinstance(obj, np.generic):
-            return strict_json(obj.item(), path, reasons)
-        if isinstance(obj, np.ndarray):
-            return strict_json(obj.tolist(), path, reasons)
-    except ImportError:  # pragma: no cover
-        pass
-    return obj, reasons

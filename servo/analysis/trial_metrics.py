@@ -38,7 +38,9 @@ def wall_check(track: dict | None, tel: dict, radius: float, robot_radius: float
 
 def wall_bound_summary(rows: list[dict]) -> dict:
     """results.json ``wall_bound``: the worst row over the trials and whether the bound holds."""
-    finite = [r["worst_bound_mm"] for r in rows if np.isfinite(r.get("worst_bound_mm", np.nan))]
+    finite = [r["worst_bound_mm"] for r in rows  # null: a results.json value that was NaN
+              if isinstance(r.get("worst_bound_mm"), (int, float))
+              and np.isfinite(r["worst_bound_mm"])]
     worst = max(finite) if finite else float("nan")
     return {"worst_mm": worst,
             "trial": next((r["trial"] for r in rows if r.get("worst_bound_mm") == worst), None),

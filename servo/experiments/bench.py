@@ -27,7 +27,8 @@ from pathlib import Path
 import numpy as np
 
 from deploy.plumbing.config import CONFIG_DIR, plain_config
-from deploy.plumbing.fileio import write_json_atomic, write_text_atomic
+from deploy.plumbing.fileio import write_text_atomic
+from servo.analysis.results_json import write_results_json
 from servo.analysis.trial_metrics import (
     BOUND_TOL_MM,
     CENTERING_KEYS,
@@ -344,7 +345,7 @@ def run_task(cfg) -> dict:
                "calibration": {p: c[1] for p, c in calib.items()},
                "frame_wh": list(build_rig(plain, "A", seed).frame_wh),
                "wall_time_s": time.perf_counter() - t_start}
-    write_json_atomic(out / "results.json", results, sort_keys=False)
+    write_results_json(out / "results.json", results)
     write_table(results, out / "table.md")
     write_figures(results, out, plain)
     log(f"{task}: {len(rows)} trials -> {out}; worst wall-bound row {worst:+.3f} mm "
@@ -378,7 +379,7 @@ def merge_results(inputs: list[Path], out: Path) -> dict:
            "wall_time_s": float(sum(r.get("wall_time_s", 0.0) for r in parts)),
            "merged_from": [str(p) for p in inputs]}
     out.mkdir(parents=True, exist_ok=True)
-    write_json_atomic(out / "results.json", res, sort_keys=False)
+    write_results_json(out / "results.json", res)
     write_table(res, out / "table.md")
     return res
 

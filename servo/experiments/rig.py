@@ -29,6 +29,7 @@ import numpy as np
 
 from deploy.plumbing.config import plain_config
 from deploy.plumbing.fileio import write_json_atomic, write_text_atomic
+from servo.analysis.results_json import write_results_json
 from servo.analysis.rig_metrics import read_tracker_csv, rig_trial_metrics, write_tracker_csv
 from servo.analysis.rig_results import build_results, write_rig_paths_figure
 from servo.loop.run import build_rig, log, run_loop
@@ -209,7 +210,7 @@ def _write_rig_results(session: _RigSession, variants: list[str], paths: list[st
     results["wall_time_s"] = time.perf_counter() - t_start
     if stopped is not None:
         results["stopped"] = f"{type(stopped).__name__}: {stopped}"
-    write_json_atomic(out / "results.json", results, sort_keys=False)
+    write_results_json(out / "results.json", results)
     write_table(results, out / "table.md")
     if s.task == "centering":
         write_figures(results, out, s.plain)

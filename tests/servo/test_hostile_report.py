@@ -176,3 +176,26 @@ def test_results_json_is_strict_json_with_null_reasons(tmp_path, monkeypatch):
     assert written["groups"][0]["n"] == 1 and written["task"] == "centering"
     assert written["trials"][0]["rt"] > 0 and "metrics_error" not in written["trials"][0]
     assert (out / "table.md").is_file()
+
+
+def test_experiment_results_are_strict_and_merge_back(tmp_path):
+    """The experiments write results.json the same way (servo.analysis.results_json), and
+    merging such files (nulls where NaN was) gives the same summary."""
+    from servo.analysis.results_json import write_results_json
+    from servo.experiments.bench import merge_results
+
+    rows = [{"trial": f"t{k}", "detector": "oracle", "variant": "paper", "path": "A",
+             "telemetry": f"t{k}.csv", "sse": s, "rt": float("nan"), "st": 1.0, "os_x": 0.0,
+             "os_y": 0.0, "os_x_rho": 0.0, "os_y_rho": 0.0, "worst_bound_mm": b}
+            for k, (s, b) in enumerate([(1.0, float("nan")), (3.0, -1.0)])]
+    written = write_results_json(tmp_path / "a" / "results.json",
+                                 {"task": "centering", "trials": rows, "frame_wh": [64, 48]})
+    assert written["null_reasons"] == {
+        "trials[0].rt": "nan (not computable from this telemetry)",
+        "trials[0].worst_bound_mm": "nan (not computable from this telemetry)",
+        "trials[1].rt": "nan (not computable from this telemetry)"}
+    res = merge_results([tmp_path / "a" / "results.json"], tmp_path / "m")
+    g = res["groups"][0]
+    assert g["sse"]["mean"] == 2.0 and g["rt"]["n"] == 0 and res["wall_bound"]["worst_mm"] == -1.0
+    json.loads((tmp_path / "m" / "results.json").read_text(),
+               parse_constant=lambda c: (_ for _ in ()).throw(AssertionError(c)))
