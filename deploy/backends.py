@@ -92,8 +92,9 @@ def manifest_checks(m: dict) -> dict[str, dict]:
     reduced-precision sub-folder) allows onnxruntime at its own precision, whose check the
     manifest's existence proves."""
     checks = m.get("checks")
-    if checks:
-        return dict(checks)
+    if checks:  # an entry for the folder's own model.onnx may leave its hash to the key sha256
+        return {k: (dict(c, sha256=m["sha256"]) if c.get("model") == MODEL_NAME
+                    and "sha256" not in c else dict(c)) for k, c in checks.items()}
     return {key("onnxruntime", m["precision"]): {
         "passed": True, "model": MODEL_NAME, "sha256": m["sha256"],
         "note": "older manifest without per-runtime checks: its own export check"}}

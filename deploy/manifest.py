@@ -111,7 +111,8 @@ def validate_manifest(m: dict, where: str = MANIFEST_NAME) -> dict:
                 (c["passed"] and not isinstance(c.get("model"), str)):
             raise ManifestError(f"{where}: checks[{k!r}] = {str(c)[:120]}: expected an object "
                                 "with a bool 'passed' (and a 'model' file when passed)")
-        if c["passed"] and not _is_sha256(c.get("sha256")):
+        own = c.get("model") == MODEL_NAME and "sha256" not in c  # hashed by the key sha256
+        if c["passed"] and not own and not _is_sha256(c.get("sha256")):
             raise ManifestError(f"{where}: checks[{k!r}] names model {c['model']!r} without its "
                                 "'sha256' (64 hex digits): every model file a manifest names is "
                                 "hash-checked before it is loaded")

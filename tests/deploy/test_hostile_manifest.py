@@ -103,6 +103,12 @@ def test_hostile_model_folder_is_refused_before_loading(tmp_path, capsys, monkey
 
 
 def test_every_passed_check_is_hash_checked(tmp_path):
-    """The control row: the same folder with its own model and hash loads and runs."""
+    """The control rows: the same folder with its own model and hash loads and runs; so does an
+    INT8 sub-folder's manifest, whose check of its own model.onnx leaves the hash to the key
+    sha256 (lumenseg-export writes them so)."""
     det = LumenDetector(str(_folder(tmp_path)))
     assert det.runtime == "onnxruntime/fp32"
+    own = _folder(tmp_path / "own", sha=None)
+    assert "sha256" not in json.loads((own / MANIFEST_NAME).read_text())["checks"][
+        "onnxruntime/fp32"]
+    assert LumenDetector(str(own)).runtime == "onnxruntime/fp32"
