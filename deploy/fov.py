@@ -13,11 +13,10 @@ thin overlay text. Plain numpy + OpenCV (torch-free).
 
 from __future__ import annotations
 
+from dataclasses import dataclass, fields
+
 import cv2
 import numpy as np
-
-DARK_LEVEL = 24  # grey level (0..255) at or below which a pixel may be the black border
-MIN_BORDER_FRACTION = 0.01  # a border covering less of the frame is treated as "no border"
 
 
 def circle_fov(shape: tuple[int, int], cx: float, cy: float, r: float) -> np.ndarray:
@@ -98,62 +97,206 @@ def scope_border(shape: tuple[int, int], kind: str, radius: float) -> np.ndarray
     return fov_from_spec({"kind": kind, "r": r}, shape) == 0
 
 
-def _grey(frame_bgr: np.ndarray) -> np.ndarray:
-    g = cv2.cvtColor(frame_bgr, cv2.COLOR_BGR2GRAY) if frame_bgr.ndim == 3 else frame_bgr
-    return cv2.medianBlur(np.ascontiguousarray(g), 3)  # removes noise, keeps the FOV edge sharp
+@dataclass(frozen=True)
+class FovRule:
+    """How the FOV is detected (``fov={"kind": "auto", <key>: value, ...}`` sets any of these).
+
+    Grey levels are 0..255 of the frame's grey image after the area-averaging resize to
+    ``work_width`` px (which averages sensor noise, dithering and JPEG/GIF blocks away)."""
+
+    work_width: int = 192      # px: detection runs at this width (never above the frame's)
+    black_max: float = 60.0    # grey: a border is darker than this (20th percentile of the edge)
+    min_step: float = 12.0     # grey above the border's level that is lit (at least) ...
+    noise_k: float = 4.0       # ... and at least this many times the border's noise (robust std)
+    rel_step: float = 0.15     # ... and this share of (lit tissue level - border level)
+    side_dark: float = 0.6     # a frame side is border when this share of its edge is dark
+    min_fov: float = 0.03      # a lit region under this share of the frame: no field of view
+    open_frac: float = 0.03    # opening (share of the shorter side): removes text, logos' strokes
+    symmetric: bool = True     # the FOV is mirror-symmetric about its centre (see module doc)
+    frames: int = 8            # video: lit frames whose maximum is learnt before the FOV is held
+
+    def __post_init__(self) -> None:
+        for k in ("work_width", "frames"):
+            if int(getattr(self, k)) < (16 if k == "work_width" else 1):
+                raise ValueError(f"fov.{k} = {getattr(self, k)}, expected "
+                                 f"{'>= 16 px' if k == 'work_width' else '>= 1'}")
+        for k in ("side_dark", "min_fov", "open_frac", "rel_step"):
+            if not 0.0 <= float(getattr(self, k)) < 1.0:
+                raise ValueError(f"fov.{k} = {getattr(self, k)}, expected a fraction in [0, 1)")
+        for k in ("black_max", "min_step"):
+            if not 0.0 <= float(getattr(self, k)) <= 255.0:
+                raise ValueError(f"fov.{k} = {getattr(self, k)}, expected grey levels in [0, 255]")
+
+    @classmethod
+    def from_dict(cls, d: dict | None) -> FovRule:
+        """From a config mapping (``kind`` ignored); an unknown key is a clear error."""
+        d = {k: v for k, v in dict(d or {}).items() if k != "kind"}
+        names = {f.name: f.type for f in fields(cls)}
+        bad = sorted(set(d) - set(names))
+        if bad:
+            raise ValueError(f"fov: unknown key(s) {bad}; expected kind='auto' and any of "
+                             f"{sorted(names)}")
+        return cls(**d)
 
 
-def fov_from_max_image(max_grey: np.ndarray, dark_level: int = DARK_LEVEL) -> np.ndarray:
-    """The FOV mask (uint8 {0,1}) from the per-pixel max grey level of one video's frames.
+def work_grey(frame: np.ndarray, rule: FovRule = FovRule()) -> np.ndarray:
+    """The grey image (uint8) the FOV is detected on: area-averaged to ``rule.work_width`` px
+    wide when the frame is at least twice as wide (noise, dither and compression blocks average
+    out), else at the frame's size, 3x3 box-filtered (which spreads light 1 px into the border;
+    ``fov_from_work`` erodes it back)."""
+    g = cv2.cvtColor(frame, cv2.COLOR_BGR2GRAY) if frame.ndim == 3 else np.asarray(frame)
+    h, w = g.shape
+    if w >= 2 * rule.work_width:
+        s = rule.work_width / w
+        return cv2.resize(g, (max(8, int(round(w * s))), max(8, int(round(h * s)))),
+                          interpolation=cv2.INTER_AREA)
+    return cv2.blur(g, (3, 3))
 
-    All ones when no black border is found: less than 1 % of the frame outside, a corner of the
-    frame inside, or the image centre outside (a dark lumen at one edge is not a border).
-    """
-    h, w = max_grey.shape
-    bright = (max_grey > dark_level).astype(np.uint8)
-    k = max(3, int(round(0.02 * min(h, w))) | 1)  # removes overlay text and specks in the border
-    bright = cv2.morphologyEx(bright, cv2.MORPH_OPEN, cv2.getStructuringElement(
-        cv2.MORPH_ELLIPSE, (k, k)))
-    n, labels, stats, _ = cv2.connectedComponentsWithStats(bright, connectivity=8)
+
+class FovEstimate:
+    """One FOV estimate: ``mask`` (uint8 {0,1} at the frame size: all ones = no border, all
+    zeros = nothing lit, no field of view), ``border`` (grey level of the border, None when no
+    border) and ``lit`` (the grey level above which a pixel is lit tissue, None: no border)."""
+
+    __slots__ = ("mask", "border", "lit")
+
+    def __init__(self, mask: np.ndarray, border: float | None, lit: float | None) -> None:
+        self.mask, self.border, self.lit = mask, border, lit
+
+
+def _sides(g: np.ndarray) -> list[np.ndarray]:
+    """The frame's four edges (2 px deep, their darker pixel): top, bottom, left, right."""
+    return [g[:2].min(0), g[-2:].min(0), g[:, :2].min(1), g[:, -2:].min(1)]
+
+
+def _mirror_centre(comp: np.ndarray, axis: int) -> float | None:
+    """The centre of ``comp`` along columns (axis 1) or rows (axis 0): the median midpoint of
+    its runs that touch neither frame edge; when every run touches one, the middle of its extent
+    (None when it is empty)."""
+    m = comp if axis == 1 else comp.T
+    n = m.shape[1]
+    has = m.any(axis=1)
+    if not has.any():
+        return None
+    lo = np.argmax(m, axis=1)
+    hi = n - 1 - np.argmax(m[:, ::-1], axis=1)
+    ok = has & (lo > 0) & (hi < n - 1)
+    if ok.sum() < 3:
+        return (float(lo[has].min()) + float(hi[has].max())) / 2.0
+    return float(np.median((lo[ok] + hi[ok]) / 2.0))
+
+
+def _mirror_and(region: np.ndarray, c: float | None, axis: int) -> np.ndarray:
+    """``region`` AND its mirror image about ``c`` (px along ``axis``); pixels whose mirror
+    falls outside the frame are kept (nothing is known there)."""
+    if c is None:
+        return region
+    n = region.shape[axis]
+    idx = int(round(2 * c)) - np.arange(n)
+    valid = (idx >= 0) & (idx < n)
+    mir = np.ones_like(region)
+    if axis == 1:
+        mir[:, valid] = region[:, idx[valid]]
+    else:
+        mir[valid] = region[idx[valid]]
+    return region & mir
+
+
+def fov_from_work(g: np.ndarray, shape: tuple[int, int], rule: FovRule = FovRule()
+                  ) -> FovEstimate:
+    """The FOV (see the module docstring) from a ``work_grey`` image (one frame, or the
+    per-pixel maximum over frames of one video), as a mask at the frame ``shape`` (h, w)."""
+    h, w = shape
+    sh, sw = g.shape
+    sides = _sides(g)
+    edge = np.concatenate(sides).astype(np.float32)
+    b = float(np.percentile(edge, 20))
+    if b > rule.black_max:
+        return FovEstimate(np.ones((h, w), np.uint8), None, None)
+    near = edge[edge <= b + 20]
+    sigma = 1.4826 * float(np.median(np.abs(near - np.median(near))))
+    top = float(np.percentile(g, 95))
+    t = b + max(rule.min_step, rule.noise_k * sigma, rule.rel_step * max(0.0, top - b))
+    dark = [float((s <= t).mean()) >= rule.side_dark for s in sides]
+    if not ((dark[0] and dark[1]) or (dark[2] and dark[3])):
+        # a border darkens two opposite sides; a dark lumen along one edge does not
+        return FovEstimate(np.ones((h, w), np.uint8), None, None)
+    lit = (g > t).astype(np.uint8)
+    k = max(3, int(round(rule.open_frac * min(sh, sw))) | 1)
+    lit = cv2.morphologyEx(lit, cv2.MORPH_OPEN, cv2.getStructuringElement(cv2.MORPH_ELLIPSE,
+                                                                         (k, k)))
+    n, labels, stats, _ = cv2.connectedComponentsWithStats(lit, connectivity=8)
+    empty = FovEstimate(np.zeros((h, w), np.uint8), b, t)
     if n <= 1:
-        return np.ones((h, w), np.uint8)
-    biggest = 1 + int(np.argmax(stats[1:, cv2.CC_STAT_AREA]))
-    pts = cv2.findNonZero((labels == biggest).astype(np.uint8))
-    hull = cv2.convexHull(pts)
-    fov = np.zeros((h, w), np.uint8)
-    cv2.fillConvexPoly(fov, hull, 1)
-    fov = cv2.erode(fov, np.ones((3, 3), np.uint8))  # a 1 px margin: the edge pixel is border
-    c = max(2, int(round(0.03 * min(h, w))))
-    corners = [fov[:c, :c], fov[:c, -c:], fov[-c:, :c], fov[-c:, -c:]]
-    # a scope's border blackens all four corners; a dark lumen at one edge does not
-    if 1.0 - fov.mean() < MIN_BORDER_FRACTION or any(q.mean() > 0.5 for q in corners) \
-            or not fov[h // 2, w // 2]:
-        return np.ones((h, w), np.uint8)
-    return fov
+        return empty
+    big = 1 + int(np.argmax(stats[1:, cv2.CC_STAT_AREA]))
+    if stats[big, cv2.CC_STAT_AREA] < rule.min_fov * sh * sw:
+        return empty
+    comp = (labels == big).astype(np.uint8)
+    if rule.symmetric:  # removes one-sided bulges: glare, fluid, text or a logo touching the FOV
+        comp = _mirror_and(comp, _mirror_centre(comp, 1), 1)
+        comp = _mirror_and(comp, _mirror_centre(comp, 0), 0)
+        if not comp.any():
+            return empty
+    region = np.zeros_like(comp)
+    cv2.fillConvexPoly(region, cv2.convexHull(cv2.findNonZero(comp)), 1)
+    # a work pixel on the edge is partly border (and the box filter of a frame at its own size
+    # spreads light 1 px further): 1 px (2 px) in keeps the estimate inside the FOV
+    e = 3 if (sh, sw) != (h, w) else 5
+    region = cv2.erode(region, np.ones((e, e), np.uint8),
+                       borderType=cv2.BORDER_REPLICATE)
+    contours, _ = cv2.findContours(region, cv2.RETR_EXTERNAL, cv2.CHAIN_APPROX_SIMPLE)
+    if not contours:
+        return empty
+    hull = cv2.convexHull(max(contours, key=cv2.contourArea))  # convex: a few vertices
+    region = np.zeros((h, w), np.uint8)
+    if (sh, sw) != (h, w):
+        pts = (hull.reshape(-1, 2).astype(np.float64) + 0.5) * np.array([w / sw, h / sh]) - 0.5
+        cv2.fillPoly(region, [np.round(pts * 16).astype(np.int32)], 1, cv2.LINE_8, shift=4)
+        if w >= 4 * sw:  # the polygon's vertices are work-pixel centres: 1 px more inwards
+            region = cv2.erode(region, np.ones((3, 3), np.uint8), borderType=cv2.BORDER_REPLICATE)
+    else:
+        cv2.fillConvexPoly(region, hull, 1)
+    if not region.any():
+        return empty
+    return FovEstimate(region, b, t)
 
 
-def detect_fov(frames_bgr, max_frames: int = 16, dark_level: int = DARK_LEVEL) -> np.ndarray:
-    """Detect the FOV of one video from (up to ``max_frames`` of) its BGR uint8 frames."""
-    acc = None
+def fov_of_frame(frame_bgr: np.ndarray, rule: FovRule = FovRule()) -> np.ndarray:
+    """The FOV mask (uint8 {0,1}, frame size) of one still frame."""
+    return fov_from_work(work_grey(np.asarray(frame_bgr), rule), frame_bgr.shape[:2], rule).mask
+
+
+def detect_fov(frames_bgr, max_frames: int = 16, rule: FovRule = FovRule()) -> np.ndarray:
+    """The FOV of one video from (up to ``max_frames`` of) its BGR uint8 frames: detected on
+    the per-pixel maximum of their work grey images (lit wherever any frame saw tissue)."""
+    acc, shape = None, None
     for i, f in enumerate(frames_bgr):
         if i >= max_frames:
             break
-        g = _grey(np.asarray(f))
+        f = np.asarray(f)
+        if shape is not None and f.shape[:2] != shape:
+            raise ValueError(f"detect_fov: frame {i} is {f.shape[1]}x{f.shape[0]} px, the "
+                             f"first {shape[1]}x{shape[0]}")
+        shape = f.shape[:2]
+        g = work_grey(f, rule)
         acc = g if acc is None else np.maximum(acc, g)
     if acc is None:
         raise ValueError("detect_fov: no frames")
-    return fov_from_max_image(acc, dark_level)
+    return fov_from_work(acc, shape, rule).mask
 
 
 class FovTracker:
-    """Per-video FOV for a stream of frames: refined over the first ``n_frames`` frames (running
-    max of the grey level), then fixed; ``reset()`` at a new video. A fixed ``spec`` (camera
-    config / manifest) or ``mask`` skips detection.
+    """Per-video FOV for a stream of frames: detected on the running per-pixel maximum of the
+    work grey images until ``rule.frames`` frames showed tissue (frames with nothing lit, e.g.
+    a covered lens at the start, do not count), then held; ``reset()`` at a new video or a
+    new frame size. A fixed ``spec`` (camera config / manifest) or ``mask`` skips detection.
+    ``lit`` is the grey level above which a pixel shows tissue (None: no border, or given).
     """
 
-    def __init__(self, n_frames: int = 8, spec: dict | None = None,
-                 mask: np.ndarray | None = None, dark_level: int = DARK_LEVEL) -> None:
-        self.n_frames, self.spec, self.dark_level = int(n_frames), spec, int(dark_level)
+    def __init__(self, rule: FovRule | None = None, spec: dict | None = None,
+                 mask: np.ndarray | None = None) -> None:
+        self.rule, self.spec = rule or FovRule(), spec
         self._fixed = None if mask is None else (np.asarray(mask) > 0).astype(np.uint8)
         self.reset()
 
@@ -161,6 +304,12 @@ class FovTracker:
         self._max: np.ndarray | None = None
         self._seen = 0
         self.fov: np.ndarray | None = self._fixed
+        self.lit: float | None = None
+
+    @property
+    def held(self) -> bool:
+        """True once the estimate is fixed (learnt from enough lit frames, or given)."""
+        return self._fixed is not None or self.spec is not None or self._seen >= self.rule.frames
 
     def update(self, frame_bgr: np.ndarray) -> np.ndarray:
         """Take one frame into the estimate (while still learning) and return the FOV mask."""
@@ -171,13 +320,15 @@ class FovTracker:
             if self.fov is None or self.fov.shape != (h, w):
                 self.fov = fov_from_spec(self.spec, (h, w))
             return self.fov
-        if self._max is not None and self._max.shape != (h, w):
+        if self.fov is not None and self.fov.shape != (h, w):
             self.reset()
-        if self._seen < self.n_frames:
-            g = _grey(frame_bgr)
+        if self._seen < self.rule.frames:
+            g = work_grey(frame_bgr, self.rule)
             self._max = g if self._max is None else np.maximum(self._max, g)
-            self._seen += 1
-            self.fov = fov_from_max_image(self._max, self.dark_level)
+            est = fov_from_work(self._max, (h, w), self.rule)
+            self.fov, self.lit = est.mask, est.lit
+            if est.mask.any():  # a frame with nothing lit teaches nothing
+                self._seen += 1
         return self.fov
 
     def current(self, frame_bgr: np.ndarray) -> np.ndarray | None:
@@ -196,6 +347,8 @@ class FovTracker:
 class _NoFov:
     """The FOV switched off: every pixel may be lumen."""
 
+    lit = None
+
     def reset(self) -> None:
         pass
 
@@ -210,12 +363,31 @@ class _NoFov:
 
 
 def make_fov_tracker(fov: str | dict | None = "auto") -> FovTracker | _NoFov:
-    """``"auto"`` (detect per video), a spec dict (camera config / manifest), or None (off)."""
+    """``"auto"`` (detect per video with the default FovRule), ``{"kind": "auto", ...}`` (with
+    FovRule keys), a spec dict (camera config / manifest / case.json), or None (off)."""
     if fov is None or fov == "none" or fov is False:
         return _NoFov()
     if fov == "auto":
         return FovTracker()
     if isinstance(fov, dict):
+        if fov.get("kind") == "auto":
+            return FovTracker(FovRule.from_dict(fov))
+        if fov.get("kind") == "none":
+            return _NoFov()
         fov_from_spec(fov, (int(fov.get("height", 8)), int(fov.get("width", 8))))  # fails here
         return FovTracker(spec=dict(fov))
     raise ValueError(f"fov={fov!r}: expected 'auto', None or a dict with 'kind'")
+
+
+def no_tissue(frame_bgr: np.ndarray, fov: np.ndarray | None, lit: float | None,
+              mean_bgr=None) -> bool:
+    """True when the frame shows no tissue: its FOV is empty, or (with a border whose lit level
+    ``lit`` is known) every channel's mean inside the FOV is at or below ``lit``. ``mean_bgr``:
+    the per-channel means inside the FOV when already computed."""
+    if fov is not None and not fov.any():
+        return True
+    if lit is None:
+        return False
+    if mean_bgr is None:
+        mean_bgr = cv2.mean(frame_bgr, None if fov is None else fov)[:3]
+    return float(np.max(mean_bgr)) <= lit

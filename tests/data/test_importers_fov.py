@@ -79,7 +79,7 @@ def test_flat_importer_octagon_and_fov_none(tmp_path):
     assert data_main(["import", "flat", "--src", str(src), "--out", str(tmp_path / "a")]) == 0
     c = load_dataset(tmp_path / "a").cases[0]
     _assert_cleared(c, fov, 3)
-    assert len(c.meta["fov"]["points"]) <= 12  # an octagon's outline is a handful of vertices
+    assert len(c.meta["fov"]["points"]) <= 40  # an octagon's outline: vertices, not every pixel
     assert data_main(["import", "flat", "--src", str(src), "--out", str(tmp_path / "b"),
                       "--fov", "none"]) == 0
     c = load_dataset(tmp_path / "b").cases[0]

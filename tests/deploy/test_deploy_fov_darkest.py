@@ -33,7 +33,9 @@ def test_detect_fov_recovers_the_border(border):
     true = _scene(border=border)[1]
     est = detect_fov(frames)
     iou = (est & true).sum() / (est | true).sum()
-    assert iou > 0.95  # overlay text in the border does not widen it
+    near = cv2.dilate(true, np.ones((3, 3), np.uint8))  # the 1 px tolerance band at the edge
+    assert not (est & (1 - near)).any()  # overlay text in the border does not widen it
+    assert iou > 0.92  # the estimate keeps 1-2 px inside the edge (deploy.fov.fov_from_work)
 
 
 def test_no_border_and_a_dark_edge_are_not_a_fov():
