@@ -5,7 +5,9 @@ because the light at the tip falls off with distance. Per frame (BGR uint8, any 
 
 1. grey level, downscaled to ``work_width`` px wide and Gaussian-blurred (sigma = ``blur`` x width)
    so texture, vessels and noise do not make dark specks;
-2. the field of view (``deploy.fov``): pixels in the black border are never candidates;
+2. the field of view (``deploy.fov``, eroded by ``margin`` x the work width so the dark rim at
+   its edge is not the darkest part): pixels in the black border are never candidates, and a
+   frame with no tissue in view is no lumen (``no_fov``);
 3. threshold ``lo + level * (median - lo)`` inside the FOV (lo = the 0.5th percentile), so the
    cut adapts to the frame's exposure;
 4. the 8-connected region that holds the darkest FOV pixel is the lumen; its mask, upscaled to the
@@ -24,12 +26,12 @@ import numpy as np
 
 from deploy.center import CenterFilter, mask_center
 from deploy.detector import Detection
-from deploy.fov import make_fov_tracker
+from deploy.fov import make_fov_tracker, no_tissue
 
 
 def darkest_region(frame_bgr: np.ndarray, fov: np.ndarray | None = None, work_width: int = 160,
                    blur: float = 0.03, level: float = 0.3, min_contrast: float = 12.0,
-                   max_area: float = 0.5) -> tuple[np.ndarray, str]:
+                   max_area: float = 0.5, margin: float = 0.03) -> tuple[np.ndarray, str]:
     """The dark-region lumen mask (uint8 {0,1}, frame size) and a reason ("" when found)."""
     h, w = frame_bgr.shape[:2]
     grey = cv2.cvtColor(frame_bgr, cv2.COLOR_BGR2GRAY) if frame_bgr.ndim == 3 else frame_bgr
@@ -37,12 +39,15 @@ def darkest_region(frame_bgr: np.ndarray, fov: np.ndarray | None = None, work_wi
     sw, sh = max(8, int(round(w * scale))), max(8, int(round(h * scale)))
     g = cv2.resize(grey, (sw, sh), interpolation=cv2.INTER_AREA).astype(np.float32)
     g = cv2.GaussianBlur(g, (0, 0), max(0.5, blur * sw))
-    inside = np.ones((sh, sw), bool) if fov is None else cv2.resize(
-        fov.astype(np.uint8), (sw, sh), interpolation=cv2.INTER_NEAREST) > 0
+    inside = np.ones((sh, sw), bool)
+    if fov is not None:
+        small = cv2.resize(fov.astype(np.uint8), (sw, sh), interpolation=cv2.INTER_NEAREST)
+        k = 2 * int(round(margin * sw)) + 1
+        inside = (cv2.erode(small, np.ones((k, k), np.uint8)) if k > 1 else small) > 0
     empty = np.zeros((h, w), np.uint8)
     vals = g[inside]
     if vals.size < 16:
-        return empty, "outside field of view"
+        return empty, "no_fov"
     lo, med = float(np.percentile(vals, 0.5)), float(np.median(vals))
     if med - lo < min_contrast:
         return empty, "no dark region (low contrast)"
@@ -82,7 +87,10 @@ class DarkestRegionDetector:
             raise ValueError(f"DarkestRegionDetector.update: expected a BGR uint8 HxWx3 frame, got "
                              f"{frame_bgr.dtype} {frame_bgr.shape}")
         fov = self._fov.update(frame_bgr)
-        mask, reason = darkest_region(frame_bgr, fov, **self.params)
+        if no_tissue(frame_bgr, fov, self._fov.lit):
+            mask, reason = np.zeros(frame_bgr.shape[:2], np.uint8), "no_fov"
+        else:
+            mask, reason = darkest_region(frame_bgr, fov, **self.params)
         raw = mask_center(mask) if not reason else None
         center = self._filter.update(raw)
         return Detection(found=raw is not None, reason=reason or "ok", center=center,

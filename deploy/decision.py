@@ -4,7 +4,10 @@ servo loop (torch-free, numpy only).
 A segmentation is accepted as a lumen only if all of these hold, checked in this order; the first
 that fails is the ``reason``:
 
-0. ``uniform`` (camera frames only, checked by deploy.LumenDetector before the network runs): the
+0. ``no_fov`` and ``uniform`` (camera frames only, checked by deploy.LumenDetector and
+   deploy.darkest before anything else): ``no_fov`` when the frame shows no tissue (its field of
+   view is empty, e.g. all black, or nothing inside it is lit above the border's level:
+   deploy.fov.no_tissue); ``uniform`` unless the
    frame has contrast, i.e. the largest per-channel standard deviation of its pixels inside the
    field of view is at least ``min_contrast`` grey levels (0-255). A uniform frame (a lens cap, a
    dark or saturated camera, a wall filling the view evenly) shows no dark opening, whatever the
@@ -31,7 +34,7 @@ import numpy as np
 
 from deploy.plumbing.config import checked_keys
 
-REASONS = ("ok", "uniform", "non_finite", "empty", "too_large", "low_confidence")
+REASONS = ("ok", "no_fov", "uniform", "non_finite", "empty", "too_large", "low_confidence")
 
 
 @dataclass(frozen=True)

@@ -12,7 +12,7 @@ import numpy as np
 from deploy import backends
 from deploy.center import CenterFilter, mask_center, remove_small_components
 from deploy.decision import Decision, DecisionRule, decide, decide_stats, is_uniform
-from deploy.fov import make_fov_tracker
+from deploy.fov import make_fov_tracker, no_tissue
 from deploy.manifest import ManifestError, check_io, check_metadata, load_model_manifest
 from deploy.preprocess import check_frame, preprocess_frame, preprocess_frame_into, probability_mask
 from deploy.reference import resolve_model_path
@@ -26,7 +26,8 @@ class Detection:
     (moving average) or None; raw_center: this frame's centre or None (None when not found);
     mask: uint8 {0,1} HxW (camera size, also when rejected); area: mask fraction of the image in
     [0, 1]; latency_s: wall time of update() in s; reason: "ok" or why no lumen
-    (deploy.decision.REASONS: "empty", "too_large", "non_finite", "low_confidence").
+    (deploy.decision.REASONS: "no_fov", "uniform", "empty", "too_large", "non_finite",
+    "low_confidence").
 
     ``mask`` may be given as a zero-argument function: it is then computed on first access
     (LumenDetector's network-resolution path builds the camera-size mask only when a caller
@@ -248,11 +249,12 @@ class LumenDetector:
         x = self._window.push_with(
             lambda out: preprocess_frame_into(frame_bgr, self.size, out, self._scratch))
         fov = self._fov.current(frame_bgr)  # camera size, None = the whole frame
-        if self._uniform(frame_bgr, fov):  # rule 0: nothing to see, the network is not asked
+        blank = self._nothing_to_see(frame_bgr, fov)
+        if blank:  # rule 0: no tissue / uniform, the network is not asked
             self._filter.update(None)
             return Detection(found=False, center=None, raw_center=None,
                              mask=lambda: np.zeros((h, w), np.uint8), area=0.0,
-                             latency_s=time.perf_counter() - t0, reason="uniform")
+                             latency_s=time.perf_counter() - t0, reason=blank)
         prob = self.predict(x)[0, 0]
         if self.postprocess == "camera":
             mask, dec = self._post_camera(prob, fov, (h, w))
@@ -272,12 +274,19 @@ class LumenDetector:
                          area=dec.area, latency_s=time.perf_counter() - t0,
                          reason=dec.reason if raw is not None or not dec.found else "empty")
 
-    def _uniform(self, frame_bgr: np.ndarray, fov: np.ndarray | None) -> bool:
-        """deploy.decision rule 0 on the camera frame (inside the field of view)."""
-        if fov is not None and not fov.any():
-            return True
-        _, std = cv2.meanStdDev(frame_bgr, mask=None if fov is None else fov.astype(np.uint8))
-        return is_uniform(std.ravel(), self.rule)
+    def _nothing_to_see(self, frame_bgr: np.ndarray, fov: np.ndarray | None) -> str:
+        """deploy.decision rule 0 on the camera frame: "no_fov" when it shows no tissue (an
+        empty field of view, or nothing inside it above the border's lit level, see
+        deploy.fov.no_tissue), "uniform" when it has no contrast inside the FOV (or, with an
+        empty FOV, at all), else ""."""
+        empty = fov is not None and not fov.any()
+        mean, std = cv2.meanStdDev(frame_bgr, mask=None if fov is None or empty
+                                   else fov.astype(np.uint8))
+        if is_uniform(std.ravel(), self.rule):
+            return "uniform"
+        if empty or no_tissue(frame_bgr, fov, self._fov.lit, mean.ravel()):
+            return "no_fov"
+        return ""
 
     def _post_camera(self, prob: np.ndarray, fov: np.ndarray | None,
                      hw: tuple[int, int]) -> tuple[np.ndarray, Decision]:

@@ -105,7 +105,7 @@ class FovRule:
     ``work_width`` px (which averages sensor noise, dithering and JPEG/GIF blocks away)."""
 
     work_width: int = 192      # px: detection runs at this width (never above the frame's)
-    black_max: float = 60.0    # grey: a border is darker than this (20th percentile of the edge)
+    black_max: float = 32.0    # grey: a border is darker than this (20th percentile of the edge)
     min_step: float = 12.0     # grey above the border's level that is lit (at least) ...
     noise_k: float = 4.0       # ... and at least this many times the border's noise (robust std)
     rel_step: float = 0.15     # ... and this share of (lit tissue level - border level)
@@ -156,7 +156,8 @@ def work_grey(frame: np.ndarray, rule: FovRule = FovRule()) -> np.ndarray:
 class FovEstimate:
     """One FOV estimate: ``mask`` (uint8 {0,1} at the frame size: all ones = no border, all
     zeros = nothing lit, no field of view), ``border`` (grey level of the border, None when no
-    border) and ``lit`` (the grey level above which a pixel is lit tissue, None: no border)."""
+    border) and ``lit`` (the grey level above which a pixel is not border: the border's level
+    plus its noise margin; None: no border)."""
 
     __slots__ = ("mask", "border", "lit")
 
@@ -216,7 +217,8 @@ def fov_from_work(g: np.ndarray, shape: tuple[int, int], rule: FovRule = FovRule
     near = edge[edge <= b + 20]
     sigma = 1.4826 * float(np.median(np.abs(near - np.median(near))))
     top = float(np.percentile(g, 95))
-    t = b + max(rule.min_step, rule.noise_k * sigma, rule.rel_step * max(0.0, top - b))
+    floor = b + max(rule.min_step, rule.noise_k * sigma)  # above it a pixel is not border
+    t = max(floor, b + rule.rel_step * max(0.0, top - b))
     dark = [float((s <= t).mean()) >= rule.side_dark for s in sides]
     if not ((dark[0] and dark[1]) or (dark[2] and dark[3])):
         # a border darkens two opposite sides; a dark lumen along one edge does not
@@ -226,7 +228,7 @@ def fov_from_work(g: np.ndarray, shape: tuple[int, int], rule: FovRule = FovRule
     lit = cv2.morphologyEx(lit, cv2.MORPH_OPEN, cv2.getStructuringElement(cv2.MORPH_ELLIPSE,
                                                                          (k, k)))
     n, labels, stats, _ = cv2.connectedComponentsWithStats(lit, connectivity=8)
-    empty = FovEstimate(np.zeros((h, w), np.uint8), b, t)
+    empty = FovEstimate(np.zeros((h, w), np.uint8), b, floor)
     if n <= 1:
         return empty
     big = 1 + int(np.argmax(stats[1:, cv2.CC_STAT_AREA]))
@@ -259,7 +261,7 @@ def fov_from_work(g: np.ndarray, shape: tuple[int, int], rule: FovRule = FovRule
         cv2.fillConvexPoly(region, hull, 1)
     if not region.any():
         return empty
-    return FovEstimate(region, b, t)
+    return FovEstimate(region, b, floor)
 
 
 def fov_of_frame(frame_bgr: np.ndarray, rule: FovRule = FovRule()) -> np.ndarray:

@@ -221,13 +221,24 @@ def run_trials(plain: dict, out: Path, record: bool, perturb: bool, seed: int | 
             meta = {"source": "closed_loop", "mode": mode, "subject": path, "path": path, "hue": hue,
                     "fps": rate, "seed": s, "detector": plain["detector"],
                     "model": plain.get("model_path"), "perturb": pert, "outcome": row["outcome"],
-                    "reason": row["reason"], "held_out_hue": False}
+                    "reason": row["reason"], "held_out_hue": False,
+                    **border_record(plain["rig"].get("camera"))}
             cases.append((cid, meta, det.frames, det.masks))
         log(f"{mode} trial {k} path {path} hue {hue:g}: {row['outcome']} ({row['reason']}), "
             f"{row['progress_mm']:.0f} mm, {row.get('contacts')} contacts, {row['frames']} frames, "
             f"{row['wall_time_s']:.1f} s")
         rows.append(row)
     return rows, cases
+
+
+def border_record(cam: dict | None) -> dict:
+    """The rig camera's black border for case.json (``camera.border``, read back by
+    lumenseg.data.case_fov.case_fov_mask: one FOV for the labels, training and evaluation)."""
+    cam = dict(cam or {})
+    if cam.get("border") in (None, "none"):
+        return {}
+    return {"camera": {"border": str(cam["border"]),
+                       "border_radius": float(cam.get("border_radius", 0.8))}}
 
 
 def summarise(rows: list[dict]) -> dict:
@@ -257,7 +268,7 @@ def wall_cases(plain: dict) -> list[tuple]:
         renders, info = wall_clip(seed * 100000 + j, f, size, list(c["hues"] or TRAIN_HUES),
                                   camera=cam)
         meta = {"source": "wall_clip", "subject": info["path"], **info, "fps": 10.0,
-                "seed": seed * 100000 + j, "held_out_hue": False}
+                "seed": seed * 100000 + j, "held_out_hue": False, **border_record(cam)}
         out.append((f"{c['prefix']}_wall_{j:03d}", meta,
                     [np.ascontiguousarray(r.image_rgb[..., ::-1]) for r in renders],
                     [r.mask for r in renders]))

@@ -97,6 +97,8 @@ def fov_of_frames(frames_bgr: Sequence[np.ndarray], fov: str | dict | None
         raise DatasetError(f"fov={fov!r}: expected 'auto', None or a spec with 'kind'")
     sample = spread([f for f in frames_bgr if f.shape[:2] == shape])
     mask = detect_fov(sample)
+    if not mask.any():  # nothing lit in any sampled frame: no border known, labels kept
+        mask = np.ones(shape, np.uint8)
     return mask, {**fov_to_spec(mask), "source": "detected", "detected_from": len(sample)}
 
 

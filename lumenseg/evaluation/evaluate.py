@@ -18,6 +18,7 @@ from torch.utils.data import DataLoader
 from deploy.plumbing.fileio import atomic_path, write_json_atomic
 from deploy.plumbing.runlock import run_lock
 from deploy.preprocess import image_hw, probability_mask
+from lumenseg.data.case_fov import case_fov_mask
 from lumenseg.data.dataset import SequenceDataset
 from lumenseg.data.format import DatasetError, read_image, read_json, read_mask
 from lumenseg.data.format import load_dataset as _load_dataset
@@ -227,6 +228,14 @@ def _run_evaluation(cfg: DictConfig, pre: dict) -> dict:
     gts = {}
     samples = {it: {"title": f"{it[0]} #{it[1]}", "preds": {}} for it in sorted(pick)}
     rows: dict[str, list[dict]] = {}
+    fovs: dict[tuple[str, tuple[int, int]], np.ndarray | None] = {}
+
+    def fov_of(c: str, shape: tuple[int, int]) -> np.ndarray | None:
+        """The case's field of view (its case.json record, as the labels were cleared)."""
+        if (c, shape) not in fovs:
+            fovs[(c, shape)] = case_fov_mask(ds.case(c).meta, shape)
+        return fovs[(c, shape)]
+
     for key, entry in pre["models"].items():
         print(f"[evaluate] {key}: {len(items)} test frames from {entry['path']}", flush=True)
         rows[key] = []
@@ -238,6 +247,9 @@ def _run_evaluation(cfg: DictConfig, pre: dict) -> dict:
                 gts[(c, f)] = read_mask(ds.case(c).mask_path(f))
             gt = gts[(c, f)]
             full = probability_mask(prob, gt.shape[:2], thr)  # the detector's rule
+            fov = fov_of(c, gt.shape[:2])
+            if fov is not None:  # nothing outside the field of view is lumen (deploy.fov)
+                full = full & fov
             row = {"case": c, "frame": f, **scoring.frame_scores(full, gt)}
             rows[key].append(row)
             if ev.save_predictions:
