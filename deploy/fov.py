@@ -140,16 +140,17 @@ class FovRule:
 
 
 def work_grey(frame: np.ndarray, rule: FovRule = FovRule()) -> np.ndarray:
-    """The grey image (uint8) the FOV is detected on: area-averaged to ``rule.work_width`` px
-    wide when the frame is at least twice as wide (noise, dither and compression blocks average
-    out), else at the frame's size, 3x3 box-filtered (which spreads light 1 px into the border;
+    """The grey image (uint8) the FOV is detected on: area-averaged by the integer factor
+    ``f = width // work_width`` when it is at least 2 (noise, dither and compression blocks
+    average out; the last ``width % f`` columns and ``height % f`` rows are left out), else at
+    the frame's size, 3x3 box-filtered (which spreads light 1 px into the border;
     ``fov_from_work`` erodes it back)."""
     g = cv2.cvtColor(frame, cv2.COLOR_BGR2GRAY) if frame.ndim == 3 else np.asarray(frame)
     h, w = g.shape
-    if w >= 2 * rule.work_width:
-        s = rule.work_width / w
-        return cv2.resize(g, (max(8, int(round(w * s))), max(8, int(round(h * s)))),
-                          interpolation=cv2.INTER_AREA)
+    f = w // rule.work_width
+    if f >= 2 and h >= 8 * f:
+        sw, sh = w // f, h // f  # an integer factor: OpenCV's fast area average
+        return cv2.resize(g[:sh * f, :sw * f], (sw, sh), interpolation=cv2.INTER_AREA)
     return cv2.blur(g, (3, 3))
 
 
@@ -216,7 +217,7 @@ def fov_from_work(g: np.ndarray, shape: tuple[int, int], rule: FovRule = FovRule
         return FovEstimate(np.ones((h, w), np.uint8), None, None)
     near = edge[edge <= b + 20]
     sigma = 1.4826 * float(np.median(np.abs(near - np.median(near))))
-    top = float(np.percentile(g, 95))
+    top = float(np.percentile(g[::2, ::2], 95))
     floor = b + max(rule.min_step, rule.noise_k * sigma)  # above it a pixel is not border
     t = max(floor, b + rule.rel_step * max(0.0, top - b))
     dark = [float((s <= t).mean()) >= rule.side_dark for s in sides]
@@ -240,8 +241,9 @@ def fov_from_work(g: np.ndarray, shape: tuple[int, int], rule: FovRule = FovRule
         comp = _mirror_and(comp, _mirror_centre(comp, 0), 0)
         if not comp.any():
             return empty
+    outline, _ = cv2.findContours(comp, cv2.RETR_EXTERNAL, cv2.CHAIN_APPROX_SIMPLE)
     region = np.zeros_like(comp)
-    cv2.fillConvexPoly(region, cv2.convexHull(cv2.findNonZero(comp)), 1)
+    cv2.fillConvexPoly(region, cv2.convexHull(np.concatenate(outline)), 1)
     # a work pixel on the edge is partly border (and the box filter of a frame at its own size
     # spreads light 1 px further): 1 px (2 px) in keeps the estimate inside the FOV
     e = 3 if (sh, sw) != (h, w) else 5
@@ -253,9 +255,14 @@ def fov_from_work(g: np.ndarray, shape: tuple[int, int], rule: FovRule = FovRule
     hull = cv2.convexHull(max(contours, key=cv2.contourArea))  # convex: a few vertices
     region = np.zeros((h, w), np.uint8)
     if (sh, sw) != (h, w):
-        pts = (hull.reshape(-1, 2).astype(np.float64) + 0.5) * np.array([w / sw, h / sh]) - 0.5
+        f = w // sw  # work_grey's integer factor
+        p = hull.reshape(-1, 2)
+        pts = (p.astype(np.float64) + 0.5) * f - 0.5
+        # vertices on the work image's edge lie on the frame's edge (a FOV cut by the frame)
+        pts[p[:, 0] == 0, 0], pts[p[:, 1] == 0, 1] = 0, 0
+        pts[p[:, 0] == sw - 1, 0], pts[p[:, 1] == sh - 1, 1] = w - 1, h - 1
         cv2.fillPoly(region, [np.round(pts * 16).astype(np.int32)], 1, cv2.LINE_8, shift=4)
-        if w >= 4 * sw:  # the polygon's vertices are work-pixel centres: 1 px more inwards
+        if f >= 4:  # the polygon's vertices are work-pixel centres: 1 px more inwards
             region = cv2.erode(region, np.ones((3, 3), np.uint8), borderType=cv2.BORDER_REPLICATE)
     else:
         cv2.fillConvexPoly(region, hull, 1)
