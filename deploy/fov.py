@@ -1,16 +1,39 @@
-"""The endoscope's field of view (FOV): the lit disc or octagon inside the black sensor border.
+"""The endoscope's field of view (FOV): the lit disc, octagon or rounded rectangle inside the
+black sensor border. The one FOV rule of the project: the detector, ``detector=darkest``, the
+importers (``lumenseg.data.case_fov``), evaluation, the collected and rendered labels
+(``scope_border``) all take their FOV from here.
 
-Real endoscope frames show a black circular or octagonal border around the image; a model trained
-on dark-is-lumen would call it lumen. Pixels outside the FOV are never lumen: in imported training
-labels (``lumenseg.data`` importers), in the detector's mask and so in the centre (moments).
+Real endoscope frames show a black border around the image; a model trained on dark-is-lumen
+would call it lumen. Pixels outside the FOV are never lumen: in imported training labels, in the
+detector's mask and so in the centre (moments).
 
-The FOV is either given (a circle ``{"kind": "circle", "cx", "cy", "r"}`` in px, or a mask) or
-detected from frames of one video: the per-pixel maximum of the blurred grey level over the first
-frames is bright wherever the scope sees tissue in any frame, while the border stays black in all
-of them; the FOV is the convex hull of the largest bright region after an opening that removes
-thin overlay text. Plain numpy + OpenCV (torch-free).
+The FOV is either given (a spec ``{"kind": "circle"|"octagon"|"polygon"|"none", ...}`` in px, or
+a mask) or detected (``fov_from_work``, thresholds in ``FovRule``; ours, not the paper's):
+
+1. grey, area-averaged to about ``work_width`` (192) px wide, so sensor noise, dithering and
+   JPEG/GIF blocks average out (frames under 384 px: their own size, 3x3 box filter);
+2. the border's level ``b``: the 5th percentile of the frame's outer 2 px; ``b > black_max``
+   (32) is no border. Lit is ``> b + max(min_step 12, noise_k 4 x its robust noise std,
+   rel_step 0.15 x (95th percentile - b))``;
+3. a border darkens two opposite sides of the frame (>= ``side_dark`` 60 % of their edge
+   pixels not lit): left and right, or top and bottom, or three of its four corners (a quarter
+   of a 4 % square not lit: a disc cut by all four sides, with text in a corner); else no border
+   (all ones), so a dark lumen along one edge of a frame without a border is never taken for one;
+4. the lit region is opened (``open_frac`` 3 % of the shorter side: overlay text and specks go),
+   its largest component kept; less than ``min_fov`` (3 %) of the frame is no field of view
+   (all zeros: nothing lit, e.g. a covered lens);
+5. mirror symmetry (``symmetric``): the component is intersected with its mirror images about
+   its centre (the median midpoint of its row / column runs that do not touch the frame's edge),
+   which removes one-sided bulges (text, a logo, glare or fluid touching the FOV) and keeps a
+   FOV cut symmetrically by the frame; then its convex hull;
+6. eroded 1 work px (2 px at the frame's own size) so an edge pixel that is partly border is
+   outside: the estimate lies inside the true FOV, 1-2 px (small frames) to ~1 % of the width
+   (large frames) inside its edge.
+
+A video (``FovTracker``) takes the per-pixel maximum of the work images of its frames, lit where
+any frame saw tissue, until ``frames`` (8) frames showed tissue, then holds it until ``reset()``
+or a new frame size. Plain numpy + OpenCV (torch-free).
 """
-
 from __future__ import annotations
 
 from dataclasses import dataclass, fields
@@ -105,7 +128,7 @@ class FovRule:
     ``work_width`` px (which averages sensor noise, dithering and JPEG/GIF blocks away)."""
 
     work_width: int = 192      # px: detection runs at this width (never above the frame's)
-    black_max: float = 32.0    # grey: a border is darker than this (20th percentile of the edge)
+    black_max: float = 32.0    # grey: a border is darker than this (5th percentile of the edge)
     min_step: float = 12.0     # grey above the border's level that is lit (at least) ...
     noise_k: float = 4.0       # ... and at least this many times the border's noise (robust std)
     rel_step: float = 0.15     # ... and this share of (lit tissue level - border level)
@@ -212,17 +235,21 @@ def fov_from_work(g: np.ndarray, shape: tuple[int, int], rule: FovRule = FovRule
     sh, sw = g.shape
     sides = _sides(g)
     edge = np.concatenate(sides).astype(np.float32)
-    b = float(np.percentile(edge, 20))
+    b = float(np.percentile(edge, 5))
     if b > rule.black_max:
         return FovEstimate(np.ones((h, w), np.uint8), None, None)
-    near = edge[edge <= b + 20]
+    near = edge[edge <= b + 10]
     sigma = 1.4826 * float(np.median(np.abs(near - np.median(near))))
     top = float(np.percentile(g[::2, ::2], 95))
     floor = b + max(rule.min_step, rule.noise_k * sigma)  # above it a pixel is not border
     t = max(floor, b + rule.rel_step * max(0.0, top - b))
     dark = [float((s <= t).mean()) >= rule.side_dark for s in sides]
-    if not ((dark[0] and dark[1]) or (dark[2] and dark[3])):
-        # a border darkens two opposite sides; a dark lumen along one edge does not
+    c = max(2, int(round(0.04 * min(sh, sw))))
+    corners = [g[:c, :c], g[:c, -c:], g[-c:, :c], g[-c:, -c:]]
+    n_dark = sum(float((q <= t).mean()) >= 0.25 for q in corners)  # text leaves gaps
+    if not ((dark[0] and dark[1]) or (dark[2] and dark[3]) or n_dark >= 3):
+        # a border darkens two opposite sides, or the corners (a disc cut by all four sides);
+        # a dark lumen along one edge does not
         return FovEstimate(np.ones((h, w), np.uint8), None, None)
     lit = (g > t).astype(np.uint8)
     k = max(3, int(round(rule.open_frac * min(sh, sw))) | 1)

@@ -2,7 +2,7 @@
 
 ``frame(shape, kind, degradation, seed)`` -> (BGR uint8 frame, true FOV uint8 {0,1}). The borders
 are ours, derived from what real video endoscopes show (no real frames are committed): a black
-level of 0-20 grey, circle / octagon / rounded rectangle / bars on two sides, and the
+level of 0-20 grey, circle / octagon / rounded rectangle / bars on two sides / a disc cut by all four sides, and the
 degradations of real captures (sensor noise, dithering, JPEG and GIF compression, overlay text and
 a logo in the border). The tissue is a lit, textured wall with a dark lumen and vignetting.
 """
@@ -14,7 +14,7 @@ import numpy as np
 
 from deploy.fov import circle_fov, octagon_fov
 
-KINDS = ("circle", "octagon", "rounded_rect", "bars", "clipped_circle", "none")
+KINDS = ("circle", "octagon", "rounded_rect", "bars", "clipped_circle", "corners", "none")
 DEGRADATIONS = ("clean", "noise", "dither", "jpeg", "gif", "text_logo")
 
 
@@ -27,6 +27,8 @@ def true_fov(shape: tuple[int, int], kind: str) -> np.ndarray:
         return octagon_fov(shape, cx, cy, 0.47 * min(h, w))
     if kind == "clipped_circle":  # cut by the top and bottom edges: border on the sides only
         return circle_fov(shape, cx, cy, 0.62 * h)
+    if kind == "corners":  # cut by all four edges: only the corners are border
+        return circle_fov(shape, cx, cy, 0.46 * float(np.hypot(h, w)))
     m = np.zeros(shape, np.uint8)
     if kind == "bars":  # black bars left and right, nothing at the top and bottom
         m[:, int(0.12 * w):w - int(0.12 * w)] = 1
