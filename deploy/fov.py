@@ -14,7 +14,7 @@ a mask) or detected (``fov_from_work``, thresholds in ``FovRule``; ours, not the
    JPEG/GIF blocks average out (frames under 384 px: their own size, 3x3 box filter);
 2. the border's level ``b``: the 5th percentile of the frame's outer 2 px; ``b > black_max``
    (32) is no border. Lit is ``> b + max(min_step 12, noise_k 4 x its robust noise std,
-   rel_step 0.15 x (95th percentile - b))``;
+   rel_step 0.2 x (95th percentile - b))``;
 3. a border darkens two opposite sides of the frame (>= ``side_dark`` 60 % of their edge
    pixels not lit): left and right, or top and bottom, or three of its four corners (a quarter
    of a 4 % square not lit: a disc cut by all four sides, with text in a corner); else no border
@@ -131,7 +131,7 @@ class FovRule:
     black_max: float = 32.0    # grey: a border is darker than this (5th percentile of the edge)
     min_step: float = 12.0     # grey above the border's level that is lit (at least) ...
     noise_k: float = 4.0       # ... and at least this many times the border's noise (robust std)
-    rel_step: float = 0.15     # ... and this share of (lit tissue level - border level)
+    rel_step: float = 0.2      # ... and this share of (lit tissue level - border level)
     side_dark: float = 0.6     # a frame side is border when this share of its edge is dark
     min_fov: float = 0.03      # a lit region under this share of the frame: no field of view
     open_frac: float = 0.03    # opening (share of the shorter side): removes text, logos' strokes
