@@ -283,11 +283,8 @@ def fov_from_work(g: np.ndarray, shape: tuple[int, int], rule: FovRule = FovRule
     region = np.zeros((h, w), np.uint8)
     if (sh, sw) != (h, w):
         f = w // sw  # work_grey's integer factor
-        p = hull.reshape(-1, 2)
-        pts = (p.astype(np.float64) + 0.5) * f - 0.5
-        # vertices on the work image's edge lie on the frame's edge (a FOV cut by the frame)
-        pts[p[:, 0] == 0, 0], pts[p[:, 1] == 0, 1] = 0, 0
-        pts[p[:, 0] == sw - 1, 0], pts[p[:, 1] == sh - 1, 1] = w - 1, h - 1
+        # work-pixel centres (a FOV cut by the frame's edge keeps f / 2 px off it: never wider)
+        pts = (hull.reshape(-1, 2).astype(np.float64) + 0.5) * f - 0.5
         cv2.fillPoly(region, [np.round(pts * 16).astype(np.int32)], 1, cv2.LINE_8, shift=4)
         if f >= 4:  # the polygon's vertices are work-pixel centres: 1 px more inwards
             region = cv2.erode(region, np.ones((3, 3), np.uint8), borderType=cv2.BORDER_REPLICATE)
