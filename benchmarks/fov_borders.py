@@ -3,7 +3,7 @@ issue's reproduction. Writes benchmarks/results/fov_borders.json.
 
 1. cost: ``fov_of_frame`` (one still, the whole detection) per frame size, one OpenCV thread,
    median of ``--iters`` calls; and the held tracker's per-frame cost (a video after learning);
-2. accuracy on the synthetic borders of tests/deploy/fov_frames.py (ours: circle, octagon,
+2. accuracy on the synthetic borders of tests/helpers/fov_frames.py (ours: circle, octagon,
    rounded rectangle, bars, clipped circle, none x clean, noise, dither, JPEG, GIF, text/logo):
    FOV pixels more than 2 px outside the true FOV (must be 0) and the share of the FOV kept;
 3. with ``--synth``: the issue's reproduction, ``lumenseg-synth out=X cases=6 frames=40
@@ -32,7 +32,7 @@ import numpy as np
 ROOT = Path(__file__).resolve().parents[1]
 sys.path.insert(0, str(ROOT))
 from deploy.fov import FovTracker, fov_of_frame, scope_border  # noqa: E402
-from tests.deploy.fov_frames import DEGRADATIONS, KINDS, frame  # noqa: E402
+from tests.helpers.fov_frames import DEGRADATIONS, KINDS, frame  # noqa: E402
 
 RESULTS = ROOT / "benchmarks" / "results" / "fov_borders.json"
 SIZES = ((72, 96), (240, 320), (480, 640), (1080, 1920))

@@ -1,6 +1,6 @@
 """The field of view on realistic borders (issue 26 part 1): deploy.fov, the detector, darkest.
 
-Frames are synthetic (tests/deploy/fov_frames.py: our borders, derived from what real video
+Frames are synthetic (tests/helpers/fov_frames.py: our borders, derived from what real video
 endoscopes show; no real frames are committed). Acceptance: no mask pixel outside the true FOV
 beyond a 2 px band at its edge, and a frame with no tissue in view is found=False ("no_fov").
 """
@@ -13,8 +13,8 @@ import pytest
 
 from deploy.darkest import DarkestRegionDetector
 from deploy.fov import FovRule, FovTracker, detect_fov, fov_of_frame, make_fov_tracker
-from tests.conftest import toy_onnx
-from tests.deploy.fov_frames import DEGRADATIONS, KINDS, frame
+from tests.helpers.fov_frames import DEGRADATIONS, KINDS, frame
+from tests.helpers.models import toy_onnx
 
 TOL_PX = 2  # the tolerance band at the FOV's edge
 
