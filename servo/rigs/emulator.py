@@ -151,13 +151,13 @@ class ControllerEmulator:
         elif msg.kind == "Q":
             return self._ack(msg.seq)
         elif msg.kind == "P":
-            return P.encode("I", msg.seq, NAME, VERSION, int(self.watchdog_s * 1000))
+            return P.encode("I", msg.seq, NAME, VERSION, round(self.watchdog_s * 1000))
         elif msg.kind == "W":
             try:
                 self.watchdog_s = max(0.05, int(msg.fields[0]) / 1000.0)
             except (IndexError, ValueError):
                 return P.encode("E", msg.seq, "ARGS")
-            return P.encode("I", msg.seq, NAME, VERSION, int(self.watchdog_s * 1000))
+            return P.encode("I", msg.seq, NAME, VERSION, round(self.watchdog_s * 1000))
         else:
             return P.encode("E", msg.seq, "CMD")
         self.last_seq = msg.seq
@@ -165,6 +165,13 @@ class ControllerEmulator:
         if msg.kind == "V":
             self.flags &= ~P.FLAG_WATCHDOG
         return self._ack(msg.seq)
+
+
+def split_lines(buf: bytes) -> tuple[list[bytes], bytes]:
+    """The complete request lines in ``buf`` (blank ones dropped) and the incomplete rest: the
+    framing of docs/rig-protocol.md, as firmware/motor_controller/protocol.c does it."""
+    *lines, rest = buf.split(b"\n")
+    return [ln for ln in lines if ln.strip()], rest
 
 
 class PtyServer:
@@ -197,20 +204,18 @@ class PtyServer:
                 data = os.read(self.master, 1024)
             except OSError:
                 break
-            buf += data
-            while b"\n" in buf:
-                line, buf = buf.split(b"\n", 1)
-                if line.strip():
-                    reply = self.emu.handle(line)
-                    if reply is None:
-                        continue
-                    if self.emu.fault == "late":
-                        timer = threading.Timer(self.emu.late_s, self._write, (reply,))
-                        self._timers = [t for t in self._timers if t.is_alive()] + [timer]
-                        timer.start()
-                        continue
-                    if not self._write(reply):
-                        return
+            lines, buf = split_lines(buf + data)
+            for line in lines:
+                reply = self.emu.handle(line)
+                if reply is None:
+                    continue
+                if self.emu.fault == "late":
+                    timer = threading.Timer(self.emu.late_s, self._write, (reply,))
+                    self._timers = [t for t in self._timers if t.is_alive()] + [timer]
+                    timer.start()
+                    continue
+                if not self._write(reply):
+                    return
 
     def _write(self, data: bytes) -> bool:
         if self._stop.is_set():  # a late reply due after close: never written (the fd may be reused)
