@@ -113,7 +113,7 @@ class _RigSession:
         from servo.experiments.bench import CalibrationFailed, with_variant
         from servo.experiments.operator import make_operator
         from servo.experiments.registration import path_model
-        from servo.loop.detection import make_detector
+        from servo.loop.detection import make_detector, rig_fov
 
         plain = self.plain
         self._open_rig(path)
@@ -124,7 +124,8 @@ class _RigSession:
         centerline = path_model(entry["model_path"], entry["goal_mm"]) if entry else None
         detector = make_detector(self.det_kind, plain.get("model_path"), rig, plain.get("threads"),
                                  noise_px=float(plain["rig"]["oracle_noise_px"] or 0.0),
-                                 seed=self.seed, tta=str(plain.get("tta") or "none"))
+                                 seed=self.seed, tta=str(plain.get("tta") or "none"),
+                                 fov=rig_fov(plain["rig"]))
         operator.confirm(f"Path {path}: mount mould {path}" + (
             f" (registered {entry['time']}, corner RMS {entry['corner_rms_mm']:.2f} mm)"
             if entry else "") + "; the robot will straighten and retract to the opening")

@@ -18,6 +18,13 @@ from deploy.decision import DecisionRule, decide
 from deploy.detector import Detection
 
 
+def rig_fov(rig_cfg) -> str | dict | None:
+    """The field of view a rig config gives its detector: a hardware rig's ``camera.fov``, else
+    ``auto`` (detected per video)."""
+    cam = (rig_cfg or {}).get("camera") if (rig_cfg or {}).get("kind") == "hardware" else None
+    return (cam or {}).get("fov", "auto")
+
+
 class OracleDetector:
     """Detector that reads the rig's ground-truth mask of the latest frame (sim and toy rigs).
 
@@ -54,19 +61,20 @@ class OracleDetector:
 
 def make_detector(kind: str, model_path: str | None = None, rig=None, threads: int | None = None,
                   window: int = 4, noise_px: float = 0.0, seed: int = 0,
-                  max_area: float | None = None, tta: str = "none"):
+                  max_area: float | None = None, tta: str = "none", fov="auto"):
     """Build ``onnx`` (deploy.LumenDetector, imported lazily), ``oracle`` (needs the rig's mask)
     or ``darkest`` (deploy.darkest, the dark-region baseline).
     ``max_area``: the "no lumen" area rule (fraction of the frame; None = deploy.decision's
     default); ``model_path`` may be ``reference`` (models/reference/); ``tta``: the onnx
-    detector's flip test-time augmentation (none | hflip | hvflip)."""
+    detector's flip test-time augmentation (none | hflip | hvflip); ``fov``: the onnx detector's
+    field of view (``auto``, None or a circle/octagon dict in px; a hardware rig's rig.camera.fov)."""
     if kind == "onnx":
         if not model_path:
             raise ValueError("detector=onnx needs model_path=PATH (an exported model.onnx or its folder)")
         from deploy import LumenDetector  # lazy: deploy pulls onnxruntime
 
         rule = None if max_area is None else {"max_area": float(max_area)}
-        return LumenDetector(str(model_path), threads=threads, decision=rule, tta=str(tta))
+        return LumenDetector(str(model_path), threads=threads, decision=rule, tta=str(tta), fov=fov)
     if kind == "darkest":  # the classical dark-region baseline (deploy.darkest), no model
         from deploy.darkest import DarkestRegionDetector
 

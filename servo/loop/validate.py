@@ -77,6 +77,10 @@ def check_servo_config(cfg: Mapping) -> None:
         check_section("rig", rig, SIM_RIG)
     elif kind in ("hardware", "hil"):
         check_section("rig.motors", rig.get("motors"), MOTORS)
+    if kind == "hardware":
+        from servo.rigs.hardware import check_hardware_config  # every key, no device opened
+
+        check_hardware_config(rig)
 
 
 def check_view(view: Mapping) -> None:

@@ -6,6 +6,7 @@ import time
 
 import numpy as np
 
+from deploy.plumbing.config import check_keys
 from servo.rigs.base import RigFault, WallClock
 from servo.rigs.camera import CameraThread
 from servo.rigs.motors import MotorLink
@@ -91,21 +92,132 @@ class HardwareRig:
             self.tracker.close()
 
 
+#: The keys of the ``rig`` config of kind hardware (configs/rig/hardware.yaml, lab_example.yaml).
+TOP_KEYS = ("kind", "camera", "motors", "tracker", "goal_mm", "oracle_noise_px")
+CAMERA_KEYS = ("source", "width", "height", "fps", "fov")
+MOTOR_KEYS = ("port", "baudrate", "timeout_s", "watchdog_ms", "link_timeout_s", "max_abs_rev",
+              "stage_range_mm")
+TRACKER_KEYS = ("enabled", "type", "serial_port", "ports_to_probe", "tool_files", "tool",
+                "pointer_tool", "rate_hz")
+TRACKER_TYPES = ("aurora", "polaris", "vega", "dummy")
+FOV_KINDS = ("circle", "octagon")
+
+
+def _number(key: str, v, lo: float, integer: bool = False, lo_open: bool = True) -> None:
+    ok = isinstance(v, int | float) and not isinstance(v, bool) and (not integer or float(v).is_integer())
+    if not ok or not np.isfinite(float(v)) or (float(v) <= lo if lo_open else float(v) < lo):
+        want = "an integer" if integer else "a number"
+        raise ValueError(f"{key}={v!r}: expected {want} {'>' if lo_open else '>='} {lo:g}")
+
+
+def _text(key: str, v, allow_none: bool = False) -> None:
+    if v is None and allow_none:
+        return
+    if not isinstance(v, str) or not v.strip():
+        raise ValueError(f"{key}={v!r}: expected a device path or URL"
+                         + (" (or null)" if allow_none else ""))
+
+
+def check_hardware_config(rig: dict) -> None:
+    """Check every key of a hardware ``rig`` config (ValueError naming ``rig.<key>``, the value and
+    what is expected) without opening any device; the numeric ranges of rig.motors are
+    servo.loop.validate's."""
+    check_keys(rig, TOP_KEYS, "rig (kind hardware)")
+    cam = check_keys(rig.get("camera"), CAMERA_KEYS, "rig.camera")
+    src = cam.get("source")
+    if isinstance(src, bool) or not (isinstance(src, int) and src >= 0 or isinstance(src, str) and src.strip()):
+        raise ValueError(f"rig.camera.source={src!r}: expected a device index (0, 1, ...), a device "
+                         "path or a video path/URL")
+    for k in ("width", "height"):
+        if cam.get(k) is not None:
+            _number(f"rig.camera.{k}", cam[k], 0, integer=True)
+    if cam.get("fps") is not None:
+        _number("rig.camera.fps", cam["fps"], 0)
+    fov = cam.get("fov", "auto")
+    if isinstance(fov, dict):
+        check_keys(fov, ("kind", "cx", "cy", "r"), "rig.camera.fov")
+        if fov.get("kind") not in FOV_KINDS:
+            raise ValueError(f"rig.camera.fov.kind={fov.get('kind')!r}: expected one of {', '.join(FOV_KINDS)}")
+        for k in ("cx", "cy", "r"):
+            _number(f"rig.camera.fov.{k}", fov.get(k), 0, lo_open=(k == "r"))
+    elif fov not in (None, "auto"):
+        raise ValueError(f"rig.camera.fov={fov!r}: expected auto, null or "
+                         "{kind: circle|octagon, cx: px, cy: px, r: px}")
+    m = check_keys(rig.get("motors"), MOTOR_KEYS, "rig.motors")
+    _text("rig.motors.port", m.get("port"))
+    if m.get("max_abs_rev") is not None:
+        _number("rig.motors.max_abs_rev", m["max_abs_rev"], 0)
+    sr = m.get("stage_range_mm")
+    if sr is not None:
+        if not isinstance(sr, list | tuple) or len(sr) != 2:
+            raise ValueError(f"rig.motors.stage_range_mm={sr!r}: expected [min, max] (mm)")
+        for i, x in enumerate(sr):
+            _number(f"rig.motors.stage_range_mm[{i}]", x, -np.inf)
+        if not sr[0] < sr[1]:
+            raise ValueError(f"rig.motors.stage_range_mm={list(sr)!r}: expected min < max (mm)")
+    t = check_keys(rig.get("tracker"), TRACKER_KEYS, "rig.tracker")
+    if not isinstance(t.get("enabled", False), bool):
+        raise ValueError(f"rig.tracker.enabled={t['enabled']!r}: expected true or false")
+    if t.get("type", "aurora") not in TRACKER_TYPES:
+        raise ValueError(f"rig.tracker.type={t['type']!r}: expected one of {', '.join(TRACKER_TYPES)}")
+    _text("rig.tracker.serial_port", t.get("serial_port"), allow_none=True)
+    files = t.get("tool_files") or []
+    if not isinstance(files, list | tuple) or not all(isinstance(f, str) and f for f in files):
+        raise ValueError(f"rig.tracker.tool_files={files!r}: expected a list of .rom file paths")
+    for k in ("ports_to_probe", "tool", "pointer_tool"):
+        if t.get(k) is not None:
+            _number(f"rig.tracker.{k}", t[k], 1 if k == "ports_to_probe" else 0, integer=True,
+                    lo_open=False)
+    if t.get("rate_hz") is not None:
+        _number("rig.tracker.rate_hz", t["rate_hz"], 0)
+    if rig.get("goal_mm") is not None:
+        _number("rig.goal_mm", rig["goal_mm"], -np.inf)
+
+
+def ndi_settings(tracker: dict) -> dict:
+    """The scikit-surgerynditracker settings dict of a ``rig.tracker`` config (its keys have
+    spaces, which a Hydra override cannot spell; ours are snake_case)."""
+    s = {"tracker type": tracker.get("type", "aurora"),
+         "ports to probe": int(tracker.get("ports_to_probe", 4))}
+    if tracker.get("serial_port"):
+        s["serial port"] = tracker["serial_port"]
+    if tracker.get("tool_files"):
+        s["romfiles"] = [str(f) for f in tracker["tool_files"]]
+    return s
+
+
+def camera_source(source) -> int | str:
+    """A device index as an int (also when written "0"), anything else as the path/URL string."""
+    return int(source) if isinstance(source, str) and source.strip().isdigit() else source
+
+
+def _open_camera(cam: dict) -> CameraThread:
+    return CameraThread(camera_source(cam["source"]), cam.get("width"), cam.get("height"),
+                        cam.get("fps"))
+
+
+def _open_motors(m: dict) -> MotorLink:
+    return MotorLink(m["port"], int(m.get("baudrate", 115200)), float(m.get("timeout_s", 0.2)),
+                     max_abs_rev=float(m.get("max_abs_rev", 100.0)),
+                     stage_range_mm=tuple(m.get("stage_range_mm", (-50.0, 400.0))))
+
+
 def _open_tracker(cfg: dict):
     if not cfg or not cfg.get("enabled", False):
         return None
     from servo.rigs.ndi import EMTracker
 
-    return EMTracker(dict(cfg.get("settings", {})), int(cfg.get("tool", 0)))
+    return EMTracker(ndi_settings(cfg), int(cfg.get("tool", 0)))
 
 
 def open_hardware(cfg: dict) -> HardwareRig:
-    """Open camera, motors (watchdog set) and tracker from the ``rig`` config (hardware.yaml)."""
-    cam = cfg["camera"]
-    camera = CameraThread(cam["source"], cam.get("width"), cam.get("height"), cam.get("fps"))
+    """Open camera, motors (watchdog set) and tracker from the ``rig`` config (hardware.yaml),
+    after checking it (check_hardware_config)."""
+    check_hardware_config(cfg)
+    camera = _open_camera(cfg["camera"])
     try:
         m = cfg["motors"]
-        motors = MotorLink(m["port"], int(m.get("baudrate", 115200)), float(m.get("timeout_s", 0.2)))
+        motors = _open_motors(m)
         motors.set_watchdog(int(m.get("watchdog_ms", 300)))
         tracker = _open_tracker(cfg.get("tracker") or {})
         return HardwareRig(camera, motors, tracker, cfg.get("goal_mm"),
@@ -117,10 +229,11 @@ def open_hardware(cfg: dict) -> HardwareRig:
 
 def dry_run(cfg: dict, log=print) -> dict:
     """Check every device and report what was found; sends no velocity command."""
+    check_hardware_config(cfg)
     report: dict = {"ok": True}
     cam = cfg["camera"]
     try:
-        camera = CameraThread(cam["source"], cam.get("width"), cam.get("height"), cam.get("fps"))
+        camera = _open_camera(cam)
         n0, t0 = camera.frames, time.monotonic()
         time.sleep(FPS_WINDOW_S)
         fps = (camera.frames - n0) / (time.monotonic() - t0)
@@ -130,7 +243,7 @@ def dry_run(cfg: dict, log=print) -> dict:
         report["camera"], report["ok"] = {"error": str(e)}, False
     m = cfg["motors"]
     try:
-        motors = MotorLink(m["port"], int(m.get("baudrate", 115200)), float(m.get("timeout_s", 0.2)))
+        motors = _open_motors(m)
         info = motors.ping()
         q = motors.query()
         if not motors.last_ok:  # e.g. NaN encoders with a valid checksum

@@ -108,10 +108,12 @@ def test_camera_thread_keeps_latest():
         CameraThread(1, capture_factory=lambda s: PatternCapture(s, fail=True))
 
 
-def _fake_ndi(monkeypatch, seen=True):
+def _fake_ndi(monkeypatch, seen=True, opened=None):
     class NDITracker:
         def __init__(self, settings):
             self.settings = settings
+            if opened is not None:
+                opened.append(settings)
 
         def start_tracking(self):
             pass
@@ -149,12 +151,16 @@ def test_dry_run_moves_nothing(link, monkeypatch):
     monkeypatch.setattr("servo.rigs.hardware.CameraThread",
                         lambda *a, **k: CameraThread(0, capture_factory=PatternCapture))
     monkeypatch.setattr("servo.rigs.hardware.FPS_WINDOW_S", 0.2)  # 1 s on the rig
-    _fake_ndi(monkeypatch)
+    opened = []
+    _fake_ndi(monkeypatch, opened=opened)
     cfg = {"camera": {"source": 0}, "motors": {"port": srv.port},
-           "tracker": {"enabled": True, "settings": {"tracker type": "aurora"}}}
+           "tracker": {"enabled": True, "type": "aurora", "serial_port": "/dev/ttyUSB3",
+                       "tool_files": ["/opt/tip.rom"]}}
     lines = []
     rep = dry_run(cfg, log=lines.append)
     assert rep["ok"] and rep["motors"]["name"] == "lumenseg-emu" and rep["tracker"]["seen"]
+    assert opened == [{"tracker type": "aurora", "ports to probe": 4, "serial port": "/dev/ttyUSB3",
+                       "romfiles": ["/opt/tip.rom"]}]  # our snake_case keys -> the NDI library's
     assert rep["camera"]["size"] == [64, 48] and rep["camera"]["fps"] > 10 and len(lines) == 3
     assert np.all(emu.q == 0) and np.all(emu.qdot == 0)
 
