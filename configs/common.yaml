@@ -1,7 +1,7 @@
 # Keys shared by every command. Included first in each primary config's defaults list.
 name: default          # names the run folder runs/<name>/
 runs_dir: runs         # where every output goes (relative to the current directory)
-seed: 0
+seed: 0                # random seed of the command (its data, weights or simulation)
 hydra:
   job:
     chdir: false             # the command sets job.name to its own name (deploy/plumbing/commands.py)

@@ -11,3 +11,5 @@ defaults:
   - data: default
   - evaluation: default
   - experiment: null
+
+threads: null                # torch intra-op CPU threads (null: torch default), as lumenseg-train's

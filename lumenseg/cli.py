@@ -6,7 +6,8 @@ from deploy.plumbing.commands import hydra_command
 
 def synth_main() -> None:
     """``lumenseg-synth``: render a synthetic dataset (configs/synth.yaml)."""
-    hydra_command("lumenseg-synth", "synth", "lumenseg.data.synth_task:run_synth")
+    hydra_command("lumenseg-synth", "synth", "lumenseg.data.synth_task:run_synth",
+                  check="lumenseg.data.synth:check_synth_config")
 
 
 def collect_main() -> None:

@@ -18,7 +18,8 @@ RENAMED = {"model": "model_path", "phantom": "phantom_id"}  # refused, with the 
 
 
 def main() -> None:
-    hydra_command("lumenseg-servo", "servo", "servo.tasks:servo_task", renamed=RENAMED)
+    hydra_command("lumenseg-servo", "servo", "servo.tasks:servo_task", renamed=RENAMED,
+                  check="servo.tasks:check_servo_task")
 
 
 if __name__ == "__main__":

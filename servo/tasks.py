@@ -102,16 +102,32 @@ TASKS = {"run": _run, "centering": _experiment, "navigation": _experiment,
          "register": _register, "report": _report}
 
 
-def _dispatch(cfg: DictConfig) -> int:
+def check_servo_task(cfg: DictConfig) -> None:
+    """Every check of a ``lumenseg-servo`` config that needs no device and writes nothing
+    (ValueError naming the key): the task, the path, every numeric setting, the sim rig's
+    contact and robot parameters, a hardware rig's keys. lumenseg-servo runs it before Hydra
+    starts (deploy.plumbing.preflight) and again in :func:`servo_task` (the Python API)."""
     from servo.loop.validate import check_servo_config
+    from servo.world.phantom import PAPER_PATHS
 
-    if cfg.task in ("centering", "navigation") and not cfg.dry_run:
-        check_servo_config(cfg)  # every setting, before any device is opened (run_once: its own)
+    if cfg.task not in TASKS:
+        raise ValueError(f"task={cfg.task}: expected run, centering, navigation, register or report")
+    pid = cfg.get("phantom_id")
+    if pid is not None and str(pid).upper() not in PAPER_PATHS:
+        raise ValueError(f"phantom_id={pid}: expected one of {', '.join(PAPER_PATHS)} "
+                         "(the paper's paths; configs/mould/<path>.yaml)")
+    if cfg.task in ("run", "centering", "navigation") and not cfg.dry_run:
+        check_servo_config(cfg)  # every setting, before any device is opened (run_once again)
     if cfg.rig.kind == "sim":
         _check_sim(cfg)
+    if cfg.dry_run and cfg.rig.kind == "hardware":
+        from servo.rigs.hardware import check_hardware_config
+
+        check_hardware_config(plain_config(cfg.rig))
+
+
+def _dispatch(cfg: DictConfig) -> int:
+    check_servo_task(cfg)
     if cfg.dry_run:
         return _dry_run(cfg)
-    if cfg.task not in TASKS:
-        raise ValueError(f"task: expected run, centering, navigation, register or report, "
-                         f"got {cfg.task!r}")
     return TASKS[cfg.task](cfg)

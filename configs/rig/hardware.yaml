@@ -3,7 +3,8 @@
 # before a device is opened (servo.rigs.hardware.check_hardware_config).
 kind: hardware
 camera:
-  source: 0              # OpenCV device index (0, 1, ...), device path (/dev/video0) or video path/URL
+  source: "0"            # OpenCV device index ("0", "1", ...; quoted: a string, so a device path
+                         #   /dev/video0 or a video path/URL overrides it too)
   width: 640             # requested frame size (px); the camera's actual size is used
   height: 480
   fps: 30                # requested frame rate (Hz)

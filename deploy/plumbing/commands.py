@@ -29,6 +29,7 @@ from pathlib import Path
 from typing import NoReturn
 
 from deploy.plumbing.config import CONFIG_DIR
+from deploy.plumbing.preflight import flags_first, launcher_hint, preflight
 
 DONE, FAILED, BAD_INPUT, ABORTED = 0, 1, 2, 3
 
@@ -89,7 +90,7 @@ def check_runs_dir_arg(prog: str, argv: Sequence[str], key: str = "runs_dir",
 
     Hydra creates its log folder under runs_dir before our code runs, and reports a failure
     there as a traceback; this check runs first. The nearest existing ancestor must be a
-    writable folder.
+    folder in which a folder can be created (tried: an empty probe folder, removed at once).
     """
     val = default
     for a in argv[1:]:
@@ -104,6 +105,13 @@ def check_runs_dir_arg(prog: str, argv: Sequence[str], key: str = "runs_dir",
         why = f"{p} is not a folder"
     elif not os.access(p, os.W_OK | os.X_OK):
         why = f"{p} is not writable"
+    else:  # os.access says yes to root everywhere (/proc, a read-only mount): try it
+        import tempfile
+
+        try:
+            os.rmdir(tempfile.mkdtemp(prefix=".lumenseg-probe-", dir=p))
+        except OSError as e:
+            why = f"a folder cannot be created in {p}: {e.strerror or e}"
     if why:
         error(prog, f"{key}={val}: cannot create the run folder there ({why})")
         raise SystemExit(BAD_INPUT)
@@ -144,7 +152,8 @@ def _resolve(task: Callable[..., object] | str) -> Callable[..., object]:
 
 def hydra_command(prog: str, config_name: str, task: Callable[..., object] | str, *,
                   argv_hook: Callable[[list[str]], list[str]] | None = None,
-                  renamed: Mapping[str, str] | None = None) -> None:
+                  renamed: Mapping[str, str] | None = None,
+                  check: Callable[..., object] | str | None = None) -> None:
     """Run ``task(cfg)`` (a function or ``"module:function"``) on configs/<config_name>.yaml
     composed with the command line; return when it succeeded, else exit with its exit code
     (:func:`run_command`).
@@ -153,7 +162,11 @@ def hydra_command(prog: str, config_name: str, task: Callable[..., object] | str
     --multirun), a key of ``renamed`` is refused with its new name (exit 2), ``runs_dir`` must be
     writable, and ``hydra.job.name`` is the command's name (Hydra's logs:
     runs/<name>/.hydra/<command>/). A key, group option or override Hydra cannot compose is
-    one line naming it and exit 2, instead of Hydra's traceback and exit 1.
+    one line naming it and exit 2, instead of Hydra's traceback and exit 1. Hydra's flags may
+    stand anywhere; the composed config is checked first (deploy.plumbing.preflight: each value
+    against its default's type, a launcher's plugin, then ``check(cfg)``, a function or
+    ``"module:function"`` raising ValueError), so bad input found there writes nothing. A run
+    that still ends with exit 2 removes its Hydra log folder (:func:`remove_hydra_output`).
     """
     argv = list(sys.argv)
     argv[0] = prog
@@ -166,9 +179,21 @@ def hydra_command(prog: str, config_name: str, task: Callable[..., object] | str
                         f"commands; the shorthand was removed)")
             raise SystemExit(BAD_INPUT)
     check_runs_dir_arg(prog, argv)
+    argv = flags_first(argv)
+    if any(a in ("--help", "-h") for a in argv[1:]):
+        print_help(prog, config_name, argv)
+        return
+    try:
+        preflight(CONFIG_DIR, config_name, argv, _resolve(check) if check is not None else None)
+    except Exception as e:  # bad input found before Hydra writes anything: one line, its code
+        code, msg = classify(e)
+        if os.environ.get("LUMENSEG_TRACEBACK"):
+            traceback.print_exc()
+        error(prog, msg)
+        raise SystemExit(code) from None
     keys = [_override_key(a) for a in argv]
-    if "hydra.job.name" not in keys:  # beside the other overrides: argparse wants them together
-        at = next((i for i, k in enumerate(keys) if i and k), 1)
+    if "hydra.job.name" not in keys:  # after the flags, beside the other overrides
+        at = next((i for i, k in enumerate(keys) if i and k), len(argv))
         argv.insert(at, f"hydra.job.name={prog}")
 
     import hydra
@@ -195,7 +220,7 @@ def hydra_command(prog: str, config_name: str, task: Callable[..., object] | str
         if os.environ.get("LUMENSEG_TRACEBACK"):
             traceback.print_exc()
         if isinstance(e, (HydraException, OmegaConfBaseException)):
-            code, msg = BAD_INPUT, config_error(prog, e)
+            code, msg = BAD_INPUT, launcher_hint(f"{e} {e.__cause__ or ''}") or config_error(prog, e)
         else:
             code, msg = classify(e)
         error(prog, msg)
@@ -235,6 +260,14 @@ def remove_hydra_output(cfg) -> None:
         except OSError:
             break
         d = d.parent
+
+
+def print_help(prog: str, config_name: str, argv: Sequence[str]) -> None:
+    """``--help``: every key of the composed config with its default and its one-line meaning
+    (the comment beside it in configs/*.yaml, deploy.plumbing.help_text)."""
+    from deploy.plumbing.help_text import command_help
+
+    print(command_help(prog, config_name, argv))
 
 
 def _restore(name: str, value: str | None) -> None:

@@ -13,9 +13,8 @@ from collections.abc import Mapping
 from pathlib import Path
 
 import numpy as np
-from sklearn.model_selection import GroupKFold
 
-from deploy.plumbing.config import check_keys
+from deploy.plumbing.config import check_keys, plain_config
 from deploy.plumbing.fileio import write_json_atomic
 from lumenseg.data.format import DatasetError, DatasetInfo, load_dataset, read_json
 
@@ -27,6 +26,35 @@ SPLIT_DEFAULTS: dict = {
     "grouped_final": False,
     "seed": 0,
 }
+
+
+def check_split_options(split: Mapping | None) -> dict:
+    """``data.split`` with its defaults filled in, after checking each value (ValueError naming
+    ``data.split.<key>``, the value and what is expected): before any splits file is written."""
+    opts = {**SPLIT_DEFAULTS, **check_keys(split, SPLIT_DEFAULTS, "data.split")}
+    n = opts["n_folds"]
+    if isinstance(n, bool) or not isinstance(n, int | float) or not float(n).is_integer() or n < 2:
+        raise ValueError(f"data.split.n_folds={n!r}: expected an integer >= 2 (the number of "
+                         "case-grouped cross-validation folds)")
+    for key, lo_open in (("test_fraction", False), ("val_fraction", True)):
+        v = opts[key]
+        ok = isinstance(v, int | float) and not isinstance(v, bool) and (
+            0 < v < 1 if lo_open else 0 <= v < 1)
+        if not ok:
+            raise ValueError(f"data.split.{key}={v!r}: expected a fraction in "
+                             f"{'(0' if lo_open else '[0'}, 1)")
+    tc = opts["test_cases"]
+    if tc is not None and (isinstance(tc, str) or not isinstance(tc, list | tuple)):
+        raise ValueError(f"data.split.test_cases={tc!r}: expected null or a list of case names")
+    return opts
+
+
+def check_data_split(cfg: Mapping) -> None:
+    """The splits check of a command's whole config (train, cv, evaluate, ablate; their
+    pre-Hydra check, deploy.plumbing.preflight): ``data.split`` when the config has one."""
+    data = cfg.get("data") if hasattr(cfg, "get") else None
+    if data is not None and data.get("split") is not None:
+        check_split_options(plain_config(data["split"]))
 
 
 def _choose_test(ds: DatasetInfo, test_cases, test_fraction: float, rng) -> list[str]:
@@ -54,6 +82,8 @@ def make_splits(
     grouped_final: bool = False,
 ) -> dict:
     """Build the splits of ``ds`` (see the module docstring); deterministic for a seed."""
+    from sklearn.model_selection import GroupKFold  # lazy: a 1-5 s import; checks need none of it
+
     rng = np.random.default_rng(seed)
     test = _choose_test(ds, test_cases, test_fraction, rng)
     rest = [c for c in ds.cases if c.case_id not in set(test)]
@@ -187,7 +217,7 @@ def ensure_splits(cfg_data: Mapping, runs_dir: str | Path, name: str) -> Path:
                 "dataset (the splits, runs and evaluation of a name belong to one dataset)")
         validate_splits(splits, ds, where=str(path))
         return path
-    opts = {**SPLIT_DEFAULTS, **check_keys(cfg_data.get("split"), SPLIT_DEFAULTS, "data.split")}
+    opts = check_split_options(cfg_data.get("split"))
     tc = opts["test_cases"]
     splits = make_splits(ds, test_cases=list(tc) if tc is not None else None,
                          test_fraction=float(opts["test_fraction"]), n_folds=int(opts["n_folds"]),

@@ -35,6 +35,49 @@ CAMERA_KEYS = ("width", "height", "fov_deg", "mask_depth_mm", "far_mm", "march_m
                "vignetting", "gamma", "artefacts", "border", "border_radius")
 
 
+MIN_TRAIN_CASES = 3  # the case-grouped splits' 3 folds (configs/data/default.yaml data.split.n_folds)
+
+
+def _mf_window() -> int:
+    """The MF model's frame window (configs/data/default.yaml ``n_frames``, its one home)."""
+    from omegaconf import OmegaConf
+
+    from deploy.plumbing.config import CONFIG_DIR
+
+    return int(OmegaConf.load(CONFIG_DIR / "data" / "default.yaml")["n_frames"])
+
+
+def _integer(c: Mapping, key: str) -> int:
+    v = c.get(key)
+    if isinstance(v, bool) or not isinstance(v, int | float) or not float(v).is_integer():
+        raise ValueError(f"{key}={v!r}: expected an integer")
+    return int(v)
+
+
+def check_synth_config(cfg: DictConfig | Mapping) -> None:
+    """Refuse a ``lumenseg-synth`` config whose dataset the training could not use (ValueError
+    naming the key): fewer than MIN_TRAIN_CASES training cases (cases - test_cases), or fewer
+    frames per case than the MF window. ``lumenseg-synth`` runs it before anything is written;
+    :func:`synthesize` itself also makes smaller sets (the tests' tiny datasets)."""
+    c = plain_config(cfg)
+    if c.get("montage_only"):
+        return
+    cases, n_test, frames = _integer(c, "cases"), _integer(c, "test_cases"), _integer(c, "frames")
+    if n_test < 0:
+        raise ValueError(f"test_cases={n_test}: expected 0 or more held-out cases")
+    if cases - n_test < MIN_TRAIN_CASES:
+        raise ValueError(f"cases={cases}: expected at least {n_test + MIN_TRAIN_CASES} "
+                         f"(test_cases={n_test} held out + {MIN_TRAIN_CASES} training cases, "
+                         f"the fewest the {MIN_TRAIN_CASES} case-grouped folds take)")
+    window = _mf_window()
+    if frames < window:
+        raise ValueError(f"frames={frames}: expected at least {window} per case (the MF "
+                         f"model's {window}-frame window)")
+    fps = c.get("fps")
+    if isinstance(fps, bool) or not isinstance(fps, int | float) or not fps > 0:
+        raise ValueError(f"fps={fps!r}: expected a number > 0 (frames per second)")
+
+
 def case_plan(cases: int, test_cases: int, seed: int, phantom_cfg: Mapping) -> list[dict]:
     """What each case shows: id, seed, path ('A'-'D' or 'random'), hue, held-out flag."""
     if cases < 1:

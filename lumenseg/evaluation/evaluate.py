@@ -211,7 +211,9 @@ def run_evaluation(cfg: DictConfig) -> dict:
     """Evaluate every model of ``cfg.evaluate.models`` on the test frames; write all outputs.
 
     The output folder is locked for the evaluation (deploy.plumbing.runlock): a second evaluation into
-    it exits 2 naming the holder."""
+    it exits 2 naming the holder. ``threads``: torch's CPU threads, as in lumenseg-train."""
+    if cfg.get("threads"):
+        torch.set_num_threads(int(cfg.threads))
     pre = preflight(cfg)
     with run_lock(cfg.evaluate.out_dir, "evaluation"):
         return _run_evaluation(cfg, pre)

@@ -8,7 +8,7 @@ def main() -> None:
     from lumenseg.export.task import hydra_dir_argv
 
     hydra_command("lumenseg-export", "export", "lumenseg.export.task:run_export",
-                  argv_hook=hydra_dir_argv)
+                  argv_hook=hydra_dir_argv, check="lumenseg.export.task:check_export_config")
 
 
 if __name__ == "__main__":

@@ -196,6 +196,23 @@ def _clear_stale(out: Path) -> None:
             (stale / MODEL_NAME).unlink(missing_ok=True)
 
 
+def check_export_options(cfg: Mapping | None) -> tuple[list[str], list[str]]:
+    """(precisions, runtimes) of ``cfg`` after checking them and int8_methods (ExportError /
+    ValueError naming the key): lumenseg-export runs this before Hydra starts and
+    :func:`export_model` before it writes anything. runtimes: None means fp32 (the CLI's yaml
+    says auto)."""
+    from lumenseg.export.runtimes import INT8_METHODS
+
+    precisions = _wanted_precisions(cfg)
+    wanted = wanted_runtimes(_select(cfg, "runtimes", "fp32"))
+    methods = _select(cfg, "int8_methods", list(INT8_METHODS))
+    items = [methods] if isinstance(methods, str) else list(methods)
+    bad = [m for m in items if str(m) not in INT8_METHODS]
+    if bad or not items:
+        raise ValueError(f"int8_methods={items}: expected a list of {', '.join(INT8_METHODS)}")
+    return precisions, wanted
+
+
 def _wanted_precisions(cfg: Mapping | None) -> list[str]:
     """``precisions`` of ``cfg``: a list of int8 / fp16 (ExportError otherwise)."""
     precisions = [str(p) for p in (_select(cfg, "precisions", []) or [])]
@@ -281,6 +298,7 @@ def export_model(run_or_checkpoints: str | Path | Sequence, out: str | Path,
     fp32; the CLI's yaml says auto), int8_methods, reduced.{min_agreement,latency_repeats},
     quantize.{calibration_frames, max_dsc_drop}, seed. Raises ExportError / ParityError.
     """
+    precisions, wanted = check_export_options(cfg)  # bad input before anything is touched
     out = Path(out)
     out.mkdir(parents=True, exist_ok=True)
     _clear_stale(out)
@@ -290,7 +308,6 @@ def export_model(run_or_checkpoints: str | Path | Sequence, out: str | Path,
     T = int(meta.get("n_frames", 3))
     size = image_hw(meta["image_size"], "checkpoint meta image_size")
     threshold = float(meta.get("threshold", 0.5))
-    precisions = _wanted_precisions(cfg)
     ds = find_dataset(_select(cfg, "data.root"), meta)  # before the slow part: fail early
     print(f"export {meta['kind']} {size[0]}x{size[1]} T={T} from {src.source_run} -> {out}")
     onnx_path, manifest = _write_fp32(src, out, T, size, threshold, cfg)
@@ -302,7 +319,6 @@ def export_model(run_or_checkpoints: str | Path | Sequence, out: str | Path,
               "parity": None, "variants": {}}
     _check_parity(src, onnx_path, w, where, threshold, cfg, report)
     report["manifest"] = write_manifest(out, manifest)
-    wanted = wanted_runtimes(_select(cfg, "runtimes", "fp32"))  # the CLI default (yaml) is auto
     calib = None
     if precisions or any(k.endswith("/int8") for k in wanted):
         citems, _ = choose_items(ds, {}, None, int(_select(cfg, "quantize.calibration_frames", 32)),

@@ -49,7 +49,7 @@ def wanted_runtimes(value: object) -> list[str]:
         value, str) else [str(value)]
     bad = [v for v in items if v not in ALL_RUNTIMES]
     if bad:
-        raise ValueError(f"runtimes: {bad} unknown; expected auto or a list of "
+        raise ValueError(f"runtimes={value}: {bad} unknown; expected auto, fp32 or a list of "
                          f"{', '.join(ALL_RUNTIMES)}")
     return ["onnxruntime/fp32"] + [v for v in items if v != "onnxruntime/fp32"]
 

@@ -26,14 +26,23 @@ def resolve_out(cfg: DictConfig) -> Path:
     return Path(cfg.runs_dir) / cfg.name / "export" / kind
 
 
+def check_export_config(cfg: DictConfig) -> None:
+    """Bad export settings (ValueError naming the key), before anything is written:
+    lumenseg-export runs it before Hydra starts, and run_export again."""
+    from lumenseg.export.export import check_export_options
+
+    if bool(cfg.run) == bool(cfg.checkpoints):
+        raise ValueError("give exactly one of run=RUN_FOLDER_OR_CHECKPOINT or "
+                         "checkpoints=[SF,MF]")
+    check_export_options(cfg)
+
+
 def run_export(cfg: DictConfig) -> dict:
     """Export as configured (bad input: ValueError, before anything is written; the output
     folder is locked while the export runs); returns export_model's report."""
     from lumenseg.export.export import export_model
 
-    if bool(cfg.run) == bool(cfg.checkpoints):
-        raise ValueError("give exactly one of run=RUN_FOLDER_OR_CHECKPOINT or "
-                         "checkpoints=[SF,MF]")
+    check_export_config(cfg)
     src = cfg.run if cfg.run else list(OmegaConf.to_container(cfg.checkpoints))
     out = resolve_out(cfg)
     with run_lock(out, "export"):

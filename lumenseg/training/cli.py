@@ -5,7 +5,8 @@ from deploy.plumbing.commands import hydra_command
 
 
 def main() -> None:
-    hydra_command("lumenseg-train", "train", "lumenseg.training.loop:train")
+    hydra_command("lumenseg-train", "train", "lumenseg.training.loop:train",
+                  check="lumenseg.data.splits:check_data_split")
 
 
 if __name__ == "__main__":

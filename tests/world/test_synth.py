@@ -57,14 +57,15 @@ def test_held_out_hue_never_in_training_plan():
 @pytest.mark.slow
 def test_cli_writes_dataset_and_rejects_bad_values(tmp_path):
     exe = [sys.executable, "-m", "lumenseg.data.synth_task", f"runs_dir={tmp_path / 'runs'}"]
-    ok = subprocess.run(exe + [f"out={tmp_path / 'd'}", "cases=2", "frames=3", "test_cases=1",
+    ok = subprocess.run(exe + [f"out={tmp_path / 'd'}", "cases=4", "frames=3", "test_cases=1",
                                "camera.width=32", "camera.height=24"],
                         capture_output=True, text=True, timeout=120)
     assert ok.returncode == 0, ok.stderr
     assert (Path(tmp_path) / "d" / "dataset.json").is_file()
     bad = subprocess.run(exe + [f"out={tmp_path / 'e'}", "cases=2", "test_cases=5"],
                          capture_output=True, text=True, timeout=120)
-    assert bad.returncode != 0 and "test_cases" in (bad.stderr + bad.stdout)
+    assert bad.returncode == 2 and "cases=2: expected at least 8" in bad.stderr
+    assert not (tmp_path / "e").exists()
 
 
 def test_robot_mode_renders_the_robot_views(tmp_path):
