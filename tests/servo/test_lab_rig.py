@@ -13,7 +13,7 @@ import pytest
 from servo.loop.validate import check_servo_config
 from servo.rigs.emulator import ControllerEmulator, PtyServer
 from servo.rigs.hardware import check_hardware_config, ndi_settings
-from tests.conftest import compose
+from tests.helpers.config import compose
 
 ROOT = Path(__file__).resolve().parents[2]
 EXAMPLE = ROOT / "configs/rig/lab_example.yaml"
