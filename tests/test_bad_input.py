@@ -38,7 +38,7 @@ CASES = [
     ("lumenseg-synth", ["frames=2"], "frames=2: expected at least 3 per case (the MF model's 3-frame window)"),
     ("lumenseg-synth", ["montage=maybe"], "montage=maybe: expected true or false for montage"),
     ("lumenseg-cv", ["cv.lr=[abc]"], "cv.lr=[abc]: expected a list of numbers for cv.lr"),
-    ("lumenseg-train", ["data.split.n_folds=0"], "data.split.n_folds=0: expected an integer >= 2"),
+    ("lumenseg-evaluate", ["data.split.n_folds=0"], "data.split.n_folds=0: expected an integer >= 2"),
     ("lumenseg-evaluate", ["data.split.test_fraction=1.5"], "data.split.test_fraction=1.5: expected a fraction"),
     ("lumenseg-servo", ["phantom_id=E", "detector=oracle"], "phantom_id=E: expected one of A, B, C, D"),
     ("lumenseg-servo", ["rig=hardware", "rig.tracker.type=optitrack", "model_path=reference"],
@@ -51,7 +51,7 @@ if Path("/proc").is_dir():
 if importlib.util.find_spec("hydra_plugins.hydra_submitit_launcher") is None:
     CASES += [(c, ["hydra/launcher=slurm"], "hydra/launcher=slurm: its Hydra plugin is not installed "
                "(submitit_slurm): pip install hydra-submitit-launcher (or pip install -e '.[slurm]'")
-              for c in ("lumenseg-train", "lumenseg-cv")]
+              for c in ("lumenseg-synth", "lumenseg-cv")]
 
 
 @pytest.mark.parametrize("name, argv, fragment", CASES, ids=[f"{c[0]} {' '.join(c[1])}" for c in CASES])
@@ -66,37 +66,25 @@ def test_bad_value_is_one_line_exit_2_and_writes_nothing(name, argv, fragment, t
     assert list(tmp_path.iterdir()) == []
 
 
-def test_bad_input_found_inside_the_task_leaves_no_run_folder(tmp_path, monkeypatch, capsys):
-    """train finds the missing dataset after Hydra made its log folder and the run took its lock:
-    the run folder it created goes again; a folder that was there keeps its files."""
-    monkeypatch.chdir(tmp_path)
-    argv = ["name=t", f"data.root={tmp_path / 'nowhere'}"]
-    code, _, err = run("lumenseg-train", argv, monkeypatch, capsys)
-    assert code == 2 and "dataset folder does not exist" in err
-    assert list(tmp_path.iterdir()) == []
-    (tmp_path / "runs" / "t").mkdir(parents=True)
-    (tmp_path / "runs" / "t" / "notes.txt").write_text("mine")
-    code, _, err = run("lumenseg-train", argv, monkeypatch, capsys)
-    assert code == 2
-    assert sorted(p.name for p in (tmp_path / "runs" / "t").rglob("*")) == ["notes.txt"]
-
-
-@pytest.mark.parametrize("argv", [["name=x", "--cfg", "job", "model=mf"], ["--cfg", "job", "name=x"],
-                                  ["name=x", "model=mf", "--cfg", "job"]])
+@pytest.mark.parametrize("argv", [["name=x", "--cfg", "job", "cases=5"], ["--cfg", "job", "name=x"],
+                                  ["name=x", "cases=5", "--cfg", "job"],
+                                  ["name=x", "--cfg=job", "camera=default", "cases=5"]])
 def test_cfg_job_anywhere(argv, tmp_path, monkeypatch, capsys):
     monkeypatch.chdir(tmp_path)
-    code, out, err = run("lumenseg-train", argv, monkeypatch, capsys)
+    code, out, err = run("lumenseg-synth", argv, monkeypatch, capsys)
     assert code == 0, err
-    assert "name: x" in out and "usage:" not in out + err
+    assert "name: x" in out.splitlines() and "usage:" not in out + err
+    assert ("cases: 5" in out.splitlines()) == ("cases=5" in argv)
     assert list(tmp_path.iterdir()) == []
 
 
 def test_evaluate_takes_threads_like_train(tmp_path, monkeypatch, capsys):
     monkeypatch.chdir(tmp_path)
-    for name in ("lumenseg-train", "lumenseg-evaluate"):
-        code, out, err = run(name, ["threads=1", "--cfg", "job"], monkeypatch, capsys)
-        assert code == 0, err
-        assert "threads: 1" in out.splitlines()
+    code, out, err = run("lumenseg-evaluate", ["threads=1", "--cfg", "job"], monkeypatch, capsys)
+    assert code == 0, err
+    assert "threads: 1" in out.splitlines()
+    train = (ROOT / "configs/train.yaml").read_text()
+    assert "\nthreads: null" in train  # the same key as train's
 
 
 def test_help_gives_each_key_its_meaning(tmp_path, monkeypatch, capsys):

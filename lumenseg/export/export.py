@@ -37,6 +37,8 @@ from lumenseg.export.folder import (
     save_onnx,
     write_manifest,
 )
+from lumenseg.export.options import check_export_options
+from lumenseg.export.options import option as _select
 from lumenseg.export.parity import (
     ParityError,
     choose_items,
@@ -48,7 +50,7 @@ from lumenseg.export.parity import (
     torch_probs,
 )
 from lumenseg.export.quantize import convert_fp16, quantize_int8, session_latency
-from lumenseg.export.runtimes import INT8_FOLDERS, check_runtimes, summary_lines, wanted_runtimes
+from lumenseg.export.runtimes import INT8_FOLDERS, check_runtimes, summary_lines
 from lumenseg.models import Ensemble
 from lumenseg.paths import repo_commit
 from lumenseg.training.checkpoint import CheckpointError, checkpoint_path, load_model
@@ -76,15 +78,6 @@ class Source:
     run_dir: Path | None
     members: dict | None
     source_run: str
-
-
-def _select(cfg: Mapping | None, key: str, default=None):
-    node = cfg
-    for part in key.split("."):
-        if node is None or not hasattr(node, "get"):
-            return default
-        node = node.get(part)
-    return default if node is None else node
 
 
 def _ckpt(path: Path, which: str) -> Path:
@@ -194,32 +187,6 @@ def _clear_stale(out: Path) -> None:
         (stale / MANIFEST_NAME).unlink(missing_ok=True)
         if stale != out:
             (stale / MODEL_NAME).unlink(missing_ok=True)
-
-
-def check_export_options(cfg: Mapping | None) -> tuple[list[str], list[str]]:
-    """(precisions, runtimes) of ``cfg`` after checking them and int8_methods (ExportError /
-    ValueError naming the key): lumenseg-export runs this before Hydra starts and
-    :func:`export_model` before it writes anything. runtimes: None means fp32 (the CLI's yaml
-    says auto)."""
-    from lumenseg.export.runtimes import INT8_METHODS
-
-    precisions = _wanted_precisions(cfg)
-    wanted = wanted_runtimes(_select(cfg, "runtimes", "fp32"))
-    methods = _select(cfg, "int8_methods", list(INT8_METHODS))
-    items = [methods] if isinstance(methods, str) else list(methods)
-    bad = [m for m in items if str(m) not in INT8_METHODS]
-    if bad or not items:
-        raise ValueError(f"int8_methods={items}: expected a list of {', '.join(INT8_METHODS)}")
-    return precisions, wanted
-
-
-def _wanted_precisions(cfg: Mapping | None) -> list[str]:
-    """``precisions`` of ``cfg``: a list of int8 / fp16 (ExportError otherwise)."""
-    precisions = [str(p) for p in (_select(cfg, "precisions", []) or [])]
-    bad = [p for p in precisions if p not in PRECISIONS or p == "fp32"]
-    if bad:
-        raise ExportError(f"precisions: {bad} unknown; expected a list of int8, fp16")
-    return precisions
 
 
 def _write_fp32(src: Source, out: Path, T: int, size: tuple[int, int], threshold: float,

@@ -30,28 +30,11 @@ import onnx
 from deploy import backends
 from deploy.manifest import MODEL_NAME, sha256_file
 from lumenseg.export.folder import save_onnx
+from lumenseg.export.options import INT8_METHODS, wanted_runtimes
 from lumenseg.export.parity import Windows, median_dsc
 from lumenseg.export.quantize import quantize_int8
 
-ALL_RUNTIMES = ("onnxruntime/fp32", "openvino/fp32", "openvino/bf16", "onnxruntime/int8",
-                "openvino/int8")
-INT8_METHODS = ("onnxruntime", "nncf")
 INT8_FOLDERS = {"onnxruntime": "int8", "nncf": "int8_nncf"}
-
-
-def wanted_runtimes(value: object) -> list[str]:
-    """cfg.runtimes: 'auto' (every runtime), 'fp32' (onnxruntime/fp32 only) or a list of keys."""
-    if value is None or str(value) == "auto":
-        return list(ALL_RUNTIMES)
-    if str(value) in ("fp32", "none", "[]"):
-        return ["onnxruntime/fp32"]
-    items = [str(v) for v in value] if isinstance(value, Sequence) and not isinstance(
-        value, str) else [str(value)]
-    bad = [v for v in items if v not in ALL_RUNTIMES]
-    if bad:
-        raise ValueError(f"runtimes={value}: {bad} unknown; expected auto, fp32 or a list of "
-                         f"{', '.join(ALL_RUNTIMES)}")
-    return ["onnxruntime/fp32"] + [v for v in items if v != "onnxruntime/fp32"]
 
 
 def fp32_layers(model: onnx.ModelProto) -> list[str]:

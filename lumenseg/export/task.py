@@ -29,7 +29,7 @@ def resolve_out(cfg: DictConfig) -> Path:
 def check_export_config(cfg: DictConfig) -> None:
     """Bad export settings (ValueError naming the key), before anything is written:
     lumenseg-export runs it before Hydra starts, and run_export again."""
-    from lumenseg.export.export import check_export_options
+    from lumenseg.export.options import check_export_options
 
     if bool(cfg.run) == bool(cfg.checkpoints):
         raise ValueError("give exactly one of run=RUN_FOLDER_OR_CHECKPOINT or "

@@ -95,8 +95,9 @@ def test_int8_and_fp16_variants(toy_runs, tmp_path, capsys):
         assert m["precision"] == p
         d = LumenDetector(tmp_path / "sf" / p).update(np.zeros((32, 32, 3), np.uint8))
         assert d.mask.shape == (32, 32)
-    with pytest.raises(ExportError, match="precisions"):
+    with pytest.raises(ValueError, match="precisions"):  # bad input: exit 2, nothing written
         export_model(toy_runs["sf"], tmp_path / "z", {"precisions": ["int4"]})
+    assert not (tmp_path / "z").exists()
 
 
 @pytest.mark.slow
