@@ -37,6 +37,8 @@ from lumenseg.export.folder import (
     save_onnx,
     write_manifest,
 )
+from lumenseg.export.options import check_export_options
+from lumenseg.export.options import option as _select
 from lumenseg.export.parity import (
     ParityError,
     choose_items,
@@ -48,7 +50,7 @@ from lumenseg.export.parity import (
     torch_probs,
 )
 from lumenseg.export.quantize import convert_fp16, quantize_int8, session_latency
-from lumenseg.export.runtimes import INT8_FOLDERS, check_runtimes, summary_lines, wanted_runtimes
+from lumenseg.export.runtimes import INT8_FOLDERS, check_runtimes, summary_lines
 from lumenseg.models import Ensemble
 from lumenseg.paths import repo_commit
 from lumenseg.training.checkpoint import CheckpointError, checkpoint_path, load_model
@@ -76,15 +78,6 @@ class Source:
     run_dir: Path | None
     members: dict | None
     source_run: str
-
-
-def _select(cfg: Mapping | None, key: str, default=None):
-    node = cfg
-    for part in key.split("."):
-        if node is None or not hasattr(node, "get"):
-            return default
-        node = node.get(part)
-    return default if node is None else node
 
 
 def _ckpt(path: Path, which: str) -> Path:
@@ -196,15 +189,6 @@ def _clear_stale(out: Path) -> None:
             (stale / MODEL_NAME).unlink(missing_ok=True)
 
 
-def _wanted_precisions(cfg: Mapping | None) -> list[str]:
-    """``precisions`` of ``cfg``: a list of int8 / fp16 (ExportError otherwise)."""
-    precisions = [str(p) for p in (_select(cfg, "precisions", []) or [])]
-    bad = [p for p in precisions if p not in PRECISIONS or p == "fp32"]
-    if bad:
-        raise ExportError(f"precisions: {bad} unknown; expected a list of int8, fp16")
-    return precisions
-
-
 def _write_fp32(src: Source, out: Path, T: int, size: tuple[int, int], threshold: float,
                 cfg: Mapping | None) -> tuple[Path, dict]:
     """Export the fp32 graph to ``out/model.onnx`` and run onnx.checker; (path, manifest)."""
@@ -281,6 +265,7 @@ def export_model(run_or_checkpoints: str | Path | Sequence, out: str | Path,
     fp32; the CLI's yaml says auto), int8_methods, reduced.{min_agreement,latency_repeats},
     quantize.{calibration_frames, max_dsc_drop}, seed. Raises ExportError / ParityError.
     """
+    precisions, wanted = check_export_options(cfg)  # bad input before anything is touched
     out = Path(out)
     out.mkdir(parents=True, exist_ok=True)
     _clear_stale(out)
@@ -290,7 +275,6 @@ def export_model(run_or_checkpoints: str | Path | Sequence, out: str | Path,
     T = int(meta.get("n_frames", 3))
     size = image_hw(meta["image_size"], "checkpoint meta image_size")
     threshold = float(meta.get("threshold", 0.5))
-    precisions = _wanted_precisions(cfg)
     ds = find_dataset(_select(cfg, "data.root"), meta)  # before the slow part: fail early
     print(f"export {meta['kind']} {size[0]}x{size[1]} T={T} from {src.source_run} -> {out}")
     onnx_path, manifest = _write_fp32(src, out, T, size, threshold, cfg)
@@ -302,7 +286,6 @@ def export_model(run_or_checkpoints: str | Path | Sequence, out: str | Path,
               "parity": None, "variants": {}}
     _check_parity(src, onnx_path, w, where, threshold, cfg, report)
     report["manifest"] = write_manifest(out, manifest)
-    wanted = wanted_runtimes(_select(cfg, "runtimes", "fp32"))  # the CLI default (yaml) is auto
     calib = None
     if precisions or any(k.endswith("/int8") for k in wanted):
         citems, _ = choose_items(ds, {}, None, int(_select(cfg, "quantize.calibration_frames", 32)),
