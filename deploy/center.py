@@ -16,8 +16,9 @@ def mask_center(mask: np.ndarray, values01: bool = False) -> tuple[float, float]
 
     Camera frame: x to the right (column), y down (row); pixel (r, c) is at (x=c, y=r).
     Every non-zero pixel counts as 1. ``values01``: the caller guarantees a uint8 mask of 0s and
-    1s only (a thresholded map), so the moments are summed as they are, the same numbers
-    without OpenCV's binarising pass (about 7x faster at 640x480); a bool mask is such a mask.
+    1s only (a thresholded map), so the moments are taken from its column and row counts
+    without OpenCV's binarising pass: the same integers, so the same centre as cv2.moments,
+    about 4x cheaper at 640x480; a bool mask is such a mask.
     """
     m = np.asarray(mask)
     if m.ndim != 2:
@@ -26,11 +27,21 @@ def mask_center(mask: np.ndarray, values01: bool = False) -> tuple[float, float]
         m, values01 = m.view(np.uint8), True
     elif m.dtype != np.uint8:
         m, values01 = (m > 0).astype(np.uint8), True
-    mom = cv2.moments(np.ascontiguousarray(m), binaryImage=not values01)
-    m00 = mom["m00"]
-    if not m00 > 0:
-        return None
-    x, y = mom["m10"] / m00, mom["m01"] / m00
+    m = np.ascontiguousarray(m)
+    if values01:  # the moments from the column / row counts: the same integers, ~4x cheaper
+        cols = cv2.reduce(m, 0, cv2.REDUCE_SUM, dtype=cv2.CV_32S).ravel()
+        rows = cv2.reduce(m, 1, cv2.REDUCE_SUM, dtype=cv2.CV_32S).ravel()
+        m00 = float(cols.sum(dtype=np.int64))
+        if not m00 > 0:
+            return None
+        x = float(cols @ np.arange(cols.size, dtype=np.float64)) / m00
+        y = float(rows @ np.arange(rows.size, dtype=np.float64)) / m00
+    else:
+        mom = cv2.moments(m, binaryImage=True)
+        m00 = mom["m00"]
+        if not m00 > 0:
+            return None
+        x, y = mom["m10"] / m00, mom["m01"] / m00
     if not (math.isfinite(x) and math.isfinite(y)):
         return None
     return float(x), float(y)

@@ -95,3 +95,17 @@ def test_probability_mask_resizes_then_thresholds():
     m = probability_mask(p, (4, 8), 0.5)
     assert m.shape == (4, 8) and m.dtype == np.uint8
     np.testing.assert_array_equal(m[0], [0, 0, 0, 0, 1, 1, 1, 1])
+
+
+def test_mask_center_values01_matches_cv2_moments_exactly():
+    """The column/row-count centre (values01) is bit for bit cv2.moments' m10/m00, m01/m00."""
+    import cv2
+
+    rng = np.random.default_rng(3)
+    for shape in ((480, 640), (1, 7), (9, 1), (160, 160)):
+        m = (rng.random(shape) < rng.uniform(0.01, 0.9)).astype(np.uint8)
+        mom = cv2.moments(m, binaryImage=False)
+        want = (mom["m10"] / mom["m00"], mom["m01"] / mom["m00"]) if mom["m00"] else None
+        assert mask_center(m, values01=True) == want
+        assert mask_center(m) == want
+    assert mask_center(np.zeros((4, 5), np.uint8), values01=True) is None
