@@ -144,6 +144,47 @@ def render_model_card(info: dict) -> str:
     return "\n".join(lines)
 
 
+def runtimes_line(manifest: dict) -> str:
+    """The card's runtimes line from a manifest's ``checks`` (those that passed ship)."""
+    checks = manifest.get("checks") or {}
+    ok = sorted(k for k, c in checks.items() if c.get("passed"))
+    bad = sorted(k for k, c in checks.items() if not c.get("passed"))
+    return (f"- Runtimes checked against PyTorch at export and shipped: {_f(', '.join(ok) or None)}"
+            + (f"; failed the export's parity rule: {', '.join(bad)}" if bad else "") + ".")
+
+
+def update_card_runtimes(folder: Path) -> None:
+    """Rewrite MODEL_CARD.md's runtimes line (and its INT8 line) after a runtime was added to
+    a published folder (lumenseg.export.add_int8); the rest of the card is left as it is."""
+    card = folder / "MODEL_CARD.md"
+    manifest = read_json(folder / "manifest.json", "manifest.json")
+    lines = [ln for ln in card.read_text().splitlines() if not ln.startswith("- INT8 (added")]
+    out = []
+    for ln in lines:
+        if ln.startswith("- Files: `model.onnx`,") and "int8_nncf/" not in ln and (
+                folder / "int8_nncf").is_dir():
+            ln = ln.replace("`manifest.json` (", "`int8_nncf/` (the INT8 file), `manifest.json` (")
+        if ln.startswith("- Runtimes checked against PyTorch"):
+            ln = runtimes_line(manifest)
+            r = manifest.get("int8_recipe")
+            int8 = {k: c for k, c in (manifest.get("checks") or {}).items()
+                    if k.endswith("/int8") and c.get("ran")}
+            if r and int8:
+                ln += "\n- INT8 (added to the published folder by `lumenseg.export.add_int8`, " + (
+                    f"NNCF, bias correction {'on' if r.get('bias_correction') else 'off'}, "
+                    f"{r.get('calibration_windows')} calibration windows; checked against onnxruntime "
+                    "FP32 of model.onnx on synthetic windows never used for calibration): "
+                    + "; ".join(
+                        f"{k} mask agreement {100 * c['mask_agreement']:.3f} % on "
+                        f"{c['frames']} windows"
+                        + (f" ({100 * c['extra_check']['mask_agreement']:.3f} % on "
+                           f"{c['extra_check']['frames']} more)" if c.get("extra_check") else "")
+                        + (", passed" if c.get("passed") else ", refused")
+                        for k, c in sorted(int8.items())) + " (rule: agreement >= 99.9 %).")
+        out.append(ln)
+    card.write_text("\n".join(out) + "\n")
+
+
 def _rel(p) -> str:
     """``p`` relative to the repository when it lies inside it (a card names no machine's paths)."""
     try:

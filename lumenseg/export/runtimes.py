@@ -8,8 +8,8 @@ Rules (configs/export.yaml):
   (validation frames) at most quantize.max_dsc_drop (0.02) below PyTorch FP32's; outputs finite.
 - INT8 files: ``int8/`` onnxruntime static QDQ (per-channel weights, MinMax calibration) and
   ``int8_nncf/`` NNCF post-training quantisation of the ONNX graph (QDQ too, so both backends
-  read it; first and last convolutions in FP32); per INT8 runtime the fastest passing file is
-  kept.
+  read it; first and last convolutions in FP32, no bias correction); per INT8 runtime the
+  fastest passing file is kept.
 Latencies are medians of single-window runs with one thread, all runtimes interleaved in the
 same loop (so auto's "fastest" is a same-run comparison).
 """
@@ -65,17 +65,67 @@ def fp32_layers(model: onnx.ModelProto) -> list[str]:
             and (inits[n.input[1]].dims[1] == 3 or inits[n.input[1]].dims[0] == 1)]
 
 
-def quantize_nncf(fp32_path: Path, calib_x: np.ndarray, input_name: str) -> onnx.ModelProto:
+def bypass_quantizers(model: onnx.ModelProto, after_ops: Sequence[str]) -> int:
+    """Remove (in place) the QuantizeLinear -> DequantizeLinear pairs on the outputs of nodes
+    of type ``after_ops``, so those tensors stay FP32; returns how many were removed."""
+    g = model.graph
+    producer = {o: n for n in g.node for o in n.output}
+    consumers: dict[str, list] = {}
+    for n in g.node:
+        for i in n.input:
+            consumers.setdefault(i, []).append(n)
+    drop: set[int] = set()
+    for q in g.node:
+        src = producer.get(q.input[0]) if q.op_type == "QuantizeLinear" else None
+        if src is None or src.op_type not in after_ops:
+            continue
+        dqs = [d for d in consumers.get(q.output[0], []) if d.op_type == "DequantizeLinear"]
+        for d in dqs:
+            for u in consumers.get(d.output[0], []):
+                for k, i in enumerate(u.input):
+                    if i == d.output[0]:
+                        u.input[k] = q.input[0]
+            drop.add(id(d))
+        drop.add(id(q))
+    keep = [n for n in g.node if id(n) not in drop]
+    del g.node[:]
+    g.node.extend(keep)
+    return sum(1 for _ in drop)
+
+
+# Tensors kept FP32 in the NNCF file: the residual sums. Measured on the reference ensemble (160
+# px, 2026-12-21, AMD EPYC with AVX2 and no VNNI, OpenVINO 2026.5): quantising them cost
+# OpenVINO INT8 0.5 % of mask pixels (99.38 % -> 99.92 % agreement with FP32 when only these 16
+# of its 79 activation quantisers are removed); every other group of quantisers tried (each
+# branch's encoder, decoder, the logits) moved it by <= 0.3 %. docs/results/speed.md
+FP32_AFTER = ("Add",)
+
+
+def quantize_nncf(fp32_path: Path, calib_x: np.ndarray, input_name: str,
+                  bias_correction: bool = False,
+                  fp32_after: Sequence[str] = FP32_AFTER) -> onnx.ModelProto:
     """NNCF post-training INT8 quantisation of the ONNX graph (QDQ, default preset), the
-    first (RGB) and last (logit) convolutions left in FP32 (see :func:`fp32_layers`)."""
+    first (RGB) and last (logit) convolutions left in FP32 (see :func:`fp32_layers`).
+
+    ``bias_correction`` (NNCF's default, off here): NNCF's fast bias correction rewrites every
+    quantised convolution's bias from the calibration windows. On the reference ensemble (160
+    px, 2026-12-21, 96 synthetic windows not used for calibration) it cost mask agreement with
+    FP32: 99.80 % with it, 99.91 % without (onnxruntime INT8 kernels); the INT8 weights alone,
+    with the FP32 biases, agree on 99.99 % (docs/results/speed.md). ``fp32_after``: the outputs
+    of these node types keep no quantiser (:data:`FP32_AFTER`, :func:`bypass_quantizers`)."""
     import nncf
+    from nncf.quantization.advanced_parameters import AdvancedQuantizationParameters
 
     logging.getLogger("nncf").setLevel(logging.ERROR)
     model = onnx.load(str(fp32_path))
     data = nncf.Dataset([{input_name: calib_x[i:i + 1]} for i in range(len(calib_x))])
     scope = nncf.IgnoredScope(names=fp32_layers(model), validate=False)
+    adv = AdvancedQuantizationParameters(disable_bias_correction=not bias_correction)
     with contextlib.redirect_stdout(io.StringIO()), contextlib.redirect_stderr(io.StringIO()):
-        return nncf.quantize(model, data, subset_size=len(calib_x), ignored_scope=scope)
+        q = nncf.quantize(model, data, subset_size=len(calib_x), ignored_scope=scope,
+                          advanced_parameters=adv)
+    bypass_quantizers(q, fp32_after)
+    return q
 
 
 def make_int8_files(out: Path, fp32_path: Path, manifest: dict, calib_x: np.ndarray,
