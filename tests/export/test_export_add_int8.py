@@ -103,3 +103,30 @@ def test_reference_folder_ships_its_int8_file_as_checked():
         assert sha256_file(REFERENCE / c["model"]) == c["sha256"]
         assert c["passed"] == (c["mask_agreement"] >= 0.999 and c["dsc_change"] >= -0.02)
     assert m["int8_recipe"]["bias_correction"] is False
+
+
+def test_quantize_conv_inputs_requantises_the_conv_input_after_a_concat(tmp_path):
+    from lumenseg.export.runtimes import quantize_conv_inputs
+
+    w = helper.make_tensor("w", TensorProto.FLOAT, [1, 2, 1, 1], [0.5, -0.25])
+    nodes = [helper.make_node("Concat", ["x", "x"], ["c"], axis=1, name="cat"),
+             helper.make_node("Conv", ["c", "w"], ["y"], name="conv")]
+    g = helper.make_graph(nodes, "g",
+                          [helper.make_tensor_value_info("x", TensorProto.FLOAT, ["n", 1, 2, 2])],
+                          [helper.make_tensor_value_info("y", TensorProto.FLOAT, ["n", 1, 2, 2])],
+                          [w])
+    m = helper.make_model(g, opset_imports=[helper.make_opsetid("", 13)])
+    onnx.save(m, tmp_path / "fp32.onnx")
+    calib = np.linspace(-1.0, 2.0, 16, dtype=np.float32).reshape(4, 1, 2, 2)
+    q = onnx.load(tmp_path / "fp32.onnx")
+    assert quantize_conv_inputs(q, tmp_path / "fp32.onnx", calib, "x", ("Relu",)) == 0
+    assert quantize_conv_inputs(q, tmp_path / "fp32.onnx", calib, "x", ("Concat",)) == 1
+    onnx.checker.check_model(q)
+    assert [n.op_type for n in q.graph.node] == ["Concat", "QuantizeLinear",
+                                                 "DequantizeLinear", "Conv"]
+    x = np.array([[[[0.1, -0.7], [1.33, 2.0]]]], np.float32)
+    sq = ort.InferenceSession(q.SerializeToString(), providers=["CPUExecutionProvider"])
+    sf = ort.InferenceSession(m.SerializeToString(), providers=["CPUExecutionProvider"])
+    got, want = sq.run(None, {"x": x})[0], sf.run(None, {"x": x})[0]
+    step = 3.0 / 255  # the calibration range [-1, 2] in 255 steps
+    assert np.abs(got - want).max() <= 0.25 * step + 1e-6 and not np.array_equal(got, want)
