@@ -83,9 +83,14 @@ def test_openvino_fp32_matches_onnxruntime(exported):
     assert b.shape == (2, 1, 32, 32) and np.abs(a - b).max() < 1e-4
 
 
-def test_failed_or_missing_check_is_refused(exported, tmp_path):
+def test_failed_or_missing_check_is_refused(exported, tmp_path, monkeypatch):
     import shutil
 
+    # the parity refusal must hold on any CPU: claim bf16 runs here (a CPU without native bf16
+    # would refuse openvino/bf16 for that reason first, before reading its check)
+    if HAVE_OV:
+        here = dict(backends.machine_runtimes(), **{"openvino/bf16": ""})
+        monkeypatch.setattr(backends, "machine_runtimes", lambda: here)
     out = tmp_path / "copy"
     shutil.copytree(exported[0], out)
 
