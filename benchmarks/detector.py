@@ -45,7 +45,7 @@ import numpy as np
 import onnxruntime as ort
 import torch
 
-from deploy import LumenDetector, backends
+from deploy import LumenDetector, runtime_support
 from deploy.manifest import sha256_file
 from deploy.plumbing.fileio import write_json_atomic
 from lumenseg.data.toy import toy_frames
@@ -128,7 +128,7 @@ def _detector(folder: Path, info: dict, backend: str, precision: str, sub: str |
               threads: int, options: dict) -> LumenDetector:
     m = dict(info["manifest"])
     path = f"{sub}/model.onnx" if sub else "model.onnx"
-    m["checks"] = {backends.key(backend, precision): {
+    m["checks"] = {runtime_support.key(backend, precision): {
         "passed": True, "model": path, "file_precision": "int8" if sub else "fp32",
         "sha256": info["int8"].get(sub) if sub else m["sha256"],
         "note": "benchmark: not a parity check"}}
@@ -157,13 +157,13 @@ def bench_one(kind: str, size: int, frames: list[np.ndarray], tmp: Path, threads
     if (kind, size) not in _FOLDERS:  # exported (and NNCF-quantised) once per model and size
         _FOLDERS[kind, size] = make_runtime_folder(model, kind, size, tmp / f"{kind}{size}", calib)
     folder, info = _FOLDERS[kind, size]
-    here = backends.machine_runtimes()
+    here = runtime_support.machine_runtimes()
     dets = {}
     for label, b, p, sub, opts in RUNTIMES:
         if only and label != "onnxruntime/fp32" and not any(o in label for o in only):
             continue
-        if here[backends.key(b, p)] or (sub and sub not in info["int8"]):
-            print(f"  {label}: not available here ({here[backends.key(b, p)] or 'no file'})")
+        if here[runtime_support.key(b, p)] or (sub and sub not in info["int8"]):
+            print(f"  {label}: not available here ({here[runtime_support.key(b, p)] or 'no file'})")
             continue
         if threads < 2 and opts.get("members") in ("graph", "parallel") \
                 and opts.get("postprocess") != "legacy":
@@ -322,7 +322,7 @@ def bench_model(model: str, frames: list[np.ndarray], threads_list: list[int], i
     manifest = json.loads((src / "manifest.json").read_text())
     macs = conv_macs(src / "model.onnx")
     peak = cpu_peak()
-    here = backends.machine_runtimes()
+    here = runtime_support.machine_runtimes()
     keys = [k for k in ("onnxruntime/fp32", "openvino/fp32", "openvino/bf16", "openvino/int8",
                         "onnxruntime/int8")
             if (manifest.get("checks", {}).get(k) or {}).get("passed") and not here.get(k)]
@@ -483,14 +483,14 @@ def main(argv: list[str] | None = None) -> int:
     load0 = os.getloadavg()
     if a.model is not None:
         res = bench_model(a.model, frames, a.threads, a.iters, a.int8)
-        ok, ov_version = backends.openvino_status()
+        ok, ov_version = runtime_support.openvino_status()
         res = {"benchmark": "deploy.LumenDetector.update of a model folder, runtimes interleaved",
                "date_utc": time.strftime("%Y-%m-%d %H:%M", time.gmtime()),
                "command": "benchmarks/detector.py " + " ".join(argv if argv is not None
                                                                else sys.argv[1:]),
                "camera": [cw, ch], "threads": a.threads, "iters": a.iters,
                "onnxruntime": ort.__version__, "openvino": ov_version if ok else None,
-               "openvino_capabilities": list(backends.openvino_capabilities()),
+               "openvino_capabilities": list(runtime_support.openvino_capabilities()),
                "loadavg_start": load0, "loadavg_end": os.getloadavg(), "note": a.note, **res}
         write_json_atomic(a.out, res, sort_keys=False)
         print(model_table(res))
@@ -511,11 +511,11 @@ def main(argv: list[str] | None = None) -> int:
                               + f"inference p50 {r['inference']['p50_ms']:6.2f} ms "
                               f"x{r['inference_speedup_vs_ort_fp32']:.2f} agree "
                               f"{100 * r['mask_agreement_vs_ort_fp32']:.3f}%", flush=True)
-    ok, ov_version = backends.openvino_status()
+    ok, ov_version = runtime_support.openvino_status()
     result = {"benchmark": "deploy.LumenDetector.update, every runtime interleaved",
               "camera": [cw, ch], "threads": a.threads, "iters": a.iters,
               "onnxruntime": ort.__version__, "openvino": ov_version if ok else None,
-              "openvino_capabilities": list(backends.openvino_capabilities()),
+              "openvino_capabilities": list(runtime_support.openvino_capabilities()),
               "torch": torch.__version__, "cpu": platform.processor() or platform.machine(),
               "cpu_count": os.cpu_count(), "loadavg_start": load0,
               "loadavg_end": os.getloadavg(), "note": a.note,

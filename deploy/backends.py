@@ -20,8 +20,8 @@ members as two concurrent requests, one core each (``members``, see OpenVinoSess
 Torch-free; OpenVINO is imported only when used.
 
 The names of the runtimes and what this machine can run are deploy.runtime_support's, the
-sessions deploy.sessions'; this module opens one and chooses among a model folder's (and
-re-exports the other two modules' names, its public interface).
+sessions deploy.sessions'; this module opens one and chooses among a model folder's (import
+those names from their own modules).
 """
 
 from __future__ import annotations
@@ -40,23 +40,12 @@ from deploy.runtime_support import (
     available_here,
     key,
     machine_runtimes,
-    openvino_capabilities,
-    openvino_status,
 )
 from deploy.sessions import (
-    MEMBER_MODES,
-    IOArg,
     OpenVinoSession,
     OrtSession,
     Session,
-    ensemble_split,
-    make_session,
 )
-
-__all__ = ["BACKENDS", "MEMBER_MODES", "PREFERENCE", "RUN_PRECISIONS", "BackendError", "Choice",
-           "IOArg", "OpenVinoSession", "OrtSession", "Session", "available_here", "candidates",
-           "ensemble_split", "key", "machine_runtimes", "make_session", "manifest_checks",
-           "open_session", "openvino_capabilities", "openvino_status", "verify_file"]
 
 log = logging.getLogger("deploy")
 

@@ -9,7 +9,7 @@ from collections.abc import Callable
 import cv2
 import numpy as np
 
-from deploy import backends
+from deploy import backends, sessions
 from deploy.center import CenterFilter, mask_center, remove_small_components
 from deploy.decision import Decision, DecisionRule, decide, decide_stats, is_uniform
 from deploy.fov import make_fov_tracker, no_tissue
@@ -141,9 +141,9 @@ class LumenDetector:
         if postprocess not in POSTPROCESS:
             raise ValueError(f"LumenDetector: postprocess={postprocess!r}, expected one of "
                              f"{', '.join(POSTPROCESS)}")
-        if members not in backends.MEMBER_MODES:
+        if members not in sessions.MEMBER_MODES:
             raise ValueError(f"LumenDetector: members={members!r}, expected one of "
-                             f"{', '.join(backends.MEMBER_MODES)}")
+                             f"{', '.join(sessions.MEMBER_MODES)}")
         self.postprocess, self.members = postprocess, members
         self.rule = decision if isinstance(decision, DecisionRule) else DecisionRule.from_dict(decision)
         self.onnx_path, self.manifest = load_model_manifest(resolve_model_path(model_path))
@@ -170,7 +170,7 @@ class LumenDetector:
         self._warm_up()
 
     def _open(self, backend: str, precision: str,
-              providers: list[str] | None) -> tuple[backends.Session, backends.Choice]:
+              providers: list[str] | None) -> tuple[sessions.Session, backends.Choice]:
         """The session of the fastest usable runtime (see deploy.backends), checked against the
         manifest (sha256 of a variant file, graph inputs/outputs, ONNX metadata)."""
         m, folder = self.manifest, self.onnx_path.parent

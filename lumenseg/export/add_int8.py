@@ -24,7 +24,7 @@ from pathlib import Path
 import numpy as np
 from omegaconf import OmegaConf
 
-from deploy import backends
+from deploy import backends, runtime_support
 from deploy.manifest import MODEL_NAME, sha256_file
 from deploy.plumbing.commands import ArgumentParser, argparse_command
 from deploy.plumbing.config import CONFIG_DIR
@@ -68,7 +68,7 @@ def _judge(path: Path, w: Windows, ref: np.ndarray, rules: _Rules) -> dict:
     """Every INT8 runtime of this machine on ``w`` against ``ref`` (entries; sessions dropped)."""
     ref_dsc = median_dsc(ref, w.masks, rules.threshold)
     out = {}
-    here = backends.machine_runtimes()
+    here = runtime_support.machine_runtimes()
     for k in INT8_RUNTIMES:
         b, p = k.split("/")
         entry = {"model": f"{INT8_FOLDERS['nncf']}/{MODEL_NAME}", "method": "nncf",
@@ -117,7 +117,7 @@ def add_int8(folder: str | Path, calib_root: str | Path, data_root: str | Path,
         # same-run comparison): the INT8 files and the folder's passed FP32 runtimes
         sessions = {"onnxruntime/fp32": ref_s}
         old = manifest.get("checks") or {}
-        here = backends.machine_runtimes()
+        here = runtime_support.machine_runtimes()
         for k in ("openvino/fp32", "openvino/bf16"):
             if (old.get(k) or {}).get("passed") and not here.get(k):
                 b, p = k.split("/")

@@ -27,7 +27,7 @@ from pathlib import Path
 import numpy as np
 import onnx
 
-from deploy import backends
+from deploy import backends, runtime_support, sessions
 from deploy.manifest import MODEL_NAME, sha256_file
 from lumenseg.export.folder import save_onnx
 from lumenseg.export.options import INT8_METHODS, wanted_runtimes
@@ -192,7 +192,7 @@ def make_int8_files(out: Path, fp32_path: Path, manifest: dict, calib_x: np.ndar
     return files, skipped
 
 
-def _probs(session: backends.Session, x: np.ndarray, batch: int = 8) -> np.ndarray:
+def _probs(session: sessions.Session, x: np.ndarray, batch: int = 8) -> np.ndarray:
     return np.concatenate([session.run(x[i:i + batch]).astype(np.float32)
                            for i in range(0, len(x), batch)])
 
@@ -243,7 +243,7 @@ def _candidate_files(out: Path, onnx_path: Path, manifest: dict, wanted: list[st
 
 
 def _check_file(entry: dict, path: Path, backend: str, precision: str, w: Windows,
-                pt: np.ndarray, pt_dsc: float, rules: _Rules) -> backends.Session | None:
+                pt: np.ndarray, pt_dsc: float, rules: _Rules) -> sessions.Session | None:
     """Run one file on one runtime and judge it against PyTorch (fills ``entry``); the session,
     or None when the runtime cannot run the graph."""
     try:
@@ -291,11 +291,11 @@ def check_runtimes(out: Path, onnx_path: Path, manifest: dict, w: Windows, pt: n
     rules = _Rules.from_config(float(manifest["threshold"]), cfg_get)
     wanted = wanted_runtimes(cfg_get("runtimes", "fp32"))
     pt_dsc = median_dsc(pt, w.masks, rules.threshold)
-    here = backends.machine_runtimes()
+    here = runtime_support.machine_runtimes()
     attempts: list[dict] = []
     files, int8_skipped = _candidate_files(out, onnx_path, manifest, wanted, calib_x, cfg_get)
     checks: dict[str, dict] = {}
-    sessions: dict[str, backends.Session] = {}
+    sessions: dict[str, sessions.Session] = {}
     for k in wanted:
         b, p = k.split("/")
         cands = files.get("int8" if p == "int8" else "fp32", {})

@@ -11,12 +11,14 @@ import numpy as np
 import pytest
 
 import deploy.backends as backends
+import deploy.runtime_support as runtime_support
+import deploy.sessions as sessions
 from deploy import LumenDetector
 from deploy.manifest import ManifestError, load_model_manifest
 from deploy.runtime_support import BackendError
 from lumenseg.export.export import export_model
 
-HAVE_OV = backends.openvino_status()[0]
+HAVE_OV = runtime_support.openvino_status()[0]
 needs_ov = pytest.mark.skipif(not HAVE_OV, reason="openvino not installed (pip install .[fast])")
 FRAME = np.zeros((32, 32, 3), np.uint8)
 
@@ -89,7 +91,7 @@ def test_failed_or_missing_check_is_refused(exported, tmp_path, monkeypatch):
     # the parity refusal must hold on any CPU: claim bf16 runs here (a CPU without native bf16
     # would refuse openvino/bf16 for that reason first, before reading its check)
     if HAVE_OV:
-        here = dict(backends.machine_runtimes(), **{"openvino/bf16": ""})
+        here = dict(runtime_support.machine_runtimes(), **{"openvino/bf16": ""})
         monkeypatch.setattr(backends, "machine_runtimes", lambda: here)
     out = tmp_path / "copy"
     shutil.copytree(exported[0], out)
@@ -114,7 +116,7 @@ def test_failed_or_missing_check_is_refused(exported, tmp_path, monkeypatch):
 
 def test_runtime_this_machine_cannot_run(exported, monkeypatch, caplog):
     out, _ = exported
-    real = backends.machine_runtimes()
+    real = runtime_support.machine_runtimes()
     fake = {k: ("openvino is not installed (test)" if k.startswith("openvino") else v)
             for k, v in real.items()}
     monkeypatch.setattr(backends, "machine_runtimes", lambda: fake)
@@ -173,7 +175,7 @@ def test_openvino_ensemble_members_in_parallel_match_the_graph(exported):
             continue
         graph = LumenDetector(out, threads=2, backend=b, precision=p, members="graph")
         auto = LumenDetector(out, threads=2, backend=b, precision=p)  # members=auto
-        split = backends.ensemble_split(ov.Core().read_model(str(out / c["model"])))
+        split = sessions.ensemble_split(ov.Core().read_model(str(out / c["model"])))
         if split is None:
             with pytest.raises(BackendError, match="members=parallel needs an ensemble graph"):
                 LumenDetector(out, threads=2, backend=b, precision=p, members="parallel")
@@ -205,6 +207,6 @@ def test_members_parallel_needs_an_ensemble_graph(tmp_path):
                           [helper.make_tensor_value_info("y", TensorProto.FLOAT, [1, 3, 3, 8, 8])])
     path = tmp_path / "m.onnx"
     onnx.save(helper.make_model(g, opset_imports=[helper.make_opsetid("", 18)]), str(path))
-    assert not backends.OpenVinoSession(path, threads=2, members="auto").parallel
+    assert not sessions.OpenVinoSession(path, threads=2, members="auto").parallel
     with pytest.raises(BackendError, match="members=parallel needs an ensemble graph"):
-        backends.OpenVinoSession(path, threads=2, members="parallel")
+        sessions.OpenVinoSession(path, threads=2, members="parallel")
