@@ -37,12 +37,7 @@ from pathlib import Path
 import numpy as np
 
 ROOT = Path(__file__).resolve().parents[1]
-for p in (ROOT, ROOT / "benchmarks"):
-    if str(p) not in sys.path:
-        sys.path.insert(0, str(p))
-
-from real_frames import _Darkest, _fmt, _TorchDetector, score_cases, summary  # noqa: E402
-
+from benchmarks.real_frames import DarkestBaseline, TorchDetector, fmt_cell, score_cases, summary  # noqa: E402
 from deploy.plumbing.config import CONFIG_DIR  # noqa: E402
 from lumenseg.data.format import DatasetError, load_dataset, write_json_atomic  # noqa: E402
 
@@ -137,16 +132,16 @@ def run(a) -> dict:
     ds = load_dataset(data)
     test_cases = [ds.case(c) for c in test]
     results: dict[str, dict] = {}
-    for name, det in (("zero_shot", _TorchDetector(a.model)), ("darkest", _Darkest())):
+    for name, det in (("zero_shot", TorchDetector(a.model)), ("darkest", DarkestBaseline())):
         rows = score_cases(det, test_cases)
         results[name] = {"summary": _row(summary(rows), rows)}
     for name in VARIANTS:
         tr = train_variant(name, a, data, user, test, src)
-        rows = score_cases(_TorchDetector(tr["run_dir"]), test_cases)
+        rows = score_cases(TorchDetector(tr["run_dir"]), test_cases)
         results[name] = {"train": tr, "summary": _row(summary(rows), rows)}
         s = results[name]["summary"]
-        print(f"{name}: median DSC {_fmt(s['dsc_median'], '.3f')}, median centre error "
-              f"{_fmt(s['center_error_px_median'])} px (trained in {tr['seconds']} s)", flush=True)
+        print(f"{name}: median DSC {fmt_cell(s['dsc_median'], '.3f')}, median centre error "
+              f"{fmt_cell(s['center_error_px_median'])} px (trained in {tr['seconds']} s)", flush=True)
     n_user = sum(len(ds.case(c).frames) for c in user)
     return {"when": time.strftime("%Y-%m-%d %H:%M UTC", time.gmtime()),
             "machine": f"{platform.platform()}, {os.cpu_count()} CPUs, {a.threads} torch thread(s)",
@@ -201,9 +196,9 @@ def main(argv: list[str] | None = None) -> int:
     print(f"{'model':>18} | median DSC (IQR) | median centre error px (IQR) | mean | no centre")
     for n, r in out["results"].items():
         s = r["summary"]
-        print(f"{n:>18} | {_fmt(s['dsc_median'], '.3f')} ({_fmt(s['dsc_iqr'], '.3f')}) | "
-              f"{_fmt(s['center_error_px_median'])} ({_fmt(s['center_error_px_iqr'])}) | "
-              f"{_fmt(s['center_error_px_mean'])} | {s['frames_without_centre']}/{s['n_frames']}")
+        print(f"{n:>18} | {fmt_cell(s['dsc_median'], '.3f')} ({fmt_cell(s['dsc_iqr'], '.3f')}) | "
+              f"{fmt_cell(s['center_error_px_median'])} ({fmt_cell(s['center_error_px_iqr'])}) | "
+              f"{fmt_cell(s['center_error_px_mean'])} | {s['frames_without_centre']}/{s['n_frames']}")
     print(f"wrote {a.out}")
     return 0
 

@@ -24,12 +24,11 @@ import sys
 from pathlib import Path
 
 ROOT = Path(__file__).resolve().parents[1]
-sys.path.insert(0, str(ROOT))
 
 import numpy as np  # noqa: E402
 import torch  # noqa: E402
-from val_fullsize import paired_median_diff, score_frames  # noqa: E402
 
+from benchmarks.val_fullsize import paired_median_diff, score_frames  # noqa: E402
 from deploy.detector import TTA_FLIPS  # noqa: E402
 from deploy.plumbing.fileio import write_json_atomic  # noqa: E402
 from lumenseg.data.format import load_dataset  # noqa: E402

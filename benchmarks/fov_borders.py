@@ -30,7 +30,6 @@ import cv2
 import numpy as np
 
 ROOT = Path(__file__).resolve().parents[1]
-sys.path.insert(0, str(ROOT))
 from deploy.fov import FovTracker, fov_of_frame, scope_border  # noqa: E402
 from tests.helpers.fov_frames import DEGRADATIONS, KINDS, frame  # noqa: E402
 

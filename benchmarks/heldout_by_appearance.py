@@ -24,7 +24,6 @@ import sys
 from pathlib import Path
 
 ROOT = Path(__file__).resolve().parents[1]
-sys.path.insert(0, str(ROOT))
 
 from deploy.plumbing.fileio import write_json_atomic, write_text_atomic  # noqa: E402
 

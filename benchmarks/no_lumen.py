@@ -23,7 +23,6 @@ from pathlib import Path
 import numpy as np
 
 ROOT = Path(__file__).resolve().parents[1]
-sys.path.insert(0, str(ROOT))
 
 from deploy import LumenDetector  # noqa: E402
 from deploy.plumbing.fileio import write_json_atomic  # noqa: E402

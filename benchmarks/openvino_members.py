@@ -22,7 +22,6 @@ from pathlib import Path
 import numpy as np
 
 ROOT = Path(__file__).resolve().parents[1]
-sys.path.insert(0, str(ROOT))
 
 from deploy.plumbing.fileio import write_json_atomic  # noqa: E402
 from deploy.sessions import ensemble_split  # noqa: E402

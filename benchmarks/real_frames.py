@@ -45,8 +45,6 @@ from pathlib import Path
 import numpy as np
 
 ROOT = Path(__file__).resolve().parents[1]
-if str(ROOT) not in sys.path:
-    sys.path.insert(0, str(ROOT))
 
 from deploy.darkest import DarkestRegionDetector  # noqa: E402
 from deploy.fov import FovTracker  # noqa: E402
@@ -66,7 +64,7 @@ class InputError(ValueError):
 
 
 # -------------------------------------------------------------------------------- detectors
-class _TorchDetector:
+class TorchDetector:
     """Torch weights through the deploy preprocessing, the checkpoint's threshold and the FOV."""
 
     def __init__(self, path: str) -> None:
@@ -114,7 +112,7 @@ class _DeployDetector:
         return bool(d.found), (d.mask if d.found else np.zeros(frame.shape[:2], np.uint8))
 
 
-class _Darkest:
+class DarkestBaseline:
     runtime = "numpy/opencv"
 
     def __init__(self) -> None:
@@ -134,7 +132,7 @@ def make_detector(path: str, backend: str = "auto", precision: str = "auto"):
         raise InputError(f"--model {path}: no such file or folder")
     if path == "reference" or (p / "manifest.json").is_file():
         return _DeployDetector(path, backend, precision)
-    return _TorchDetector(path)
+    return TorchDetector(path)
 
 
 # -------------------------------------------------------------------------------- scoring
@@ -286,7 +284,7 @@ def run(a) -> dict:
         sets["synthetic_heldout"] = synth_cases(a.synth, a.synth_cases)
     if not sets:
         raise InputError("nothing to measure (--no-real and no --synth)")
-    dets = {"darkest": _Darkest()}
+    dets = {"darkest": DarkestBaseline()}
     for name, path in specs.items():
         dets[name] = make_detector(path, a.backend, a.precision)
     t0 = time.perf_counter()
@@ -304,7 +302,7 @@ def run(a) -> dict:
             "seconds": round(time.perf_counter() - t0, 1), "sets": results}
 
 
-def _fmt(v, spec=".1f"):
+def fmt_cell(v, spec=".1f"):
     return "-" if v is None else format(v, spec)
 
 
@@ -315,8 +313,8 @@ def _pct(v):
 def _line(name: str, s: dict) -> str:
     return (f"{name:>22} | {s['n_lumen']:>3}/{s['n_empty']:<3} | {_pct(s['found_rate']):>5} | "
             f"{_pct(s['within_10pct']):>5} ({s['within_10pct_frames']}) | "
-            f"{_fmt(s['center_error_pct_width_median']):>5} | "
-            f"{_fmt(s['dsc_lumen_median'], '.2f'):>5} | {_pct(s['no_lumen_fp_rate']):>5}")
+            f"{fmt_cell(s['center_error_pct_width_median']):>5} | "
+            f"{fmt_cell(s['dsc_lumen_median'], '.2f'):>5} | {_pct(s['no_lumen_fp_rate']):>5}")
 
 
 def main(argv: list[str] | None = None) -> int:

@@ -32,8 +32,6 @@ import tempfile
 from pathlib import Path
 
 ROOT = Path(__file__).resolve().parents[1]
-if str(ROOT) not in sys.path:
-    sys.path.insert(0, str(ROOT))
 
 LABELS = ROOT / "benchmarks" / "data" / "real_frames"
 SPLITS = ("tuning", "heldout")

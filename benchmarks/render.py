@@ -20,14 +20,12 @@ for _v in ("OMP_NUM_THREADS", "OPENBLAS_NUM_THREADS", "MKL_NUM_THREADS", "NUMEXP
 
 import argparse  # noqa: E402
 import platform  # noqa: E402
-import sys  # noqa: E402
 import time  # noqa: E402
 from pathlib import Path  # noqa: E402
 
 import cv2  # noqa: E402
 import numpy as np  # noqa: E402
 
-sys.path.insert(0, str(Path(__file__).resolve().parents[1]))
 from deploy.plumbing.fileio import write_json_atomic  # noqa: E402
 from servo.world.phantom import paper_phantom  # noqa: E402
 from servo.world.render import Renderer  # noqa: E402

@@ -14,11 +14,9 @@ from __future__ import annotations
 
 import argparse
 import statistics
-import sys
 from pathlib import Path
 
 ROOT = Path(__file__).resolve().parents[1]
-sys.path.insert(0, str(ROOT))
 
 from deploy.plumbing.fileio import write_json_atomic  # noqa: E402
 from deploy.preprocess import image_hw, probability_mask, resize_mask  # noqa: E402

@@ -3,13 +3,12 @@
 from __future__ import annotations
 
 import json
-import sys
 from pathlib import Path
 
-ROOT = Path(__file__).resolve().parents[1]
-sys.path.insert(0, str(ROOT / "benchmarks"))
+import benchmarks.heldout_by_appearance as hba
 
-import heldout_by_appearance as hba  # noqa: E402
+ROOT = Path(__file__).resolve().parents[1]
+
 
 
 def test_medians_per_appearance_subset(tmp_path: Path) -> None:
@@ -37,7 +36,7 @@ def test_medians_per_appearance_subset(tmp_path: Path) -> None:
 def test_target_resize_round_trip(tmp_path: Path) -> None:
     """benchmarks/target_resize.py: the coverage target loses less than nearest sampling, and
     an input at the frames' own size loses nothing."""
-    import target_resize
+    from benchmarks import target_resize
 
     from tests.helpers.data import make_toy_dataset
 
@@ -57,8 +56,8 @@ def test_val_fullsize_scores_a_checkpoint_on_the_val_frames(tmp_path: Path) -> N
     checkpoint and the run's splits (an untrained model scores something in [0, 1] on every
     val frame; a bad NAME=MODEL argument is refused)."""
     import pytest
-    import val_fullsize
 
+    from benchmarks import val_fullsize
     from lumenseg.data.format import load_dataset
     from lumenseg.data.splits import make_splits, save_splits, split_items
     from lumenseg.models import build_model
@@ -92,7 +91,7 @@ def test_label_depth_scores_labellings_and_models(tmp_path: Path) -> None:
     import shutil
 
     import cv2
-    import label_depth
+    from benchmarks import label_depth
     import numpy as np
 
     from lumenseg.data.format import load_dataset
@@ -129,7 +128,7 @@ def test_flip_tta_is_flip_equivariant_and_scores_every_frame(tmp_path: Path) -> 
     """benchmarks/flip_tta.py: averaging over the four flips makes any model's output flip
     with its input (which a wrong flip-back breaks), the plain kind is the model itself, and
     every test frame is scored."""
-    import flip_tta
+    from benchmarks import flip_tta
     import torch
 
     from lumenseg.data.format import load_dataset

@@ -5,7 +5,6 @@ split by source."""
 from __future__ import annotations
 
 import json
-import sys
 from pathlib import Path
 
 import cv2
@@ -13,16 +12,14 @@ import numpy as np
 import pytest
 import torch
 
+from benchmarks import finetune_recipe, real_frames
 from deploy.fov import circle_fov
 from lumenseg.data.format import write_case, write_dataset_json
 from lumenseg.models import build_model
 from lumenseg.training.checkpoint import save_checkpoint
 
 ROOT = Path(__file__).resolve().parents[1]
-sys.path.insert(0, str(ROOT / "benchmarks"))
 
-import finetune_recipe  # noqa: E402
-import real_frames  # noqa: E402
 
 H, W = 64, 80
 
@@ -229,7 +226,7 @@ def _source_repo(tmp: Path) -> tuple[Path, Path]:
 
 
 def test_real_frames_fetch_rebuilds_and_imports(tmp_path, capsys):
-    import real_frames_fetch
+    from benchmarks import real_frames_fetch
 
     repo, labels = _source_repo(tmp_path)
     out = tmp_path / "out"
@@ -252,7 +249,7 @@ def test_real_frames_fetch_rebuilds_and_imports(tmp_path, capsys):
 @pytest.mark.parametrize("breakage", ["commit", "file", "blob", "nogit"])
 def test_real_frames_fetch_refuses_a_wrong_source_exit_2_nothing_written(tmp_path, capsys,
                                                                         breakage):
-    import real_frames_fetch
+    from benchmarks import real_frames_fetch
 
     repo, labels = _source_repo(tmp_path)
     doc = json.loads((labels / "sources.json").read_text())

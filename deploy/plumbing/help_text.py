@@ -117,10 +117,10 @@ def command_help(prog: str, config_name: str, argv: Sequence[str]) -> str:
     from omegaconf import OmegaConf
 
     from deploy.plumbing.config import CONFIG_DIR
-    from deploy.plumbing.preflight import _flag_value, split_argv
+    from deploy.plumbing.preflight import flag_value, split_argv
 
     flags, args = split_argv(argv)
-    extra = _flag_value(flags, ("--config-dir", "-cd"))
+    extra = flag_value(flags, ("--config-dir", "-cd"))
     dirs = [CONFIG_DIR] + ([Path(extra).absolute()] if extra else [])
     search = [f"hydra.searchpath=[file://{dirs[1]}]"] if extra else []
     groups = [a for a in args if "=" in a and not a.startswith("hydra") and "." not in a.split("=")[0]]

@@ -66,7 +66,7 @@ def flags_first(argv: Sequence[str]) -> list[str]:
     return [argv[0], *flags, *overrides]
 
 
-def _flag_value(flags: Sequence[str], names: tuple[str, ...]) -> str | None:
+def flag_value(flags: Sequence[str], names: tuple[str, ...]) -> str | None:
     for i, a in enumerate(flags):
         name, eq, val = a.partition("=")
         if name in names:
@@ -161,7 +161,7 @@ def preflight(config_dir: Path, config_name: str, argv: Sequence[str],
         parsed = OverridesParser.create().parse_overrides(list(args))
     except HydraException:
         return  # a malformed override: Hydra's run names it
-    extra = _flag_value(flags, ("--config-dir", "-cd"))
+    extra = flag_value(flags, ("--config-dir", "-cd"))
     dirs = [config_dir] + ([Path(extra).absolute()] if extra else [])
     groups, values = [], []
     for o in parsed:

@@ -37,7 +37,7 @@ def build_results(task: str, seed: int, rows: list, kind: str, frame_wh, variant
 
 def write_rig_paths_figure(results: dict, out: Path) -> Path | None:
     """paths.png: the registered tracker path of each path's first trial over the path model."""
-    from servo.analysis.tables import _plt, _save
+    from servo.analysis.tables import pyplot, save_figure
     from servo.experiments.registration import path_model
 
     rows = results["trials"]
@@ -46,7 +46,7 @@ def write_rig_paths_figure(results: dict, out: Path) -> Path | None:
         first.setdefault(r["path"], r)
     if not first:
         return None
-    plt = _plt()
+    plt = pyplot()
     fig, axes = plt.subplots(2, len(first), figsize=(3.2 * len(first), 5), squeeze=False)
     for j, (p, r) in enumerate(first.items()):
         f = out / "telemetry" / r["telemetry"].replace(".csv", ".tracker.csv")
@@ -64,6 +64,6 @@ def write_rig_paths_figure(results: dict, out: Path) -> Path | None:
     axes[0, 0].legend(fontsize=7)
     fig.tight_layout()
     path = out / "paths.png"
-    _save(fig, path)
+    save_figure(fig, path)
     plt.close(fig)
     return path

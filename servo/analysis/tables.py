@@ -110,7 +110,7 @@ def write_table(results: dict, path: Path) -> Path:
     return write_text_atomic(path, "\n".join(lines) + "\n")
 
 
-def _plt():
+def pyplot():
     import matplotlib
 
     matplotlib.use("Agg")
@@ -119,14 +119,14 @@ def _plt():
     return plt
 
 
-def _save(fig, path: Path) -> None:
+def save_figure(fig, path: Path) -> None:
     with atomic_path(path, suffix=path.suffix) as tmp:
         fig.savefig(tmp, dpi=110)
 
 
 def write_figures(results: dict, out: Path, plain: dict) -> list[Path]:
     """response.png (centring, like Fig. 8) or paths.png (navigation, like Fig. 9)."""
-    plt = _plt()
+    plt = pyplot()
     rows = results["trials"]
     if not rows:
         return []
@@ -148,7 +148,7 @@ def write_figures(results: dict, out: Path, plain: dict) -> list[Path]:
         ax.legend(fontsize=8)
         fig.tight_layout()
         path = out / "response.png"
-        _save(fig, path)
+        save_figure(fig, path)
         plt.close(fig)
         return [path]
     from servo.rigs.simulated import build_sim_rig
@@ -174,6 +174,6 @@ def write_figures(results: dict, out: Path, plain: dict) -> list[Path]:
     axes[0, 0].legend(fontsize=8)
     fig.tight_layout()
     path = out / "paths.png"
-    _save(fig, path)
+    save_figure(fig, path)
     plt.close(fig)
     return [path]

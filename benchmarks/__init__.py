@@ -1,0 +1,1 @@
+"""Benchmarks: speed and accuracy measurements that write JSON to benchmarks/results/ (never asserted in tests). Run from the repository root: `python benchmarks/NAME.py` or `python -m benchmarks.NAME`."""
