@@ -82,6 +82,13 @@ def write_frames(frames: dict[str, Frame], out: Path, tool: str, annotation_file
                                f"image is {img.shape[0]}x{img.shape[1]}")
         return img
 
+    for by_idx in groups.values():  # every image there before anything is written
+        for fr in by_idx.values():
+            if fr.image is None and (fr.n_regions > 0 or empty == "empty"):
+                try:
+                    _find_image(fr.file, image_dirs)
+                except DatasetError as e:
+                    raise DatasetError(f"{annotation_file}: {e}") from None
     for base, by_idx in sorted(groups.items()):
         keep = {i: f for i, f in by_idx.items() if f.n_regions > 0 or empty == "empty"}
         runs = consecutive_runs(keep)

@@ -1,4 +1,5 @@
-"""``lumenseg-data``: check a dataset, or import videos / flat folders / CVC / annotation-tool
+"""``lumenseg-data``: check a dataset, extract frames for labelling (pre-labelled by a model if
+asked), or import videos / flat folders / CVC / annotation-tool
 exports (VIA, labelme, COCO, CVAT) into the format."""
 
 from __future__ import annotations
@@ -10,8 +11,10 @@ from deploy.plumbing.commands import BAD_INPUT, ArgumentParser, argparse_command
 from lumenseg.data.annotation_import import EMPTY_POLICIES, import_annotations
 from lumenseg.data.case_fov import parse_fov_option
 from lumenseg.data.check import check_dataset, format_report
+from lumenseg.data.frames import extract_frames
 from lumenseg.data.importers import import_cvc, import_flat, import_video
 from lumenseg.data.limits import DEFAULT_MAX_PIXELS, pixel_limit
+from lumenseg.data.prelabel import FORMATS as PRELABEL_FORMATS
 
 FOV_HELP = ("field of view, outside which labels are cleared: auto (detected per video, default), "
             "none (labels as drawn), a JSON spec such as '{\"kind\": \"circle\", \"cx\": 320, "
@@ -30,6 +33,17 @@ def _parser() -> argparse.ArgumentParser:
                    help="window length the data is for; 1 makes cases of < 3 frames a warning")
     c.add_argument("--json", dest="json_out", help="also write the report as JSON to this file")
     c.add_argument("--max-pixels", type=int, default=DEFAULT_MAX_PIXELS, help=MAX_PIXELS_HELP)
+    fr = sub.add_parser("frames", help="extract frames of a video or frame folder for labelling, "
+                        "optionally pre-labelled by a model (lumenseg/data/frames.py)")
+    fr.add_argument("source", help="video file, folder of frames, or a quoted glob")
+    fr.add_argument("--out", required=True, help="new folder: images/, frames.json, annotations")
+    fr.add_argument("--every", type=int, default=1, help="keep every N-th frame (default 1)")
+    fr.add_argument("--prelabel", help="model folder, reference or .onnx whose lumen is written "
+                    "as editable polygons")
+    fr.add_argument("--format", dest="fmt", choices=PRELABEL_FORMATS,
+                    help="annotation tool of the pre-labels (with --prelabel)")
+    fr.add_argument("--epsilon", type=float, default=1.0,
+                    help="polygon simplification tolerance in px (0: every contour vertex)")
     imp = sub.add_parser("import", help="import data into the standard format, then check it")
     isub = imp.add_subparsers(dest="kind", required=True)
     v = isub.add_parser("video", help="a video file (mp4/avi) + a folder of per-frame masks")
@@ -94,6 +108,14 @@ def _check(path: str, frames: int, json_out: str | None = None,
 def _run(args: argparse.Namespace) -> int:
     if args.cmd == "check":
         return _check(args.path, args.frames, args.json_out, args.max_pixels)
+    if args.cmd == "frames":
+        doc = extract_frames(args.source, args.out, args.every, args.prelabel, args.fmt,
+                             args.epsilon)
+        found = sum(r.get("prelabel", {}).get("found", False) for r in doc["frames"])
+        print(f"wrote {doc['n_frames']} frames to {args.out}/images"
+              + (f"; pre-labels ({args.fmt}) on {found} of them; after correcting: "
+                 f"{doc['prelabel']['import']}" if doc["prelabel"] else ""))
+        return 0
     fov = parse_fov_option(args.fov)
     ow = args.overwrite
     with pixel_limit(args.max_pixels):
