@@ -9,7 +9,8 @@ Training frames come from ``--tuning`` only (the real set's tuning split), drawn
 (the 10 are among the 25, ...), round-robin over the sources (the case id before its first ``-``).
 Each training is the reference recipe (``experiment=reference``: SF+MF two-branch network, 160 px)
 trained jointly for a fixed number of optimizer steps (``--steps``, batch 8), so every point
-costs the same; 20 % of the chosen frames are its validation frames (the kept checkpoint).
+costs the same, and scored at its last step (no checkpoint choice: the 20 % of the chosen frames
+that the trainer keeps for validation are only logged). A still is a case of 3 identical frames.
 Scores are on ``--heldout`` (never trained on, and no choice of this script reads them), per
 frame: DSC, centre error (px and % of the frame width; frames where the model finds nothing have
 none and count against the found rate), found rate (a non-empty mask on a frame with a lumen).
@@ -204,7 +205,7 @@ def main(argv: list[str] | None = None) -> int:
                 lr = a.lr_finetune if init == "reference" else a.lr_scratch
                 run_dir = train(data, a.runs, name, init, n, a.steps, lr,
                                 a.runs / f"{name}.log")
-                model, meta = load_model(run_dir)
+                model, meta = load_model(run_dir / "checkpoint_latest.pt")  # the last step
                 run = str(run_dir)
             res = score(model, meta, a.heldout)
             pt = {"n_frames": n, "init": init, "run": run, "train_cases": order[:n],

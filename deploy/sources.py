@@ -90,7 +90,8 @@ def check_images(files: list[Path]) -> tuple[int, int]:
 def open_video(source: str) -> cv2.VideoCapture:
     """A video file path or a camera index ("0", "1", ...), opened."""
     if kind_of(source) == "video" and not Path(source).exists():
-        raise SourceError(f"{source}: no such video file, folder or camera index")
+        raise SourceError(f"cannot open video file {source!r}: no such file, folder or camera "
+                          "index")
     cap = cv2.VideoCapture(int(source)) if source.isdigit() else cv2.VideoCapture(source)
     if not cap.isOpened():
         what = "camera index" if source.isdigit() else "video file"
