@@ -1,9 +1,10 @@
 # @package evaluate
 # Test-set evaluation settings, shared by lumenseg-evaluate and lumenseg-ablate (cfg.evaluate.*).
-models:                       # model key -> run folder (its checkpoint_<checkpoint>.pt) or a .pt file
+models:                       # model key -> run folder (its checkpoint_<checkpoint>.pt), a .pt file, or an exported model folder / .onnx / reference (scored through deploy.LumenDetector)
   sf: ${runs_dir}/${name}/sf/final
   mf: ${runs_dir}/${name}/mf/final
   ensemble: ${runs_dir}/${name}/ensemble/final
+cases: test                   # test: the held-out test cases of runs/<name>/splits.json | all: every frame of data.root (a test-only dataset, no splits)
 baselines: [darkest]          # classical detectors scored beside the networks (deploy/darkest.py); [] = none
 checkpoint: final             # final | best | latest (of each run folder)
 batch_size: 8

@@ -34,7 +34,8 @@ def baseline_rows(name: str, ds, items: Sequence[tuple[str, int]], gt_of) -> lis
         if c != last:
             det, last = DarkestRegionDetector(), c
         d = det.update(read_image(ds.case(c).image_path(f)))
-        rows.append({"case": c, "frame": f, **scoring.frame_scores(d.mask, gt_of(c, f))})
+        rows.append({"case": c, "frame": f, **scoring.frame_scores(d.mask, gt_of(c, f)),
+                     "found": bool(d.found)})
     return rows
 
 

@@ -18,6 +18,7 @@ from torch.utils.data import DataLoader
 from deploy.plumbing.fileio import atomic_path, write_json_atomic
 from deploy.plumbing.runlock import run_lock
 from deploy.preprocess import image_hw, probability_mask
+from deploy.reference import resolve_model_path
 from lumenseg.data.case_fov import case_fov_mask
 from lumenseg.data.dataset import SequenceDataset
 from lumenseg.data.format import DatasetError, read_image, read_json, read_mask
@@ -29,6 +30,12 @@ from lumenseg.evaluation.baseline import (
     baseline_rows,
     baseline_section,
     check_baselines,
+)
+from lumenseg.evaluation.deployed import (
+    detector_entry,
+    is_model_folder,
+    model_key,
+    predict_detector,
 )
 from lumenseg.paths import repo_commit
 from lumenseg.training.checkpoint import CheckpointError, checkpoint_path, load_model
@@ -48,18 +55,40 @@ class EvaluationError(ValueError):
     """Bad input for the evaluation, found before any work starts."""
 
 
-def preflight(cfg: DictConfig) -> dict:
-    """Validate splits, test set and checkpoints; return what the evaluation needs."""
+CASES = ("test", "all")  # evaluate.cases
+
+
+def model_specs(cfg: DictConfig) -> dict:
+    """{name: run folder, checkpoint, model folder or .onnx}: ``model_path=`` alone when given
+    (named ``reference`` or after its folder), else ``evaluate.models`` (None values skipped)."""
+    mp = OmegaConf.select(cfg, "model_path", default=None)
+    if mp is not None:
+        return {model_key(str(mp)): str(mp)}
+    return {k: v for k, v in dict(cfg.evaluate.models).items() if v is not None}
+
+
+def _frames(cfg: DictConfig, torch_kinds: list[str]) -> tuple:
+    """(splits or None, splits path or None, dataset, items) of ``evaluate.cases``."""
     from lumenseg.training.validate import check_data
 
-    ev = cfg.evaluate
-    check_data(cfg, [k for k, v in dict(ev.models).items() if v is not None])
+    cases = str(OmegaConf.select(cfg, "evaluate.cases", default="test"))
+    if cases not in CASES:
+        raise EvaluationError(f"evaluate.cases={cases}: expected one of {', '.join(CASES)}")
+    if cases == "all":  # a test-only dataset: every frame, no splits, windows padded at starts
+        check_data(cfg, [])
+        ds = _load_dataset(cfg.data.root)
+        items = [(c.case_id, f) for c in ds.cases for f in c.frames]
+        if not items:
+            raise EvaluationError(f"data.root={cfg.data.root}: the dataset has no frames")
+        return None, None, ds, items
+    check_data(cfg, torch_kinds)
     splits_path = ensure_splits(cfg.data, cfg.runs_dir, cfg.name)  # leaks -> DatasetError
     splits = load_splits(splits_path)
     ds = _load_dataset(cfg.data.root)
     ds_ids = {c.case_id for c in ds.cases}
     if not splits["test"]:
-        raise EvaluationError(f"{splits_path}: the test set has no cases")
+        raise EvaluationError(f"{splits_path}: the test set has no cases (score a test-only "
+                              "dataset with evaluate.cases=all)")
     missing = sorted(set(splits["test"]) - ds_ids)
     if missing:
         raise EvaluationError(f"{splits_path}: test cases {missing} are not in {cfg.data.root}")
@@ -67,17 +96,33 @@ def preflight(cfg: DictConfig) -> dict:
     if not items:
         raise EvaluationError(
             f"{splits_path}: the test cases {splits['test']} have no frames in {cfg.data.root}")
+    return splits, splits_path, ds, items
+
+
+def preflight(cfg: DictConfig) -> dict:
+    """Validate splits (or ``evaluate.cases=all``), frames and models; return what the
+    evaluation needs."""
+    ev = cfg.evaluate
+    specs = model_specs(cfg)
+    torch_kinds = [k for k, v in specs.items() if not is_model_folder(v)]
+    splits, splits_path, ds, items = _frames(cfg, torch_kinds)
     want = list(image_hw(cfg.data.image_size)) if cfg.data.get("image_size") is not None else None
     models = {}
-    for key, run in dict(ev.models).items():
-        if run is None:
+    for key, run in specs.items():
+        if is_model_folder(run):  # an exported model: the deployed detector (deployed.py)
+            try:
+                models[key] = detector_entry(key, run)
+            except ValueError as e:
+                where = "model_path" if OmegaConf.select(cfg, "model_path") else \
+                    f"evaluate.models.{key}"
+                raise EvaluationError(f"{where}={run}: {e}") from None
             continue
         path = checkpoint_path(run, ev.checkpoint) if Path(run).is_dir() else Path(run)
         if not path.is_file():
             raise EvaluationError(
                 f"evaluate.models.{key}: {path} does not exist: model {key!r} was never trained "
                 f"(train it, e.g. `lumenseg-train model={key} split=final name={cfg.name}`, or run "
-                f"`lumenseg-ablate`)")
+                f"`lumenseg-ablate`; an exported model is scored with model_path=FOLDER)")
         try:
             model, meta = load_model(path)
         except CheckpointError as e:
@@ -104,13 +149,20 @@ def preflight(cfg: DictConfig) -> dict:
 
 
 def checkpoint_fingerprints(cfg: DictConfig) -> dict:
-    """{model: {path, size, mtime_ns}} of the checkpoints the evaluation reads (None if missing)."""
+    """{model: {path, size, mtime_ns}} of the checkpoints (or model.onnx files) the evaluation
+    reads (None if missing)."""
     out = {}
-    for key, run in dict(cfg.evaluate.models).items():
-        if run is None:
-            continue
-        p = checkpoint_path(run, cfg.evaluate.checkpoint) if Path(run).is_dir() \
-            else Path(run)
+    for key, run in model_specs(cfg).items():
+        if is_model_folder(run):
+            try:
+                p = resolve_model_path(run)
+            except ValueError:
+                out[key] = None
+                continue
+            p = p / "model.onnx" if p.is_dir() else p
+        else:
+            p = checkpoint_path(run, cfg.evaluate.checkpoint) if Path(run).is_dir() \
+                else Path(run)
         st = p.stat() if p.is_file() else None
         out[key] = None if st is None else {"path": str(p), "size": st.st_size,
                                             "mtime_ns": st.st_mtime_ns}
@@ -156,6 +208,10 @@ def _hyperparameters(cfg: DictConfig, models: Mapping) -> dict:
         out["cv_summary"] = str(cv_summary)
     runs = {}
     for key, e in models.items():
+        if e.get("kind") == "detector":
+            runs[key] = {"checkpoint": str(e["path"]), "image_size": e["meta"]["image_size"],
+                         "exported": True, "runtime": e["meta"]["runtime"]}
+            continue
         conf = Path(e["path"]).parent / "config.yaml"
         info = {"checkpoint": str(e["path"]), "image_size": list(image_hw(e["meta"]["image_size"])),
                 "filters": list(e["meta"].get("filters", [])), "split": e["meta"].get("split")}
@@ -220,6 +276,30 @@ def run_evaluation(cfg: DictConfig) -> dict:
         return _run_evaluation(cfg, pre)
 
 
+def _predictions(entry: Mapping, ds, items, ev, dev, amp, gts: dict, fov_of):
+    """Yield ((case, frame), frame-size {0,1} prediction, extra row fields) of one model; the
+    ground truth of each frame is read into ``gts``; a network's mask is cleared outside the
+    case's field of view (``fov_of``; an exported model applies its detector's own)."""
+    def gt(c: str, f: int) -> np.ndarray:
+        if (c, f) not in gts:
+            gts[(c, f)] = read_mask(ds.case(c).mask_path(f))
+        return gts[(c, f)]
+
+    if entry.get("kind") == "detector":
+        for (c, f), mask, found, reason in predict_detector(entry, ds, items):
+            if mask.shape != gt(c, f).shape:
+                raise EvaluationError(f"{ds.case(c).mask_path(f)}: mask {gt(c, f).shape} but "
+                                      f"image {mask.shape}")
+            yield (c, f), mask, {"found": found, "reason": reason}
+        return
+    for (c, f), prob, thr in predict_model(entry, ds, items, int(ev.batch_size), dev, amp):
+        full = probability_mask(prob, gt(c, f).shape[:2], thr)  # the detector's rule
+        fov = fov_of(c, full.shape[:2])
+        if fov is not None:  # nothing outside the field of view is lumen (deploy.fov)
+            full = full & fov
+        yield (c, f), full, {"found": bool(full.any())}
+
+
 def _run_evaluation(cfg: DictConfig, pre: dict) -> dict:
     ev = cfg.evaluate
     out = Path(ev.out_dir)
@@ -242,26 +322,22 @@ def _run_evaluation(cfg: DictConfig, pre: dict) -> dict:
         print(f"[evaluate] {key}: {len(items)} test frames from {entry['path']}", flush=True)
         rows[key] = []
         amp = ev.amp
-        print(f"[evaluate] {key}: "
-              f"{resolve_precision(dev, amp, amp, key='evaluate').describe()}", flush=True)
-        for (c, f), prob, thr in predict_model(entry, ds, items, int(ev.batch_size), dev, amp):
-            if (c, f) not in gts:
-                gts[(c, f)] = read_mask(ds.case(c).mask_path(f))
-            gt = gts[(c, f)]
-            full = probability_mask(prob, gt.shape[:2], thr)  # the detector's rule
-            fov = fov_of(c, gt.shape[:2])
-            if fov is not None:  # nothing outside the field of view is lumen (deploy.fov)
-                full = full & fov
-            row = {"case": c, "frame": f, **scoring.frame_scores(full, gt)}
+        print(f"[evaluate] {key}: " + (entry["meta"]["runtime"] + " (deploy.LumenDetector)"
+              if entry.get("kind") == "detector"
+              else resolve_precision(dev, amp, amp, key="evaluate").describe()), flush=True)
+        for (c, f), full, extra in _predictions(entry, ds, items, ev, dev, amp, gts, fov_of):
+            row = {"case": c, "frame": f, **scoring.frame_scores(full, gts[(c, f)]), **extra}
             rows[key].append(row)
             if ev.save_predictions:
                 _write_png(out / "predictions" / key / c / f"{f:06d}.png", full)
             if (c, f) in samples:
                 samples[(c, f)]["preds"][key] = (full, row["dsc"])
+    all_cases = pre["splits"] is None
     meta = {
         "name": cfg.name, "dataset": str(ds.root), "dataset_name": ds.meta.get("name"),
-        "test_cases": list(pre["splits"]["test"]), "n_frames": len(items),
-        "splits": str(pre["splits_path"]), "commit": repo_commit(),
+        "test_cases": sorted({c for c, _ in items}) if all_cases else list(pre["splits"]["test"]),
+        "cases": "all" if all_cases else "test", "n_frames": len(items),
+        "splits": None if all_cases else str(pre["splits_path"]), "commit": repo_commit(),
         "checkpoints": checkpoint_fingerprints(cfg),
         "hyperparameters": _hyperparameters(cfg, pre["models"]),
         "definitions": scoring.__doc__.strip().splitlines()[2:],

@@ -19,11 +19,16 @@ def _p(v) -> str:
 
 
 
+def _rate(v, n) -> str:
+    return "n/a" if v is None else f"{100 * v:.0f} % of {n}"
+
+
 def results_table(summary: Mapping) -> str:
     """The paper-style table: one row per model, medians (IQR) over the test frames."""
     lines = ["| Model | frames | median DSC (IQR) | mean DSC ± std | median IoU | median precision "
-             "| median recall | median centre error px (n) | no centre: pred / GT / both empty |",
-             "|---|---|---|---|---|---|---|---|---|"]
+             "| median recall | median centre error px (n) | no centre: pred / GT / both empty "
+             "| found (frames with a lumen) | false positives (frames without) |",
+             "|---|---|---|---|---|---|---|---|---|---|---|"]
     for k in summary["models"]:
         m = summary["metrics"][k]
         d, ce = m["dsc"], m["center_error_px"]
@@ -32,7 +37,9 @@ def results_table(summary: Mapping) -> str:
             f"| {_f(d['mean'])} ± {_f(d['std'])} | {_f(m['iou']['median'])} "
             f"| {_f(m['precision']['median'])} | {_f(m['recall']['median'])} "
             f"| {_f(ce['median'], '.1f')} ({ce['n']}) "
-            f"| {ce['pred_empty_only']} / {ce['gt_empty_only']} / {ce['both_empty']} |")
+            f"| {ce['pred_empty_only']} / {ce['gt_empty_only']} / {ce['both_empty']} "
+            f"| {_rate(m.get('found_rate'), m.get('n_with_lumen'))} "
+            f"| {_rate(m.get('false_positive_rate'), m.get('n_without_lumen'))} |")
     return "\n".join(lines)
 
 
@@ -98,7 +105,9 @@ def render_report(s: Mapping) -> str:
         f"- Dataset: `{s['dataset']}` ({s.get('dataset_name')}); test cases: "
         f"{', '.join(s['test_cases'])}; {s['n_frames']} frames (every frame, scored at frame "
         "size after the network's prediction at its input size is resized back).",
-        f"- Splits: `{s['splits']}`; commit: `{s['commit']}`.",
+        (f"- Splits: `{s['splits']}`; commit: `{s['commit']}`." if s.get("splits") else
+         f"- Every frame of the dataset (`evaluate.cases=all`, no splits); commit: "
+         f"`{s['commit']}`."),
         "",
         "## Results per frame",
         "",

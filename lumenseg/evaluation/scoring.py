@@ -8,7 +8,10 @@ Definitions (pred P, ground truth G, both {0,1} masks of the same size; TP = |P 
 - recall = TP / (TP + FN): 1 when both are empty, 0 when G is empty but P is not;
 - centre error (px) = Euclidean distance between the centroids (m10/m00, m01/m00) of P and G in
   frame pixels; ``None`` when either mask is empty. Such frames are counted in
-  :func:`center_error_summary`, never silently dropped.
+  :func:`center_error_summary`, never silently dropped;
+- found rate = the share of frames with a lumen (G non-empty) where the model reported one (a
+  non-empty P, or for an exported model ``found`` of deploy.LumenDetector's "no lumen" rule);
+  false-positive rate = the share of frames without a lumen where it reported one.
 """
 
 from __future__ import annotations
@@ -49,7 +52,20 @@ def summarize_rows(rows: Iterable[Mapping]) -> dict:
     out = {m: describe([r[m] for r in rows if r[m] is not None]) for m in METRICS}
     out["n_frames"] = len(rows)
     out["center_error_px"].update(center_error_summary(rows))
+    out.update(found_summary(rows))
     return out
+
+
+def found_summary(rows: Iterable[Mapping]) -> dict:
+    """{found_rate, n_with_lumen, false_positive_rate, n_without_lumen} (rates None if no such
+    frames); a row's ``found`` defaults to a non-empty prediction."""
+    rows = list(rows)
+    found = [r.get("found", not r["pred_empty"]) for r in rows]
+    lum = [f for f, r in zip(found, rows, strict=True) if not r["gt_empty"]]
+    non = [f for f, r in zip(found, rows, strict=True) if r["gt_empty"]]
+    return {"found_rate": sum(lum) / len(lum) if lum else None, "n_with_lumen": len(lum),
+            "false_positive_rate": sum(non) / len(non) if non else None,
+            "n_without_lumen": len(non)}
 
 
 def center_error_summary(rows: Iterable[Mapping]) -> dict:
