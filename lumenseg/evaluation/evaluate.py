@@ -276,6 +276,12 @@ def run_evaluation(cfg: DictConfig) -> dict:
         return _run_evaluation(cfg, pre)
 
 
+def _dsc_by_frame(rows: Mapping[str, list[dict]]) -> dict[str, list[float]]:
+    """{name: per-frame DSC in (case, frame) order}: groups paired by frame."""
+    return {k: [r["dsc"] for r in sorted(v, key=lambda r: (r["case"], r["frame"]))]
+            for k, v in rows.items()}
+
+
 def _predictions(entry: Mapping, ds, items, ev, dev, amp, gts: dict, fov_of):
     """Yield ((case, frame), frame-size {0,1} prediction, extra row fields) of one model; the
     ground truth of each frame is read into ``gts``; a network's mask is cleared outside the
@@ -352,6 +358,10 @@ def _run_evaluation(cfg: DictConfig, pre: dict) -> dict:
     base = {b: baseline_rows(b, ds, items, gt_of) for b in ev.get("baselines") or []}
     summary["baselines"] = {b: {"metrics": scoring.summarize_rows(r), "rows": r}
                             for b, r in base.items()}
+    if base:  # networks and baselines together (paired by frame), beside the networks' tests
+        summary["tests_with_baselines"] = {**stats.compare(_dsc_by_frame(
+            {**rows, **{f"{b} (baseline)": r for b, r in base.items()}})),
+            "metric": "dsc", "unit": "frame"}
     write_json_atomic(out / "summary.json", summary)
     kw = summary["tests"]["kruskal"]
     title = f"{ds.meta.get('name', '')}: {len(items)} test frames"
@@ -367,7 +377,9 @@ def _run_evaluation(cfg: DictConfig, pre: dict) -> dict:
     report.write_report(summary, out / "report.md")
     if base:
         append_section(out / "report.md", baseline_section(
-            {b: v["metrics"] for b, v in summary["baselines"].items()}, summary["metrics"]))
+            {b: v["metrics"] for b, v in summary["baselines"].items()}, summary["metrics"])
+            + "\nThe tests with the baselines as groups (per-frame DSC):\n\n"
+            + report.tests_section(summary["tests_with_baselines"], "frame") + "\n")
     print(f"[evaluate] report: {out / 'report.md'}", flush=True)
     return summary
 

@@ -100,11 +100,14 @@ def render_report(s: Mapping) -> str:
         per_case_rows.append(f"| {c} | " + " | ".join(
             _f(s["per_case"][k].get(c)) for k in s["models"]) + " |")
     parts = [
-        f"# Lumen segmentation on the held-out test cases (`{s['name']}`)",
+        (f"# Lumen segmentation on the held-out test cases (`{s['name']}`)" if s.get("splits")
+         else f"# Lumen segmentation on every frame of the dataset (`{s['name']}`)"),
         "",
-        f"- Dataset: `{s['dataset']}` ({s.get('dataset_name')}); test cases: "
-        f"{', '.join(s['test_cases'])}; {s['n_frames']} frames (every frame, scored at frame "
-        "size after the network's prediction at its input size is resized back).",
+        f"- Dataset: `{s['dataset']}` ({s.get('dataset_name')}); "
+        + (f"test cases: {', '.join(s['test_cases'])}" if s.get("splits") else
+           f"all {len(s['test_cases'])} cases") + f"; {s['n_frames']} frames (every frame, "
+        "scored at frame size after the network's prediction at its input size is resized "
+        "back; an exported model through deploy.LumenDetector, a rejected mask as empty).",
         (f"- Splits: `{s['splits']}`; commit: `{s['commit']}`." if s.get("splits") else
          f"- Every frame of the dataset (`evaluate.cases=all`, no splits); commit: "
          f"`{s['commit']}`."),

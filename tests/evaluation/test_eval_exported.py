@@ -51,6 +51,8 @@ def test_model_folder_on_a_test_only_dataset(tmp_path):
     assert (out / "dsc_boxplot.png").is_file() and (out / "overlays.png").is_file()
     saved = json.loads((out / "summary.json").read_text())
     assert saved["hyperparameters"]["runs"]["toy"]["exported"] is True
+    kw = saved["tests_with_baselines"]["kruskal"]  # the model against the dark-region baseline
+    assert kw["n_groups"] == 2 and kw["p"] is not None and "darkest (baseline)" in report
 
 
 def test_two_exported_models_get_the_tests(tmp_path):
