@@ -1,0 +1,56 @@
+"""benchmarks/learning_curve.py: nested, source-balanced subsets; stills as 3-frame cases that
+pass the dataset check; the summary's found rate and centre error."""
+
+from __future__ import annotations
+
+import sys
+from pathlib import Path
+
+import numpy as np
+
+ROOT = Path(__file__).resolve().parents[1]
+sys.path.insert(0, str(ROOT / "benchmarks"))
+
+import learning_curve as lc  # noqa: E402
+
+
+def test_every_prefix_is_balanced_over_sources():
+    ids = [f"a-{i}" for i in range(6)] + [f"b-{i}" for i in range(3)] + ["c-0"]
+    order = lc.nested_order(ids, seed=0)
+    assert sorted(order) == sorted(ids)
+    first = [lc.source_of(c) for c in order[:3]]
+    assert sorted(first) == ["a", "b", "c"]
+    assert order == lc.nested_order(ids, seed=0) != lc.nested_order(ids, seed=1)
+
+
+def test_subset_of_stills_passes_the_mf_check(tmp_path):
+    from lumenseg.data.check import check_dataset
+    from lumenseg.data.format import write_case, write_dataset_json
+
+    rng = np.random.default_rng(0)
+    for c in ("a-1", "b-2"):
+        img = rng.integers(0, 255, (32, 32, 3), dtype=np.uint8)
+        mask = np.zeros((32, 32), np.uint8)
+        mask[8:20, 8:20] = 1
+        write_case(tmp_path / "tuning", c, [img], [mask], {"source": "test", "subject": c,
+                                                            "hue": None, "fps": None})
+    write_dataset_json(tmp_path / "tuning", "tuning", ["a-1", "b-2"])
+    sub = lc.make_subset(tmp_path / "tuning", ["b-2"], tmp_path / "sub")
+    rep = check_dataset(sub, n_frames=3)
+    assert rep.ok, rep.problems
+    from lumenseg.data.format import load_dataset
+
+    ds = load_dataset(sub)
+    assert [c.case_id for c in ds.cases] == ["b-2"] and ds.cases[0].frames == [0, 1, 2]
+
+
+def test_summary_counts_misses_against_found_rate():
+    rows = [{"dsc": 0.9, "gt_empty": False, "found": True, "center_error_px": 5.0,
+             "center_error_pct_width": 5.0},
+            {"dsc": 0.0, "gt_empty": False, "found": False, "center_error_px": None,
+             "center_error_pct_width": None},
+            {"dsc": 1.0, "gt_empty": True, "found": False, "center_error_px": None,
+             "center_error_pct_width": None}]
+    s = lc.summarize(rows)
+    assert s["found_rate"] == 0.5 and s["within_10pct_width"] == 0.5
+    assert s["median_center_error_pct_width"] == 5.0 and s["n_with_lumen"] == 2
