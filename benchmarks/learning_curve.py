@@ -147,6 +147,30 @@ def summarize(rows: list[dict]) -> dict:
             "within_10pct_width": (sum(1 for v in ce if v <= 10) / len(lum)) if lum else None}
 
 
+def rescore(out: Path, heldout: Path) -> int:
+    """Score every point of ``out`` again on ``heldout`` (its trained runs, or the reference)."""
+    from lumenseg.data.format import load_dataset
+    from lumenseg.training.checkpoint import load_model
+    from lumenseg.training.finetune import load_weights_model
+
+    doc = json.loads(out.read_text())
+    for pt in doc["points"]:
+        if pt["run"] == "models/reference":
+            model, meta = load_weights_model("reference")
+        else:
+            model, meta = load_model(Path(pt["run"]) / "checkpoint_latest.pt")
+        pt.update(score(model, meta, heldout))
+        print(f"[curve] rescored n={pt['n_frames']} {pt['init']}: "
+              f"{pt['summary']['median_dsc']:.3f}", flush=True)
+    ids = [c.case_id for c in load_dataset(heldout).cases]
+    doc["heldout_scored"] = {"root": str(heldout), "n_cases": len(ids),
+                             "per_source": {s: sum(source_of(c) == s for c in ids)
+                                            for s in sorted({source_of(c) for c in ids})},
+                             "date_utc": time.strftime("%Y-%m-%d %H:%M", time.gmtime())}
+    write(out, doc)
+    return 0
+
+
 def write(out: Path, doc: dict) -> None:
     from deploy.plumbing.fileio import write_json_atomic
 
@@ -164,7 +188,12 @@ def main(argv: list[str] | None = None) -> int:
     ap.add_argument("--seed", type=int, default=0)
     ap.add_argument("--runs", type=Path, default=REPO / "runs" / "learning_curve")
     ap.add_argument("--out", type=Path, default=REPO / "benchmarks/results/learning_curve.json")
+    ap.add_argument("--rescore", action="store_true",
+                    help="train nothing: score every point of --out again on --heldout (all "
+                         "points on the same frames when the held-out set grew during a run)")
     a = ap.parse_args(argv)
+    if a.rescore:
+        return rescore(a.out, a.heldout)
     import torch
 
     from lumenseg.data.format import load_dataset
