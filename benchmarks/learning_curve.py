@@ -24,6 +24,7 @@ import argparse
 import json
 import math
 import os
+import shutil
 import subprocess
 import sys
 import time
@@ -73,9 +74,9 @@ def make_subset(tuning: Path, cases: list[str], out: Path) -> Path:
         for sub in ("images", "masks"):
             (dst / sub).mkdir(parents=True, exist_ok=True)
             for k in range(STILL_COPIES):
-                link = dst / sub / f"{k:06d}.png"
-                if not link.exists():
-                    link.symlink_to(src / sub / frames[0].name)
+                copy = dst / sub / f"{k:06d}.png"  # a copy: the dataset check refuses links
+                if not copy.exists():              # that leave the case folder
+                    shutil.copyfile(src / sub / frames[0].name, copy)
         meta = read_json(src / "case.json", "case.json")
         meta.update(n_frames=STILL_COPIES, still_copies=STILL_COPIES, copied_from=str(src))
         (dst / "case.json").write_text(json.dumps(meta, indent=1))

@@ -10,10 +10,10 @@ import pytest
 
 from deploy.detector import LumenDetector
 from lumenseg.data.format import read_image, read_mask
-from lumenseg.data.toy import make_toy_dataset
 from lumenseg.evaluation import scoring
 from lumenseg.evaluation.evaluate import EvaluationError, run_evaluation
 from tests.conftest import compose, toy_onnx
+from tests.helpers.data import make_toy_dataset
 
 
 def _cfg(tmp, *extra):
