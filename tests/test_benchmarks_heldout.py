@@ -37,7 +37,6 @@ def test_target_resize_round_trip(tmp_path: Path) -> None:
     """benchmarks/target_resize.py: the coverage target loses less than nearest sampling, and
     an input at the frames' own size loses nothing."""
     from benchmarks import target_resize
-
     from tests.helpers.data import make_toy_dataset
 
     root = make_toy_dataset(tmp_path / "ds", n_cases=2, n_frames=3, size=(60, 60))
@@ -91,9 +90,9 @@ def test_label_depth_scores_labellings_and_models(tmp_path: Path) -> None:
     import shutil
 
     import cv2
-    from benchmarks import label_depth
     import numpy as np
 
+    from benchmarks import label_depth
     from lumenseg.data.format import load_dataset
     from lumenseg.data.splits import make_splits, save_splits
     from lumenseg.models import build_model
@@ -128,9 +127,9 @@ def test_flip_tta_is_flip_equivariant_and_scores_every_frame(tmp_path: Path) -> 
     """benchmarks/flip_tta.py: averaging over the four flips makes any model's output flip
     with its input (which a wrong flip-back breaks), the plain kind is the model itself, and
     every test frame is scored."""
-    from benchmarks import flip_tta
     import torch
 
+    from benchmarks import flip_tta
     from lumenseg.data.format import load_dataset
     from lumenseg.data.splits import make_splits, save_splits
     from lumenseg.models import build_model

@@ -3,15 +3,13 @@ pass the dataset check; the summary's found rate and centre error."""
 
 from __future__ import annotations
 
-import sys
 from pathlib import Path
 
 import numpy as np
 
-ROOT = Path(__file__).resolve().parents[1]
-sys.path.insert(0, str(ROOT / "benchmarks"))
+import benchmarks.learning_curve as lc
 
-import learning_curve as lc  # noqa: E402
+ROOT = Path(__file__).resolve().parents[1]
 
 
 def test_every_prefix_is_balanced_over_sources():
