@@ -4,7 +4,7 @@ import importlib.util
 from pathlib import Path
 
 spec = importlib.util.spec_from_file_location(
-    "reference_acceptance", Path(__file__).resolve().parents[2] / "benchmarks" /
+    "reference_acceptance", Path(__file__).resolve().parents[1] / "benchmarks" /
     "reference_acceptance.py")
 acc = importlib.util.module_from_spec(spec)
 spec.loader.exec_module(acc)

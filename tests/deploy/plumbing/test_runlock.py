@@ -12,7 +12,7 @@ import pytest
 
 from deploy.plumbing.runlock import LOCK_NAME, LockHeld, run_lock
 
-ROOT = Path(__file__).resolve().parents[1]
+ROOT = Path(__file__).resolve().parents[3]
 HOLD = ("import sys, time; from deploy.plumbing.runlock import run_lock\n"
         "with run_lock(sys.argv[1]):\n    print('locked', flush=True); time.sleep(60)\n")
 

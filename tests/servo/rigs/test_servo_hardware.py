@@ -185,7 +185,7 @@ def test_loop_on_hardware_rig_link_closes(link, tmp_path):
 def test_protocol_doc_examples_are_valid():
     from pathlib import Path
 
-    doc = (Path(__file__).resolve().parents[2] / "docs" / "rig-protocol.md").read_text()
+    doc = (Path(__file__).resolve().parents[3] / "docs" / "rig-protocol.md").read_text()
     frames = [ln.split(" ", 2)[2].split("  ")[0].strip() for ln in doc.splitlines()
               if ln.startswith(("host →", "ctrl ←"))]
     assert len(frames) == 6
