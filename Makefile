@@ -27,7 +27,8 @@ PYTEST := OMP_NUM_THREADS=1 MKL_NUM_THREADS=1 $(PY) -m pytest -n 2
 test: $(STAMP)
 	$(PYTEST) tests -m "not slow"
 
-# The quick loop while developing: the unit tests (no end-to-end or command-line runs).
+# The quick loop while developing: the unit tests (no end-to-end or command-line runs: a
+# subprocess, marked cli by tests/conftest.py, or a command's main in-process, marked cli by hand).
 test-fast: $(STAMP)
 	$(PYTEST) tests -m "not slow and not cli"
 

@@ -24,7 +24,8 @@ def toy_onnx_fixture():
 
 
 def pytest_collection_modifyitems(config, items):
-    """Mark ``cli`` every test whose own code starts a subprocess (``make test-fast`` skips them)."""
+    """Mark ``cli`` every test whose own code starts a subprocess (``make test-fast`` skips them;
+    test modules that run a command's main in-process set ``pytestmark = pytest.mark.cli``)."""
     for item in items:
         fn = getattr(item, "function", None)
         try:

@@ -11,6 +11,8 @@ from pathlib import Path
 import pytest
 import tomllib
 
+pytestmark = pytest.mark.cli  # every console script's main, in-process (`make test-fast` skips them)
+
 ROOT = Path(__file__).resolve().parents[1]
 SCRIPTS = tomllib.loads((ROOT / "pyproject.toml").read_text())["project"]["scripts"]
 

@@ -20,6 +20,8 @@ from lumenseg.training.checkpoint import save_checkpoint
 from tests.helpers.config import compose
 from tests.helpers.data import make_toy_dataset
 
+pytestmark = pytest.mark.cli  # lumenseg-evaluate's main, in-process (`make test-fast` skips them)
+
 ROOT = Path(__file__).resolve().parents[2]
 KINDS = ("sf", "mf", "ensemble")
 

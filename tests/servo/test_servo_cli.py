@@ -14,6 +14,8 @@ from servo.rigs.emulator import ControllerEmulator, PtyServer
 from servo.tasks import servo_main
 from tests.helpers.config import compose
 
+pytestmark = pytest.mark.cli  # lumenseg-servo's main and servo_main (`make test-fast` skips them)
+
 
 def cfg_with(*overrides):
     return compose("servo", *overrides)

@@ -8,6 +8,8 @@ import pytest
 
 from lumenseg.training.cli import main
 
+pytestmark = pytest.mark.cli  # lumenseg-train's main, in-process (`make test-fast` skips them)
+
 
 def test_cli_missing_dataset_exits_2(tmp_path, monkeypatch, capsys) -> None:
     missing = tmp_path / "nope"

@@ -18,6 +18,8 @@ import pytest
 from lumenseg.data.check import dataset_fingerprint
 from lumenseg.training.cli import main
 
+pytestmark = pytest.mark.cli  # the fault table runs lumenseg-train's main (`make test-fast` skips them)
+
 ROOT = Path(__file__).resolve().parents[2]
 TINY = ["data.image_size=32", "model.filters=[4,8]", "data.workers=0", "train.batch_size=4",
         "train.progress=false", "threads=1", "name=t", "train.max_epochs=1"]
