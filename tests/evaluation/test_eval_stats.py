@@ -72,10 +72,11 @@ def test_holm_known_example():
 
 def test_wilcoxon_pairs():
     x = np.linspace(0, 1, 12)
-    rows = stats.wilcoxon_pairs({"a": x, "b": x, "c": x + 0.5})
+    c = x + 0.5 + 0.01 * np.arange(12)  # distinct differences: scipy's exact test, no tie resampling
+    rows = stats.wilcoxon_pairs({"a": x, "b": x, "c": c})
     by = {(r["a"], r["b"]): r for r in rows}
     assert by[("a", "b")]["p"] == 1.0 and by[("a", "b")]["note"] == "all differences zero"
-    assert by[("a", "c")]["p"] == pytest.approx(st.wilcoxon(x, x + 0.5).pvalue)
+    assert by[("a", "c")]["p"] == pytest.approx(st.wilcoxon(x, c).pvalue)
     assert by[("a", "c")]["p"] < 0.01 and by[("a", "c")]["n_nonzero"] == 12
     ps = [r["p"] for r in rows]
     assert [r["p_holm"] for r in rows] == pytest.approx(stats.holm(ps))
