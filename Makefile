@@ -23,7 +23,7 @@ demo: $(STAMP)
 # One process per core (pytest-xdist); each test single-threaded.
 PYTEST := OMP_NUM_THREADS=1 MKL_NUM_THREADS=1 $(PY) -m pytest -n 2
 
-# The firmware tests (tests/servo/test_rig_protocol_vectors.py) compile firmware/ with the host's
+# The firmware tests (tests/servo/rigs/test_rig_protocol_vectors.py) compile firmware/ with the host's
 # C and C++ compilers; where they are missing, Debian's gcc g++ are installed (root or sudo -n),
 # else those tests are skipped with the reason.
 SUDO := $(shell [ "$$(id -u)" = 0 ] || echo sudo -n)
@@ -37,7 +37,8 @@ compilers:
 test: $(STAMP) compilers
 	$(PYTEST) tests -m "not slow"
 
-# The quick loop while developing: the unit tests (no end-to-end or command-line runs).
+# The quick loop while developing: the unit tests (no end-to-end or command-line runs: a
+# subprocess, marked cli by tests/conftest.py, or a command's main in-process, marked cli by hand).
 test-fast: $(STAMP) compilers
 	$(PYTEST) tests -m "not slow and not cli"
 

@@ -15,7 +15,7 @@ from servo.rigs.emulator import ControllerEmulator, PtyServer
 from servo.rigs.hardware import check_hardware_config, ndi_settings
 from tests.helpers.config import compose
 
-ROOT = Path(__file__).resolve().parents[2]
+ROOT = Path(__file__).resolve().parents[3]
 EXAMPLE = ROOT / "configs/rig/lab_example.yaml"
 PORTS = ["rig.motors.port=/dev/ttyACM3", "rig.tracker.serial_port=/dev/ttyUSB3",
          "rig.camera.source=/dev/video2"]

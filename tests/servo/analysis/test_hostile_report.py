@@ -18,7 +18,7 @@ from deploy.plumbing.commands import run_command
 from servo.analysis.report import run_report
 from servo.loop.telemetry import COLUMNS
 
-ROOT = Path(__file__).resolve().parents[2]
+ROOT = Path(__file__).resolve().parents[3]
 TRIAL = "oracle_paper_A_0.csv"
 COLS = [*COLUMNS, "e_mm", "indent_mm"]  # a sim rig's wall columns (no wall data here: '')
 

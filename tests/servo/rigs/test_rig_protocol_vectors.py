@@ -12,7 +12,7 @@ import pytest
 from servo.rigs import protocol as P
 from servo.rigs.emulator import NAME, VERSION, ControllerEmulator, split_lines
 
-ROOT = Path(__file__).resolve().parents[2]
+ROOT = Path(__file__).resolve().parents[3]
 VECTORS = json.loads((ROOT / "tests/data/rig_protocol_vectors.json").read_text())["sessions"]
 FIRMWARE = ROOT / "firmware"
 IDS = [s["name"] for s in VECTORS]
