@@ -15,7 +15,11 @@ dead_zone_rev_s: 0.01        # commands below this speed do not move the motor
 backlash_rev: 0.004          # play of each cable pair (total, motor revolutions)
 stage_stroke_mm: 200.0       # linear stage q3 in [stage_min_mm, stroke]
 stage_max_speed_mm_s: 10.0
-stage_kp: 20.0               # stage P loop gain (1/s)
+stage_kp: 20.0               # stage P loop gain (1/s) on the integrated reference (the paper's proportional loop)
+stage_feedforward: 0.0       # fraction of the velocity command fed forward (ours; 0 = the paper's P loop alone, 0..1)
+stage_bandwidth_hz: 12.0     # stage drive: second-order response of the carriage speed to the P loop's demand (ours, Hz)
+stage_damping: 1.0           # its damping ratio (1 = critically damped)
+stage_max_accel_mm_s2: 50.0  # carriage acceleration limit (ours; a small stepper stage; > 0)
 sag_rad: 0.02                # gravity sag: extra bending of the tip towards +y (down)
 velocity_noise: 0.005        # motor speed noise, fraction of max speed (seeded)
 substep_s: 0.002             # internal integration step

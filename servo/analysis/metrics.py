@@ -3,6 +3,18 @@
 Centring: normalised responses x_n = (x(t0) - x(t)) / x(t0) of p_x, p_y, rho (px relative to the
 image centre) give SSE, RT, ST, OS_x, OS_y. Navigation: e_z (tip to centreline, mm) gives MAE and
 MaxAE; the tip speed profile (mm/s) gives SPARC, LDLJ and NP.
+
+Every reading of the paper's smoothness definitions is computed side by side (docs/servo.md,
+"Smoothness: the readings"):
+- ``ldlj``: the log dimensionless jerk of the literature (Balasubramanian's reference code),
+  -ln(T^3 / v_p^2 * int (d2v/dt2)^2 dt), dimensionless;
+- ``ldlj_paper``: the paper's printed equation, -ln(T / v_p^2 * int (d2v/dt2)^2 dt), with the
+  duration T to the first power (units s^-2 inside the log) = ``ldlj`` + 2 ln T;
+- NP: speed peaks whose prominence is at least 0.05 x the peak speed (the 0.05 is the paper's;
+  reading it as relative to the peak speed is OUR assumption: the paper says "a prominence of
+  0.05 respect to its neighbors"), as the raw count (``peak_count``) and per metre of tip path
+  (``number_of_peaks``: the paper says "divided by the traveled path length"; per mm cannot give
+  its 105-169 on a 130 mm path). The count is tie-safe (``peak_prominences_tie_safe``).
 """
 
 from __future__ import annotations
@@ -50,34 +62,84 @@ def sparc(speed, fs: float, padlevel: int = 4, fc: float = 10.0, amp_th: float =
     return float(-np.sum(np.sqrt((np.diff(f_sel) / band) ** 2 + np.diff(m_sel) ** 2)))
 
 
-def ldlj(speed, fs: float) -> float:
-    """Log dimensionless jerk of a speed profile: -ln(T^3 / v_peak^2 * sum((d2v/dt2)^2) dt)."""
-    v = _as_1d(speed, "ldlj speed")
+def _jerk_integral(speed, fs: float, name: str) -> tuple[float, float, float]:
+    """(T s, v_peak mm/s, int (d2v/dt2)^2 dt) of a speed profile sampled at fs Hz (the
+    reference code's discretisation: T = N / fs, second differences, rectangle rule)."""
+    v = _as_1d(speed, f"{name} speed")
     if v.size < 3:
-        raise ValueError("ldlj: need at least 3 samples")
+        raise ValueError(f"{name}: need at least 3 samples")
+    if not fs > 0:
+        raise ValueError(f"{name}: fs must be > 0 Hz, got {fs}")
     dt = 1.0 / fs
-    T = v.size * dt
-    vpeak = np.max(np.abs(v))
+    vpeak = float(np.max(np.abs(v)))
     if vpeak == 0:
-        raise ValueError("ldlj: the speed profile is identically zero")
+        raise ValueError(f"{name}: the speed profile is identically zero")
     jerk = np.diff(v, 2) / dt**2
-    return float(-np.log(T**3 / vpeak**2 * np.sum(jerk**2) * dt))
+    return v.size * dt, vpeak, float(np.sum(jerk**2) * dt)
 
 
-def peak_count(speed, prominence: float = 0.05) -> int:
-    """The paper's NP as a raw count: speed peaks with prominence >= ``prominence`` x peak speed."""
+def ldlj(speed, fs: float) -> float:
+    """Log dimensionless jerk (the literature's, dimensionless) of a speed profile sampled at
+    fs Hz: -ln(T^3 / v_peak^2 * int (d2v/dt2)^2 dt)."""
+    T, vp, j = _jerk_integral(speed, fs, "ldlj")
+    return float(-np.log(T**3 / vp**2 * j))
+
+
+def ldlj_paper(speed, fs: float) -> float:
+    """The paper's printed LDJ (its equation, read literally): -ln(T / v_peak^2 * int
+    (d2v/dt2)^2 dt), T the trial duration (s) to the first power; equals ldlj + 2 ln T."""
+    T, vp, j = _jerk_integral(speed, fs, "ldlj_paper")
+    return float(-np.log(T / vp**2 * j))
+
+
+def peak_prominences_tie_safe(v) -> tuple[np.ndarray, np.ndarray]:
+    """(indices, prominences) of the local maxima of ``v``, ties broken by order: of samples of
+    equal value the earlier one counts as higher (a strict order, so the topographic prominence
+    is well defined). scipy's find_peaks gives each of several exactly tied maxima (a flat
+    profile's float wiggles: 2.0, 2.0 - 1 ulp, 2.0, ...) the full prominence; here only the first.
+    A plateau is one peak (at its middle, as find_peaks places it)."""
     from scipy.signal import find_peaks
 
+    v = np.asarray(v, dtype=float)
+    idx, props = find_peaks(v, plateau_size=1)
+    left_e, right_e = props["left_edges"], props["right_edges"]
+    prom = np.empty(idx.size)
+    for n, (i, le, re) in enumerate(zip(idx, left_e, right_e, strict=True)):
+        h = v[i]
+        left = v[:le][::-1]                   # leftwards from the plateau's left edge
+        hi_l = np.nonzero(left >= h)[0]       # an earlier sample of equal value is higher
+        base_l = float(np.min(left[: hi_l[0]])) if hi_l.size else (
+            float(np.min(left)) if left.size else h)
+        right = v[re + 1:]
+        hi_r = np.nonzero(right > h)[0]
+        base_r = float(np.min(right[: hi_r[0]])) if hi_r.size else (
+            float(np.min(right)) if right.size else h)
+        if hi_l.size and hi_l[0] == 0 or hi_r.size and hi_r[0] == 0:
+            prom[n] = 0.0
+        else:
+            prom[n] = h - max(base_l, base_r)
+    return idx, prom
+
+
+#: The relative prominence of an NP peak: the paper's 0.05, read as a fraction of the trial's
+#: peak speed (our assumption; the paper says "a prominence of 0.05 respect to its neighbors").
+NP_PROMINENCE = 0.05
+
+
+def peak_count(speed, prominence: float = NP_PROMINENCE) -> int:
+    """The paper's NP as a raw count: speed peaks with prominence >= ``prominence`` x peak speed
+    (tie-safe: ``peak_prominences_tie_safe``)."""
     v = _as_1d(speed, "number_of_peaks speed")
-    peaks, _ = find_peaks(v, prominence=prominence * float(np.max(np.abs(v))))
-    return int(len(peaks))
+    _, prom = peak_prominences_tie_safe(v)
+    thr = prominence * float(np.max(np.abs(v)))
+    return int(np.sum(prom >= thr)) if thr > 0 else 0
 
 
-def number_of_peaks(speed, path_length: float, prominence: float = 0.05) -> float:
-    """Speed peaks with prominence >= ``prominence`` x peak speed, per mm of path travelled."""
-    if not path_length > 0:
-        raise ValueError(f"number_of_peaks: path_length must be > 0 mm, got {path_length}")
-    return float(peak_count(speed, prominence) / path_length)
+def number_of_peaks(speed, path_length_mm: float, prominence: float = NP_PROMINENCE) -> float:
+    """NP per metre of path travelled: ``peak_count`` / (path_length_mm / 1000)."""
+    if not path_length_mm > 0:
+        raise ValueError(f"number_of_peaks: path_length_mm must be > 0 mm, got {path_length_mm}")
+    return float(peak_count(speed, prominence) / (path_length_mm / 1000.0))
 
 
 def _first_crossing(t: np.ndarray, y: np.ndarray, level: float) -> float:
@@ -195,13 +257,14 @@ def path_length(xyz) -> float:
 
 
 def navigation_metrics(t, tip_xyz, centerline_xyz, states=None, contact=None) -> dict:
-    """CT, MAE, MaxAE, LDLJ, SPARC, NP and wall contacts of one navigation trial.
+    """CT, MAE, MaxAE, LDLJ (both readings), SPARC, NP (both) and wall contacts of one trial.
 
     Uses the samples after calibration (``states`` != CALIBRATE). Speed = |d tip / dt| of the
-    ground-truth (or EM-tracked) tip position in mm/s at the rate of the samples given (the sim
-    rig's tracker record: 40 Hz; ``fs_hz`` says which); NP as the paper's raw count
-    (``np_count``) and per mm of tip path (``np``); ``sparc_fc_hz`` the cut-off SPARC used
-    (clipped to Nyquist). CT (s) runs from the end of calibration to the last sample.
+    tip positions given (the tracker record, low-passed: servo.analysis.tracker_record) in mm/s
+    at their rate (``fs_hz``); ``ldlj`` (dimensionless) and ``ldlj_paper`` (the paper's printed
+    form); NP as the paper's raw count (``np_count``) and per metre of tip path (``np_per_m``);
+    ``sparc_fc_hz`` the cut-off SPARC used (clipped to Nyquist). CT (s) runs from the end of
+    calibration to the last sample.
     """
     t = np.asarray(t, dtype=float)
     p = np.asarray(tip_xyz, dtype=float).reshape(-1, 3)
@@ -217,9 +280,11 @@ def navigation_metrics(t, tip_xyz, centerline_xyz, states=None, contact=None) ->
            "path_mm": path_length(p), "fs_hz": 1.0 / dt}
     moving = bool(np.any(speed > 0))
     out["ldlj"] = ldlj(speed, 1.0 / dt) if moving else float("nan")
+    out["ldlj_paper"] = ldlj_paper(speed, 1.0 / dt) if moving else float("nan")
     out["sparc"] = sparc(speed, 1.0 / dt) if moving else float("nan")
-    out["np"] = number_of_peaks(speed, out["path_mm"]) if moving and out["path_mm"] > 0 else float("nan")
     out["np_count"] = peak_count(speed) if moving else float("nan")
+    out["np_per_m"] = (number_of_peaks(speed, out["path_mm"]) if moving and out["path_mm"] > 0
+                       else float("nan"))
     out["sparc_fc_hz"] = sparc_cutoff(1.0 / dt)
     if contact is not None:
         c = np.asarray(contact, dtype=float)[keep] > 0.5

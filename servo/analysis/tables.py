@@ -21,10 +21,13 @@ PAPER_NAVIGATION = {
     "sparc": {"A": (-9.16, 0.15), "B": (-9.16, 0.27), "C": (-9.48, 0.37), "D": (-9.80, 0.34)},
     "np": {"A": (105.2, 14), "B": (130.8, 42), "C": (163.06, 58), "D": (169.10, 40)},
 }
+#: Our readings of the paper's one LDJ and one NP (servo.analysis.metrics): its column beside each.
+PAPER_READINGS = {"ldlj_paper": "ldlj", "np_count": "np", "np_per_m": "np"}
 LABELS = {"sse": "Steady-state error (%)", "rt": "Rise time (s)", "st": "Settling time (s)",
           "os_x": "Overshoot in x (%)", "os_y": "Overshoot in y (%)", "ct": "CT (s)",
-          "mae": "MAE (mm)", "maxae": "MaxAE (mm)", "ldlj": "LDJ", "sparc": "SPARC",
-          "np": "NP per mm of tip path (ours)", "np_count": "NP (peak count, the paper's)",
+          "mae": "MAE (mm)", "maxae": "MaxAE (mm)", "ldlj": "LDJ (dimensionless, T^3)",
+          "ldlj_paper": "LDJ (the paper's printed form, T^1)", "sparc": "SPARC",
+          "np_per_m": "NP per metre of tip path", "np_count": "NP (raw peak count)",
           "contacts": "wall contacts", "contact_time_s": "contact time (s)",
           "max_indent_mm": "max wall indentation (mm)", "max_force_n": "max contact force (N)",
           "os_x_rho": "Overshoot in x (% of rho0, ours)", "os_y_rho": "Overshoot in y (% of rho0, ours)"}
@@ -76,12 +79,12 @@ def write_table(results: dict, path: Path) -> Path:
             head = ["Metric"] + [f"{p} paper" if i % 2 == 0 else f"{p} ours (n={by_path[p]['n']})"
                                  for p in paths for i in range(2)]
             lines += ["| " + " | ".join(head) + " |", "|" + "---|" * len(head)]
-            for k in ("ct", "mae", "maxae", "ldlj", "sparc", "np_count", "np", "contacts",
-                      "contact_time_s", "max_indent_mm", "max_force_n"):
+            for k in ("ct", "mae", "maxae", "ldlj", "ldlj_paper", "sparc", "np_count", "np_per_m",
+                      "contacts", "contact_time_s", "max_indent_mm", "max_force_n"):
                 cells = [LABELS[k]]
-                pk = "np" if k == "np_count" else k     # the paper's NP column is a count
+                pk = PAPER_READINGS.get(k, k)     # the paper's one LDJ / NP beside each reading
                 for p in paths:
-                    cells += [_paper(PAPER_NAVIGATION.get(pk, {}).get(p)) if k != "np" else "",
+                    cells += [_paper(PAPER_NAVIGATION.get(pk, {}).get(p)),
                               _ms(by_path[p].get(k), by_path[p]["n"])]
                 lines.append("| " + " | ".join(cells) + " |")
             cells = ["goal reached"]
@@ -106,7 +109,10 @@ def write_table(results: dict, path: Path) -> Path:
     lines += ["", "Paper columns: Lazo et al. 2022 (real robot, silicone phantoms). "
               "Ours: mean ± std over trials (same seeds for every row/column); undefined values "
               "are counted as n/a, never averaged. Tip metrics from the tracker record "
-              "(40 Hz); SPARC's band stops at min(10 Hz, fs/2)."]
+              "(40 Hz, low-passed as results.json's lowpass_hz says); SPARC's band stops at "
+              "min(10 Hz, fs/2). The paper prints one LDJ and one NP: each is shown beside both "
+              "of our readings (LDJ dimensionless and in its printed form; NP as a count and per "
+              "metre; prominence 0.05 x the peak speed, our reading)."]
     return write_text_atomic(path, "\n".join(lines) + "\n")
 
 

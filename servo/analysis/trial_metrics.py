@@ -15,8 +15,8 @@ BOUND_TOL_MM = 0.05
 
 #: Per-trial metrics summarised in the tables (centring, navigation).
 CENTERING_KEYS = ("sse", "rt", "st", "os_x", "os_y", "os_x_rho", "os_y_rho")
-NAVIGATION_KEYS = ("ct", "mae", "maxae", "ldlj", "sparc", "np_count", "np", "contacts",
-                   "contact_time_s", "max_indent_mm", "max_force_n")
+NAVIGATION_KEYS = ("ct", "mae", "maxae", "ldlj", "ldlj_paper", "sparc", "np_count", "np_per_m",
+                   "contacts", "contact_time_s", "max_indent_mm", "max_force_n")
 
 
 def wall_check(track: dict | None, tel: dict, radius: float, robot_radius: float) -> dict:

@@ -25,7 +25,13 @@ Actuators: q1, q2 are motor revolutions; cable travel = 2 pi r_pulley q_cable an
 theta = travel / tendon_offset, where q_cable follows the motor through a backlash (play).
 Each motor: a PID position loop on the integrated velocity command feeds a first-order motor
 (time constant tau) with a dead zone; speed saturates at max_speed (0.5 rev/s = 30 RPM).
-The stage follows its reference with a P loop, saturated at stage_max_speed.
+The stage (ours, docs/world.md "The linear stage"): the paper's proportional loop on the
+integrated reference (gain stage_kp; ``stage_feedforward`` of the velocity command added, 0: the
+paper's P loop alone) gives a speed demand, saturated at stage_max_speed; the carriage follows it
+through a second-order drive (natural frequency ``stage_bandwidth_hz``, damping
+``stage_damping``) whose acceleration is limited to ``stage_max_accel_mm_s2``: the insertion
+speed is continuous and its derivative bounded, so it cannot step within one sample and the jerk
+of a start does not grow as the sample rate rises.
 """
 
 from __future__ import annotations
@@ -34,37 +40,47 @@ import math
 from dataclasses import asdict, dataclass
 
 import numpy as np
+import yaml
 
-from deploy.plumbing.config import checked_keys
+from deploy.plumbing.config import CONFIG_DIR, checked_keys
+
+#: configs/robot/default.yaml: the defaults of RobotParams (one place).
+_DEFAULTS = {k: float(v) for k, v in
+             yaml.safe_load((CONFIG_DIR / "robot" / "default.yaml").read_text()).items()}
 
 
 @dataclass
 class RobotParams:
-    """Robot and actuator parameters (configs/robot/default.yaml). Units in the names."""
+    """Robot and actuator parameters; their defaults are configs/robot/default.yaml's (the one
+    place, read once at import; its comments say what each is). Units in the names."""
 
-    segment_length_mm: float = 70.0
-    body_length_mm: float = 58.0
-    robot_radius_mm: float = 5.0
-    pulley_radius_mm: float = 2.0
-    tendon_offset_mm: float = 4.0
-    max_bend_rad: float = 1.57
-    max_speed_rev_s: float = 0.5
-    motor_tau_s: float = 0.04
-    kp: float = 25.0
-    ki: float = 2.0
-    kd: float = 0.0
-    dead_zone_rev_s: float = 0.01
-    backlash_rev: float = 0.004
-    stage_stroke_mm: float = 200.0
-    stage_max_speed_mm_s: float = 10.0
-    stage_kp: float = 20.0
-    sag_rad: float = 0.02
-    velocity_noise: float = 0.005
-    substep_s: float = 0.002
-    bending_stiffness_nmm2: float = 3000.0    # segment EI (N mm^2): deflection under contact
-    stall_force_n: float = 2.0        # axial friction above which the insertion stalls
-    stage_min_mm: float = -30.0       # stage lower limit: tip up to 30 mm before the opening
-    segment_pieces: float = 4.0       # constant-curvature pieces the segment conforms with (int >= 1)
+    segment_length_mm: float = _DEFAULTS["segment_length_mm"]
+    body_length_mm: float = _DEFAULTS["body_length_mm"]
+    robot_radius_mm: float = _DEFAULTS["robot_radius_mm"]
+    pulley_radius_mm: float = _DEFAULTS["pulley_radius_mm"]
+    tendon_offset_mm: float = _DEFAULTS["tendon_offset_mm"]
+    max_bend_rad: float = _DEFAULTS["max_bend_rad"]
+    max_speed_rev_s: float = _DEFAULTS["max_speed_rev_s"]
+    motor_tau_s: float = _DEFAULTS["motor_tau_s"]
+    kp: float = _DEFAULTS["kp"]
+    ki: float = _DEFAULTS["ki"]
+    kd: float = _DEFAULTS["kd"]
+    dead_zone_rev_s: float = _DEFAULTS["dead_zone_rev_s"]
+    backlash_rev: float = _DEFAULTS["backlash_rev"]
+    stage_stroke_mm: float = _DEFAULTS["stage_stroke_mm"]
+    stage_max_speed_mm_s: float = _DEFAULTS["stage_max_speed_mm_s"]
+    stage_kp: float = _DEFAULTS["stage_kp"]
+    stage_feedforward: float = _DEFAULTS["stage_feedforward"]
+    stage_bandwidth_hz: float = _DEFAULTS["stage_bandwidth_hz"]
+    stage_damping: float = _DEFAULTS["stage_damping"]
+    stage_max_accel_mm_s2: float = _DEFAULTS["stage_max_accel_mm_s2"]
+    sag_rad: float = _DEFAULTS["sag_rad"]
+    velocity_noise: float = _DEFAULTS["velocity_noise"]
+    substep_s: float = _DEFAULTS["substep_s"]
+    bending_stiffness_nmm2: float = _DEFAULTS["bending_stiffness_nmm2"]
+    stall_force_n: float = _DEFAULTS["stall_force_n"]
+    stage_min_mm: float = _DEFAULTS["stage_min_mm"]
+    segment_pieces: float = _DEFAULTS["segment_pieces"]
 
     @classmethod
     def from_dict(cls, d: dict | None) -> RobotParams:
@@ -73,9 +89,18 @@ class RobotParams:
         p = cls(**{k: float(v) for k, v in d.items()})
         for k in ("segment_length_mm", "max_speed_rev_s", "motor_tau_s", "pulley_radius_mm",
                   "tendon_offset_mm", "stage_stroke_mm", "substep_s", "max_bend_rad",
-                  "bending_stiffness_nmm2", "stall_force_n", "robot_radius_mm"):
+                  "bending_stiffness_nmm2", "stall_force_n", "robot_radius_mm", "stage_kp",
+                  "stage_bandwidth_hz", "stage_damping", "stage_max_accel_mm_s2",
+                  "stage_max_speed_mm_s"):
             if not getattr(p, k) > 0:
                 raise ValueError(f"robot params: {k} must be > 0, got {getattr(p, k)}")
+        if not 0.0 <= p.stage_feedforward <= 1.0:
+            raise ValueError(f"robot params: stage_feedforward must be in [0, 1], got "
+                             f"{p.stage_feedforward}")
+        if not 2.0 * math.pi * p.stage_bandwidth_hz * p.substep_s < 1.0:
+            raise ValueError(f"robot params: stage_bandwidth_hz={p.stage_bandwidth_hz} must be below "
+                             f"1 / (2 pi substep_s) = {1.0 / (2.0 * math.pi * p.substep_s):.4g} Hz "
+                             "(the integration step)")
         if not (p.segment_pieces >= 1 and float(p.segment_pieces).is_integer()):
             raise ValueError(f"robot params: segment_pieces must be an integer >= 1, got "
                              f"{p.segment_pieces}")
@@ -207,6 +232,7 @@ class Robot:
         lim = self.params.q_limits
         self.q = np.clip(q0, lim[:, 0], lim[:, 1])
         self.qdot = np.zeros(3)
+        self.stage_accel = 0.0       # stage carriage acceleration (mm/s^2)
         self.q_ref = self.q.copy()
         self.cable = self.q[:2].copy()
         self._integral = np.zeros(2)
@@ -236,6 +262,10 @@ class Robot:
         cab, integ, prev = self.cable.tolist(), self._integral.tolist(), self._prev_err.tolist()
         flags = [False, False, False]
         vm, half, gain = p.max_speed_rev_s, 0.5 * p.backlash_rev, h / max(p.motor_tau_s, h)
+        wn = 2.0 * math.pi * p.stage_bandwidth_hz
+        wn2, zw2, amax, vs = wn * wn, 2.0 * p.stage_damping * wn, p.stage_max_accel_mm_s2, \
+            p.stage_max_speed_mm_s
+        acc = float(self.stage_accel)
         for k in range(n):
             for i in range(3):
                 r = ref[i] + c[i] * h
@@ -262,14 +292,19 @@ class Robot:
                 q[i] = qm
                 # backlash: the cable follows the motor only once the play is taken up
                 cab[i] = min(max(cab[i], qm - half), qm + half)
-            # stage: P loop on the reference, saturated
-            ff = 0.0 if flags[2] else c[2]
-            v = min(max(ff + p.stage_kp * (ref[2] - q[2]), -p.stage_max_speed_mm_s),
-                    p.stage_max_speed_mm_s)
+            # stage: P loop on the reference -> speed demand; second-order, acceleration-
+            # limited drive (semi-implicit Euler)
+            ff = 0.0 if flags[2] else p.stage_feedforward * c[2]
+            u = min(max(ff + p.stage_kp * (ref[2] - q[2]), -vs), vs)
+            acc = min(max(acc + h * (wn2 * (u - qd[2]) - zw2 * acc), -amax), amax)
+            v = min(max(qd[2] + h * acc, -vs), vs)
             q3 = min(max(q[2] + v * h, lo[2]), hi[2])
+            if q3 != q[2] + v * h:          # at an end of the stroke: the carriage stops
+                acc = 0.0
             qd[2] = (q3 - q[2]) / h
             q[2] = q3
         self.t += dt
+        self.stage_accel = acc
         self.q_ref, self.q, self.qdot = np.array(ref), np.array(q), np.array(qd)
         self.cable, self._integral, self._prev_err = np.array(cab), np.array(integ), np.array(prev)
         self.limit_flags = (np.array(flags) | (self.q <= lim[:, 0] + 1e-12)

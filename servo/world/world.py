@@ -98,6 +98,7 @@ class SimWorld:
                 and self.contact_model.params.friction * st.force_n > r.params.stall_force_n):
             r.q[2] = q3_old                   # the tip sticks: the insertion stalls
             r.qdot[2] = 0.0
+            r.stage_accel = 0.0               # the carriage stops with it
             self.stalled = True
             self.stall_steps += 1
             st = self._solve()

@@ -77,7 +77,7 @@ def test_path_d_with_the_oracle_keeps_the_wall_bound_on_every_row(tmp_path):
     track = (out / "telemetry" / row["track"]).read_text().splitlines()
     t = np.array([float(r.split(",")[0]) for r in track[1:]])
     assert np.allclose(np.diff(t), 1 / 40.0, atol=1e-6)       # the tracker's rate, not 10 Hz
-    assert {"np", "np_count", "max_indent_mm", "max_force_n"} <= set(row)
+    assert {"np_per_m", "np_count", "ldlj_paper", "max_indent_mm", "max_force_n"} <= set(row)
     assert json.loads((out / "results.json").read_text())["wall_bound"]["ok"]
 
 

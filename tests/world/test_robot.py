@@ -95,3 +95,41 @@ def test_same_seed_same_motion():
 def test_bad_command_is_a_clear_error():
     with pytest.raises(ValueError, match="qdot_cmd"):
         Robot().step(np.array([0.0, np.nan, 0.0]), 0.1)
+
+
+def _insertion_speeds(params=None, cmd_mm_s=2.0, n=40, dt=0.025):
+    rob = Robot(params, seed=0)
+    out = []
+    for _ in range(n):
+        rob.step(np.array([0.0, 0.0, cmd_mm_s]), dt)
+        out.append(float(rob.qdot[2]))
+    return np.array(out), rob
+
+
+def test_insertion_speed_does_not_step_within_one_sample():
+    """The stage has dynamics (docs/world.md): a 0 -> 2 mm/s command does not show as 2 mm/s one
+    25 ms tracker sample later (the stage of before, with feed-forward and no drive model, did)."""
+    v, rob = _insertion_speeds()
+    assert v[0] < 0.5 * 2.0                      # well short of the step after one sample
+    assert np.all(np.abs(np.diff(v)) / 0.025 <= rob.params.stage_max_accel_mm_s2 + 1e-9)
+    assert v[-1] == pytest.approx(2.0, abs=0.01)  # and it gets there (the P loop, no offset)
+    assert np.max(v) < 1.1 * 2.0                 # with little overshoot
+
+
+def test_stage_jerk_does_not_grow_with_the_sample_rate():
+    """A second-order drive: the start's jerk energy is the same sampled at 40 Hz or 200 Hz."""
+    def jerk_energy(dt):
+        v, _ = _insertion_speeds(n=int(round(1.0 / dt)), dt=dt)
+        v = np.concatenate([[0.0, 0.0], v])
+        return float(np.sum((np.diff(v, 2) / dt**2) ** 2) * dt)
+
+    e40, e200 = jerk_energy(0.025), jerk_energy(0.005)
+    assert e200 < 2.0 * e40                       # a velocity step would give 5x
+
+
+def test_stage_params_out_of_range_are_refused():
+    for key, bad in (("stage_kp", -1.0), ("stage_max_accel_mm_s2", 0.0),
+                     ("stage_bandwidth_hz", 0.0), ("stage_damping", -0.5),
+                     ("stage_feedforward", 1.5), ("stage_bandwidth_hz", 500.0)):
+        with pytest.raises(ValueError, match=key):
+            RobotParams.from_dict({key: bad})
