@@ -19,7 +19,7 @@ J: null                  # known J_hat [[j11, j12], [j21, j22]] px/rev: skip cal
 out_dir: ${runs_dir}/${name}/servo/${task}
 registration: ${runs_dir}/${name}/servo/register/registration.json  # task=register writes; rig experiments read
 goal_plane_mm: null      # rig=hardware|hil experiments: goal plane z (mm, mould frame); null = the mould's goal_mm
-rig_metrics:             # navigation metrics from EM tracker samples (rig=hardware|hil; ours)
+tracker_metrics:         # navigation metrics from the tracker record (every rig: sim, hil, hardware; ours)
   lowpass_hz: 2.0        # zero-phase Butterworth low-pass (order 2) on the registered tip path
                          # before e_z and the speed metrics; null = raw samples (noise dominates speed)
 runs: null               # task=report: an experiment folder (or its telemetry/ folder) to re-analyse

@@ -12,5 +12,6 @@ pixel_noise_std: 2.0     # Gaussian intensity noise on the frame (0-255), indepe
 drop_prob: 0.0           # probability that no new frame arrives at a control tick
 goal_mm: 130.0           # goal plane z (mm from the phantom opening, perpendicular to the stage)
 q0: [0.0, 0.0, 0.0]      # initial joints [rev, rev, mm]: straight, tip at the opening z = 0
-tracker_hz: 40.0         # ground-truth tip pose record (the paper's NDI Aurora rate), separate from the control rate
+tracker_hz: 40.0         # tip pose record (the paper's NDI Aurora rate), separate from the control rate
+tracker_noise_mm: 0.28   # EM-like Gaussian noise per axis on the recorded tip (mm; the HIL tracker's 0.28); 0 = a clean record
 oracle_noise_px: 0.0     # detector=oracle: Gaussian noise (px) on the ground-truth centre

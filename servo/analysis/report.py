@@ -3,15 +3,16 @@ telemetry files alone (sim, HIL or hardware; docs/contracts.md lists the columns
 
 ``runs`` is an experiment folder (with ``telemetry/``) or a folder of telemetry CSVs. Trial files
 are named ``<detector>_<variant>_<path>_<k>.csv`` (other names: detector and variant "?", the
-path from ``report_path``); ``calibration_*.csv``, ``*_track.csv`` (sim tracker record) and
-``*.tracker.csv`` (rig tracker samples) are not trials. What the
+path from ``report_path``); ``calibration_*.csv``, ``*.tracker.csv`` (the tracker record,
+servo.rigs.tracker_record, every rig's) and ``*_track.csv`` (the sim's record before
+2026-12-21) are not trials. What the
 folder says about itself is used when present - results.json (task, group order, frame size),
 config.yaml (task, rig), registration.json (hardware/HIL: the mould-from-tracker fits) - and
 otherwise inferred: the task is navigation when the stage moved more than 1 mm.
 
 Metrics, per trial, exactly as the experiment computed them: sim - servo.analysis.trial_metrics.trial_metrics
-(the one recipe of run_trial) of the telemetry and ``<trial>_track.csv`` beside it (the 40 Hz
-tracker record; a trial without one: its loop rows) with the phantom geometry of the rig config
+(the one recipe of run_trial) of the telemetry and ``<trial>.tracker.csv`` beside it (the 40 Hz
+tracker record with the sim's ground truth; a trial without one: its loop rows) with the phantom geometry of the rig config
 (servo.analysis.trial_metrics.sim_geometry), and the wall-bound summary; hardware/HIL (telemetry with
 trk_x) - servo.analysis.rig_metrics.rig_trial_metrics (navigation from ``<trial>.tracker.csv``,
 registered). Outputs in ``out_dir``
@@ -29,6 +30,7 @@ import yaml
 
 from deploy.plumbing.fileio import write_json_atomic
 from servo.loop.telemetry import read_telemetry
+from servo.rigs.tracker_record import is_sim_record, record_path
 
 TRIAL_NAME = re.compile(r"^(?P<det>.+)_(?P<var>[^_]+)_(?P<path>[A-D])_(?P<k>\d+)$")
 
@@ -70,25 +72,26 @@ def _report_source(plain: dict) -> tuple[Path, Path, Path, list[Path]]:
 def _add_trial_metrics(row: dict, f: Path, tel: dict, task: str, is_rig: bool, regs: dict,
                        lowpass: float, sim_rig: dict) -> None:
     """The experiment's own metrics of one trial (rig: registered tracker; sim: track file)."""
-    from servo.analysis.rig_metrics import read_tracker_csv, rig_trial_metrics
+    from servo.analysis.rig_metrics import rig_trial_metrics
     from servo.analysis.trial_metrics import sim_geometry, trial_metrics
     from servo.experiments.registration import path_model
-    from servo.rigs.simulated import read_track
+    from servo.rigs.tracker_record import TRUTH_COLUMNS, read_record
 
     path = row["path"]
     try:
+        trk_f = record_path(f)
+        trk = read_record(trk_f) if trk_f.is_file() else None
         if is_rig:
             entry = regs.get(path)
-            trk_f = f.with_name(f.stem + ".tracker.csv")
-            trk = read_tracker_csv(trk_f) if trk_f.is_file() else None
             cl = path_model(entry["model_path"], entry["goal_mm"]) if entry else None
             row.update(rig_trial_metrics(task, tel, trk, cl, lowpass))
         else:
-            trk_f = f.with_name(f.stem + "_track.csv")
-            track = read_track(trk_f) if trk_f.is_file() else None
-            if track is not None:
+            if trk is not None and not set(TRUTH_COLUMNS) <= set(trk):
+                trk = None            # a record without the sim's ground truth: not a sim's
+            if trk is not None:
                 row["track"] = trk_f.name
-            row.update(trial_metrics(task, tel, track, **sim_geometry(sim_rig, path)))
+            row.update(trial_metrics(task, tel, trk, **sim_geometry(sim_rig, path),
+                                     lowpass_hz=lowpass))
     except ValueError as e:
         row["metrics_error"] = str(e)
 
@@ -143,7 +146,8 @@ def run_report(plain: dict, log=print) -> dict:
     # the sim trials' phantom geometry: the experiment's rig, else (a bare folder) this config's
     sim_rig = rig_cfg if rig_cfg.get("kind") == "sim" else (
         plain.get("rig") if (plain.get("rig") or {}).get("kind") == "sim" else {})
-    lowpass = (conf.get("rig_metrics") or plain.get("rig_metrics") or {}).get("lowpass_hz", 2.0)
+    lowpass = (conf.get("tracker_metrics") or conf.get("rig_metrics")   # the key before 2026-12-21
+               or plain.get("tracker_metrics") or {}).get("lowpass_hz", 2.0)
     old_rows = {r.get("telemetry"): r for r in old.get("trials", [])}
     rows, kinds = [], set()
     for f in files:
@@ -154,7 +158,8 @@ def run_report(plain: dict, log=print) -> dict:
         m = TRIAL_NAME.match(f.stem)
         det, var, path = (m["det"], m["var"], m["path"]) if m else (
             "?", "?", str(old_rows.get(f.name, {}).get("path") or plain.get("report_path") or "A"))
-        is_rig = "trk_x" in tel or (f.with_name(f.stem + ".tracker.csv")).is_file()
+        rec = record_path(f)
+        is_rig = "trk_x" in tel or (rec.is_file() and not is_sim_record(rec))
         kinds.add("rig" if is_rig else "sim")
         row = {"trial": f.stem, "detector": det, "variant": var, "path": path,
                "outcome": str(tel["state"][-1]), "telemetry": f.name,

@@ -1,37 +1,12 @@
-"""Metrics of a hardware/HIL trial: the tracker record (``telemetry/<trial>.tracker.csv``),
-wall contacts from a 0/1 column, the low-pass of the EM samples, and ``rig_trial_metrics``
-(used by the rig experiments and by ``task=report``)."""
+"""Metrics of a hardware/HIL trial: wall contacts from a 0/1 telemetry column and
+``rig_trial_metrics`` (used by the rig experiments and by ``task=report``); the navigation
+metrics are the one pipeline of the tracker record (servo.analysis.tracked_metrics), as in sim."""
 
 from __future__ import annotations
 
-import csv
-from pathlib import Path
-
 import numpy as np
 
-from deploy.plumbing.fileio import atomic_path
-from servo.loop.telemetry import read_telemetry
 from servo.loop.types import State
-
-#: Columns of the rig's tracker record: t (s), tracker frame (mm), registered mould frame (mm).
-TRACKER_COLUMNS = ["t", "x_trk", "y_trk", "z_trk", "x", "y", "z"]
-
-
-def read_tracker_csv(path: Path) -> dict[str, np.ndarray]:
-    tel = read_telemetry(path)
-    return {k: np.asarray(v, dtype=float) for k, v in tel.items()}
-
-
-def write_tracker_csv(path: Path, samples: list, t0: float, entry: dict | None) -> None:
-    rows = []
-    for t, x, y, z in samples:
-        p = np.array([x, y, z])
-        m = p if entry is None else np.asarray(entry["R"]) @ p + np.asarray(entry["t"])
-        rows.append([f"{t - t0:.6g}", *(f"{v:.6g}" for v in p), *(f"{v:.6g}" for v in m)])
-    with atomic_path(path) as tmp, open(tmp, "w", newline="") as f:
-        w = csv.writer(f)
-        w.writerow(TRACKER_COLUMNS)
-        w.writerows(rows)
 
 
 def count_contacts(contact, dt: float) -> dict:
@@ -44,31 +19,17 @@ def count_contacts(contact, dt: float) -> dict:
             "contact_time_s": float(np.sum(c) * dt)}
 
 
-def lowpass(t: np.ndarray, p: np.ndarray, cutoff_hz: float | None) -> np.ndarray:
-    """Zero-phase 2nd-order Butterworth low-pass (scipy filtfilt) of positions (N, 3) sampled at t."""
-    if cutoff_hz is None or len(t) < 16:
-        return p
-    from scipy.signal import butter, filtfilt
-
-    fs = 1.0 / float(np.median(np.diff(t)))
-    if not cutoff_hz < fs / 2:
-        return p
-    b, a = butter(2, cutoff_hz / (fs / 2))
-    return filtfilt(b, a, p, axis=0)
-
-
 def rig_trial_metrics(task: str, tel: dict, trk: dict | None, centerline: np.ndarray | None,
                       lowpass_hz: float | None = 2.0) -> dict:
     """Metrics of one hardware/HIL trial from its telemetry (and tracker samples, navigation).
 
     Centring: as in sim, from the detected centre (servo.analysis.trial_metrics.centering_metrics).
-    Navigation: from the registered tracker samples (mould frame) between the loop's first and
-    last row, low-passed at ``lowpass_hz`` (rig_metrics.lowpass_hz; ours: the raw EM noise of
-    0.28 mm at 40 Hz would dominate the speed profile): servo.analysis.metrics.navigation_metrics against the
-    path model; success = DONE by the
-    goal; contacts from the telemetry's ``contact`` column when the rig has one (HIL only).
+    Navigation: the tracker record ``trk`` (servo.rigs.tracker_record.read_record) through
+    servo.analysis.tracked_metrics.tracked_navigation_metrics (low-passed at ``lowpass_hz``,
+    tracker_metrics.lowpass_hz) against the path model, as in sim; success = DONE by the goal;
+    contacts from the telemetry's ``contact`` column when the rig has one (HIL only).
     """
-    from servo.analysis.metrics import navigation_metrics
+    from servo.analysis.tracked_metrics import tracked_navigation_metrics
     from servo.analysis.trial_metrics import centering_metrics
 
     states = tel["state"]
@@ -80,11 +41,7 @@ def rig_trial_metrics(task: str, tel: dict, trk: dict | None, centerline: np.nda
     out["success"] = states[-1] == State.DONE.value and ev == "end: goal reached"
     if trk is None or centerline is None:
         raise ValueError("navigation metrics need the tracker samples and the registered path")
-    t_end = float(tel["t"][-1])
-    sel = (trk["t"] >= 0.0) & (trk["t"] <= t_end + 1e-9)
-    p = np.stack([trk["x"], trk["y"], trk["z"]], axis=1)[sel]
-    p = lowpass(trk["t"][sel], p, lowpass_hz)
-    out.update(navigation_metrics(trk["t"][sel], p, centerline))
+    out.update(tracked_navigation_metrics(trk, float(tel["t"][-1]), centerline, lowpass_hz))
     if "contact" in tel:
         t = np.asarray(tel["t"], float)
         dt = float(np.median(np.diff(t))) if t.size > 1 else 0.1

@@ -7,7 +7,7 @@ from __future__ import annotations
 
 from pathlib import Path
 
-from servo.analysis.rig_metrics import read_tracker_csv
+from servo.rigs.tracker_record import read_record
 
 RIG_LABELS = {"hil": "HIL bench (hardware code path, emulated devices)", "hardware": "real rig"}
 
@@ -56,7 +56,7 @@ def write_rig_paths_figure(results: dict, out: Path) -> Path | None:
             a = axes[i, j]
             a.plot(c[:, 2], c[:, i], "k--", lw=1, label="path model")
             if f.is_file():
-                trk = read_tracker_csv(f)
+                trk = read_record(f)
                 a.plot(trk["z"], trk["x" if i == 0 else "y"], "C0", lw=1, label="tip (EM, registered)")
             a.set_ylabel("xy"[i] + " (mm, mould frame)")
             a.set_xlabel("z (mm)")

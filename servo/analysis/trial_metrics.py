@@ -1,6 +1,6 @@
 """Per-trial metrics of the simulated experiments, from the trial's files alone: the loop
-telemetry (``telemetry/<trial>.csv``) and the 40 Hz tracker record (``<trial>_track.csv``), plus
-the phantom's geometry. ``servo.experiments.bench`` (the runs) and ``servo.analysis.report``
+telemetry (``telemetry/<trial>.csv``) and the 40 Hz tracker record (``<trial>.tracker.csv``,
+servo.rigs.tracker_record, with the sim's ground truth), plus the phantom's geometry. ``servo.experiments.bench`` (the runs) and ``servo.analysis.report``
 (``task=report``) both use them, so a report reproduces the experiment's rows exactly."""
 
 from __future__ import annotations
@@ -8,6 +8,7 @@ from __future__ import annotations
 import numpy as np
 
 from servo.analysis.metrics import navigation_metrics, step_response
+from servo.analysis.tracked_metrics import tracked_navigation_metrics
 from servo.loop.types import State
 
 #: Tolerance (mm) of the wall bound e <= radius - robot_radius + indentation.
@@ -84,10 +85,11 @@ def _track_counts(track: dict) -> dict:
 
 
 def trial_metrics(task: str, tel: dict, track: dict | None, *, centerline, radius_mm: float,
-                  robot_radius_mm: float) -> dict:
+                  robot_radius_mm: float, lowpass_hz: float | None) -> dict:
     """The metrics of one sim trial, from its files alone: ``tel`` (read_telemetry of
-    telemetry/<trial>.csv) and ``track`` (servo.rigs.simulated.read_track of <trial>_track.csv, or
-    None), plus the phantom geometry (``sim_geometry``). The one recipe of run_trial and
+    telemetry/<trial>.csv) and ``track`` (servo.rigs.tracker_record.read_record of
+    <trial>.tracker.csv, or None), plus the phantom geometry (``sim_geometry``) and the
+    low-pass of the record (tracker_metrics.lowpass_hz). The one recipe of run_trial and
     task=report.
 
     - world counters (servo.rigs.simulated.WORLD_COUNTERS: contacts, contact_time_s, max_indent_mm,
@@ -96,9 +98,10 @@ def trial_metrics(task: str, tel: dict, track: dict | None, *, centerline, radiu
       record (40 Hz), listed in ``counts_from_track``;
     - the wall bound (``wall_check``): worst_bound_mm, bound_ok;
     - centring: ``centering_metrics`` of the loop rows;
-    - navigation: ``navigation_metrics`` of the tracker record (``tip_source`` "track"; a trial
-      without one: the loop rows, "telemetry") against ``centerline``, and success (the last
-      row DONE with ``end: goal reached``).
+    - navigation: the measured tip of the tracker record through the rigs' own pipeline
+      (servo.analysis.tracked_metrics.tracked_navigation_metrics, low-passed; ``tip_source``
+      "track"; a trial without one: the loop rows' true tip, "telemetry") against
+      ``centerline``, and success (the last row DONE with ``end: goal reached``).
     A metric that cannot be computed gives ``metrics_error`` (the rest of the row stays)."""
     from servo.rigs.simulated import WORLD_COUNTERS
 
@@ -120,8 +123,7 @@ def trial_metrics(task: str, tel: dict, track: dict | None, *, centerline, radiu
             out.update(centering_metrics(tel))
         else:
             if have_track:
-                tip = np.stack([track["tip_x"], track["tip_y"], track["tip_z"]], axis=1)
-                m = navigation_metrics(track["t"], tip, centerline, None, track["contact"])
+                m = tracked_navigation_metrics(track, float(tel["t"][-1]), centerline, lowpass_hz)
                 out["tip_source"] = "track"
             else:
                 tip = np.stack([tel["tip_x"], tel["tip_y"], tel["tip_z"]], axis=1)[:-1]

@@ -8,11 +8,12 @@ no insertion; SSE, RT, ST, OS_x, OS_y per trial. Navigation: paths A-D, the tip 
 (z = 0) with a random orientation (bend up to ``nav_bend_rev``), inserted perpendicular to the
 opening up to the goal plane; CT, MAE, MaxAE, LDLJ, SPARC, NP (count and per mm), wall contacts,
 contact time, indentation and force per trial, all from the tip pose recorded at the tracker's
-rate (``rig.tracker_hz``, 40 Hz); every trial reports its worst wall-bound row. J_hat is
+rate (``rig.tracker_hz``, 40 Hz, with ``rig.tracker_noise_mm`` of EM noise) through the rigs'
+metric pipeline (low-pass ``tracker_metrics.lowpass_hz``); every trial reports its worst wall-bound row. J_hat is
 calibrated once per path at the straight pose at the opening (the paper's model-less estimate)
 and kept for that path's trials. Every
 (detector, controller variant, path) group gets the same seeds. Outputs: results.json, table.md,
-response.png | paths.png, telemetry/<trial>.csv and telemetry/<trial>_track.csv under
+response.png | paths.png, telemetry/<trial>.csv and telemetry/<trial>.tracker.csv under
 runs/<name>/servo/<task>/. A trial's metrics are ``trial_metrics`` of those two files (and the
 phantom's geometry, ``sim_geometry``) alone, so ``task=report`` (servo.analysis.report) recomputes
 the same rows.
@@ -42,7 +43,7 @@ from servo.experiments.workers import experiment_workers, run_groups_parallel
 from servo.loop.run import build_rig, log, run_loop
 from servo.loop.telemetry import read_telemetry
 from servo.loop.types import State
-from servo.rigs.simulated import read_track
+from servo.rigs.tracker_record import read_record, record_path
 
 PAPER_TRIALS = {"centering": {"A": 10}, "navigation": {"A": 5, "B": 15, "C": 15, "D": 15}}
 
@@ -203,15 +204,16 @@ def run_trial(plain: dict, task: str, path: str, seed: int, q0, tel_path: Path, 
     t0 = time.perf_counter()
     res = run_loop(plain, rig, tel_path, seed, detector=detector, overrides=ov)
     wall = time.perf_counter() - t0
-    track_path = tel_path.with_name(tel_path.stem + "_track.csv")
+    track_path = record_path(tel_path)
     rig.write_track(track_path)
     row = {"outcome": res.state.value, "reason": res.reason, "sim_time_s": res.t_end,
            "wall_time_s": wall, "q0": list(q0), "telemetry": str(tel_path.name),
            "track": track_path.name, "jacobian_updates": res.jacobian_updates,
            "fs_hz": rig.tracker_hz}
     # from the files just written, as task=report reads them
-    row.update(trial_metrics(task, read_telemetry(tel_path), read_track(track_path),
-                             **sim_geometry(plain["rig"], path)))
+    row.update(trial_metrics(task, read_telemetry(tel_path), read_record(track_path),
+                             **sim_geometry(plain["rig"], path),
+                             lowpass_hz=plain["tracker_metrics"]["lowpass_hz"]))
     return row
 
 

@@ -29,7 +29,7 @@ import numpy as np
 
 from deploy.plumbing.config import plain_config
 from deploy.plumbing.fileio import write_json_atomic, write_text_atomic
-from servo.analysis.rig_metrics import read_tracker_csv, rig_trial_metrics, write_tracker_csv
+from servo.analysis.rig_metrics import rig_trial_metrics
 from servo.analysis.rig_results import build_results, write_rig_paths_figure
 from servo.control.law import scaled_px, split_controller
 from servo.loop.run import build_rig, log
@@ -37,6 +37,7 @@ from servo.loop.telemetry import read_telemetry
 from servo.loop.types import State
 from servo.rigs.moves import centering_start, go_to_start
 from servo.rigs.tracked import PolledTracker, RegisteredRig
+from servo.rigs.tracker_record import read_record, record_path, registered_rows, write_record
 
 
 class RigSessionFailed(RuntimeError):
@@ -112,7 +113,7 @@ class _RigSession:
         self.seed = int(plain["seed"])
         self.det_kind = plain["detector"]
         self.max_t = self.exp.get("max_time_s") or (60.0 if self.task == "centering" else 400.0)
-        self.lowpass_hz = plain["rig_metrics"]["lowpass_hz"]
+        self.lowpass_hz = plain["tracker_metrics"]["lowpass_hz"]
         self.move_kw = {"timeout_s": float(self.exp.get("move_timeout_s", 60.0))}
         self.rows: list[dict] = []
         self.calib: dict = {}
@@ -204,15 +205,14 @@ class _RigSession:
             samples = tracker.stop_log() if tracker is not None else []
         wall = time.perf_counter() - w0
         if tracker is not None:
-            write_tracker_csv(out / "telemetry" / f"{trial}.tracker.csv", samples, t0_clock, entry)
+            write_record(record_path(tel_path), registered_rows(samples, t0_clock, entry))
         row = {"outcome": res.state.value, "reason": res.reason,
                "sim_time_s": res.t_end, "wall_time_s": wall, "q0": list(q0),
                "telemetry": tel_path.name, "jacobian_updates": res.jacobian_updates,
                "tracker_samples": len(samples),
                "video": None if video is None else video.name}
         tel = read_telemetry(tel_path)
-        trk = (read_tracker_csv(out / "telemetry" / f"{trial}.tracker.csv")
-               if tracker is not None else None)
+        trk = read_record(record_path(tel_path)) if tracker is not None else None
         try:
             row.update(rig_trial_metrics(task, tel, trk, centerline, self.lowpass_hz))
         except ValueError as e:

@@ -74,7 +74,25 @@ SIM_RIG = {
     "drop_prob": (0.0, 1.0, False, False),
     "goal_mm": (0.0, INF, True, False),
     "oracle_noise_px": (0.0, INF, False, False),
+    "tracker_hz": (0.0, INF, True, False),         # Hz
+    "tracker_noise_mm": (0.0, INF, False, False),  # mm per axis (0: a clean record)
 }
+#: rig.robot (sim, hil): the stage drive (servo.world.robot; the rest: RobotParams.from_dict)
+ROBOT = {
+    "stage_kp": (0.0, INF, True, False),               # 1/s
+    "stage_feedforward": (0.0, 1.0, False, False),
+    "stage_bandwidth_hz": (0.0, INF, True, False),     # below 1 / (2 pi substep_s): RobotParams
+    "stage_damping": (0.0, INF, True, False),
+    "stage_max_accel_mm_s2": (0.0, INF, True, False),
+    "stage_max_speed_mm_s": (0.0, INF, True, False),
+}
+#: rig.tracker (hil, hardware)
+TRACKER = {
+    "rate_hz": (0.0, INF, True, False),
+    "noise_mm": (0.0, INF, False, False),
+}
+#: tracker_metrics (every rig); lowpass_hz also below the record's Nyquist rate
+TRACKER_METRICS = {"lowpass_hz": (0.0, INF, True, False)}
 MOTORS = {
     "baudrate": (1, INF, False, True),
     "timeout_s": (0.0, 10.0, True, False),
@@ -189,3 +207,24 @@ def check_servo_config(cfg: Mapping) -> None:
         check_section("rig", rig, SIM_RIG)
     elif kind in ("hardware", "hil"):
         check_section("rig.motors", rig.get("motors"), MOTORS)
+        check_section("rig.tracker", rig.get("tracker"), TRACKER)
+    if kind in ("sim", "hil"):
+        check_section("rig.robot", rig.get("robot"), ROBOT)
+    check_tracker_filter(cfg)
+
+
+def check_tracker_filter(cfg: Mapping) -> None:
+    """tracker_metrics.lowpass_hz: > 0 (or null) and below the Nyquist rate of the rig's tracker
+    record (rig.tracker_hz on the sim, rig.tracker.rate_hz on the HIL bench and hardware)."""
+    tm = cfg.get("tracker_metrics") or {}
+    check_section("tracker_metrics", tm, TRACKER_METRICS)
+    fc = tm.get("lowpass_hz")
+    rig = cfg.get("rig") or {}
+    key, rate = (("rig.tracker_hz", rig.get("tracker_hz")) if rig.get("kind") == "sim"
+                 else ("rig.tracker.rate_hz", (rig.get("tracker") or {}).get("rate_hz")))
+    if fc is None or rate is None:
+        return
+    if not float(fc) < float(rate) / 2.0:
+        raise ValueError(f"tracker_metrics.lowpass_hz={fc!r}: expected a cut-off below the "
+                         f"Nyquist rate {float(rate) / 2.0:g} Hz of the tracker record "
+                         f"({key}={rate!r})")

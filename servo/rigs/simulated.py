@@ -4,9 +4,11 @@ Non-idealities on top of the world's robot (backlash, dead zone, sag, motor limi
 latency (the frame shows the pose ``latency_s`` ago), image intensity noise, and frame drops.
 Ground truth (tip pose, centreline, lumen mask, wall contact) is available for metrics and the
 oracle detector. Like the paper's EM tracker (NDI Aurora, 40 Hz), the rig records the tip pose at
-``tracker_hz`` on the simulated clock, independently of the control rate: ``track`` (rows of
-TRACK_COLUMNS), written by ``write_track`` (full precision: ``read_track`` gives back the same
-floats); the navigation metrics are computed from it. Every telemetry row also carries the
+``tracker_hz`` on the simulated clock, independently of the control rate, with the EM tracker's
+noise (``tracker_noise_mm`` per axis, Gaussian, seeded; 0: a clean record): ``track``, written
+by ``write_track`` as the one tracker record of every rig (servo.rigs.tracker_record:
+``<trial>.tracker.csv``, the measured tip plus the sim's ground truth); the navigation metrics
+are computed from it exactly as on the HIL bench and the hardware. Every telemetry row also carries the
 world's running counters (WORLD_COUNTERS, counted at the physics step), so the last row holds a
 trial's totals.
 """
@@ -21,25 +23,10 @@ import numpy as np
 from deploy.plumbing.config import check_keys
 from servo.rigs.toy import SimClock
 
-#: Columns of the tracker record (tip position mm, wall state) at ``tracker_hz``.
-TRACK_COLUMNS = ("t", "tip_x", "tip_y", "tip_z", "e_mm", "indent_mm", "contact_force_n",
-                 "contact", "bound_mm")
-
 #: The world's running counters (servo.world.world.SimWorld, counted at every physics step) that
 #: ``telemetry()`` adds to each row: contact events, time in contact, maximum indentation and
 #: contact force so far, stalled insertion steps.
 WORLD_COUNTERS = ("contacts", "contact_time_s", "max_indent_mm", "max_force_n", "stall_steps")
-
-
-def read_track(path) -> dict[str, np.ndarray]:
-    """A tracker record written by ``SimRig.write_track``: arrays keyed by TRACK_COLUMNS."""
-    with open(path) as f:
-        head = f.readline().strip().split(",")
-        if tuple(head) != TRACK_COLUMNS:
-            raise ValueError(f"{path}: not a tracker record (columns {head}, expected "
-                             f"{list(TRACK_COLUMNS)})")
-        a = np.loadtxt(f, delimiter=",", dtype=float, ndmin=2).reshape(-1, len(TRACK_COLUMNS))
-    return {k: a[:, i] for i, k in enumerate(TRACK_COLUMNS)}
 
 
 class SimRig:
@@ -47,9 +34,13 @@ class SimRig:
 
     def __init__(self, world, dt_phys_s: float = 0.02, latency_s: float = 0.0,
                  pixel_noise_std: float = 0.0, drop_prob: float = 0.0, goal_mm: float | None = 130.0,
-                 seed: int = 0, tracker_hz: float = 40.0):
+                 seed: int = 0, tracker_hz: float = 40.0, tracker_noise_mm: float = 0.0):
         if not tracker_hz > 0:
             raise ValueError(f"rig.tracker_hz must be > 0 Hz, got {tracker_hz}")
+        if not tracker_noise_mm >= 0:
+            raise ValueError(f"rig.tracker_noise_mm must be >= 0 mm, got {tracker_noise_mm}")
+        self.tracker_noise_mm = float(tracker_noise_mm)
+        self._trk_rng = np.random.default_rng([seed, 41])
         self.world = world
         r = world.renderer
         self.frame_wh = (int(r.width), int(r.height))
@@ -80,8 +71,12 @@ class SimRig:
     def _sample_track(self) -> None:
         w = self.world
         p, _ = w.tip_pose()
-        self.track.append((float(w.t), float(p[0]), float(p[1]), float(p[2]), w.tip_error_mm(),
-                           w.indent_mm, w.contact_force_n, bool(w.in_contact), w.wall_bound_mm()))
+        m = p + self.tracker_noise_mm * self._trk_rng.standard_normal(3) \
+            if self.tracker_noise_mm > 0 else p
+        mx, my, mz = float(m[0]), float(m[1]), float(m[2])
+        self.track.append((float(w.t), mx, my, mz, mx, my, mz, float(p[0]), float(p[1]),
+                           float(p[2]), w.tip_error_mm(), w.indent_mm, w.contact_force_n,
+                           bool(w.in_contact), w.wall_bound_mm()))
         self._k_track += 1
 
     def _advance(self, t: float) -> None:
@@ -103,20 +98,25 @@ class SimRig:
         self._k_track = 0
         self._sample_track()
 
+    def track_rows(self) -> list[tuple]:
+        """The tracker record's rows (TRACKER_COLUMNS + TRUTH_COLUMNS), t from its start (s)."""
+        t0 = self.track_t0
+        return [(r[0] - t0, *r[1:]) for r in self.track]
+
     def track_arrays(self) -> dict[str, np.ndarray]:
-        """The tracker record as arrays keyed by TRACK_COLUMNS."""
-        a = np.asarray(self.track, dtype=float).reshape(-1, len(TRACK_COLUMNS))
-        return {k: a[:, i] for i, k in enumerate(TRACK_COLUMNS)}
+        """The tracker record as arrays keyed by its columns (t from its start)."""
+        from servo.rigs.tracker_record import TRACKER_COLUMNS, TRUTH_COLUMNS
+
+        cols = TRACKER_COLUMNS + TRUTH_COLUMNS
+        a = np.asarray(self.track_rows(), dtype=float).reshape(-1, len(cols))
+        return {k: a[:, i] for i, k in enumerate(cols)}
 
     def write_track(self, path) -> None:
-        """Write the tracker record as CSV (TRACK_COLUMNS), atomically, every float at full
-        precision (repr: ``read_track`` returns the very values the metrics saw)."""
-        from deploy.plumbing.fileio import write_text_atomic
+        """Write the tracker record (servo.rigs.tracker_record, with the ground truth) atomically,
+        every float at full precision (``read_record`` returns the very values)."""
+        from servo.rigs.tracker_record import write_record
 
-        lines = [",".join(TRACK_COLUMNS)]
-        lines += [",".join(repr(float(v)) if isinstance(v, float) else str(int(v)) for v in row)
-                  for row in self.track]
-        write_text_atomic(path, "\n".join(lines) + "\n")
+        write_record(path, self.track_rows(), truth=True)
 
     def reset(self, q0) -> None:
         """Put the robot at rest at ``q0`` now (ImpossiblePose if it cannot exist); restarts the
@@ -212,8 +212,9 @@ def build_sim_rig(rig_cfg: Mapping, phantom_id: str = "A", hue: float | None = N
     if q_init is not None:
         world.reset(np.asarray(q_init, dtype=float))
     known = {"kind", "robot", "camera", "q0", "dt_phys_s", "latency_s", "pixel_noise_std",
-             "drop_prob", "goal_mm", "oracle_noise_px", "phantom", "tracker_hz"}
+             "drop_prob", "goal_mm", "oracle_noise_px", "phantom", "tracker_hz",
+             "tracker_noise_mm"}
     check_keys(cfg, known, "rig (sim)")
     return SimRig(world, float(cfg["dt_phys_s"]), float(cfg["latency_s"]),
                   float(cfg["pixel_noise_std"]), float(cfg["drop_prob"]),
-                  cfg["goal_mm"], seed, float(cfg["tracker_hz"]))
+                  cfg["goal_mm"], seed, float(cfg["tracker_hz"]), float(cfg["tracker_noise_mm"]))

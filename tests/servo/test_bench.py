@@ -173,3 +173,29 @@ def test_merge_results_resummarises_split_runs(tmp_path):
     assert g["n"] == 2 and g["sse"]["mean"] == 2.0 and g["rt"]["n"] == 0
     assert res["wall_bound"]["worst_mm"] == -1.0 and res["wall_bound"]["ok"]
     assert "n/a (2 of 2)" in (tmp_path / "m" / "table.md").read_text()
+
+
+@pytest.mark.parametrize("override,key", [
+    ("rig.robot.stage_kp=-1", "rig.robot.stage_kp"),
+    ("rig.robot.stage_max_accel_mm_s2=0", "rig.robot.stage_max_accel_mm_s2"),
+    ("rig.tracker_noise_mm=-0.1", "rig.tracker_noise_mm"),
+    ("tracker_metrics.lowpass_hz=20", "tracker_metrics.lowpass_hz"),
+    ("tracker_metrics.lowpass_hz=0", "tracker_metrics.lowpass_hz"),
+])
+def test_stage_tracker_and_filter_out_of_range_are_exit_2(tmp_path, capsys, override, key):
+    assert servo_main(cfg_with(tmp_path, "task=navigation", override)) == 2
+    err = capsys.readouterr().err
+    assert key in err and len(err.strip().splitlines()) == 1
+    assert not (tmp_path / "b").exists()                     # refused before the rig opened
+
+
+def test_filter_cut_off_at_the_hil_trackers_nyquist_is_exit_2(tmp_path, capsys):
+    assert servo_main(compose("servo", f"runs_dir={tmp_path}", "name=b", "rig=hil",
+                              "detector=oracle", "task=navigation", "rig.tracker.rate_hz=4",
+                              "tracker_metrics.lowpass_hz=2")) == 2
+    err = capsys.readouterr().err
+    assert "tracker_metrics.lowpass_hz" in err and "rig.tracker.rate_hz" in err
+    assert servo_main(compose("servo", f"runs_dir={tmp_path}", "name=b", "rig=hil",
+                              "detector=oracle", "task=navigation", "rig.tracker.noise_mm=-1")) == 2
+    assert "rig.tracker.noise_mm" in capsys.readouterr().err
+    assert not (tmp_path / "b").exists()
