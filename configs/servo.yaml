@@ -74,6 +74,9 @@ loop:                    # servo.loop.types.LoopConfig
 experiments:             # task=centering|navigation (servo.experiments.bench)
   trials: null           # per path; null = the paper's (centering 10; navigation A 5, B/C/D 15)
   first_trial: 0         # index of the first trial (seeds follow it): split a protocol over runs
+  shard_trials: null     # a shard: trials first_trial .. first_trial + shard_trials - 1 of each path's protocol
+                         #   (null: `trials` from first_trial); shards share out_dir, rows/ resumes them
+                         #   (servo.experiments.shards): -m experiments.first_trial=0,5 experiments.shard_trials=5
   workers: auto          # (detector, variant, path) groups run at once in spawned processes: auto = one per
                          #   core (rig=sim), N, or 1 = one after another; the results do not depend on it
   paths: [A, B, C, D]    # navigation paths

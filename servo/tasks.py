@@ -9,6 +9,8 @@ an error while a stop signal was being handled).
 
 from __future__ import annotations
 
+from pathlib import Path
+
 from omegaconf import DictConfig
 
 from deploy.plumbing.commands import ABORTED, run_command
@@ -64,7 +66,10 @@ def _experiment(cfg: DictConfig) -> int:
     from deploy.plumbing.runlock import run_lock
     from servo.loop.signals import stop_requested
 
-    with run_lock(cfg.out_dir, f"servo {cfg.task} experiment"):
+    # a sim table's shards (servo.experiments.shards) share the folder: each holds its own lock
+    lock_dir = (Path(cfg.out_dir) / "rows" / f"job_{int(cfg.experiments.first_trial or 0):03d}"
+                if cfg.rig.kind == "sim" else cfg.out_dir)
+    with run_lock(lock_dir, f"servo {cfg.task} experiment"):
         if cfg.rig.kind in ("hardware", "hil"):
             from servo.experiments.rig import run_rig_task
 

@@ -17,6 +17,12 @@ response.png | paths.png, telemetry/<trial>.csv and telemetry/<trial>.tracker.cs
 runs/<name>/servo/<task>/. A trial's metrics are ``trial_metrics`` of those two files (and the
 phantom's geometry, ``sim_geometry``) alone, so ``task=report`` (servo.analysis.report) recomputes
 the same rows.
+
+Shards (servo.experiments.shards): a table's trials split by trial range into independent jobs
+(``-m experiments.first_trial=0,5 experiments.shard_trials=5``, through any Hydra launcher) that
+share the output folder; every trial's row is saved as it ends (``rows/<trial>.json``, with the
+config's digest), so a job that is run again skips what it has; each job ends by merging every
+row of the folder into results.json and table.md, which are byte for byte those of one run.
 """
 
 from __future__ import annotations
@@ -39,6 +45,16 @@ from servo.analysis.trial_metrics import (
     wall_bound_summary,
 )
 from servo.control.law import scaled_px
+from servo.experiments.shards import (
+    calibration_name,
+    config_digest,
+    load_calibration,
+    load_row,
+    merge_rows,
+    save_calibration,
+    save_row,
+    trial_range,
+)
 from servo.experiments.workers import experiment_workers, run_groups_parallel
 from servo.loop.run import build_rig, log, run_loop
 from servo.loop.telemetry import read_telemetry
@@ -110,14 +126,23 @@ def _q3_tip_at(plain: dict, theta: float, z_tip: float) -> float:
     return opening_q3(plain) + z_tip + L * (1.0 - b)
 
 
-def calibrate(plain: dict, path: str, seed: int, out: Path) -> tuple[np.ndarray, dict]:
-    """J_hat (px/rev) of ``path`` at the straight pose with the tip at the opening."""
+def calibrate(plain: dict, path: str, seed: int, out: Path, digest: str | None = None,
+              first_trial: int = 0) -> tuple[np.ndarray, dict]:
+    """J_hat (px/rev) of ``path`` at the straight pose with the tip at the opening; saved beside
+    the rows (and taken from there when a job of the same config has it: the same seeds give
+    the same J_hat)."""
+    if digest is not None:
+        done = load_calibration(out, path, digest)
+        if done is not None:
+            return np.asarray(done["J"]), done["calibration"]
     rig = build_rig(plain, path, seed, q0=[0.0, 0.0, opening_q3(plain)])
     cfg = dict(plain, J=None)
-    res = run_loop(cfg, rig, out / "telemetry" / f"calibration_{path}.csv", seed,
+    res = run_loop(cfg, rig, out / "telemetry" / calibration_name(path, first_trial), seed,
                    overrides={"calibrate_only": True, "insertion": False, "max_time_s": 60.0})
     if res.state != State.DONE:
         raise CalibrationFailed(f"calibration on path {path} failed: {res.reason}")
+    if digest is not None:
+        save_calibration(out, path, digest, np.asarray(res.J).tolist(), res.calibration)
     return np.asarray(res.J), res.calibration
 
 
@@ -247,21 +272,27 @@ def _trial_start(task: str, vcfg: dict, s: int, exp: dict):
 
 
 def _run_path_trials(vcfg: dict, task: str, path: str, n: int, seed: int, exp: dict, out: Path,
-                     detector, det_kind: str, variant: str) -> list[dict]:
-    """The ``n`` trials of one (detector, variant, path) group."""
+                     detector, det_kind: str, variant: str, digest: str) -> list[dict]:
+    """This job's trials of one (detector, variant, path) group of ``n`` (``trial_range``); a
+    trial whose row a job of the same config saved (``rows/<trial>.json``) is not run again."""
     rows = []
-    k0 = int(exp.get("first_trial") or 0)   # to split a protocol over processes
-    for k in range(k0, k0 + n):
+    for k in trial_range(exp, n):
         s = seed * 10000 + "ABCD".index(path) * 100 + k
-        q0, rho0 = _trial_start(task, vcfg, s, exp)
         trial = f"{det_kind}_{variant}_{path}_{k:02d}"
+        done = load_row(out, trial, digest)
+        if done is not None:
+            rows.append(done)
+            log(f"{task} {trial}: done before (rows/{trial}.json), not run again")
+            continue
+        q0, rho0 = _trial_start(task, vcfg, s, exp)
         row = run_trial(vcfg, task, path, s, q0, out / "telemetry" / f"{trial}.csv", detector)
         row.update(trial=trial, detector=det_kind, variant=variant, path=path, seed=s)
         if rho0 is not None:
             row["start_rho_px"] = rho0
-        rows.append(row)
+        wall = row.pop("wall_time_s")
+        rows.append(save_row(out, trial, digest, row, wall))
         log(f"{task} {trial}: {row['outcome']} ({row['reason']}), "
-            f"{row['sim_time_s']:.1f} s sim in {row['wall_time_s']:.1f} s")
+            f"{row['sim_time_s']:.1f} s sim in {wall:.1f} s")
     return rows
 
 
@@ -270,7 +301,8 @@ def _run_group(plain: dict, task: str, det_kind: str, variant: str, path: str, n
     """One (detector, variant, path) group in a worker process, with its own detector."""
     base, shared = _detector_config(plain, det_kind, models)
     vcfg = dict(with_variant(base, variant), J=J)
-    return _run_path_trials(vcfg, task, path, n, seed, exp, Path(out), shared, det_kind, variant)
+    return _run_path_trials(vcfg, task, path, n, seed, exp, Path(out), shared, det_kind, variant,
+                            config_digest(plain))
 
 
 def _summarise_groups(rows: list[dict], detectors: list[str], variants: list[str], paths,
@@ -289,7 +321,7 @@ def _summarise_groups(rows: list[dict], detectors: list[str], variants: list[str
 
 def run_task(cfg) -> dict:
     """Run the centring or navigation experiment described by the config; write its outputs."""
-    from servo.analysis.tables import write_figures, write_table
+    from servo.analysis.tables import write_figures
 
     plain = plain_config(cfg)
     task = plain["task"]
@@ -306,12 +338,15 @@ def run_task(cfg) -> dict:
     variants = list(exp.get("variants") or ["paper"])
     for v in variants:
         with_variant(plain, v)  # validate names before running anything
-    calib = {p: calibrate(plain, p, seed, out) for p in counts}
-    rows: list[dict] = []
-    t_start = time.perf_counter()
     models = dict(exp.get("models") or {})
     _check_detectors(detectors, models)
-    groups_todo = [(d, v, p, n) for d in detectors for v in variants for p, n in counts.items()]
+    digest = config_digest(plain)
+    k0 = int(exp.get("first_trial") or 0)
+    mine = {p: n for p, n in counts.items() if trial_range(exp, n)}   # this job's paths
+    calib = {p: calibrate(plain, p, seed, out, digest, k0) for p in mine}
+    rows: list[dict] = []
+    t_start = time.perf_counter()
+    groups_todo = [(d, v, p, n) for d in detectors for v in variants for p, n in mine.items()]
     workers = min(n_workers, len(groups_todo))
     if workers > 1:
         log(f"{task}: {len(groups_todo)} (detector, variant, path) groups, {workers} at once "
@@ -324,22 +359,27 @@ def run_task(cfg) -> dict:
             base, shared = _detector_config(plain, det_kind, models)
             for variant in variants:
                 vcfg = with_variant(base, variant)
-                for path, n in counts.items():
+                for path, n in mine.items():
                     rows += _run_path_trials(dict(vcfg, J=calib[path][0].tolist()), task, path,
-                                             n, seed, exp, out, shared, det_kind, variant)
+                                             n, seed, exp, out, shared, det_kind, variant, digest)
+    log(f"{task}: this job's {len(rows)} trials in {time.perf_counter() - t_start:.1f} s")
     keys = CENTERING_KEYS if task == "centering" else NAVIGATION_KEYS
-    groups = _summarise_groups(rows, detectors, variants, counts, keys)
-    wb = wall_bound_summary(rows)
-    worst, worst_trial = wb["worst_mm"], wb["trial"]
-    results = {"task": task, "seed": seed, "trials": rows, "groups": groups, "wall_bound": wb,
-               "calibration": {p: c[1] for p, c in calib.items()},
-               "frame_wh": list(build_rig(plain, "A", seed).frame_wh),
-               "wall_time_s": time.perf_counter() - t_start}
-    write_json_atomic(out / "results.json", results, sort_keys=False)
-    write_table(results, out / "table.md")
+
+    def build(all_rows: list[dict], calibration: dict) -> dict:
+        """results.json of every row of the folder (this job's and other shards')."""
+        return {"task": task, "seed": seed, "trials": all_rows,
+                "groups": [g for g in _summarise_groups(all_rows, detectors, variants, counts, keys)
+                           if g["n"]],
+                "wall_bound": wall_bound_summary(all_rows), "calibration": calibration,
+                "frame_wh": list(build_rig(plain, "A", seed).frame_wh)}
+
+    results = merge_rows(out, digest, [(d, v, p) for d in detectors for v in variants
+                                       for p in counts], list(counts), build)
     write_figures(results, out, plain)
-    log(f"{task}: {len(rows)} trials -> {out}; worst wall-bound row {worst:+.3f} mm "
-        f"({worst_trial}; <= {BOUND_TOL_MM} mm holds: {worst <= BOUND_TOL_MM})")
+    wb = results["wall_bound"]
+    log(f"{task}: {len(results['trials'])} trials in {out} (this job: {len(rows)}); worst "
+        f"wall-bound row {wb['worst_mm']:+.3f} mm ({wb['trial']}; <= {BOUND_TOL_MM} mm holds: "
+        f"{wb['worst_mm'] <= BOUND_TOL_MM})")
     return results
 
 
