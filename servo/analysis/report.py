@@ -35,6 +35,21 @@ from servo.rigs.tracker_record import is_sim_record, record_path
 TRIAL_NAME = re.compile(r"^(?P<det>.+)_(?P<var>[^_]+)_(?P<path>[A-D])_(?P<k>\d+)$")
 
 
+def _split_trial(stem: str):
+    """(detector, variant, path) of a trial file name; a variant with "_" in its name
+    (potential_paper: configs/controller/) is taken whole, not as detector "..._potential"."""
+    from servo.experiments.bench import variants
+
+    m = TRIAL_NAME.match(stem)
+    if not m:
+        return None
+    for v in sorted(variants(), key=len, reverse=True):
+        head = stem[: m.start("path") - 1]
+        if "_" in v and head.endswith("_" + v):
+            return head[: -len(v) - 1], v, m["path"]
+    return m["det"], m["var"], m["path"]
+
+
 def _load(base: Path, name: str):
     f = base / name
     if not f.is_file():
@@ -155,8 +170,8 @@ def run_report(plain: dict, log=print) -> dict:
         if not tel or "state" not in tel:
             raise ValueError(f"{f}: not a telemetry file (no 'state' column; see docs/contracts.md)")
         task = task or _infer_task(tel)   # the first trial's answer holds for the folder
-        m = TRIAL_NAME.match(f.stem)
-        det, var, path = (m["det"], m["var"], m["path"]) if m else (
+        m = _split_trial(f.stem)
+        det, var, path = m if m else (
             "?", "?", str(old_rows.get(f.name, {}).get("path") or plain.get("report_path") or "A"))
         rec = record_path(f)
         is_rig = "trk_x" in tel or (rec.is_file() and not is_sim_record(rec))

@@ -64,3 +64,11 @@ def test_two_shards_merge_to_one_run_byte_for_byte(tmp_path, monkeypatch):
                                   "out_dir=report", f"runs_dir={root}")) == 0
     for f in ("results.json", "table.md"):
         assert (one / "report" / f).read_bytes() == (two / "report" / f).read_bytes(), f
+
+
+def test_report_reads_a_variant_with_an_underscore_whole():
+    from servo.analysis.report import _split_trial
+
+    assert _split_trial("reference_potential_paper_A_00") == ("reference", "potential_paper", "A")
+    assert _split_trial("oracle_paper_B_03") == ("oracle", "paper", "B")
+    assert _split_trial("calibration") is None
