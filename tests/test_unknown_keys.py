@@ -55,7 +55,7 @@ def _sim_rig(d):
     cam = yaml.safe_load((CONFIG_DIR / "camera" / "default.yaml").read_text())
     cam.update(width=160, height=120)
     ideal = {"dt_phys_s": 0.02, "latency_s": 0.0, "pixel_noise_std": 0.0, "drop_prob": 0.0,
-             "goal_mm": 130.0, "tracker_hz": 40.0}
+             "goal_mm": 130.0, "tracker_hz": 40.0, "tracker_noise_mm": 0.0}
     return build_sim_rig({"robot": robot, "camera": cam, **ideal, **d}, "A")
 
 

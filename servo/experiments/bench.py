@@ -57,6 +57,7 @@ from servo.experiments.shards import (
 )
 from servo.experiments.workers import experiment_workers, run_groups_parallel
 from servo.loop.run import build_rig, log, run_loop
+from servo.loop.signals import stop_requested
 from servo.loop.telemetry import read_telemetry
 from servo.loop.types import State
 from servo.rigs.tracker_record import read_record, record_path
@@ -290,6 +291,10 @@ def _run_path_trials(vcfg: dict, task: str, path: str, n: int, seed: int, exp: d
         if rho0 is not None:
             row["start_rho_px"] = rho0
         wall = row.pop("wall_time_s")
+        if stop_requested():     # stopped by a signal: not this trial's result, never resumed from
+            rows.append(row)
+            log(f"{task} {trial}: stopped ({row['reason']}); its row is not saved")
+            break
         rows.append(save_row(out, trial, digest, row, wall))
         log(f"{task} {trial}: {row['outcome']} ({row['reason']}), "
             f"{row['sim_time_s']:.1f} s sim in {wall:.1f} s")

@@ -72,3 +72,28 @@ def test_report_reads_a_variant_with_an_underscore_whole():
     assert _split_trial("reference_potential_paper_A_00") == ("reference", "potential_paper", "A")
     assert _split_trial("oracle_paper_B_03") == ("oracle", "paper", "B")
     assert _split_trial("calibration") is None
+
+
+def test_a_trial_stopped_by_a_signal_is_not_saved_for_resuming(tmp_path, monkeypatch):
+    import servo.experiments.bench as bench
+
+    (tmp_path / "telemetry").mkdir()
+
+    def fake_trial(vcfg, task, path, s, q0, tel_path, detector):
+        tel_path.write_text("t\n0\n")
+        return {"outcome": "ABORT", "reason": "SIGTERM", "sim_time_s": 1.0, "wall_time_s": 0.1,
+                "telemetry": tel_path.name}
+
+    monkeypatch.setattr(bench, "run_trial", fake_trial)
+    monkeypatch.setattr(bench, "_trial_start", lambda *a: ([0.0, 0.0, 0.0], None))
+    monkeypatch.setattr(bench, "stop_requested", lambda: None)
+    exp = {"first_trial": 0, "shard_trials": 3}
+    rows = bench._run_path_trials({}, "navigation", "A", 5, 0, exp, tmp_path, None, "oracle",
+                                  "paper", "d1")
+    assert len(rows) == 3 and len(list((tmp_path / "rows").glob("oracle_*.json"))) == 3
+    monkeypatch.setattr(bench, "stop_requested", lambda: "SIGTERM")
+    exp = {"first_trial": 3, "shard_trials": 2}
+    rows = bench._run_path_trials({}, "navigation", "A", 5, 0, exp, tmp_path, None, "oracle",
+                                  "paper", "d1")
+    assert len(rows) == 1                                          # stopped after the first
+    assert not (tmp_path / "rows" / "oracle_paper_A_03.json").exists()
