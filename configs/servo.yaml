@@ -19,7 +19,7 @@ J: null                  # known J_hat [[j11, j12], [j21, j22]] px/rev: skip cal
 out_dir: ${runs_dir}/${name}/servo/${task}
 registration: ${runs_dir}/${name}/servo/register/registration.json  # task=register writes; rig experiments read
 goal_plane_mm: null      # rig=hardware|hil experiments: goal plane z (mm, mould frame); null = the mould's goal_mm
-rig_metrics:             # navigation metrics from EM tracker samples (rig=hardware|hil; ours)
+tracker_metrics:         # navigation metrics from the tracker record (every rig: sim, hil, hardware; ours)
   lowpass_hz: 2.0        # zero-phase Butterworth low-pass (order 2) on the registered tip path
                          # before e_z and the speed metrics; null = raw samples (noise dominates speed)
 runs: null               # task=report: an experiment folder (or its telemetry/ folder) to re-analyse
@@ -76,6 +76,9 @@ loop:                    # servo.loop.types.LoopConfig
 experiments:             # task=centering|navigation (servo.experiments.bench)
   trials: null           # per path; null = the paper's (centering 10; navigation A 5, B/C/D 15)
   first_trial: 0         # index of the first trial (seeds follow it): split a protocol over runs
+  shard_trials: null     # a shard: trials first_trial .. first_trial + shard_trials - 1 of each path's protocol
+                         #   (null: `trials` from first_trial); shards share out_dir, rows/ resumes them
+                         #   (servo.experiments.shards): -m experiments.first_trial=0,5 experiments.shard_trials=5
   workers: auto          # (detector, variant, path) groups run at once in spawned processes: auto = one per
                          #   core (rig=sim), N, or 1 = one after another; the results do not depend on it
   paths: [A, B, C, D]    # navigation paths
