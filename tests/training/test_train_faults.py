@@ -98,7 +98,7 @@ FAULTS = [
     ("case name ../../x", _traversal, [], 2, "must be a plain folder name"),
     ("format_version 99", lambda d: _meta(d, format_version=99), [], 2,
      "format_version 99 is not supported"),
-    ("train.lr=abc", None, ["train.lr=abc"], 2, "train.lr='abc': expected a number"),
+    ("train.lr=abc", None, ["train.lr=abc"], 2, "train.lr=abc: expected a number for train.lr"),
     ("train.lr=-1", None, ["train.lr=-1"], 2, "train.lr=-1: expected > 0"),
     ("data.image_size=0", None, ["data.image_size=0"], 2, "data.image_size=0: expected >= 1"),
     ("data.image_size=30", None, ["data.image_size=30"], 2, "multiples of 4 px"),
