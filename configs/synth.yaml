@@ -4,6 +4,7 @@
 defaults:
   - common
   - camera: default
+  - endoscope: default       # video-endoscope look (servo/world/endoscope.py); share 0: off
   - phantom: default
   - /robot@robot: default    # used by trajectory.mode=robot
   - _self_
@@ -24,6 +25,11 @@ border:                      # a real scope's black field-of-view border (camera
 realism:                     # servo/world/realism.py effects for real frames (docs/world.md), drawn once per case
   share: 0.25                # fraction of the cases with them (0: plain renders)
   params: {}                 # per-effect probabilities (servo.world.realism.Realism), e.g. {tool: 0.3}
+align:                       # appearance alignment of the endoscope-look cases to unlabelled real frames
+  method: none               # none | fda | colour (lumenseg/data/align.py)
+  share: 0.5                 # fraction of the look cases aligned (one real frame per case)
+  frames: null               # glob of real frames: the TUNING split only, never held-out frames
+  beta: [0.002, 0.01]         # fda: half-size of the swapped low-frequency square, fraction of min(H, W)
 trajectory:                  # camera motion along the phantom (servo/world/trajectory.py)
   mode: free                 # free: the camera trajectory below | robot: the simulated robot's views
                              #   (insertion steered by a noisy ground-truth centring loop)

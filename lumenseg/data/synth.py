@@ -21,11 +21,13 @@ import numpy as np
 from omegaconf import DictConfig
 
 from deploy.plumbing.config import check_keys, plain_config
+from lumenseg.data.align import align, read_rgb, real_frames
 from lumenseg.data.format import write_case, write_dataset_json
 from servo.world.appearance import HELD_OUT_HUE, TRAIN_HUES
 from servo.world.contact import ContactParams
+from servo.world.endoscope import EndoscopeLook, draw_look, look_appearance
 from servo.world.phantom import Phantom, paper_phantom, random_phantom
-from servo.world.realism import Realism, apply_realism
+from servo.world.realism import Realism, apply_realism, border_mask
 from servo.world.render import Renderer, RenderResult
 from servo.world.robot import Robot, RobotParams
 from servo.world.trajectory import TrajectoryParams, camera_trajectory, robot_views
@@ -104,27 +106,64 @@ def case_plan(cases: int, test_cases: int, seed: int, phantom_cfg: Mapping) -> l
     return plan
 
 
-def make_phantom(entry: Mapping, phantom_cfg: Mapping) -> Phantom:
-    """The phantom of one case_plan entry."""
+def make_phantom(entry: Mapping, phantom_cfg: Mapping, look: EndoscopeLook | None = None
+                 ) -> Phantom:
+    """The phantom of one case_plan entry (with a look: its mucosa instead of the entry's hue)."""
     art = dict(phantom_cfg.get("artefacts") or {})
+    app = {"hue": entry["hue"]} if look is None else look_appearance(look)
     if entry["path"] == "random":
-        return random_phantom(entry["seed"], hue=entry["hue"], artefacts=art,
-                              max_curvature=float(phantom_cfg["max_curvature"]))
-    return paper_phantom(entry["path"], hue=entry["hue"], seed=entry["seed"], artefacts=art)
+        return random_phantom(entry["seed"], artefacts=art,
+                              max_curvature=float(phantom_cfg["max_curvature"]), **app)
+    return paper_phantom(entry["path"], seed=entry["seed"], artefacts=art, **app)
 
 
-def make_renderer(phantom: Phantom, camera_cfg: Mapping) -> Renderer:
+def make_renderer(phantom: Phantom, camera_cfg: Mapping, look: EndoscopeLook | None = None
+                  ) -> Renderer:
     check_keys(camera_cfg, CAMERA_KEYS, "camera")
-    return Renderer(phantom, **dict(camera_cfg))
+    return Renderer(phantom, look=look, **dict(camera_cfg))
+
+
+def look_camera(look: EndoscopeLook) -> dict:
+    """Camera overrides of a case with the endoscope look (its FOV, label depth and border)."""
+    return {"fov_deg": round(look.fov_deg, 3), "mask_depth_mm": round(look.mask_depth_mm, 3),
+            "border": look.border, "border_radius": round(look.border_radius, 4),
+            "artefacts": False}
+
+
+def case_endoscope(entry: Mapping, endo_cfg: Mapping | None) -> EndoscopeLook | None:
+    """The endoscope look of a training case (``endoscope.share`` of them, seeded), or None;
+    held-out-hue test cases stay plain."""
+    e = dict(endo_cfg or {})
+    share = float(e.get("share", 0.0))
+    if share <= 0 or entry["held_out_hue"]:
+        return None
+    rng = np.random.default_rng([int(entry["seed"]), 59])
+    return draw_look(dict(e["look"]), int(entry["seed"])) if rng.uniform() < share else None
+
+
+def align_plan(entry: Mapping, look: EndoscopeLook | None, align_cfg: Mapping | None,
+               frames: list[str]) -> tuple[str, str | None, float]:
+    """(method, real frame, beta) of one case: ``align.share`` of the look cases are aligned to
+    one real frame drawn per case (a consistent video); ('none', None, 0) otherwise."""
+    a = dict(align_cfg or {})
+    method = str(a.get("method", "none"))
+    if look is None or method == "none" or not frames:
+        return "none", None, 0.0
+    rng = np.random.default_rng([int(entry["seed"]), 61])
+    if rng.uniform() >= float(a.get("share", 1.0)):
+        return "none", None, 0.0
+    lo, hi = a.get("beta", [0.01, 0.01])
+    return method, frames[int(rng.integers(len(frames)))], float(rng.uniform(lo, hi))
 
 
 def render_case(entry: Mapping, frames: int, camera_cfg: Mapping, phantom_cfg: Mapping,
                 traj: TrajectoryParams, mode: str = "free", robot_cfg: Mapping | None = None,
-                fps: float = 10.0) -> Iterator[RenderResult]:
+                fps: float = 10.0, look: EndoscopeLook | None = None) -> Iterator[RenderResult]:
     """Render the frames of one case: a free camera trajectory (mode 'free') or the views of
-    the simulated robot steered by a noisy centring loop (mode 'robot')."""
-    ph = make_phantom(entry, phantom_cfg)
-    rd = make_renderer(ph, camera_cfg)
+    the simulated robot steered by a noisy centring loop (mode 'robot'); ``look``: the
+    video-endoscope look (servo/world/endoscope.py) instead of the plain shading."""
+    ph = make_phantom(entry, phantom_cfg, look)
+    rd = make_renderer(ph, camera_cfg, look)
     rng = np.random.default_rng([entry["seed"], 17])
     rp = RobotParams.from_dict(dict(robot_cfg or {}))
     wall = ContactParams.from_dict(dict(phantom_cfg.get("wall") or {}))
@@ -170,21 +209,41 @@ def synthesize(cfg: DictConfig | Mapping) -> dict:
     mode = str(tcfg.pop("mode", "free"))
     traj = TrajectoryParams.from_dict(tcfg)
     plan = case_plan(cases, n_test, int(c["seed"]), phc)
+    acfg = dict(c.get("align") or {})
+    real_paths = real_frames(acfg["frames"]) if str(acfg.get("method", "none")) != "none" else []
+    used_real: set[str] = set()
     ids, test_ids, areas = [], [], []
     for e in plan:
-        look, real = case_look(e, c.get("border"), c.get("realism"))
+        endo = case_endoscope(e, c.get("endoscope"))
+        if endo is None:
+            look, real = case_look(e, c.get("border"), c.get("realism"))
+        else:  # the look has its own border and effects
+            look, real = look_camera(endo), None
         cam_e = {**cam, **look}
-        results = list(render_case(e, frames, cam_e, phc, traj, mode, c.get("robot"), fps))
+        results = list(render_case(e, frames, cam_e, phc, traj, mode, c.get("robot"), fps,
+                                   endo))
         if real is not None:  # one draw per case (seed fixed over its frames): a consistent video
             for r in results:
                 r.image_rgb, r.mask = apply_realism(r.image_rgb, r.mask, np.random.default_rng(
                     [e["seed"], 31]), real)
+        method, ref_path, beta = align_plan(e, endo, acfg, real_paths)
+        if ref_path is not None:
+            ref = read_rgb(ref_path)
+            used_real.add(ref_path)
+            h_w = results[0].image_rgb.shape[:2]
+            keep = None if endo.border == "none" else \
+                border_mask(h_w, endo.border, endo.border_radius)
+            for r in results:
+                r.image_rgb = align(r.image_rgb, ref, method, beta, keep)
         areas.extend(float(r.mask.mean()) for r in results)
         meta = {"source": "synthetic", "subject": e["path"] if e["path"] != "random"
                 else f"R{e['seed']}", "hue": e["hue"], "fps": fps, "seed": e["seed"],
                 "path": e["path"], "held_out_hue": e["held_out_hue"], "trajectory": mode,
                 "camera": {k: cam_e[k] for k in sorted(cam_e)},
-                "realism": None if real is None else real.as_dict()}
+                "realism": None if real is None else real.as_dict(),
+                "endoscope": None if endo is None else endo.as_dict(),
+                "align": None if ref_path is None else {"method": method, "frame": ref_path,
+                                                         "beta": beta}}
         write_case(out, e["case_id"], (np.ascontiguousarray(r.image_rgb[..., ::-1]) for r in results),
                    (r.mask for r in results), meta)
         ids.append(e["case_id"])
@@ -192,7 +251,9 @@ def synthesize(cfg: DictConfig | Mapping) -> dict:
             test_ids.append(e["case_id"])
     write_dataset_json(out, str(c["name"]), ids, source="synthetic",
                        test_cases=test_ids, held_out_hue=HELD_OUT_HUE,
-                       train_hues=list(TRAIN_HUES), seed=int(c["seed"]))
+                       train_hues=list(TRAIN_HUES), seed=int(c["seed"]),
+                       **({"align": {"method": acfg["method"], "frames": sorted(used_real)}}
+                          if used_real else {}))
     a = np.asarray(areas)
     return {"out": str(out), "cases": ids, "test_cases": test_ids, "frames": int(a.size),
             "lumen_area_mean": float(a.mean()), "empty_masks": int((a == 0).sum()),

@@ -115,16 +115,17 @@ def make_texture(rng: np.random.Generator, base: np.ndarray, n_s: int,
 
 def make_appearance(seed: int = 0, hue: float | None = None, saturation: float | None = None,
                     value: float | None = None, artefacts: dict | None = None,
-                    **overrides: float) -> Appearance:
+                    vessels: int = 40, **overrides: float) -> Appearance:
     """A seeded appearance. ``hue`` None picks one of TRAIN_HUES from the seed; other scalar
-    fields of Appearance (fold_depth, specular, ...) can be overridden by keyword."""
+    fields of Appearance (fold_depth, specular, ...) can be overridden by keyword; ``vessels``
+    is the number of vessels drawn in the texture."""
     rng = np.random.default_rng([seed, 11])
     if hue is None:
         hue = TRAIN_HUES[int(rng.integers(len(TRAIN_HUES)))]
     sat = float(rng.uniform(0.45, 0.8)) if saturation is None else float(saturation)
     val = float(rng.uniform(0.75, 0.95)) if value is None else float(value)
     base = hue_rgb(float(hue), sat, val)
-    tex = make_texture(rng, base, int(TEX_LEN_MM / TEX_DS_MM))
+    tex = make_texture(rng, base, int(TEX_LEN_MM / TEX_DS_MM), vessels=int(vessels))
     checked_keys(Appearance, overrides, "make_appearance")
     app = Appearance(hue=float(hue), saturation=sat, value=val, texture=tex,
                      fold_phase_mm=float(rng.uniform(0, 14.0)),

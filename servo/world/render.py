@@ -37,6 +37,7 @@ import numpy as np
 
 from deploy.center import mask_center
 from servo.world.appearance import TEX_DS_MM, TEX_LEN_MM, TEX_MAX, TEX_NA
+from servo.world.endoscope import EndoscopeLook, EndoscopeShader, finish_frame
 from servo.world.phantom import MOULD_HALF_MM, Phantom
 
 LUT_SCALE = 1024.0   # tone-curve table entries per unit of linear radiance
@@ -66,7 +67,7 @@ class Renderer:
                  fov_deg: float = 100.0, mask_depth_mm: float = 25.0, far_mm: float = 500.0,
                  march_mm: float = 90.0, vignetting: float = 0.45,
                  gamma: float = 2.2, artefacts: bool = True, border: str = "none",
-                 border_radius: float = 0.8) -> None:
+                 border_radius: float = 0.8, look: EndoscopeLook | None = None) -> None:
         if width < 8 or height < 8:
             raise ValueError(f"Renderer: width and height must be >= 8 px, got {width}x{height}")
         if not 10.0 <= fov_deg <= 170.0:
@@ -98,6 +99,10 @@ class Renderer:
         self._tex = app.texture.reshape(-1, 3)
         self._tex_ns = app.texture.shape[0]
         self._outside = self._border(border, border_radius)
+        # the video-endoscope look (servo/world/endoscope.py) replaces the shading below
+        self.look = look
+        self._shader = None if look is None else EndoscopeShader(
+            look, self._dz, self.width, self.height, app.texture, phantom.seed)
 
     # ---- ray casting and shading --------------------------------------------------------------
     def _intervals(self, s0: float) -> tuple[np.ndarray, ...]:
@@ -257,6 +262,8 @@ class Renderer:
                              f"{np.asarray(p).shape} and {r.shape}")
         h, w = self.height, self.width
         g = self.cast(p, r)
+        if self._shader is not None:
+            return self._render_look(g, seed, t)
         art = self.phantom.appearance.artefacts
         rng = np.random.default_rng([int(seed), int(t), 5]) if self.artefacts else None
         gain = 1.0
@@ -275,6 +282,15 @@ class Renderer:
         if self._outside is not None:
             mask = mask.copy()
             mask[self._outside] = 0
+        return RenderResult(img, mask, depth, mask_center(mask))
+
+    def _render_look(self, g: dict[str, np.ndarray], seed: int, t: int) -> RenderResult:
+        """render() with the video-endoscope look (the same geometry, label rule and FOV)."""
+        h, w = self.height, self.width
+        img = self._shader.image(g, np.random.default_rng([int(seed), int(t), 5]))
+        depth = g["depth"].reshape(h, w)
+        mask = ((depth > self.mask_depth_mm) & (g["kind"] == 1).reshape(h, w)).view(np.uint8)
+        img, mask = finish_frame(img, mask, depth, self.look, self._outside, seed, t)
         return RenderResult(img, mask, depth, mask_center(mask))
 
     def _border(self, kind: str, radius: float) -> np.ndarray | None:
