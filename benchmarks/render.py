@@ -8,7 +8,10 @@ centre). ``fps``: each frame's wall time is the minimum over ``repeats`` passes 
 shared); ``fps_all_passes``: the mean wall time of all passes; ``fps_cpu_time``: from the process
 CPU time (single thread, so what one idle core would take). The load average is recorded.
 Also times the robot model (Robot.step over 0.1 s) and a SimWorld step+observe at 320x240.
-Writes benchmarks/results/render.json.
+Writes benchmarks/results/render.json. ``--look``: the same poses with the video-endoscope look
+(servo/world/endoscope.py, the look drawn from configs/endoscope/default.yaml with ``--look-seed``,
+realism, blood, defocus, motion blur and JPEG all on: the dearest frame) beside the plain shading;
+writes benchmarks/results/render_look.json.
 """
 
 from __future__ import annotations
@@ -37,8 +40,30 @@ RESULTS = Path(__file__).resolve().parent / "results" / "render.json"
 SIZES = [(128, 128), (256, 256), (320, 240)]
 
 
-def _time_renderer(w: int, h: int, poses, repeats: int) -> dict:
-    rd = Renderer(paper_phantom("B", seed=0), w, h)
+def _dear_look(seed: int):
+    """The look of configs/endoscope/default.yaml for ``seed`` with every optional effect on."""
+    from omegaconf import OmegaConf
+
+    from deploy.plumbing.config import CONFIG_DIR
+    from servo.world.endoscope import draw_look
+
+    ranges = OmegaConf.to_container(OmegaConf.load(CONFIG_DIR / "endoscope" / "default.yaml"))
+    lk = draw_look(ranges["look"], seed)
+    for k, v in {"border": "octagon", "realism": True, "blood": 0.4, "defocus_prob": 1.0,
+                 "motion_blur_prob": 1.0, "jpeg_prob": 1.0}.items():
+        setattr(lk, k, v)
+    return lk
+
+
+def _time_renderer(w: int, h: int, poses, repeats: int, look=None) -> dict:
+    if look is None:
+        rd = Renderer(paper_phantom("B", seed=0), w, h)
+    else:
+        from servo.world.endoscope import look_appearance
+
+        rd = Renderer(paper_phantom("B", seed=0, **look_appearance(look)), w, h,
+                      fov_deg=look.fov_deg, mask_depth_mm=look.mask_depth_mm, border=look.border,
+                      border_radius=look.border_radius, artefacts=False, look=look)
     rd.render(*poses[0])
     wall, cpu = [], []
     for _ in range(repeats):
@@ -63,11 +88,17 @@ def main() -> None:
     ap = argparse.ArgumentParser(description=__doc__.splitlines()[0])
     ap.add_argument("--frames", type=int, default=60)
     ap.add_argument("--repeats", type=int, default=5)
-    ap.add_argument("--out", type=Path, default=RESULTS)
+    ap.add_argument("--out", type=Path, default=None)
+    ap.add_argument("--look", action="store_true", help="plain vs the video-endoscope look")
+    ap.add_argument("--look-seed", type=int, default=0)
     args = ap.parse_args()
     cv2.setNumThreads(1)
     ph = paper_phantom("B", seed=0)
     poses = camera_trajectory(ph, args.frames, np.random.default_rng([0, 17]))
+    if args.look:
+        _look_main(args, poses)
+        return
+    args.out = args.out or RESULTS
     rows = [_time_renderer(w, h, poses, args.repeats) for w, h in SIZES]
     rob = Robot(seed=0)
     t0 = time.perf_counter()
@@ -91,6 +122,24 @@ def main() -> None:
               f"CPU time {r['fps_cpu_time']:.1f} frames/s)")
     print(f"robot step (0.1 s): {robot_ms:.2f} ms; world step+observe 320x240: {world_ms:.2f} ms")
     print(f"wrote {args.out}")
+
+
+def _look_main(args: argparse.Namespace, poses) -> None:
+    look = _dear_look(args.look_seed)
+    rows = []
+    for w, h in SIZES:
+        plain = _time_renderer(w, h, poses, args.repeats)
+        endo = _time_renderer(w, h, poses, args.repeats, look)
+        rows.append({"width": w, "height": h, "plain": plain, "look": endo,
+                     "cost_ratio": plain["fps"] / endo["fps"]})
+        print(f"render {w}x{h}: plain {plain['fps']:.1f} frames/s, look {endo['fps']:.1f} frames/s "
+              f"(x{plain['fps'] / endo['fps']:.2f} the time; look p95 {endo['p95_ms']:.1f} ms)")
+    out = args.out or RESULTS.with_name("render_look.json")
+    write_json_atomic(out, {"renderer": rows, "look": look.as_dict(), "threads": 1,
+                            "machine": platform.processor() or platform.machine(),
+                            "cpu_count": os.cpu_count(), "load_average": list(os.getloadavg())},
+                      sort_keys=False)
+    print(f"wrote {out}")
 
 
 if __name__ == "__main__":
