@@ -59,8 +59,14 @@ TABLE = {
                   {"bubbles": "0 on the simulated rig's phantom (which takes no artefacts "
                               "config); the synthetic dataset's 2 come from the YAML"},
                   {}),
-    "Renderer (rig camera)": (Renderer, "servo", "rig.camera", {"phantom": "not a setting"}, {}),
-    "Renderer (synth camera)": (Renderer, "synth", "camera", {"phantom": "not a setting"}, {}),
+    "Renderer (rig camera)": (Renderer, "servo", "rig.camera",
+                              {"phantom": "not a setting",
+                               "look": "drawn per case from configs/endoscope/ (lumenseg.data.synth)"},
+                              {}),
+    "Renderer (synth camera)": (Renderer, "synth", "camera",
+                                {"phantom": "not a setting",
+                                 "look": "drawn per case from configs/endoscope/ (lumenseg.data.synth)"},
+                                {}),
 }
 
 
