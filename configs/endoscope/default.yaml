@@ -30,7 +30,7 @@ look:
   read_noise: [0.0, 0.02]    # std, exposed linear radiance
   flicker: [0.0, 0.08]       # per-frame brightness amplitude
   border_radius: [0.72, 0.95] # fraction of half the diagonal (deploy.fov.scope_border)
-  border_level: [0, 14]      # grey of the border's dark noise (<= 20, below deploy.fov.DARK_LEVEL)
+  border_level: [0, 14]      # grey of the border's dark noise (<= 20, below the FOV rule's black_max 32)
   jpeg_quality: [25, 90]
   motion_blur_px: [0.02, 0.06] # kernel length, fraction of the width
   defocus_px: [0.002, 0.012] # blur sigma, fraction of the width

@@ -22,7 +22,7 @@ import cv2
 import numpy as np
 
 METHODS = ("none", "fda", "colour")
-DARK = 24  # grey: pixels at or below are not tissue (deploy.fov.DARK_LEVEL)
+DARK = 24  # grey: pixels at or below are not tissue (ours; the renderer's border is <= 20)
 
 
 def fda(src_rgb: np.ndarray, ref_rgb: np.ndarray, beta: float) -> np.ndarray:

@@ -26,7 +26,7 @@ Physics (linear RGB radiance, then the camera):
   servo/world/realism.py that belong to the scene (folds, bubbles, fluid, tool: drawn once
   per case), defocus blur (stronger near the tip), motion blur, JPEG;
 - the scope's border (circle / octagon, ``deploy.fov.scope_border``, via the renderer): its
-  pixels are dark noise at most ``border_level`` grey (never above deploy.fov.DARK_LEVEL) and the
+  pixels are dark noise at most ``border_level`` grey (below deploy.fov.FovRule.black_max) and the
   lumen mask is cleared there.
 """
 
@@ -54,7 +54,7 @@ PROB_KEYS = ("border_prob", "octagon_prob", "motion_blur_prob", "defocus_prob", 
 SCENE_REALISM = Realism(p=1.0, specular=0.3, fluid=0.25, bubbles=0.35, folds=0.6, tool=0.1,
                         motion_blur=0.0, jpeg=0.0, vignetting=0.0, colour_cast=0.0, haze=0.0,
                         border=0.0)
-BORDER_LEVEL_MAX = 20  # grey; below deploy.fov.DARK_LEVEL (24) so the border stays the FOV rule's black
+BORDER_LEVEL_MAX = 20  # grey; below deploy.fov.FovRule.black_max (32): the border stays the FOV rule's black
 
 
 @dataclass

@@ -9,7 +9,7 @@ from deploy.fov import scope_border
 from lumenseg.data.align import align, colour_match, fda, real_frames
 from lumenseg.data.format import load_dataset, read_image, read_mask
 from lumenseg.data.synth import synthesize
-from tests.conftest import compose
+from tests.helpers.config import compose
 
 
 def _pair(seed=0, h=48, w=64):

@@ -5,7 +5,7 @@ import numpy as np
 import pytest
 from omegaconf import OmegaConf
 
-from deploy.fov import DARK_LEVEL, scope_border
+from deploy.fov import FovRule, scope_border
 from deploy.plumbing.config import CONFIG_DIR
 from servo.world.endoscope import (
     BORDER_LEVEL_MAX,
@@ -49,7 +49,7 @@ def test_draws_are_seeded_and_within_the_ranges(ranges):
         assert all(ranges["white_balance"][0] <= g <= ranges["white_balance"][1]
                    for g in lk.white_balance)
         assert lk.border in ("none", "circle", "octagon")
-        assert 0 <= lk.border_level <= BORDER_LEVEL_MAX < DARK_LEVEL
+        assert 0 <= lk.border_level <= BORDER_LEVEL_MAX < FovRule().black_max
     assert look_from_dict(a.as_dict()) == a
 
 
