@@ -98,3 +98,18 @@ def test_plain_renderer_is_unchanged_by_the_look_option():
     a = Renderer(ph, 64, 48).render(np.array([0.0, 0.0, 30.0]), np.eye(3), seed=1, t=0)
     b = Renderer(ph, 64, 48, look=None).render(np.array([0.0, 0.0, 30.0]), np.eye(3), seed=1, t=0)
     np.testing.assert_array_equal(a.image_rgb, b.image_rgb)
+
+
+def test_the_fov_rule_finds_the_looks_border(ranges):
+    """deploy.fov's detector on a look frame: the detected FOV holds the label (no lumen pixel
+    outside it) and covers most of the drawn field of view."""
+    from deploy.fov import fov_of_frame
+
+    lk = _look(ranges, 9, border="octagon", border_radius=0.85, jpeg_prob=1.0)
+    rd = _renderer(lk, w=160, h=120)
+    out = rd.render(np.array([0.0, 0.0, 30.0]), np.eye(3), seed=4, t=0)
+    fov = fov_of_frame(np.ascontiguousarray(out.image_rgb[..., ::-1])) > 0
+    inside = ~scope_border((120, 160), "octagon", 0.85)
+    assert out.mask[~fov].sum() <= 0.02 * out.mask.sum()
+    assert (fov & inside).sum() >= 0.9 * inside.sum()
+    assert (fov & ~inside).sum() <= 0.05 * (~inside).sum()
