@@ -137,9 +137,15 @@ def write_figures(results: dict, out: Path, plain: dict) -> list[Path]:
     if not rows:
         return []
     if results["task"] == "centering":
-        r = rows[0]
-        tel = read_telemetry(out / "telemetry" / r["telemetry"])
-        keep = np.array([s != "CALIBRATE" for s in tel["state"]]) & np.isfinite(tel["rho"])
+        # the first trial with a steered response (one that lost the lumen at once has none)
+        for r in rows:
+            tel = read_telemetry(out / "telemetry" / r["telemetry"])
+            keep = np.array([s != "CALIBRATE" for s in tel["state"]]) & np.isfinite(
+                np.asarray(tel["rho"], dtype=float))
+            if keep.sum() >= 2:
+                break
+        else:
+            return []
         t = np.asarray(tel["t"])[keep]
         fig, ax = plt.subplots(figsize=(6, 3.6))
         for key, lab in (("rx", "p_x"), ("ry", "p_y"), ("rho", "rho")):

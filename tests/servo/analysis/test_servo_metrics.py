@@ -163,3 +163,20 @@ def test_centring_trial_that_never_saw_the_lumen_is_a_metrics_error_not_a_crash(
            "rho": [np.nan, np.nan, np.nan], "rx": [np.nan] * 3, "ry": [np.nan] * 3}
     with pytest.raises(ValueError, match="no row with a detected centre"):
         centering_metrics(tel)  # run_trial records it as metrics_error and keeps the row
+
+
+def test_response_figure_skips_a_trial_that_never_steered(tmp_path):
+    """A centring table whose first trial lost the lumen at once (no steered sample) still gets
+    its response.png from the next trial; none at all gives no figure (it used to raise)."""
+    from servo.analysis.tables import write_figures
+
+    tel = tmp_path / "telemetry"
+    tel.mkdir()
+    head = "t,state,rx,ry,rho\n"
+    (tel / "a.csv").write_text(head + "0,CENTER,,,\n0.1,ABORT,,,\n")
+    (tel / "b.csv").write_text(head + "".join(f"{0.1 * k},CENTER,{50 - 5 * k},0,{50 - 5 * k}\n"
+                                              for k in range(10)))
+    rows = [{"trial": "a", "telemetry": "a.csv"}, {"trial": "b", "telemetry": "b.csv", "rt": 0.4, "st": 0.6}]
+    assert write_figures({"task": "centering", "trials": rows}, tmp_path, {}) == [tmp_path / "response.png"]
+    assert (tmp_path / "response.png").stat().st_size > 0
+    assert write_figures({"task": "centering", "trials": rows[:1]}, tmp_path, {}) == []
