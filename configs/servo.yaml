@@ -13,6 +13,8 @@ model_path: null         # model.onnx or its export folder (detector=onnx)
 phantom_id: A            # sim: the paper's paths A (straight), B (left), C (right), D (S-curve)
 hue: null                # sim: phantom hue (deg); null = the phantom's default colour
 threads: 1               # onnxruntime intra-op threads
+backend: auto            # detector=onnx: auto | onnxruntime | openvino (auto: the fastest runtime that passed the export's parity check)
+precision: auto          # detector=onnx: auto | fp32 | bf16 | int8
 tta: none                # detector=onnx: none | hflip | hvflip, flip test-time augmentation (2x / 4x the inference; deploy.LumenDetector)
 dry_run: false           # rig=hardware: check camera, motors and tracker; move nothing
 J: null                  # known J_hat [[j11, j12], [j21, j22]] px/rev: skip calibration

@@ -130,7 +130,9 @@ def config_error(prog: str, e: BaseException) -> str:
     hint = f"(`{prog} --help` lists the keys)"
     m = re.search(r"Could not override '([^']+)'", text)
     if m and "not in struct" in cause:
-        return f"unknown key '{m.group(1)}' {hint}; +{m.group(1)}=VALUE adds a new one"
+        full = re.search(r"full_key: (\S+)", cause)  # a key inside a mapping value ({a: 1})
+        key = full.group(1) if full else m.group(1)
+        return f"unknown key '{key}' {hint}; +{key}=VALUE adds a new one"
     if m:
         return f"'{m.group(1)}': not a key or config group of this command {hint}"
     m = re.search(r"Could not find '([^']+)/([^']+)'", text)

@@ -114,7 +114,7 @@ class _RigSession:
         from servo.experiments.bench import CalibrationFailed, with_variant
         from servo.experiments.operator import make_operator
         from servo.experiments.registration import path_model
-        from servo.loop.detection import make_detector, rig_fov
+        from servo.loop.detection import make_detector, rig_fov, runtime_of
 
         plain = self.plain
         self._open_rig(path)
@@ -126,7 +126,7 @@ class _RigSession:
         detector = make_detector(self.det_kind, plain.get("model_path"), rig, plain.get("threads"),
                                  noise_px=float(plain["rig"]["oracle_noise_px"] or 0.0),
                                  seed=self.seed, tta=str(plain.get("tta") or "none"),
-                                 fov=rig_fov(plain["rig"]))
+                                 fov=rig_fov(plain["rig"]), **runtime_of(plain))
         operator.confirm(f"Path {path}: mount mould {path}" + (
             f" (registered {entry['time']}, corner RMS {entry['corner_rms_mm']:.2f} mm)"
             if entry else "") + "; the robot will straighten and retract to the opening")

@@ -61,20 +61,23 @@ class OracleDetector:
 
 def make_detector(kind: str, model_path: str | None = None, rig=None, threads: int | None = None,
                   window: int = 4, noise_px: float = 0.0, seed: int = 0,
-                  max_area: float | None = None, tta: str = "none", fov="auto"):
+                  max_area: float | None = None, tta: str = "none", fov="auto",
+                  backend: str = "auto", precision: str = "auto"):
     """Build ``onnx`` (deploy.LumenDetector, imported lazily), ``oracle`` (needs the rig's mask)
     or ``darkest`` (deploy.darkest, the dark-region baseline).
     ``max_area``: the "no lumen" area rule (fraction of the frame; None = deploy.decision's
     default); ``model_path`` may be ``reference`` (models/reference/); ``tta``: the onnx
     detector's flip test-time augmentation (none | hflip | hvflip); ``fov``: the onnx detector's
-    field of view (``auto``, None or a circle/octagon dict in px; a hardware rig's rig.camera.fov)."""
+    field of view (``auto``, None or a circle/octagon dict in px; a hardware rig's rig.camera.fov);
+    ``backend``/``precision``: the onnx detector's runtime (auto = the fastest that passed parity)."""
     if kind == "onnx":
         if not model_path:
             raise ValueError("detector=onnx needs model_path=PATH (an exported model.onnx or its folder)")
         from deploy import LumenDetector  # lazy: deploy pulls onnxruntime
 
         rule = None if max_area is None else {"max_area": float(max_area)}
-        return LumenDetector(str(model_path), threads=threads, decision=rule, tta=str(tta), fov=fov)
+        return LumenDetector(str(model_path), threads=threads, decision=rule, tta=str(tta), fov=fov,
+                             backend=str(backend), precision=str(precision))
     if kind == "darkest":  # the classical dark-region baseline (deploy.darkest), no model
         from deploy.darkest import DarkestRegionDetector
 
@@ -86,3 +89,8 @@ def make_detector(kind: str, model_path: str | None = None, rig=None, threads: i
         return OracleDetector(source, window=window, noise_px=noise_px, seed=seed,
                               max_area=max_area)
     raise ValueError(f"detector: expected 'onnx', 'oracle' or 'darkest', got {kind!r}")
+
+
+def runtime_of(cfg) -> dict:
+    """The onnx detector's ``backend`` and ``precision`` from a servo config (configs/servo.yaml)."""
+    return {"backend": str(cfg.get("backend") or "auto"), "precision": str(cfg.get("precision") or "auto")}

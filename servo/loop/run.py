@@ -18,7 +18,7 @@ from deploy.plumbing.fileio import write_json_atomic, write_text_atomic
 from deploy.plumbing.runlock import run_lock
 from servo.control.jacobian import CalibrationConfig
 from servo.control.law import split_controller
-from servo.loop.detection import make_detector, rig_fov
+from servo.loop.detection import make_detector, rig_fov, runtime_of
 from servo.loop.rate import check_detector_rate
 from servo.loop.servo_loop import ServoLoop
 from servo.loop.types import LoopConfig, LoopResult, State
@@ -64,7 +64,8 @@ def run_loop(cfg: Mapping, rig, telemetry_path: Path, seed: int = 0, detector=No
         detector = make_detector(cfg["detector"], cfg.get("model_path"), rig, cfg.get("threads"),
                                  noise_px=float(cfg["rig"]["oracle_noise_px"] or 0.0),
                                  seed=seed, max_area=ctrl.max_area,
-                                 tta=str(cfg.get("tta") or "none"), fov=rig_fov(cfg["rig"]))
+                                 tta=str(cfg.get("tta") or "none"), fov=rig_fov(cfg["rig"]),
+                                 **runtime_of(cfg))
     if getattr(detector, "runtime", None):  # deploy.LumenDetector: which backend/precision
         log(f"detector runtime {getattr(detector, 'runtime_label', detector.runtime)} "
             f"({detector.choice.reason})")

@@ -81,6 +81,10 @@ def check_servo_config(cfg: Mapping) -> None:
                     raise ValueError(f"J={J!r}: expected numbers, got {x!r}")
         # a non-finite J is a run-time abort (the loop's first tick), not bad input
     check_view(cfg.get("view") or {})
+    for key, allowed in (("backend", ("auto", "onnxruntime", "openvino")),
+                         ("precision", ("auto", "fp32", "bf16", "int8"))):
+        if str(cfg.get(key) or "auto") not in allowed:
+            raise ValueError(f"{key}={cfg.get(key)!r}: expected one of {', '.join(allowed)}")
     tta = cfg.get("tta") or "none"
     if tta != "none":
         from deploy.detector import TTA_FLIPS  # lazy: deploy.detector pulls the runtimes' code

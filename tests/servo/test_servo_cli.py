@@ -93,3 +93,28 @@ def test_console_end_to_end(tmp_path, dark_model_dir):
     s = json.loads((tmp_path / "sh" / "servo" / "run" / "summary.json").read_text())
     assert s["outcome"] == "DONE" and s["detector"] == "onnx" and s["phantom"] == "A"
     assert s["model"] == str(dark_model_dir)
+
+
+@pytest.mark.parametrize(("override", "msg"), [
+    ("precision=int4", "precision='int4': expected one of auto, fp32, bf16, int8"),
+    ("backend=tensorrt", "backend='tensorrt': expected one of auto, onnxruntime, openvino"),
+])
+def test_the_detector_runtime_is_checked_before_the_rig_opens(override, msg):
+    from servo.loop.validate import check_servo_config
+
+    with pytest.raises(ValueError, match=msg):
+        check_servo_config(compose("servo", "task=centering", override))
+    check_servo_config(compose("servo", "task=centering", "precision=fp32", "backend=openvino"))
+
+
+def test_a_key_inside_a_mapping_value_is_named_whole():
+    """experiments.models={ref: X} into the empty mapping: the unknown key is the inner one."""
+    from deploy.plumbing.commands import config_error
+
+    try:
+        compose("servo", "experiments.models={ref: models/reference}")
+    except Exception as e:  # Hydra's ConfigCompositionException
+        line = config_error("lumenseg-servo", e)
+    else:
+        pytest.fail("composing an unknown inner key should fail")
+    assert line.startswith("unknown key 'experiments.models.ref'") and "+experiments.models.ref=VALUE" in line
