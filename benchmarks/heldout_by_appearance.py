@@ -9,7 +9,7 @@ Each argument is ``NAME=RUN`` where RUN is an evaluated run folder (``lumenseg-e
 files say which cases had the effects. Writes JSON and a Markdown table (median DSC over frames
 per model and subset, with the frame counts). A measurement, not a test. Torch-free.
 
-The larger held-out-hue set of docs/results/2026-12-14-reference-v6.md is made with
+The larger held-out-hue set of docs/results/detector.md is made with
 ``lumenseg-synth out=data/heldout12 cases=15 frames=40 test_cases=12 seed=1007`` (the last 12
 cases show the held-out hue) and scored with ``lumenseg-evaluate experiment=reference
 name=heldout12_X data.root=data/heldout12 evaluate.models.sf=RUN/sf/final ...``.

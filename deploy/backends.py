@@ -50,7 +50,7 @@ from deploy.sessions import (
 log = logging.getLogger("deploy")
 
 # auto: when the manifest has no export-time latency, prefer in this order (13 Dec 2026 on a
-# Sapphire Rapids, docs/results/2026-12-13-speed.md: int8 and bf16 in OpenVINO x2.5-3.5 faster
+# Sapphire Rapids, docs/results/speed.md: int8 and bf16 in OpenVINO x2.5-3.5 faster
 # than onnxruntime fp32; 21 Dec on the AVX2-only EPYC, docs/results/speed.md: OpenVINO int8
 # x1.7, onnxruntime int8 x1.0-1.1, OpenVINO fp32 x1.1-1.2).
 PREFERENCE = ("openvino/int8", "openvino/bf16", "onnxruntime/int8", "openvino/fp32",

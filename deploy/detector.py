@@ -125,7 +125,7 @@ class LumenDetector:
     flipped-back probabilities are averaged before the threshold, at 2x / 4x the inference.
     The shipped reference model gains 0.006-0.009 median DSC with hvflip on unseen synthetic
     cases, but loses a lumen in the image corner that the plain model finds (one of 10
-    centring trials; docs/results/2026-12-21-reference-v9.md).
+    centring trials; docs/results/detector.md).
     """
 
     def __init__(self, model_path: str | os.PathLike, threads: int | None = None,

@@ -117,7 +117,7 @@ class OpenVinoSession(Session):
     the mean and the sigmoid in numpy; ``"graph"``: the whole graph with ``threads`` intra-op
     threads; ``"auto"``: parallel for an ensemble graph with ``threads`` >= 2, else the graph
     (2026-12-14, quiet 2-core machine, 2 threads, 128 px NNCF INT8: update p50 6.4 ms as one
-    graph, 5.3 ms with the helper thread; 2026-12-20: see docs/results/2026-12-13-speed.md).
+    graph, 5.3 ms with the helper thread; 2026-12-20: see docs/results/speed.md).
     """
 
     backend = "openvino"

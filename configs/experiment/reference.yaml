@@ -2,13 +2,13 @@
 # The reference detector's recipe (ours, not the paper's), v10 (2026-12-21): v9's recipe (160 px
 # input, coverage targets, at most 36 epochs) with early stopping after 12 epochs, so that MF
 # trains on at the lower lr (v9's MF stopped 3 epochs after its lr drop). v9 is v8-36's recipe
-# from scratch (docs/results/2026-12-21-reference-v9.md, -v10.md). v6 (2026-12-14): v2's recipe with
+# from scratch (docs/results/detector.md, -v10.md). v6 (2026-12-14): v2's recipe with
 # loss.name=bce_dice (v2: the paper's L_DSC), early stopping after 8 epochs (v4: 6) and the
 # real-frame effects on 30 % of the training windows (v5: none); SF and MF train side by side
-# (ablate.parallel=auto). docs/results/2026-12-14-reference-v6.md has v4, v5 and v6.
+# (ablate.parallel=auto). docs/results/detector.md has v4, v5 and v6.
 # v2 took about 64 min on 2 CPU cores with SF and MF one after another; v4's training 27.5 min
 # side by side (docs/training.md "The reference model"). v3 (30 epochs, optim.schedule=cosine)
-# scored lower on the held-out set and was not shipped (docs/results/2026-12-14-reference-v3.md).
+# scored lower on the held-out set and was not shipped (docs/results/detector.md).
 # The paper's network (SF + MF, then the two-branch network fine-tuned jointly),
 # trained on scripted camera paths plus the views the robot meets in closed loop (perturbed
 # oracle navigation and centring trials, wall clips):
@@ -34,7 +34,7 @@ train:
   early_stopping_patience: 12 # v10: 12 (v5-v9: 8; v4: 6, which stopped v4's MF one epoch after its lr drop (epoch 18 of
                              # 24, val DSC best at 12). 8 leaves 3 epochs at the lower lr, not 4:
                              # ReduceLROnPlateau drops the lr after patience + 1 = 5 epochs without a
-                             # better val DSC (2026-12-21, docs/results/2026-12-21-reference-v9.md));
+                             # better val DSC (2026-12-21, docs/results/detector.md));
                              # 12 leaves 7 epochs at the lower lr
   progress: false
 loss:

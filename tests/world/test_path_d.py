@@ -1,6 +1,6 @@
 """Path D (the S) at its goal: one constant-curvature arc on the straight stage cannot reach it
 inside the lumen; the segment that conforms under wall contact (piecewise constant curvature)
-can, with the insertion still free to slide (docs/results/2026-12-13-bench-d.md)."""
+can, with the insertion still free to slide (docs/results/bench.md)."""
 
 import numpy as np
 import pytest
