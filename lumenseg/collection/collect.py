@@ -181,7 +181,8 @@ def run_trials(plain: dict, out: Path, record: bool, perturb: bool, seed: int | 
     pert = dict(c["perturb"]) if perturb else {}
     shared = None
     if plain["detector"] == "onnx":
-        shared = make_detector("onnx", plain["model_path"], None, plain.get("threads"))
+        shared = make_detector("onnx", plain["model_path"], None, plain.get("threads"),
+                               fov=None)  # the simulated camera draws no sensor border
     rows, cases = [], []
     rate = float(plain["loop"]["rate_hz"])
     for k in range(n):

@@ -261,7 +261,7 @@ def _check_detectors(detectors: list[str], models: dict) -> None:
 
 def _detector_config(plain: dict, det_kind: str, models: dict):
     """(config, shared detector or None) for one entry of ``experiments.detectors``."""
-    from servo.loop.detection import make_detector, runtime_of
+    from servo.loop.detection import make_detector, rig_fov, runtime_of
 
     base = dict(plain, detector=det_kind if det_kind in ("oracle", "darkest") else "onnx")
     if det_kind in ("oracle", "darkest"):
@@ -269,7 +269,8 @@ def _detector_config(plain: dict, det_kind: str, models: dict):
     path = models.get(det_kind, base.get("model_path"))
     base["model_path"] = path
     return base, make_detector("onnx", path, None, base.get("threads"),
-                               tta=str(base.get("tta") or "none"), **runtime_of(base))
+                               tta=str(base.get("tta") or "none"), fov=rig_fov(base.get("rig")),
+                               **runtime_of(base))
 
 
 def _trial_start(task: str, vcfg: dict, s: int, exp: dict):

@@ -19,10 +19,13 @@ from deploy.detector import Detection
 
 
 def rig_fov(rig_cfg) -> str | dict | None:
-    """The field of view a rig config gives its detector: a hardware rig's ``camera.fov``, else
-    ``auto`` (detected per video)."""
-    cam = (rig_cfg or {}).get("camera") if (rig_cfg or {}).get("kind") == "hardware" else None
-    return (cam or {}).get("fov", "auto")
+    """The field of view a rig config gives its detector: a hardware rig's ``camera.fov``
+    (default ``auto``: detected per video); None on the simulated and HIL benches, whose renderer
+    draws no sensor border (detecting one there could only take a dim wall or the lumen for it)."""
+    kind = (rig_cfg or {}).get("kind")
+    if kind in ("sim", "hil"):
+        return None
+    return ((rig_cfg or {}).get("camera") or {}).get("fov", "auto")
 
 
 class OracleDetector:
