@@ -98,7 +98,6 @@ def _chromium():
     return exe, drv
 
 
-@pytest.mark.slow  # a real lumenseg-servo run, in real time, watched by Chromium
 @pytest.mark.skipif(None in _chromium(), reason="Debian's chromium and chromium-driver are not "
                     "installed (apt-get install chromium chromium-driver; .ci/run installs them)")
 def test_the_page_in_a_headless_browser_stops_the_run(tmp_path):
