@@ -145,6 +145,17 @@ def _clock(fn) -> tuple[float, float]:
     return time.perf_counter() - t0, time.thread_time() - c0
 
 
+def _time_round(dets: dict, frames: list, x_np: np.ndarray, i: int, t_upd: dict, t_inf: dict) -> None:
+    """One interleaved round: each detector's update() on frame i and its predict() on the same
+    window, (wall, thread CPU) s each; kept from round 0 on (i < 0: warm-up)."""
+    for k, d in dets.items():
+        u = _clock(lambda d=d: d.update(frames[i % len(frames)]))
+        f = _clock(lambda d=d: d.predict(x_np))
+        if i >= 0:
+            t_upd[k].append(u)
+            t_inf[k].append(f)
+
+
 def bench_one(kind: str, size: int, frames: list[np.ndarray], tmp: Path, threads: int,
               iters: int, eager_every: int = 2, only: list[str] | None = None,
               eager_on: bool = True) -> list[dict]:
@@ -187,12 +198,7 @@ def bench_one(kind: str, size: int, frames: list[np.ndarray], tmp: Path, threads
     t_eag = {k: [] for k in eager}
     with torch.inference_mode():
         for i in range(-3, iters):  # 3 warm-up rounds
-            for k, d in dets.items():
-                u = _clock(lambda d=d, i=i: d.update(frames[i % len(frames)]))
-                f = _clock(lambda d=d: d.predict(x_np))
-                if i >= 0:
-                    t_upd[k].append(u)
-                    t_inf[k].append(f)
+            _time_round(dets, frames, x_np, i, t_upd, t_inf)
             if i < 0 or i % eager_every == 0:  # eager is slow: every other round
                 for k, fn in eager.items():
                     e = _clock(fn)
@@ -340,12 +346,7 @@ def bench_model(model: str, frames: list[np.ndarray], threads_list: list[int], i
             t_upd = {k: [] for k in dets}
             t_inf = {k: [] for k in dets}
             for i in range(-3, iters):
-                for k, d in dets.items():
-                    u = _clock(lambda d=d, i=i: d.update(frames[i % len(frames)]))
-                    f = _clock(lambda d=d: d.predict(x_np))
-                    if i >= 0:
-                        t_upd[k].append(u)
-                        t_inf[k].append(f)
+                _time_round(dets, frames, x_np, i, t_upd, t_inf)
             base = _stats(t_upd["onnxruntime/fp32"])["p50_ms"]
             for k, d in dets.items():
                 inf = _stats(t_inf[k])

@@ -147,3 +147,51 @@ def merge_rows(out: Path, digest: str, groups: list[tuple], paths: list[str],
         finally:
             fcntl.flock(lock, fcntl.LOCK_UN)
     return results
+
+
+def merge_results(inputs: list[Path], out: Path) -> dict:
+    """Merge the results.json of runs of one task (e.g. split with experiments.first_trial, or one
+    run per controller variant) into ``out``/results.json and table.md, re-summarised."""
+    from servo.analysis.tables import frame_wh_of, write_table
+    from servo.analysis.trial_metrics import (
+        CENTERING_KEYS,
+        NAVIGATION_KEYS,
+        summarise,
+        wall_bound_summary,
+    )
+
+    parts = [json.loads(Path(p).read_text()) for p in inputs]
+    tasks = {r["task"] for r in parts}
+    if len(tasks) != 1:
+        raise ValueError(f"merge_results: the inputs mix tasks {sorted(tasks)}")
+    task = tasks.pop()
+    rows = [t for r in parts for t in r["trials"]]
+    keys = CENTERING_KEYS if task == "centering" else NAVIGATION_KEYS
+    order: list[tuple] = []
+    for t in rows:
+        g = (t["detector"], t["variant"], t["path"])
+        if g not in order:
+            order.append(g)
+    groups = [{"detector": d, "variant": v, "path": p,
+               **summarise([t for t in rows if (t["detector"], t["variant"], t["path"]) == (d, v, p)],
+                           keys)} for d, v, p in order]
+    res = {"task": task, "seed": parts[0].get("seed"), "trials": rows, "groups": groups,
+           "wall_bound": wall_bound_summary(rows),
+           "calibration": parts[0].get("calibration"), "frame_wh": frame_wh_of(parts[0]),
+           "wall_time_s": float(sum(r.get("wall_time_s", 0.0) for r in parts)),
+           "merged_from": [str(p) for p in inputs]}
+    out.mkdir(parents=True, exist_ok=True)
+    write_results_json(out / "results.json", res)
+    write_table(res, out / "table.md")
+    return res
+
+
+if __name__ == "__main__":  # python -m servo.experiments.shards merge OUT_DIR RESULTS.json...
+    import sys
+
+    if len(sys.argv) < 4 or sys.argv[1] != "merge":
+        print("usage: python -m servo.experiments.shards merge OUT_DIR RESULTS.json [RESULTS.json ...]",
+              file=sys.stderr)
+        raise SystemExit(2)
+    r = merge_results([Path(p) for p in sys.argv[3:]], Path(sys.argv[2]))
+    print(f"merged {len(r['trials'])} trials -> {sys.argv[2]}")

@@ -182,7 +182,7 @@ def test_experiment_results_are_strict_and_merge_back(tmp_path):
     """The experiments write results.json the same way (servo.analysis.results_json), and
     merging such files (nulls where NaN was) gives the same summary."""
     from servo.analysis.results_json import write_results_json
-    from servo.experiments.bench import merge_results
+    from servo.experiments.shards import merge_results
 
     rows = [{"trial": f"t{k}", "detector": "oracle", "variant": "paper", "path": "A",
              "telemetry": f"t{k}.csv", "sse": s, "rt": float("nan"), "st": 1.0, "os_x": 0.0,

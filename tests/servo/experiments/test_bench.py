@@ -157,7 +157,7 @@ def test_paper_potential_hand_values_and_integration():
 def test_merge_results_resummarises_split_runs(tmp_path):
     import json as _json
 
-    from servo.experiments.bench import merge_results
+    from servo.experiments.shards import merge_results
 
     def part(k, sse):
         return {"task": "centering", "seed": 0, "groups": [], "image_size": [80, 60],
