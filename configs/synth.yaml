@@ -10,6 +10,7 @@ defaults:
   - _self_
 
 name: synth
+prefix: synth                # case names <prefix>_<i> (distinct prefixes let datasets be merged)
 out: data/synth              # dataset folder (dataset.json + one folder per case)
 cases: 12                    # number of cases (camera trajectories)
 frames: 60                   # frames per case (consecutive video frames)
@@ -30,6 +31,14 @@ align:                       # appearance alignment of the endoscope-look cases 
   share: 0.5                 # fraction of the look cases aligned (one real frame per case)
   frames: null               # glob of real frames: the TUNING split only, never held-out frames
   beta: [0.002, 0.01]         # fda: half-size of the swapped low-frequency square, fraction of min(H, W)
+wall_cases:                  # endoscope-look cases that turn into the wall close up and stay there
+                             #   (ours: a scope against the mucosa; most of their frames show no lumen)
+  share: 0.0                 # fraction of the look cases (0: none; plain cases never)
+  angle_deg: [55.0, 95.0]    # final angle of the view from the tube axis (uniform)
+  max_offset: 0.7            # camera offset towards the wall, fraction of the radius
+  turn: 0.35                 # fraction of the frames spent turning; the rest dwell
+  drift_mm: 8.0              # drift along the tube while dwelling (up to, mm)
+  wobble_deg: 8.0            # angle wobble while dwelling (deg)
 trajectory:                  # camera motion along the phantom (servo/world/trajectory.py)
   mode: free                 # free: the camera trajectory below | robot: the simulated robot's views
                              #   (insertion steered by a noisy ground-truth centring loop)

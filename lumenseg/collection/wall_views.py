@@ -16,14 +16,7 @@ import numpy as np
 from servo.world.appearance import TRAIN_HUES
 from servo.world.phantom import paper_phantom
 from servo.world.render import Renderer, RenderResult
-
-
-def _camera(tan: np.ndarray, d: np.ndarray, a: float) -> np.ndarray:
-    """Rotation (columns x, y, z) looking ``a`` rad from the axis ``tan`` towards ``d``."""
-    z = np.cos(a) * tan + np.sin(a) * d
-    x = np.cross(tan, z) if a > 1e-6 else np.cross(d, tan)
-    x /= np.linalg.norm(x)
-    return np.stack([x, np.cross(z, x), z], 1)
+from servo.world.wall_turn import wall_turn_poses
 
 
 def wall_clip(seed: int, frames: int = 8, size: tuple[int, int] = (320, 240),
@@ -35,19 +28,9 @@ def wall_clip(seed: int, frames: int = 8, size: tuple[int, int] = (320, 240),
     ph = paper_phantom(path, hue=hue, seed=seed)
     cam = {k: v for k, v in dict(camera or {}).items() if k not in ("width", "height")}
     rd = Renderer(ph, width=int(size[0]), height=int(size[1]), **cam)
-    s = ph.s_opening + rng.uniform(10.0, 120.0)
-    p0, fr = ph.frame_at(s)
-    tan = fr[:, 2]
-    phi = rng.uniform(0, 2 * np.pi)
-    d = np.cos(phi) * fr[:, 0] + np.sin(phi) * fr[:, 1]
-    off = rng.uniform(0.0, max_offset) * float(ph.radius_at(s))
-    a_end = np.deg2rad(rng.uniform(*angle_deg))
-    out = []
-    for t, u in enumerate(np.linspace(0.0, 1.0, frames)):
-        p = p0 + u * off * d
-        out.append(rd.render(p, _camera(tan, d, u * a_end), seed=seed, t=t))
-    return out, {"path": path, "hue": hue, "s_mm": float(s), "offset_mm": off,
-                 "angle_deg": float(np.rad2deg(a_end))}
+    poses, info = wall_turn_poses(ph, frames, rng, angle_deg, max_offset)
+    out = [rd.render(p, r, seed=seed, t=t) for t, (p, r) in enumerate(poses)]
+    return out, {"path": path, "hue": hue, **info}
 
 
 def empty_wall_views(n: int, size: tuple[int, int] = (320, 240), seed: int = 0,

@@ -31,6 +31,7 @@ from servo.world.realism import Realism, apply_realism, border_mask
 from servo.world.render import Renderer, RenderResult
 from servo.world.robot import Robot, RobotParams
 from servo.world.trajectory import TrajectoryParams, camera_trajectory, robot_views
+from servo.world.wall_turn import wall_turn_poses
 from servo.world.world import SimWorld
 
 CAMERA_KEYS = ("width", "height", "fov_deg", "mask_depth_mm", "far_mm", "march_mm",
@@ -80,8 +81,10 @@ def check_synth_config(cfg: DictConfig | Mapping) -> None:
         raise ValueError(f"fps={fps!r}: expected a number > 0 (frames per second)")
 
 
-def case_plan(cases: int, test_cases: int, seed: int, phantom_cfg: Mapping) -> list[dict]:
-    """What each case shows: id, seed, path ('A'-'D' or 'random'), hue, held-out flag."""
+def case_plan(cases: int, test_cases: int, seed: int, phantom_cfg: Mapping,
+              prefix: str = "synth") -> list[dict]:
+    """What each case shows: id (``<prefix>_<i>``), seed, path ('A'-'D' or 'random'), hue,
+    held-out flag."""
     if cases < 1:
         raise ValueError(f"cases must be >= 1, got {cases}")
     if not 0 <= test_cases <= cases:
@@ -101,7 +104,7 @@ def case_plan(cases: int, test_cases: int, seed: int, phantom_cfg: Mapping) -> l
             held = False
         else:
             hue, path, held = HELD_OUT_HUE, str(test_paths[(i - n_train) % len(test_paths)]), True
-        plan.append({"case_id": f"synth_{i:03d}", "seed": cseed, "path": path, "hue": hue,
+        plan.append({"case_id": f"{prefix}_{i:03d}", "seed": cseed, "path": path, "hue": hue,
                      "held_out_hue": held})
     return plan
 
@@ -141,6 +144,25 @@ def case_endoscope(entry: Mapping, endo_cfg: Mapping | None) -> EndoscopeLook | 
     return draw_look(dict(e["look"]), int(entry["seed"])) if rng.uniform() < share else None
 
 
+WALL_KEYS = ("share", "angle_deg", "max_offset", "turn", "drift_mm", "wobble_deg")
+
+
+def case_wall(entry: Mapping, look: EndoscopeLook | None, wall_cfg: Mapping | None
+              ) -> dict | None:
+    """The wall-turn parameters of a look case (``wall_cases.share`` of the look cases, seeded:
+    the scope turns into the wall close up and stays, so most frames show no lumen), or None."""
+    w = dict(wall_cfg or {})
+    check_keys(w, WALL_KEYS, "wall_cases")
+    if look is None or float(w.get("share", 0.0)) <= 0:
+        return None
+    if np.random.default_rng([int(entry["seed"]), 67]).uniform() >= float(w["share"]):
+        return None
+    lo, hi = (float(x) for x in w["angle_deg"])
+    return {"angle_deg": (lo, hi), "max_offset": float(w["max_offset"]),
+            "turn": float(w["turn"]), "drift_mm": float(w["drift_mm"]),
+            "wobble_deg": float(w["wobble_deg"])}
+
+
 def align_plan(entry: Mapping, look: EndoscopeLook | None, align_cfg: Mapping | None,
                frames: list[str]) -> tuple[str, str | None, float]:
     """(method, real frame, beta) of one case: ``align.share`` of the look cases are aligned to
@@ -158,15 +180,22 @@ def align_plan(entry: Mapping, look: EndoscopeLook | None, align_cfg: Mapping | 
 
 def render_case(entry: Mapping, frames: int, camera_cfg: Mapping, phantom_cfg: Mapping,
                 traj: TrajectoryParams, mode: str = "free", robot_cfg: Mapping | None = None,
-                fps: float = 10.0, look: EndoscopeLook | None = None) -> Iterator[RenderResult]:
-    """Render the frames of one case: a free camera trajectory (mode 'free') or the views of
-    the simulated robot steered by a noisy centring loop (mode 'robot'); ``look``: the
+                fps: float = 10.0, look: EndoscopeLook | None = None,
+                turn: Mapping | None = None) -> Iterator[RenderResult]:
+    """Render the frames of one case: a free camera trajectory (mode 'free'), the views of
+    the simulated robot steered by a noisy centring loop (mode 'robot'), or (the
+    parameters of :func:`case_wall`) as ``turn``, a turn into the wall close up; ``look``: the
     video-endoscope look (servo/world/endoscope.py) instead of the plain shading."""
     ph = make_phantom(entry, phantom_cfg, look)
     rd = make_renderer(ph, camera_cfg, look)
     rng = np.random.default_rng([entry["seed"], 17])
     rp = RobotParams.from_dict(dict(robot_cfg or {}))
     wall = ContactParams.from_dict(dict(phantom_cfg.get("wall") or {}))
+    if turn is not None:
+        poses, _ = wall_turn_poses(ph, frames, rng, **turn)
+        for t, (p, r) in enumerate(poses):
+            yield rd.render(p, r, seed=entry["seed"], t=t)
+        return
     if mode == "robot":
         world = SimWorld(ph, Robot(rp, entry["seed"]), rd, seed=entry["seed"], contact=wall)
         yield from robot_views(world, frames, 1.0 / fps, rng)
@@ -208,7 +237,7 @@ def synthesize(cfg: DictConfig | Mapping) -> dict:
     tcfg = dict(c.get("trajectory") or {})
     mode = str(tcfg.pop("mode", "free"))
     traj = TrajectoryParams.from_dict(tcfg)
-    plan = case_plan(cases, n_test, int(c["seed"]), phc)
+    plan = case_plan(cases, n_test, int(c["seed"]), phc, str(c.get("prefix", "synth")))
     acfg = dict(c.get("align") or {})
     real_paths = real_frames(acfg["frames"]) if str(acfg.get("method", "none")) != "none" else []
     used_real: set[str] = set()
@@ -220,8 +249,9 @@ def synthesize(cfg: DictConfig | Mapping) -> dict:
         else:  # the look has its own border and effects
             look, real = look_camera(endo), None
         cam_e = {**cam, **look}
+        wall = case_wall(e, endo, c.get("wall_cases"))
         results = list(render_case(e, frames, cam_e, phc, traj, mode, c.get("robot"), fps,
-                                   endo))
+                                   endo, wall))
         if real is not None:  # one draw per case (seed fixed over its frames): a consistent video
             for r in results:
                 r.image_rgb, r.mask = apply_realism(r.image_rgb, r.mask, np.random.default_rng(
@@ -238,7 +268,8 @@ def synthesize(cfg: DictConfig | Mapping) -> dict:
         areas.extend(float(r.mask.mean()) for r in results)
         meta = {"source": "synthetic", "subject": e["path"] if e["path"] != "random"
                 else f"R{e['seed']}", "hue": e["hue"], "fps": fps, "seed": e["seed"],
-                "path": e["path"], "held_out_hue": e["held_out_hue"], "trajectory": mode,
+                "path": e["path"], "held_out_hue": e["held_out_hue"],
+                "trajectory": mode if wall is None else "wall",
                 "camera": {k: cam_e[k] for k in sorted(cam_e)},
                 "realism": None if real is None else real.as_dict(),
                 "endoscope": None if endo is None else endo.as_dict(),
