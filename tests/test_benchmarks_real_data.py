@@ -293,3 +293,23 @@ def test_finetune_recipe_end_to_end_tiny(tmp_path):
     cases = json.loads((tmp_path / "w" / "unseen" / "dataset.json").read_text())["cases"]
     meta = json.loads((tmp_path / "w" / "unseen" / cases[0] / "case.json").read_text())
     assert meta["hue"] == 150.0 and meta["camera"]["border"] == "octagon" and meta["realism"]
+
+
+def test_decision_sweep_reads_only_the_tuning_split_and_picks_its_best(tmp_path, monkeypatch):
+    from benchmarks import decision_sweep
+    from tests.helpers.models import toy_onnx
+
+    root = _real_root(tmp_path / "real")
+    toy_onnx(3, H, W, channel="grey", threshold=0.3, dark=True, folder=tmp_path / "m")
+    monkeypatch.setattr(decision_sweep, "THRESHOLDS", (0.5, 0.9))
+    monkeypatch.setattr(decision_sweep, "MIN_MARGIN", (0.3,))
+    out = tmp_path / "sweep.json"
+    assert decision_sweep.main(["--model", str(tmp_path / "m"), "--real-root", str(root),
+                                "--out", str(out)]) == 0
+    doc = json.loads(out.read_text())
+    assert doc["split"] == "tuning" and doc["data"]["data"].endswith("tuning")
+    assert len(doc["grid"]) == 2 * len(decision_sweep.MIN_CONFIDENCE)
+    assert doc["best"]["objective"] == max(r["objective"] for r in doc["grid"])
+    assert decision_sweep.main(["--model", str(tmp_path), "--real-root", str(root),
+                                "--out", str(tmp_path / "x.json")]) == 2
+    assert not (tmp_path / "x.json").exists()

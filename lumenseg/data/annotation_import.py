@@ -111,6 +111,7 @@ def write_frames(frames: dict[str, Frame], out: Path, tool: str, annotation_file
             fov_frac = None if frec is None else frec["fraction"]
             cid = cname if len(runs) == 1 else f"{cname}_part{k}"
             meta = {"source": tool, "subject": base, "hue": None, "fps": fps,
+                    "still": len(run) == 1,  # one labelled frame: the MF window repeats it
                     "annotation_file": str(annotation_file), "source_frames": [run[0], run[-1]],
                     "source_files": files, "region_counts": counts, "empty_frames": empty,
                     "fov_fraction": fov_frac, "fov": frec}

@@ -129,8 +129,11 @@ def _check_case(rep: CheckReport, cdir: Path, n_frames: int, stats: dict) -> Non
                     " (indices must be consecutive from 000000)")
     n = len(imgs & masks)
     stats["frames"][cdir.name] = n
-    if n < 3:
-        rep.add(cdir, f"only {n} frame(s): the three-frame (MF) window needs >= 3",
+    if n == 1 and meta.get("still") is True:  # a labelled still: the MF window repeats it
+        stats["stills"] += 1
+    elif n < 3:
+        rep.add(cdir, f"only {n} frame(s): the three-frame (MF) window needs >= 3 (a single "
+                "still imported by lumenseg-data is marked \"still\": true in case.json)",
                 fatal=n_frames >= 3 or n == 0)
     for i in sorted(imgs & masks):
         ip, mp = img_dir / f"{i:06d}.png", mask_dir / f"{i:06d}.png"
@@ -174,7 +177,7 @@ def check_dataset(root: str | Path, n_frames: int = 3) -> CheckReport:
     """Check the dataset at ``root``; ``n_frames`` = 1 makes short cases a warning, not an error."""
     root = Path(root)
     rep = CheckReport(str(root))
-    stats = {"sources": Counter(), "frames": {}, "sizes": Counter(), "areas": []}
+    stats = {"sources": Counter(), "frames": {}, "sizes": Counter(), "areas": [], "stills": 0}
     try:
         meta = read_json(root / DATASET_JSON, "dataset.json")
     except DatasetError as e:
@@ -212,6 +215,7 @@ def check_dataset(root: str | Path, n_frames: int = 3) -> CheckReport:
         "cases": len(ids),
         "frames": total,
         "frames_per_case": stats["frames"],
+        "stills": stats["stills"],  # one-frame cases marked "still" (MF window: the frame x 3)
         "image_sizes": dict(stats["sizes"]),
         "lumen_area_fraction": {"mean": float(areas.mean()), "min": float(areas.min()),
                                 "max": float(areas.max()), "empty_masks": int((areas == 0).sum()),
@@ -233,6 +237,8 @@ def format_report(rep: CheckReport) -> str:
             f"  cases: {s['cases']}   frames: {s['frames']}   sources: {s['sources']}",
             "  frames per case: " + ", ".join(f"{k}={v}" for k, v in fpc.items()),
             f"  image sizes (WxH: frames): {s['image_sizes']}",
+            *([f"  stills: {s['stills']} single labelled frames (the three-frame window repeats "
+               "each, a camera at rest)"] if s.get("stills") else []),
             "  lumen area (fraction of image): mean {mean:.3f} min {min:.3f} max {max:.3f}, "
             "empty masks {empty_masks} ({pct:.1f}% of frames: no lumen in view)".format(
                 **s["lumen_area_fraction"], pct=100 * s["lumen_area_fraction"]["empty_fraction"]),

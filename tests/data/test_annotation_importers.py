@@ -205,3 +205,23 @@ def test_malformed_exports_are_one_line_errors(tmp_path, capsys, tool, content):
                     "skip"])
     err = capsys.readouterr().err
     assert rc == 2 and str(src) in err and len(err.strip().splitlines()) == 1
+
+
+def test_labelled_stills_import_as_still_cases_that_pass_the_check(tmp_path, capsys):
+    """Frames labelled one by one (other stems, e.g. every 50th frame of a video): each is a
+    one-frame case marked "still", which the MF window repeats; the import exits 0."""
+    d = tmp_path / "st"
+    _images(d, ["a_0.png", "b_0.png"])
+    for n in ("a", "b"):
+        obj = {"version": "5.4.1", "flags": {}, "imagePath": f"{n}_0.png", "imageData": None,
+               "imageHeight": H, "imageWidth": W,
+               "shapes": [{"label": "lumen", "points": [[2, 2], [9, 2], [9, 9]], "group_id": None,
+                           "shape_type": "polygon", "flags": {}, "mask": None}]}
+        (d / f"{n}_0.json").write_text(json.dumps(obj))
+    out = tmp_path / "out"
+    assert data_main(["import", "labelme", "--src", str(d), "--out", str(out), "--empty",
+                      "empty"]) == 0
+    assert "stills: 2" in capsys.readouterr().out
+    ds = load_dataset(out)
+    assert [c.meta["still"] for c in ds.cases] == [True, True]
+    assert all(c.frames == [0] for c in ds.cases)

@@ -1,0 +1,87 @@
+"""The detector's threshold and "no lumen" rule chosen on the TUNING split of our real frames
+(ours): every (threshold, min_confidence, min_margin) of a small grid through
+``deploy.LumenDetector``, scored as ``benchmarks/real_frames.py`` scores, and the best by
+``within_10pct - no_lumen_fp_rate`` (the two sides of issue 26's acceptance, weighted alike; the
+rule was fixed before any sweep ran). The held-out split is refused: no choice may look at it.
+
+    python benchmarks/decision_sweep.py --model runs/x/export/ensemble \\
+        --real-root /work/realframes/data --out benchmarks/results/decision_sweep.json
+"""
+
+from __future__ import annotations
+
+import argparse
+import itertools
+import sys
+import time
+from pathlib import Path
+
+import numpy as np
+
+from benchmarks.real_frames import RESULTS, InputError, grouped, real_sets, score_cases
+from deploy import LumenDetector
+from deploy.plumbing.fileio import write_json_atomic
+
+THRESHOLDS = (0.5, 0.6, 0.7, 0.8)
+MIN_CONFIDENCE = (0.65, 0.75, 0.85)
+MIN_MARGIN = (0.3, 0.45, 0.6)
+
+
+class _Det:
+    def __init__(self, path: str, threshold: float, conf: float, margin: float) -> None:
+        self.det = LumenDetector(path, threshold=threshold,
+                                 decision={"min_confidence": conf, "min_margin": margin})
+
+    def reset(self) -> None:
+        self.det.reset()
+
+    def update(self, frame):
+        d = self.det.update(frame)
+        return bool(d.found), (d.mask if d.found else np.zeros(frame.shape[:2], np.uint8))
+
+
+def objective(s: dict) -> float:
+    """within 10 % (frames with a lumen) minus the no-lumen false-positive rate."""
+    return float(s["within_10pct"] or 0.0) - float(s["no_lumen_fp_rate"] or 0.0)
+
+
+def sweep(model: str, root: str) -> dict:
+    cases, info = real_sets(None, root, ["tuning"])["tuning"]
+    rows = []
+    for thr, conf, margin in itertools.product(THRESHOLDS, MIN_CONFIDENCE, MIN_MARGIN):
+        s = grouped(score_cases(_Det(model, thr, conf, margin), cases))["overall"]
+        rows.append({"threshold": thr, "min_confidence": conf, "min_margin": margin,
+                     "objective": objective(s), **{k: s[k] for k in (
+                         "found_rate", "within_10pct", "within_10pct_frames",
+                         "center_error_pct_width_median", "dsc_lumen_median",
+                         "no_lumen_fp_rate", "no_lumen_fp_frames")}})
+    best = max(rows, key=lambda r: r["objective"])
+    return {"when": time.strftime("%Y-%m-%d %H:%M UTC", time.gmtime()), "model": model,
+            "data": info, "split": "tuning", "rule": "max within_10pct - no_lumen_fp_rate",
+            "best": best, "grid": rows}
+
+
+def main(argv: list[str] | None = None) -> int:
+    ap = argparse.ArgumentParser(description=__doc__,
+                                 formatter_class=argparse.RawTextHelpFormatter)
+    ap.add_argument("--model", required=True, help="an exported model folder")
+    ap.add_argument("--real-root", required=True, help="holds the imported tuning/ dataset")
+    ap.add_argument("--out", default=str(RESULTS / "decision_sweep.json"))
+    a = ap.parse_args(argv)
+    try:
+        if not (Path(a.model) / "manifest.json").is_file():
+            raise InputError(f"--model {a.model}: no manifest.json (an exported model folder)")
+        out = sweep(a.model, a.real_root)
+    except (InputError, OSError, ValueError) as e:
+        print(f"decision_sweep: error: {e}", file=sys.stderr)
+        return 2
+    write_json_atomic(Path(a.out), out, sort_keys=False)
+    b = out["best"]
+    print(f"best on tuning: threshold {b['threshold']} min_confidence {b['min_confidence']} "
+          f"min_margin {b['min_margin']}: within 10 % {b['within_10pct']}, "
+          f"no-lumen FP {b['no_lumen_fp_rate']} -> {a.out}")
+    return 0
+
+
+if __name__ == "__main__":
+    raise SystemExit(main())
