@@ -1,14 +1,21 @@
 # @package _global_
 # Real-frame transfer fine-tune (issue 26 part 3; ours, not the paper's): the reference recipe,
-# started from models/reference, on renders with the video-endoscope look and FDA alignment to
-# unlabelled TUNING-split real frames (docs/results/real-frames.md):
-#   lumenseg-synth out=data/endoB cases=30 frames=24 test_cases=2 seed=26 endoscope.share=0.75 \
-#       align.method=fda align.share=0.6 "align.frames=data/real_tuning/*.jpg"
-#   lumenseg-train model=sf experiment=transfer data.root=data/endoB
-#   lumenseg-train model=mf experiment=transfer data.root=data/endoB
-#   lumenseg-export run=runs/transfer/sf/final out=runs/transfer/export/sf
-# The measured candidate had 2 SF epochs (the shared machine allowed no more); max_epochs is what
-# the recipe asks for on a quiet machine.
+# started from models/reference, on the reference's own data (its scripted renders and the
+# oracle's closed-loop views, so the simulated skills stay) plus renders with the
+# video-endoscope look, wall cases (no lumen in view) and FDA alignment to unlabelled
+# TUNING-split real frames (docs/results/real-frames.md, "Transfer v2"):
+#   lumenseg-synth out=data/reference cases=22 frames=40 test_cases=2 seed=7
+#   lumenseg-collect experiment=reference detector=oracle out=data/loop_oracle \
+#       collect.prefix=oracle collect.trials=8
+#   lumenseg-synth out=data/look prefix=look cases=40 frames=24 test_cases=0 seed=28 \
+#       endoscope.share=1.0 wall_cases.share=0.3 align.method=fda align.share=0.6 \
+#       "align.frames=data/real_tuning/*"          # the tuning split's images only
+#   python -m lumenseg.collection.rounds merge data/transfer2 data/reference data/loop_oracle data/look
+#   lumenseg-train model=sf experiment=transfer data.root=data/transfer2
+#   lumenseg-train model=mf experiment=transfer data.root=data/transfer2
+#   lumenseg-train model=ensemble experiment=transfer data.root=data/transfer2 train.init_from=null
+#   lumenseg-export run=runs/transfer/ensemble/final out=runs/transfer/export/ensemble
+# max_epochs is the recipe's; the 2-core machine allowed fewer (the results page says how many).
 defaults:
   - reference
   - _self_

@@ -243,3 +243,29 @@ def run_rounds(cfg, compose=None) -> dict:
             f"goal {loop.get('success_rate')}, contacts {loop.get('contacts')}")
     log(f"rounds: {rd / 'rounds.json'}")
     return {"rounds": rows}
+
+
+def main(argv: list[str] | None = None) -> int:
+    """``python -m lumenseg.collection.rounds merge OUT SRC [SRC ...]``: one dataset holding
+    every case of the sources (hard links; the first source's test cases); exit 2 on bad input
+    (a source without dataset.json, a case name in two sources) before anything is written."""
+    import argparse
+    import sys
+
+    ap = argparse.ArgumentParser(prog="python -m lumenseg.collection.rounds")
+    sub = ap.add_subparsers(dest="cmd", required=True)
+    m = sub.add_parser("merge", help="merge datasets into OUT")
+    m.add_argument("out", type=Path)
+    m.add_argument("sources", type=Path, nargs="+")
+    a = ap.parse_args(argv)
+    try:
+        out = merge_datasets(a.sources, a.out, a.out.name)
+    except (DatasetError, OSError) as e:
+        print(f"merge: error: {e}", file=sys.stderr)
+        return 2
+    log(f"merged {len(a.sources)} datasets into {out}: {_data_stats(out)}")
+    return 0
+
+
+if __name__ == "__main__":
+    raise SystemExit(main())

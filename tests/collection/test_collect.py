@@ -284,3 +284,19 @@ def test_card_separates_the_acceptance_from_the_rounds_check():
     assert card.index("## Acceptance") < card.index("## Closed-loop check during training")
     assert "(40 s)" in card and "| 4 | 0.00 |" in card
     assert "## Acceptance" not in render_model_card({"name": "x"})
+
+
+def test_merge_command_joins_prefixed_datasets_and_refuses_bad_sources(tmp_path, capsys):
+    from lumenseg.collection.rounds import main as rounds_main
+
+    for name, prefix in (("a", "synth"), ("b", "look")):
+        synthesize(_compose("synth", [f"out={tmp_path / name}", "cases=3", "frames=3",
+                                      "test_cases=1", f"prefix={prefix}", "camera.width=32",
+                                      "camera.height=32"]))
+    assert rounds_main(["merge", str(tmp_path / "m"), str(tmp_path / "a"), str(tmp_path / "b")]) == 0
+    ds = load_dataset(tmp_path / "m")
+    assert [c.case_id for c in ds.cases] == ["synth_000", "synth_001", "synth_002",
+                                             "look_000", "look_001", "look_002"]
+    assert ds.meta["test_cases"] == ["synth_002"]
+    assert rounds_main(["merge", str(tmp_path / "x"), str(tmp_path / "a"), str(tmp_path / "no")]) == 2
+    assert "no/dataset.json" in capsys.readouterr().err and not (tmp_path / "x").exists()
