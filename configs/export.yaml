@@ -15,6 +15,8 @@ split: final                 # with runs/<name>: which <kind>/<split> run
 checkpoint: final            # final | best | latest (in a run folder)
 out: null                    # model folder; null: <run>/export (run folder), <run>/export/<kind> (runs/<name> + kind), else ${runs_dir}/${name}/export/<kind>
 opset: null                  # null: the torch exporter's default
+threshold: null              # null: the checkpoint's; a probability: the deploy threshold in the manifest
+                             #   (e.g. chosen on tuning frames by benchmarks/decision_sweep.py)
 data:
   root: null                 # dataset for the parity check and INT8 calibration; null: the checkpoint's meta.dataset
 parity:

@@ -37,7 +37,7 @@ from lumenseg.export.folder import (
     save_onnx,
     write_manifest,
 )
-from lumenseg.export.options import check_export_options
+from lumenseg.export.options import check_export_options, export_threshold
 from lumenseg.export.options import option as _select
 from lumenseg.export.parity import (
     ParityError,
@@ -274,7 +274,8 @@ def export_model(run_or_checkpoints: str | Path | Sequence, out: str | Path,
     meta = src.meta
     T = int(meta.get("n_frames", 3))
     size = image_hw(meta["image_size"], "checkpoint meta image_size")
-    threshold = float(meta.get("threshold", 0.5))
+    override = export_threshold(cfg)
+    threshold = float(meta.get("threshold", 0.5)) if override is None else override
     ds = find_dataset(_select(cfg, "data.root"), meta)  # before the slow part: fail early
     print(f"export {meta['kind']} {size[0]}x{size[1]} T={T} from {src.source_run} -> {out}")
     onnx_path, manifest = _write_fp32(src, out, T, size, threshold, cfg)

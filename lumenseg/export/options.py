@@ -58,4 +58,16 @@ def check_export_options(cfg: Mapping | None) -> tuple[list[str], list[str]]:
     bad = [m for m in items if str(m) not in INT8_METHODS]
     if bad or not items:
         raise ValueError(f"int8_methods={items}: expected a list of {', '.join(INT8_METHODS)}")
+    export_threshold(cfg)
     return precisions, wanted
+
+
+def export_threshold(cfg: Mapping | None) -> float | None:
+    """``threshold``: None keeps the checkpoint's; else the deploy threshold written into the
+    manifest (e.g. chosen by benchmarks/decision_sweep.py on tuning frames), in (0, 1)."""
+    v = option(cfg, "threshold", None)
+    if v is None:
+        return None
+    if isinstance(v, bool) or not isinstance(v, int | float) or not 0.0 < float(v) < 1.0:
+        raise ValueError(f"threshold={v!r}: expected a probability in (0, 1) or null")
+    return float(v)

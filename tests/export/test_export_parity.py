@@ -106,3 +106,13 @@ def test_missing_dataset_is_a_clear_error(toy_runs, tmp_path):
 
     with pytest.raises(DatasetError):
         export_model(toy_runs["sf"], tmp_path / "nd", {"data": {"root": str(tmp_path / "none")}})
+
+
+def test_export_threshold_overrides_the_checkpoints_and_bad_values_are_refused(toy_runs, tmp_path):
+    rep = export_model(toy_runs["sf"], tmp_path / "t", {"threshold": 0.7})
+    assert json.loads((tmp_path / "t" / "manifest.json").read_text())["threshold"] == 0.7
+    assert rep["out"] == str(tmp_path / "t")
+    for bad in (1.0, 0, "x", True):
+        with pytest.raises(ValueError, match="threshold="):
+            export_model(toy_runs["sf"], tmp_path / "b", {"threshold": bad})
+    assert not (tmp_path / "b").exists()
