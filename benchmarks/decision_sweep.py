@@ -2,7 +2,8 @@
 (ours): every (threshold, min_confidence, min_margin) of a small grid through
 ``deploy.LumenDetector``, scored as ``benchmarks/real_frames.py`` scores, and the best by
 ``within_10pct - no_lumen_fp_rate`` (the two sides of issue 26's acceptance, weighted alike; the
-rule was fixed before any sweep ran). The held-out split is refused: no choice may look at it.
+rule was fixed before any sweep ran), and ``best_threshold``: the best threshold under the default
+rule, the part a model folder carries (``lumenseg-export threshold=``). The held-out split is refused: no choice may look at it.
 
     python benchmarks/decision_sweep.py --model runs/x/export/ensemble \\
         --real-root /work/realframes/data --out benchmarks/results/decision_sweep.json
@@ -22,9 +23,10 @@ from benchmarks.real_frames import RESULTS, InputError, grouped, real_sets, scor
 from deploy import LumenDetector
 from deploy.plumbing.fileio import write_json_atomic
 
-THRESHOLDS = (0.5, 0.6, 0.7, 0.8)
-MIN_CONFIDENCE = (0.65, 0.75, 0.85)
-MIN_MARGIN = (0.3, 0.45, 0.6)
+THRESHOLDS = (0.3, 0.4, 0.5, 0.6, 0.7, 0.8)
+MIN_CONFIDENCE = (0.45, 0.65, 0.8)   # deploy.decision's default: 0.65
+MIN_MARGIN = (0.2, 0.3, 0.45)        # default: 0.3
+DEFAULT_RULE = (0.65, 0.3)           # the threshold alone travels in a manifest (export threshold=)
 
 
 class _Det:
@@ -56,9 +58,11 @@ def sweep(model: str, root: str) -> dict:
                          "center_error_pct_width_median", "dsc_lumen_median",
                          "no_lumen_fp_rate", "no_lumen_fp_frames")}})
     best = max(rows, key=lambda r: r["objective"])
+    default = [r for r in rows if (r["min_confidence"], r["min_margin"]) == DEFAULT_RULE]
     return {"when": time.strftime("%Y-%m-%d %H:%M UTC", time.gmtime()), "model": model,
             "data": info, "split": "tuning", "rule": "max within_10pct - no_lumen_fp_rate",
-            "best": best, "grid": rows}
+            "best": best, "best_threshold": max(default, key=lambda r: r["objective"]),
+            "grid": rows}
 
 
 def main(argv: list[str] | None = None) -> int:

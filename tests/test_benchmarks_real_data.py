@@ -303,6 +303,7 @@ def test_decision_sweep_reads_only_the_tuning_split_and_picks_its_best(tmp_path,
     toy_onnx(3, H, W, channel="grey", threshold=0.3, dark=True, folder=tmp_path / "m")
     monkeypatch.setattr(decision_sweep, "THRESHOLDS", (0.5, 0.9))
     monkeypatch.setattr(decision_sweep, "MIN_MARGIN", (0.3,))
+    monkeypatch.setattr(decision_sweep, "MIN_CONFIDENCE", (0.45, 0.65))
     out = tmp_path / "sweep.json"
     assert decision_sweep.main(["--model", str(tmp_path / "m"), "--real-root", str(root),
                                 "--out", str(out)]) == 0
@@ -310,6 +311,7 @@ def test_decision_sweep_reads_only_the_tuning_split_and_picks_its_best(tmp_path,
     assert doc["split"] == "tuning" and doc["data"]["data"].endswith("tuning")
     assert len(doc["grid"]) == 2 * len(decision_sweep.MIN_CONFIDENCE)
     assert doc["best"]["objective"] == max(r["objective"] for r in doc["grid"])
+    assert doc["best_threshold"]["min_confidence"] == 0.65 and doc["best_threshold"]["min_margin"] == 0.3
     assert decision_sweep.main(["--model", str(tmp_path), "--real-root", str(root),
                                 "--out", str(tmp_path / "x.json")]) == 2
     assert not (tmp_path / "x.json").exists()
