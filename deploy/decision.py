@@ -32,7 +32,7 @@ from dataclasses import asdict, dataclass
 
 import numpy as np
 
-from deploy.plumbing.config import checked_keys
+from deploy.plumbing.settings import bounded, check_fields, settings_from_dict
 
 REASONS = ("ok", "no_fov", "uniform", "non_finite", "empty", "too_large", "low_confidence")
 
@@ -41,27 +41,18 @@ REASONS = ("ok", "no_fov", "uniform", "non_finite", "empty", "too_large", "low_c
 class DecisionRule:
     """Thresholds of the rule (fractions of the frame; probabilities in [0, 1])."""
 
-    max_area: float = 0.5         # a larger mask is a miss (fraction of the frame)
-    min_confidence: float = 0.65  # mean probability inside the mask
-    min_margin: float = 0.3       # mean probability inside minus outside the mask
-    min_contrast: float = 4.0     # grey levels: a frame with a smaller std (per channel) is uniform
+    max_area: float = bounded(0.5, 0.0, 1.0, lo_open=True)  # a larger mask is a miss (fraction of the frame)
+    min_confidence: float = bounded(0.65, 0.0, 1.0)         # mean probability inside the mask
+    min_margin: float = bounded(0.3, -1.0, 1.0)             # mean probability inside minus outside the mask
+    min_contrast: float = bounded(4.0, 0.0, 255.0)          # grey levels: a frame with a smaller std (per channel) is uniform
 
     def __post_init__(self) -> None:
-        if not 0.0 < self.max_area <= 1.0:
-            raise ValueError(f"decision.max_area = {self.max_area}, expected a fraction in (0, 1]")
-        if not 0.0 <= self.min_confidence <= 1.0:
-            raise ValueError(f"decision.min_confidence = {self.min_confidence}, expected [0, 1]")
-        if not -1.0 <= self.min_margin <= 1.0:
-            raise ValueError(f"decision.min_margin = {self.min_margin}, expected [-1, 1]")
-        if not 0.0 <= self.min_contrast <= 255.0:
-            raise ValueError(f"decision.min_contrast = {self.min_contrast}, expected grey levels "
-                             "in [0, 255]")
+        check_fields(self, "decision")
 
     @classmethod
     def from_dict(cls, d: dict | None) -> DecisionRule:
-        """Build from a config mapping; an unknown key is a clear error."""
-        d = checked_keys(cls, d, "decision")
-        return cls(**{k: float(v) for k, v in d.items()})
+        """Build from a config mapping; an unknown key or a value out of bounds names it."""
+        return settings_from_dict(cls, d, "decision")
 
     def to_dict(self) -> dict:
         return asdict(self)

@@ -36,10 +36,12 @@ or a new frame size. Plain numpy + OpenCV (torch-free).
 """
 from __future__ import annotations
 
-from dataclasses import dataclass, fields
+from dataclasses import dataclass
 
 import cv2
 import numpy as np
+
+from deploy.plumbing.settings import bounded, check_fields, settings_from_dict
 
 
 def circle_fov(shape: tuple[int, int], cx: float, cy: float, r: float) -> np.ndarray:
@@ -127,39 +129,25 @@ class FovRule:
     Grey levels are 0..255 of the frame's grey image after the area-averaging resize to
     ``work_width`` px (which averages sensor noise, dithering and JPEG/GIF blocks away)."""
 
-    work_width: int = 192      # px: detection runs at this width (never above the frame's)
-    black_max: float = 32.0    # grey: a border is darker than this (5th percentile of the edge)
-    min_step: float = 12.0     # grey above the border's level that is lit (at least) ...
-    noise_k: float = 4.0       # ... and at least this many times the border's noise (robust std)
-    rel_step: float = 0.2      # ... and this share of (lit tissue level - border level)
-    side_dark: float = 0.6     # a frame side is border when this share of its edge is dark
-    min_fov: float = 0.03      # a lit region under this share of the frame: no field of view
-    open_frac: float = 0.03    # opening (share of the shorter side): removes text, logos' strokes
+    work_width: int = bounded(192, 16, integer=True)   # px: detection runs at this width (never above the frame's)
+    black_max: float = bounded(32.0, 0.0, 255.0)  # grey: a border is darker than this (5th percentile of the edge)
+    min_step: float = bounded(12.0, 0.0, 255.0)   # grey above the border's level that is lit (at least) ...
+    noise_k: float = bounded(4.0, 0.0)            # ... and at least this many times the border's noise (robust std)
+    rel_step: float = bounded(0.2, 0.0, 1.0)      # ... and this share of (lit tissue level - border level)
+    side_dark: float = bounded(0.6, 0.0, 1.0)     # a frame side is border when this share of its edge is dark
+    min_fov: float = bounded(0.03, 0.0, 1.0)      # a lit region under this share of the frame: no field of view
+    open_frac: float = bounded(0.03, 0.0, 1.0)    # opening (share of the shorter side): removes text, logos' strokes
     symmetric: bool = True     # the FOV is mirror-symmetric about its centre (see module doc)
-    frames: int = 8            # video: lit frames whose maximum is learnt before the FOV is held
+    frames: int = bounded(8, 1, integer=True)     # video: lit frames whose maximum is learnt before the FOV is held
 
     def __post_init__(self) -> None:
-        for k in ("work_width", "frames"):
-            if int(getattr(self, k)) < (16 if k == "work_width" else 1):
-                raise ValueError(f"fov.{k} = {getattr(self, k)}, expected "
-                                 f"{'>= 16 px' if k == 'work_width' else '>= 1'}")
-        for k in ("side_dark", "min_fov", "open_frac", "rel_step"):
-            if not 0.0 <= float(getattr(self, k)) < 1.0:
-                raise ValueError(f"fov.{k} = {getattr(self, k)}, expected a fraction in [0, 1)")
-        for k in ("black_max", "min_step"):
-            if not 0.0 <= float(getattr(self, k)) <= 255.0:
-                raise ValueError(f"fov.{k} = {getattr(self, k)}, expected grey levels in [0, 255]")
+        check_fields(self, "fov")
 
     @classmethod
     def from_dict(cls, d: dict | None) -> FovRule:
-        """From a config mapping (``kind`` ignored); an unknown key is a clear error."""
-        d = {k: v for k, v in dict(d or {}).items() if k != "kind"}
-        names = {f.name: f.type for f in fields(cls)}
-        bad = sorted(set(d) - set(names))
-        if bad:
-            raise ValueError(f"fov: unknown key(s) {bad}; expected kind='auto' and any of "
-                             f"{sorted(names)}")
-        return cls(**d)
+        """From a config mapping (``kind`` ignored); an unknown key or a value out of its bounds
+        is a ValueError naming it."""
+        return settings_from_dict(cls, {k: v for k, v in dict(d or {}).items() if k != "kind"}, "fov")
 
 
 def work_grey(frame: np.ndarray, rule: FovRule = FovRule()) -> np.ndarray:

@@ -48,8 +48,8 @@ def _check_sim(cfg: DictConfig) -> None:
     from servo.world.contact import ContactParams
     from servo.world.robot import RobotParams
 
-    ContactParams.from_dict(dict((cfg.rig.get("phantom") or {}).get("wall") or {}))
-    RobotParams.from_dict(plain_config(cfg.rig.robot))
+    ContactParams.from_dict(dict((cfg.rig.get("phantom") or {}).get("wall") or {}), "rig.phantom.wall")
+    RobotParams.from_dict(plain_config(cfg.rig.robot), "rig.robot")
 
 
 def _dry_run(cfg: DictConfig) -> int:

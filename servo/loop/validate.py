@@ -2,6 +2,7 @@
 
 The controller, loop and calibration settings are dataclasses whose fields carry their bounds
 (deploy.plumbing.settings): building them checks them, so the Python API cannot bypass it. The
+simulated robot and its wall are the world's dataclasses (servo.world.robot, contact). The
 sections that stay mappings (the rigs', the view's, a few top-level keys) have one table each
 here: key -> (lower bound, upper bound, lower bound excluded, integer). A value that breaks a
 bound is bad input: ValueError naming the key, the value and what was expected (exit code 2).
@@ -15,6 +16,8 @@ from collections.abc import Mapping
 
 from deploy.plumbing.config import plain_config
 from deploy.plumbing.settings import check_section
+from servo.world.contact import ContactParams
+from servo.world.robot import RobotParams
 
 INF = math.inf
 
@@ -28,15 +31,6 @@ SIM_RIG = {
     "oracle_noise_px": (0.0, INF, False, False),
     "tracker_hz": (0.0, INF, True, False),         # Hz
     "tracker_noise_mm": (0.0, INF, False, False),  # mm per axis (0: a clean record)
-}
-#: rig.robot (sim, hil): the stage drive (servo.world.robot; the rest: RobotParams.from_dict)
-ROBOT = {
-    "stage_kp": (0.0, INF, True, False),               # 1/s
-    "stage_feedforward": (0.0, 1.0, False, False),
-    "stage_bandwidth_hz": (0.0, INF, True, False),     # below 1 / (2 pi substep_s): RobotParams
-    "stage_damping": (0.0, INF, True, False),
-    "stage_max_accel_mm_s2": (0.0, INF, True, False),
-    "stage_max_speed_mm_s": (0.0, INF, True, False),
 }
 #: rig.tracker (hil, hardware)
 TRACKER = {
@@ -97,11 +91,12 @@ def check_servo_config(cfg: Mapping) -> None:
     kind = rig.get("kind")
     if kind == "sim":
         check_section("rig", rig, SIM_RIG)
+        ContactParams.from_dict((rig.get("phantom") or {}).get("wall"), "rig.phantom.wall")
     elif kind in ("hardware", "hil"):
         check_section("rig.motors", rig.get("motors"), MOTORS)
         check_section("rig.tracker", rig.get("tracker"), TRACKER)
     if kind in ("sim", "hil"):
-        check_section("rig.robot", rig.get("robot"), ROBOT)
+        RobotParams.from_dict(rig.get("robot"), "rig.robot")
     if kind == "hardware":
         from servo.rigs.hardware import check_hardware_config  # every key, no device opened
 

@@ -231,7 +231,7 @@ def open_hil(rig_cfg: Mapping, phantom_id: str = "A", hue: float | None = None,
 
     cfg = check_keys(rig_cfg, HIL_KEYS, "rig (hil)")
     phantom = paper_phantom(str(phantom_id), hue=hue, seed=seed)
-    robot = Robot(RobotParams.from_dict(dict(cfg["robot"])), seed=seed)
+    robot = Robot(RobotParams.from_dict(dict(cfg["robot"]), "rig.robot"), seed=seed)
     renderer = Renderer(phantom, **dict(cfg["camera"]))
     world = SimWorld(phantom, robot, renderer, seed=seed)
     if cfg["q0"] is not None:

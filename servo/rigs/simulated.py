@@ -204,7 +204,7 @@ def build_sim_rig(rig_cfg: Mapping, phantom_id: str = "A", hue: float | None = N
 
     cfg = dict(rig_cfg)
     phantom = paper_phantom(str(phantom_id), hue=hue, seed=seed)
-    robot = Robot(RobotParams.from_dict(dict(cfg.get("robot") or {})), seed=seed)
+    robot = Robot(RobotParams.from_dict(dict(cfg.get("robot") or {}), "rig.robot"), seed=seed)
     renderer = Renderer(phantom, **dict(cfg.get("camera") or {}))
     wall = dict((cfg.get("phantom") or {}).get("wall") or {})
     world = SimWorld(phantom, robot, renderer, seed=seed, contact=wall)

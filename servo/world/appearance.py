@@ -14,6 +14,7 @@ import cv2
 import numpy as np
 
 from deploy.plumbing.config import checked_keys
+from deploy.plumbing.settings import bounded, check_fields, settings_from_dict
 
 # Ten phantom colours (hue, degrees) used for training, and one held out for testing
 # (the paper tests on a phantom whose hue the training set never shows).
@@ -29,14 +30,18 @@ TEX_MAX = 65535         # textures are stored as uint16 linear RGB, 0..TEX_MAX
 class Artefacts:
     """Optional image artefacts (all seeded per frame). Probabilities are per frame."""
 
-    noise_std: float = 0.012        # additive Gaussian noise, fraction of full scale
-    flicker: float = 0.08           # brightness flicker amplitude (fraction)
-    blur_prob: float = 0.1          # motion/defocus blur
-    bubbles: int = 0                # number of bubbles/debris specks per frame (max)
+    noise_std: float = bounded(0.012, 0.0)        # additive Gaussian noise, fraction of full scale
+    flicker: float = bounded(0.08, 0.0)           # brightness flicker amplitude (fraction)
+    blur_prob: float = bounded(0.1, 0.0, 1.0)     # motion/defocus blur
+    bubbles: int = bounded(0, 0, integer=True)    # number of bubbles/debris specks per frame (max)
 
     @classmethod
     def from_dict(cls, d: dict | None) -> Artefacts:
-        return cls(**checked_keys(cls, d, "artefacts"))
+        """Build from a mapping; an unknown key or a value out of its bounds names it."""
+        return settings_from_dict(cls, d, "artefacts")
+
+    def __post_init__(self) -> None:
+        check_fields(self, "artefacts")
 
 
 @dataclass

@@ -39,7 +39,8 @@ from dataclasses import asdict, dataclass
 
 import numpy as np
 
-from deploy.plumbing.config import checked_keys
+from deploy.plumbing.settings import bounded, check_fields, settings_from_dict
+from servo.world.phantom import RADIUS_MM
 from servo.world.robot import pcc_shape
 
 #: Stiffness (N/mm) of the rigid 3-D printed mould behind the silicone: a penalty so stiff that
@@ -54,27 +55,22 @@ EPS = float(np.finfo(float).eps)
 
 @dataclass
 class ContactParams:
-    """Wall and friction parameters (configs/phantom/default.yaml ``wall``). Units in the names."""
+    """Wall and friction parameters (configs/phantom/default.yaml ``wall``). Units in the names;
+    the indentation stays within the lumen radius (``RADIUS_MM``) and below the robot's radius
+    (checked by ContactModel)."""
 
-    stiffness_n_mm: float = 0.3       # silicone wall: normal force per mm of indentation
-    max_indent_mm: float = 1.5        # then the rigid mould: nothing indents further
-    friction: float = 0.4             # Coulomb coefficient, robot on silicone
+    stiffness_n_mm: float = bounded(0.3, 0.0, lo_open=True)   # silicone wall: normal force per mm of indentation
+    max_indent_mm: float = bounded(1.5, 0.0, RADIUS_MM)       # then the rigid mould: nothing indents further
+    friction: float = bounded(0.4, 0.0)                       # Coulomb coefficient, robot on silicone
 
     @classmethod
-    def from_dict(cls, d: dict | None) -> ContactParams:
-        """Build from a mapping; unknown keys or values out of range raise ValueError."""
-        from servo.world.phantom import RADIUS_MM
+    def from_dict(cls, d: dict | None, section: str = "phantom.wall") -> ContactParams:
+        """Build from a mapping (``section`` names its keys in errors); an unknown key or a value
+        out of its bounds is a ValueError naming it."""
+        return settings_from_dict(cls, d, section)
 
-        d = checked_keys(cls, d, "phantom.wall")
-        p = cls(**{k: float(v) for k, v in d.items()})
-        if not (math.isfinite(p.stiffness_n_mm) and p.stiffness_n_mm > 0):
-            raise ValueError(f"phantom.wall.stiffness_n_mm must be > 0 N/mm, got {p.stiffness_n_mm}")
-        if not 0.0 <= p.max_indent_mm < RADIUS_MM:
-            raise ValueError(f"phantom.wall.max_indent_mm must be in [0, {RADIUS_MM}) mm (the lumen "
-                             f"radius), got {p.max_indent_mm}")
-        if not (math.isfinite(p.friction) and p.friction >= 0):
-            raise ValueError(f"phantom.wall.friction must be >= 0, got {p.friction}")
-        return p
+    def __post_init__(self) -> None:
+        check_fields(self, "phantom.wall")
 
     def to_dict(self) -> dict:
         return asdict(self)

@@ -32,29 +32,34 @@ import cv2
 import numpy as np
 
 from deploy.center import mask_center
-from deploy.plumbing.config import checked_keys
+from deploy.plumbing.settings import bounded, check_fields, settings_from_dict
 
 
 @dataclass
 class Realism:
     """Per-effect probabilities (per call). ``p`` scales all of them (0 turns everything off)."""
 
-    p: float = 1.0
-    specular: float = 0.7
-    fluid: float = 0.25
-    bubbles: float = 0.3
-    folds: float = 0.5
-    tool: float = 0.15
-    motion_blur: float = 0.3
-    jpeg: float = 0.4
-    vignetting: float = 0.5
-    colour_cast: float = 0.5
-    haze: float = 0.6
-    border: float = 0.3
+    p: float = bounded(1.0, 0.0)            # scale of every probability below
+    specular: float = bounded(0.7, 0.0, 1.0)
+    fluid: float = bounded(0.25, 0.0, 1.0)
+    bubbles: float = bounded(0.3, 0.0, 1.0)
+    folds: float = bounded(0.5, 0.0, 1.0)
+    tool: float = bounded(0.15, 0.0, 1.0)
+    motion_blur: float = bounded(0.3, 0.0, 1.0)
+    jpeg: float = bounded(0.4, 0.0, 1.0)
+    vignetting: float = bounded(0.5, 0.0, 1.0)
+    colour_cast: float = bounded(0.5, 0.0, 1.0)
+    haze: float = bounded(0.6, 0.0, 1.0)
+    border: float = bounded(0.3, 0.0, 1.0)
 
     @classmethod
     def from_dict(cls, d: dict | None) -> Realism:
-        return cls(**checked_keys(cls, d, "realism"))
+        """Build from a mapping (configs/synth.yaml ``realism.params``); an unknown key or a value
+        out of its bounds is a ValueError naming it."""
+        return settings_from_dict(cls, d, "realism")
+
+    def __post_init__(self) -> None:
+        check_fields(self, "realism")
 
     def as_dict(self) -> dict:
         return asdict(self)

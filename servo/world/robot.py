@@ -42,69 +42,60 @@ from dataclasses import asdict, dataclass
 import numpy as np
 import yaml
 
-from deploy.plumbing.config import CONFIG_DIR, checked_keys
+from deploy.plumbing.config import CONFIG_DIR
+from deploy.plumbing.settings import bounded, check_fields, settings_from_dict
 
 #: configs/robot/default.yaml: the defaults of RobotParams (one place).
-_DEFAULTS = {k: float(v) for k, v in
-             yaml.safe_load((CONFIG_DIR / "robot" / "default.yaml").read_text()).items()}
+_DEFAULTS = yaml.safe_load((CONFIG_DIR / "robot" / "default.yaml").read_text())
 
 
 @dataclass
 class RobotParams:
     """Robot and actuator parameters; their defaults are configs/robot/default.yaml's (the one
-    place, read once at import; its comments say what each is). Units in the names."""
+    place, read once at import; its comments say what each is). Units in the names. The bounds
+    are the fields' (``bounded``); the one relation, the stage's bandwidth below the integration
+    step's rate, is checked after them."""
 
-    segment_length_mm: float = _DEFAULTS["segment_length_mm"]
-    body_length_mm: float = _DEFAULTS["body_length_mm"]
-    robot_radius_mm: float = _DEFAULTS["robot_radius_mm"]
-    pulley_radius_mm: float = _DEFAULTS["pulley_radius_mm"]
-    tendon_offset_mm: float = _DEFAULTS["tendon_offset_mm"]
-    max_bend_rad: float = _DEFAULTS["max_bend_rad"]
-    max_speed_rev_s: float = _DEFAULTS["max_speed_rev_s"]
-    motor_tau_s: float = _DEFAULTS["motor_tau_s"]
-    kp: float = _DEFAULTS["kp"]
-    ki: float = _DEFAULTS["ki"]
-    kd: float = _DEFAULTS["kd"]
-    dead_zone_rev_s: float = _DEFAULTS["dead_zone_rev_s"]
-    backlash_rev: float = _DEFAULTS["backlash_rev"]
-    stage_stroke_mm: float = _DEFAULTS["stage_stroke_mm"]
-    stage_max_speed_mm_s: float = _DEFAULTS["stage_max_speed_mm_s"]
-    stage_kp: float = _DEFAULTS["stage_kp"]
-    stage_feedforward: float = _DEFAULTS["stage_feedforward"]
-    stage_bandwidth_hz: float = _DEFAULTS["stage_bandwidth_hz"]
-    stage_damping: float = _DEFAULTS["stage_damping"]
-    stage_max_accel_mm_s2: float = _DEFAULTS["stage_max_accel_mm_s2"]
-    sag_rad: float = _DEFAULTS["sag_rad"]
-    velocity_noise: float = _DEFAULTS["velocity_noise"]
-    substep_s: float = _DEFAULTS["substep_s"]
-    bending_stiffness_nmm2: float = _DEFAULTS["bending_stiffness_nmm2"]
-    stall_force_n: float = _DEFAULTS["stall_force_n"]
-    stage_min_mm: float = _DEFAULTS["stage_min_mm"]
-    segment_pieces: float = _DEFAULTS["segment_pieces"]
+    segment_length_mm: float = bounded(_DEFAULTS["segment_length_mm"], 0.0, lo_open=True)
+    body_length_mm: float = bounded(_DEFAULTS["body_length_mm"], 0.0)
+    robot_radius_mm: float = bounded(_DEFAULTS["robot_radius_mm"], 0.0, lo_open=True)
+    pulley_radius_mm: float = bounded(_DEFAULTS["pulley_radius_mm"], 0.0, lo_open=True)
+    tendon_offset_mm: float = bounded(_DEFAULTS["tendon_offset_mm"], 0.0, lo_open=True)
+    max_bend_rad: float = bounded(_DEFAULTS["max_bend_rad"], 0.0, lo_open=True)
+    max_speed_rev_s: float = bounded(_DEFAULTS["max_speed_rev_s"], 0.0, lo_open=True)
+    motor_tau_s: float = bounded(_DEFAULTS["motor_tau_s"], 0.0, lo_open=True)
+    kp: float = bounded(_DEFAULTS["kp"], 0.0)
+    ki: float = bounded(_DEFAULTS["ki"], 0.0)
+    kd: float = bounded(_DEFAULTS["kd"], 0.0)
+    dead_zone_rev_s: float = bounded(_DEFAULTS["dead_zone_rev_s"], 0.0)
+    backlash_rev: float = bounded(_DEFAULTS["backlash_rev"], 0.0)
+    stage_stroke_mm: float = bounded(_DEFAULTS["stage_stroke_mm"], 0.0, lo_open=True)
+    stage_max_speed_mm_s: float = bounded(_DEFAULTS["stage_max_speed_mm_s"], 0.0, lo_open=True)
+    stage_kp: float = bounded(_DEFAULTS["stage_kp"], 0.0, lo_open=True)
+    stage_feedforward: float = bounded(_DEFAULTS["stage_feedforward"], 0.0, 1.0)
+    stage_bandwidth_hz: float = bounded(_DEFAULTS["stage_bandwidth_hz"], 0.0, lo_open=True)
+    stage_damping: float = bounded(_DEFAULTS["stage_damping"], 0.0, lo_open=True)
+    stage_max_accel_mm_s2: float = bounded(_DEFAULTS["stage_max_accel_mm_s2"], 0.0, lo_open=True)
+    sag_rad: float = bounded(_DEFAULTS["sag_rad"])
+    velocity_noise: float = bounded(_DEFAULTS["velocity_noise"], 0.0)
+    substep_s: float = bounded(_DEFAULTS["substep_s"], 0.0, lo_open=True)
+    bending_stiffness_nmm2: float = bounded(_DEFAULTS["bending_stiffness_nmm2"], 0.0, lo_open=True)
+    stall_force_n: float = bounded(_DEFAULTS["stall_force_n"], 0.0, lo_open=True)
+    stage_min_mm: float = bounded(_DEFAULTS["stage_min_mm"])
+    segment_pieces: int = bounded(_DEFAULTS["segment_pieces"], 1, integer=True)
 
     @classmethod
-    def from_dict(cls, d: dict | None) -> RobotParams:
-        """Build from a mapping; unknown keys raise ValueError naming them."""
-        d = checked_keys(cls, d, "robot params")
-        p = cls(**{k: float(v) for k, v in d.items()})
-        for k in ("segment_length_mm", "max_speed_rev_s", "motor_tau_s", "pulley_radius_mm",
-                  "tendon_offset_mm", "stage_stroke_mm", "substep_s", "max_bend_rad",
-                  "bending_stiffness_nmm2", "stall_force_n", "robot_radius_mm", "stage_kp",
-                  "stage_bandwidth_hz", "stage_damping", "stage_max_accel_mm_s2",
-                  "stage_max_speed_mm_s"):
-            if not getattr(p, k) > 0:
-                raise ValueError(f"robot params: {k} must be > 0, got {getattr(p, k)}")
-        if not 0.0 <= p.stage_feedforward <= 1.0:
-            raise ValueError(f"robot params: stage_feedforward must be in [0, 1], got "
-                             f"{p.stage_feedforward}")
-        if not 2.0 * math.pi * p.stage_bandwidth_hz * p.substep_s < 1.0:
-            raise ValueError(f"robot params: stage_bandwidth_hz={p.stage_bandwidth_hz} must be below "
-                             f"1 / (2 pi substep_s) = {1.0 / (2.0 * math.pi * p.substep_s):.4g} Hz "
+    def from_dict(cls, d: dict | None, section: str = "robot") -> RobotParams:
+        """Build from a mapping (``section`` names its keys in errors: robot, rig.robot); an
+        unknown key or a value out of its bounds is a ValueError naming it."""
+        return settings_from_dict(cls, d, section)
+
+    def __post_init__(self) -> None:
+        check_fields(self, "robot")
+        if not 2.0 * math.pi * self.stage_bandwidth_hz * self.substep_s < 1.0:
+            raise ValueError(f"robot.stage_bandwidth_hz={self.stage_bandwidth_hz}: expected a value below "
+                             f"1 / (2 pi substep_s) = {1.0 / (2.0 * math.pi * self.substep_s):.4g} Hz "
                              "(the integration step)")
-        if not (p.segment_pieces >= 1 and float(p.segment_pieces).is_integer()):
-            raise ValueError(f"robot params: segment_pieces must be an integer >= 1, got "
-                             f"{p.segment_pieces}")
-        return p
 
     def to_dict(self) -> dict:
         return asdict(self)

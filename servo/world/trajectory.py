@@ -12,32 +12,34 @@ from dataclasses import dataclass
 
 import numpy as np
 
-from deploy.plumbing.config import checked_keys
+from deploy.plumbing.settings import bounded, check_fields, settings_from_dict
 from servo.world.phantom import Phantom
 from servo.world.robot import cc_tip
 
 
 @dataclass
 class TrajectoryParams:
-    start_mm: tuple[float, float] = (-30.0, 20.0)   # < 0: starts in front of the opening
-    advance_mm: tuple[float, float] = (50.0, 110.0)
-    wobble_mm: float = 1.5
-    tilt_deg: float = 25.0
-    roll_deg: float = 25.0
-    wall_approach_prob: float = 0.4
-    wall_offset_mm: float = 3.5
-    wall_tilt_deg: float = 60.0
+    start_mm: tuple[float, float] = bounded((-30.0, 20.0))  # [low, high] mm; < 0: in front of the opening
+    advance_mm: tuple[float, float] = bounded((50.0, 110.0), 0.0)  # [low, high] mm
+    wobble_mm: float = bounded(1.5, 0.0)
+    tilt_deg: float = bounded(25.0, 0.0)
+    roll_deg: float = bounded(25.0, 0.0)
+    wall_approach_prob: float = bounded(0.4, 0.0, 1.0)
+    wall_offset_mm: float = bounded(3.5, 0.0)
+    wall_tilt_deg: float = bounded(60.0, 0.0)
 
     @classmethod
     def from_dict(cls, d: dict | None) -> TrajectoryParams:
-        d = checked_keys(cls, d, "trajectory")
+        """Build from configs/synth.yaml ``trajectory`` (without ``mode``); an unknown key or a
+        value out of its bounds is a ValueError naming it."""
+        return settings_from_dict(cls, d, "trajectory")
+
+    def __post_init__(self) -> None:
+        check_fields(self, "trajectory")
         for k in ("start_mm", "advance_mm"):
-            if k in d:
-                v = tuple(float(x) for x in d[k])
-                if len(v) != 2 or v[0] > v[1]:
-                    raise ValueError(f"trajectory.{k}: expected [low, high], got {d[k]}")
-                d[k] = v
-        return cls(**d)
+            v = getattr(self, k)
+            if len(v) != 2 or v[0] > v[1]:
+                raise ValueError(f"trajectory.{k}={list(v)!r}: expected [low, high]")
 
 
 def _smooth(rng: np.random.Generator, u: np.ndarray, n_waves: int = 3) -> np.ndarray:
