@@ -17,8 +17,8 @@ replaced by one returning a fixed probability map of the model, per post-process
 Every runtime runs with LumenDetector's defaults (postprocess="camera"; members="auto": with
 OpenVINO and 2+ threads the two members in parallel, else the one graph); the fastest (OpenVINO
 INT8, NNCF) also with postprocess="network", with members="graph", with both parallel members
-and post=network, and as the code before the speed work (postprocess="legacy", one graph), so
-old-vs-new update() is a same-run ratio.
+and post=network, and as the code before the speed work ("legacy": benchmarks/legacy_detector.py,
+one graph), so old-vs-new update() is a same-run ratio.
 
 Randomly initialised models (speed does not depend on the weights), default filters
 (16, 32, 48, 64), camera frames 640x480 (the paper's camera) of the toy lumen scene. Every
@@ -45,6 +45,7 @@ import numpy as np
 import onnxruntime as ort
 import torch
 
+from benchmarks.legacy_detector import make_detector
 from deploy import LumenDetector, runtime_support
 from deploy.manifest import sha256_file
 from deploy.plumbing.fileio import write_json_atomic
@@ -133,7 +134,7 @@ def _detector(folder: Path, info: dict, backend: str, precision: str, sub: str |
         "sha256": info["int8"].get(sub) if sub else m["sha256"],
         "note": "benchmark: not a parity check"}}
     (folder / "manifest.json").write_text(json.dumps(m))
-    return LumenDetector(folder, threads=threads, backend=backend, precision=precision, **options)
+    return make_detector(folder, threads=threads, backend=backend, precision=precision, **options)
 
 
 _FOLDERS: dict[tuple[str, int], tuple[Path, dict]] = {}
@@ -298,7 +299,7 @@ def _folder_detector(src: Path, tmp: Path, key_: str, threads: int, options: dic
     check) a copy of the folder whose manifest marks it, for timing only."""
     b, p = key_.split("/")
     if int8_file is None:
-        return LumenDetector(src, threads=threads, backend=b, precision=p, **options)
+        return make_detector(src, threads=threads, backend=b, precision=p, **options)
     folder = tmp / "candidate"
     if not folder.is_dir():
         folder.mkdir(parents=True)
@@ -314,7 +315,7 @@ def _folder_detector(src: Path, tmp: Path, key_: str, threads: int, options: dic
             "sha256": sha256_file(folder / "int8" / "model.onnx"),
             "note": "benchmark: timing only, not a parity check"}}
         (folder / "manifest.json").write_text(json.dumps(m))
-    return LumenDetector(folder, threads=threads, backend=b, precision=p, **options)
+    return make_detector(folder, threads=threads, backend=b, precision=p, **options)
 
 
 def bench_model(model: str, frames: list[np.ndarray], threads_list: list[int], iters: int,
@@ -383,7 +384,7 @@ def bench_overhead(src: Path, tmp: Path, frames: list[np.ndarray], x_np: np.ndar
     n_cv = cv2.getNumThreads()
     cv2.setNumThreads(1)
     try:
-        dets = {p: LumenDetector(src, backend="onnxruntime", precision="fp32", postprocess=p)
+        dets = {p: make_detector(src, backend="onnxruntime", precision="fp32", postprocess=p)
                 for p in ("legacy", "camera", "network")}
         for d in dets.values():
             d.session = FixedSession(prob)

@@ -1,6 +1,6 @@
 """LumenDetector.update() without the network: preprocessing + post-processing of each
-``postprocess`` path ("legacy" = the code before the speed work, "camera" = the default,
-"network"), interleaved, with the session replaced by one that returns a fixed probability map
+``postprocess`` path ("legacy" = the code before the speed work, benchmarks/legacy_detector.py;
+"camera" = the default; "network"), interleaved, with the session replaced by one that returns a fixed probability map
 (a soft disc, as a trained model gives). Isolates the part of update() that is not inference,
 so machine load on the network does not hide it.
 
@@ -26,7 +26,7 @@ import numpy as np
 import torch
 
 from benchmarks.detector import make_folder
-from deploy import LumenDetector
+from benchmarks.legacy_detector import make_detector
 from lumenseg.data.toy import toy_frames
 from lumenseg.models import build_model
 
@@ -53,7 +53,7 @@ def soft_disc(size: int) -> np.ndarray:
 def bench(size: int, frames: list[np.ndarray], tmp: Path, iters: int) -> list[dict]:
     torch.manual_seed(0)
     folder = make_folder(build_model("sf").eval(), "sf", size, tmp / f"sf{size}")
-    dets = {p: LumenDetector(folder, postprocess=p) for p in PATHS}
+    dets = {p: make_detector(folder, postprocess=p) for p in PATHS}
     for d in dets.values():
         d.session = FixedSession(soft_disc(size))
     ts = {p: [] for p in PATHS}

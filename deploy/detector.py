@@ -14,7 +14,7 @@ from deploy.center import CenterFilter, mask_center, remove_small_components
 from deploy.decision import Decision, DecisionRule, decide, decide_stats, is_uniform
 from deploy.fov import make_fov_tracker, no_tissue
 from deploy.manifest import ManifestError, check_io, check_metadata, load_model_manifest
-from deploy.preprocess import check_frame, preprocess_frame, preprocess_frame_into, probability_mask
+from deploy.preprocess import check_frame, preprocess_frame_into, probability_mask
 from deploy.reference import resolve_model_path
 from deploy.window import FrameWindow
 
@@ -83,7 +83,7 @@ class Detection:
                 f"{self.latency_s:.4g}, reason={self.reason!r})")
 
 
-POSTPROCESS = ("camera", "network", "legacy")  # LumenDetector(postprocess=...)
+POSTPROCESS = ("camera", "network")  # LumenDetector(postprocess=...)
 # LumenDetector(tta=...): the extra views (flipped axes of the [N, T, 3, H, W] window) whose
 # flipped-back probabilities are averaged with the plain one (benchmarks/flip_tta.py)
 TTA_FLIPS: dict[str, tuple[tuple[int, ...], ...]] = {
@@ -119,7 +119,8 @@ class LumenDetector:
     the centre mapped to camera pixels, and the camera-size mask computed only when
     ``Detection.mask`` is read; cheaper still, but the rule's mean probabilities are then taken
     over network pixels, which accepts more pixel-noise maps than the camera path (see
-    docs/export-deploy.md). "legacy": the original code, kept for benchmarks and parity tests.
+    docs/export-deploy.md). (The original path, for speed ratios and parity tests:
+    benchmarks/legacy_detector.py.)
     tta: none | hflip | hvflip: flip test-time augmentation (ours, not the paper's): the network
     also sees the window flipped left-right (hflip) or in all four flips (hvflip), and the
     flipped-back probabilities are averaged before the threshold, at 2x / 4x the inference.
@@ -243,8 +244,6 @@ class LumenDetector:
         except ValueError as e:
             raise ValueError(f"{e} (OpenCV BGR uint8 image expected)") from None
         frame_bgr = np.ascontiguousarray(frame_bgr)  # e.g. an RGB->BGR [..., ::-1] view
-        if self.postprocess == "legacy":
-            return self._update_legacy(frame_bgr, t0)
         h, w = frame_bgr.shape[:2]
         x = self._window.push_with(
             lambda out: preprocess_frame_into(frame_bgr, self.size, out, self._scratch))
@@ -290,7 +289,7 @@ class LumenDetector:
 
     def _post_camera(self, prob: np.ndarray, fov: np.ndarray | None,
                      hw: tuple[int, int]) -> tuple[np.ndarray, Decision]:
-        """The legacy path's mask and decision (probability resized to the camera, threshold,
+        """The original path's mask and decision (probability resized to the camera, threshold,
         small components, FOV, deploy.decision's rule) with OpenCV's sums and one resize into a
         reused buffer."""
         h, w = hw
@@ -337,28 +336,6 @@ class LumenDetector:
             self._fov_net = cv2.resize(fov.astype(np.uint8), size[::-1],
                                        interpolation=cv2.INTER_AREA)
         return self._fov_net
-
-    def _update_legacy(self, frame_bgr: np.ndarray, t0: float) -> Detection:
-        """The original path (before the speed work): the probability map resized to the camera size, then the mask,
-        decision and centre at camera resolution."""
-        h, w = frame_bgr.shape[:2]
-        x = self._window.push(preprocess_frame(frame_bgr, self.size))
-        prob = self.predict(x)[0, 0]
-        if not np.all(np.isfinite(prob)):
-            mask = np.zeros((h, w), dtype=np.uint8)
-        else:
-            if prob.shape != (h, w):
-                prob = cv2.resize(prob.astype(np.float32), (w, h), interpolation=cv2.INTER_LINEAR)
-            mask = (prob >= self.threshold).astype(np.uint8)
-            if self.min_area > 0.0:
-                mask = remove_small_components(mask, int(round(self.min_area * h * w)))
-        mask = self._fov.apply(frame_bgr, mask)  # the black border around the FOV is never lumen
-        dec = decide(mask, prob, self.rule)  # the "no lumen" rule (deploy/decision.py)
-        raw = mask_center(mask) if dec.found else None
-        center = self._filter.update(raw)
-        return Detection(found=raw is not None, center=center, raw_center=raw, mask=mask,
-                         area=dec.area, latency_s=time.perf_counter() - t0,
-                         reason=dec.reason if raw is not None or not dec.found else "empty")
 
 
 def _camera_mask(prob: np.ndarray, fov: np.ndarray | None, hw: tuple[int, int], threshold: float,

@@ -7,6 +7,7 @@ from __future__ import annotations
 import numpy as np
 import pytest
 
+from benchmarks.legacy_detector import make_detector
 from deploy import Detection, LumenDetector
 from deploy.decision import DecisionRule, decide, decide_stats
 from deploy.preprocess import preprocess_frame, preprocess_frame_into
@@ -94,17 +95,17 @@ def test_decide_stats_is_decide():
 @pytest.mark.parametrize("post", ["camera", "network", "legacy"])
 def test_each_path_finds_the_red_disk_in_camera_pixels(red_folder, disk_frame, post):
     f = disk_frame(640, 480, 410, 170, 60)  # 64 px network: 10 camera px per network px
-    d = LumenDetector(red_folder, postprocess=post, fov=None).update(f)
+    d = make_detector(red_folder, postprocess=post, fov=None).update(f)
     assert d.found and np.hypot(d.raw_center[0] - 410, d.raw_center[1] - 170) < 1.0, d
     assert d.mask.shape == (480, 640) and abs(d.mask.sum() - np.pi * 60 ** 2) < 0.05 * 3.2e4
     dark = np.full((48, 64, 3), 40, np.uint8)
     dark[::2, ::2] = 60  # texture, so the network is asked (a uniform frame stops at rule 0)
-    empty = LumenDetector(red_folder, postprocess=post).update(dark)
+    empty = make_detector(red_folder, postprocess=post).update(dark)
     assert not empty.found and empty.reason == "empty" and empty.mask.sum() == 0
 
 
 def test_bad_postprocess_or_members_is_a_clear_error(red_folder):
-    with pytest.raises(ValueError, match="postprocess='fast'.*camera, network, legacy"):
+    with pytest.raises(ValueError, match="postprocess='fast'.*camera, network$"):
         LumenDetector(red_folder, postprocess="fast")
     with pytest.raises(ValueError, match="members='both'.*auto, parallel, graph"):
         LumenDetector(red_folder, members="both")

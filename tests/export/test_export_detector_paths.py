@@ -1,5 +1,5 @@
 """update()'s post-processing paths on the toy dataset's real frames: ``postprocess="camera"``
-(the default) gives the original ("legacy") path's mask, decision and centre; ``"network"``
+(the default) gives the original path's (benchmarks/legacy_detector.py) mask, decision and centre; ``"network"``
 decides at network resolution, its centre is within 0.3 network pixels of the legacy one and its
 lazily computed mask is the legacy mask. Two unsure models: a trained toy ensemble (slow: it
 trains and exports) and a hand-built one as unsure on these frames (tests.conftest.toy_onnx, in
@@ -12,7 +12,7 @@ import cv2
 import numpy as np
 import pytest
 
-from deploy import LumenDetector
+from benchmarks.legacy_detector import make_detector
 from lumenseg.data.format import load_dataset, read_image
 from lumenseg.export.export import export_model
 from tests.helpers.data import make_toy_dataset
@@ -49,7 +49,7 @@ def _videos(root, scale: float = 1.0):
 
 
 def _run_all(folder, videos, **kw):
-    dets = {p: LumenDetector(folder, postprocess=p, **kw) for p in ("legacy", "camera", "network")}
+    dets = {p: make_detector(folder, postprocess=p, **kw) for p in ("legacy", "camera", "network")}
     out = {p: [] for p in dets}
     for frames in videos:
         for d in dets.values():
