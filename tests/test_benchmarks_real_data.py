@@ -140,7 +140,7 @@ def _sources() -> dict:
 
 
 def test_real_frame_labels_parse_and_lie_inside_the_declared_image():
-    from lumenseg.data.annotations import read_labelme
+    from lumenseg.data.annotations.labelme import read_labelme
 
     srcs = _sources()
     n = 0

@@ -15,14 +15,11 @@ from pathlib import Path
 import numpy as np
 
 from deploy.plumbing.safepath import resolve_inside
-from lumenseg.data.annotations import (
-    Frame,
-    rasterise,
-    read_coco,
-    read_cvat,
-    read_labelme,
-    read_via,
-)
+from lumenseg.data.annotations.coco import read_coco
+from lumenseg.data.annotations.cvat import read_cvat
+from lumenseg.data.annotations.frame import Frame, rasterise
+from lumenseg.data.annotations.labelme import read_labelme
+from lumenseg.data.annotations.via import read_via
 from lumenseg.data.archive import extract_zip
 from lumenseg.data.case_fov import clear_outside, fov_of_frames, spread
 from lumenseg.data.format import DatasetError, write_case

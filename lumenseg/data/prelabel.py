@@ -2,7 +2,7 @@
 a labeller corrects instead of drawing (``lumenseg-data frames --prelabel MODEL --format F``).
 
 Every format is one the project's importers read back (``lumenseg-data import labelme|coco|cvat``,
-lumenseg/data/annotations.py), laid out under the output folder ``DIR`` beside ``DIR/images/``:
+lumenseg/data/annotations/), laid out under the output folder ``DIR`` beside ``DIR/images/``:
 
 - labelme: ``DIR/images/<frame>.json`` beside each image (open ``DIR/images`` in labelme);
 - coco: ``DIR/annotations.json`` (COCO instances, polygon segmentation, category ``lumen``);
@@ -82,7 +82,7 @@ def _coco(frames: Sequence[Labelled]) -> dict:
 
 
 def _fill(fr: Labelled) -> np.ndarray:
-    from lumenseg.data.annotations import Frame, rasterise  # the importers' own rasteriser
+    from lumenseg.data.annotations.frame import Frame, rasterise  # the importers' own rasteriser
 
     return rasterise(Frame(fr.file, fr.hw, list(fr.polygons)), fr.hw)
 

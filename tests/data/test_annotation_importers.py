@@ -9,7 +9,7 @@ import numpy as np
 import pytest
 
 from deploy.fov import circle_fov
-from lumenseg.data.annotations import Frame, rasterise
+from lumenseg.data.annotations.frame import Frame, rasterise
 from lumenseg.data.cli import main as data_main
 from lumenseg.data.format import load_dataset, read_mask
 from tests.data.source_files import write_via_rects

@@ -103,7 +103,7 @@ def test_polygons_exact_without_simplification():
     m[25:35, 35:45] = 1
     polys = mask_polygons(m, epsilon_px=0)
     assert len(polys) == 2
-    from lumenseg.data.annotations import Frame, rasterise
+    from lumenseg.data.annotations.frame import Frame, rasterise
 
     assert np.array_equal(rasterise(Frame("x", (40, 50), polys), (40, 50)), m)
 
