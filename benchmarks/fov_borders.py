@@ -29,9 +29,12 @@ from pathlib import Path
 import cv2
 import numpy as np
 
+from deploy.fov.detect import fov_of_frame
+from deploy.fov.shapes import scope_border
+from deploy.fov.tracker import FovTracker
+from tests.helpers.fov_frames import DEGRADATIONS, KINDS, frame
+
 ROOT = Path(__file__).resolve().parents[1]
-from deploy.fov import FovTracker, fov_of_frame, scope_border  # noqa: E402
-from tests.helpers.fov_frames import DEGRADATIONS, KINDS, frame  # noqa: E402
 
 RESULTS = ROOT / "benchmarks" / "results" / "fov_borders.json"
 SIZES = ((72, 96), (240, 320), (480, 640), (1080, 1920))

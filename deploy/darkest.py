@@ -26,7 +26,8 @@ import numpy as np
 
 from deploy.center import CenterFilter, mask_center
 from deploy.detector import Detection
-from deploy.fov import make_fov_tracker, no_tissue
+from deploy.fov.detect import no_tissue
+from deploy.fov.tracker import make_fov_tracker
 
 
 def darkest_region(frame_bgr: np.ndarray, fov: np.ndarray | None = None, work_width: int = 160,

@@ -7,7 +7,7 @@ that fails is the ``reason``:
 0. ``no_fov`` and ``uniform`` (camera frames only, checked by deploy.LumenDetector and
    deploy.darkest before anything else): ``no_fov`` when the frame shows no tissue (its field of
    view is empty, e.g. all black, or nothing inside it is lit above the border's level:
-   deploy.fov.no_tissue); ``uniform`` unless the
+   deploy.fov.detect.no_tissue); ``uniform`` unless the
    frame has contrast, i.e. the largest per-channel standard deviation of its pixels inside the
    field of view is at least ``min_contrast`` grey levels (0-255). A uniform frame (a lens cap, a
    dark or saturated camera, a wall filling the view evenly) shows no dark opening, whatever the

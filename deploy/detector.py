@@ -12,7 +12,8 @@ import numpy as np
 from deploy import backends, sessions
 from deploy.center import CenterFilter, mask_center, remove_small_components
 from deploy.decision import Decision, DecisionRule, decide, decide_stats, is_uniform
-from deploy.fov import make_fov_tracker, no_tissue
+from deploy.fov.detect import no_tissue
+from deploy.fov.tracker import make_fov_tracker
 from deploy.manifest import ManifestError, check_io, check_metadata, load_model_manifest
 from deploy.preprocess import check_frame, preprocess_frame_into, probability_mask
 from deploy.reference import resolve_model_path
@@ -276,7 +277,7 @@ class LumenDetector:
     def _nothing_to_see(self, frame_bgr: np.ndarray, fov: np.ndarray | None) -> str:
         """deploy.decision rule 0 on the camera frame: "no_fov" when it shows no tissue (an
         empty field of view, or nothing inside it above the border's lit level, see
-        deploy.fov.no_tissue), "uniform" when it has no contrast inside the FOV (or, with an
+        deploy.fov.detect.no_tissue), "uniform" when it has no contrast inside the FOV (or, with an
         empty FOV, at all), else ""."""
         empty = fov is not None and not fov.any()
         mean, std = cv2.meanStdDev(frame_bgr, mask=None if fov is None or empty

@@ -13,7 +13,7 @@ import pytest
 import torch
 
 from benchmarks import finetune_recipe, real_frames
-from deploy.fov import circle_fov
+from deploy.fov.shapes import circle_fov
 from lumenseg.data.format import write_case, write_dataset_json
 from lumenseg.models import build_model
 from lumenseg.training.checkpoint import save_checkpoint

@@ -4,14 +4,14 @@ recorded in ``case.json``, and re-applied to every label the training reads.
 Pixels outside the endoscope's FOV (its black circular or octagonal border) are never lumen. Every
 importer (video, flat, CVC, the annotation tools) takes ``fov``:
 
-- ``"auto"`` (default): detected per video with ``deploy.fov.detect_fov`` (the per-pixel maximum
+- ``"auto"`` (default): detected per video with ``deploy.fov.detect.detect_fov`` (the per-pixel maximum
   over up to 16 frames spread over the video; stills: over up to 16 images of the same size);
 - a spec (camera config): ``{"kind": "circle"|"octagon", "cx", "cy", "r"}`` px,
   ``{"kind": "polygon", "points", "height", "width"}``, or ``{"kind": "none"}``;
 - ``None``: labels kept as drawn, nothing recorded.
 
 ``case.json["fov"]`` records the FOV as a spec (a detected one as the polygon of its outline, see
-``deploy.fov.fov_to_spec``) plus ``"source"`` (``detected`` + ``detected_from`` frames, or
+``deploy.fov.shapes.fov_to_spec``) plus ``"source"`` (``detected`` + ``detected_from`` frames, or
 ``given``); ``case_fov_mask`` reads it back (or a synthetic case's ``camera.border``) so
 ``SequenceDataset`` clears labels outside it even in a mask edited after the import.
 """
@@ -24,7 +24,8 @@ from pathlib import Path
 
 import numpy as np
 
-from deploy.fov import detect_fov, fov_from_spec, fov_to_spec, scope_border
+from deploy.fov.detect import detect_fov
+from deploy.fov.shapes import fov_from_spec, fov_to_spec, scope_border
 from lumenseg.data.format import DatasetError
 
 FOV_SAMPLE = 16  # frames per video the detection looks at, spread evenly over the video

@@ -175,7 +175,7 @@ def _jpeg(img_u8, rng):
 
 def border_mask(shape: tuple[int, int], kind: str, radius: float) -> np.ndarray:
     """Pixels outside a circle/octagon FOV of ``radius`` x half the diagonal (bool HxW)."""
-    from deploy.fov import scope_border  # one definition, shared with the renderer
+    from deploy.fov.shapes import scope_border  # one definition, shared with the renderer
 
     return scope_border(shape, kind, radius)
 

@@ -301,7 +301,7 @@ class Renderer:
         if kind not in ("circle", "octagon") or not 0.3 <= radius <= 1.0:
             raise ValueError(f"Renderer: border {kind!r} radius {radius}: expected none|circle|"
                              f"octagon and a radius in [0.3, 1] of half the diagonal")
-        from deploy.fov import scope_border
+        from deploy.fov.shapes import scope_border
 
         return scope_border((self.height, self.width), kind, radius)
 

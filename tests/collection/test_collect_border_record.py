@@ -1,11 +1,11 @@
 """lumenseg-collect records the rig camera's border, so the collected labels, training and
-evaluation read the one field of view (deploy.fov.scope_border via case_fov_mask)."""
+evaluation read the one field of view (deploy.fov.shapes.scope_border via case_fov_mask)."""
 
 from __future__ import annotations
 
 import numpy as np
 
-from deploy.fov import scope_border
+from deploy.fov.shapes import scope_border
 from lumenseg.collection.collect import border_record
 from lumenseg.data.case_fov import case_fov_mask
 

@@ -5,7 +5,7 @@ import cv2
 import numpy as np
 import pytest
 
-from deploy.fov import scope_border
+from deploy.fov.shapes import scope_border
 from lumenseg.data.align import align, colour_match, fda, real_frames
 from lumenseg.data.format import load_dataset, read_image, read_mask
 from lumenseg.data.synth import synthesize

@@ -8,7 +8,7 @@ import cv2
 import numpy as np
 import pytest
 
-from deploy.fov import circle_fov
+from deploy.fov.shapes import circle_fov
 from lumenseg.data.annotations.frame import Frame, rasterise
 from lumenseg.data.cli import main as data_main
 from lumenseg.data.format import load_dataset, read_mask

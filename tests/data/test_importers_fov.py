@@ -10,7 +10,7 @@ import cv2
 import numpy as np
 import pytest
 
-from deploy.fov import circle_fov, fov_from_spec, octagon_fov
+from deploy.fov.shapes import circle_fov, fov_from_spec, octagon_fov
 from lumenseg.data.case_fov import case_fov_mask, parse_fov_option
 from lumenseg.data.check import check_dataset
 from lumenseg.data.cli import main as data_main

@@ -7,7 +7,8 @@ import numpy as np
 import pytest
 
 from deploy.darkest import DarkestRegionDetector, darkest_region
-from deploy.fov import circle_fov, detect_fov, fov_from_spec, fov_to_spec, octagon_fov
+from deploy.fov.detect import detect_fov
+from deploy.fov.shapes import circle_fov, fov_from_spec, fov_to_spec, octagon_fov
 from tests.helpers.models import toy_onnx
 
 H, W = 96, 128
@@ -35,7 +36,7 @@ def test_detect_fov_recovers_the_border(border):
     iou = (est & true).sum() / (est | true).sum()
     near = cv2.dilate(true, np.ones((3, 3), np.uint8))  # the 1 px tolerance band at the edge
     assert not (est & (1 - near)).any()  # overlay text in the border does not widen it
-    assert iou > 0.92  # the estimate keeps 1-2 px inside the edge (deploy.fov.fov_from_work)
+    assert iou > 0.92  # the estimate keeps 1-2 px inside the edge (deploy.fov.detect.fov_from_work)
 
 
 def test_no_border_and_a_dark_edge_are_not_a_fov():

@@ -12,7 +12,8 @@ import numpy as np
 import pytest
 
 from deploy.darkest import DarkestRegionDetector
-from deploy.fov import FovRule, FovTracker, detect_fov, fov_of_frame, make_fov_tracker
+from deploy.fov.detect import FovRule, detect_fov, fov_of_frame
+from deploy.fov.tracker import FovTracker, make_fov_tracker
 from tests.helpers.fov_frames import DEGRADATIONS, KINDS, frame
 from tests.helpers.models import toy_onnx
 

@@ -12,7 +12,7 @@ from __future__ import annotations
 import cv2
 import numpy as np
 
-from deploy.fov import circle_fov, octagon_fov
+from deploy.fov.shapes import circle_fov, octagon_fov
 
 KINDS = ("circle", "octagon", "rounded_rect", "bars", "clipped_circle", "corners", "none")
 DEGRADATIONS = ("clean", "noise", "dither", "jpeg", "gif", "text_logo")

@@ -5,7 +5,8 @@ import numpy as np
 import pytest
 from omegaconf import OmegaConf
 
-from deploy.fov import FovRule, scope_border
+from deploy.fov.detect import FovRule
+from deploy.fov.shapes import scope_border
 from deploy.plumbing.config import CONFIG_DIR
 from servo.world.endoscope import (
     BORDER_LEVEL_MAX,
@@ -103,7 +104,7 @@ def test_plain_renderer_is_unchanged_by_the_look_option():
 def test_the_fov_rule_finds_the_looks_border(ranges):
     """deploy.fov's detector on a look frame: the detected FOV holds the label (no lumen pixel
     outside it) and covers most of the drawn field of view."""
-    from deploy.fov import fov_of_frame
+    from deploy.fov.detect import fov_of_frame
 
     lk = _look(ranges, 9, border="octagon", border_radius=0.85, jpeg_prob=1.0)
     rd = _renderer(lk, w=160, h=120)

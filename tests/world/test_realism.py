@@ -62,7 +62,7 @@ def test_augmenter_applies_realism_to_the_whole_window():
 @pytest.mark.parametrize("kind", ["circle", "octagon"])
 @pytest.mark.parametrize("radius", [0.72, 0.95])
 def test_scope_border_blackens_the_corners_and_keeps_the_center(kind, radius):
-    from deploy.fov import scope_border
+    from deploy.fov.shapes import scope_border
 
     for shape in ((240, 320), (48, 64), (100, 100)):
         out = scope_border(shape, kind, radius)

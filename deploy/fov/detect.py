@@ -1,7 +1,4 @@
-"""The endoscope's field of view (FOV): the lit disc, octagon or rounded rectangle inside the
-black sensor border. The one FOV rule of the project: the detector, ``detector=darkest``, the
-importers (``lumenseg.data.case_fov``), evaluation, the collected and rendered labels
-(``scope_border``) all take their FOV from here.
+"""The field of view detected in a frame or a video (the given ones: deploy.fov.shapes).
 
 Real endoscope frames show a black border around the image; a model trained on dark-is-lumen
 would call it lumen. Pixels outside the FOV are never lumen: in imported training labels, in the
@@ -30,7 +27,7 @@ a mask) or detected (``fov_from_work``, thresholds in ``FovRule``; ours, not the
    outside: the estimate lies inside the true FOV, 1-2 px (small frames) to ~1 % of the width
    (large frames) inside its edge.
 
-A video (``FovTracker``) takes the per-pixel maximum of the work images of its frames, lit where
+A video (deploy.fov.tracker.FovTracker) takes the per-pixel maximum of the work images of its frames, lit where
 any frame saw tissue, until ``frames`` (8) frames showed tissue, then holds it until ``reset()``
 or a new frame size. Plain numpy + OpenCV (torch-free).
 """
@@ -42,84 +39,6 @@ import cv2
 import numpy as np
 
 from deploy.plumbing.settings import bounded, check_fields, settings_from_dict
-
-
-def circle_fov(shape: tuple[int, int], cx: float, cy: float, r: float) -> np.ndarray:
-    """A circular FOV mask (uint8 {0,1}, HxW) centred at (cx, cy) px with radius r px."""
-    h, w = shape
-    yy, xx = np.mgrid[0:h, 0:w]
-    return (((xx - cx) ** 2 + (yy - cy) ** 2) <= r * r).astype(np.uint8)
-
-
-def octagon_fov(shape: tuple[int, int], cx: float, cy: float, r: float,
-                cut: float = 0.75) -> np.ndarray:
-    """An octagonal FOV: the disc of radius r clipped by a square of half-side r and the
-    diagonals at ``cut * sqrt(2) * r`` (corners cut as on many video endoscopes)."""
-    h, w = shape
-    yy, xx = np.mgrid[0:h, 0:w]
-    dx, dy = np.abs(xx - cx), np.abs(yy - cy)
-    inside = (dx <= r) & (dy <= r) & (dx + dy <= cut * 2.0 * r)
-    return inside.astype(np.uint8)
-
-
-def polygon_fov(shape: tuple[int, int], points, size: tuple[int, int] | None = None) -> np.ndarray:
-    """A FOV mask from a polygon (``[[x, y], ...]`` px, boundary pixels inside) given at frame
-    ``size`` = (height, width) (None: this shape); scaled to ``shape`` when they differ."""
-    h, w = shape
-    pts = np.asarray(points, np.float64).reshape(-1, 2)
-    if len(pts) < 3:
-        raise ValueError(f"fov polygon: {len(pts)} points, expected >= 3")
-    if size is not None and tuple(size) != (h, w):  # pixel centres: x' = (x + 0.5) s - 0.5
-        pts = (pts + 0.5) * np.array([w / size[1], h / size[0]]) - 0.5
-    fov = np.zeros((h, w), np.uint8)
-    cv2.fillPoly(fov, [np.round(pts * 16).astype(np.int32)], 1, lineType=cv2.LINE_8, shift=4)
-    return fov
-
-
-def fov_to_spec(fov: np.ndarray) -> dict:
-    """The spec of a FOV mask, for case.json / a camera config: ``{"kind": "none"}`` when every
-    pixel is inside, else ``{"kind": "polygon", "points", "height", "width", "fraction"}`` (the
-    outline of its largest region; ``fov_from_spec`` gives the mask back, exactly for a convex
-    FOV at the same size)."""
-    m = (np.asarray(fov) > 0).astype(np.uint8)
-    h, w = m.shape
-    if m.all():
-        return {"kind": "none", "fraction": 1.0}
-    contours, _ = cv2.findContours(m, cv2.RETR_EXTERNAL, cv2.CHAIN_APPROX_SIMPLE)
-    if not contours:
-        raise ValueError("fov_to_spec: empty field of view")
-    c = max(contours, key=cv2.contourArea).reshape(-1, 2)
-    return {"kind": "polygon", "points": c.astype(int).tolist(), "height": h, "width": w,
-            "fraction": round(float(m.mean()), 4)}
-
-
-def fov_from_spec(spec: dict, shape: tuple[int, int]) -> np.ndarray:
-    """A FOV mask from a camera-config / manifest / case.json entry ``{"kind": "circle"|"octagon"
-    |"polygon"|"none", ...}``: circle/octagon ``cx, cy, r`` (px at this frame size; missing
-    centre = image centre), polygon ``points`` (px at ``height`` x ``width``, scaled)."""
-    h, w = shape
-    kind = spec.get("kind", "circle")
-    if kind == "none":
-        return np.ones((h, w), np.uint8)
-    if kind == "polygon":
-        size = (int(spec["height"]), int(spec["width"])) if "height" in spec else None
-        return polygon_fov(shape, spec.get("points", []), size)
-    cx, cy = float(spec.get("cx", (w - 1) / 2)), float(spec.get("cy", (h - 1) / 2))
-    r = float(spec.get("r", min(h, w) / 2))
-    if kind == "circle":
-        return circle_fov(shape, cx, cy, r)
-    if kind == "octagon":
-        return octagon_fov(shape, cx, cy, r, float(spec.get("cut", 0.75)))
-    raise ValueError(f"fov kind {kind!r}: expected 'circle', 'octagon', 'polygon' or 'none'")
-
-
-def scope_border(shape: tuple[int, int], kind: str, radius: float) -> np.ndarray:
-    """Pixels (bool HxW) outside a centred circle/octagon FOV whose size is ``radius`` x half the
-    image diagonal (an octagon at 0.85 of that, so its cut corners stay inside the frame's corners);
-    the synthetic border of the renderer and of the augmentation."""
-    h, w = shape
-    r = radius * 0.5 * float(np.hypot(w, h)) * (0.85 if kind == "octagon" else 1.0)
-    return fov_from_spec({"kind": kind, "r": r}, shape) == 0
 
 
 @dataclass(frozen=True)
@@ -305,99 +224,6 @@ def detect_fov(frames_bgr, max_frames: int = 16, rule: FovRule = FovRule()) -> n
     if acc is None:
         raise ValueError("detect_fov: no frames")
     return fov_from_work(acc, shape, rule).mask
-
-
-class FovTracker:
-    """Per-video FOV for a stream of frames: detected on the running per-pixel maximum of the
-    work grey images until ``rule.frames`` frames showed tissue (frames with nothing lit, e.g.
-    a covered lens at the start, do not count), then held; ``reset()`` at a new video or a
-    new frame size. A fixed ``spec`` (camera config / manifest) or ``mask`` skips detection.
-    ``lit`` is the grey level above which a pixel shows tissue (None: no border, or given).
-    """
-
-    def __init__(self, rule: FovRule | None = None, spec: dict | None = None,
-                 mask: np.ndarray | None = None) -> None:
-        self.rule, self.spec = rule or FovRule(), spec
-        self._fixed = None if mask is None else (np.asarray(mask) > 0).astype(np.uint8)
-        self.reset()
-
-    def reset(self) -> None:
-        self._max: np.ndarray | None = None
-        self._seen = 0
-        self.fov: np.ndarray | None = self._fixed
-        self.lit: float | None = None
-
-    @property
-    def held(self) -> bool:
-        """True once the estimate is fixed (learnt from enough lit frames, or given)."""
-        return self._fixed is not None or self.spec is not None or self._seen >= self.rule.frames
-
-    def update(self, frame_bgr: np.ndarray) -> np.ndarray:
-        """Take one frame into the estimate (while still learning) and return the FOV mask."""
-        h, w = frame_bgr.shape[:2]
-        if self._fixed is not None and self._fixed.shape == (h, w):
-            return self._fixed
-        if self.spec is not None:
-            if self.fov is None or self.fov.shape != (h, w):
-                self.fov = fov_from_spec(self.spec, (h, w))
-            return self.fov
-        if self.fov is not None and self.fov.shape != (h, w):
-            self.reset()
-        if self._seen < self.rule.frames:
-            g = work_grey(frame_bgr, self.rule)
-            self._max = g if self._max is None else np.maximum(self._max, g)
-            est = fov_from_work(self._max, (h, w), self.rule)
-            self.fov, self.lit = est.mask, est.lit
-            if est.mask.any():  # a frame with nothing lit teaches nothing
-                self._seen += 1
-        return self.fov
-
-    def current(self, frame_bgr: np.ndarray) -> np.ndarray | None:
-        """``update(frame_bgr)``, or None when the FOV is the whole frame."""
-        fov = self.update(frame_bgr)
-        if fov is not getattr(self, "_checked", None):  # .all() once per new estimate
-            self._checked, self._full = fov, bool(fov.all())
-        return None if self._full else fov
-
-    def apply(self, frame_bgr: np.ndarray, mask: np.ndarray) -> np.ndarray:
-        """``mask`` (uint8 {0,1}, camera size) with every pixel outside the FOV set to 0."""
-        fov = self.current(frame_bgr)
-        return mask if fov is None else (mask & fov).astype(np.uint8)
-
-
-class _NoFov:
-    """The FOV switched off: every pixel may be lumen."""
-
-    lit = None
-
-    def reset(self) -> None:
-        pass
-
-    def update(self, frame_bgr: np.ndarray) -> np.ndarray:
-        return np.ones(frame_bgr.shape[:2], np.uint8)
-
-    def current(self, frame_bgr: np.ndarray) -> None:
-        return None
-
-    def apply(self, frame_bgr: np.ndarray, mask: np.ndarray) -> np.ndarray:
-        return mask
-
-
-def make_fov_tracker(fov: str | dict | None = "auto") -> FovTracker | _NoFov:
-    """``"auto"`` (detect per video with the default FovRule), ``{"kind": "auto", ...}`` (with
-    FovRule keys), a spec dict (camera config / manifest / case.json), or None (off)."""
-    if fov is None or fov == "none" or fov is False:
-        return _NoFov()
-    if fov == "auto":
-        return FovTracker()
-    if isinstance(fov, dict):
-        if fov.get("kind") == "auto":
-            return FovTracker(FovRule.from_dict(fov))
-        if fov.get("kind") == "none":
-            return _NoFov()
-        fov_from_spec(fov, (int(fov.get("height", 8)), int(fov.get("width", 8))))  # fails here
-        return FovTracker(spec=dict(fov))
-    raise ValueError(f"fov={fov!r}: expected 'auto', None or a dict with 'kind'")
 
 
 def no_tissue(frame_bgr: np.ndarray, fov: np.ndarray | None, lit: float | None,
