@@ -45,6 +45,8 @@ import numpy as np
 import onnxruntime as ort
 import torch
 
+from benchmarks.detector_model import bench_model, model_table
+from benchmarks.detector_timing import clock, stats, time_round
 from benchmarks.legacy_detector import make_detector
 from deploy import LumenDetector, runtime_support
 from deploy.manifest import sha256_file
@@ -78,15 +80,6 @@ RUNTIMES = [
     ("onnxruntime/fp32 before (legacy post)", "onnxruntime", "fp32", None,
      {"postprocess": "legacy"}),
 ]
-
-
-def _stats(ts: list[tuple[float, float]]) -> dict:
-    """Wall-time p50/p99/fps, and the p50 CPU time of the calling thread."""
-    a = np.asarray([t[0] for t in ts]) * 1000.0
-    c = np.asarray([t[1] for t in ts]) * 1000.0
-    return {"p50_ms": float(np.percentile(a, 50)), "p99_ms": float(np.percentile(a, 99)),
-            "fps": float(1000.0 / a.mean()), "thread_cpu_p50_ms": float(np.percentile(c, 50)),
-            "n": len(a)}
 
 
 def make_folder(model: torch.nn.Module, kind: str, size: int, folder: Path,
@@ -140,23 +133,6 @@ def _detector(folder: Path, info: dict, backend: str, precision: str, sub: str |
 _FOLDERS: dict[tuple[str, int], tuple[Path, dict]] = {}
 
 
-def _clock(fn) -> tuple[float, float]:
-    c0, t0 = time.thread_time(), time.perf_counter()
-    fn()
-    return time.perf_counter() - t0, time.thread_time() - c0
-
-
-def _time_round(dets: dict, frames: list, x_np: np.ndarray, i: int, t_upd: dict, t_inf: dict) -> None:
-    """One interleaved round: each detector's update() on frame i and its predict() on the same
-    window, (wall, thread CPU) s each; kept from round 0 on (i < 0: warm-up)."""
-    for k, d in dets.items():
-        u = _clock(lambda d=d: d.update(frames[i % len(frames)]))
-        f = _clock(lambda d=d: d.predict(x_np))
-        if i >= 0:
-            t_upd[k].append(u)
-            t_inf[k].append(f)
-
-
 def bench_one(kind: str, size: int, frames: list[np.ndarray], tmp: Path, threads: int,
               iters: int, eager_every: int = 2, only: list[str] | None = None,
               eager_on: bool = True) -> list[dict]:
@@ -199,10 +175,10 @@ def bench_one(kind: str, size: int, frames: list[np.ndarray], tmp: Path, threads
     t_eag = {k: [] for k in eager}
     with torch.inference_mode():
         for i in range(-3, iters):  # 3 warm-up rounds
-            _time_round(dets, frames, x_np, i, t_upd, t_inf)
+            time_round(dets, frames, x_np, i, t_upd, t_inf)
             if i < 0 or i % eager_every == 0:  # eager is slow: every other round
                 for k, fn in eager.items():
-                    e = _clock(fn)
+                    e = clock(fn)
                     if i >= 0:
                         t_eag[k].append(e)
         # masks against onnxruntime FP32 on every benchmark window
@@ -214,220 +190,27 @@ def bench_one(kind: str, size: int, frames: list[np.ndarray], tmp: Path, threads
             outs["torch-eager/fp32"] = wrapped(torch.from_numpy(wins)).numpy()
             with autocast(torch.device("cpu"), True):
                 outs["torch-eager/bf16"] = bf16_model(torch.from_numpy(wins)).float().numpy()
-    base = _stats(t_inf["onnxruntime/fp32"])["p50_ms"]
-    base_u = _stats(t_upd["onnxruntime/fp32"])["p50_ms"]
+    base = stats(t_inf["onnxruntime/fp32"])["p50_ms"]
+    base_u = stats(t_upd["onnxruntime/fp32"])["p50_ms"]
     before = next((k for k in dets if k.startswith(FASTEST + " before")), None)
-    base_b = _stats(t_upd[before])["p50_ms"] if before else None
+    base_b = stats(t_upd[before])["p50_ms"] if before else None
     rows = []
     for k in list(dets) + list(eager):
         r = {"kind": kind, "size": size, "runtime": k}
         if k in dets:
             r["label"] = dets[k].runtime_label
-            r["update"], r["inference"] = _stats(t_upd[k]), _stats(t_inf[k])
+            r["update"], r["inference"] = stats(t_upd[k]), stats(t_inf[k])
             r["update_speedup_vs_ort_fp32"] = base_u / r["update"]["p50_ms"]
             if base_b and k.startswith(FASTEST):
                 r["update_speedup_vs_fastest_before"] = base_b / r["update"]["p50_ms"]
         else:
-            r["inference"] = _stats(t_eag[k])
+            r["inference"] = stats(t_eag[k])
         r["inference_speedup_vs_ort_fp32"] = base / r["inference"]["p50_ms"]
         o = outs[k]
         r["mask_agreement_vs_ort_fp32"] = float(((o >= 0.5) == (ref >= 0.5)).mean())
         r["max_abs_diff_vs_ort_fp32"] = float(np.abs(o - ref).max())
         rows.append(r)
     return rows
-
-
-def conv_macs(onnx_path: str | Path) -> int:
-    """Multiply-accumulates of one forward (batch 1): every Conv's output elements x its
-    weight's elements per output channel (the graph's other ops are a few % of the work)."""
-    import onnx
-    from onnx import shape_inference
-
-    m = onnx.load(str(onnx_path))
-    for d in m.graph.input[0].type.tensor_type.shape.dim[:1]:
-        d.ClearField("dim_param")
-        d.dim_value = 1
-    m = shape_inference.infer_shapes(m)
-    shapes = {v.name: [d.dim_value for d in v.type.tensor_type.shape.dim]
-              for v in [*m.graph.value_info, *m.graph.output]}
-    inits = {i.name: list(i.dims) for i in m.graph.initializer}
-    total = 0
-    for n in m.graph.node:
-        if n.op_type == "Conv":
-            out, w = shapes.get(n.output[0]), inits.get(n.input[1])
-            if not out or not w or 0 in out:
-                raise ValueError(f"{onnx_path}: no static shape for Conv {n.name!r}")
-            total += int(np.prod(out)) * int(np.prod(w[1:]))
-    return total
-
-
-def cpu_peak() -> dict:
-    """This CPU's peak multiply-accumulate rate (GMAC/s) per precision from /proc/cpuinfo: cores
-    x the clock x FP32 FMA lanes per cycle (2 FMA units x 8 lanes with AVX2, x16 with AVX-512);
-    bf16 x2 FP32 only with AVX512-BF16 / AMX (else none: OpenVINO runs no bf16 here); INT8 x4
-    with VNNI (AVX512-VNNI / AVX-VNNI), x2 without (AVX2 pmaddubsw + pmaddwd, saturating)."""
-    text = Path("/proc/cpuinfo").read_text() if Path("/proc/cpuinfo").is_file() else ""
-    mhz = [float(line.split(":")[1]) for line in text.splitlines() if line.startswith("cpu MHz")]
-    flags = next((set(line.split(":")[1].split()) for line in text.splitlines()
-                  if line.startswith("flags")), set())
-    name = next((line.split(":")[1].strip() for line in text.splitlines()
-                 if line.startswith("model name")), platform.processor())
-    ghz = (float(np.mean(mhz)) / 1000.0) if mhz else float("nan")
-    cores = os.cpu_count() or 1
-    lanes = 32 if "avx512f" in flags else 16 if "fma" in flags else 8
-    fp32 = cores * lanes * ghz
-    bf16 = 2 * fp32 if {"avx512_bf16", "amx_bf16"} & flags else None
-    int8 = (4 if {"avx512_vnni", "avx_vnni", "amx_int8"} & flags else 2) * fp32
-    return {"cpu": name, "cores": cores, "clock_ghz": ghz, "fp32_fma_per_cycle_per_core": lanes,
-            "peak_gmac_s": {"fp32": fp32, "bf16": bf16, "int8": int8},
-            "isa": sorted(f for f in flags if f.startswith(("avx", "amx", "fma")))}
-
-
-class FixedSession:
-    """Stands in for the runtime: returns the same probability map (copied) for every window."""
-
-    def __init__(self, prob: np.ndarray) -> None:
-        self.prob = prob
-
-    def run(self, x: np.ndarray) -> np.ndarray:
-        return self.prob.copy()
-
-
-def _folder_detector(src: Path, tmp: Path, key_: str, threads: int, options: dict,
-                     int8_file: Path | None = None) -> LumenDetector:
-    """A detector of ``src`` running ``key_``; for ``int8_file`` (a candidate that has no passed
-    check) a copy of the folder whose manifest marks it, for timing only."""
-    b, p = key_.split("/")
-    if int8_file is None:
-        return make_detector(src, threads=threads, backend=b, precision=p, **options)
-    folder = tmp / "candidate"
-    if not folder.is_dir():
-        folder.mkdir(parents=True)
-        for f in ("model.onnx", "manifest.json"):
-            (folder / f).write_bytes((src / f).read_bytes())
-        import onnx
-
-        m = json.loads((src / "manifest.json").read_text())
-        save_onnx(onnx.load(str(int8_file)), folder / "int8" / "model.onnx",
-                  dict(m, precision="int8"))
-        m["checks"] = {"openvino/int8": {
-            "passed": True, "model": "int8/model.onnx", "file_precision": "int8",
-            "sha256": sha256_file(folder / "int8" / "model.onnx"),
-            "note": "benchmark: timing only, not a parity check"}}
-        (folder / "manifest.json").write_text(json.dumps(m))
-    return make_detector(folder, threads=threads, backend=b, precision=p, **options)
-
-
-def bench_model(model: str, frames: list[np.ndarray], threads_list: list[int], iters: int,
-                int8_file: Path | None = None) -> dict:
-    """update() / inference of every passed runtime of a model folder, per thread count, all
-    runtimes of one thread count interleaved; GMAC/s vs this CPU's peak; the overhead."""
-    from deploy.preprocess import preprocess_window
-    from deploy.reference import resolve_model_path
-
-    src = resolve_model_path(model)
-    manifest = json.loads((src / "manifest.json").read_text())
-    macs = conv_macs(src / "model.onnx")
-    peak = cpu_peak()
-    here = runtime_support.machine_runtimes()
-    keys = [k for k in ("onnxruntime/fp32", "openvino/fp32", "openvino/bf16", "openvino/int8",
-                        "onnxruntime/int8")
-            if (manifest.get("checks", {}).get(k) or {}).get("passed") and not here.get(k)]
-    skipped = {k: here.get(k) or "no passed check in the manifest" for k in
-               ("openvino/bf16", "openvino/int8") if k not in keys}
-    size = (manifest["height"], manifest["width"])
-    x_np = preprocess_window(frames[:manifest["T"]], size)
-    rows = []
-    with tempfile.TemporaryDirectory(prefix="lumenseg-bench-") as tmp:
-        for threads in threads_list:
-            dets = {k: _folder_detector(src, Path(tmp), k, threads, {}) for k in keys}
-            if int8_file is not None and not here.get("openvino/int8"):
-                dets["openvino/int8 (candidate, timing only)"] = _folder_detector(
-                    src, Path(tmp), "openvino/int8", threads, {}, int8_file)
-            t_upd = {k: [] for k in dets}
-            t_inf = {k: [] for k in dets}
-            for i in range(-3, iters):
-                _time_round(dets, frames, x_np, i, t_upd, t_inf)
-            base = _stats(t_upd["onnxruntime/fp32"])["p50_ms"]
-            for k, d in dets.items():
-                inf = _stats(t_inf[k])
-                prec = k.split("/")[1].split()[0]
-                gmacs = macs / 1e9 / (inf["p50_ms"] / 1000.0)
-                pk = peak["peak_gmac_s"].get(prec)
-                rows.append({"threads": threads, "runtime": k, "label": d.runtime_label,
-                             "update": _stats(t_upd[k]), "inference": inf,
-                             "update_speedup_vs_ort_fp32": base / _stats(t_upd[k])["p50_ms"],
-                             "overhead_p50_ms": _stats(t_upd[k])["p50_ms"] - inf["p50_ms"],
-                             "achieved_gmac_s": gmacs,
-                             "peak_gmac_s_all_cores": pk,
-                             "fraction_of_peak": (gmacs / pk * (peak["cores"] / threads))
-                             if pk else None})
-                print(f"t{threads} {k:40s} update p50 {rows[-1]['update']['p50_ms']:6.2f} ms "
-                      f"inference {inf['p50_ms']:6.2f} ms {gmacs:5.1f} GMAC/s "
-                      f"x{rows[-1]['update_speedup_vs_ort_fp32']:.2f}", flush=True)
-            del dets
-        overhead = bench_overhead(src, Path(tmp), frames, x_np, max(200, iters))
-    return {"model": str(model), "model_sha256": manifest.get("sha256"), "macs_per_forward": macs,
-            "gmac_per_forward": macs / 1e9, "cpu_peak": peak, "skipped_runtimes": skipped,
-            "int8_candidate": str(int8_file) if int8_file else None, "rows": rows,
-            "overhead": overhead}
-
-
-def bench_overhead(src: Path, tmp: Path, frames: list[np.ndarray], x_np: np.ndarray,
-                   iters: int) -> list[dict]:
-    """update() without inference (the session returns the model's probability map of one real
-    window), per post-processing path, interleaved; one OpenCV thread, the calling thread's CPU
-    time and the wall time."""
-    import cv2
-
-    prob = LumenDetector(src, backend="onnxruntime", precision="fp32").predict(x_np).copy()
-    n_cv = cv2.getNumThreads()
-    cv2.setNumThreads(1)
-    try:
-        dets = {p: make_detector(src, backend="onnxruntime", precision="fp32", postprocess=p)
-                for p in ("legacy", "camera", "network")}
-        for d in dets.values():
-            d.session = FixedSession(prob)
-        ts: dict[str, list] = {p: [] for p in dets}
-        for i in range(-20, iters):  # the FOV tracker settles over the first frames
-            for p, d in dets.items():
-                t = _clock(lambda d=d, i=i: d.update(frames[i % len(frames)]))
-                if i >= 0:
-                    ts[p].append(t)
-    finally:
-        cv2.setNumThreads(n_cv)
-    out = []
-    for p, t in ts.items():
-        st = _stats(t)
-        out.append({"postprocess": p, "wall_p50_ms": st["p50_ms"], "wall_p99_ms": st["p99_ms"],
-                    "thread_cpu_p50_ms": st["thread_cpu_p50_ms"], "n": st["n"]})
-        print(f"overhead post={p:8s} wall p50 {st['p50_ms']:.2f} ms, thread CPU p50 "
-              f"{st['thread_cpu_p50_ms']:.2f} ms", flush=True)
-    return out
-
-
-def model_table(result: dict) -> str:
-    """The --model benchmark as Markdown: update() p50/p99, inference, GMAC/s vs peak."""
-    pk = result["cpu_peak"]
-    lines = [f"{result['model']}: {result['gmac_per_forward']:.3f} GMAC per forward; CPU "
-             f"{pk['cpu']}, {pk['cores']} cores at {pk['clock_ghz']:.2f} GHz, peak "
-             + ", ".join(f"{k} {v:.0f}" for k, v in pk["peak_gmac_s"].items() if v)
-             + " GMAC/s (all cores)", "",
-             "| threads | runtime | update p50 / p99 (ms) | inference p50 (ms) | overhead p50 (ms) "
-             "| x vs ORT FP32 (update) | GMAC/s | of peak (threads' cores) |",
-             "|---|---|---|---|---|---|---|---|"]
-    for r in result["rows"]:
-        fr = r["fraction_of_peak"]
-        lines.append(f"| {r['threads']} | {r['runtime']} | {r['update']['p50_ms']:.1f} / "
-                     f"{r['update']['p99_ms']:.1f} | {r['inference']['p50_ms']:.1f} | "
-                     f"{r['overhead_p50_ms']:.1f} | x{r['update_speedup_vs_ort_fp32']:.2f} | "
-                     f"{r['achieved_gmac_s']:.1f} | "
-                     + (f"{100 * fr:.0f} %" if fr is not None else "-") + " |")
-    lines += ["", "| postprocess | update() without inference, wall p50 / p99 (ms) | thread CPU "
-              "p50 (ms) |", "|---|---|---|"]
-    lines += [f"| {o['postprocess']} | {o['wall_p50_ms']:.2f} / {o['wall_p99_ms']:.2f} | "
-              f"{o['thread_cpu_p50_ms']:.2f} |" for o in result["overhead"]]
-    return "\n".join(lines)
 
 
 def markdown_table(result: dict) -> str:

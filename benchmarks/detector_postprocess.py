@@ -26,22 +26,13 @@ import numpy as np
 import torch
 
 from benchmarks.detector import make_folder
+from benchmarks.detector_timing import FixedSession
 from benchmarks.legacy_detector import make_detector
 from lumenseg.data.toy import toy_frames
 from lumenseg.models import build_model
 
 RESULTS = Path(__file__).resolve().parent / "results" / "detector_postprocess.json"
 PATHS = ("legacy", "camera", "network")
-
-
-class FixedSession:
-    """Stands in for the runtime: returns the same probability map for every window."""
-
-    def __init__(self, prob: np.ndarray) -> None:
-        self.prob = prob
-
-    def run(self, x: np.ndarray) -> np.ndarray:
-        return self.prob.copy()
 
 
 def soft_disc(size: int) -> np.ndarray:
