@@ -130,7 +130,7 @@ def test_synthetic_views_include_the_face_and_only_possible_positions():
 def test_contact_solve_reproduces_the_reference_trajectory():
     """The vectorised kinematics and the cheaper line search (2026-12-13) changed no result:
     path D bent and inserted into the wall (80 of 100 steps in contact) gives the poses of the
-    solve before the speed-up (tests/world/data/path_d_contact_reference.json, written by the
+    solve before the speed-up (tests/servo/world/data/path_d_contact_reference.json, written by the
     previous code) to 1e-7 (bit for bit on the machine that wrote it; another CPU rounds
     differently). A deliberate change of the physics regenerates that file."""
     import json
