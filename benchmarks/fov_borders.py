@@ -32,6 +32,7 @@ import numpy as np
 from deploy.fov.detect import fov_of_frame
 from deploy.fov.shapes import scope_border
 from deploy.fov.tracker import FovTracker
+from deploy.sources import read_image
 from tests.helpers.fov_frames import DEGRADATIONS, KINDS, frame
 
 ROOT = Path(__file__).resolve().parents[1]
@@ -93,7 +94,7 @@ def synth_repro(tmp: Path) -> dict:
     det = LumenDetector("reference")
     frames = []
     for p in sorted((out / "synth_003" / "images").glob("*.png")):
-        img = cv2.imread(str(p))
+        img = read_image(p)
         true = (~scope_border(img.shape[:2], cam["border"], cam["border_radius"])).astype(np.uint8)
         d = det.update(img)
         frames.append({"frame": int(p.stem), "found": d.found, "reason": d.reason,

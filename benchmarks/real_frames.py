@@ -49,7 +49,8 @@ ROOT = Path(__file__).resolve().parents[1]
 from deploy.darkest import DarkestRegionDetector  # noqa: E402
 from deploy.fov.tracker import FovTracker  # noqa: E402
 from deploy.plumbing.fileio import write_json_atomic  # noqa: E402
-from lumenseg.data.format import DatasetError, load_dataset, read_image, read_mask  # noqa: E402
+from deploy.sources import read_image  # noqa: E402
+from lumenseg.data.format import DatasetError, load_dataset, read_mask  # noqa: E402
 from lumenseg.evaluation import scoring  # noqa: E402
 
 RESULTS = ROOT / "benchmarks" / "results"

@@ -11,6 +11,7 @@ a caller that writes nothing until its first frame writes nothing for a bad fold
 from __future__ import annotations
 
 import glob
+import os
 import re
 from collections.abc import Iterator
 from dataclasses import dataclass
@@ -66,11 +67,13 @@ def image_files(source: str) -> list[Path]:
     return files
 
 
-def read_image(path: Path) -> np.ndarray:
-    """A colour image as BGR uint8 (SourceError naming the file if it cannot be decoded)."""
+def read_image(path: str | os.PathLike, error: type[Exception] = SourceError) -> np.ndarray:
+    """A colour image as BGR uint8 HxWx3 (OpenCV's order); ``error`` (SourceError; the dataset
+    code passes its DatasetError) naming the file if it cannot be decoded. The one image reader
+    of the project (lumenseg reads its frames with it too)."""
     img = cv2.imread(str(path), cv2.IMREAD_COLOR)
     if img is None:
-        raise SourceError(f"{path}: unreadable or truncated image")
+        raise error(f"{path}: unreadable or truncated image")
     return img
 
 

@@ -24,7 +24,7 @@ from lumenseg.data.archive import extract_zip
 from lumenseg.data.case_fov import clear_outside, fov_of_frames, spread
 from lumenseg.data.format import DatasetError, write_case
 from lumenseg.data.importers import IMAGE_EXTS, _register, consecutive_runs
-from lumenseg.data.limits import read_image
+from lumenseg.data.limits import read_checked_image
 from lumenseg.data.staging import atomic_import
 
 EMPTY_POLICIES = ("skip", "empty")
@@ -72,7 +72,7 @@ def write_frames(frames: dict[str, Frame], out: Path, tool: str, annotation_file
         groups[base][idx] = fr
     written: list[str] = []
     def load(fr: Frame) -> np.ndarray:
-        img = fr.image if fr.image is not None else read_image(
+        img = fr.image if fr.image is not None else read_checked_image(
             _find_image(fr.file, image_dirs, annotation_file))
         if fr.size is not None and tuple(fr.size) != img.shape[:2]:
             raise DatasetError(f"{fr.file}: annotation says {fr.size[0]}x{fr.size[1]}, "

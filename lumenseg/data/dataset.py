@@ -10,8 +10,9 @@ import torch
 from torch.utils.data import Dataset
 
 from deploy.preprocess import bgr_to_rgb_resized, image_hw, resize_mask, to_chw_float
+from deploy.sources import read_image
 from lumenseg.data.case_fov import case_fov_mask
-from lumenseg.data.format import CaseInfo, DatasetError, read_image, read_mask
+from lumenseg.data.format import CaseInfo, DatasetError, read_mask
 
 MASK_RESIZE = ("nearest", "area")  # data.mask_resize: how a mask becomes the training target
 
@@ -89,7 +90,7 @@ class SequenceDataset(Dataset):
         key = (cid, f)
         if key in self._frames:
             return self._frames[key]
-        img = bgr_to_rgb_resized(read_image(self.cases[cid].image_path(f)), self.size)
+        img = bgr_to_rgb_resized(read_image(self.cases[cid].image_path(f), DatasetError), self.size)
         if self.cache:
             self._frames[key] = img
         return img

@@ -132,14 +132,6 @@ def load_dataset(root: str | Path) -> DatasetInfo:
     return DatasetInfo(root, meta, cases)
 
 
-def read_image(path: Path) -> np.ndarray:
-    """Read a colour frame as BGR uint8 HxWx3 (OpenCV's order); DatasetError if unreadable."""
-    img = cv2.imread(str(path), cv2.IMREAD_COLOR)
-    if img is None:
-        raise DatasetError(f"{path}: unreadable or truncated image")
-    return img
-
-
 def read_mask(path: Path) -> np.ndarray:
     """Read a mask as uint8 HxW in {0, 1} (non-zero = lumen); DatasetError if unreadable."""
     m = cv2.imread(str(path), cv2.IMREAD_UNCHANGED)

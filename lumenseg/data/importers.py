@@ -27,7 +27,7 @@ from lumenseg.data.format import (
     write_case,
     write_dataset_json,
 )
-from lumenseg.data.limits import check_size, checked_header, imread, read_image
+from lumenseg.data.limits import check_size, checked_header, imread, read_checked_image
 from lumenseg.data.staging import atomic_import
 
 IMAGE_EXTS = {".png", ".jpg", ".jpeg", ".bmp", ".tif", ".tiff"}
@@ -178,11 +178,11 @@ def import_flat(src: str | Path, out: str | Path, image_dir: str = "image",
         raise DatasetError(f"{idir}: no images")
     written: list[str] = []
     for base, paths in sorted(groups.items()):
-        fmask, frec = fov_of_frames([read_image(p) for p in spread(
+        fmask, frec = fov_of_frames([read_checked_image(p) for p in spread(
             [paths[k] for k in sorted(paths)])], fov)
         meta = {"source": "flat", "subject": base, "hue": None, "fps": fps, "fov": frec}
         written += _write_runs(out, base, consecutive_runs(paths),
-                               lambda k, paths=paths: (read_image(paths[k]),
+                               lambda k, paths=paths: (read_checked_image(paths[k]),
                                                        _read_mask_any(labels[paths[k].stem])),
                                meta, fmask)
     _register(out, written, out.name, "flat")
@@ -211,13 +211,13 @@ def import_cvc(src: str | Path, out: str | Path, case: str = "cvc",
     runs = sorted((run, sz) for sz, ks in by_size.items() for run in consecutive_runs(ks))
     written: list[str] = []
     for sz, ks in by_size.items():
-        fmask, frec = fov_of_frames([read_image(imgs[k]) for k in spread(ks)], fov)
+        fmask, frec = fov_of_frames([read_checked_image(imgs[k]) for k in spread(ks)], fov)
         meta = {"source": "cvc", "subject": case, "hue": None, "fps": None,
                 "consecutive_video_frames": False, "fov": frec}
         for k, (run, rsz) in enumerate(runs):
             if rsz == sz:
                 cid = case if len(runs) == 1 else f"{case}_part{k}"
-                written += _write_runs(out, cid, [run], lambda i: (read_image(imgs[i]),
+                written += _write_runs(out, cid, [run], lambda i: (read_checked_image(imgs[i]),
                                                                    _read_mask_any(gts[i])),
                                        meta, fmask)
     written.sort(key=lambda c: [int(t) if t.isdigit() else t for t in re.split(r"(\d+)", c)])

@@ -20,8 +20,8 @@ import cv2
 import numpy as np
 
 from deploy.imagesize import EXTENSION_FORMATS, ImageHeader, read_header
+from deploy.sources import read_image
 from lumenseg.data.format import DatasetError
-from lumenseg.data.format import read_image as _read_image
 
 DEFAULT_MAX_PIXELS = 50_000_000  # px per image (h * w)
 JSON_MAX_BYTES = 256 << 20  # an annotation or record JSON larger than this is refused (bytes)
@@ -91,11 +91,11 @@ def imread(path: str | os.PathLike, flags: int, what: str = "image") -> np.ndarr
     return img
 
 
-def read_image(path: str | os.PathLike) -> np.ndarray:
-    """``format.read_image`` (BGR uint8 HxWx3) after the header check: for files from outside
-    the dataset (the importers)."""
+def read_checked_image(path: str | os.PathLike) -> np.ndarray:
+    """``deploy.sources.read_image`` (BGR uint8 HxWx3; DatasetError) after the header check:
+    for files from outside the dataset (the importers)."""
     checked_header(path, str(path))
-    return _read_image(Path(path))
+    return read_image(path, DatasetError)
 
 
 def imdecode(buf: bytes, flags: int, where: str) -> np.ndarray:

@@ -11,7 +11,7 @@ from __future__ import annotations
 from collections.abc import Iterable, Mapping, Sequence
 from pathlib import Path
 
-from lumenseg.data.format import read_image
+from deploy.sources import read_image
 from lumenseg.evaluation import scoring
 
 BASELINES = ("darkest",)

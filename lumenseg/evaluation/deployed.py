@@ -51,7 +51,7 @@ def predict_detector(entry: dict, ds, items: Sequence[tuple[str, int]]
                      ) -> Iterator[tuple[tuple[str, int], np.ndarray, bool, str]]:
     """Yield ((case, frame), frame-size {0,1} mask (empty when not found), found, reason) in
     video order, one detector reset per case."""
-    from lumenseg.data.format import read_image
+    from deploy.sources import read_image
 
     det, last = entry["detector"], None
     for c, f in sorted(items):

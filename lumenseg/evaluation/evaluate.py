@@ -19,9 +19,10 @@ from deploy.plumbing.fileio import atomic_path, write_json_atomic
 from deploy.plumbing.runlock import run_lock
 from deploy.preprocess import image_hw, probability_mask
 from deploy.reference import resolve_model_path
+from deploy.sources import read_image
 from lumenseg.data.case_fov import case_fov_mask
 from lumenseg.data.dataset import SequenceDataset
-from lumenseg.data.format import DatasetError, read_image, read_json, read_mask
+from lumenseg.data.format import DatasetError, read_json, read_mask
 from lumenseg.data.format import load_dataset as _load_dataset
 from lumenseg.data.splits import ensure_splits, load_splits, split_items
 from lumenseg.evaluation import plots, report, scoring, stats
@@ -370,7 +371,7 @@ def _run_evaluation(cfg: DictConfig, pre: dict) -> dict:
     plots.dsc_boxplot({k: [r["dsc"] for r in rows[k]] for k in rows}, out / "dsc_boxplot.png",
                       title)
     for it, s in samples.items():
-        s["image"] = read_image(ds.case(it[0]).image_path(it[1]))
+        s["image"] = read_image(ds.case(it[0]).image_path(it[1]), DatasetError)
         s["gt"] = gts[it]
     if samples:  # evaluate.n_overlays=0: no montage
         plots.overlay_montage(list(samples.values()), out / "overlays.png")

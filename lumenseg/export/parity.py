@@ -15,8 +15,9 @@ import torch
 
 from deploy.preprocess import preprocess_window, resize_mask
 from deploy.sessions import make_session
+from deploy.sources import read_image
 from lumenseg.data.dataset import window_indices
-from lumenseg.data.format import DatasetError, DatasetInfo, load_dataset, read_image, read_mask
+from lumenseg.data.format import DatasetError, DatasetInfo, load_dataset, read_mask
 from lumenseg.data.splits import load_splits, split_items
 from lumenseg.metrics import dice_score
 
@@ -77,7 +78,7 @@ def load_windows(ds: DatasetInfo, items: list[tuple[str, int]], T: int, size: tu
     for cid, f in items:
         case = ds.case(cid)
         idx = window_indices(case.frames, case.frames.index(f), T)
-        xs.append(preprocess_window([read_image(case.image_path(j)) for j in idx], size)[0])
+        xs.append(preprocess_window([read_image(case.image_path(j), DatasetError) for j in idx], size)[0])
         ms.append(resize_mask(read_mask(case.mask_path(f)), size)[None])
     return Windows(np.stack(xs).astype(np.float32), np.stack(ms).astype(np.float32),
                    list(items), source)

@@ -6,8 +6,9 @@ import numpy as np
 import pytest
 
 from deploy.fov.shapes import scope_border
+from deploy.sources import read_image
 from lumenseg.data.align import align, colour_match, fda, real_frames
-from lumenseg.data.format import load_dataset, read_image, read_mask
+from lumenseg.data.format import load_dataset, read_mask
 from lumenseg.data.synth import synthesize
 from tests.helpers.config import compose
 

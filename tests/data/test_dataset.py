@@ -5,9 +5,10 @@ import pytest
 import torch
 
 from deploy.preprocess import preprocess_frame
+from deploy.sources import read_image
 from lumenseg.data.augment import make_augmenter
 from lumenseg.data.dataset import SequenceDataset, window_indices
-from lumenseg.data.format import DatasetError, load_dataset, read_image
+from lumenseg.data.format import DatasetError, load_dataset
 from lumenseg.data.splits import ensure_splits, load_splits, make_splits, split_items
 from tests.helpers.data import make_toy_dataset
 

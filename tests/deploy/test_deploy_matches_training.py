@@ -4,8 +4,9 @@ import numpy as np
 
 from deploy import LumenDetector
 from deploy.preprocess import preprocess_window
+from deploy.sources import read_image
 from lumenseg.data.dataset import SequenceDataset
-from lumenseg.data.format import load_dataset, read_image
+from lumenseg.data.format import load_dataset
 from tests.helpers.data import make_toy_dataset
 
 

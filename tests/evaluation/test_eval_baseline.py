@@ -4,7 +4,8 @@ import json
 
 import pytest
 
-from lumenseg.data.format import read_image, read_mask
+from deploy.sources import read_image
+from lumenseg.data.format import read_mask
 from lumenseg.evaluation import scoring
 from lumenseg.evaluation.evaluate import EvaluationError, run_evaluation
 from tests.helpers.config import compose

@@ -9,7 +9,8 @@ import numpy as np
 import pytest
 
 from deploy.detector import LumenDetector
-from lumenseg.data.format import read_image, read_mask
+from deploy.sources import read_image
+from lumenseg.data.format import read_mask
 from lumenseg.evaluation import scoring
 from lumenseg.evaluation.evaluate import EvaluationError, run_evaluation
 from tests.conftest import compose, toy_onnx

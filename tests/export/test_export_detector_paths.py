@@ -13,7 +13,8 @@ import numpy as np
 import pytest
 
 from benchmarks.legacy_detector import make_detector
-from lumenseg.data.format import load_dataset, read_image
+from deploy.sources import read_image
+from lumenseg.data.format import load_dataset
 from lumenseg.export.export import export_model
 from tests.helpers.data import make_toy_dataset
 from tests.helpers.models import toy_onnx

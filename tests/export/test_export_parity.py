@@ -7,7 +7,8 @@ import torch
 
 from deploy import LumenDetector
 from deploy.manifest import MANIFEST_KEYS, load_model_manifest
-from lumenseg.data.format import load_dataset, read_image
+from deploy.sources import read_image
+from lumenseg.data.format import load_dataset
 from lumenseg.export import export as export_mod
 from lumenseg.export.export import ExportError, ParityError, export_model
 

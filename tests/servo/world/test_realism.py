@@ -3,8 +3,9 @@
 import numpy as np
 import pytest
 
+from deploy.sources import read_image
 from lumenseg.data.augment import make_augmenter
-from lumenseg.data.format import load_dataset, read_image, read_mask
+from lumenseg.data.format import load_dataset, read_mask
 from lumenseg.data.synth import synthesize
 from servo.world.phantom import paper_phantom
 from servo.world.realism import Realism, apply_realism

@@ -6,8 +6,9 @@ from pathlib import Path
 
 import pytest
 
+from deploy.sources import read_image
 from lumenseg.data.check import check_dataset
-from lumenseg.data.format import load_dataset, read_image, read_mask
+from lumenseg.data.format import load_dataset, read_mask
 from lumenseg.data.synth import case_plan, synthesize
 from servo.world.appearance import HELD_OUT_HUE, TRAIN_HUES
 from tests.helpers.config import compose
