@@ -51,6 +51,7 @@ from benchmarks.legacy_detector import make_detector
 from deploy import LumenDetector, runtime_support
 from deploy.manifest import sha256_file
 from deploy.plumbing.fileio import write_json_atomic
+from deploy.preprocess import preprocess_window
 from lumenseg.data.toy import toy_frames
 from lumenseg.export.export import ProbabilityModel, export_onnx
 from lumenseg.export.folder import build_manifest, onnx_opset, save_onnx, write_manifest
@@ -137,8 +138,6 @@ def bench_one(kind: str, size: int, frames: list[np.ndarray], tmp: Path, threads
               iters: int, eager_every: int = 2, only: list[str] | None = None,
               eager_on: bool = True) -> list[dict]:
     """All runtimes + torch eager FP32/bf16 for one model and input size, interleaved."""
-    from deploy.preprocess import preprocess_window
-
     torch.manual_seed(0)
     model = build_model(kind).eval()
     calib = np.concatenate([preprocess_window(frames[i:i + 3], size) for i in range(0, 24, 3)])

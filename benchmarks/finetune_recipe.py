@@ -40,6 +40,9 @@ ROOT = Path(__file__).resolve().parents[1]
 from benchmarks.real_frames import DarkestBaseline, TorchDetector, fmt_cell, score_cases, summary  # noqa: E402
 from deploy.plumbing.config import CONFIG_DIR  # noqa: E402
 from lumenseg.data.format import DatasetError, load_dataset, write_json_atomic  # noqa: E402
+from lumenseg.data.synth import synthesize  # noqa: E402
+from lumenseg.training import train  # noqa: E402
+from lumenseg.training.finetune import read_weights, resolve_init_path  # noqa: E402
 
 VARIANTS = ("scratch", "init_from", "init_from_freeze")
 
@@ -56,7 +59,6 @@ def make_unseen_dataset(out: Path, cases: int, frames: int, width: int, height: 
     """The unseen-appearance dataset (see the module docstring); reused when it exists."""
     if (out / "dataset.json").is_file():
         return {"out": str(out), "reused": True}
-    from lumenseg.data.synth import synthesize
 
     ov = [f"out={out}", f"cases={cases}", f"frames={frames}", f"test_cases={cases}",
           f"seed={seed}", "border.share=1.0", "border.kinds=[octagon]", "realism.share=1.0",
@@ -76,8 +78,6 @@ def split_cases(root: Path) -> tuple[list[str], list[str]]:
 
 
 def source_info(model: str, kind: str) -> dict:
-    from lumenseg.training.finetune import read_weights, resolve_init_path
-
     path = resolve_init_path(model, kind)
     meta = read_weights(path)["meta"]
     filters = meta.get("member_filters", {}).get(kind) if isinstance(
@@ -88,8 +88,6 @@ def source_info(model: str, kind: str) -> dict:
 
 
 def train_variant(name: str, a, data: Path, user: list[str], test: list[str], src: dict) -> dict:
-    from lumenseg.training import train
-
     ov = [f"name={name}", f"runs_dir={Path(a.work) / 'runs'}", f"data.root={data}",
           f"model={a.kind}", f"model.filters=[{','.join(map(str, src['filters']))}]",
           f"model.mf_stem={src['mf_stem']}", f"data.image_size={a.image_size}",
@@ -184,8 +182,6 @@ def main(argv: list[str] | None = None) -> int:
     a = _parser().parse_args(argv)
     try:
         if a.image_size is None:
-            from lumenseg.training.finetune import read_weights, resolve_init_path
-
             a.image_size = int(read_weights(resolve_init_path(a.model, a.kind))["meta"][
                 "image_size"][0])
         out = run(a)

@@ -29,6 +29,7 @@ from pathlib import Path
 import cv2
 import numpy as np
 
+from deploy import LumenDetector
 from deploy.fov.detect import fov_of_frame
 from deploy.fov.shapes import scope_border
 from deploy.fov.tracker import FovTracker
@@ -87,7 +88,6 @@ def synth_repro(tmp: Path) -> dict:
     subprocess.run([sys.executable, "-c", "from lumenseg.cli import synth_main; synth_main()",
                     f"out={out}", "cases=6", "frames=40", "seed=11"], check=True, cwd=ROOT,
                    env={**os.environ, "PYTHONPATH": str(ROOT)}, stdout=subprocess.DEVNULL)
-    from deploy import LumenDetector
 
     case = json.loads((out / "synth_003" / "case.json").read_text())
     cam = case["camera"]

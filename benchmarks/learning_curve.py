@@ -32,6 +32,11 @@ from pathlib import Path
 
 import numpy as np
 
+from deploy.plumbing.fileio import write_json_atomic
+from deploy.preprocess import probability_mask
+from lumenseg.data.format import load_dataset, read_json, read_mask, write_dataset_json
+from lumenseg.paths import repo_commit
+
 REPO = Path(__file__).resolve().parents[1]
 
 
@@ -63,8 +68,6 @@ def make_subset(tuning: Path, cases: list[str], out: Path) -> Path:
     """A dataset folder of ``cases`` of ``tuning``, no test cases (all for training). Each case is
     a still (one frame), written as a case of ``STILL_COPIES`` identical frames (symlinks) so the
     three-frame window of MF is the still repeated, as the evaluation pads a one-frame case."""
-    from lumenseg.data.format import read_json, write_dataset_json
-
     out.mkdir(parents=True, exist_ok=True)
     for c in cases:
         src, dst = (tuning / c).resolve(), out / c
@@ -108,10 +111,8 @@ def score(model, meta: dict, heldout: Path) -> dict:
     """Per-frame and summary scores of a torch model on every frame of ``heldout``."""
     import torch
 
-    from deploy.preprocess import probability_mask
-    from lumenseg.data.format import load_dataset, read_mask
     from lumenseg.evaluation.evaluate import predict_model
-    from lumenseg.evaluation.scoring import frame_scores
+    from lumenseg.evaluation.scoring import frame_scores  # lazy, as torch: the parent stays light
 
     ds = load_dataset(heldout)
     items = [(c.case_id, f) for c in ds.cases for f in c.frames]
@@ -150,7 +151,6 @@ def summarize(rows: list[dict]) -> dict:
 
 def rescore(out: Path, heldout: Path) -> int:
     """Score every point of ``out`` again on ``heldout`` (its trained runs, or the reference)."""
-    from lumenseg.data.format import load_dataset
     from lumenseg.training.checkpoint import load_model
     from lumenseg.training.finetune import load_weights_model
 
@@ -173,8 +173,6 @@ def rescore(out: Path, heldout: Path) -> int:
 
 
 def write(out: Path, doc: dict) -> None:
-    from deploy.plumbing.fileio import write_json_atomic
-
     write_json_atomic(out, doc)
 
 
@@ -197,8 +195,6 @@ def main(argv: list[str] | None = None) -> int:
         return rescore(a.out, a.heldout)
     import torch
 
-    from lumenseg.data.format import load_dataset
-    from lumenseg.paths import repo_commit
     from lumenseg.training.checkpoint import load_model
     from lumenseg.training.finetune import load_weights_model
 

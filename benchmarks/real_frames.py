@@ -44,15 +44,16 @@ from pathlib import Path
 
 import numpy as np
 
+from deploy import LumenDetector
+from deploy.darkest import DarkestRegionDetector
+from deploy.fov.tracker import FovTracker
+from deploy.plumbing.fileio import write_json_atomic
+from deploy.preprocess import preprocess_window, resize_mask
+from deploy.sources import read_image
+from lumenseg.data.format import DatasetError, load_dataset, read_mask
+from lumenseg.evaluation import scoring
+
 ROOT = Path(__file__).resolve().parents[1]
-
-from deploy.darkest import DarkestRegionDetector  # noqa: E402
-from deploy.fov.tracker import FovTracker  # noqa: E402
-from deploy.plumbing.fileio import write_json_atomic  # noqa: E402
-from deploy.sources import read_image  # noqa: E402
-from lumenseg.data.format import DatasetError, load_dataset, read_mask  # noqa: E402
-from lumenseg.evaluation import scoring  # noqa: E402
-
 RESULTS = ROOT / "benchmarks" / "results"
 LABELS = ROOT / "benchmarks" / "data" / "real_frames"
 DEFAULT_REAL_ROOT = ROOT / "data" / "real_frames"
@@ -86,8 +87,6 @@ class TorchDetector:
         self._fov = FovTracker()
 
     def update(self, frame: np.ndarray) -> tuple[bool, np.ndarray]:
-        from deploy.preprocess import preprocess_window, resize_mask
-
         self._win = ([frame] * self.T if not self._win else self._win[1:] + [frame])
         x = self.torch.from_numpy(preprocess_window(self._win, self.size))
         with self.torch.no_grad():
@@ -100,8 +99,6 @@ class _DeployDetector:
     """An exported model folder through deploy.LumenDetector (mask only when a lumen is found)."""
 
     def __init__(self, path: str, backend: str, precision: str) -> None:
-        from deploy import LumenDetector
-
         self.det = LumenDetector(path, backend=backend, precision=precision)
         self.runtime = self.det.runtime
 

@@ -31,6 +31,8 @@ import sys
 import tempfile
 from pathlib import Path
 
+from lumenseg.data.annotation_import import import_annotations
+
 ROOT = Path(__file__).resolve().parents[1]
 
 LABELS = ROOT / "benchmarks" / "data" / "real_frames"
@@ -155,8 +157,6 @@ def rebuild(out: Path, gitdirs: dict[str, Path], doc: dict, splits=SPLITS, do_im
             for n, b in fs.items():
                 (d / n).write_bytes(b)
             if do_import:
-                from lumenseg.data.annotation_import import import_annotations
-
                 import_annotations("labelme", labels / split, tmp / split, "empty", images=d,
                                    fov=None)  # our labels as drawn (see README.md)
         for split in splits:  # replace only the rebuilt splits

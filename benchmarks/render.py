@@ -29,7 +29,9 @@ from pathlib import Path  # noqa: E402
 import cv2  # noqa: E402
 import numpy as np  # noqa: E402
 
+from deploy.plumbing.config import CONFIG_DIR  # noqa: E402
 from deploy.plumbing.fileio import write_json_atomic  # noqa: E402
+from servo.world.endoscope import draw_look, look_appearance  # noqa: E402
 from servo.world.phantom import paper_phantom  # noqa: E402
 from servo.world.render import Renderer  # noqa: E402
 from servo.world.robot import Robot  # noqa: E402
@@ -44,9 +46,6 @@ def _dear_look(seed: int):
     """The look of configs/endoscope/default.yaml for ``seed`` with every optional effect on."""
     from omegaconf import OmegaConf
 
-    from deploy.plumbing.config import CONFIG_DIR
-    from servo.world.endoscope import draw_look
-
     ranges = OmegaConf.to_container(OmegaConf.load(CONFIG_DIR / "endoscope" / "default.yaml"))
     lk = draw_look(ranges["look"], seed)
     for k, v in {"border": "octagon", "realism": True, "blood": 0.4, "defocus_prob": 1.0,
@@ -59,8 +58,6 @@ def _time_renderer(w: int, h: int, poses, repeats: int, look=None) -> dict:
     if look is None:
         rd = Renderer(paper_phantom("B", seed=0), w, h)
     else:
-        from servo.world.endoscope import look_appearance
-
         rd = Renderer(paper_phantom("B", seed=0, **look_appearance(look)), w, h,
                       fov_deg=look.fov_deg, mask_depth_mm=look.mask_depth_mm, border=look.border,
                       border_radius=look.border_radius, artefacts=False, look=look)

@@ -21,6 +21,12 @@ import tempfile
 import time
 from pathlib import Path
 
+from deploy import LumenDetector
+from deploy.plumbing.config import CONFIG_DIR, plain_config
+from deploy.plumbing.fileio import write_json_atomic
+from servo.loop.detection import OracleDetector
+from servo.loop.run import build_rig, run_loop
+
 RESULTS = Path(__file__).resolve().parent / "results" / "servo_loop.json"
 
 
@@ -59,12 +65,6 @@ def untrained_ensemble(folder: Path, size: int = 256) -> Path:
 
 def main(argv: list[str] | None = None) -> int:
     from hydra import compose, initialize_config_dir
-
-    from deploy import LumenDetector
-    from deploy.plumbing.config import CONFIG_DIR, plain_config
-    from deploy.plumbing.fileio import write_json_atomic
-    from servo.loop.detection import OracleDetector
-    from servo.loop.run import build_rig, run_loop
 
     p = argparse.ArgumentParser(description=__doc__.split("\n\n")[0])
     p.add_argument("--model", type=Path, default=None, help="export folder to steer with")

@@ -32,6 +32,10 @@ from pathlib import Path
 import numpy as np
 
 from deploy.plumbing.fileio import write_json_atomic
+from servo.world.phantom import paper_phantom
+from servo.world.render import Renderer
+from servo.world.robot import Robot, RobotParams
+from servo.world.world import SimWorld
 
 ROOT = Path(__file__).resolve().parent.parent
 RESULTS = ROOT / "benchmarks" / "results" / "sim_step.json"
@@ -40,11 +44,6 @@ QDOT = (0.05, 0.02, 2.0)
 
 def make_world(path: str = "D"):
     import yaml
-
-    from servo.world.phantom import paper_phantom
-    from servo.world.render import Renderer
-    from servo.world.robot import Robot, RobotParams
-    from servo.world.world import SimWorld
 
     rp = yaml.safe_load((ROOT / "configs" / "robot" / "default.yaml").read_text())
     phantom = paper_phantom(path, seed=0)

@@ -2,6 +2,7 @@
 command shape (deploy/plumbing/commands.py) around the logic of its module."""
 
 from deploy.plumbing.commands import hydra_command
+from servo.cli import RENAMED
 
 
 def synth_main() -> None:
@@ -12,8 +13,6 @@ def synth_main() -> None:
 
 def collect_main() -> None:
     """``lumenseg-collect``: closed-loop data aggregation on the simulated bench (configs/collect.yaml)."""
-    from servo.cli import RENAMED
-
     hydra_command("lumenseg-collect", "collect", "lumenseg.collection.task:run_collect", renamed=RENAMED)
 
 

@@ -15,6 +15,19 @@ from omegaconf import DictConfig
 
 from deploy.plumbing.commands import ABORTED, run_command
 from deploy.plumbing.config import plain_config
+from deploy.plumbing.runlock import run_lock
+from servo.analysis.report import run_report
+from servo.experiments.bench import run_task
+from servo.experiments.registration import run_register
+from servo.experiments.rig import run_rig_task
+from servo.loop.run import exit_code, log, run_once
+from servo.loop.signals import stop_requested, stop_signals
+from servo.loop.validate import check_servo_config
+from servo.rigs.base import RigFault
+from servo.rigs.hardware import check_hardware_config, dry_run
+from servo.world.contact import ContactParams
+from servo.world.phantom import PAPER_PATHS
+from servo.world.robot import RobotParams
 
 
 class StoppedBySignal(RuntimeError):
@@ -31,9 +44,6 @@ def servo_main(cfg: DictConfig) -> int:
 def servo_task(cfg: DictConfig) -> int:
     """Dispatch on cfg.task and cfg.dry_run with the stop signals routed to the loop (it stops
     the motors, then ABORT); returns the exit code of a finished task."""
-    from servo.loop.signals import stop_requested, stop_signals
-    from servo.rigs.base import RigFault
-
     with stop_signals():
         try:
             return _dispatch(cfg)
@@ -45,9 +55,6 @@ def servo_task(cfg: DictConfig) -> int:
 
 def _check_sim(cfg: DictConfig) -> None:
     """Contact and robot parameters of the sim rig: a config error before any run."""
-    from servo.world.contact import ContactParams
-    from servo.world.robot import RobotParams
-
     ContactParams.from_dict(dict((cfg.rig.get("phantom") or {}).get("wall") or {}), "rig.phantom.wall")
     RobotParams.from_dict(plain_config(cfg.rig.robot), "rig.robot")
 
@@ -55,50 +62,33 @@ def _check_sim(cfg: DictConfig) -> None:
 def _dry_run(cfg: DictConfig) -> int:
     if cfg.rig.kind != "hardware":
         raise ValueError("dry_run=true checks real devices: use it with rig=hardware")
-    from servo.loop.run import log
-    from servo.rigs.hardware import dry_run
 
     report = dry_run(plain_config(cfg.rig), log=log)
     return 0 if report["ok"] else 1  # a device failed its check
 
 
 def _experiment(cfg: DictConfig) -> int:
-    from deploy.plumbing.runlock import run_lock
-    from servo.loop.signals import stop_requested
-
     # a sim table's shards (servo.experiments.shards) share the folder: each holds its own lock
     lock_dir = (Path(cfg.out_dir) / "rows" / f"job_{int(cfg.experiments.first_trial or 0):03d}"
                 if cfg.rig.kind == "sim" else cfg.out_dir)
     with run_lock(lock_dir, f"servo {cfg.task} experiment"):
         if cfg.rig.kind in ("hardware", "hil"):
-            from servo.experiments.rig import run_rig_task
-
             run_rig_task(cfg)
         else:
-            from servo.experiments.bench import run_task
-
             run_task(cfg)
     return ABORTED if stop_requested() else 0
 
 
 def _run(cfg: DictConfig) -> int:
-    from servo.loop.run import exit_code, run_once
-
     return exit_code(run_once(cfg))
 
 
 def _register(cfg: DictConfig) -> int:
-    from servo.experiments.registration import run_register
-    from servo.loop.run import log
-
     run_register(plain_config(cfg), log=log)
     return 0
 
 
 def _report(cfg: DictConfig) -> int:
-    from servo.analysis.report import run_report
-    from servo.loop.run import log
-
     run_report(plain_config(cfg), log=log)
     return 0
 
@@ -112,9 +102,6 @@ def check_servo_task(cfg: DictConfig) -> None:
     (ValueError naming the key): the task, the path, every numeric setting, the sim rig's
     contact and robot parameters, a hardware rig's keys. lumenseg-servo runs it before Hydra
     starts (deploy.plumbing.preflight) and again in :func:`servo_task` (the Python API)."""
-    from servo.loop.validate import check_servo_config
-    from servo.world.phantom import PAPER_PATHS
-
     if cfg.task not in TASKS:
         raise ValueError(f"task={cfg.task}: expected run, centering, navigation, register or report")
     pid = cfg.get("phantom_id")
@@ -126,8 +113,6 @@ def check_servo_task(cfg: DictConfig) -> None:
     if cfg.rig.kind == "sim":
         _check_sim(cfg)
     if cfg.dry_run and cfg.rig.kind == "hardware":
-        from servo.rigs.hardware import check_hardware_config
-
         check_hardware_config(plain_config(cfg.rig))
 
 

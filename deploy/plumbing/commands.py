@@ -29,7 +29,9 @@ from pathlib import Path
 from typing import NoReturn
 
 from deploy.plumbing.config import CONFIG_DIR
+from deploy.plumbing.help_text import command_help
 from deploy.plumbing.preflight import flags_first, launcher_hint, preflight
+from deploy.plumbing.runlock import LOCK_NAME
 
 DONE, FAILED, BAD_INPUT, ABORTED = 0, 1, 2, 3
 
@@ -240,8 +242,6 @@ def remove_hydra_output(cfg) -> None:
 
     from hydra.core.hydra_config import HydraConfig
 
-    from deploy.plumbing.runlock import LOCK_NAME
-
     try:
         out = Path(HydraConfig.get().runtime.output_dir).absolute()
         roots = [Path(str(cfg.get(k))).absolute() for k in ("runs_dir", "out") if cfg.get(k)]
@@ -267,8 +267,6 @@ def remove_hydra_output(cfg) -> None:
 def print_help(prog: str, config_name: str, argv: Sequence[str]) -> None:
     """``--help``: every key of the composed config with its default and its one-line meaning
     (the comment beside it in configs/*.yaml, deploy.plumbing.help_text)."""
-    from deploy.plumbing.help_text import command_help
-
     print(command_help(prog, config_name, argv))
 
 

@@ -12,6 +12,9 @@ import re
 from collections.abc import Iterator, Sequence
 from pathlib import Path
 
+from deploy.plumbing.config import CONFIG_DIR
+from deploy.plumbing.preflight import flag_value, split_argv
+
 _KEY = re.compile(r"""^(\s*)("[^"]*"|'[^']*'|[A-Za-z_][\w\-]*(?: [\w\-]+)*)\s*:(?=\s|$)(.*)$""")
 _PACKAGE = re.compile(r"^#\s*@package\s+(\S+)")
 
@@ -115,9 +118,6 @@ def command_help(prog: str, config_name: str, argv: Sequence[str]) -> str:
     shown with their keys)."""
     from hydra import compose, initialize_config_dir
     from omegaconf import OmegaConf
-
-    from deploy.plumbing.config import CONFIG_DIR
-    from deploy.plumbing.preflight import flag_value, split_argv
 
     flags, args = split_argv(argv)
     extra = flag_value(flags, ("--config-dir", "-cd"))

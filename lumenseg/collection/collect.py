@@ -26,13 +26,18 @@ import numpy as np
 from deploy.detector import Detection
 from deploy.plumbing.config import check_keys, plain_config
 from deploy.plumbing.fileio import write_json_atomic
+from lumenseg.collection.wall_views import wall_clip
 from lumenseg.data.format import (
     DATASET_JSON,
     read_json,
     write_case,
     write_dataset_json,
 )
+from servo.analysis.metrics import navigation_metrics
+from servo.experiments.bench import calibrate, centering_start
 from servo.loop.detection import make_detector
+from servo.loop.run import build_rig, run_loop
+from servo.loop.telemetry import read_telemetry
 from servo.world.appearance import TRAIN_HUES
 
 PERTURB_KEYS = ("start_bend_rev", "noise_px", "dropout", "excursion_prob", "excursion_s",
@@ -138,8 +143,6 @@ def check_collect(plain: dict) -> dict:
 
 def _calibrations(plain: dict, paths, seed: int, out: Path) -> dict:
     """J_hat per path with the oracle at the straight pose (servo.experiments.bench.calibrate)."""
-    from servo.experiments.bench import calibrate
-
     oracle = dict(plain, detector="oracle", J=None)
     return {p: calibrate(oracle, p, seed, out)[0] for p in paths}
 
@@ -149,8 +152,6 @@ def _start(mode: str, tcfg: dict, s: int, rng: np.random.Generator, pert: dict) 
     ``start_bend_rev``; centering, the paper's centring start (servo.experiments.bench.centering_start:
     in front of the mould face, the lumen >= start_offset_px from the image centre)."""
     if mode == "centering":
-        from servo.experiments.bench import centering_start
-
         return list(centering_start(tcfg, s, dict(tcfg["experiments"]))[0])
     a = rng.uniform(0.0, float(pert.get("start_bend_rev", 0.0)))
     phi = rng.uniform(0.0, 2 * math.pi)
@@ -165,10 +166,6 @@ def run_trials(plain: dict, out: Path, record: bool, perturb: bool, seed: int | 
     ``mode="centering"``: ``collect.centering_trials`` centring trials instead (path A, no
     insertion, ``collect.centering_time_s`` each; seeds apart from the experiments' and the
     navigation trials')."""
-    from servo.analysis.metrics import navigation_metrics
-    from servo.loop.run import build_rig, run_loop
-    from servo.loop.telemetry import read_telemetry
-
     c = check_collect(plain)
     seed = int(plain["seed"]) if seed is None else int(seed)
     centering = mode == "centering"
@@ -257,8 +254,6 @@ def summarise(rows: list[dict]) -> dict:
 def wall_cases(plain: dict) -> list[tuple]:
     """``collect.wall_clips`` scripted clips turning from the lumen into the wall
     (lumenseg.collection.wall_views; ``collect.wall_frames`` frames each, training hues, the rig camera)."""
-    from lumenseg.collection.wall_views import wall_clip
-
     c = dict(plain["collect"])
     n, f = int(c["wall_clips"] or 0), int(c["wall_frames"])
     cam = dict(plain["rig"]["camera"])

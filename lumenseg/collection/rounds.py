@@ -28,9 +28,10 @@ from pathlib import Path
 
 from omegaconf import OmegaConf
 
-from deploy.plumbing.config import plain_config
+from deploy.plumbing.config import CONFIG_DIR, plain_config
 from deploy.plumbing.fileio import write_json_atomic as _write_json
 from lumenseg.collection.collect import closed_loop, collect, log
+from lumenseg.data.check import check_dataset
 from lumenseg.data.format import DATASET_JSON, DatasetError, read_json, write_dataset_json
 
 
@@ -77,8 +78,6 @@ def _heldout_dsc(summary_path: Path) -> dict:
 
 
 def _data_stats(root: Path) -> dict:
-    from lumenseg.data.check import check_dataset
-
     rep = check_dataset(root)
     a = rep.summary.get("lumen_area_fraction", {})
     return {"cases": rep.summary.get("cases"), "frames": rep.summary.get("frames"),
@@ -89,8 +88,7 @@ def _ablate(overrides: list[str]) -> None:
     """The ablation of one round, composed from the project's configs (runs in a child)."""
     from hydra import compose, initialize_config_dir
 
-    from deploy.plumbing.config import CONFIG_DIR
-    from lumenseg.evaluation.ablate import run_ablation
+    from lumenseg.evaluation.ablate import run_ablation  # lazy: training (torch), matplotlib
 
     with initialize_config_dir(str(CONFIG_DIR), version_base="1.3"):
         run_ablation(compose("ablate", overrides),
@@ -157,7 +155,7 @@ def _oracle_views(plain: dict, r: dict, rd: Path) -> dict:
 
 def _export_round(run: Path, data_k: Path, plain: dict) -> Path:
     """The round's ensemble exported to ``round_<k>/export/ensemble`` (skipped when done)."""
-    from lumenseg.export.export import export_model
+    from lumenseg.export.export import export_model  # lazy: torch, onnx
 
     exp = run / "export" / "ensemble"
     if not (exp / "manifest.json").is_file():

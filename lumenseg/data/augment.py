@@ -13,6 +13,7 @@ import cv2
 import numpy as np
 
 from deploy.plumbing.config import check_keys
+from servo.world.realism import apply_realism
 
 DEFAULTS: dict = {
     "enabled": True,
@@ -84,8 +85,6 @@ class WindowAugmenter:
         cover = out["mask"] if soft else None
         mask = ((cover >= 128) if soft else (out["mask"] > 0)).astype(np.uint8)
         if self.realism > 0 and np.random.default_rng([int(seed), 7]).uniform() < self.realism:
-            from servo.world.realism import apply_realism  # same draw for every frame of the window
-
             pairs = [apply_realism(f, mask, np.random.default_rng([int(seed), 8])) for f in new]
             new, after = [f for f, _ in pairs], pairs[-1][1]
             if soft:  # what an effect (a tool) hides is no longer lumen

@@ -8,6 +8,7 @@ import argparse
 import sys
 
 from deploy.plumbing.commands import BAD_INPUT, ArgumentParser, argparse_command
+from deploy.plumbing.fileio import write_json_atomic
 from lumenseg.data.annotation_import import EMPTY_POLICIES, import_annotations
 from lumenseg.data.case_fov import parse_fov_option
 from lumenseg.data.check import check_dataset, format_report
@@ -98,8 +99,6 @@ def _check(path: str, frames: int, json_out: str | None = None,
         rep = check_dataset(path, n_frames=frames)
     print(format_report(rep))
     if json_out:
-        from deploy.plumbing.fileio import write_json_atomic
-
         write_json_atomic(json_out, {"ok": rep.ok, "summary": rep.summary,
                                      "problems": [p.__dict__ for p in rep.problems]})
     return 0 if rep.ok else BAD_INPUT

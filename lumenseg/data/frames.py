@@ -22,6 +22,7 @@ from pathlib import Path
 
 import cv2
 
+from deploy.detector import LumenDetector
 from deploy.plumbing.fileio import write_json_atomic
 from deploy.sources import SourceError, iter_frames, kind_of, stem_of
 from lumenseg.data.prelabel import FORMATS, Labelled, mask_polygons, write_prelabels
@@ -40,8 +41,6 @@ def _check_out(out: Path) -> None:
 
 
 def _detector(model: str):
-    from deploy.detector import LumenDetector
-
     if not Path(model).exists() and model != "reference":
         raise SourceError(f"--prelabel {model}: no such model folder or .onnx file")
     return LumenDetector(model)

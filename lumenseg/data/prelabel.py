@@ -26,6 +26,8 @@ from pathlib import Path
 import cv2
 import numpy as np
 
+from lumenseg.data.annotations.frame import Frame, rasterise
+
 FORMATS = ("labelme", "cvat", "coco")
 LABEL = "lumen"
 CVAT_COLOUR = (250, 50, 83)  # RGB of the lumen in the CVAT label map (CVAT's first default)
@@ -82,8 +84,6 @@ def _coco(frames: Sequence[Labelled]) -> dict:
 
 
 def _fill(fr: Labelled) -> np.ndarray:
-    from lumenseg.data.annotations.frame import Frame, rasterise  # the importers' own rasteriser
-
     return rasterise(Frame(fr.file, fr.hw, list(fr.polygons)), fr.hw)
 
 

@@ -16,7 +16,7 @@ import cv2
 import numpy as np
 from omegaconf import DictConfig
 
-from deploy.plumbing.config import plain_config
+from deploy.plumbing.config import CONFIG_DIR, plain_config
 from deploy.plumbing.fileio import atomic_path
 from lumenseg.data.synth import case_plan, render_case
 from servo.world.trajectory import TrajectoryParams
@@ -78,8 +78,6 @@ def write_montage(cfg: DictConfig | Mapping, path: str | Path | None = None) -> 
 
 def main(argv: list[str] | None = None) -> None:
     from hydra import compose, initialize_config_dir
-
-    from deploy.plumbing.config import CONFIG_DIR
 
     argv = sys.argv[1:] if argv is None else argv
     with initialize_config_dir(config_dir=str(CONFIG_DIR), version_base="1.3"):

@@ -38,7 +38,7 @@ def _log(msg: str) -> None:
 def preflight(cfg: DictConfig) -> None:
     """The dataset check, splits (leaks -> error), a non-empty test set and the CV grid, before
     any training."""
-    from lumenseg.training.validate import check_data, check_train_config
+    from lumenseg.training.validate import check_data, check_train_config  # lazy: torch
 
     check_train_config(cfg)
     parallel_workers(cfg)  # a bad ablate.parallel, before any training
@@ -71,7 +71,7 @@ def _evaluation_current(cfg: DictConfig) -> bool:
     summ = Path(cfg.evaluate.out_dir) / "summary.json"
     if cfg.ablate.force_evaluate or not summ.is_file():
         return False
-    from lumenseg.evaluation.evaluate import checkpoint_fingerprints
+    from lumenseg.evaluation.evaluate import checkpoint_fingerprints  # lazy: torch, scipy
 
     try:
         old = read_json(summ, "evaluation summary").get("checkpoints")
@@ -109,7 +109,7 @@ def _final_epochs(cfg: DictConfig) -> list[str]:
 def _retrain_finals(cfg: DictConfig, compose: Composer, hp: dict, force: bool,
                     skipped: dict) -> dict[str, Path]:
     """SF and MF retrained on the final split with the chosen hyperparameters; their run dirs."""
-    from lumenseg.training import train
+    from lumenseg.training import train  # lazy: torch
 
     jobs = []
     for kind in CV_KINDS:
@@ -133,7 +133,7 @@ def _retrain_finals(cfg: DictConfig, compose: Composer, hp: dict, force: bool,
 def _build_ensembles(cfg: DictConfig, compose: Composer, hp: dict, finals: dict[str, Path],
                      skipped: dict) -> None:
     """The joint ensemble (and the plain average), rebuilt when older than their members."""
-    from lumenseg.training import train
+    from lumenseg.training import train  # lazy: torch
 
     ens_ov = [f"train.lr={float(hp['mf']['lr'])}", f"train.batch_size={int(hp['mf']['batch_size'])}",
               *_final_epochs(cfg)]
@@ -157,7 +157,7 @@ def _build_ensembles(cfg: DictConfig, compose: Composer, hp: dict, finals: dict[
 
 def _evaluate_once(cfg: DictConfig, skipped: dict) -> Path:
     """The evaluation, unless its summary was made from the same checkpoints; report.md."""
-    from lumenseg.evaluation.evaluate import run_evaluation
+    from lumenseg.evaluation.evaluate import run_evaluation  # lazy: torch, scipy
 
     report = Path(cfg.evaluate.out_dir) / "report.md"
     skipped["evaluate"] = _evaluation_current(cfg) and report.is_file()

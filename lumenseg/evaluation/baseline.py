@@ -11,6 +11,8 @@ from __future__ import annotations
 from collections.abc import Iterable, Mapping, Sequence
 from pathlib import Path
 
+from deploy.darkest import DarkestRegionDetector
+from deploy.plumbing.fileio import write_text_atomic
 from deploy.sources import read_image
 from lumenseg.evaluation import scoring
 
@@ -27,8 +29,6 @@ def check_baselines(names: Iterable[str]) -> list[str]:
 
 def baseline_rows(name: str, ds, items: Sequence[tuple[str, int]], gt_of) -> list[dict]:
     """Per-frame score rows of baseline ``name`` on ``items`` ((case, frame) pairs)."""
-    from deploy.darkest import DarkestRegionDetector
-
     rows, det, last = [], None, None
     for c, f in sorted(items):
         if c != last:
@@ -58,6 +58,4 @@ def baseline_section(baselines: Mapping[str, Mapping], networks: Mapping[str, Ma
 
 
 def append_section(report_path: Path, text: str) -> None:
-    from deploy.plumbing.fileio import write_text_atomic
-
     write_text_atomic(report_path, Path(report_path).read_text() + text)

@@ -12,7 +12,7 @@ def main() -> None:
 
 def cv_main() -> None:
     """``lumenseg-cv``: the cross-validation grid, always a multirun (configs/cv.yaml)."""
-    from lumenseg.evaluation.cv import cv_argv
+    from lumenseg.evaluation.cv import cv_argv  # lazy: the command starts without hydra/matplotlib
 
     hydra_command("lumenseg-cv", "cv", "lumenseg.evaluation.cv:run_cv", argv_hook=cv_argv,
                   check="lumenseg.data.splits:check_data_split")

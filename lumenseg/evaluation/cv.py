@@ -26,6 +26,7 @@ import numpy as np
 from hydra.experimental.callback import Callback
 from omegaconf import DictConfig, OmegaConf, open_dict
 
+from deploy.plumbing.commands import classify, error
 from deploy.plumbing.fileio import write_json_atomic, write_text_atomic
 from lumenseg.data.format import read_json
 from lumenseg.data.splits import ensure_splits, load_splits
@@ -66,7 +67,7 @@ def check_cv_config(cfg: DictConfig) -> list[int]:
     if bad:
         raise CVError(f"cv.models: {bad} cannot be cross-validated; expected a subset of "
                       f"{list(CV_KINDS)} (the ensemble is assembled from the retrained SF and MF)")
-    from lumenseg.training.validate import check_data
+    from lumenseg.training.validate import check_data  # lazy: torch
 
     check_data(cfg, cv.models)  # the dataset check first (cached), before splits.json is made
     splits = load_splits(ensure_splits(cfg.data, cfg.runs_dir, cfg.name))
@@ -94,7 +95,7 @@ def job_config(cfg: DictConfig) -> DictConfig:
 
 def run_job(cfg: DictConfig) -> dict:
     """Train one (model, grid point, fold) and record its result next to the run."""
-    from lumenseg.training import train
+    from lumenseg.training import train  # lazy: torch
 
     check_cv_config(cfg)
     job = job_config(cfg)
@@ -183,8 +184,6 @@ class AggregateCallback(Callback):
 
 
 def _or_exit(fn, cfg: DictConfig):
-    from deploy.plumbing.commands import classify, error
-
     try:
         return fn(cfg)
     except Exception as e:  # one line and the exit code of deploy.plumbing.commands

@@ -13,8 +13,10 @@ from pathlib import Path
 
 import numpy as np
 
+from deploy.detector import LumenDetector
 from deploy.manifest import MANIFEST_NAME
 from deploy.reference import REFERENCE_NAME, resolve_model_path
+from deploy.sources import read_image
 
 
 def is_model_folder(spec: object) -> bool:
@@ -37,8 +39,6 @@ def model_key(spec: str) -> str:
 
 def detector_entry(key: str, spec: str) -> dict:
     """The evaluation entry of an exported model (opened now: a bad folder fails preflight)."""
-    from deploy.detector import LumenDetector
-
     path = resolve_model_path(spec)
     det = LumenDetector(path)
     return {"kind": "detector", "detector": det, "path": det.onnx_path, "spec": str(spec),
@@ -51,8 +51,6 @@ def predict_detector(entry: dict, ds, items: Sequence[tuple[str, int]]
                      ) -> Iterator[tuple[tuple[str, int], np.ndarray, bool, str]]:
     """Yield ((case, frame), frame-size {0,1} mask (empty when not found), found, reason) in
     video order, one detector reset per case."""
-    from deploy.sources import read_image
-
     det, last = entry["detector"], None
     for c, f in sorted(items):
         if c != last:

@@ -47,6 +47,7 @@ from lumenseg.training.precision import (
     prepare_model,
     resolve_precision,
 )
+from lumenseg.training.validate import check_data
 
 KINDS = ("sf", "mf", "ensemble")
 EXPECTED_KIND = {"sf": "sf", "mf": "mf", "ensemble": "ensemble", "average": "ensemble"}
@@ -70,8 +71,6 @@ def model_specs(cfg: DictConfig) -> dict:
 
 def _frames(cfg: DictConfig, torch_kinds: list[str]) -> tuple:
     """(splits or None, splits path or None, dataset, items) of ``evaluate.cases``."""
-    from lumenseg.training.validate import check_data
-
     cases = str(OmegaConf.select(cfg, "evaluate.cases", default="test"))
     if cases not in CASES:
         raise EvaluationError(f"evaluate.cases={cases}: expected one of {', '.join(CASES)}")

@@ -31,6 +31,7 @@ from deploy.plumbing.config import CONFIG_DIR
 from deploy.plumbing.fileio import write_json_atomic
 from lumenseg.data.format import DatasetError, load_dataset, read_json
 from lumenseg.export.folder import save_onnx
+from lumenseg.export.model_card import update_card_runtimes
 from lumenseg.export.parity import Windows, choose_items, load_windows, median_dsc
 from lumenseg.export.runtimes import (
     INT8_FOLDERS,
@@ -163,8 +164,6 @@ def add_int8(folder: str | Path, calib_root: str | Path, data_root: str | Path,
 
 
 def _run(a: argparse.Namespace) -> None:
-    from lumenseg.export.model_card import update_card_runtimes
-
     rep = add_int8(a.folder, a.calib, a.data, a.calib_frames, a.frames, a.extra_frames, a.seed,
                    a.bias_correction)
     if (Path(a.folder) / "MODEL_CARD.md").is_file():

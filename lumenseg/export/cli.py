@@ -2,11 +2,10 @@
 exit codes and errors: deploy/plumbing/commands.py)."""
 
 from deploy.plumbing.commands import hydra_command
+from lumenseg.export.task import hydra_dir_argv
 
 
 def main() -> None:
-    from lumenseg.export.task import hydra_dir_argv
-
     hydra_command("lumenseg-export", "export", "lumenseg.export.task:run_export",
                   argv_hook=hydra_dir_argv, check="lumenseg.export.task:check_export_config")
 

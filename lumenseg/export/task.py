@@ -8,6 +8,7 @@ from pathlib import Path
 from omegaconf import DictConfig, OmegaConf
 
 from deploy.plumbing.runlock import run_lock
+from lumenseg.export.options import check_export_options
 
 
 def resolve_out(cfg: DictConfig) -> Path:
@@ -29,8 +30,6 @@ def resolve_out(cfg: DictConfig) -> Path:
 def check_export_config(cfg: DictConfig) -> None:
     """Bad export settings (ValueError naming the key), before anything is written:
     lumenseg-export runs it before Hydra starts, and run_export again."""
-    from lumenseg.export.options import check_export_options
-
     if bool(cfg.run) == bool(cfg.checkpoints):
         raise ValueError("give exactly one of run=RUN_FOLDER_OR_CHECKPOINT or "
                          "checkpoints=[SF,MF]")
@@ -40,7 +39,7 @@ def check_export_config(cfg: DictConfig) -> None:
 def run_export(cfg: DictConfig) -> dict:
     """Export as configured (bad input: ValueError, before anything is written; the output
     folder is locked while the export runs); returns export_model's report."""
-    from lumenseg.export.export import export_model
+    from lumenseg.export.export import export_model  # lazy: torch, onnx
 
     check_export_config(cfg)
     src = cfg.run if cfg.run else list(OmegaConf.to_container(cfg.checkpoints))

@@ -35,7 +35,20 @@ import numpy as np
 
 from servo.analysis.report_inputs import mapping_key, read_csv_columns, read_folder_file
 from servo.analysis.results_json import write_results_json
-from servo.rigs.tracker_record import is_sim_record, record_path
+from servo.analysis.rig_metrics import rig_trial_metrics
+from servo.analysis.rig_results import RIG_LABELS, write_rig_paths_figure
+from servo.analysis.tables import frame_wh_of, write_figures, write_table
+from servo.analysis.trial_metrics import (
+    CENTERING_KEYS,
+    NAVIGATION_KEYS,
+    sim_geometry,
+    summarise,
+    trial_metrics,
+    wall_bound_summary,
+)
+from servo.experiments.bench import variants
+from servo.experiments.registration import path_model
+from servo.rigs.tracker_record import TRUTH_COLUMNS, is_sim_record, read_record, record_path
 
 TRIAL_NAME = re.compile(r"^(?P<det>.+)_(?P<var>[^_]+)_(?P<path>[A-D])_(?P<k>\d+)$")
 
@@ -43,8 +56,6 @@ TRIAL_NAME = re.compile(r"^(?P<det>.+)_(?P<var>[^_]+)_(?P<path>[A-D])_(?P<k>\d+)
 def _split_trial(stem: str):
     """(detector, variant, path) of a trial file name; a variant with "_" in its name
     (potential_paper: configs/controller/) is taken whole, not as detector "..._potential"."""
-    from servo.experiments.bench import variants
-
     m = TRIAL_NAME.match(stem)
     if not m:
         return None
@@ -99,11 +110,6 @@ def _report_source(plain: dict) -> tuple[Path, Path, Path, list[Path]]:
 def _add_trial_metrics(row: dict, f: Path, tel: dict, task: str, is_rig: bool, regs: dict,
                        lowpass: float, sim_rig: dict) -> None:
     """The experiment's own metrics of one trial (rig: registered tracker; sim: track file)."""
-    from servo.analysis.rig_metrics import rig_trial_metrics
-    from servo.analysis.trial_metrics import sim_geometry, trial_metrics
-    from servo.experiments.registration import path_model
-    from servo.rigs.tracker_record import TRUTH_COLUMNS, read_record
-
     path = row["path"]
     # the inputs first, outside the metrics' try: a file that does not parse is exit 2
     trk_f = record_path(f)
@@ -130,8 +136,6 @@ def _add_trial_metrics(row: dict, f: Path, tel: dict, task: str, is_rig: bool, r
 
 def _ordered_groups(rows: list[dict], old: dict, keys) -> list[dict]:
     """Group summaries in the experiment's order (results.json), then any new groups."""
-    from servo.analysis.trial_metrics import summarise
-
     order = [(g["detector"], g["variant"], g["path"]) for g in old.get("groups") or []]
     for r in rows:
         k = (r["detector"], r["variant"], r["path"])
@@ -147,14 +151,10 @@ def _ordered_groups(rows: list[dict], old: dict, keys) -> list[dict]:
 
 def _report_figure(results: dict, out: Path, kind: str, task: str, rig_cfg: dict, plain: dict,
                    log) -> None:
-    from servo.analysis.tables import write_figures
-
     try:
         if kind == "sim" and task == "navigation":
             write_figures(results, out, {"rig": rig_cfg if rig_cfg.get("kind") == "sim" else plain["rig"]})
         elif task == "navigation":
-            from servo.analysis.rig_results import write_rig_paths_figure
-
             write_rig_paths_figure(results, out)
         else:
             write_figures(results, out, plain)
@@ -177,10 +177,6 @@ def _check_results(old: dict, where: Path) -> None:
 
 def run_report(plain: dict, log=print) -> dict:
     """Recompute results.json, table.md and the figure of the folder ``plain['runs']``."""
-    from servo.analysis.rig_results import RIG_LABELS
-    from servo.analysis.tables import frame_wh_of, write_table
-    from servo.analysis.trial_metrics import CENTERING_KEYS, NAVIGATION_KEYS, wall_bound_summary
-
     src, tel_dir, base, files = _report_source(plain)
     old = read_folder_file(base, "results.json") or {}
     conf = read_folder_file(base, "config.yaml") or {}

@@ -6,6 +6,8 @@ from __future__ import annotations
 
 import numpy as np
 
+from servo.analysis.tracked_metrics import tracked_navigation_metrics
+from servo.analysis.trial_metrics import centering_metrics
 from servo.loop.types import State
 
 
@@ -29,9 +31,6 @@ def rig_trial_metrics(task: str, tel: dict, trk: dict | None, centerline: np.nda
     tracker_metrics.lowpass_hz) against the path model, as in sim; success = DONE by the goal;
     contacts from the telemetry's ``contact`` column when the rig has one (HIL only).
     """
-    from servo.analysis.tracked_metrics import tracked_navigation_metrics
-    from servo.analysis.trial_metrics import centering_metrics
-
     states = tel["state"]
     out: dict = {}
     if task == "centering":

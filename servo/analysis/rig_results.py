@@ -7,6 +7,9 @@ from __future__ import annotations
 
 from pathlib import Path
 
+from servo.analysis.tables import pyplot, save_figure
+from servo.analysis.trial_metrics import CENTERING_KEYS, NAVIGATION_KEYS, summarise
+from servo.experiments.registration import path_model
 from servo.rigs.tracker_record import read_record
 
 RIG_LABELS = {"hil": "HIL bench (hardware code path, emulated devices)", "hardware": "real rig"}
@@ -15,8 +18,6 @@ RIG_LABELS = {"hil": "HIL bench (hardware code path, emulated devices)", "hardwa
 def build_results(task: str, seed: int, rows: list, kind: str, frame_wh, variants, paths,
                   calibration: dict, regs: dict) -> dict:
     """results.json of a rig experiment: trials, per (detector, variant, path) groups."""
-    from servo.analysis.trial_metrics import CENTERING_KEYS, NAVIGATION_KEYS, summarise
-
     keys = CENTERING_KEYS if task == "centering" else NAVIGATION_KEYS
     groups = []
     dets = list(dict.fromkeys(r["detector"] for r in rows))
@@ -37,9 +38,6 @@ def build_results(task: str, seed: int, rows: list, kind: str, frame_wh, variant
 
 def write_rig_paths_figure(results: dict, out: Path) -> Path | None:
     """paths.png: the registered tracker path of each path's first trial over the path model."""
-    from servo.analysis.tables import pyplot, save_figure
-    from servo.experiments.registration import path_model
-
     rows = results["trials"]
     first = {}
     for r in rows:

@@ -9,6 +9,7 @@ import numpy as np
 from deploy.plumbing.fileio import atomic_path, write_text_atomic
 from servo.analysis.metrics import normalised_response
 from servo.loop.telemetry import read_telemetry
+from servo.rigs.simulated import build_sim_rig
 
 #: The paper's Table II (centring, 10 trials) and Table III (navigation), avg and std.
 PAPER_CENTERING = {"sse": (5.84, 2.67), "rt": (8.34, 1.16), "st": (27.0, 15.9),
@@ -163,7 +164,6 @@ def write_figures(results: dict, out: Path, plain: dict) -> list[Path]:
         save_figure(fig, path)
         plt.close(fig)
         return [path]
-    from servo.rigs.simulated import build_sim_rig
 
     first = {}
     for r in rows:

@@ -12,6 +12,8 @@ from __future__ import annotations
 
 import numpy as np
 
+from servo.analysis.metrics import navigation_metrics
+
 #: Fewer samples than this are used raw (filtfilt needs a run-in of 3 x the filter order).
 MIN_FILTER_SAMPLES = 16
 
@@ -37,8 +39,6 @@ def tracked_navigation_metrics(trk: dict, t_end: float, centerline: np.ndarray,
     """navigation_metrics of the registered tip of the record ``trk`` (servo.rigs.tracker_record
     .read_record) for t in [0, t_end] s, low-passed at ``lowpass_hz``; adds ``lowpass_hz`` and
     ``tracker_samples``."""
-    from servo.analysis.metrics import navigation_metrics
-
     t = np.asarray(trk["t"], dtype=float)
     sel = (t >= 0.0) & (t <= float(t_end) + 1e-9)
     p = np.stack([trk["x"], trk["y"], trk["z"]], axis=1)[sel]

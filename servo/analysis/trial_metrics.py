@@ -10,6 +10,9 @@ import numpy as np
 from servo.analysis.metrics import navigation_metrics, step_response
 from servo.analysis.tracked_metrics import tracked_navigation_metrics
 from servo.loop.types import State
+from servo.rigs.simulated import WORLD_COUNTERS
+from servo.world.phantom import paper_phantom
+from servo.world.robot import RobotParams
 
 #: Tolerance (mm) of the wall bound e <= radius - robot_radius + indentation.
 BOUND_TOL_MM = 0.05
@@ -63,9 +66,6 @@ def sim_geometry(rig_cfg: dict, path: str) -> dict:
     """The phantom geometry ``trial_metrics`` needs for a sim trial on ``path``, from the rig
     config alone (as servo.rigs.simulated.build_sim_rig builds it): the centreline (400 points, the
     opening to the goal plane), the lumen radius and the robot radius (mm)."""
-    from servo.world.phantom import paper_phantom
-    from servo.world.robot import RobotParams
-
     goal = rig_cfg.get("goal_mm", 130.0)
     ph = paper_phantom(str(path))
     return {"centerline": ph.centerline_points(400, 0.0, 130.0 if goal is None else float(goal)),
@@ -105,8 +105,6 @@ def trial_metrics(task: str, tel: dict, track: dict | None, *, centerline, radiu
       "track"; a trial without one: the loop rows' true tip, "telemetry") against
       ``centerline``, and success (the last row DONE with ``end: goal reached``).
     A metric that cannot be computed gives ``metrics_error`` (the rest of the row stays)."""
-    from servo.rigs.simulated import WORLD_COUNTERS
-
     out: dict = {}
     for k in WORLD_COUNTERS:
         v = tel.get(k) or [float("nan")]

@@ -35,6 +35,7 @@ import numpy as np
 
 from deploy.plumbing.config import CONFIG_DIR, plain_config
 from deploy.plumbing.fileio import write_text_atomic
+from servo.analysis.tables import write_figures
 from servo.analysis.trial_metrics import (
     BOUND_TOL_MM,
     CENTERING_KEYS,
@@ -56,6 +57,7 @@ from servo.experiments.shards import (
     trial_range,
 )
 from servo.experiments.workers import experiment_workers, run_groups_parallel
+from servo.loop.detection import make_detector, rig_fov, runtime_of
 from servo.loop.run import build_rig, log, run_loop
 from servo.loop.signals import stop_requested
 from servo.loop.telemetry import read_telemetry
@@ -63,6 +65,7 @@ from servo.loop.types import State
 from servo.rigs.tracker_record import read_record, record_path
 from servo.view.live import live_view
 from servo.view.recorder import make_view, video_on
+from servo.world.world import ImpossiblePose
 
 PAPER_TRIALS = {"centering": {"A": 10}, "navigation": {"A": 5, "B": 15, "C": 15, "D": 15}}
 
@@ -165,8 +168,6 @@ def centering_start(plain: dict, seed: int, exp: dict, detector=None) -> tuple[l
     sliver of a few pixels in a corner is a centre only the ground truth can see; the paper's
     start was its network's detection). Every candidate is checked against the contact model
     (no wall contact). Raises ValueError when no such pose is found."""
-    from servo.world.world import ImpossiblePose
-
     rng = np.random.default_rng([seed, 17])
     rig = build_rig(plain, "A", seed)
     w, h = rig.frame_wh
@@ -260,8 +261,6 @@ def _check_detectors(detectors: list[str], models: dict) -> None:
 
 def _detector_config(plain: dict, det_kind: str, models: dict):
     """(config, shared detector or None) for one entry of ``experiments.detectors``."""
-    from servo.loop.detection import make_detector, rig_fov, runtime_of
-
     base = dict(plain, detector=det_kind if det_kind in ("oracle", "darkest") else "onnx")
     if det_kind in ("oracle", "darkest"):
         return base, None
@@ -335,8 +334,6 @@ def _summarise_groups(rows: list[dict], detectors: list[str], variants: list[str
 
 def run_task(cfg) -> dict:
     """Run the centring or navigation experiment described by the config; write its outputs."""
-    from servo.analysis.tables import write_figures
-
     plain = plain_config(cfg)
     task = plain["task"]
     if plain["rig"]["kind"] != "sim":

@@ -34,6 +34,10 @@ import yaml
 
 from deploy.plumbing.config import CONFIG_DIR
 from deploy.plumbing.fileio import write_json_atomic
+from servo.experiments.operator import make_operator
+from servo.loop.run import build_rig
+from servo.rigs.base import RigFault
+from servo.world.phantom import paper_phantom
 
 
 class RegistrationRefused(RuntimeError):
@@ -60,8 +64,6 @@ def load_mould(path_id: str, mould_file: str | None = None) -> dict:
 
 def path_model(path_id: str, goal_mm: float, spacing_mm: float = 0.1) -> np.ndarray:
     """The theoretical centreline (n, 3) mm in the mould frame, from the opening to the goal plane."""
-    from servo.world.phantom import paper_phantom
-
     ph = paper_phantom(path_id)
     n = max(2, int(round(goal_mm / spacing_mm)) + 1)
     return ph.centerline_points(n, 0.0, goal_mm)
@@ -145,8 +147,6 @@ def _sample(tool, clock, n: int, rate_hz: float, what: str) -> np.ndarray:
     clock.sleep_until(clock.now() + 1.0 / rate_hz)
     pts = _positions(tool, clock, n, rate_hz)
     if len(pts) < max(1, n // 2):
-        from servo.rigs.base import RigFault
-
         raise RigFault(f"the tracker saw the pointer in {len(pts)} of {n} samples at {what}: "
                        f"check the tool is in the field")
     return np.asarray(pts)
@@ -256,9 +256,6 @@ def registration_for(plain: dict, path_id: str) -> dict:
 
 def run_register(plain: dict, log=print) -> dict:
     """``task=register``: open the rig, run the procedure, write or refuse the fit."""
-    from servo.experiments.operator import make_operator
-    from servo.loop.run import build_rig
-
     if plain["rig"]["kind"] not in ("hardware", "hil"):
         raise ValueError(f"task=register needs rig=hardware or rig=hil (the EM tracker), got "
                          f"rig={plain['rig']['kind']}")

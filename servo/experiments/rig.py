@@ -32,9 +32,15 @@ from deploy.plumbing.fileio import write_json_atomic, write_text_atomic
 from servo.analysis.results_json import write_results_json
 from servo.analysis.rig_metrics import rig_trial_metrics
 from servo.analysis.rig_results import build_results, write_rig_paths_figure
+from servo.analysis.tables import write_figures, write_table
+from servo.experiments.bench import CalibrationFailed, trials_per_path, with_variant
+from servo.experiments.operator import OperatorAbort, make_operator
+from servo.experiments.registration import path_model, registration_for
+from servo.loop.detection import make_detector, rig_fov, runtime_of
 from servo.loop.run import build_rig, log, run_loop
 from servo.loop.telemetry import read_telemetry
 from servo.loop.types import State
+from servo.rigs.base import RigFault
 from servo.rigs.moves import centering_start, go_to_start
 from servo.rigs.tracked import PolledTracker, RegisteredRig
 from servo.rigs.tracker_record import read_record, record_path, registered_rows, write_record
@@ -56,9 +62,6 @@ def _view(plain: dict, rig, path: Path):
 def _check_rig_task(plain: dict) -> tuple[dict, list[str], dict]:
     """(trials per path, variants, registrations) of a rig session; bad input before anything
     moves."""
-    from servo.experiments.bench import trials_per_path, with_variant
-    from servo.experiments.registration import registration_for
-
     task, kind = plain["task"], plain["rig"]["kind"]
     if kind not in ("hardware", "hil"):
         raise ValueError(f"run_rig_task: rig.kind must be hardware or hil, got {kind!r}")
@@ -111,11 +114,6 @@ class _RigSession:
 
     def run_path(self, path: str, n: int, variants: list[str]) -> None:
         """Mount the mould, calibrate J_hat at the opening, run the path's trials."""
-        from servo.experiments.bench import CalibrationFailed, with_variant
-        from servo.experiments.operator import make_operator
-        from servo.experiments.registration import path_model
-        from servo.loop.detection import make_detector, rig_fov, runtime_of
-
         plain = self.plain
         self._open_rig(path)
         rig = self.rig
@@ -203,8 +201,6 @@ class _RigSession:
 def _write_rig_results(session: _RigSession, variants: list[str], paths: list[str],
                        t_start: float, stopped: Exception | None) -> dict:
     """results.json, table.md and the figure of a (possibly stopped) session."""
-    from servo.analysis.tables import write_figures, write_table
-
     s, out = session, session.out
     results = build_results(s.task, s.seed, s.rows, s.kind, s.frame_wh, variants, paths,
                             {p: c[1] for p, c in s.calib.items()}, s.regs)
@@ -223,9 +219,6 @@ def _write_rig_results(session: _RigSession, variants: list[str], paths: list[st
 
 def run_rig_task(cfg) -> dict:
     """task=centering|navigation on rig=hardware|hil; writes the outputs the sim experiments do."""
-    from servo.experiments.operator import OperatorAbort
-    from servo.rigs.base import RigFault
-
     plain = plain_config(cfg)
     counts, variants, regs = _check_rig_task(plain)
     out = Path(plain["out_dir"])

@@ -28,6 +28,13 @@ from pathlib import Path
 
 from deploy.plumbing.fileio import write_json_atomic
 from servo.analysis.results_json import write_results_json
+from servo.analysis.tables import frame_wh_of, write_table
+from servo.analysis.trial_metrics import (
+    CENTERING_KEYS,
+    NAVIGATION_KEYS,
+    summarise,
+    wall_bound_summary,
+)
 
 ROWS_DIR = "rows"
 
@@ -114,8 +121,6 @@ def merge_rows(out: Path, digest: str, groups: list[tuple], paths: list[str],
     """Every saved row of this config in ``out`` (rows/), in the order of ``groups`` (detector,
     variant, path) and trial, with the paths' calibrations: ``build(rows, calibration)``
     written to results.json and table.md (under a lock: shards end side by side)."""
-    from servo.analysis.tables import write_table
-
     out = Path(out)
     rows_dir = out / ROWS_DIR
     rows_dir.mkdir(parents=True, exist_ok=True)
@@ -152,14 +157,6 @@ def merge_rows(out: Path, digest: str, groups: list[tuple], paths: list[str],
 def merge_results(inputs: list[Path], out: Path) -> dict:
     """Merge the results.json of runs of one task (e.g. split with experiments.first_trial, or one
     run per controller variant) into ``out``/results.json and table.md, re-summarised."""
-    from servo.analysis.tables import frame_wh_of, write_table
-    from servo.analysis.trial_metrics import (
-        CENTERING_KEYS,
-        NAVIGATION_KEYS,
-        summarise,
-        wall_bound_summary,
-    )
-
     parts = [json.loads(Path(p).read_text()) for p in inputs]
     tasks = {r["task"] for r in parts}
     if len(tasks) != 1:

@@ -13,7 +13,9 @@ from collections.abc import Callable
 
 import numpy as np
 
+from deploy import LumenDetector
 from deploy.center import CenterFilter, mask_center
+from deploy.darkest import DarkestRegionDetector
 from deploy.decision import DecisionRule, decide
 from deploy.detector import Detection
 
@@ -76,13 +78,11 @@ def make_detector(kind: str, model_path: str | None = None, rig=None, threads: i
     if kind == "onnx":
         if not model_path:
             raise ValueError("detector=onnx needs model_path=PATH (an exported model.onnx or its folder)")
-        from deploy import LumenDetector  # lazy: deploy pulls onnxruntime
 
         rule = None if max_area is None else {"max_area": float(max_area)}
         return LumenDetector(str(model_path), threads=threads, decision=rule, tta=str(tta), fov=fov,
                              backend=str(backend), precision=str(precision))
     if kind == "darkest":  # the classical dark-region baseline (deploy.darkest), no model
-        from deploy.darkest import DarkestRegionDetector
 
         return DarkestRegionDetector(window=window)
     if kind == "oracle":

@@ -16,12 +16,19 @@ import numpy as np
 from deploy.plumbing.config import plain_config
 from deploy.plumbing.fileio import write_json_atomic, write_text_atomic
 from deploy.plumbing.runlock import run_lock
+from servo.analysis.metrics import navigation_metrics
+from servo.analysis.plots import plot_tip_path
 from servo.control.jacobian import CalibrationConfig
 from servo.control.law import split_controller
 from servo.loop.detection import make_detector, rig_fov, runtime_of
 from servo.loop.rate import check_detector_rate
 from servo.loop.servo_loop import ServoLoop
+from servo.loop.telemetry import read_telemetry
 from servo.loop.types import LoopConfig, LoopResult, State
+from servo.loop.validate import check_servo_config
+from servo.rigs.hardware import open_hardware
+from servo.rigs.hil import open_hil
+from servo.rigs.simulated import build_sim_rig
 from servo.view.live import live_view
 from servo.view.recorder import ViewedLoop, make_view, video_on
 
@@ -35,17 +42,11 @@ def build_rig(cfg: Mapping, phantom_id: str | None = None, seed: int | None = No
     rig_cfg = dict(cfg["rig"])
     kind = rig_cfg.get("kind")
     if kind == "sim":
-        from servo.rigs.simulated import build_sim_rig
-
         return build_sim_rig(rig_cfg, phantom_id or cfg["phantom_id"], cfg["hue"],
                              int(cfg["seed"] if seed is None else seed), q0)
     if kind == "hardware":
-        from servo.rigs.hardware import open_hardware
-
         return open_hardware(rig_cfg)
     if kind == "hil":
-        from servo.rigs.hil import open_hil
-
         return open_hil(rig_cfg, phantom_id or cfg["phantom_id"], cfg["hue"],
                         int(cfg["seed"] if seed is None else seed))
     raise ValueError(f"rig.kind: expected 'sim', 'hil' or 'hardware', got {kind!r}")
@@ -81,9 +82,6 @@ def run_loop(cfg: Mapping, rig, telemetry_path: Path, seed: int = 0, detector=No
 
 def sim_metrics(rig, telemetry_path: Path) -> dict:
     """Navigation metrics of a sim run from its telemetry (ground-truth tip)."""
-    from servo.analysis.metrics import navigation_metrics
-    from servo.loop.telemetry import read_telemetry
-
     tel = read_telemetry(telemetry_path)
     tip = np.stack([tel["tip_x"], tel["tip_y"], tel["tip_z"]], axis=1)
     m = navigation_metrics(tel["t"][:-1], tip[:-1], rig.centerline(), tel["state"][:-1],
@@ -100,8 +98,6 @@ def run_once(cfg: Mapping) -> dict:
     first tick), and an exception after the folder was created (outcome ERROR, re-raised).
     The folder is locked for the run (deploy.plumbing.runlock).
     """
-    from servo.loop.validate import check_servo_config
-
     plain = plain_config(cfg)
     check_servo_config(plain)
     out = Path(plain["out_dir"])
@@ -159,9 +155,6 @@ def _run_once(plain: dict, out: Path) -> dict:
 
 
 def _plot_sim(rig, out: Path, title: str) -> None:
-    from servo.analysis.plots import plot_tip_path
-    from servo.loop.telemetry import read_telemetry
-
     tel = read_telemetry(out / "telemetry.csv")
     keep = np.array([s != "CALIBRATE" for s in tel["state"]])
     tip = np.stack([tel["tip_x"], tel["tip_y"], tel["tip_z"]], axis=1)[keep]

@@ -14,8 +14,13 @@ from __future__ import annotations
 import math
 from collections.abc import Mapping
 
+from deploy.detector import TTA_FLIPS
 from deploy.plumbing.config import plain_config
 from deploy.plumbing.settings import check_section
+from servo.control.jacobian import CalibrationConfig
+from servo.control.law import split_controller
+from servo.loop.types import JACOBIAN_UPDATE, LoopConfig
+from servo.rigs.hardware import check_hardware_config
 from servo.world.contact import ContactParams
 from servo.world.robot import RobotParams
 
@@ -51,10 +56,6 @@ VIEW = {"fps": (0.0, 1000.0, True, False), "port": (0, 65535, False, True)}
 
 def check_servo_config(cfg: Mapping) -> None:
     """Check a whole ``lumenseg-servo`` config before any device is opened (ValueError)."""
-    from servo.control.jacobian import CalibrationConfig
-    from servo.control.law import split_controller
-    from servo.loop.types import JACOBIAN_UPDATE, LoopConfig
-
     cfg = plain_config(cfg)
     _, ju = split_controller(cfg["controller"])   # each setting's type and bounds name the key
     check_section("controller.jacobian_update", ju, JACOBIAN_UPDATE)
@@ -81,8 +82,6 @@ def check_servo_config(cfg: Mapping) -> None:
             raise ValueError(f"{key}={cfg.get(key)!r}: expected one of {', '.join(allowed)}")
     tta = cfg.get("tta") or "none"
     if tta != "none":
-        from deploy.detector import TTA_FLIPS  # lazy: deploy.detector pulls the runtimes' code
-
         if tta not in TTA_FLIPS:
             raise ValueError(f"tta={tta!r}: expected one of {', '.join(TTA_FLIPS)}")
     if cfg.get("detector") == "onnx" and not cfg.get("model_path") and cfg.get("task") == "run":
@@ -98,8 +97,6 @@ def check_servo_config(cfg: Mapping) -> None:
     if kind in ("sim", "hil"):
         RobotParams.from_dict(rig.get("robot"), "rig.robot")
     if kind == "hardware":
-        from servo.rigs.hardware import check_hardware_config  # every key, no device opened
-
         check_hardware_config(rig)
     check_tracker_filter(cfg)
 

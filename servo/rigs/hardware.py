@@ -10,6 +10,7 @@ from deploy.plumbing.config import check_keys
 from servo.rigs.base import RigFault, WallClock
 from servo.rigs.camera import CameraThread
 from servo.rigs.motors import MotorLink
+from servo.rigs.ndi import EMTracker
 
 #: A link fault (no reply, late reply, garbage, bad checksum, error reply, bad encoders) that
 #: lasts longer than this ends the run (RigFault -> ABORT); docs/real-rig.md.
@@ -205,7 +206,6 @@ def _open_motors(m: dict) -> MotorLink:
 def _open_tracker(cfg: dict):
     if not cfg or not cfg.get("enabled", False):
         return None
-    from servo.rigs.ndi import EMTracker
 
     return EMTracker(ndi_settings(cfg), int(cfg.get("tool", 0)))
 

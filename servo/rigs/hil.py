@@ -37,9 +37,15 @@ from collections.abc import Mapping
 import numpy as np
 
 from deploy.plumbing.config import check_keys
+from servo.rigs.camera import CameraThread
 from servo.rigs.hardware import HardwareRig
 from servo.rigs.hil_firmware import FirmwareServer, HilWorld, ScaledClock, SimFirmware
+from servo.rigs.motors import MotorLink
 from servo.rigs.ndi import EMTracker
+from servo.world.phantom import paper_phantom
+from servo.world.render import Renderer
+from servo.world.robot import Robot, RobotParams
+from servo.world.world import SimWorld
 
 HIL_KEYS = {"kind", "robot", "camera", "q0", "dt_phys_s", "dt_phys_max_s", "latency_s",
             "pixel_noise_std", "camera_fps", "time_scale", "motors", "tracker", "goal_mm",
@@ -222,13 +228,6 @@ class HilRig(HardwareRig):
 def open_hil(rig_cfg: Mapping, phantom_id: str = "A", hue: float | None = None,
              seed: int = 0) -> HilRig:
     """Build the bench (world, firmware on a pty, camera, tracker) and open HardwareRig on it."""
-    from servo.rigs.camera import CameraThread
-    from servo.rigs.motors import MotorLink
-    from servo.world.phantom import paper_phantom
-    from servo.world.render import Renderer
-    from servo.world.robot import Robot, RobotParams
-    from servo.world.world import SimWorld
-
     cfg = check_keys(rig_cfg, HIL_KEYS, "rig (hil)")
     phantom = paper_phantom(str(phantom_id), hue=hue, seed=seed)
     robot = Robot(RobotParams.from_dict(dict(cfg["robot"]), "rig.robot"), seed=seed)

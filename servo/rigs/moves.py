@@ -6,14 +6,13 @@ from __future__ import annotations
 import numpy as np
 
 from servo.control.law import scaled_px
+from servo.rigs.base import RigFault
 
 
 def move_to(rig, q_target, tol=(0.004, 0.004, 0.3), gain: float = 3.0,
             vmax=(0.25, 0.25, 5.0), rate_hz: float = 20.0, timeout_s: float = 60.0) -> np.ndarray:
     """Drive the joints to ``q_target`` [rev, rev, mm] by velocity commands with encoder feedback
     (saturated P control on ``rig.clock``); stops the motors; RigFault when not reached in time."""
-    from servo.rigs.base import RigFault
-
     qt = np.asarray(q_target, float)
     tol, vmax = np.asarray(tol, float), np.asarray(vmax, float)
     clock = rig.clock

@@ -22,6 +22,11 @@ import numpy as np
 
 from deploy.plumbing.config import check_keys
 from servo.rigs.base import SimClock
+from servo.rigs.tracker_record import TRACKER_COLUMNS, TRUTH_COLUMNS, write_record
+from servo.world.phantom import paper_phantom
+from servo.world.render import Renderer
+from servo.world.robot import Robot, RobotParams
+from servo.world.world import SimWorld
 
 #: The world's running counters (servo.world.world.SimWorld, counted at every physics step) that
 #: ``telemetry()`` adds to each row: contact events, time in contact, maximum indentation and
@@ -105,8 +110,6 @@ class SimRig:
 
     def track_arrays(self) -> dict[str, np.ndarray]:
         """The tracker record as arrays keyed by its columns (t from its start)."""
-        from servo.rigs.tracker_record import TRACKER_COLUMNS, TRUTH_COLUMNS
-
         cols = TRACKER_COLUMNS + TRUTH_COLUMNS
         a = np.asarray(self.track_rows(), dtype=float).reshape(-1, len(cols))
         return {k: a[:, i] for i, k in enumerate(cols)}
@@ -114,8 +117,6 @@ class SimRig:
     def write_track(self, path) -> None:
         """Write the tracker record (servo.rigs.tracker_record, with the ground truth) atomically,
         every float at full precision (``read_record`` returns the very values)."""
-        from servo.rigs.tracker_record import write_record
-
         write_record(path, self.track_rows(), truth=True)
 
     def reset(self, q0) -> None:
@@ -197,11 +198,6 @@ def build_sim_rig(rig_cfg: Mapping, phantom_id: str = "A", hue: float | None = N
                   q0=None) -> SimRig:
     """SimRig from the ``rig`` config (configs/rig/sim.yaml: robot, camera, phantom (its ``wall``
     contact parameters) and the rig keys, every one of which it needs)."""
-    from servo.world.phantom import paper_phantom
-    from servo.world.render import Renderer
-    from servo.world.robot import Robot, RobotParams
-    from servo.world.world import SimWorld
-
     cfg = dict(rig_cfg)
     phantom = paper_phantom(str(phantom_id), hue=hue, seed=seed)
     robot = Robot(RobotParams.from_dict(dict(cfg.get("robot") or {}), "rig.robot"), seed=seed)

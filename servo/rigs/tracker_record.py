@@ -17,6 +17,8 @@ from pathlib import Path
 
 import numpy as np
 
+from deploy.plumbing.fileio import write_text_atomic
+
 #: The columns every tracker record has: t (s), tracker frame (mm), registered frame (mm).
 TRACKER_COLUMNS = ("t", "x_trk", "y_trk", "z_trk", "x", "y", "z")
 #: The simulated rig's ground truth after them: true tip (mm), e_z (mm), wall state.
@@ -37,8 +39,6 @@ def _cell(v) -> str:
 
 def write_record(path: str | Path, rows, truth: bool = False) -> Path:
     """Write rows (TRACKER_COLUMNS, + TRUTH_COLUMNS when ``truth``) atomically, full precision."""
-    from deploy.plumbing.fileio import write_text_atomic
-
     cols = TRACKER_COLUMNS + (TRUTH_COLUMNS if truth else ())
     lines = [",".join(cols)]
     for r in rows:

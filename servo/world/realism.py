@@ -32,6 +32,7 @@ import cv2
 import numpy as np
 
 from deploy.center import mask_center
+from deploy.fov.shapes import scope_border
 from deploy.plumbing.settings import bounded, check_fields, settings_from_dict
 
 
@@ -175,8 +176,6 @@ def _jpeg(img_u8, rng):
 
 def border_mask(shape: tuple[int, int], kind: str, radius: float) -> np.ndarray:
     """Pixels outside a circle/octagon FOV of ``radius`` x half the diagonal (bool HxW)."""
-    from deploy.fov.shapes import scope_border  # one definition, shared with the renderer
-
     return scope_border(shape, kind, radius)
 
 

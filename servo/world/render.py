@@ -36,6 +36,7 @@ import cv2
 import numpy as np
 
 from deploy.center import mask_center
+from deploy.fov.shapes import scope_border
 from servo.world.appearance import TEX_DS_MM, TEX_LEN_MM, TEX_MAX, TEX_NA
 from servo.world.endoscope import EndoscopeLook, EndoscopeShader, finish_frame
 from servo.world.phantom import MOULD_HALF_MM, Phantom
@@ -301,7 +302,6 @@ class Renderer:
         if kind not in ("circle", "octagon") or not 0.3 <= radius <= 1.0:
             raise ValueError(f"Renderer: border {kind!r} radius {radius}: expected none|circle|"
                              f"octagon and a radius in [0.3, 1] of half the diagonal")
-        from deploy.fov.shapes import scope_border
 
         return scope_border((self.height, self.width), kind, radius)
 
