@@ -13,6 +13,8 @@ from pathlib import Path
 import pytest
 import tomllib
 
+from deploy.plumbing.preflight import flags_first
+
 ROOT = Path(__file__).resolve().parents[1]
 SCRIPTS = tomllib.loads((ROOT / "pyproject.toml").read_text())["project"]["scripts"]
 
@@ -104,8 +106,6 @@ def test_help_gives_each_key_its_meaning(tmp_path, monkeypatch, capsys):
 
 
 def test_flags_first_keeps_flag_values():
-    from deploy.plumbing.preflight import flags_first
-
     assert flags_first(["p", "a=1", "--cfg", "job", "b=2", "-m", "--config-dir", "D", "c=-1"]) == \
         ["p", "--cfg", "job", "-m", "--config-dir", "D", "a=1", "b=2", "c=-1"]
     assert flags_first(["p", "--info", "searchpath", "x=1", "--info"]) == \

@@ -11,6 +11,12 @@ from pathlib import Path
 import pytest
 import tomllib
 
+from deploy.plumbing.commands import classify
+from servo.experiments.bench import CalibrationFailed
+from servo.experiments.registration import RegistrationRefused
+from servo.rigs.base import RigFault
+from servo.tasks import StoppedBySignal
+
 pytestmark = pytest.mark.cli  # every console script's main, in-process (`make test-fast` skips them)
 
 ROOT = Path(__file__).resolve().parents[1]
@@ -80,12 +86,6 @@ def test_hydra_commands_name_their_logs(tmp_path, monkeypatch, capsys):
 
 
 def test_exit_codes_of_exceptions():
-    from deploy.plumbing.commands import classify
-    from servo.experiments.bench import CalibrationFailed
-    from servo.experiments.registration import RegistrationRefused
-    from servo.rigs.base import RigFault
-    from servo.tasks import StoppedBySignal
-
     assert classify(RigFault("no camera"))[0] == 2
     assert classify(RegistrationRefused("rms 3 mm"))[0] == 1
     assert classify(CalibrationFailed("no lumen")) == (3, "no lumen")

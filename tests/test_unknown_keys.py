@@ -5,52 +5,52 @@ from __future__ import annotations
 import pytest
 import yaml
 
+from deploy.decision import DecisionRule
 from deploy.plumbing.config import CONFIG_DIR
+from servo.control.jacobian import CalibrationConfig
+from servo.control.law import ControlConfig
+from servo.loop.types import LoopConfig
+from servo.rigs.simulated import build_sim_rig
+from servo.world.appearance import Artefacts
+from servo.world.contact import ContactParams
+from servo.world.robot import RobotParams
+from servo.world.trajectory import TrajectoryParams
 from tests.helpers.config import compose
 
 
 def _control(d):
-    from servo.control.law import ControlConfig
     return ControlConfig.from_dict(d)
 
 
 def _loop(d):
-    from servo.loop.types import LoopConfig
     return LoopConfig.from_dict(d)
 
 
 def _calibration(d):
-    from servo.control.jacobian import CalibrationConfig
     return CalibrationConfig.from_dict(d)
 
 
 def _decision(d):
-    from deploy.decision import DecisionRule
     return DecisionRule.from_dict(d)
 
 
 def _robot(d):
-    from servo.world.robot import RobotParams
     return RobotParams.from_dict(d)
 
 
 def _wall(d):
-    from servo.world.contact import ContactParams
     return ContactParams.from_dict(d)
 
 
 def _trajectory(d):
-    from servo.world.trajectory import TrajectoryParams
     return TrajectoryParams.from_dict(d)
 
 
 def _artefacts(d):
-    from servo.world.appearance import Artefacts
     return Artefacts.from_dict(d)
 
 
 def _sim_rig(d):
-    from servo.rigs.simulated import build_sim_rig
     robot = yaml.safe_load((CONFIG_DIR / "robot" / "default.yaml").read_text())
     cam = yaml.safe_load((CONFIG_DIR / "camera" / "default.yaml").read_text())
     cam.update(width=160, height=120)

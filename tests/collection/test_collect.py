@@ -11,6 +11,7 @@ import pytest
 from omegaconf import OmegaConf
 
 from deploy.detector import Detection
+from deploy.plumbing.config import REPO_ROOT
 from lumenseg.collection.collect import PerturbedDetector, check_collect, collect
 from lumenseg.collection.rounds import merge_datasets, run_rounds
 from lumenseg.data.check import check_dataset
@@ -215,7 +216,6 @@ def test_model_card_renders_missing_numbers_as_na():
 
 
 def test_model_card_names_repository_paths_relative():
-    from deploy.plumbing.config import REPO_ROOT
     from lumenseg.export.model_card import _rel
 
     assert _rel(REPO_ROOT / "runs" / "reference" / "rounds" / "data_0") == "runs/reference/rounds/data_0"

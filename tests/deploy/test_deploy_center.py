@@ -4,6 +4,7 @@ import numpy as np
 import pytest
 
 from deploy.center import CenterFilter, mask_center, remove_small_components
+from deploy.preprocess import probability_mask
 from deploy.window import FrameWindow
 
 
@@ -88,8 +89,6 @@ def test_mask_center_values01_gives_the_same_centre():
 
 
 def test_probability_mask_resizes_then_thresholds():
-    from deploy.preprocess import probability_mask
-
     p = np.zeros((2, 2), np.float32)
     p[:, 1] = 1.0  # the boundary between the two network columns
     m = probability_mask(p, (4, 8), 0.5)

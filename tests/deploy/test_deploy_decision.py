@@ -6,8 +6,10 @@ import numpy as np
 import pytest
 
 from deploy import LumenDetector
+from deploy.__main__ import main
 from deploy.decision import DecisionRule, accepted, decide, is_uniform
 from deploy.manifest import ManifestError
+from servo.loop.detection import OracleDetector, make_detector
 
 
 def _disk(h=48, w=64, r=8):
@@ -125,8 +127,6 @@ def test_detector_low_confidence(tmp_path, make_red, disk_frame):
 
 
 def test_oracle_uses_the_same_rule():
-    from servo.loop.detection import OracleDetector
-
     mask = {"m": np.ones((48, 64), np.uint8)}
     o = OracleDetector(lambda: mask["m"], max_area=0.5)
     d = o.update(None)
@@ -157,8 +157,6 @@ def test_model_reference_resolves(monkeypatch, tmp_path, make_red, disk_frame):
 
 
 def test_cli_reports_reasons(red_folder, disk_frame, tmp_path, capsys):
-    from deploy.__main__ import main
-
     video = tmp_path / "clip.mp4"
     w = cv2.VideoWriter(str(video), cv2.VideoWriter_fourcc(*"mp4v"), 10, (160, 120))
     red = np.zeros((120, 160, 3), np.uint8)
@@ -175,7 +173,6 @@ def test_cli_reports_reasons(red_folder, disk_frame, tmp_path, capsys):
 
 def test_servo_model_reference_missing_is_a_clear_error(monkeypatch, tmp_path):
     import deploy.reference as ref
-    from servo.loop.detection import make_detector
 
     monkeypatch.setattr(ref, "REFERENCE_DIR", tmp_path / "models" / "reference")
     monkeypatch.chdir(tmp_path)

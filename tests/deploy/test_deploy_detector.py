@@ -6,6 +6,7 @@ import pytest
 
 from deploy import Detection, LumenDetector
 from deploy.manifest import ManifestError, load_model_manifest, sha256_file
+from servo.loop.detection import make_detector
 
 
 def _finite(det: Detection) -> bool:
@@ -169,6 +170,5 @@ def test_flip_tta_averages_flipped_back_views(red_folder, disk_frame):
     assert not np.allclose(det.predict(np.zeros((1, 3, 3, 4, 8), np.float32)), 0.5)
     with pytest.raises(ValueError, match="tta='d8'"):
         LumenDetector(red_folder, tta="d8")
-    from servo.loop.detection import make_detector  # lumenseg-servo's tta= reaches the detector
 
     assert make_detector("onnx", str(red_folder), tta="hvflip").tta == "hvflip"

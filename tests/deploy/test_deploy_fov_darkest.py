@@ -6,6 +6,7 @@ import cv2
 import numpy as np
 import pytest
 
+from deploy import LumenDetector
 from deploy.darkest import DarkestRegionDetector, darkest_region
 from deploy.fov.detect import detect_fov
 from deploy.fov.shapes import circle_fov, fov_from_spec, fov_to_spec, octagon_fov
@@ -55,8 +56,6 @@ def test_fov_from_spec():
 
 @pytest.mark.parametrize("border", ["circle", "octagon"])
 def test_detector_never_reports_the_border_as_lumen(tmp_path, border):
-    from deploy import LumenDetector
-
     # prob = sigmoid(k (0.25 - R(t))): everything dark is lumen (what a naive net learns)
     toy_onnx(channel="red", threshold=0.25, k=40.0, dark=True, folder=tmp_path / "dark")
     spec = fov_to_spec(_scene(border=border)[1])  # the camera config / case.json form

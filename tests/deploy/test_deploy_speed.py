@@ -11,7 +11,12 @@ from benchmarks.legacy_detector import make_detector
 from deploy import Detection, LumenDetector
 from deploy.decision import DecisionRule, decide, decide_stats
 from deploy.preprocess import preprocess_frame, preprocess_frame_into
+from deploy.sessions import _InferThread
 from deploy.window import FrameWindow
+from servo.control.law import ControlConfig
+from servo.loop.servo_loop import ServoLoop
+from servo.loop.telemetry import COLUMNS, read_telemetry
+from servo.loop.types import LoopConfig
 
 
 @pytest.mark.parametrize("cam", [(480, 640), (64, 64), (30, 50), (200, 90)])
@@ -112,10 +117,6 @@ def test_bad_postprocess_or_members_is_a_clear_error(red_folder):
 
 
 def test_runtime_label_in_telemetry(red_folder, tmp_path):
-    from servo.control.law import ControlConfig
-    from servo.loop.servo_loop import ServoLoop
-    from servo.loop.telemetry import COLUMNS, read_telemetry
-    from servo.loop.types import LoopConfig
     from tests.helpers.rigs import LinearRig
 
     det = LumenDetector(red_folder, backend="onnxruntime")
@@ -135,8 +136,6 @@ def test_member_thread_runs_hands_back_errors_and_stops():
 
     import numpy as np
     import pytest
-
-    from deploy.sessions import _InferThread
 
     class Req:
         def __init__(self):

@@ -11,6 +11,7 @@ import cv2
 import numpy as np
 import pytest
 
+from deploy import LumenDetector
 from deploy.darkest import DarkestRegionDetector
 from deploy.fov.detect import FovRule, detect_fov, fov_of_frame
 from deploy.fov.tracker import FovTracker, make_fov_tracker
@@ -84,8 +85,6 @@ def _everything_lumen(tmp_path):
 
 @pytest.mark.parametrize("kind", ["circle", "octagon", "rounded_rect", "bars"])
 def test_detector_marks_nothing_outside_the_fov(tmp_path, kind):
-    from deploy import LumenDetector
-
     rule = _everything_lumen(tmp_path)
     for how in DEGRADATIONS:
         det = LumenDetector(tmp_path / "all", decision=rule)  # a single still: no history
@@ -96,8 +95,6 @@ def test_detector_marks_nothing_outside_the_fov(tmp_path, kind):
 
 
 def test_detector_and_darkest_say_no_fov_without_tissue(tmp_path):
-    from deploy import LumenDetector
-
     rule = _everything_lumen(tmp_path)
     img, fov = frame((240, 320), "circle", "text_logo", seed=2)
     blank = img.copy()

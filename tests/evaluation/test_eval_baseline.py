@@ -4,6 +4,7 @@ import json
 
 import pytest
 
+from deploy.darkest import DarkestRegionDetector
 from deploy.sources import read_image
 from lumenseg.data.format import read_mask
 from lumenseg.evaluation import scoring
@@ -28,7 +29,6 @@ def test_darkest_rows_report_and_stats_unchanged(tmp_path):
     assert s["models"] == ["sf"] and list(s["baselines"]) == ["darkest"]
     rows = s["baselines"]["darkest"]["rows"]
     assert [(r["case"], r["frame"]) for r in rows] == [("case03", i) for i in range(4)]
-    from deploy.darkest import DarkestRegionDetector
 
     det, case = DarkestRegionDetector(), tmp_path / "data" / "case03"
     for r in rows:  # the rows are the detector's own masks scored against the ground truth

@@ -6,13 +6,13 @@ from __future__ import annotations
 import copy
 import functools
 
+from deploy.plumbing.config import CONFIG_DIR
+
 
 @functools.cache
 def _composed(config: str, overrides: tuple[str, ...], return_hydra_config: bool):
     from hydra import compose as hydra_compose
     from hydra import initialize_config_dir
-
-    from deploy.plumbing.config import CONFIG_DIR
 
     with initialize_config_dir(config_dir=str(CONFIG_DIR), version_base="1.3"):
         return hydra_compose(config, overrides=list(overrides),

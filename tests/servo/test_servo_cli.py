@@ -7,9 +7,12 @@ import cv2
 import numpy as np
 import pytest
 
+from deploy.plumbing.commands import config_error
+from servo.cli import main
 from servo.control.jacobian import CalibrationConfig
 from servo.control.law import split_controller
 from servo.loop.types import LoopConfig
+from servo.loop.validate import check_servo_config
 from servo.rigs.emulator import ControllerEmulator, PtyServer
 from servo.tasks import servo_main
 from tests.helpers.config import compose
@@ -47,8 +50,6 @@ def test_configs_compose_and_validate(overrides):
 
 
 def test_cli_errors_exit_nonzero(tmp_path, monkeypatch, capsys):
-    from servo.cli import main  # the console script, in this process (python -m servo.cli: above)
-
     monkeypatch.chdir(tmp_path)
     monkeypatch.setattr(sys, "argv", ["lumenseg-servo", f"runs_dir={tmp_path}", "detector=onnx"])
     with pytest.raises(SystemExit) as e:
@@ -100,8 +101,6 @@ def test_console_end_to_end(tmp_path, dark_model_dir):
     ("backend=tensorrt", "backend='tensorrt': expected one of auto, onnxruntime, openvino"),
 ])
 def test_the_detector_runtime_is_checked_before_the_rig_opens(override, msg):
-    from servo.loop.validate import check_servo_config
-
     with pytest.raises(ValueError, match=msg):
         check_servo_config(compose("servo", "task=centering", override))
     check_servo_config(compose("servo", "task=centering", "precision=fp32", "backend=openvino"))
@@ -109,8 +108,6 @@ def test_the_detector_runtime_is_checked_before_the_rig_opens(override, msg):
 
 def test_a_key_inside_a_mapping_value_is_named_whole():
     """experiments.models={ref: X} into the empty mapping: the unknown key is the inner one."""
-    from deploy.plumbing.commands import config_error
-
     try:
         compose("servo", "experiments.models={ref: models/reference}")
     except Exception as e:  # Hydra's ConfigCompositionException

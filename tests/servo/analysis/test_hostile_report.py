@@ -16,6 +16,8 @@ import pytest
 
 from deploy.plumbing.commands import run_command
 from servo.analysis.report import run_report
+from servo.analysis.results_json import write_results_json
+from servo.experiments.shards import merge_results
 from servo.loop.telemetry import COLUMNS
 
 ROOT = Path(__file__).resolve().parents[3]
@@ -181,9 +183,6 @@ def test_results_json_is_strict_json_with_null_reasons(tmp_path, monkeypatch):
 def test_experiment_results_are_strict_and_merge_back(tmp_path):
     """The experiments write results.json the same way (servo.analysis.results_json), and
     merging such files (nulls where NaN was) gives the same summary."""
-    from servo.analysis.results_json import write_results_json
-    from servo.experiments.shards import merge_results
-
     rows = [{"trial": f"t{k}", "detector": "oracle", "variant": "paper", "path": "A",
              "telemetry": f"t{k}.csv", "sse": s, "rt": float("nan"), "st": 1.0, "os_x": 0.0,
              "os_y": 0.0, "os_x_rho": 0.0, "os_y_rho": 0.0, "worst_bound_mm": b}

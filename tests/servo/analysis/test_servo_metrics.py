@@ -15,6 +15,8 @@ from servo.analysis.metrics import (
     step_response,
     tracking_errors,
 )
+from servo.analysis.tables import write_figures
+from servo.analysis.trial_metrics import centering_metrics
 
 
 def _bell():
@@ -157,8 +159,6 @@ def test_navigation_metrics_give_both_readings():
 def test_centring_trial_that_never_saw_the_lumen_is_a_metrics_error_not_a_crash():
     import numpy as np
 
-    from servo.analysis.trial_metrics import centering_metrics
-
     tel = {"state": ["CALIBRATE", "LOST", "LOST"], "t": [0.0, 0.1, 0.2],
            "rho": [np.nan, np.nan, np.nan], "rx": [np.nan] * 3, "ry": [np.nan] * 3}
     with pytest.raises(ValueError, match="no row with a detected centre"):
@@ -168,8 +168,6 @@ def test_centring_trial_that_never_saw_the_lumen_is_a_metrics_error_not_a_crash(
 def test_response_figure_skips_a_trial_that_never_steered(tmp_path):
     """A centring table whose first trial lost the lumen at once (no steered sample) still gets
     its response.png from the next trial; none at all gives no figure (it used to raise)."""
-    from servo.analysis.tables import write_figures
-
     tel = tmp_path / "telemetry"
     tel.mkdir()
     head = "t,state,rx,ry,rho\n"

@@ -17,6 +17,7 @@ from servo.control.law import (
     potential_well_velocity,
 )
 from servo.experiments.bench import centering_start, navigation_start, run_task
+from servo.experiments.shards import merge_results
 from servo.loop.telemetry import read_telemetry
 from servo.rigs.simulated import build_sim_rig
 from servo.tasks import servo_main
@@ -156,8 +157,6 @@ def test_paper_potential_hand_values_and_integration():
 
 def test_merge_results_resummarises_split_runs(tmp_path):
     import json as _json
-
-    from servo.experiments.shards import merge_results
 
     def part(k, sse):
         return {"task": "centering", "seed": 0, "groups": [], "image_size": [80, 60],

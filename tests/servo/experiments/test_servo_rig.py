@@ -8,14 +8,18 @@ import numpy as np
 import pytest
 
 from servo.analysis.tables import write_table
-from servo.experiments.operator import ConsoleOperator, OperatorAbort
+from servo.experiments.bench import run_task
+from servo.experiments.operator import ConsoleOperator, HilOperator, OperatorAbort
 from servo.experiments.registration import (
     accepted,
     fit,
     load_mould,
     path_model,
+    register,
     transform_error_rms,
 )
+from servo.loop.run import build_rig
+from servo.loop.telemetry import read_telemetry
 from servo.rigs.hil import random_rigid
 from servo.tasks import servo_main
 from tests.helpers.config import compose
@@ -139,8 +143,6 @@ def test_hil_centering_end_to_end_and_report(tmp_path):
 
 @pytest.mark.slow
 def test_report_reproduces_a_sim_table(tmp_path):
-    from servo.experiments.bench import run_task
-
     run_task(cfg_with(tmp_path, "rig.camera.width=64", "rig.camera.height=48", "detector=oracle",
                       "task=centering", "experiments.trials=2", "experiments.max_time_s=8"))
     out = tmp_path / "default" / "servo" / "centering"
@@ -159,8 +161,6 @@ def test_report_reproduces_a_sim_table(tmp_path):
 
 @pytest.mark.slow
 def test_hil_task_run_goes_through_the_serial_emulator(tmp_path):
-    from servo.loop.telemetry import read_telemetry
-
     code = servo_main(cfg_with(tmp_path, *HIL, "J=[[-240,0],[0,-240]]", "loop.max_time_s=3",
                                "loop.on_timeout=done", "rig.q0=[0.03,0.0,0.0]"))
     assert code == 0
@@ -177,8 +177,6 @@ def test_hil_task_run_goes_through_the_serial_emulator(tmp_path):
 
 @pytest.mark.slow
 def test_operator_quit_stops_the_session_and_keeps_the_trials_done(tmp_path, monkeypatch):
-    from servo.experiments.operator import HilOperator
-
     def confirm(self, msg):
         if msg.startswith("Trial") and "(2/2)" in msg:
             raise OperatorAbort(f"operator quit at: {msg}")
@@ -199,9 +197,6 @@ def test_register_with_a_console_style_operator_records_the_trace(tmp_path):
     import time
 
     from omegaconf import OmegaConf
-
-    from servo.experiments.registration import register
-    from servo.loop.run import build_rig
 
     plain = OmegaConf.to_container(cfg_with(tmp_path, *HIL, "phantom_id=C", "register.trace_s=2"),
                                    resolve=True)
@@ -237,8 +232,6 @@ def test_register_with_a_console_style_operator_records_the_trace(tmp_path):
 def test_report_reproduces_a_sim_navigation_table(tmp_path):
     """run_trial and task=report share one recipe (servo.analysis.trial_metrics.trial_metrics of the
     telemetry and <trial>_track.csv): the report gives the same table and the same trial rows."""
-    from servo.experiments.bench import run_task
-
     run_task(cfg_with(tmp_path, "rig.camera.width=64", "rig.camera.height=48", "detector=oracle",
                       "task=navigation", "experiments.trials=1", "experiments.paths=[A]",
                       "rig.goal_mm=15", "controller.qdot_step=5"))

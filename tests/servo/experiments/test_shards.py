@@ -5,6 +5,8 @@ import os
 
 import pytest
 
+from deploy.plumbing.config import plain_config
+from servo.analysis.report import _split_trial
 from servo.experiments.bench import run_task
 from servo.experiments.shards import config_digest, trial_range
 from servo.tasks import servo_main
@@ -32,8 +34,6 @@ def test_trial_range_of_a_shard():
 
 
 def test_digest_ignores_which_trials_and_where_not_what():
-    from deploy.plumbing.config import plain_config
-
     a = plain_config(_cfg("/x"))
     b = plain_config(_cfg("/y", "experiments.first_trial=3", "experiments.shard_trials=2"))
     c = plain_config(_cfg("/x", "rig.tracker_noise_mm=0.1"))
@@ -67,8 +67,6 @@ def test_two_shards_merge_to_one_run_byte_for_byte(tmp_path, monkeypatch):
 
 
 def test_report_reads_a_variant_with_an_underscore_whole():
-    from servo.analysis.report import _split_trial
-
     assert _split_trial("reference_potential_paper_A_00") == ("reference", "potential_paper", "A")
     assert _split_trial("oracle_paper_B_03") == ("oracle", "paper", "B")
     assert _split_trial("calibration") is None

@@ -20,10 +20,12 @@ from servo.loop.servo_loop import ServoLoop
 from servo.loop.telemetry import read_telemetry
 from servo.loop.types import LoopConfig, State
 from servo.rigs import protocol as P
+from servo.rigs.base import RigFault, SimClock
 from servo.rigs.camera import CameraThread, PatternCapture
 from servo.rigs.emulator import ControllerEmulator, PtyServer
-from servo.rigs.hardware import HardwareRig
+from servo.rigs.hardware import HardwareRig, dry_run
 from servo.rigs.motors import MotorLink
+from servo.rigs.ndi import EMTracker
 from servo.tasks import servo_main
 from tests.helpers.config import compose
 
@@ -140,8 +142,6 @@ class ToyRig:
     """A minimal rig whose readings can be corrupted: joints, frame."""
 
     def __init__(self, q=(0.0, 0.0, 0.0), frame=None, size=(32, 24)):
-        from servo.rigs.base import SimClock
-
         self.clock = SimClock(lambda t: None)
         self.frame_wh = size
         self.q, self.frame = np.asarray(q, float), frame
@@ -186,9 +186,6 @@ def test_bad_value_on_arrival_is_a_rig_fault(fault, kw, fragment, tmp_path) -> N
 def test_tracker_out_of_range_is_a_rig_fault(monkeypatch) -> None:
     import sys
     import types
-
-    from servo.rigs.base import RigFault
-    from servo.rigs.ndi import EMTracker
 
     class NDITracker:
         def __init__(self, settings):
@@ -290,8 +287,6 @@ def test_signal_on_the_sim_rig_exits_3_with_summary(sig, tmp_path, monkeypatch) 
 
 
 def test_dry_run_reports_nan_encoders(monkeypatch) -> None:
-    from servo.rigs.hardware import dry_run
-
     emu = ControllerEmulator()
     emu.set_fault("nan_encoders")
     srv = PtyServer(emu)

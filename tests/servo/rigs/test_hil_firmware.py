@@ -7,6 +7,7 @@ import time
 import numpy as np
 import pytest
 
+from servo.loop.run import build_rig
 from servo.rigs import protocol as P
 from servo.rigs.hil_firmware import HilWorld, SimFirmware
 from servo.world.phantom import paper_phantom
@@ -134,7 +135,6 @@ def test_a_failed_physics_step_is_a_motor_fault_and_stops_the_thread():
 def test_open_hil_runs_the_physics_thread_and_close_stops_it(tmp_path):
     from omegaconf import OmegaConf
 
-    from servo.loop.run import build_rig
     from tests.helpers.config import compose
 
     plain = OmegaConf.to_container(

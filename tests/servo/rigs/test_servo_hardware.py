@@ -18,6 +18,7 @@ from servo.rigs.camera import CameraThread, PatternCapture
 from servo.rigs.emulator import ControllerEmulator, PtyServer
 from servo.rigs.hardware import HardwareRig, dry_run
 from servo.rigs.motors import MotorLink
+from servo.rigs.ndi import EMTracker
 
 
 class FakeClock:
@@ -137,8 +138,6 @@ def _fake_ndi(monkeypatch, seen=True, opened=None):
 
 
 def test_tracker_wrapper(monkeypatch):
-    from servo.rigs.ndi import EMTracker
-
     _fake_ndi(monkeypatch)
     p, R = EMTracker({"tracker type": "aurora"}).pose()
     assert p == pytest.approx([1, 2, 3]) and R == pytest.approx(np.eye(3))

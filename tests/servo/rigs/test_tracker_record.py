@@ -3,9 +3,11 @@
 import numpy as np
 import pytest
 
+from deploy.plumbing.config import plain_config
 from servo.analysis.rig_metrics import rig_trial_metrics
-from servo.analysis.tracked_metrics import lowpass
+from servo.analysis.tracked_metrics import lowpass, tracked_navigation_metrics
 from servo.analysis.trial_metrics import NAVIGATION_KEYS, trial_metrics
+from servo.rigs.simulated import build_sim_rig
 from servo.rigs.tracker_record import (
     TRACKER_COLUMNS,
     TRUTH_COLUMNS,
@@ -70,8 +72,6 @@ def test_the_filter_is_what_makes_noisy_records_comparable():
     """Raw, the 0.28 mm EM noise dominates the speed profile (NP in the hundreds, LDLJ far
     below the clean path's); low-passed at 2 Hz, nearer the clean path (MAE within 0.1 mm; the
     jerk of the noise left below 2 Hz still dominates LDLJ: docs/servo.md)."""
-    from servo.analysis.tracked_metrics import tracked_navigation_metrics
-
     t, truth, meas, cl, _ = _trial()
     rec = lambda p: {"t": t, "x": p[:, 0], "y": p[:, 1], "z": p[:, 2]}  # noqa: E731
     clean = tracked_navigation_metrics(rec(truth), t[-1], cl, None)
@@ -85,13 +85,11 @@ def test_the_filter_is_what_makes_noisy_records_comparable():
 
 
 def test_sim_rig_records_em_noise_and_a_clean_run_has_none(tmp_path):
-    from servo.rigs.simulated import build_sim_rig
     from tests.conftest import compose
 
     for noise in (0.28, 0.0):
         cfg = compose("servo", "rig.camera.width=40", "rig.camera.height=30",
                       f"rig.tracker_noise_mm={noise}")
-        from deploy.plumbing.config import plain_config
 
         rig = build_sim_rig(plain_config(cfg.rig), "A", seed=3)
         rig.command([0.0, 0.0, 2.0])

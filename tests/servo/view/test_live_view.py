@@ -22,7 +22,7 @@ import pytest
 
 from servo.loop import signals
 from servo.loop.validate import check_view
-from servo.view.live import LiveView
+from servo.view.live import LiveView, LiveViewError
 from servo.view.recorder import OperatorView
 
 pytest.importorskip("aiohttp")
@@ -75,8 +75,6 @@ def test_state_frame_and_stop_token(live):
 
 
 def test_a_taken_port_is_one_clear_error(live):
-    from servo.view.live import LiveViewError
-
     with pytest.raises(LiveViewError, match=f"cannot serve on 127.0.0.1:{live.port}"):
         LiveView("127.0.0.1", live.port, log=lambda m: None)
 

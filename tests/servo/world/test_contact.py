@@ -7,7 +7,8 @@ import pytest
 from servo.world.contact import ContactParams, feasible_position
 from servo.world.phantom import paper_phantom
 from servo.world.render import Renderer
-from servo.world.robot import Robot, RobotParams
+from servo.world.robot import Robot, RobotParams, cc_batch, pcc_shape
+from servo.world.trajectory import TrajectoryParams, camera_trajectory
 from servo.world.world import ImpossiblePose, SimWorld
 
 TOL = 0.05
@@ -112,8 +113,6 @@ def test_impossible_start_pose_is_refused_with_a_clear_message(monkeypatch):
 
 
 def test_synthetic_views_include_the_face_and_only_possible_positions():
-    from servo.world.trajectory import TrajectoryParams, camera_trajectory
-
     ph = paper_phantom("C", seed=2)
     prm = TrajectoryParams(start_mm=(-30.0, -25.0), advance_mm=(60.0, 70.0), wall_approach_prob=1.0,
                            wall_offset_mm=6.0)
@@ -155,8 +154,6 @@ def test_contact_solve_reproduces_the_reference_trajectory():
 
 def test_piecewise_shape_is_the_chain_of_its_pieces_arcs():
     """pcc_shape (all arcs in one call) == chaining cc_batch piece by piece, bit for bit."""
-    from servo.world.robot import cc_batch, pcc_shape
-
     rng = np.random.default_rng(5)
     for lead, n, fr in [((), 4, (0.5, 1.0)), ((9,), 4, (0.5, 1.0)), ((2, 3), 2, (0.3, 0.6)),
                         ((), 1, (1.0,))]:

@@ -3,6 +3,7 @@
 import numpy as np
 import pytest
 
+from deploy.fov.shapes import scope_border
 from deploy.sources import read_image
 from lumenseg.data.augment import make_augmenter
 from lumenseg.data.format import load_dataset, read_mask
@@ -63,8 +64,6 @@ def test_augmenter_applies_realism_to_the_whole_window():
 @pytest.mark.parametrize("kind", ["circle", "octagon"])
 @pytest.mark.parametrize("radius", [0.72, 0.95])
 def test_scope_border_blackens_the_corners_and_keeps_the_center(kind, radius):
-    from deploy.fov.shapes import scope_border
-
     for shape in ((240, 320), (48, 64), (100, 100)):
         out = scope_border(shape, kind, radius)
         assert out[0, 0] and out[-1, -1] and not out[shape[0] // 2, shape[1] // 2]

@@ -4,7 +4,7 @@ import numpy as np
 
 from servo.world.phantom import paper_phantom
 from servo.world.render import Renderer
-from servo.world.robot import Robot
+from servo.world.robot import Robot, cc_tip
 from servo.world.world import SimWorld
 
 
@@ -31,8 +31,6 @@ def test_world_steps_observes_and_counts_contacts():
 def test_paper_paths_are_reachable_with_the_lumen_in_view():
     """Along A-D the tip can sit on the centreline (within the contact margin) with the lumen in
     view: a bending angle per stage position puts the 70 mm segment's tip on the path."""
-    from servo.world.robot import cc_tip
-
     thetas = np.linspace(-1.5, 1.5, 3001)
     for name in "ABCD":
         ph = paper_phantom(name)
