@@ -29,9 +29,14 @@ from pathlib import Path
 import cv2
 import numpy as np
 
+from deploy import LumenDetector
+from deploy.fov.detect import fov_of_frame
+from deploy.fov.shapes import scope_border
+from deploy.fov.tracker import FovTracker
+from deploy.sources import read_image
+from tests.helpers.fov_frames import DEGRADATIONS, KINDS, frame
+
 ROOT = Path(__file__).resolve().parents[1]
-from deploy.fov import FovTracker, fov_of_frame, scope_border  # noqa: E402
-from tests.helpers.fov_frames import DEGRADATIONS, KINDS, frame  # noqa: E402
 
 RESULTS = ROOT / "benchmarks" / "results" / "fov_borders.json"
 SIZES = ((72, 96), (240, 320), (480, 640), (1080, 1920))
@@ -83,14 +88,13 @@ def synth_repro(tmp: Path) -> dict:
     subprocess.run([sys.executable, "-c", "from lumenseg.cli import synth_main; synth_main()",
                     f"out={out}", "cases=6", "frames=40", "seed=11"], check=True, cwd=ROOT,
                    env={**os.environ, "PYTHONPATH": str(ROOT)}, stdout=subprocess.DEVNULL)
-    from deploy import LumenDetector
 
     case = json.loads((out / "synth_003" / "case.json").read_text())
     cam = case["camera"]
     det = LumenDetector("reference")
     frames = []
     for p in sorted((out / "synth_003" / "images").glob("*.png")):
-        img = cv2.imread(str(p))
+        img = read_image(p)
         true = (~scope_border(img.shape[:2], cam["border"], cam["border_radius"])).astype(np.uint8)
         d = det.update(img)
         frames.append({"frame": int(p.stem), "found": d.found, "reason": d.reason,

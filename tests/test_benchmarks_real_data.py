@@ -13,7 +13,7 @@ import pytest
 import torch
 
 from benchmarks import finetune_recipe, real_frames
-from deploy.fov import circle_fov
+from deploy.fov.shapes import circle_fov
 from lumenseg.data.format import write_case, write_dataset_json
 from lumenseg.models import build_model
 from lumenseg.training.checkpoint import save_checkpoint
@@ -140,7 +140,7 @@ def _sources() -> dict:
 
 
 def test_real_frame_labels_parse_and_lie_inside_the_declared_image():
-    from lumenseg.data.annotations import read_labelme
+    from lumenseg.data.annotations.labelme import read_labelme
 
     srcs = _sources()
     n = 0

@@ -5,52 +5,52 @@ from __future__ import annotations
 import pytest
 import yaml
 
+from deploy.decision import DecisionRule
 from deploy.plumbing.config import CONFIG_DIR
+from servo.control.jacobian import CalibrationConfig
+from servo.control.law import ControlConfig
+from servo.loop.types import LoopConfig
+from servo.rigs.simulated import build_sim_rig
+from servo.world.appearance import Artefacts
+from servo.world.contact import ContactParams
+from servo.world.robot import RobotParams
+from servo.world.trajectory import TrajectoryParams
 from tests.helpers.config import compose
 
 
 def _control(d):
-    from servo.control.law import ControlConfig
     return ControlConfig.from_dict(d)
 
 
 def _loop(d):
-    from servo.loop.types import LoopConfig
     return LoopConfig.from_dict(d)
 
 
 def _calibration(d):
-    from servo.control.jacobian import CalibrationConfig
     return CalibrationConfig.from_dict(d)
 
 
 def _decision(d):
-    from deploy.decision import DecisionRule
     return DecisionRule.from_dict(d)
 
 
 def _robot(d):
-    from servo.world.robot import RobotParams
     return RobotParams.from_dict(d)
 
 
 def _wall(d):
-    from servo.world.contact import ContactParams
     return ContactParams.from_dict(d)
 
 
 def _trajectory(d):
-    from servo.world.trajectory import TrajectoryParams
     return TrajectoryParams.from_dict(d)
 
 
 def _artefacts(d):
-    from servo.world.appearance import Artefacts
     return Artefacts.from_dict(d)
 
 
 def _sim_rig(d):
-    from servo.rigs.simulated import build_sim_rig
     robot = yaml.safe_load((CONFIG_DIR / "robot" / "default.yaml").read_text())
     cam = yaml.safe_load((CONFIG_DIR / "camera" / "default.yaml").read_text())
     cam.update(width=160, height=120)
@@ -79,9 +79,9 @@ UNKNOWN_KEYS = [
     (_calibration, {"stepp_rev": 0.1}, r"calibration config: unknown keys \['stepp_rev'\]"),
     (_decision, {"max_aera": 0.3}, "unknown key"),
     (_robot, {"bogus": 1}, "bogus"),
-    (_wall, {"stifness": 1.0}, r"phantom.wall: unknown keys \['stifness'\]"),
-    (_trajectory, {"tilt": 1.0}, r"trajectory: unknown keys \['tilt'\]"),
-    (_artefacts, {"nois_std": 0.1}, r"artefacts: unknown keys \['nois_std'\]"),
+    (_wall, {"stifness": 1.0}, r"phantom.wall config: unknown keys \['stifness'\]"),
+    (_trajectory, {"tilt": 1.0}, r"trajectory config: unknown keys \['tilt'\]"),
+    (_artefacts, {"nois_std": 0.1}, r"artefacts config: unknown keys \['nois_std'\]"),
     (_sim_rig, {"latncy_s": 0.1}, "unknown keys"),
     (_perturb, {"noise": 1}, "collect.perturb: unknown keys"),
     (_augment, {"rotate": 5}, "unknown keys"),
