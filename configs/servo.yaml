@@ -47,7 +47,8 @@ register:                # task=register (servo.experiments.registration): EM tr
 calibration:             # model-less Jacobian (servo.control.jacobian.CalibrationConfig)
   step_rev: 0.03         # half span of the central difference (rev), > backlash_rev
   backlash_rev: 0.01     # take-up move before measuring (rev)
-  speed_rev_s: 0.25
+  speed_rev_s: 0.25      # motor speed limit of the calibration moves (rev/s)
+  move_gain_per_s: 7.0   # calibration moves: qdot = gain x position error (1/s; 0.7 of the error per 0.1 s tick)
   settle_s: 0.4
   n_avg: 5               # detections averaged per point
   noise_k: 4.0           # reject motion below noise_k x standard error
@@ -63,7 +64,7 @@ loop:                    # servo.loop.types.LoopConfig
   max_time_s: 400.0
   on_timeout: abort      # abort | done
   insertion: true
-  lost_frames: 3         # consecutive misses -> LOST
+  lost_s: 0.3            # misses of fresh frames for this long (s; 3 ticks at 10 Hz) -> LOST
   lost_policy: wait      # wait | retract
   lost_timeout_s: 5.0
   retract_speed: 1.0     # mm/s

@@ -21,6 +21,7 @@ class CalibrationConfig:
     step_rev: float = bounded(0.03, 0.0, lo_open=True)           # h, half the central-difference span (rev); > backlash_rev
     backlash_rev: float = bounded(0.01, 0.0)       # take-up move before the first measuring point (rev)
     speed_rev_s: float = bounded(0.25, 0.0, lo_open=True)        # motor speed during calibration moves (rev/s)
+    move_gain_per_s: float = bounded(7.0, 0.0, lo_open=True)     # calibration moves: qdot = gain x position error (1/s), clipped to speed_rev_s
     settle_s: float = bounded(0.4, 0.0)            # wait after each move (s)
     n_avg: int = bounded(5, 1, integer=True)                   # detections averaged per point
     noise_k: float = bounded(4.0, 0.0)             # reject |ds| < noise_k x standard error of the difference
@@ -58,10 +59,11 @@ class CalibrationResult:
 
 
 class JacobianCalibrator:
-    """Step-wise calibration; call ``step`` once per control tick until ``done``."""
+    """Step-wise calibration; call ``step`` once per control tick until ``done``. Its settings
+    are per second (speeds, gain, waits), so the tick's rate does not change the moves."""
 
-    def __init__(self, cfg: CalibrationConfig, dt: float, q0: np.ndarray, n_motors: int = 2):
-        self.cfg, self.dt = cfg, float(dt)
+    def __init__(self, cfg: CalibrationConfig, q0: np.ndarray, n_motors: int = 2):
+        self.cfg = cfg
         self.q_ref = np.asarray(q0, dtype=float).copy()
         self.n = n_motors
         self.motor, self.h, self.tries = 0, cfg.step_rev, 0
@@ -106,7 +108,8 @@ class JacobianCalibrator:
             if t - self._t_phase > self.cfg.move_timeout_s:
                 return self._fail(f"motor {i + 1} did not reach {kind[1]:.3f} rev within "
                                   f"{self.cfg.move_timeout_s} s (stalled?)")
-            qdot[i] = float(np.clip(0.7 * err / self.dt, -self.cfg.speed_rev_s, self.cfg.speed_rev_s))
+            qdot[i] = float(np.clip(self.cfg.move_gain_per_s * err, -self.cfg.speed_rev_s,
+                                    self.cfg.speed_rev_s))
             return qdot
         if kind[0] == "settle":
             return self._next(t) if t - self._t_phase >= self.cfg.settle_s else qdot

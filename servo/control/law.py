@@ -193,7 +193,7 @@ class Controller:
             v = v - self._cont_v0 * np.exp(-self._cont_t / c.continuity_tau_s)
             self._cont_t += self.dt
         if c.smoothing_tau_s > 0:
-            a = min(1.0, self.dt / c.smoothing_tau_s)
+            a = 1.0 - np.exp(-self.dt / c.smoothing_tau_s)  # exact for a held input: rate-independent
             self.v_filt = self.v_filt + a * (v - self.v_filt)
             v = self.v_filt
         return v

@@ -51,6 +51,7 @@ class ServoLoop:
                                 loop.stall_ratio, self.dt)
         self._prev_center = None          # (raw centre, q) of the last CENTER tick with a detection
         self._miss = 0
+        self.lost_after = loop.lost_ticks()   # misses of fresh frames that make the lumen LOST
         self._t_lost = 0.0
         self._q_lost = 0.0
         self._last_t_frame: float | None = None
@@ -137,7 +138,7 @@ class ServoLoop:
         if self.J0 is not None:
             self._set_jacobian(self.J0, {"J": self.J0.tolist(), "ok": True, "reason": "given"})
         else:
-            self.calibrator = JacobianCalibrator(self.kcfg, self.dt, self.rig.joints())
+            self.calibrator = JacobianCalibrator(self.kcfg, self.rig.joints())
             self.state = State.CALIBRATE
 
     def _set_jacobian(self, J: np.ndarray, info: dict) -> None:
@@ -261,9 +262,9 @@ class ServoLoop:
 
     def _tracking(self, t: float, q: np.ndarray, det, fresh: bool,
                   found: bool) -> tuple[np.ndarray, str]:
-        """CENTER / ADVANCE: LOST after ``lost_frames`` misses; hold on a miss; else advance
+        """CENTER / ADVANCE: LOST after ``loop.lost_s`` of misses; hold on a miss; else advance
         when the insertion gate allows it, or bend towards the centre."""
-        if self._miss >= self.cfg.lost_frames:
+        if self._miss >= self.lost_after:
             self.state, self._t_lost, self._q_lost = State.LOST, t, float(q[2])
             return np.zeros(3), f"lumen lost ({self._miss} frames)"
         if not found:  # stale frame or a single miss: hold still, never advance blind

@@ -37,7 +37,7 @@ class LoopConfig:
     max_time_s: float = bounded(400.0, 0.0, lo_open=True)        # then on_timeout
     on_timeout: str = bounded("abort", choices=("abort", "done"))        # abort | done (the centring task ends on time)
     insertion: bool = True           # False: centre only (centring task)
-    lost_frames: int = bounded(3, 1, integer=True)             # consecutive misses that make the lumen LOST
+    lost_s: float = bounded(0.3, 0.0, lo_open=True)             # consecutive misses this long (s; 3 ticks at 10 Hz) make the lumen LOST
     lost_policy: str = bounded("wait", choices=("wait", "retract"))        # wait | retract (stage backwards, slowly)
     lost_timeout_s: float = bounded(5.0, 0.0, lo_open=True)      # LOST for longer: ABORT
     retract_speed: float = bounded(1.0, 0.0)       # mm/s
@@ -58,6 +58,10 @@ class LoopConfig:
     def __post_init__(self) -> None:
         check_fields(self, "loop")
         check_section("loop.jacobian_update", self.jacobian_update, JACOBIAN_UPDATE)
+
+    def lost_ticks(self) -> int:
+        """``lost_s`` in ticks of the loop (at least 1; 3 at 10 Hz)."""
+        return max(1, round(self.lost_s * self.rate_hz))
 
 
 @dataclass

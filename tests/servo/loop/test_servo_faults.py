@@ -228,7 +228,7 @@ CONFIG_FAULTS = [
     ("controller.gain=-1", "controller.gain=-1"),
     ("controller.qdot_max=[nan,nan,nan]", "controller.qdot_max[0]=nan: expected a finite"),
     ("loop.stale_frame_s=nan", "loop.stale_frame_s=nan"),
-    ("loop.lost_frames=0", "loop.lost_frames=0"),
+    ("loop.lost_s=0", "loop.lost_s=0"),
     ("calibration.n_avg=0", "calibration.n_avg=0"),
     ("rig.drop_prob=2", "rig.drop_prob=2"),
     ("J=[[1,2]]", "J=[[1, 2]]"),
