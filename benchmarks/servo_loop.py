@@ -1,14 +1,23 @@
-"""Real-time factor of the simulated servo loop and its per-step time split.
+"""Real-time factor of the servo loop, its per-step time split, and its tick period.
 
     OMP_NUM_THREADS=1 .venv/bin/python benchmarks/servo_loop.py [--model MODEL_DIR] [--path A]
+        [--rig sim|hil] [--rate HZ] [--max-time S]
 
 One navigation trial (path A by default, opening -> goal plane, default sim rig: 320x240 camera,
 10 Hz) steered by the oracle detector, so the trajectory does not depend on a trained network.
 With --model (an export folder) the control uses that network instead; without it an untrained
 ensemble (random init, 256x256, exported like lumenseg-export does) runs as a shadow detector on
 every frame, so its cost is in the split. Split per control step: render (camera frame),
-detect (oracle moments + ONNX), physics (world stepping), control (the rest of the tick).
-Writes benchmarks/results/servo_loop.json.
+detect (oracle moments + ONNX), physics (world stepping), control (the rest of the tick; sim
+only: on the HIL bench rendering and physics run in the emulator's threads).
+
+Per tick (issue 29): ``tick_period_ms`` (between tick starts on the rig's clock: simulated time
+on the sim rig, the bench clock (real time) on the HIL rig) and ``tick_work_ms`` (wall time from
+the frame read to the command sent), p50/p95/p99/max; ``overruns``: ticks whose work took longer
+than the period (the next tick starts late) and periods over 1.5x the nominal one (a slot
+missed). ``--rig hil`` runs the real HardwareRig code path against the emulated devices in real
+time on the same cores (``--max-time``: bench seconds, then the run ends DONE).
+Writes benchmarks/results/servo_loop.json (or --out).
 """
 
 from __future__ import annotations
@@ -20,6 +29,8 @@ import platform
 import tempfile
 import time
 from pathlib import Path
+
+import numpy as np
 
 RESULTS = Path(__file__).resolve().parent / "results" / "servo_loop.json"
 
@@ -57,6 +68,43 @@ def untrained_ensemble(folder: Path, size: int = 256) -> Path:
     return folder
 
 
+def time_ticks(rig, ticks: dict) -> None:
+    """Record each tick's work (s, wall): from ``rig.read_frame`` (a tick's first call) to the
+    ``rig.command`` that ends it (reads without a command, e.g. the start-up rate check, drop)."""
+    read, command = rig.read_frame, rig.command
+
+    def timed_read(*a, **k):
+        ticks["start"] = time.perf_counter()
+        return read(*a, **k)
+
+    def timed_command(*a, **k):
+        out = command(*a, **k)
+        if ticks["start"] is not None:
+            ticks["work"].append(time.perf_counter() - ticks["start"])
+            ticks["start"] = None
+        return out
+
+    rig.read_frame, rig.command = timed_read, timed_command
+
+
+def _pcts(x_s: np.ndarray) -> dict:
+    if x_s.size == 0:
+        return {}
+    p = np.percentile(1000.0 * x_s, [50, 95, 99])
+    return {"p50": float(p[0]), "p95": float(p[1]), "p99": float(p[2]),
+            "max": float(1000.0 * x_s.max()), "n": int(x_s.size)}
+
+
+def tick_stats(t_rig: np.ndarray, work_s: np.ndarray, period_s: float) -> dict:
+    """Tick period (between tick starts, rig clock) and tick work (wall) percentiles (ms), and
+    the overruns: work longer than the period, periods over 1.5x the nominal one."""
+    periods = np.diff(t_rig)
+    return {"period_nominal_ms": 1000.0 * period_s, "tick_period_ms": _pcts(periods),
+            "tick_work_ms": _pcts(work_s),
+            "overruns": {"work_over_period": int(np.sum(work_s > period_s)),
+                         "period_over_1.5x": int(np.sum(periods > 1.5 * period_s))}}
+
+
 def main(argv: list[str] | None = None) -> int:
     from hydra import compose, initialize_config_dir
 
@@ -65,25 +113,38 @@ def main(argv: list[str] | None = None) -> int:
     from deploy.plumbing.fileio import write_json_atomic
     from servo.loop.detection import OracleDetector
     from servo.loop.run import build_rig, run_loop
+    from servo.loop.telemetry import read_telemetry
 
     p = argparse.ArgumentParser(description=__doc__.split("\n\n")[0])
     p.add_argument("--model", type=Path, default=None, help="export folder to steer with")
     p.add_argument("--path", default="A")
     p.add_argument("--threads", type=int, default=1)
     p.add_argument("--size", type=int, default=256, help="input size of the untrained ensemble")
+    p.add_argument("--rig", choices=("sim", "hil"), default="sim")
+    p.add_argument("--rate", type=float, default=None, help="loop.rate_hz (default: the config's)")
+    p.add_argument("--max-time", type=float, default=None, help="loop.max_time_s, then DONE")
     p.add_argument("--overrides", nargs="*", default=[], help="extra servo config overrides")
     p.add_argument("--out", type=Path, default=RESULTS)
     a = p.parse_args(argv)
+    extra = [f"rig={a.rig}"]
+    if a.rate is not None:
+        extra.append(f"loop.rate_hz={a.rate:g}")
+    if a.max_time is not None:
+        extra += [f"loop.max_time_s={a.max_time:g}", "loop.on_timeout=done"]
     with initialize_config_dir(config_dir=str(CONFIG_DIR), version_base="1.3"):
-        cfg = compose("servo", overrides=["detector=oracle", f"phantom_id={a.path}", *a.overrides])
+        cfg = compose("servo", overrides=["detector=oracle", f"phantom_id={a.path}", *extra,
+                                          *a.overrides])
     plain = plain_config(cfg)
     acc: dict = {}
+    ticks: dict = {"start": None, "work": []}
     with tempfile.TemporaryDirectory(prefix="lumenseg-servo-bench-") as tmp:
         model_dir = a.model or untrained_ensemble(Path(tmp) / "ensemble", a.size)
         onnx = LumenDetector(model_dir, threads=a.threads)
         rig = build_rig(plain, a.path, 0)
-        rig.read_frame = Timed(rig.read_frame, acc, "render")
-        rig.clock._advance = Timed(rig.clock._advance, acc, "physics")
+        time_ticks(rig, ticks)
+        if a.rig == "sim":
+            rig.read_frame = Timed(rig.read_frame, acc, "render")
+            rig.clock._advance = Timed(rig.clock._advance, acc, "physics")
         if a.model is None:
             oracle = OracleDetector(rig.ground_truth_mask)
 
@@ -97,22 +158,33 @@ def main(argv: list[str] | None = None) -> int:
             det = onnx
         det.update = Timed(det.update, acc, "detect")
         t0 = time.perf_counter()
-        res = run_loop(plain, rig, Path(tmp) / "telemetry.csv", 0, detector=det)
+        try:
+            res = run_loop(plain, rig, Path(tmp) / "telemetry.csv", 0, detector=det)
+        finally:
+            if callable(getattr(rig, "close", None)):
+                rig.close()
         wall = time.perf_counter() - t0
+        t_rig = read_telemetry(Path(tmp) / "telemetry.csv")["t"][:-1]  # the last row: the end
     steps = max(res.steps - 1, 1)
     split = {k: 1000.0 * v / steps for k, v in acc.items()}
-    split["control"] = 1000.0 * wall / steps - sum(split.values())
+    if a.rig == "sim":
+        split["control"] = 1000.0 * wall / steps - sum(split.values())
+    period_s = 1.0 / float(plain["loop"]["rate_hz"])
     out = {"path": a.path, "outcome": res.state.value, "reason": res.reason,
            "steering": "model" if a.model else "oracle (untrained ensemble as shadow detector)",
            "model": str(a.model) if a.model else f"ensemble {a.size}x{a.size} random init",
            "camera": list(rig.frame_wh), "rate_hz": plain["loop"]["rate_hz"],
            "sim_time_s": res.t_end, "wall_time_s": wall, "realtime_factor": res.t_end / wall,
-           "steps": res.steps, "per_step_ms": split, "threads": a.threads,
+           "steps": res.steps, "per_step_ms": split, "threads": a.threads, "rig": a.rig,
+           **tick_stats(np.asarray(t_rig, dtype=float), np.asarray(ticks["work"]), period_s),
            "machine": {"cpu_count": os.cpu_count(), "platform": platform.platform(),
                        "loadavg": os.getloadavg()}}
     runs = json.loads(a.out.read_text()).get("runs", []) if a.out.is_file() else []
-    key = (out["model"], out["path"], tuple(out["camera"]), a.threads)
-    runs = [r for r in runs if (r["model"], r["path"], tuple(r["camera"]), r["threads"]) != key]
+    def key(r: dict) -> tuple:
+        return (r["model"], r["path"], tuple(r["camera"]), r["threads"], r.get("rig", "sim"),
+                r["rate_hz"])
+
+    runs = [r for r in runs if key(r) != key(out)]
     write_json_atomic(a.out, {"runs": runs + [out]}, sort_keys=False)
     print(json.dumps(out, indent=2))
     return 0 if res.state.value == "DONE" else 1

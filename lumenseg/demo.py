@@ -126,7 +126,8 @@ def write_report(runs: Path, data: Path, evaluation: Path, export: Path, nav: Pa
         f"- {_link(runs, evaluation, 'evaluation report (table, Kruskal-Wallis, paired tests)')}",
         f"- {_link(runs, ev / 'dsc_boxplot.png', 'DSC box plot')}",
         f"- {_link(runs, ev / 'overlays.png', 'overlays of test frames')}",
-        f"- {_link(runs, runs / 'cv', 'cross-validation summary')}", "",
+        (f"- {_link(runs, runs / 'cv', 'cross-validation summary')}"
+         if (runs / "cv").exists() else "- cross-validation: not run (ablate.cv=false)"), "",
         f"![DSC]({os.path.relpath(ev / 'dsc_boxplot.png', runs)})", "",
         "## Exported model", "",
         f"- {_link(runs, export / 'manifest.json', 'manifest.json (parity-checked ONNX)')}", "",

@@ -11,8 +11,8 @@ from tests.helpers.config import compose
 TOY = [
     "synth.cases=5", "synth.frames=6",
     "synth.overrides=['test_cases=1','camera.width=64','camera.height=48']",
-    "ablate_overrides=['experiment=demo','data.image_size=32','model.filters=[4,8]',"
-    "'train.max_epochs=1','data.augment.enabled=false','ablate.parallel=1']",
+    "ablate_overrides=['experiment=demo','ablate.cv=false','data.image_size=32',"
+    "'model.filters=[4,8]','train.max_epochs=1','data.augment.enabled=false','ablate.parallel=1']",
     "servo.paths=[A]", "servo.detectors=[oracle]",  # a 1-epoch toy net finds no lumen
     "servo.reference=false",
     "servo.overrides=['rig.camera.width=64','rig.camera.height=48','experiments.max_time_s=20','detector=oracle','experiments.workers=1']",
@@ -35,6 +35,7 @@ def test_demo_end_to_end_at_toy_size(tmp_path, capsys):
         assert (runs / rel).is_file(), rel
     text = report.read_text()
     assert "(missing" not in text and "Navigation task" in text
+    assert "cross-validation: not run" in text and not (runs / "cv").exists()  # the demo's default
     capsys.readouterr()
     run_demo(cfg)  # everything is there now: the steps say so and skip
     out = capsys.readouterr().out
