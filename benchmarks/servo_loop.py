@@ -108,6 +108,7 @@ def tick_stats(t_rig: np.ndarray, work_s: np.ndarray, period_s: float) -> dict:
 def main(argv: list[str] | None = None) -> int:
     from hydra import compose, initialize_config_dir
 
+    import servo.loop.run as servo_run
     from deploy import LumenDetector
     from deploy.plumbing.config import CONFIG_DIR, plain_config
     from deploy.plumbing.fileio import write_json_atomic
@@ -137,6 +138,17 @@ def main(argv: list[str] | None = None) -> int:
     plain = plain_config(cfg)
     acc: dict = {}
     ticks: dict = {"start": None, "work": []}
+    rate_check: dict = {}
+    check = servo_run.check_detector_rate
+
+    def measured_check(rig, detector, rate_hz, *x, **k):  # measure the loop even where refused
+        try:
+            p90 = check(rig, detector, rate_hz, *x, **k)
+            rate_check.update(p90_ms=None if p90 is None else 1000.0 * p90, refused=None)
+        except ValueError as e:
+            rate_check.update(refused=str(e))
+
+    servo_run.check_detector_rate = measured_check
     with tempfile.TemporaryDirectory(prefix="lumenseg-servo-bench-") as tmp:
         model_dir = a.model or untrained_ensemble(Path(tmp) / "ensemble", a.size)
         onnx = LumenDetector(model_dir, threads=a.threads)
@@ -176,6 +188,7 @@ def main(argv: list[str] | None = None) -> int:
            "camera": list(rig.frame_wh), "rate_hz": plain["loop"]["rate_hz"],
            "sim_time_s": res.t_end, "wall_time_s": wall, "realtime_factor": res.t_end / wall,
            "steps": res.steps, "per_step_ms": split, "threads": a.threads, "rig": a.rig,
+           "rate_check": rate_check,   # servo/loop/rate.py's start-up check (real-time rigs)
            **tick_stats(np.asarray(t_rig, dtype=float), np.asarray(ticks["work"]), period_s),
            "machine": {"cpu_count": os.cpu_count(), "platform": platform.platform(),
                        "loadavg": os.getloadavg()}}

@@ -28,7 +28,7 @@ runs: null               # task=report: an experiment folder (or its telemetry/ 
 operator_auto: false     # rig=hardware: answer every operator prompt automatically (unattended)
 view:                    # the operator's view (servo.view): an MP4 per trial and the live browser page
   video: auto            # <trial>.mp4 / run.mp4 (contour, centre, delta and delta_c circles, state, command): true | false | auto (on for rig=hardware|hil and task=run, off for the sim bench's experiments)
-  fps: 10.0              # the MP4's frame rate (one frame per control tick)
+  fps: null              # the MP4's frame rate; null = loop.rate_hz (one frame per control tick: real-time playback)
   live: false            # serve the live page (camera + overlay, state, command, plots of rho / e_z / force, STOP); needs aiohttp (the live extra)
   host: 127.0.0.1        # the live page's bind address; anything but loopback only when set here explicitly
   port: 8765             # the live page's port (0: any free port); the URL and STOP token are printed on the console

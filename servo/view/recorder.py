@@ -164,5 +164,6 @@ def make_view(plain: dict, rig, path: Path | None, live=None) -> OperatorView | 
         return None
     ctrl, _ = split_controller(plain["controller"])
     d = scaled_px(ctrl.delta_px, rig.frame_wh[0])
-    return OperatorView(path, float(plain["view"]["fps"]), rig.frame_wh, d,
+    fps = plain["view"].get("fps") or plain["loop"]["rate_hz"]   # null: one frame per tick
+    return OperatorView(path, float(fps), rig.frame_wh, d,
                         ctrl.delta_c_ratio * d, live=live)
