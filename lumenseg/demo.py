@@ -69,7 +69,7 @@ def run_demo(cfg: DictConfig) -> Path:
     times["check"] = _run("check data", [_script("lumenseg-data"), "check", str(data)])
 
     report = runs / "evaluation" / "report.md"
-    times["ablate"] = _run("ablation: CV -> retrain -> ensemble -> evaluate", [
+    times["ablate"] = _run("ablation: [CV ->] train SF, MF -> ensemble -> evaluate", [
         _script("lumenseg-ablate"), *cfg.ablate_overrides, *common, f"data.root={data}"])
 
     export = runs / "export" / "ensemble"
