@@ -13,7 +13,9 @@ only: on the HIL bench rendering and physics run in the emulator's threads).
 
 Per tick (issue 29): ``tick_period_ms`` (between tick starts on the rig's clock: simulated time
 on the sim rig, the bench clock (real time) on the HIL rig) and ``tick_work_ms`` (wall time from
-the frame read to the command sent), p50/p95/p99/max; ``overruns``: ticks whose work took longer
+the frame read to the command sent), p50/p95/p99/max, ``tick_process_cpu_ms`` (the process's
+CPU time over the same span, every thread: what the tick costs without other jobs' load, the
+emulator's threads included on the HIL rig); ``overruns``: ticks whose work took longer
 than the period (the next tick starts late) and periods over 1.5x the nominal one (a slot
 missed). ``--rig hil`` runs the real HardwareRig code path against the emulated devices in real
 time on the same cores (``--max-time``: bench seconds, then the run ends DONE).
@@ -72,15 +74,17 @@ def time_ticks(rig, ticks: dict) -> None:
     """Record each tick's work (s, wall): from ``rig.read_frame`` (a tick's first call) to the
     ``rig.command`` that ends it (reads without a command, e.g. the start-up rate check, drop)."""
     read, command = rig.read_frame, rig.command
+    ticks.setdefault("cpu", [])
 
     def timed_read(*a, **k):
-        ticks["start"] = time.perf_counter()
+        ticks["start"] = (time.perf_counter(), time.process_time())
         return read(*a, **k)
 
     def timed_command(*a, **k):
         out = command(*a, **k)
         if ticks["start"] is not None:
-            ticks["work"].append(time.perf_counter() - ticks["start"])
+            ticks["work"].append(time.perf_counter() - ticks["start"][0])
+            ticks["cpu"].append(time.process_time() - ticks["start"][1])
             ticks["start"] = None
         return out
 
@@ -95,12 +99,16 @@ def _pcts(x_s: np.ndarray) -> dict:
             "max": float(1000.0 * x_s.max()), "n": int(x_s.size)}
 
 
-def tick_stats(t_rig: np.ndarray, work_s: np.ndarray, period_s: float) -> dict:
-    """Tick period (between tick starts, rig clock) and tick work (wall) percentiles (ms), and
-    the overruns: work longer than the period, periods over 1.5x the nominal one."""
+def tick_stats(t_rig: np.ndarray, work_s: np.ndarray, period_s: float,
+               cpu_s: np.ndarray | None = None) -> dict:
+    """Tick period (between tick starts, rig clock) and tick work (wall) percentiles (ms), the
+    process CPU time used during each tick's work (all its threads: on a shared machine, what
+    the tick would cost with the cores to itself), and the overruns: work longer than the
+    period, periods over 1.5x the nominal one."""
     periods = np.diff(t_rig)
     return {"period_nominal_ms": 1000.0 * period_s, "tick_period_ms": _pcts(periods),
             "tick_work_ms": _pcts(work_s),
+            "tick_process_cpu_ms": _pcts(np.asarray([] if cpu_s is None else cpu_s)),
             "overruns": {"work_over_period": int(np.sum(work_s > period_s)),
                          "period_over_1.5x": int(np.sum(periods > 1.5 * period_s))}}
 
@@ -189,7 +197,8 @@ def main(argv: list[str] | None = None) -> int:
            "sim_time_s": res.t_end, "wall_time_s": wall, "realtime_factor": res.t_end / wall,
            "steps": res.steps, "per_step_ms": split, "threads": a.threads, "rig": a.rig,
            "rate_check": rate_check,   # servo/loop/rate.py's start-up check (real-time rigs)
-           **tick_stats(np.asarray(t_rig, dtype=float), np.asarray(ticks["work"]), period_s),
+           **tick_stats(np.asarray(t_rig, dtype=float), np.asarray(ticks["work"]), period_s,
+                        np.asarray(ticks["cpu"])),
            "machine": {"cpu_count": os.cpu_count(), "platform": platform.platform(),
                        "loadavg": os.getloadavg()}}
     runs = json.loads(a.out.read_text()).get("runs", []) if a.out.is_file() else []
