@@ -91,6 +91,23 @@ def time_ticks(rig, ticks: dict) -> None:
     rig.read_frame, rig.command = timed_read, timed_command
 
 
+def detector_cost(detector, frame: np.ndarray, n: int = 30) -> dict:
+    """``detector.update`` on one frame ``n`` times (after 3 warm-up calls): wall and process
+    CPU time (ms; the CPU time counts every thread, so it is what the update costs without other
+    jobs' load). The detector is reset afterwards."""
+    for _ in range(3):
+        detector.update(frame)
+    wall, cpu = [], []
+    for _ in range(n):
+        t0, c0 = time.perf_counter(), time.process_time()
+        detector.update(frame)
+        wall.append(time.perf_counter() - t0)
+        cpu.append(time.process_time() - c0)
+    if hasattr(detector, "reset"):
+        detector.reset()
+    return {"wall_ms": _pcts(np.asarray(wall)), "process_cpu_ms": _pcts(np.asarray(cpu))}
+
+
 def _pcts(x_s: np.ndarray) -> dict:
     if x_s.size == 0:
         return {}
@@ -161,6 +178,13 @@ def main(argv: list[str] | None = None) -> int:
         model_dir = a.model or untrained_ensemble(Path(tmp) / "ensemble", a.size)
         onnx = LumenDetector(model_dir, threads=a.threads)
         rig = build_rig(plain, a.path, 0)
+        frame = None
+        for _ in range(500):   # the HIL camera thread delivers its first frame after a moment
+            frame = rig.read_frame()[1]
+            if frame is not None:
+                break
+            time.sleep(0.01)
+        cost = detector_cost(onnx, frame) if frame is not None else {}
         time_ticks(rig, ticks)
         if a.rig == "sim":
             rig.read_frame = Timed(rig.read_frame, acc, "render")
@@ -197,6 +221,7 @@ def main(argv: list[str] | None = None) -> int:
            "sim_time_s": res.t_end, "wall_time_s": wall, "realtime_factor": res.t_end / wall,
            "steps": res.steps, "per_step_ms": split, "threads": a.threads, "rig": a.rig,
            "rate_check": rate_check,   # servo/loop/rate.py's start-up check (real-time rigs)
+           "detector_update": cost,    # the network alone on a camera frame of the rig
            **tick_stats(np.asarray(t_rig, dtype=float), np.asarray(ticks["work"]), period_s,
                         np.asarray(ticks["cpu"])),
            "machine": {"cpu_count": os.cpu_count(), "platform": platform.platform(),
