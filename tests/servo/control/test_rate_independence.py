@@ -73,7 +73,7 @@ def _settling(tmp: Path, rate_hz: float, window: int) -> tuple[np.ndarray, np.nd
     """Centring from 50 px off with J_hat exact (huber well): times (s), true distance (px)."""
     rig = LinearRig(J_TRUE, s0=(79.5 + 40.0, 59.5 - 30.0))
     lp = ServoLoop(rig, OracleDetector(rig.ground_truth_mask, window=window), ControlConfig(),
-                   LoopConfig(rate_hz=rate_hz, insertion=False, max_time_s=25, on_timeout="done"),
+                   LoopConfig(rate_hz=rate_hz, insertion=False, max_time_s=12, on_timeout="done"),
                    telemetry_path=tmp, J=J_TRUE)
     assert lp.run().state == State.DONE
     tel = read_telemetry(tmp)
