@@ -28,7 +28,7 @@ runs: null               # task=report: an experiment folder (or its telemetry/ 
 operator_auto: false     # rig=hardware: answer every operator prompt automatically (unattended)
 view:                    # the operator's view (servo.view): an MP4 per trial and the live browser page
   video: auto            # <trial>.mp4 / run.mp4 (contour, centre, delta and delta_c circles, state, command): true | false | auto (on for rig=hardware|hil and task=run, off for the sim bench's experiments)
-  fps: 10.0              # the MP4's frame rate (one frame per control tick)
+  fps: null              # the MP4's frame rate; null = loop.rate_hz (one frame per control tick: real-time playback)
   live: false            # serve the live page (camera + overlay, state, command, plots of rho / e_z / force, STOP); needs aiohttp (the live extra)
   host: 127.0.0.1        # the live page's bind address; anything but loopback only when set here explicitly
   port: 8765             # the live page's port (0: any free port); the URL and STOP token are printed on the console
@@ -47,7 +47,8 @@ register:                # task=register (servo.experiments.registration): EM tr
 calibration:             # model-less Jacobian (servo.control.jacobian.CalibrationConfig)
   step_rev: 0.03         # half span of the central difference (rev), > backlash_rev
   backlash_rev: 0.01     # take-up move before measuring (rev)
-  speed_rev_s: 0.25
+  speed_rev_s: 0.25      # motor speed limit of the calibration moves (rev/s)
+  move_gain_per_s: 7.0   # calibration moves: qdot = gain x position error (1/s; 0.7 of the error per 0.1 s tick)
   settle_s: 0.4
   n_avg: 5               # detections averaged per point
   noise_k: 4.0           # reject motion below noise_k x standard error
@@ -63,7 +64,7 @@ loop:                    # servo.loop.types.LoopConfig
   max_time_s: 400.0
   on_timeout: abort      # abort | done
   insertion: true
-  lost_frames: 3         # consecutive misses -> LOST
+  lost_s: 0.3            # misses of fresh frames for this long (s; 3 ticks at 10 Hz) -> LOST
   lost_policy: wait      # wait | retract
   lost_timeout_s: 5.0
   retract_speed: 1.0     # mm/s
