@@ -3,7 +3,8 @@
 The images are not in this repository; ``sources.json`` names, per source, the GitHub repository,
 the commit, the folder and, per frame, the git blob id (and, for a frame of an animated GIF, its
 index and crop). This script reads each frame from a git
-directory of that repository at that commit, checks the blob id, writes the frames under their
+directory of that repository at that commit, checks the blob id (a frame may be a crop of a still,
+``crop`` x, y, w, h px: a thumbnail in a screenshot), writes the frames under their
 evaluation names (``<source>-<file stem>_0.<ext>``, one frame = one case for the importer) into
 ``OUT/images/<split>/`` and, with ``--import``, imports each split with our labelme labels
 (``lumenseg-data import labelme ... --empty empty --no-fov``: our labels as drawn, not cut by
@@ -112,8 +113,31 @@ def read_frames(name: str, src: dict, gitdir: Path) -> dict[str, bytes]:
             raise FetchError(f"{gitdir}: {src['path']}{fr['file']} is blob {blob}, sources.json "
                              f"says {fr['blob']} ({name})")
         data = _git(gitdir, "cat-file", "blob", blob)
-        out[out_name] = data if "gif_frame" not in fr else gif_frame(data, fr, f"{name} {spec}")
+        if "gif_frame" in fr:
+            out[out_name] = gif_frame(data, fr, f"{name} {spec}")
+        elif "crop" in fr:
+            out[out_name] = still_crop(data, fr, f"{name} {spec}")
+        else:
+            out[out_name] = data
     return out
+
+
+def still_crop(data: bytes, fr: dict, where: str) -> bytes:
+    """The part ``fr["crop"]`` (x, y, w, h px) of a still image (a thumbnail in a screenshot), as
+    PNG bytes; it must lie inside the image and be the declared width x height."""
+    import cv2
+    import numpy as np
+
+    img = cv2.imdecode(np.frombuffer(data, np.uint8), cv2.IMREAD_COLOR)
+    if img is None:
+        raise FetchError(f"{where}: not a readable image")
+    x, y, w, h = (int(v) for v in fr["crop"])
+    if x < 0 or y < 0 or x + w > img.shape[1] or y + h > img.shape[0]:
+        raise FetchError(f"{where}: crop {fr['crop']} outside the {img.shape[1]}x{img.shape[0]} "
+                         "px image")
+    if (w, h) != (fr["width"], fr["height"]):
+        raise FetchError(f"{where}: crop {w}x{h} px, sources.json says {fr['width']}x{fr['height']}")
+    return cv2.imencode(".png", img[y:y + h, x:x + w])[1].tobytes()
 
 
 def gif_frame(data: bytes, fr: dict, where: str) -> bytes:
