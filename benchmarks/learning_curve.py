@@ -15,7 +15,10 @@ Scores are on ``--heldout`` (never trained on, and no choice of this script read
 frame: DSC, centre error (px and % of the frame width; frames where the model finds nothing have
 none and count against the found rate), found rate (a non-empty mask on a frame with a lumen).
 A point needing more frames than the tuning split holds is reported as missing and the curve
-stops there. Writes JSON to ``--out`` after every training, so an interrupted run keeps its points.
+stops there. Writes JSON to ``--out`` after every training, so an interrupted run keeps its points;
+``--resume`` keeps the points already in ``--out`` (same tuning frames, order and schedule, else
+exit 2) and trains only the others, in the order of ``--points`` (e.g. ``100,50,25,10``: the
+largest first on a busy machine).
 """
 
 from __future__ import annotations
@@ -172,6 +175,19 @@ def rescore(out: Path, heldout: Path) -> int:
     return 0
 
 
+RESUME_KEYS = ("tuning", "tuning_frames", "order", "steps", "batch_size", "lr", "recipe")
+
+
+def resumed_points(doc: dict, prev: dict, where: Path) -> list[dict]:
+    """The points of an earlier run ``prev`` of the same curve as ``doc`` (same ``RESUME_KEYS``);
+    a ValueError naming the first key that differs otherwise."""
+    for k in RESUME_KEYS:
+        if prev.get(k) != doc[k]:
+            raise ValueError(f"--resume {where}: its {k!r} differs from this run's "
+                             f"({str(prev.get(k))[:60]!r} vs {str(doc[k])[:60]!r})")
+    return list(prev.get("points", []))
+
+
 def write(out: Path, doc: dict) -> None:
     from deploy.plumbing.fileio import write_json_atomic
 
@@ -192,6 +208,8 @@ def main(argv: list[str] | None = None) -> int:
     ap.add_argument("--rescore", action="store_true",
                     help="train nothing: score every point of --out again on --heldout (all "
                          "points on the same frames when the held-out set grew during a run)")
+    ap.add_argument("--resume", action="store_true",
+                    help="keep the points already in --out (same curve) and train only the others")
     a = ap.parse_args(argv)
     if a.rescore:
         return rescore(a.out, a.heldout)
@@ -215,6 +233,17 @@ def main(argv: list[str] | None = None) -> int:
                                                      "scratch": a.lr_scratch},
            "recipe": "experiment=reference model=ensemble (joint, 160 px)", "order": order,
            "points": [], "missing": []}
+    if a.resume and a.out.exists():
+        try:
+            prev = json.loads(a.out.read_text())
+            doc["points"] = resumed_points(doc, prev, a.out)
+        except (ValueError, OSError) as e:  # JSONDecodeError is a ValueError
+            print(f"learning_curve: error: {e}", file=sys.stderr)
+            return 2
+        doc["runs"] = prev.get("runs", [{k: prev.get(k) for k in ("command", "date_utc",
+                                                                  "commit")}])
+        doc["runs"].append({k: doc[k] for k in ("command", "date_utc", "commit")})
+    done = {(p["n_frames"], p["init"]) for p in doc["points"]}
     for n in points:
         if n > len(pool):
             doc["missing"].append({"n": n, "why": f"the tuning split holds {len(pool)} frames"})
@@ -223,8 +252,8 @@ def main(argv: list[str] | None = None) -> int:
             write(a.out, doc)
             break
         for init in ("reference", "scratch"):
-            if n == 0 and init == "scratch":
-                continue  # an untrained network: nothing to score
+            if (n == 0 and init == "scratch") or (n, init) in done:
+                continue  # an untrained network: nothing to score; or kept from --resume
             t0 = time.perf_counter()
             if n == 0:
                 model, meta = load_weights_model("reference")
@@ -246,6 +275,7 @@ def main(argv: list[str] | None = None) -> int:
                   f"{s['median_center_error_pct_width']} % width, found {s['found_rate']}",
                   flush=True)
             write(a.out, doc)
+    write(a.out, doc)
     print(json.dumps([{k: p[k] for k in ("n_frames", "init")} | p["summary"]
                       for p in doc["points"]], indent=1))
     return 0
