@@ -6,6 +6,7 @@ from __future__ import annotations
 from pathlib import Path
 
 import numpy as np
+import pytest
 
 import benchmarks.learning_curve as lc
 
@@ -52,3 +53,31 @@ def test_summary_counts_misses_against_found_rate():
     s = lc.summarize(rows)
     assert s["found_rate"] == 0.5 and s["within_10pct_width"] == 0.5
     assert s["median_center_error_pct_width"] == 5.0 and s["n_with_lumen"] == 2
+
+
+def test_resume_keeps_points_of_the_same_curve_and_names_a_differing_key(tmp_path):
+    from benchmarks.learning_curve import RESUME_KEYS, resumed_points
+
+    doc = {k: f"v-{k}" for k in RESUME_KEYS}
+    prev = {**doc, "points": [{"n": 0}, {"n": 10}]}
+    assert resumed_points(doc, prev, tmp_path / "c.json") == [{"n": 0}, {"n": 10}]
+    k = RESUME_KEYS[-1]
+    with pytest.raises(ValueError, match=f"--resume .*c.json: its '{k}' differs"):
+        resumed_points(doc, {**prev, k: "other"}, tmp_path / "c.json")
+
+
+def test_a_still_crop_is_the_declared_thumbnail_or_a_named_error():
+    import cv2
+
+    from benchmarks.real_frames_fetch import FetchError, still_crop
+
+    img = np.zeros((40, 60, 3), np.uint8)
+    img[10:20, 5:25] = 200
+    data = cv2.imencode(".png", img)[1].tobytes()
+    out = cv2.imdecode(np.frombuffer(still_crop(data, {"crop": [5, 10, 20, 10], "width": 20,
+                                                       "height": 10}, "s"), np.uint8), 1)
+    assert out.shape == (10, 20, 3) and (out == 200).all()
+    with pytest.raises(FetchError, match="outside the 60x40"):
+        still_crop(data, {"crop": [50, 10, 20, 10], "width": 20, "height": 10}, "s")
+    with pytest.raises(FetchError, match="sources.json says 21x10"):
+        still_crop(data, {"crop": [5, 10, 20, 10], "width": 21, "height": 10}, "s")
