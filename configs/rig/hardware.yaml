@@ -9,7 +9,7 @@ camera:
   height: 480
   fps: 30                # requested frame rate (Hz)
   fov: auto              # the scope's visible disc: auto (detected per video), null (whole frame) or
-                         #   {kind: circle|octagon, cx: px, cy: px, r: px} (deploy/fov.py)
+                         #   {kind: circle|octagon, cx: px, cy: px, r: px} (deploy/fov/shapes.py)
 motors:
   port: /dev/ttyACM0     # serial device or pyserial URL
   baudrate: 115200
