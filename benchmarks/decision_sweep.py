@@ -17,29 +17,20 @@ import sys
 import time
 from pathlib import Path
 
-import numpy as np
-
-from benchmarks.real_frames import RESULTS, InputError, grouped, real_sets, score_cases
-from deploy import LumenDetector
+from benchmarks.real_frames import (
+    RESULTS,
+    DeployDetector,
+    InputError,
+    grouped,
+    real_sets,
+    score_cases,
+)
 from deploy.plumbing.fileio import write_json_atomic
 
 THRESHOLDS = (0.3, 0.4, 0.5, 0.6, 0.7, 0.8)
 MIN_CONFIDENCE = (0.45, 0.65, 0.8)   # deploy.decision's default: 0.65
 MIN_MARGIN = (0.2, 0.3, 0.45)        # default: 0.3
 DEFAULT_RULE = (0.65, 0.3)           # the threshold alone travels in a manifest (export threshold=)
-
-
-class _Det:
-    def __init__(self, path: str, threshold: float, conf: float, margin: float) -> None:
-        self.det = LumenDetector(path, threshold=threshold,
-                                 decision={"min_confidence": conf, "min_margin": margin})
-
-    def reset(self) -> None:
-        self.det.reset()
-
-    def update(self, frame):
-        d = self.det.update(frame)
-        return bool(d.found), (d.mask if d.found else np.zeros(frame.shape[:2], np.uint8))
 
 
 def objective(s: dict) -> float:
@@ -51,7 +42,9 @@ def sweep(model: str, root: str) -> dict:
     cases, info = real_sets(None, root, ["tuning"])["tuning"]
     rows = []
     for thr, conf, margin in itertools.product(THRESHOLDS, MIN_CONFIDENCE, MIN_MARGIN):
-        s = grouped(score_cases(_Det(model, thr, conf, margin), cases))["overall"]
+        det = DeployDetector(model, threshold=thr,
+                             decision={"min_confidence": conf, "min_margin": margin})
+        s = grouped(score_cases(det, cases))["overall"]
         rows.append({"threshold": thr, "min_confidence": conf, "min_margin": margin,
                      "objective": objective(s), **{k: s[k] for k in (
                          "found_rate", "within_10pct", "within_10pct_frames",

@@ -95,11 +95,14 @@ class TorchDetector:
         return bool(m.any()), m
 
 
-class _DeployDetector:
-    """An exported model folder through deploy.LumenDetector (mask only when a lumen is found)."""
+class DeployDetector:
+    """An exported model folder through deploy.LumenDetector (mask only when a lumen is found);
+    ``threshold``/``decision``: the manifest's and the default rule unless given."""
 
-    def __init__(self, path: str, backend: str, precision: str) -> None:
-        self.det = LumenDetector(path, backend=backend, precision=precision)
+    def __init__(self, path: str, backend: str = "auto", precision: str = "auto",
+                 threshold: float | None = None, decision: dict | None = None) -> None:
+        self.det = LumenDetector(path, backend=backend, precision=precision,
+                                 threshold=threshold, decision=decision)
         self.runtime = self.det.runtime
 
     def reset(self) -> None:
@@ -129,7 +132,7 @@ def make_detector(path: str, backend: str = "auto", precision: str = "auto"):
     if not p.exists() and path != "reference":
         raise InputError(f"--model {path}: no such file or folder")
     if path == "reference" or (p / "manifest.json").is_file():
-        return _DeployDetector(path, backend, precision)
+        return DeployDetector(path, backend, precision)
     return TorchDetector(path)
 
 
