@@ -20,6 +20,7 @@ from servo.world.contact import ContactParams
 from servo.world.render import Renderer
 from servo.world.robot import RobotParams
 from servo.world.trajectory import TrajectoryParams
+from servo.world.wall_turn import WallCases
 from tests.helpers.config import compose
 
 
@@ -55,6 +56,7 @@ TABLE = {
     "ContactParams (synth)": (ContactParams, "synth", "phantom.wall", {}, {}),
     "TrajectoryParams": (TrajectoryParams, "synth", "trajectory", {},
                          {"mode": "chooses camera_trajectory or robot_views (lumenseg.data.synth)"}),
+    "WallCases": (WallCases, "synth", "wall_cases", {}, {}),
     "Artefacts": (Artefacts, "synth", "phantom.artefacts",
                   {"bubbles": "0 on the simulated rig's phantom (which takes no artefacts "
                               "config); the synthetic dataset's 2 come from the YAML"},

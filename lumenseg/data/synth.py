@@ -31,7 +31,7 @@ from servo.world.realism import Realism, apply_realism, border_mask
 from servo.world.render import Renderer, RenderResult
 from servo.world.robot import Robot, RobotParams
 from servo.world.trajectory import TrajectoryParams, camera_trajectory, robot_views
-from servo.world.wall_turn import wall_turn_poses
+from servo.world.wall_turn import WallCases, wall_turn_poses
 from servo.world.world import SimWorld
 
 CAMERA_KEYS = ("width", "height", "fov_deg", "mask_depth_mm", "far_mm", "march_mm",
@@ -144,23 +144,14 @@ def case_endoscope(entry: Mapping, endo_cfg: Mapping | None) -> EndoscopeLook | 
     return draw_look(dict(e["look"]), int(entry["seed"])) if rng.uniform() < share else None
 
 
-WALL_KEYS = ("share", "angle_deg", "max_offset", "turn", "drift_mm", "wobble_deg")
-
-
-def case_wall(entry: Mapping, look: EndoscopeLook | None, wall_cfg: Mapping | None
-              ) -> dict | None:
-    """The wall-turn parameters of a look case (``wall_cases.share`` of the look cases, seeded:
-    the scope turns into the wall close up and stays, so most frames show no lumen), or None."""
-    w = dict(wall_cfg or {})
-    check_keys(w, WALL_KEYS, "wall_cases")
-    if look is None or float(w.get("share", 0.0)) <= 0:
+def case_wall(entry: Mapping, look: EndoscopeLook | None, wall: WallCases) -> dict | None:
+    """The wall-turn arguments of a look case (``wall.share`` of the look cases, seeded: the
+    scope turns into the wall close up and stays, so most frames show no lumen), or None."""
+    if look is None or wall.share <= 0:
         return None
-    if np.random.default_rng([int(entry["seed"]), 67]).uniform() >= float(w["share"]):
+    if np.random.default_rng([int(entry["seed"]), 67]).uniform() >= wall.share:
         return None
-    lo, hi = (float(x) for x in w["angle_deg"])
-    return {"angle_deg": (lo, hi), "max_offset": float(w["max_offset"]),
-            "turn": float(w["turn"]), "drift_mm": float(w["drift_mm"]),
-            "wobble_deg": float(w["wobble_deg"])}
+    return wall.turn_args()
 
 
 def align_plan(entry: Mapping, look: EndoscopeLook | None, align_cfg: Mapping | None,
@@ -237,6 +228,7 @@ def synthesize(cfg: DictConfig | Mapping) -> dict:
     tcfg = dict(c.get("trajectory") or {})
     mode = str(tcfg.pop("mode", "free"))
     traj = TrajectoryParams.from_dict(tcfg)
+    walls = WallCases.from_dict(c.get("wall_cases"))
     plan = case_plan(cases, n_test, int(c["seed"]), phc, str(c.get("prefix", "synth")))
     acfg = dict(c.get("align") or {})
     real_paths = real_frames(acfg["frames"]) if str(acfg.get("method", "none")) != "none" else []
@@ -249,7 +241,7 @@ def synthesize(cfg: DictConfig | Mapping) -> dict:
         else:  # the look has its own border and effects
             look, real = look_camera(endo), None
         cam_e = {**cam, **look}
-        wall = case_wall(e, endo, c.get("wall_cases"))
+        wall = case_wall(e, endo, walls)
         results = list(render_case(e, frames, cam_e, phc, traj, mode, c.get("robot"), fps,
                                    endo, wall))
         if real is not None:  # one draw per case (seed fixed over its frames): a consistent video

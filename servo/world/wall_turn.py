@@ -5,9 +5,39 @@ wall clips (lumenseg/collection/wall_views.py) and by ``lumenseg-synth``'s wall 
 
 from __future__ import annotations
 
+from dataclasses import asdict, dataclass
+
 import numpy as np
 
+from deploy.plumbing.settings import bounded, check_fields, settings_from_dict
 from servo.world.phantom import Phantom
+
+
+@dataclass(frozen=True)
+class WallCases:
+    """``lumenseg-synth``'s ``wall_cases`` (configs/synth.yaml): ``share`` of the look cases turn
+    into the wall (the rest: the arguments of :func:`wall_turn_poses`)."""
+
+    share: float = bounded(0.0, 0.0, 1.0)
+    angle_deg: tuple[float, float] = bounded((55.0, 95.0), 0.0, 180.0)  # [low, high] deg
+    max_offset: float = bounded(0.7, 0.0, 1.0)   # fraction of the radius
+    turn: float = bounded(0.35, 0.0, 1.0, lo_open=True)  # fraction of the frames
+    drift_mm: float = bounded(8.0, 0.0)
+    wobble_deg: float = bounded(8.0, 0.0)
+
+    @classmethod
+    def from_dict(cls, d: dict | None) -> WallCases:
+        """An unknown key or a value out of its bounds is a ValueError naming it."""
+        return settings_from_dict(cls, d, "wall_cases")
+
+    def __post_init__(self) -> None:
+        check_fields(self, "wall_cases")
+        if len(self.angle_deg) != 2 or self.angle_deg[0] > self.angle_deg[1]:
+            raise ValueError(f"wall_cases.angle_deg={list(self.angle_deg)!r}: expected [low, high]")
+
+    def turn_args(self) -> dict:
+        """The keyword arguments of :func:`wall_turn_poses`."""
+        return {k: v for k, v in asdict(self).items() if k != "share"}
 
 
 def look_towards(tan: np.ndarray, d: np.ndarray, a: float) -> np.ndarray:

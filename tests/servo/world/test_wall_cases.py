@@ -51,3 +51,12 @@ def test_a_bad_wall_key_is_named(tmp_path):
     with pytest.raises(ValueError, match="wall_cases"):
         synthesize(_cfg(tmp_path / "x", "wall_cases.share=1.0", "+wall_cases.angle=3"))
     assert not (tmp_path / "x").exists()
+
+
+@pytest.mark.parametrize("bad, key", [("wall_cases.share=2", "wall_cases.share"),
+                                      ("wall_cases.turn=0", "wall_cases.turn"),
+                                      ("wall_cases.angle_deg=[90,60]", "wall_cases.angle_deg")])
+def test_a_bad_wall_value_is_named_before_anything_is_written(tmp_path, bad, key):
+    with pytest.raises(ValueError, match=key):
+        synthesize(_cfg(tmp_path / "x", bad))
+    assert not (tmp_path / "x").exists()
