@@ -25,12 +25,14 @@ from benchmarks.real_frames import (
     real_sets,
     score_cases,
 )
+from deploy.decision import DecisionRule
 from deploy.plumbing.fileio import write_json_atomic
 
 THRESHOLDS = (0.3, 0.4, 0.5, 0.6, 0.7, 0.8)
 MIN_CONFIDENCE = (0.45, 0.65, 0.8)   # deploy.decision's default: 0.65
 MIN_MARGIN = (0.2, 0.3, 0.45)        # default: 0.3
-DEFAULT_RULE = (0.65, 0.3)           # the threshold alone travels in a manifest (export threshold=)
+DEFAULT_RULE = (DecisionRule().min_confidence, DecisionRule().min_margin)  # the threshold alone
+#   travels in a manifest (lumenseg-export threshold=); the rule is deploy.decision's default
 
 
 def objective(s: dict) -> float:

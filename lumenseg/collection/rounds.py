@@ -21,8 +21,10 @@ MAE). The rounds must show the improvement, they do not assume it.
 
 from __future__ import annotations
 
+import argparse
 import os
 import shutil
+import sys
 import time
 from pathlib import Path
 
@@ -247,9 +249,6 @@ def main(argv: list[str] | None = None) -> int:
     """``python -m lumenseg.collection.rounds merge OUT SRC [SRC ...]``: one dataset holding
     every case of the sources (hard links; the first source's test cases); exit 2 on bad input
     (a source without dataset.json, a case name in two sources) before anything is written."""
-    import argparse
-    import sys
-
     ap = argparse.ArgumentParser(prog="python -m lumenseg.collection.rounds")
     sub = ap.add_subparsers(dest="cmd", required=True)
     m = sub.add_parser("merge", help="merge datasets into OUT")
