@@ -11,8 +11,9 @@ file and NNCF's), and PyTorch eager FP32 and bf16 autocast, timed in one interle
 (plus ``--int8 FILE``, an INT8 candidate timed only, marked as such), each on 1 and 2 threads,
 with update() p50/p99, inference p50, the achieved GMAC/s (the graph's Conv MACs, counted once
 from the ONNX file, over the inference p50) next to this CPU's peak (cores x FMA lanes x the
-clock read from /proc/cpuinfo), and the overhead outside inference (update() with the session
-replaced by one returning a fixed probability map of the model, per post-processing path).
+clock measured by an FMA-bound loop, benchmarks/compute_peak.py; the nominal clock beside it),
+and the overhead outside inference (update() with the session replaced by one returning a
+fixed probability map of the model, per post-processing path).
 
 Every runtime runs with LumenDetector's defaults (postprocess="camera"; members="auto": with
 OpenVINO and 2+ threads the two members in parallel, else the one graph); the fastest (OpenVINO

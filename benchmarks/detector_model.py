@@ -11,7 +11,7 @@ from pathlib import Path
 
 import numpy as np
 
-from benchmarks.compute_peak import conv_macs, cpu_peak
+from benchmarks.compute_peak import conv_macs, cpu_peak, threads_peak
 from benchmarks.detector_timing import FixedSession, clock, stats, time_round
 from benchmarks.legacy_detector import make_detector
 from deploy import LumenDetector, runtime_support
@@ -79,14 +79,15 @@ def bench_model(model: str, frames: list[np.ndarray], threads_list: list[int], i
                 prec = k.split("/")[1].split()[0]
                 gmacs = macs / 1e9 / (inf["p50_ms"] / 1000.0)
                 pk = peak["peak_gmac_s"].get(prec)
+                pk_t = threads_peak(peak, prec, threads)
                 rows.append({"threads": threads, "runtime": k, "label": d.runtime_label,
                              "update": stats(t_upd[k]), "inference": inf,
                              "update_speedup_vs_ort_fp32": base / stats(t_upd[k])["p50_ms"],
                              "overhead_p50_ms": stats(t_upd[k])["p50_ms"] - inf["p50_ms"],
                              "achieved_gmac_s": gmacs,
                              "peak_gmac_s_all_cores": pk,
-                             "fraction_of_peak": (gmacs / pk * (peak["cores"] / threads))
-                             if pk else None})
+                             "peak_gmac_s_threads": pk_t,   # the threads' cores at their clock
+                             "fraction_of_peak": gmacs / pk_t if pk_t else None})
                 print(f"t{threads} {k:40s} update p50 {rows[-1]['update']['p50_ms']:6.2f} ms "
                       f"inference {inf['p50_ms']:6.2f} ms {gmacs:5.1f} GMAC/s "
                       f"x{rows[-1]['update_speedup_vs_ort_fp32']:.2f}", flush=True)
@@ -135,7 +136,8 @@ def model_table(result: dict) -> str:
     """The --model benchmark as Markdown: update() p50/p99, inference, GMAC/s vs peak."""
     pk = result["cpu_peak"]
     lines = [f"{result['model']}: {result['gmac_per_forward']:.3f} GMAC per forward; CPU "
-             f"{pk['cpu']}, {pk['cores']} cores at {pk['clock_ghz']:.2f} GHz, peak "
+             f"{pk['cpu']}, {pk['cores']} cores at {pk['clock_ghz']:.2f} GHz (measured; nominal "
+             f"{pk.get('clock_ghz_nominal', pk['clock_ghz']):.2f}), peak "
              + ", ".join(f"{k} {v:.0f}" for k, v in pk["peak_gmac_s"].items() if v)
              + " GMAC/s (all cores)", "",
              "| threads | runtime | update p50 / p99 (ms) | inference p50 (ms) | overhead p50 (ms) "
