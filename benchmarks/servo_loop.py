@@ -29,6 +29,7 @@ import json
 import os
 import platform
 import tempfile
+import threading
 import time
 from pathlib import Path
 
@@ -114,6 +115,37 @@ def detector_cost(detector, frame: np.ndarray, n: int = 30) -> dict:
     if hasattr(detector, "reset"):
         detector.reset()
     return {"wall_ms": _pcts(np.asarray(wall)), "process_cpu_ms": _pcts(np.asarray(cpu))}
+
+
+def thread_cpu_s(task_dir: Path = Path("/proc/self/task"), names: dict | None = None) -> dict:
+    """CPU time (s, user + system) used so far by each thread of this process, summed by name:
+    the Python thread's name where ``names`` (native id -> name) has it, else the kernel's
+    (``comm``: e.g. the runtimes' worker threads). Empty where /proc is missing."""
+    names = {t.native_id: t.name for t in threading.enumerate()} if names is None else names
+    out: dict = {}
+    for d in sorted(task_dir.glob("[0-9]*")) if task_dir.is_dir() else []:
+        try:
+            stat = (d / "stat").read_text()
+        except OSError:  # the thread ended meanwhile
+            continue
+        name = names.get(int(d.name), stat[stat.index("(") + 1:stat.rindex(")")])
+        out[name] = out.get(name, 0.0) + _stat_cpu_s(stat)
+    return out
+
+
+def _stat_cpu_s(stat: str) -> float:
+    """utime + stime (s) of a /proc/.../stat line (the fields after the ``(comm)``)."""
+    rest = stat[stat.rindex(")") + 2:].split()
+    tick = os.sysconf("SC_CLK_TCK") if hasattr(os, "sysconf") else 100
+    return (int(rest[11]) + int(rest[12])) / tick
+
+
+def process_cpu_s(stat_path: Path, name: str) -> dict:
+    """{name: CPU time (s)} of the process whose /proc stat file is ``stat_path`` ({} if gone)."""
+    try:
+        return {name: _stat_cpu_s(stat_path.read_text())}
+    except (OSError, ValueError):
+        return {}
 
 
 def _pcts(x_s: np.ndarray) -> dict:
@@ -202,9 +234,15 @@ def main(argv: list[str] | None = None) -> int:
             det = onnx
         det.update = Timed(det.update, acc, "detect")
         t0 = time.perf_counter()
+        proc = getattr(getattr(getattr(rig, "bench", {}).get("capture"), "make_frame", None),
+                       "proc", None)   # HIL, rig.camera_render=process: the render process
+        child = Path(f"/proc/{proc.pid}/stat") if proc is not None else None
+        cpu0 = thread_cpu_s() | (process_cpu_s(child, "render-process") if child else {})
         try:
             res = run_loop(plain, rig, Path(tmp) / "telemetry.csv", 0, detector=det)
         finally:
+            cpu1 = thread_cpu_s() | (process_cpu_s(child, "render-process") if child else {})
+            # before close(): the emulator's threads end there
             if callable(getattr(rig, "close", None)):
                 rig.close()
         wall = time.perf_counter() - t0
@@ -220,6 +258,10 @@ def main(argv: list[str] | None = None) -> int:
            "camera": list(rig.frame_wh), "rate_hz": plain["loop"]["rate_hz"],
            "sim_time_s": res.t_end, "wall_time_s": wall, "realtime_factor": res.t_end / wall,
            "steps": res.steps, "per_step_ms": split, "threads": a.threads, "rig": a.rig,
+           "thread_cpu_share": {k: (v - cpu0.get(k, 0.0)) / wall for k, v in cpu1.items()
+                                if v - cpu0.get(k, 0.0) > 0},   # cores used per thread during the loop
+           "camera_render": plain["rig"].get("camera_render"),   # HIL: process | thread
+           "camera_late_frames": getattr(getattr(rig, "bench", {}).get("capture"), "late", None),
            "rate_check": rate_check,   # servo/loop/rate.py's start-up check (real-time rigs)
            "detector_update": cost,    # the network alone on a camera frame of the rig
            **tick_stats(np.asarray(t_rig, dtype=float), np.asarray(ticks["work"]), period_s,
@@ -229,7 +271,7 @@ def main(argv: list[str] | None = None) -> int:
     runs = json.loads(a.out.read_text()).get("runs", []) if a.out.is_file() else []
     def key(r: dict) -> tuple:
         return (r["model"], r["path"], tuple(r["camera"]), r["threads"], r.get("rig", "sim"),
-                r["rate_hz"])
+                r["rate_hz"], r.get("camera_render"))
 
     runs = [r for r in runs if key(r) != key(out)]
     write_json_atomic(a.out, {"runs": runs + [out]}, sort_keys=False)

@@ -187,7 +187,7 @@ class PtyServer:
         tty.setraw(slave)
         self._stop = threading.Event()
         self._timers: list[threading.Timer] = []   # the "late" fault's pending replies
-        self.thread = threading.Thread(target=self._serve, daemon=True)
+        self.thread = threading.Thread(target=self._serve, daemon=True, name="firmware-pty")
         self.thread.start()
 
     def _serve(self) -> None:

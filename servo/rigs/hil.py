@@ -40,6 +40,7 @@ from deploy.plumbing.config import check_keys
 from servo.rigs.camera import CameraThread
 from servo.rigs.hardware import HardwareRig
 from servo.rigs.hil_firmware import FirmwareServer, HilWorld, ScaledClock, SimFirmware
+from servo.rigs.hil_render import FrameMaker, RenderProcess
 from servo.rigs.motors import MotorLink
 from servo.rigs.ndi import EMTracker
 from servo.world.phantom import paper_phantom
@@ -48,22 +49,26 @@ from servo.world.robot import Robot, RobotParams
 from servo.world.world import SimWorld
 
 HIL_KEYS = {"kind", "robot", "camera", "q0", "dt_phys_s", "dt_phys_max_s", "latency_s",
-            "pixel_noise_std", "camera_fps", "time_scale", "motors", "tracker", "goal_mm",
-            "oracle_noise_px", "operator"}
+            "pixel_noise_std", "camera_fps", "camera_render", "camera_render_nice", "time_scale",
+            "motors", "tracker", "goal_mm", "oracle_noise_px", "operator"}
+CAMERA_RENDER = ("process", "thread")
 
 
 
 class SimCapture:
-    """cv2.VideoCapture stand-in: ``read()`` waits for the next frame time and renders the view."""
+    """cv2.VideoCapture stand-in: frame j is captured at ``t_j - latency_s`` (the pose then) and
+    delivered by ``read()`` at ``t_j`` on the bench clock, ``fps`` frames a second, like a camera
+    with a fixed latency. ``make_frame(idx, p, R) -> (bgr, mask)`` renders it (FrameMaker in
+    this thread, or RenderProcess: another process) between its capture and its delivery; a
+    render that ends after ``t_j`` delivers the frame late (when it ends)."""
 
-    def __init__(self, hw: HilWorld, fps: float = 30.0, latency_s: float = 0.05,
-                 pixel_noise_std: float = 0.0, seed: int = 0):
+    def __init__(self, hw: HilWorld, make_frame, fps: float = 30.0, latency_s: float = 0.05):
         self.hw, self.period, self.latency = hw, 1.0 / float(fps), float(latency_s)
-        self.noise = float(pixel_noise_std)
-        self.rng = np.random.default_rng([seed, 29])
-        self.next_t = hw.clock()
+        self.make_frame = make_frame
+        self.next_t = hw.clock() + self.latency
         self.closed = False
         self.last_error: str | None = None
+        self.late = 0                       # frames whose render ended after their delivery time
         self._lock = threading.Lock()
         self._masks: deque = deque(maxlen=8)
 
@@ -77,28 +82,27 @@ class SimCapture:
         if self.closed:
             return False, None
         clock = self.hw.clock
-        now = clock()
-        if now < self.next_t:
-            clock.sleep_until(self.next_t)
-        self.next_t = max(self.next_t + self.period, clock() - self.period)
+        t_deliver = self.next_t
+        t_capture = t_deliver - self.latency
+        if clock() < t_capture:
+            clock.sleep_until(t_capture)
+        self.next_t = max(t_deliver + self.period, clock() - self.period + self.latency)
         w = self.hw.world
         with self.hw.lock:
-            p, R = self.hw.pose_at(clock() - self.latency)
+            p, R = self.hw.pose_at(t_capture)
             idx = w.frame
             w.frame += 1
         try:
-            out = w.renderer.render(p, R, seed=w.seed, t=idx)
+            img, mask = self.make_frame(idx, p, R)
         except Exception as e:  # a failed grab, as a real camera reports it: the thread goes on
             self.last_error = f"{type(e).__name__}: {e}"
             return False, None
-        img = out.image_rgb[:, :, ::-1]
-        if self.noise > 0:
-            img = np.clip(img.astype(np.float32) + self.rng.normal(0.0, self.noise, img.shape),
-                          0, 255).astype(np.uint8)
+        if clock() < t_deliver:
+            clock.sleep_until(t_deliver)
         else:
-            img = np.ascontiguousarray(img)
+            self.late += 1
         with self._lock:
-            self._masks.append((img, out.mask))
+            self._masks.append((img, mask))
         return True, img
 
     def mask_of(self, frame) -> np.ndarray | None:
@@ -111,6 +115,9 @@ class SimCapture:
 
     def release(self) -> None:
         self.closed = True
+        close = getattr(self.make_frame, "close", None)
+        if callable(close):
+            close()
 
 
 def random_rigid(seed: int, max_translation_mm: float = 300.0) -> tuple[np.ndarray, np.ndarray]:
@@ -229,6 +236,12 @@ def open_hil(rig_cfg: Mapping, phantom_id: str = "A", hue: float | None = None,
              seed: int = 0) -> HilRig:
     """Build the bench (world, firmware on a pty, camera, tracker) and open HardwareRig on it."""
     cfg = check_keys(rig_cfg, HIL_KEYS, "rig (hil)")
+    if cfg["camera_render"] not in CAMERA_RENDER:
+        raise ValueError(f"rig.camera_render={cfg['camera_render']!r}: expected one of "
+                         f"{list(CAMERA_RENDER)}")
+    nice = cfg["camera_render_nice"]
+    if isinstance(nice, bool) or not isinstance(nice, int) or not 0 <= nice <= 19:
+        raise ValueError(f"rig.camera_render_nice={nice!r}: expected an integer in [0, 19]")
     phantom = paper_phantom(str(phantom_id), hue=hue, seed=seed)
     robot = Robot(RobotParams.from_dict(dict(cfg["robot"]), "rig.robot"), seed=seed)
     renderer = Renderer(phantom, **dict(cfg["camera"]))
@@ -245,15 +258,21 @@ def open_hil(rig_cfg: Mapping, phantom_id: str = "A", hue: float | None = None,
     tc = dict(cfg["tracker"])
     R, t = random_rigid(int(tc["seed"]), float(tc["max_translation_mm"]))
     device = SimTrackerDevice(hw, R, t, float(tc["noise_mm"]), float(tc["rate_hz"]), seed)
-    capture = SimCapture(hw, float(cfg["camera_fps"]), float(cfg["latency_s"]),
-                         float(cfg["pixel_noise_std"]), seed)
     server = FirmwareServer(fw)
     fw.start()                                  # the physics thread; server.close() stops it
-    bench = {"clock": clock, "hw": hw, "firmware": fw, "server": server, "capture": capture,
-             "tracker_device": device, "R_tracker_world": R, "t_tracker_world": t,
-             "pointer_tool": int(tc["pointer_tool"])}
-    camera = None
+    camera = capture = None
     try:
+        if cfg["camera_render"] == "process":
+            spec = {"phantom_id": str(phantom_id), "hue": hue, "seed": seed,
+                    "world_seed": world.seed, "camera": dict(cfg["camera"]),
+                    "pixel_noise_std": float(cfg["pixel_noise_std"])}
+            make = RenderProcess(spec, renderer.width, renderer.height, nice)
+        else:
+            make = FrameMaker(renderer, world.seed, float(cfg["pixel_noise_std"]), seed)
+        capture = SimCapture(hw, make, float(cfg["camera_fps"]), float(cfg["latency_s"]))
+        bench = {"clock": clock, "hw": hw, "firmware": fw, "server": server, "capture": capture,
+                 "tracker_device": device, "R_tracker_world": R, "t_tracker_world": t,
+                 "pointer_tool": int(tc["pointer_tool"])}
         camera = CameraThread("hil", capture_factory=lambda _src: capture, clock=clock,
                               open_timeout_s=5.0)
         motors = MotorLink(server.port, int(m["baudrate"]), float(m["timeout_s"]))
@@ -263,5 +282,7 @@ def open_hil(rig_cfg: Mapping, phantom_id: str = "A", hue: float | None = None,
     except BaseException:
         if camera is not None:
             camera.close()
+        if capture is not None:
+            capture.release()
         server.close()
         raise
