@@ -156,6 +156,17 @@ def _pcts(x_s: np.ndarray) -> dict:
             "max": float(1000.0 * x_s.max()), "n": int(x_s.size)}
 
 
+def frame_stats(tele: dict) -> dict:
+    """Of a run's telemetry (the last row, the end, left out): how many ticks had a new camera
+    frame (the loop runs the detector only on those) and the age (ms) of the frame each tick
+    used (tick time - the frame's delivery time on the rig's clock)."""
+    fresh = np.asarray([v in (1.0, "True", "true") for v in tele.get("fresh", [])[:-1]])
+    age = np.asarray(tele.get("frame_age_s", [])[:-1], dtype=float)
+    age = age[np.isfinite(age)]
+    return {"ticks": int(fresh.size), "fresh": int(fresh.sum()),
+            "frame_age_ms": _pcts(age)}
+
+
 def tick_stats(t_rig: np.ndarray, work_s: np.ndarray, period_s: float,
                cpu_s: np.ndarray | None = None) -> dict:
     """Tick period (between tick starts, rig clock) and tick work (wall) percentiles (ms), the
@@ -183,6 +194,8 @@ def main(argv: list[str] | None = None) -> int:
     p.add_argument("--max-time", type=float, default=None, help="loop.max_time_s, then DONE")
     p.add_argument("--overrides", nargs="*", default=[], help="extra servo config overrides")
     p.add_argument("--out", type=Path, default=RESULTS)
+    p.add_argument("--label", default=None, help="a name for this run in the JSON (e.g. the code "
+                   "version); runs are replaced by key, the label part of it")
     a = p.parse_args(argv)
     extra = [f"rig={a.rig}"]
     if a.rate is not None:
@@ -246,13 +259,16 @@ def main(argv: list[str] | None = None) -> int:
             if callable(getattr(rig, "close", None)):
                 rig.close()
         wall = time.perf_counter() - t0
-        t_rig = read_telemetry(Path(tmp) / "telemetry.csv")["t"][:-1]  # the last row: the end
+        tele = read_telemetry(Path(tmp) / "telemetry.csv")
+        t_rig = tele["t"][:-1]  # the last row: the end
+        frames = frame_stats(tele)
     steps = max(res.steps - 1, 1)
     split = {k: 1000.0 * v / steps for k, v in acc.items()}
     if a.rig == "sim":
         split["control"] = 1000.0 * wall / steps - sum(split.values())
     period_s = 1.0 / float(plain["loop"]["rate_hz"])
-    out = {"path": a.path, "outcome": res.state.value, "reason": res.reason,
+    out = {"label": a.label, "date_utc": time.strftime("%Y-%m-%d %H:%M:%S", time.gmtime()),
+           "path": a.path, "outcome": res.state.value, "reason": res.reason,
            "steering": "model" if a.model else "oracle (untrained ensemble as shadow detector)",
            "model": str(a.model) if a.model else f"ensemble {a.size}x{a.size} random init",
            "camera": list(rig.frame_wh), "rate_hz": plain["loop"]["rate_hz"],
@@ -260,6 +276,7 @@ def main(argv: list[str] | None = None) -> int:
            "steps": res.steps, "per_step_ms": split, "threads": a.threads, "rig": a.rig,
            "thread_cpu_share": {k: (v - cpu0.get(k, 0.0)) / wall for k, v in cpu1.items()
                                 if v - cpu0.get(k, 0.0) > 0},   # cores used per thread during the loop
+           "frames": frames,   # ticks with a new frame (the others run no detection), its age
            "camera_render": plain["rig"].get("camera_render"),   # HIL: process | thread
            "camera_late_frames": getattr(getattr(rig, "bench", {}).get("capture"), "late", None),
            "rate_check": rate_check,   # servo/loop/rate.py's start-up check (real-time rigs)
@@ -271,7 +288,7 @@ def main(argv: list[str] | None = None) -> int:
     runs = json.loads(a.out.read_text()).get("runs", []) if a.out.is_file() else []
     def key(r: dict) -> tuple:
         return (r["model"], r["path"], tuple(r["camera"]), r["threads"], r.get("rig", "sim"),
-                r["rate_hz"], r.get("camera_render"))
+                r["rate_hz"], r.get("camera_render"), r.get("label"))
 
     runs = [r for r in runs if key(r) != key(out)]
     write_json_atomic(a.out, {"runs": runs + [out]}, sort_keys=False)
