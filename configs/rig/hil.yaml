@@ -11,9 +11,10 @@ dt_phys_s: 0.02          # world step (s, bench) of the emulated firmware's phys
 dt_phys_max_s: 0.1       # a physics thread behind the bench clock catches up in steps up to this long
 camera_fps: 30.0         # emulated camera frame rate (bench clock)
 latency_s: 0.05          # a frame shows the pose this long before it is delivered (s)
-camera_render: process   # process: the emulated camera renders in a child process at low priority
-                         # (a real camera costs the rig's computer no CPU); thread: in the camera thread
-camera_render_nice: 10   # that child's nice = the bench's + this (0-19; the kernel caps it at 19)
+camera_render: thread    # thread: the emulated camera renders in the camera thread; process: in a child
+                         # process at lower priority (no GIL, fewer cycles taken from the loop, but under
+                         # load its frames come late: docs/results/speed.md, 2026-12-22)
+camera_render_nice: 10   # process only: the child's nice = the bench's + this (0-19; capped at 19)
 pixel_noise_std: 2.0     # Gaussian intensity noise on the frame (0-255)
 motors:
   baudrate: 115200

@@ -1,11 +1,14 @@
-"""The HIL bench's emulated camera sensor in its own process (``rig.camera_render: process``).
+"""The HIL bench's emulated camera sensor: FrameMaker (render + pixel noise) and RenderProcess,
+the same in its own process (``rig.camera_render: process``; the default ``thread`` renders in
+the camera thread).
 
 A real tip camera costs the rig's computer no CPU; the emulated one renders every frame. In the
 bench's process that rendering (numpy, about 10 ms a frame at 320x240 with the pixel noise)
 competes with the loop for the cores and for the GIL. Here it runs in a child process at the
 bench's priority lowered by ``rig.camera_render_nice`` (10), so it takes mostly the cycles the
 loop leaves. The frames and their delivery times are the same (``SimCapture`` delivers each at
-its capture time + ``latency_s``); a loop that leaves no cycles gets late frames, as it sees.
+its capture time + ``latency_s``) while the render keeps up; when it does not (other jobs on the
+cores) frames come late and the loop's ticks find no new frame, so this is opt-in.
 
 Protocol on the child's stdin/stdout (raw bytes, no pickles): at start the child writes
 READY; per frame the parent writes REQUEST (frame index, tip position mm (3), rotation (3x3))
