@@ -15,7 +15,8 @@ second, 1 = real time):
   reply: the encoders are then older, and the lag (bench s) is in the telemetry (``phys_lag_s``)
   and, worst case, in the line the bench logs when it closes;
 - the camera: ``SimCapture`` (a cv2.VideoCapture stand-in) renders the tip view at ``camera_fps``,
-  each frame showing the pose ``latency_s`` before it is delivered;
+  each frame showing the pose ``latency_s`` before it is delivered (rendered within that window,
+  in the camera thread or, ``camera_render: process``, in a child process: servo/rigs/hil_render.py);
 - the EM tracker: ``SimTrackerDevice`` (an NDITracker stand-in) reports, at ``tracker.rate_hz``
   (40 Hz, the NDI Aurora's), tool 0 = the robot tip and tool 1 = a pointer, in its own frame: a
   hidden random rigid transform of the world (seeded by ``tracker.seed``) plus Gaussian noise of
