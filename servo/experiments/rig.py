@@ -106,7 +106,9 @@ class _RigSession:
                 self.rig.close()
             self.rig = build_rig(self.plain, path, self.seed)
             if getattr(self.rig, "tracker", None) is not None:
-                self.rig.tracker = PolledTracker(self.rig.tracker, self.rig.clock)
+                self.rig.tracker = PolledTracker(
+                    self.rig.tracker, self.rig.clock,
+                    rate_hz=(self.plain["rig"].get("tracker") or {}).get("rate_hz"))
         if self.task == "navigation" and getattr(self.rig, "tracker", None) is None:
             raise ValueError("task=navigation on the rig needs the EM tracker "
                              "(rig.tracker.enabled=true) for e_z and the goal plane")

@@ -29,9 +29,22 @@ class EMTracker:
         self.max_range_mm = float(max_range_mm)
 
     def pose(self) -> tuple[np.ndarray, np.ndarray] | None:
-        _ports, _ts, _frames, tracking, _quality = self.dev.get_frame()
+        return self.sample()[1]
+
+    def sample(self) -> tuple[int | None, tuple[np.ndarray, np.ndarray] | None]:
+        """(the tracker's frame number of the tool's measurement, or None; ``pose()``): the
+        frame number counts the tracker's own measurements (40 Hz on the Aurora), so a new
+        frame is a new sample even where the pose repeats."""
+        _ports, _ts, frames, tracking, _quality = self.dev.get_frame()
         if self.tool >= len(tracking):
-            return None
+            return None, None
+        try:
+            frame = int(frames[self.tool])
+        except (IndexError, TypeError, ValueError):   # a device without frame numbers
+            frame = None
+        return frame, self._pose(tracking)
+
+    def _pose(self, tracking) -> tuple[np.ndarray, np.ndarray] | None:
         T = np.asarray(tracking[self.tool], dtype=float)
         if T.shape != (4, 4):
             raise RigFault(f"EM tracker: tool {self.tool} pose has shape {T.shape}, expected 4x4")
