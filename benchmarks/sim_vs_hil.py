@@ -9,7 +9,8 @@ Per path, trial 0 (seed ``seed * 10000 + path * 100``, the rig runner has no fir
 ``detector=oracle``, 160x120 camera, the default 10 Hz loop, run through the project's own
 command (``python -m servo.cli``): ``task=navigation rig=sim`` once, and ``task=register
 rig=hil`` then ``task=navigation rig=hil`` once (the HIL runs in real time: its commands run
-at ``nice -n -10``, the sim's at ``nice -n 10``). ``--noise-mm`` is the tracker noise of both
+at ``nice -n -10``, the sim's at ``nice -n 10``; a path's sim and HIL trials run at the same
+time, the paths one after another). ``--noise-mm`` is the tracker noise of both
 rigs (``rig.tracker_noise_mm`` on sim, ``rig.tracker.noise_mm`` on the HIL; 0 = the clean
 comparison of the two rigs' motion). Both trials' metrics are then computed by the one
 pipeline (servo.analysis.tracked_metrics on each ``<trial>.tracker.csv``, read by
@@ -199,6 +200,8 @@ def main(argv=None) -> int:
     ap.add_argument("--tag", default=None, help="run-folder prefix (default n<noise>)")
     ap.add_argument("--analyse-only", action="store_true",
                     help="re-read the run folders of an earlier call, run nothing")
+    ap.add_argument("--resume", action="store_true",
+                    help="do not run a path again whose <tag>_<path>.run.json exists")
     ap.add_argument("--out", type=Path, default=ROOT / "benchmarks/results/sim_vs_hil.json")
     a = ap.parse_args(argv)
     try:
@@ -228,17 +231,21 @@ def _one_path(a, runs_dir: Path, tag: str, path: str, noise: float) -> dict:
     """Run (unless --analyse-only) and analyse one path at one noise level."""
     cmds = trial_commands(path, a.variants, noise, str(runs_dir), tag)
     entry = {"commands": {k: [shlex.join(c) for c in v] for k, v in cmds.items()}}
-    if not a.analyse_only:
-        entry["uptime_before"] = _uptime()
-        entry["date_utc"] = time.strftime("%Y-%m-%dT%H:%M:%SZ", time.gmtime())
+    info_f = runs_dir / f"{tag}_{path}.run.json"       # when and how loaded this path ran
+    if not a.analyse_only and not (a.resume and info_f.is_file()):
+        info = {"date_utc": time.strftime("%Y-%m-%dT%H:%M:%SZ", time.gmtime()),
+                "uptime_before": _uptime(), "commit": _commit()}
         w0 = time.perf_counter()
         procs = {k: _run_chain(v, runs_dir / f"{tag}_{k}_{path}.log") for k, v in cmds.items()}
         codes = {k: p.wait() for k, p in procs.items()}
-        entry.update(uptime_after=_uptime(), exit_codes=codes, wall_s=time.perf_counter() - w0)
+        info.update(uptime_after=_uptime(), exit_codes=codes, wall_s=time.perf_counter() - w0)
         if any(codes.values()):
             print(f"sim_vs_hil: path {path}: exit codes {codes} (logs in {runs_dir})",
                   file=sys.stderr)
-            return entry
+            return {**entry, **info}
+        write_json_atomic(info_f, info)
+    if info_f.is_file():
+        entry.update(json.loads(info_f.read_text()))
     for v in a.variants:
         entry[v] = analyse(runs_dir, tag, path, v, a.lowpass_hz)
         c = entry[v]["compare"]
