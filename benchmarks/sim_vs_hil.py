@@ -167,6 +167,33 @@ def analyse(runs_dir: Path, tag: str, path: str, variant: str, lowpass_hz) -> di
     return out
 
 
+def sim_with_j(path: str, variant: str, J, noise_mm: float, out_dir: Path) -> dict:
+    """Diagnosis: the sim's trial 0 of ``path`` again, with J_hat given (the HIL's calibration)
+    instead of the sim's own, through the bench's own trial (servo.experiments.bench.run_trial,
+    as ``task=navigation rig=sim`` runs it); its metrics by the one pipeline."""
+    from hydra import compose, initialize_config_dir
+
+    from deploy.plumbing.config import CONFIG_DIR, plain_config
+    from servo.experiments.bench import navigation_start, run_trial, with_variant
+    from servo.loop.telemetry import read_telemetry
+    from servo.rigs.tracker_record import read_record, record_path
+
+    over = ["task=navigation", "rig=sim", *COMMON, f"rig.tracker_noise_mm={noise_mm:g}",
+            f"runs_dir={out_dir}"]
+    with initialize_config_dir(config_dir=str(CONFIG_DIR), version_base="1.3"):
+        plain = plain_config(compose("servo", overrides=over))
+    vcfg = dict(with_variant(plain, variant), J=[list(map(float, r)) for r in J])
+    seed = int(plain["seed"]) * 10000 + "ABCD".index(path) * 100
+    tel = out_dir / f"oracle_{variant}_{path}_00_hilJ.csv"
+    tel.parent.mkdir(parents=True, exist_ok=True)
+    row = run_trial(vcfg, "navigation", path, seed, navigation_start(vcfg, seed, plain["experiments"]),
+                    tel, None)
+    m = record_metrics(read_record(record_path(tel)), float(read_telemetry(tel)["t"][-1]), path,
+                       plain["tracker_metrics"]["lowpass_hz"])
+    return {"J": vcfg["J"], "outcome": row["outcome"], "reason": row["reason"],
+            "metrics": {k: m[k] for k in (*TOLERANCES, *OTHER_KEYS) if k in m}}
+
+
 def _commit() -> str:
     def git(*a):
         return subprocess.run(["git", *a], cwd=ROOT, capture_output=True, text=True).stdout.strip()
@@ -200,6 +227,8 @@ def main(argv=None) -> int:
     ap.add_argument("--tag", default=None, help="run-folder prefix (default n<noise>)")
     ap.add_argument("--analyse-only", action="store_true",
                     help="re-read the run folders of an earlier call, run nothing")
+    ap.add_argument("--sim-with-hil-j", action="store_true",
+                    help="diagnosis (noise 0 only): also run the sim trial with the HIL's J_hat")
     ap.add_argument("--resume", action="store_true",
                     help="do not run a path again whose <tag>_<path>.run.json exists")
     ap.add_argument("--out", type=Path, default=ROOT / "benchmarks/results/sim_vs_hil.json")
@@ -248,6 +277,14 @@ def _one_path(a, runs_dir: Path, tag: str, path: str, noise: float) -> dict:
         entry.update(json.loads(info_f.read_text()))
     for v in a.variants:
         entry[v] = analyse(runs_dir, tag, path, v, a.lowpass_hz)
+        if a.sim_with_hil_j and noise == 0:
+            d = sim_with_j(path, v, entry[v]["hil"]["calibration_J"], noise,
+                           runs_dir / f"{tag}_simhilJ_{path}")
+            d["compare_to_hil"] = compare(d["metrics"], entry[v]["hil"]["metrics"])
+            d["compare_to_sim"] = compare(entry[v]["sim"]["metrics"], d["metrics"])
+            entry[v]["sim_with_hil_J"] = d
+            print(f"noise {noise:g} {path} {v}: sim with the HIL's J_hat vs HIL: all within "
+                  f"{d['compare_to_hil']['all_ok']}", flush=True)
         c = entry[v]["compare"]
         print(f"noise {noise:g} {path} {v}: " + ", ".join(
             f"{k} {c[k]['sim']:.3f}/{c[k]['hil']:.3f} ({'ok' if c[k]['ok'] else 'NOT'})"
