@@ -151,7 +151,10 @@ def analyse(runs_dir: Path, tag: str, path: str, variant: str, lowpass_hz) -> di
         out[rig] = {"metrics": {k: m[k] for k in (*TOLERANCES, *OTHER_KEYS) if k in m},
                     "runner_row": {k: row.get(k) for k in keep if k in row},
                     "calibration_J": res.get("calibration", {}).get(path, {}).get("J"),
-                    "files": [str(tel_f), str(trk_f)]}
+                    "files": [str(tel_f), str(trk_f)],
+                    # where the trial started: the joints and the detected offset (px) at t = 0
+                    "start": {"q": [float(tel[k][0]) for k in ("q1", "q2", "q3")],
+                              "rho_px": float(tel["rho"][0])}}
         if rig == "hil":
             conf = yaml.safe_load((folder / "config.yaml").read_text())
             tc = conf["rig"]["tracker"]
@@ -186,12 +189,18 @@ def sim_with_j(path: str, variant: str, J, noise_mm: float, out_dir: Path) -> di
     seed = int(plain["seed"]) * 10000 + "ABCD".index(path) * 100
     tel = out_dir / f"oracle_{variant}_{path}_00_hilJ.csv"
     tel.parent.mkdir(parents=True, exist_ok=True)
-    row = run_trial(vcfg, "navigation", path, seed, navigation_start(vcfg, seed, plain["experiments"]),
-                    tel, None)
+    done = tel.with_suffix(".row.json")      # a trial run before with this J_hat is not run again
+    row = json.loads(done.read_text()) if done.is_file() else None
+    if row is None or row.get("J") != vcfg["J"]:
+        row = run_trial(vcfg, "navigation", path, seed,
+                        navigation_start(vcfg, seed, plain["experiments"]), tel, None)
+        row = {"J": vcfg["J"], "outcome": row["outcome"], "reason": row["reason"],
+               "date_utc": time.strftime("%Y-%m-%dT%H:%M:%SZ", time.gmtime()),
+               "uptime_after": _uptime()}
+        write_json_atomic(done, row)
     m = record_metrics(read_record(record_path(tel)), float(read_telemetry(tel)["t"][-1]), path,
                        plain["tracker_metrics"]["lowpass_hz"])
-    return {"J": vcfg["J"], "outcome": row["outcome"], "reason": row["reason"],
-            "metrics": {k: m[k] for k in (*TOLERANCES, *OTHER_KEYS) if k in m}}
+    return {**row, "metrics": {k: m[k] for k in (*TOLERANCES, *OTHER_KEYS) if k in m}}
 
 
 def _commit() -> str:
