@@ -238,6 +238,8 @@ def main(argv=None) -> int:
                     help="re-read the run folders of an earlier call, run nothing")
     ap.add_argument("--sim-with-hil-j", action="store_true",
                     help="diagnosis (noise 0 only): also run the sim trial with the HIL's J_hat")
+    ap.add_argument("--reuse-sim", metavar="TAG", default=None,
+                    help="run only the HIL; the sim trials are those of run-folder tag TAG")
     ap.add_argument("--resume", action="store_true",
                     help="do not run a path again whose <tag>_<path>.run.json exists")
     ap.add_argument("--out", type=Path, default=ROOT / "benchmarks/results/sim_vs_hil.json")
@@ -268,13 +270,21 @@ def main(argv=None) -> int:
 def _one_path(a, runs_dir: Path, tag: str, path: str, noise: float) -> dict:
     """Run (unless --analyse-only) and analyse one path at one noise level."""
     cmds = trial_commands(path, a.variants, noise, str(runs_dir), tag)
+    if a.reuse_sim:   # the sim is deterministic: its trial of another tag (same noise) stands in
+        link = runs_dir / f"{tag}_sim_{path}"
+        if not link.exists():
+            link.symlink_to(f"{a.reuse_sim}_sim_{path}")
+        cmds["sim"] = []
     entry = {"commands": {k: [shlex.join(c) for c in v] for k, v in cmds.items()}}
+    if a.reuse_sim:
+        entry["sim_reused_from"] = f"{a.reuse_sim}_sim_{path}"
     info_f = runs_dir / f"{tag}_{path}.run.json"       # when and how loaded this path ran
     if not a.analyse_only and not (a.resume and info_f.is_file()):
         info = {"date_utc": time.strftime("%Y-%m-%dT%H:%M:%SZ", time.gmtime()),
                 "uptime_before": _uptime(), "commit": _commit()}
         w0 = time.perf_counter()
-        procs = {k: _run_chain(v, runs_dir / f"{tag}_{k}_{path}.log") for k, v in cmds.items()}
+        procs = {k: _run_chain(v, runs_dir / f"{tag}_{k}_{path}.log") for k, v in cmds.items()
+                 if v}
         codes = {k: p.wait() for k, p in procs.items()}
         info.update(uptime_after=_uptime(), exit_codes=codes, wall_s=time.perf_counter() - w0)
         if any(codes.values()):

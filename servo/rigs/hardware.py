@@ -16,10 +16,15 @@ from servo.rigs.ndi import EMTracker
 #: lasts longer than this ends the run (RigFault -> ABORT); docs/real-rig.md.
 LINK_TIMEOUT_S = 0.5
 FPS_WINDOW_S = 1.0   # dry run: how long the camera's frame rate is measured (s)
+#: joints() waits at most this long (s; and at most rig.motors.timeout_s) for the reply to its
+#: encoder query: a controller that stops answering then still gets the stop request that
+#: follows a failed query well before its watchdog trips (the query does not feed it).
+QUERY_TIMEOUT_S = 0.05
 
 
 class HardwareRig:
-    """Rig protocol over real devices; joints() is the encoder readback of the last valid reply.
+    """Rig protocol over real devices; joints() reads the encoders (a ``Q`` request) while the
+    link is up, else it is the encoder readback of the last valid reply.
 
     Link faults: a request that fails commands zero velocity at once (a stop request is the
     retry), and every later command is replaced by a stop until a valid reply comes back; if
@@ -66,6 +71,21 @@ class HardwareRig:
                            f"({waited:.2f} s): {self.motors.last_error}")
 
     def joints(self) -> np.ndarray:
+        """The encoders now [rev, rev, mm]: a query (``Q``) while the link is up, because the
+        reply to the last command is one control period old (issue 27: on the HIL bench the loop
+        saw every motion 100 ms late, its calibration moves overshot and J_hat came out 20-30 %
+        below the sim's). A failed query (no reply within QUERY_TIMEOUT_S, or a bad one) starts
+        the link-fault path at once (a stop request, as a failed command does); then, and while
+        the link is in fault, the last valid readback."""
+        if self.link_fault_since is None:
+            t = time.monotonic()
+            q = self.motors.query(QUERY_TIMEOUT_S)
+            if self.motors.last_ok:
+                self._q = q
+            else:
+                self.link_fault_since = t
+                self.link_faults += 1
+                self._stop_request()
         return np.asarray(self._q, dtype=float).copy()
 
     def stop(self) -> None:

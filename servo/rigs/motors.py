@@ -47,20 +47,22 @@ class MotorLink:
         self.last_error = ""
         self.sent: deque = deque(maxlen=4096)
 
-    def _request(self, kind: str, *fields) -> P.Message:
+    def _request(self, kind: str, *fields, timeout_s: float | None = None) -> P.Message:
+        """One request and its reply, waiting ``timeout_s`` (at most, and by default, the link's)."""
         self.seq = (self.seq + 1) % P.SEQ_MOD
         seq = self.seq
         self.last_ok = False
+        wait = self.timeout_s if timeout_s is None else min(float(timeout_s), self.timeout_s)
         try:
             self.sent.append((time.monotonic(), kind, fields))
             self.ser.write(P.encode(kind, seq, *fields))
             self.ser.flush()
-            deadline = time.monotonic() + self.timeout_s
+            deadline = time.monotonic() + wait
             for k in range(4):   # skip replies to earlier requests (late ones), same deadline
-                if k:
+                if k or wait != self.timeout_s:
                     self.ser.timeout = max(1e-3, deadline - time.monotonic())
                 line = self.ser.readline()
-                if k:
+                if k or wait != self.timeout_s:
                     self.ser.timeout = self.timeout_s
                 if not line:
                     break
@@ -124,8 +126,9 @@ class MotorLink:
     def stop(self) -> np.ndarray:
         return self._ack(self._request("S"))
 
-    def query(self) -> np.ndarray:
-        return self._ack(self._request("Q"))
+    def query(self, timeout_s: float | None = None) -> np.ndarray:
+        """Read the encoders (``Q`` changes nothing); ``timeout_s``: a shorter reply wait."""
+        return self._ack(self._request("Q", timeout_s=timeout_s))
 
     def ping(self) -> dict:
         msg = self._request("P")
