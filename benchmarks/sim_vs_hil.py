@@ -233,7 +233,8 @@ def main(argv=None) -> int:
                     help="tracker noise levels (mm per axis), one run of every path each")
     ap.add_argument("--lowpass-hz", type=float, default=2.0)
     ap.add_argument("--runs-dir", type=Path, default=Path("runs/sim_vs_hil"))
-    ap.add_argument("--tag", default=None, help="run-folder prefix (default n<noise>)")
+    ap.add_argument("--tag", nargs="+", default=[""],
+                    help="run-folder prefixes: folders <prefix>n<noise>_<rig>_<path>, one set each")
     ap.add_argument("--analyse-only", action="store_true",
                     help="re-read the run folders of an earlier call, run nothing")
     ap.add_argument("--sim-with-hil-j", action="store_true",
@@ -254,12 +255,13 @@ def main(argv=None) -> int:
     res = {"goal": "sim vs HIL on the same seed: |MAE| <= 0.1 mm, |LDJ|, |SPARC| <= 0.3 (issue 27)",
            "tolerances": TOLERANCES, "lowpass_hz": a.lowpass_hz, "trial": 0,
            "commit": _commit(), "date_utc": time.strftime("%Y-%m-%dT%H:%M:%SZ", time.gmtime()),
-           "uptime_start": _uptime(), "noise": {}}
-    for noise in a.noise_mm:
-        tag = (a.tag or "") + f"n{noise:g}".replace(".", "p")
-        res["noise"][f"{noise:g}"] = level = {"noise_mm": noise, "tag": tag, "paths": {}}
-        for path in a.paths:
-            level["paths"][path] = _one_path(a, runs_dir, tag, path, noise)
+           "uptime_start": _uptime(), "runs": {}}
+    for prefix in a.tag:
+        for noise in a.noise_mm:
+            tag = prefix + f"n{noise:g}".replace(".", "p")
+            res["runs"][tag] = level = {"noise_mm": noise, "tag": tag, "paths": {}}
+            for path in a.paths:
+                level["paths"][path] = _one_path(a, runs_dir, tag, path, noise)
     res["uptime_end"] = _uptime()
     res["date_end_utc"] = time.strftime("%Y-%m-%dT%H:%M:%SZ", time.gmtime())
     write_json_atomic(a.out, res)
@@ -270,14 +272,14 @@ def main(argv=None) -> int:
 def _one_path(a, runs_dir: Path, tag: str, path: str, noise: float) -> dict:
     """Run (unless --analyse-only) and analyse one path at one noise level."""
     cmds = trial_commands(path, a.variants, noise, str(runs_dir), tag)
-    if a.reuse_sim:   # the sim is deterministic: its trial of another tag (same noise) stands in
-        link = runs_dir / f"{tag}_sim_{path}"
-        if not link.exists():
-            link.symlink_to(f"{a.reuse_sim}_sim_{path}")
+    link = runs_dir / f"{tag}_sim_{path}"
+    if a.reuse_sim and not link.exists():   # the sim is deterministic: another tag's trial
+        link.symlink_to(f"{a.reuse_sim}_sim_{path}")
+    if link.is_symlink():
         cmds["sim"] = []
     entry = {"commands": {k: [shlex.join(c) for c in v] for k, v in cmds.items()}}
-    if a.reuse_sim:
-        entry["sim_reused_from"] = f"{a.reuse_sim}_sim_{path}"
+    if link.is_symlink():
+        entry["sim_reused_from"] = os.readlink(link)
     info_f = runs_dir / f"{tag}_{path}.run.json"       # when and how loaded this path ran
     if not a.analyse_only and not (a.resume and info_f.is_file()):
         info = {"date_utc": time.strftime("%Y-%m-%dT%H:%M:%SZ", time.gmtime()),
