@@ -3,7 +3,8 @@ same result whether a trial ran in sim or on the HIL rig, MAE within 0.1 mm, LDJ
 0.3 on the same seed").
 
     python benchmarks/sim_vs_hil.py [--paths A B C D] [--variants potential_paper extended] \
-        [--noise-mm 0.28] [--runs-dir runs/sim_vs_hil] [--out benchmarks/results/sim_vs_hil.json]
+        [--noise-mm 0 0.28] [--tag PREFIX ...] [--runs-dir runs/sim_vs_hil] [--resume] \
+        [--reuse-sim TAG] [--analyse-only] [--sim-with-hil-j] [--out benchmarks/results/sim_vs_hil.json]
 
 Per path, trial 0 (seed ``seed * 10000 + path * 100``, the rig runner has no first_trial),
 ``detector=oracle``, 160x120 camera, the default 10 Hz loop, run through the project's own
@@ -20,7 +21,10 @@ wrote are kept beside. For the HIL trial the same record is also put through the
 bench's true world frame (the hidden tracker transform, HIL ground truth): the part of a
 difference that is the registration's. Writes one JSON (temp file + rename) with the date,
 commit, load averages, the exact commands and, per path and variant, both rigs' metrics and
-their differences against the goal's tolerances. A measurement, not a test.
+their differences against the goal's tolerances. ``--sim-with-hil-j`` (noise 0 only) runs the
+sim trial once more with the HIL's calibrated J_hat (servo.experiments.bench.run_trial), which
+tells a calibration difference from a motion-model one; ``--reuse-sim TAG`` runs only the HIL and
+links the (deterministic) sim trials of run-folder tag TAG. A measurement, not a test.
 """
 
 from __future__ import annotations
