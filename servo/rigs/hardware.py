@@ -73,7 +73,7 @@ class HardwareRig:
     def joints(self) -> np.ndarray:
         """The encoders now [rev, rev, mm]: a query (``Q``) while the link is up, because the
         reply to the last command is one control period old (issue 27: on the HIL bench the loop
-        saw every motion 100 ms late, its calibration moves overshot and J_hat came out 20-30 %
+        saw every motion 100 ms late, its calibration moves overshot and J_hat came out 7-42 %
         below the sim's). A failed query (no reply within QUERY_TIMEOUT_S, or a bad one) starts
         the link-fault path at once (a stop request, as a failed command does); then, and while
         the link is in fault, the last valid readback."""
