@@ -15,6 +15,8 @@
 #   lumenseg-train model=mf experiment=transfer data.root=data/transfer2
 #   lumenseg-train model=ensemble experiment=transfer data.root=data/transfer2 train.init_from=null
 #   lumenseg-export run=runs/transfer/ensemble/final out=runs/transfer/export/ensemble
+# v4 ("Transfer v4" on that page) drew the look with trajectory.tilt_deg=45 wall_cases.share=0.15
+# beside a quarter of plain frames, 10 epochs: 43 % on the tuning split, 20 % held-out (v2 18 %).
 # max_epochs is the recipe's; the 2-core machine allowed fewer (the results page says how many).
 defaults:
   - reference
