@@ -130,3 +130,22 @@ class FaultyRig:
     def stop(self) -> None:
         self.stopped = True
         self.rig.stop()
+
+
+class HandClock:
+    """A bench clock that moves only when a test sets ``t`` or sleeps on it (the interface of
+    servo.rigs.base.ScaledClock: ``clock()``, ``now()``, ``sleep_until``, ``speed``), s."""
+
+    speed = 1.0
+
+    def __init__(self) -> None:
+        self.t = 0.0
+
+    def __call__(self) -> float:
+        return self.t
+
+    def now(self) -> float:
+        return self.t
+
+    def sleep_until(self, t: float) -> None:
+        self.t = max(self.t, t)

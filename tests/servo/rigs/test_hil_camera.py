@@ -12,30 +12,16 @@ from servo.world.phantom import paper_phantom
 from servo.world.render import Renderer
 from servo.world.robot import Robot, RobotParams
 from servo.world.world import SimWorld
+from tests.helpers.rigs import HandClock
 
 SPEC = {"phantom_id": "A", "hue": None, "seed": 3, "world_seed": 3,
         "camera": {"width": 32, "height": 24}, "pixel_noise_std": 2.0}
 
 
-class StepClock:
-    """A bench clock that moves only when slept on or told to (ScaledClock's interface)."""
-
-    speed = 1.0
-
-    def __init__(self):
-        self.t = 0.0
-
-    def __call__(self):
-        return self.t
-
-    def sleep_until(self, t):
-        self.t = max(self.t, t)
-
-
 def _hw() -> HilWorld:
     ph = paper_phantom("A", seed=3)
     world = SimWorld(ph, Robot(RobotParams(), seed=3), Renderer(ph, 32, 24), seed=3)
-    hw = HilWorld(world, StepClock(), 0.02)
+    hw = HilWorld(world, HandClock(), 0.02)
     hw.poses.clear()
     for k in range(1000):                         # a pose history: z = 1000 x bench time (mm)
         hw.poses.append((k * 0.001, np.array([0.0, 0.0, float(k)]), np.eye(3)))

@@ -14,21 +14,7 @@ from servo.world.phantom import paper_phantom
 from servo.world.render import Renderer
 from servo.world.robot import Robot, RobotParams
 from servo.world.world import SimWorld
-
-
-class BenchClock:
-    """A bench clock the test sets by hand (ScaledClock's interface)."""
-
-    speed = 1.0
-
-    def __init__(self):
-        self.t = 0.0
-
-    def __call__(self):
-        return self.t
-
-    def now(self):
-        return self.t
+from tests.helpers.rigs import HandClock
 
 
 def _firmware(q0=None, watchdog_ms=300):
@@ -36,7 +22,7 @@ def _firmware(q0=None, watchdog_ms=300):
     world = SimWorld(ph, Robot(RobotParams(), seed=0), Renderer(ph, 32, 24))
     if q0 is not None:
         world.reset(np.asarray(q0, float))
-    clk = BenchClock()
+    clk = HandClock()
     hw = HilWorld(world, clk, 0.02)
     fw = SimFirmware(hw, watchdog_ms, stage_range_mm=(-30.0, 200.0))
     steps = []

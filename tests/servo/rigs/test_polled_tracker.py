@@ -6,18 +6,9 @@ import numpy as np
 from servo.analysis.tracked_metrics import tracked_navigation_metrics
 from servo.rigs.tracked import PolledTracker, frame_timed
 from servo.rigs.tracker_record import registered_rows
+from tests.helpers.rigs import HandClock
 
 RATE = 40.0
-
-
-class Clock:
-    speed = 1.0
-
-    def __init__(self):
-        self.t = 0.0
-
-    def now(self):
-        return self.t
 
 
 class Device:
@@ -37,7 +28,7 @@ class Device:
 
 def _log(speed_mm_s, seconds=4.0, poll_hz=100.0, phase_s=0.0007):
     """Poll by hand at ``poll_hz`` (the thread of the tracker is made to wait 1000 s)."""
-    clock = Clock()
+    clock = HandClock()
     trk = PolledTracker(Device(clock, speed_mm_s), clock, poll_hz=1e-3, rate_hz=RATE)
     try:
         trk.start_log()
